@@ -1,0 +1,60 @@
+# Two commands: `make run` (set up, run the main scenario headless) and `make test` (set up, test).
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+
+MESA_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2
+RUN_SCENARIO ?= scenarios/manual_demo.yaml
+RUN_OUT ?= runs/$(basename $(notdir $(RUN_SCENARIO)))
+
+.PHONY: run test test-fast bench lint egl setup setup-dev clean
+
+run: setup egl
+	$(PY) -m agvsim run $(RUN_SCENARIO) --out $(RUN_OUT)
+
+# pytest exits 5 when it collects no test: make fails on it like on any other non-zero status.
+test: setup-dev egl
+	@$(PY) -m pytest -q; rc=$$?; [ $$rc -ne 5 ] || echo "pytest collected no tests" >&2; exit $$rc
+
+test-fast: setup-dev egl
+	$(PY) -m pytest -q -m "not slow"
+
+bench: setup egl
+	$(PY) benchmarks/bench_physics.py
+
+lint: setup-dev
+	$(VENV)/bin/ruff check agvsim tests benchmarks
+	$(VENV)/bin/ruff format --check agvsim tests benchmarks
+
+setup: $(VENV)/.installed
+setup-dev: $(VENV)/.installed-dev
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.installed-dev: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@ $(VENV)/.installed
+
+# Headless rendering needs Mesa's EGL (llvmpipe on CPU machines). Install it when missing and we are
+# root; otherwise say how.
+egl:
+	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1 ' && [ ! -e /usr/lib/x86_64-linux-gnu/libEGL.so.1 ] && [ ! -e /usr/lib/aarch64-linux-gnu/libEGL.so.1 ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "libEGL.so.1 missing: installing $(MESA_PACKAGES)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(MESA_PACKAGES); \
+	  else \
+	    echo "libEGL.so.1 missing: run  sudo apt-get install -y $(MESA_PACKAGES)"; exit 1; \
+	  fi; \
+	fi
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache *.egg-info

@@ -1,0 +1,7 @@
+"""``python -m agvsim``."""
+
+import sys
+
+from agvsim.cli import main
+
+sys.exit(main())

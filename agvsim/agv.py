@@ -1,0 +1,118 @@
+"""The AGV's drive and on-board sensors, simulated around the MuJoCo model.
+
+Plain NumPy: the drive turns commanded track speeds into actual track speeds (which the simulation
+writes into the track geoms' surface velocity); the sensors turn true quantities into readings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agvsim.scenario import MotorConfig, OdometryConfig, RangeSensorConfig
+
+
+class TrackDrive:
+    """Motor model between commanded and actual track speeds (left, right).
+
+    Each track follows its command through a first-order lag with time constant τ, and its
+    acceleration is limited to ``max_accel_mps2``; the command is first clipped to the track-speed
+    limit. Exact discretisation of the lag over one step ``dt``: v += (1 - e^(-dt/τ)) (v_cmd - v).
+
+    Args:
+        config: the motor section of the scenario.
+        dt: physics step (s).
+        speed_limit_mps: saturation of the commanded speed.
+    """
+
+    def __init__(self, config: MotorConfig, dt: float, speed_limit_mps: float) -> None:
+        tau = config.time_constant_s
+        self._alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
+        self._max_dv = config.max_accel_mps2 * dt
+        self._limit = speed_limit_mps
+        self.left_mps = 0.0
+        self.right_mps = 0.0
+
+    def reset(self) -> None:
+        """Stops both tracks."""
+        self.left_mps = self.right_mps = 0.0
+
+    def _follow(self, speed: float, command: float) -> float:
+        target = min(max(command, -self._limit), self._limit)
+        dv = min(max(self._alpha * (target - speed), -self._max_dv), self._max_dv)
+        return speed + dv
+
+    def step(self, left_cmd_mps: float, right_cmd_mps: float) -> tuple[float, float]:
+        """Advances one physics step (plain floats: this runs 500 times per simulated second).
+
+        Args:
+            left_cmd_mps: commanded left track speed.
+            right_cmd_mps: commanded right track speed.
+
+        Returns:
+            The actual (left, right) track speeds after the step, m/s.
+        """
+        self.left_mps = self._follow(self.left_mps, left_cmd_mps)
+        self.right_mps = self._follow(self.right_mps, right_cmd_mps)
+        return self.left_mps, self.right_mps
+
+
+@dataclass(frozen=True)
+class OdometryReading:
+    """One reading of the track encoders (what the on-board computer sees).
+
+    Attributes:
+        left_mps: measured left track speed.
+        right_mps: measured right track speed.
+    """
+
+    left_mps: float
+    right_mps: float
+
+
+class TrackEncoders:
+    """Track encoders: they measure the track's own motion, so ground slip is invisible to them.
+
+    reading = (1 + scale_error) · actual track speed + N(0, σ²).
+
+    Args:
+        config: the odometry section of the scenario.
+        rng: generator for the noise.
+    """
+
+    def __init__(self, config: OdometryConfig, rng: np.random.Generator) -> None:
+        self._scale = np.array([1.0 + config.scale_error_left, 1.0 + config.scale_error_right])
+        self._sigma = config.noise_std_mps
+        self._rng = rng
+
+    def read(self, left_mps: float, right_mps: float) -> OdometryReading:
+        """Reads both encoders from the actual track speeds (m/s)."""
+        noise = self._rng.normal(0.0, self._sigma, 2) if self._sigma > 0 else np.zeros(2)
+        left, right = self._scale * (left_mps, right_mps) + noise
+        return OdometryReading(float(left), float(right))
+
+
+class RangeSensors:
+    """IR/ultrasound range readings from the MuJoCo rangefinder values.
+
+    A ray with no hit within range reads +inf (REP 117): MuJoCo reports -1 for no hit at all and
+    clips a farther hit to the cutoff (the maximum range). Others get white noise and are clipped
+    to [0, max range).
+
+    Args:
+        config: the range-sensor section of the scenario.
+        rng: generator for the noise.
+    """
+
+    def __init__(self, config: RangeSensorConfig, rng: np.random.Generator) -> None:
+        self._max = config.max_range_m
+        self._sigma = config.noise_std_m
+        self._rng = rng
+
+    def read(self, raw: np.ndarray) -> np.ndarray:
+        """Turns raw rangefinder values ((K,) float64, -1 = no hit) into readings ((K,) float64)."""
+        noise = self._rng.normal(0.0, self._sigma, raw.shape) if self._sigma > 0 else 0.0
+        readings = np.clip(raw + noise, 0.0, self._max)
+        return np.where((raw < 0.0) | (raw >= self._max), np.inf, readings)

@@ -1,0 +1,117 @@
+"""The ``agvsim`` command line (DESIGN §6). Exit codes: 0 success, 2 bad input, 1 anything else."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from agvsim.errors import InputError
+
+
+def _add_scenario_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override a scenario field (YAML value; repeatable), e.g. --set control.K1=1.5",
+    )
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from agvsim.runner import run_scenario, write_outputs
+    from agvsim.scenario import load_scenario
+
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    scenario = load_scenario(args.scenario, overrides)
+    out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
+    result = run_scenario(scenario, source=args.scenario, progress=sys.stderr.isatty())
+    write_outputs(result, scenario, out)
+    s = result.summary
+    status = "completed" if s["completed"] else f"terminated: {s['terminated_reason']}"
+    print(
+        f"{out}: {status}; {s['sim_time_s']:.2f} s simulated, {s['distance_m']:.2f} m, "
+        f"cross-track RMS {s['cross_track_rms_m']:.4f} m, real-time factor "
+        f"{s['real_time_factor']:.1f}"
+    )
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from agvsim.scenario import load_scenario
+
+    failed = 0
+    for name in args.scenarios:
+        try:
+            load_scenario(name, args.overrides)
+        except InputError as e:
+            print(e, file=sys.stderr)
+            failed += 1
+        else:
+            print(f"{name}: ok")
+    return 2 if failed else 0
+
+
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from agvsim.scenario import Scenario
+
+    text = json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
+    if args.out:
+        Path(args.out).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``agvsim`` command."""
+    parser = argparse.ArgumentParser(
+        prog="agvsim", description="Closed-loop simulator of a fish-eye vision-guided tracked AGV."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a scenario headless and write its output directory")
+    run.add_argument("scenario", help="scenario YAML file")
+    run.add_argument("--out", help="output directory (default: runs/<scenario name>)")
+    run.add_argument("--seed", type=int, help="override the scenario's seed")
+    run.add_argument(
+        "--sensor",
+        choices=("rendered", "analytic"),
+        default="rendered",
+        help="perception input (used by the automatic modes; manual mode runs no perception)",
+    )
+    _add_scenario_options(run)
+    run.set_defaults(func=_cmd_run)
+
+    val = sub.add_parser("validate", help="check scenario files (exit 2 if any is bad)")
+    val.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files")
+    _add_scenario_options(val)
+    val.set_defaults(func=_cmd_validate)
+
+    schema = sub.add_parser("schema", help="print the JSON Schema of scenario files")
+    schema.add_argument("--out", help="write to this file instead of standard output")
+    schema.set_defaults(func=_cmd_schema)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``agvsim`` and ``python -m agvsim``."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except InputError as e:
+        print(f"agvsim: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("agvsim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""The planned path: a 2-D polyline in the world frame, and errors against it.
+
+Signs (DESIGN §4): the cross-track error r > 0 when the AGV is left of the path; the heading error
+θ > 0 when the AGV points left of the path direction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PathErrors:
+    """Errors of a pose against the path.
+
+    Attributes:
+        s_m: arc length of the closest path point.
+        cross_track_m: signed lateral distance, > 0 left of the path.
+        heading_err_rad: yaw minus the path direction at ``s_m``, wrapped to (-π, π].
+    """
+
+    s_m: float
+    cross_track_m: float
+    heading_err_rad: float
+
+
+def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
+    """Wraps angles to (-π, π]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle), 2.0 * np.pi)
+
+
+class Polyline:
+    """A polyline path with arc-length parametrisation.
+
+    Args:
+        waypoints: (N, 2) float64, N ≥ 2, consecutive points distinct.
+    """
+
+    def __init__(self, waypoints: np.ndarray | list[list[float]]) -> None:
+        pts = np.asarray(waypoints, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
+            raise ValueError("a path needs at least two (x, y) waypoints")
+        seg = np.diff(pts, axis=0)
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        if np.any(lengths <= 1e-9):
+            raise ValueError("consecutive path waypoints must differ")
+        self.waypoints = pts
+        self._seg = seg
+        self._seg_len = lengths
+        self._dir = seg / lengths[:, None]
+        self._s0 = np.concatenate([[0.0], np.cumsum(lengths)])
+        self.length_m = float(self._s0[-1])
+
+    def _segment_at(self, s_m: float) -> int:
+        return int(np.clip(np.searchsorted(self._s0, s_m, side="right") - 1, 0, len(self._seg) - 1))
+
+    def point_at(self, s_m: float) -> np.ndarray:
+        """Point at arc length ``s_m`` (clamped to the path): (2,) float64."""
+        s = float(np.clip(s_m, 0.0, self.length_m))
+        i = self._segment_at(s)
+        return self.waypoints[i] + self._dir[i] * (s - self._s0[i])
+
+    def direction_at(self, s_m: float) -> float:
+        """Path direction (yaw, rad) at arc length ``s_m``."""
+        d = self._dir[self._segment_at(float(np.clip(s_m, 0.0, self.length_m)))]
+        return float(np.arctan2(d[1], d[0]))
+
+    def errors(self, x: float, y: float, yaw: float) -> PathErrors:
+        """Cross-track and heading error of the pose (x, y, yaw) against the closest path point."""
+        p = np.array([x, y]) - self.waypoints[:-1]
+        t = np.clip(np.einsum("ij,ij->i", p, self._dir), 0.0, self._seg_len)
+        closest = self.waypoints[:-1] + self._dir * t[:, None]
+        dist = np.hypot(x - closest[:, 0], y - closest[:, 1])
+        i = int(np.argmin(dist))
+        rel = np.array([x, y]) - closest[i]
+        # 2-D cross product dir × rel: positive when the point is to the left of the direction.
+        r = float(self._dir[i, 0] * rel[1] - self._dir[i, 1] * rel[0])
+        path_yaw = float(np.arctan2(self._dir[i, 1], self._dir[i, 0]))
+        return PathErrors(
+            s_m=float(self._s0[i] + t[i]),
+            cross_track_m=r,
+            heading_err_rad=float(wrap_angle(yaw - path_yaw)),
+        )

@@ -1,0 +1,235 @@
+"""Running a scenario and writing its output directory (DESIGN §6).
+
+:func:`run_scenario` steps the loop and collects one row per control tick; :func:`write_outputs`
+writes ``summary.json``, ``trajectory.csv``, ``scenario.resolved.yaml`` and ``trajectory.png``
+into a temporary directory that replaces ``out`` only once everything is written.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.control.manual import ManualSchedule
+from agvsim.errors import InputError
+from agvsim.scenario import Scenario, dump_scenario
+from agvsim.sim import Simulation
+
+TRAJECTORY_COLUMNS = (
+    "t",
+    "x",
+    "y",
+    "yaw",
+    "x_est",
+    "y_est",
+    "yaw_est",
+    "cross_track_m",
+    "heading_err_rad",
+    "v_left_cmd",
+    "v_right_cmd",
+    "n_beacons_tracked",
+    # Beyond the contract: what the physics and the on-board sensors saw.
+    "v_left_track",
+    "v_right_track",
+    "speed_mps",
+    "yaw_rate_rps",
+    "odom_left_mps",
+    "odom_right_mps",
+    *(f"{s}_m" for s in names.RANGE_SENSORS),
+)
+RUN_MARKER_FILES = ("summary.json", "scenario.resolved.yaml")
+
+
+@dataclass
+class RunResult:
+    """What a run produced.
+
+    Attributes:
+        summary: the ``summary.json`` mapping.
+        rows: one list per control tick, in :data:`TRAJECTORY_COLUMNS` order (None = empty cell).
+        beacons: the world's beacons (for plots).
+    """
+
+    summary: dict[str, Any]
+    rows: list[list[Any]] = field(default_factory=list)
+    beacons: list[dict[str, Any]] = field(default_factory=list)
+
+
+def versions() -> dict[str, str]:
+    """Versions of agvsim and the libraries that shape its results."""
+    dists = {
+        "agvsim": "agvsim",
+        "mujoco": "mujoco",
+        "numpy": "numpy",
+        "opencv": "opencv-python-headless",
+        "gymnasium": "gymnasium",
+    }
+    out = {}
+    for key, dist in dists.items():
+        try:
+            out[key] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[key] = "unknown"
+    return out
+
+
+def _rms(values: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(values**2))) if values.size else None
+
+
+def run_scenario(scenario: Scenario, *, source: str = "scenario", progress: bool = False) -> RunResult:
+    """Runs a scenario to its end (or until the AGV hits something).
+
+    Args:
+        scenario: a validated scenario.
+        source: the scenario's file name, for error messages.
+        progress: show a progress bar (on a terminal).
+
+    Raises:
+        InputError: when the scenario asks for what this version cannot simulate yet.
+    """
+    if scenario.mode != "manual":
+        raise InputError(
+            source,
+            "mode",
+            f"'{scenario.mode}' needs the closed loop (perception and navigation), which this "
+            "version does not have yet; use mode: manual",
+        )
+    if scenario.faults:
+        raise InputError(source, "faults", "fault injection is not simulated in this version yet")
+
+    from tqdm import tqdm
+
+    wall_start = time.perf_counter()
+    rng = np.random.default_rng(scenario.seed)
+    sim = Simulation(scenario, rng)
+    path = scenario.path()
+    schedule = ManualSchedule(
+        [c.t_s for c in scenario.manual.schedule],
+        [(c.left_mps, c.right_mps) for c in scenario.manual.schedule],
+    )
+    period = scenario.timing.control_period_s
+    n_ticks = round(scenario.duration_s / period)
+
+    rows: list[list[Any]] = []
+    terminated_reason: str | None = None
+    distance = 0.0
+    prev_xy: tuple[float, float] | None = None
+    with tqdm(total=n_ticks, disable=not progress, unit="tick", desc=scenario.name) as bar:
+        for k in range(n_ticks + 1):
+            t = k * period
+            state = sim.state()
+            errors = path.errors(state.x_m, state.y_m, state.yaw_rad)
+            left_cmd, right_cmd = schedule.command(t)
+            odo = sim.odometry()
+            ranges = sim.range_readings()
+            if prev_xy is not None:
+                distance += math.hypot(state.x_m - prev_xy[0], state.y_m - prev_xy[1])
+            prev_xy = (state.x_m, state.y_m)
+            rows.append(
+                [
+                    round(t, 9), state.x_m, state.y_m, state.yaw_rad,
+                    None, None, None,
+                    errors.cross_track_m, errors.heading_err_rad,
+                    left_cmd, right_cmd, None,
+                    state.track_left_mps, state.track_right_mps,
+                    state.speed_mps, state.yaw_rate_rps,
+                    odo.left_mps, odo.right_mps,
+                    *(float(r) for r in ranges),
+                ]
+            )
+            contact = sim.blocking_contact()
+            if contact is not None:
+                terminated_reason = f"collision with {contact}"
+                break
+            if k == n_ticks:
+                break
+            sim.step(left_cmd, right_cmd)
+            bar.update(1)
+
+    wall = time.perf_counter() - wall_start
+    sim_time = rows[-1][0]
+    col = TRAJECTORY_COLUMNS.index
+    cross = np.array([r[col("cross_track_m")] for r in rows])
+    heading = np.array([r[col("heading_err_rad")] for r in rows])
+    summary: dict[str, Any] = {
+        "scenario": scenario.name,
+        "mode": scenario.mode,
+        "completed": terminated_reason is None,
+        "terminated_reason": terminated_reason,
+        "cross_track_rms_m": _rms(cross),
+        "cross_track_max_m": float(np.max(np.abs(cross))),
+        "heading_rms_deg": math.degrees(_rms(heading) or 0.0),
+        # No perception runs in manual mode: the estimate metrics are present and null.
+        "localisation_rms_m": None,
+        "localisation_heading_rms_deg": None,
+        "mean_speed_mps": distance / sim_time if sim_time > 0 else 0.0,
+        "distance_m": distance,
+        "sim_time_s": sim_time,
+        "wall_time_s": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+        "tracker_reinits": None,
+        "frames_without_fix": None,
+        "seed": scenario.seed,
+        "sensor": None,
+        "control_ticks": len(rows),
+        "mujoco_warnings": sim.warnings(),
+        "versions": versions(),
+    }
+    return RunResult(summary=summary, rows=rows, beacons=sim.info.beacons)
+
+
+def _check_out_dir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise InputError(str(out), "--out", "exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()):
+        if not any((out / f).exists() for f in RUN_MARKER_FILES):
+            raise InputError(
+                str(out), "--out", "is a non-empty directory that is not an agvsim run; not replacing it"
+            )
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def write_outputs(result: RunResult, scenario: Scenario, out: str | Path) -> Path:
+    """Writes the run directory; ``out`` is replaced only once every file is complete."""
+    out = Path(out)
+    _check_out_dir(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        with open(tmp / "trajectory.csv", "w", newline="", encoding="utf-8") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(TRAJECTORY_COLUMNS)
+            writer.writerows([_cell(v) for v in row] for row in result.rows)
+        (tmp / "scenario.resolved.yaml").write_text(dump_scenario(scenario), encoding="utf-8")
+        from agvsim.plotting import plot_trajectory
+
+        plot_trajectory(scenario, result, tmp / "trajectory.png")
+        # summary.json last: its presence marks a complete directory.
+        (tmp / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n", encoding="utf-8")
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return out

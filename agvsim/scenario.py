@@ -1,0 +1,706 @@
+"""Scenario files: the pydantic schema, loading, ``--set`` overrides and consistency checks.
+
+One model per section, ``extra="forbid"``, units in the field names, bounds and descriptions on
+every field (they become the JSON Schema's help text). Defaults live here, once. Checks that need
+more than one field (rates, geometry) live in :func:`check_consistency` so that their errors can
+name the field they are about.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from agvsim.control.path import Polyline
+from agvsim.errors import InputError
+
+LENS_MODELS = ("equidistant", "equisolid", "stereographic", "orthographic", "kannala_brandt")
+FAULT_KINDS = (
+    "beacon_occluded",
+    "beacon_missing",
+    "lighting_dim",
+    "lighting_flicker",
+    "camera_noise_burst",
+    "dropped_frames",
+    "latency_spike",
+    "track_slip",
+    "odometry_bias",
+    "colour_distractor",
+)
+
+# The AGV's footprint (models/agv/agv.xml): half-length and half-width of the tracks' outline.
+AGV_HALF_LENGTH_M = 0.35
+AGV_HALF_WIDTH_M = 0.30
+
+Rgb = Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=3, max_length=3)]
+Xy = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class Section(BaseModel):
+    """Base of every scenario section: unknown keys are errors, values are checked on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+# --- corridor -----------------------------------------------------------------------------------
+
+
+class PathConfig(Section):
+    """The planned path, a polyline in the world frame (x along the corridor, y left)."""
+
+    waypoints_m: list[Xy] | None = Field(
+        None,
+        min_length=2,
+        description="Path vertices [[x, y], ...] in metres. Null: the straight centreline from "
+        "x = 0 to x = corridor length.",
+    )
+
+
+class _Interference(Section):
+    x_m: float = Field(ge=0.0, description="Position of the object's centre along the corridor.")
+    side: Literal["left", "right"] = Field("left", description="Wall the object is on.")
+
+
+class Window(_Interference):
+    """A bright window in a side wall (light source interference)."""
+
+    kind: Literal["window"] = "window"
+    width_m: float = Field(1.2, gt=0.0, le=10.0, description="Extent along the wall.")
+    height_m: float = Field(1.2, gt=0.0, le=5.0, description="Vertical extent.")
+    bottom_m: float = Field(0.9, ge=0.0, le=5.0, description="Height of the lower edge.")
+
+
+class Radiator(_Interference):
+    """A radiator panel on a side wall."""
+
+    kind: Literal["radiator"] = "radiator"
+    width_m: float = Field(1.0, gt=0.0, le=5.0, description="Extent along the wall.")
+    height_m: float = Field(0.6, gt=0.0, le=2.0, description="Vertical extent.")
+    bottom_m: float = Field(0.15, ge=0.0, le=3.0, description="Height of the lower edge.")
+
+
+class FireHydrant(_Interference):
+    """A red fire-hydrant cabinet on a side wall (a colour distractor for red beacons)."""
+
+    kind: Literal["fire_hydrant"] = "fire_hydrant"
+    width_m: float = Field(0.7, gt=0.0, le=3.0, description="Extent along the wall.")
+    height_m: float = Field(0.8, gt=0.0, le=3.0, description="Vertical extent.")
+    bottom_m: float = Field(0.8, ge=0.0, le=3.0, description="Height of the lower edge.")
+
+
+Interference = Annotated[Window | Radiator | FireHydrant, Field(discriminator="kind")]
+
+
+class CorridorConfig(Section):
+    """The corridor: a straight box x ∈ [0, length], y ∈ [-width/2, width/2], with a ceiling."""
+
+    length_m: float = Field(24.0, ge=2.0, le=500.0, description="Length along x.")
+    width_m: float = Field(2.4, ge=1.0, le=50.0, description="Clear width between the walls.")
+    ceiling_height_m: float = Field(2.8, ge=1.5, le=10.0, description="Ceiling above the floor.")
+    path: PathConfig = Field(default_factory=PathConfig, description="The planned path.")
+    interference: list[Interference] = Field(
+        default_factory=list,
+        description="Windows, radiators and fire hydrants on the walls (the paper's distractors).",
+    )
+
+
+# --- landmarks ----------------------------------------------------------------------------------
+
+COLOUR_NAMES: dict[str, tuple[float, float, float]] = {
+    "red": (0.85, 0.08, 0.08),
+    "green": (0.10, 0.70, 0.15),
+    "blue": (0.10, 0.25, 0.85),
+    "yellow": (0.95, 0.85, 0.10),
+    "magenta": (0.85, 0.10, 0.75),
+    "cyan": (0.10, 0.80, 0.85),
+}
+
+
+class BeaconColour(Section):
+    """One beacon colour: a name for reports and its linear RGB in [0, 1]."""
+
+    name: str = Field(min_length=1, max_length=32, description="Colour class name.")
+    rgb: Rgb | None = Field(
+        None, validate_default=True, description="RGB in [0, 1]. Null: the named colour's preset."
+    )
+
+    @field_validator("rgb")
+    @classmethod
+    def _rgb_or_preset(cls, rgb: list[float] | None, info: Any) -> list[float] | None:
+        if rgb is None and info.data.get("name") not in COLOUR_NAMES:
+            raise ValueError(f"give rgb, or use a preset name: {', '.join(COLOUR_NAMES)}")
+        return rgb
+
+    def resolved_rgb(self) -> tuple[float, float, float]:
+        """The colour as (r, g, b)."""
+        return tuple(self.rgb) if self.rgb is not None else COLOUR_NAMES[self.name]  # type: ignore[return-value]
+
+
+def _default_colours() -> list[BeaconColour]:
+    return [BeaconColour(name="red"), BeaconColour(name="blue")]
+
+
+class LandmarkConfig(Section):
+    """Two-colour beacon groups on the ceiling, equidistant along the path (paper §2.4, Fig. 5).
+
+    Group i is centred at arc length ``first_group_m + i * group_spacing_m``; its first beacon (colour
+    0) lies half the separation before the centre along the path, its second (colour 1) half after.
+    """
+
+    group_spacing_m: float = Field(2.0, gt=0.2, le=50.0, description="Arc length between groups.")
+    first_group_m: float = Field(1.0, ge=0.0, description="Arc length of the first group centre.")
+    beacon_separation_m: float = Field(
+        0.4, gt=0.02, le=5.0, description="Distance between the two beacons of a group."
+    )
+    lateral_offset_m: float = Field(
+        0.0, ge=-10.0, le=10.0, description="Offset of the beacons to the left of the path."
+    )
+    disc_diameter_m: float = Field(0.12, gt=0.01, le=1.0, description="Beacon disc diameter.")
+    colours: list[BeaconColour] = Field(
+        default_factory=_default_colours,
+        min_length=2,
+        max_length=2,
+        description="The two colours of a group, in path order.",
+    )
+    mounting_height_m: float | None = Field(
+        None,
+        ge=0.5,
+        le=10.0,
+        description="Height of the beacons' visible face above the floor. Null: on the ceiling.",
+    )
+
+
+# --- AGV ------------------------------------------------------------------------------------------
+
+
+class StartPose(Section):
+    """Initial pose of the AGV's body frame on the floor."""
+
+    x_m: float = Field(1.0, description="Start x (along the corridor).")
+    y_m: float = Field(0.0, description="Start y (to the left).")
+    yaw_deg: float = Field(0.0, ge=-180.0, le=180.0, description="Start yaw, CCW from +x.")
+
+
+class MotorConfig(Section):
+    """Track drive: first-order lag with an acceleration limit between command and track speed."""
+
+    time_constant_s: float = Field(0.12, ge=0.0, le=5.0, description="First-order lag constant.")
+    max_accel_mps2: float = Field(
+        1.5, gt=0.0, le=50.0, description="Track acceleration limit (magnitude)."
+    )
+
+
+class OdometryConfig(Section):
+    """Track encoders: each reads its track's speed with a scale error and white noise."""
+
+    noise_std_mps: float = Field(0.005, ge=0.0, le=1.0, description="White noise per reading.")
+    scale_error_left: float = Field(0.0, ge=-0.5, le=0.5, description="Left reading = (1+e)·v.")
+    scale_error_right: float = Field(0.0, ge=-0.5, le=0.5, description="Right reading = (1+e)·v.")
+
+
+class RangeSensorConfig(Section):
+    """IR/ultrasound range sensors (MuJoCo rangefinder rays) at the front and sides."""
+
+    max_range_m: float = Field(4.0, gt=0.05, le=20.0, description="No return beyond this (inf).")
+    noise_std_m: float = Field(0.003, ge=0.0, le=0.5, description="White noise on each reading.")
+
+
+class AgvConfig(Section):
+    """The tracked AGV (mass and geometry are in models/agv/agv.xml)."""
+
+    start: StartPose = Field(default_factory=StartPose, description="Initial pose.")
+    motor: MotorConfig = Field(default_factory=MotorConfig, description="Track drive dynamics.")
+    odometry: OdometryConfig = Field(default_factory=OdometryConfig, description="Encoders.")
+    range_sensors: RangeSensorConfig = Field(
+        default_factory=RangeSensorConfig, description="Range sensors."
+    )
+    track_friction: float = Field(
+        1.0, gt=0.05, le=3.0, description="Track-floor friction coefficient (less = more slip)."
+    )
+
+
+# --- camera ---------------------------------------------------------------------------------------
+
+
+class CameraConfig(Section):
+    """The upward fish-eye camera (paper §2.2: 185°, 720×576 PAL, 25 fps, lens 0.88 m up)."""
+
+    height_m: float = Field(0.88, ge=0.3, le=3.0, description="Lens centre above the floor.")
+    lens: Literal[LENS_MODELS] = Field("equidistant", description="Radial lens model.")  # type: ignore[valid-type]
+    focal_px: float | None = Field(
+        None,
+        gt=10.0,
+        le=5000.0,
+        description="Focal length in px/rad. Null: the field-of-view circle fits the image height.",
+    )
+    center_px: Xy | None = Field(None, description="Principal point (u0, v0). Null: image centre.")
+    fov_deg: float = Field(185.0, gt=10.0, le=220.0, description="Full field of view.")
+    width_px: int = Field(720, ge=32, le=4096, description="Image width.")
+    height_px: int = Field(576, ge=32, le=4096, description="Image height.")
+    frame_rate_hz: float = Field(25.0, gt=0.5, le=500.0, description="Frame rate.")
+    kb_coeffs: list[float] = Field(
+        default_factory=lambda: [0.0, 0.0, 0.0, 0.0],
+        min_length=4,
+        max_length=4,
+        description="Kannala-Brandt k1..k4 (lens: kannala_brandt only).",
+    )
+
+
+# --- control --------------------------------------------------------------------------------------
+
+
+class PidGains(Section):
+    """Incremental PID gains (paper eq. 8): A = Kp+Ki+Kd, B = -(Kp+2Kd), C = Kd."""
+
+    kp: float = Field(0.25, ge=0.0, le=100.0, description="Proportional gain.")
+    ki: float = Field(0.02, ge=0.0, le=100.0, description="Integral gain (per control tick).")
+    kd: float = Field(0.5, ge=0.0, le=100.0, description="Derivative gain (per control tick).")
+    abc: list[float] | None = Field(
+        None,
+        min_length=3,
+        max_length=3,
+        description="Give A, B, C directly instead of Kp, Ki, Kd (they are then ignored).",
+    )
+
+
+class ControlConfig(Section):
+    """Navigation control (paper §5.2, eq. 7-9): e = K1·θ + K2·r, left/right = V ∓ u."""
+
+    base_speed_mps: float = Field(0.6, ge=0.0, le=3.0, description="V, the straight-line speed.")
+    K1: float = Field(1.0, ge=0.0, le=100.0, description="Weight of the angle error θ (per rad).")
+    K2: float = Field(2.0, ge=0.0, le=100.0, description="Weight of the position error r (per m).")
+    pid: PidGains = Field(default_factory=PidGains, description="Incremental PID gains.")
+    track_speed_limit_mps: float = Field(
+        1.0, gt=0.0, le=5.0, description="Saturation of each commanded track speed."
+    )
+
+
+# --- mode -----------------------------------------------------------------------------------------
+
+
+class ManualCommand(Section):
+    """From ``t_s`` on (until the next entry), command these track speeds."""
+
+    t_s: float = Field(ge=0.0, description="Time the command takes effect.")
+    left_mps: float = Field(ge=-5.0, le=5.0, description="Left track speed command.")
+    right_mps: float = Field(ge=-5.0, le=5.0, description="Right track speed command.")
+
+
+class ManualConfig(Section):
+    """Manual mode: a remote-control track-speed schedule, held piecewise constant."""
+
+    schedule: list[ManualCommand] = Field(
+        default_factory=list, description="Commands in time order; before the first: stopped."
+    )
+
+
+class OperatorCommand(Section):
+    """A button press on the AGV at ``t_s``."""
+
+    t_s: float = Field(ge=0.0, description="Time of the command.")
+    action: Literal["stop", "resume", "set_speed"] = Field(description="What the operator does.")
+    speed_mps: float | None = Field(None, ge=0.0, le=3.0, description="New V (set_speed only).")
+
+
+class SemiAutomaticConfig(Section):
+    """Semi-automatic mode: automatic navigation with scheduled operator commands."""
+
+    commands: list[OperatorCommand] = Field(default_factory=list, description="In time order.")
+
+
+# --- timing, faults, obstacles --------------------------------------------------------------------
+
+
+class TimingConfig(Section):
+    """Rates and delays (DESIGN §5). The camera period is 1 / camera.frame_rate_hz."""
+
+    physics_step_s: float = Field(0.002, ge=1e-4, le=0.02, description="MuJoCo timestep.")
+    control_period_s: float = Field(0.04, ge=1e-3, le=1.0, description="Controller period.")
+    perception_latency_frames: int = Field(
+        1, ge=0, le=10, description="Frames between exposure and the perception result."
+    )
+    serial_delay_s: float = Field(
+        0.0, ge=0.0, le=1.0, description="Serial-link delay from the localiser to the controller."
+    )
+
+
+class Fault(Section):
+    """A fault injected at ``onset_s`` for ``duration_s`` (simulated in a later version)."""
+
+    kind: Literal[FAULT_KINDS] = Field(description="What goes wrong.")  # type: ignore[valid-type]
+    onset_s: float = Field(ge=0.0, description="Start time.")
+    duration_s: float = Field(gt=0.0, le=3600.0, description="How long it lasts.")
+    beacon_id: int | None = Field(None, ge=0, description="Affected beacon, where one is.")
+    magnitude: float | None = Field(None, description="Strength; meaning depends on the kind.")
+
+
+class Obstacle(Section):
+    """A box on the floor, present from ``appear_s`` until ``disappear_s``."""
+
+    position_m: Xy = Field(description="Centre (x, y) on the floor.")
+    size_m: Annotated[
+        list[Annotated[float, Field(gt=0.0, le=10.0)]], Field(min_length=3, max_length=3)
+    ] = Field(default_factory=lambda: [0.4, 0.4, 0.5], description="Full extents (x, y, z).")
+    yaw_deg: float = Field(0.0, ge=-180.0, le=180.0, description="Rotation about z.")
+    appear_s: float = Field(0.0, ge=0.0, description="Time it appears.")
+    disappear_s: float | None = Field(None, gt=0.0, description="Time it goes. Null: never.")
+
+
+# --- the scenario ---------------------------------------------------------------------------------
+
+
+class Scenario(Section):
+    """An agvsim scenario: world, robot, sensors, controller, mode and timing."""
+
+    name: str = Field("scenario", min_length=1, max_length=80, description="Short name.")
+    description: str = Field("", max_length=2000, description="What the scenario shows.")
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="Seed of every random draw in the run.")
+    duration_s: float = Field(30.0, gt=0.0, le=7200.0, description="Simulated time to run.")
+    mode: Literal["automatic", "semi_automatic", "manual"] = Field(
+        "automatic", description="Operating mode (paper §2.1)."
+    )
+    corridor: CorridorConfig = Field(default_factory=CorridorConfig, description="The corridor.")
+    landmarks: LandmarkConfig = Field(default_factory=LandmarkConfig, description="Beacons.")
+    agv: AgvConfig = Field(default_factory=AgvConfig, description="The AGV.")
+    camera: CameraConfig = Field(default_factory=CameraConfig, description="The camera.")
+    control: ControlConfig = Field(default_factory=ControlConfig, description="Navigation.")
+    manual: ManualConfig = Field(default_factory=ManualConfig, description="Manual mode.")
+    semi_automatic: SemiAutomaticConfig = Field(
+        default_factory=SemiAutomaticConfig, description="Semi-automatic mode."
+    )
+    timing: TimingConfig = Field(default_factory=TimingConfig, description="Rates and delays.")
+    obstacles: list[Obstacle] = Field(default_factory=list, description="Boxes on the floor.")
+    faults: list[Fault] = Field(default_factory=list, description="Injected faults.")
+
+    def path(self) -> Polyline:
+        """The planned path as a polyline."""
+        wp = self.corridor.path.waypoints_m
+        if wp is None:
+            wp = [[0.0, 0.0], [self.corridor.length_m, 0.0]]
+        return Polyline(wp)
+
+    def physics_steps_per(self, period_s: float) -> int:
+        """Number of physics steps in ``period_s`` (checked to be an integer by validation)."""
+        return round(period_s / self.timing.physics_step_s)
+
+    @property
+    def camera_period_s(self) -> float:
+        """Time between camera frames."""
+        return 1.0 / self.camera.frame_rate_hz
+
+
+# --- landmark layout (shared by the world builder and the checks) ---------------------------------
+
+
+def landmark_layout(scenario: Scenario) -> list[dict[str, Any]]:
+    """Beacon positions along the path.
+
+    Returns:
+        One dict per beacon: ``id``, ``group``, ``colour`` (name), ``rgb``, ``world_xyz`` (3 floats).
+    """
+    lm = scenario.landmarks
+    path = scenario.path()
+    height = lm.mounting_height_m
+    if height is None:
+        height = scenario.corridor.ceiling_height_m
+    beacons: list[dict[str, Any]] = []
+    half = lm.beacon_separation_m / 2.0
+    group = 0
+    s = lm.first_group_m
+    while s + half <= path.length_m + 1e-9:
+        for k, offset in enumerate((-half, half)):
+            s_b = s + offset
+            p = path.point_at(s_b)
+            yaw = path.direction_at(s_b)
+            left = np.array([-math.sin(yaw), math.cos(yaw)])
+            xy = p + lm.lateral_offset_m * left
+            colour = lm.colours[k]
+            beacons.append(
+                {
+                    "id": len(beacons),
+                    "group": group,
+                    "colour": colour.name,
+                    "rgb": list(colour.resolved_rgb()),
+                    "world_xyz": [float(xy[0]), float(xy[1]), float(height)],
+                }
+            )
+        group += 1
+        s += lm.group_spacing_m
+    return beacons
+
+
+# --- consistency checks ---------------------------------------------------------------------------
+
+
+def _is_multiple(period: float, step: float) -> bool:
+    n = period / step
+    return round(n) >= 1 and abs(n - round(n)) < 1e-6
+
+
+def check_consistency(scenario: Scenario, source: str) -> None:
+    """Checks that involve several fields. Raises :class:`InputError` naming the field."""
+    sc = scenario
+    step = sc.timing.physics_step_s
+    if not _is_multiple(sc.camera_period_s, step):
+        raise InputError(
+            source,
+            "camera.frame_rate_hz",
+            f"camera period {sc.camera_period_s:g} s is not an integer multiple of "
+            f"timing.physics_step_s = {step:g} s",
+        )
+    if not _is_multiple(sc.timing.control_period_s, step):
+        raise InputError(
+            source,
+            "timing.control_period_s",
+            f"{sc.timing.control_period_s:g} s is not an integer multiple of "
+            f"timing.physics_step_s = {step:g} s",
+        )
+
+    c = sc.corridor
+    half_w = c.width_m / 2.0
+
+    def inside(x: float, y: float, margin: float = 0.0) -> bool:
+        return margin <= x <= c.length_m - margin and abs(y) <= half_w - margin
+
+    wp = c.path.waypoints_m
+    if wp is not None:
+        for i, (x, y) in enumerate(wp):
+            if not inside(x, y):
+                raise InputError(
+                    source,
+                    f"corridor.path.waypoints_m[{i}]",
+                    f"({x:g}, {y:g}) is outside the corridor "
+                    f"(x in [0, {c.length_m:g}], |y| <= {half_w:g})",
+                )
+        try:
+            sc.path()
+        except ValueError as e:
+            raise InputError(source, "corridor.path.waypoints_m", str(e)) from None
+
+    lm = sc.landmarks
+    height = lm.mounting_height_m
+    if height is not None and height > c.ceiling_height_m:
+        raise InputError(
+            source,
+            "landmarks.mounting_height_m",
+            f"{height:g} m is above the ceiling ({c.ceiling_height_m:g} m)",
+        )
+    face = c.ceiling_height_m if height is None else height
+    if face <= sc.camera.height_m + 0.1:
+        raise InputError(
+            source,
+            "camera.height_m",
+            f"{sc.camera.height_m:g} m leaves no room below the beacons at {face:g} m",
+        )
+    beacons = landmark_layout(sc)
+    if not beacons:
+        raise InputError(
+            source, "landmarks.first_group_m", "no landmark group fits on the path"
+        )
+    r = lm.disc_diameter_m / 2.0
+    for b in beacons:
+        x, y, _ = b["world_xyz"]
+        if not inside(x, y, r):
+            raise InputError(
+                source,
+                "landmarks",
+                f"beacon {b['id']} (group {b['group']}) at ({x:.3g}, {y:.3g}) is outside the "
+                "corridor ceiling",
+            )
+
+    for i, obj in enumerate(c.interference):
+        if obj.x_m - obj.width_m / 2 < 0 or obj.x_m + obj.width_m / 2 > c.length_m:
+            raise InputError(
+                source, f"corridor.interference[{i}].x_m", "the object extends past the corridor"
+            )
+        if obj.bottom_m + obj.height_m > c.ceiling_height_m:
+            raise InputError(
+                source, f"corridor.interference[{i}].height_m", "the object reaches the ceiling"
+            )
+
+    st = sc.agv.start
+    yaw = math.radians(st.yaw_deg)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    for dx in (-AGV_HALF_LENGTH_M, AGV_HALF_LENGTH_M):
+        for dy in (-AGV_HALF_WIDTH_M, AGV_HALF_WIDTH_M):
+            if not inside(st.x_m + cy * dx - sy * dy, st.y_m + sy * dx + cy * dy):
+                raise InputError(
+                    source, "agv.start", "the AGV's footprint is not inside the corridor"
+                )
+
+    for i, ob in enumerate(sc.obstacles):
+        x, y = ob.position_m
+        if not inside(x, y):
+            raise InputError(
+                source, f"obstacles[{i}].position_m", "the obstacle is outside the corridor"
+            )
+        if ob.size_m[2] >= c.ceiling_height_m:
+            raise InputError(source, f"obstacles[{i}].size_m", "the obstacle reaches the ceiling")
+        if ob.disappear_s is not None and ob.disappear_s <= ob.appear_s:
+            raise InputError(
+                source, f"obstacles[{i}].disappear_s", "must be later than appear_s"
+            )
+
+    for name, items in (
+        ("manual.schedule", sc.manual.schedule),
+        ("semi_automatic.commands", sc.semi_automatic.commands),
+    ):
+        times = [item.t_s for item in items]
+        for i in range(1, len(times)):
+            if times[i] <= times[i - 1]:
+                raise InputError(source, f"{name}[{i}].t_s", "times must increase strictly")
+    limit = sc.control.track_speed_limit_mps
+    for i, cmd in enumerate(sc.manual.schedule):
+        for side in ("left_mps", "right_mps"):
+            if abs(getattr(cmd, side)) > limit + 1e-12:
+                raise InputError(
+                    source,
+                    f"manual.schedule[{i}].{side}",
+                    f"|{getattr(cmd, side):g}| exceeds control.track_speed_limit_mps = {limit:g}",
+                )
+    for i, op in enumerate(sc.semi_automatic.commands):
+        if (op.action == "set_speed") != (op.speed_mps is not None):
+            raise InputError(
+                source,
+                f"semi_automatic.commands[{i}].speed_mps",
+                "give speed_mps with set_speed, and only then",
+            )
+    if sc.camera.lens == "orthographic" and sc.camera.fov_deg > 180.0:
+        raise InputError(source, "camera.fov_deg", "an orthographic lens sees at most 180°")
+
+
+# --- loading --------------------------------------------------------------------------------------
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def parse_override(text: str) -> tuple[list[str | int], Any]:
+    """Parses ``key.path=value`` (value in YAML syntax; ``a.0.b`` indexes a list).
+
+    Raises:
+        InputError: when the text is not of that form.
+    """
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise InputError("--set", text, "expected key.path=value")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as e:
+        raise InputError("--set", key, f"value is not valid YAML: {e}") from None
+    parts: list[str | int] = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    return parts, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str], source: str) -> dict[str, Any]:
+    """Applies ``--set`` overrides to the raw scenario mapping (before validation)."""
+    for text in overrides:
+        parts, value = parse_override(text)
+        node: Any = data
+        for depth, part in enumerate(parts[:-1]):
+            child = _child(node, part)
+            if child is None:
+                child = {}
+                _set_child(node, part, child, source, parts[: depth + 1])
+            node = child
+        _set_child(node, parts[-1], value, source, parts)
+    return data
+
+
+def _child(node: Any, part: str | int) -> Any:
+    if isinstance(node, dict):
+        return node.get(part if isinstance(part, str) else str(part))
+    if isinstance(node, list) and isinstance(part, int) and part < len(node):
+        return node[part]
+    return None
+
+
+def _set_child(node: Any, part: str | int, value: Any, source: str, parts: list) -> None:
+    field = _loc(tuple(parts))
+    if isinstance(node, dict):
+        node[part if isinstance(part, str) else str(part)] = value
+    elif isinstance(node, list) and isinstance(part, int):
+        if part < len(node):
+            node[part] = value
+        elif part == len(node):
+            node.append(value)
+        else:
+            raise InputError(source, field, f"index {part} is past the end of a list of {len(node)}")
+    else:
+        raise InputError(source, field, "cannot set a field inside a value that is not a mapping")
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Reads a scenario file into a mapping. Raises :class:`InputError` for every way it can fail."""
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(source, "", "file not found") from None
+    except IsADirectoryError:
+        raise InputError(source, "", "is a directory, not a scenario file") from None
+    except UnicodeDecodeError:
+        raise InputError(source, "", "not a text file (UTF-8 expected)") from None
+    except OSError as e:
+        raise InputError(source, "", f"cannot read: {e.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise InputError(source, "", f"malformed YAML{where}: {problem}") from None
+    if data is None:
+        raise InputError(source, "", "empty scenario file")
+    if not isinstance(data, dict):
+        raise InputError(source, "", "the top level must be a mapping of scenario sections")
+    return data
+
+
+def scenario_from_mapping(data: dict[str, Any], source: str) -> Scenario:
+    """Validates a raw mapping into a :class:`Scenario` and checks its consistency."""
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        field = _loc(tuple(err["loc"]))
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        raise InputError(source, field, msg) from None
+    check_consistency(scenario, source)
+    return scenario
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Loads, overrides, validates and checks a scenario file.
+
+    Args:
+        path: the YAML file.
+        overrides: ``key.path=value`` strings, applied in order before validation.
+
+    Raises:
+        InputError: on any bad input, naming the file and the field.
+    """
+    path = Path(path)
+    data = read_yaml(path)
+    source = str(path) if not overrides else f"{path} (with --set)"
+    data = apply_overrides(data, list(overrides or []), source)
+    return scenario_from_mapping(data, source)
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The resolved scenario as YAML: every field, defaults included; it loads back unchanged."""
+    return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False, allow_unicode=True)

@@ -1,0 +1,159 @@
+"""The physics side of the loop: the MuJoCo world, the track drive and the on-board sensors.
+
+:class:`Simulation` advances the world one control period at a time for a commanded pair of track
+speeds and reports ground truth and sensor readings as plain values. It knows nothing of perception,
+control or output files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.agv import OdometryReading, RangeSensors, TrackDrive, TrackEncoders
+from agvsim.scenario import Scenario
+from agvsim.world import OBSTACLE_PARKING_Z_M, WorldInfo, build_model, yaw_from_quat
+
+
+@dataclass(frozen=True)
+class AgvState:
+    """Ground truth of the AGV at one instant.
+
+    Attributes:
+        t_s: simulated time.
+        x_m, y_m, yaw_rad: pose of the body frame in the world frame.
+        speed_mps: forward speed (body x) of the body frame over the ground.
+        yaw_rate_rps: yaw rate about +z.
+        track_left_mps, track_right_mps: actual track speeds (motor output).
+    """
+
+    t_s: float
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    speed_mps: float
+    yaw_rate_rps: float
+    track_left_mps: float
+    track_right_mps: float
+
+
+class Simulation:
+    """The world of one scenario, stepped at the physics rate.
+
+    Args:
+        scenario: a validated scenario.
+        rng: the run's generator; the sensors draw from children spawned from it.
+    """
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        self.scenario = scenario
+        self.model, self.info = build_model(scenario)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        odo_rng, range_rng = rng.spawn(2)
+        self.drive = TrackDrive(
+            scenario.agv.motor, m.opt.timestep, scenario.control.track_speed_limit_mps
+        )
+        self.encoders = TrackEncoders(scenario.agv.odometry, odo_rng)
+        self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
+        self.steps_per_control = scenario.physics_steps_per(scenario.timing.control_period_s)
+
+        self._track_left = m.geom(names.TRACK_LEFT_GEOM).id
+        self._track_right = m.geom(names.TRACK_RIGHT_GEOM).id
+        agv_body = m.body(names.AGV_BODY).id
+        self._qpos = m.jnt_qposadr[m.joint(names.AGV_FREEJOINT).id]
+        self._vel_adr = m.sensor_adr[m.sensor("base_vel").id]
+        self._gyro_adr = m.sensor_adr[m.sensor("base_gyro").id]
+        self._range_adr = np.array([m.sensor_adr[m.sensor(s).id] for s in names.RANGE_SENSORS])
+        self._agv_geoms = np.flatnonzero(m.geom_bodyid == agv_body)
+        blocking = [
+            i
+            for i in range(m.ngeom)
+            if (m.geom(i).name.startswith((names.WALL_PREFIX, names.OBSTACLE_PREFIX)))
+        ]
+        self._blocking_geoms = np.array(blocking, dtype=int)
+        self._obstacle_mocap = [
+            m.body_mocapid[m.body(f"{names.OBSTACLE_PREFIX}{i}").id]
+            for i in range(len(scenario.obstacles))
+        ]
+        self._place_obstacles()
+        mujoco.mj_forward(m, self.data)
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time."""
+        return float(self.data.time)
+
+    def _place_obstacles(self) -> None:
+        t = self.data.time + 1e-9
+        for ob, mocap, pose in zip(
+            self.scenario.obstacles, self._obstacle_mocap, self.info.obstacle_poses, strict=True
+        ):
+            present = t >= ob.appear_s and (ob.disappear_s is None or t < ob.disappear_s)
+            z = pose[2] if present else OBSTACLE_PARKING_Z_M
+            self.data.mocap_pos[mocap] = (pose[0], pose[1], z)
+
+    def step(self, left_cmd_mps: float, right_cmd_mps: float) -> None:
+        """Advances one control period with the given track-speed commands.
+
+        Obstacles appear and disappear at control-period boundaries.
+        """
+        m, d = self.model, self.data
+        surfacevel = m.geom_surfacevel
+        left, right = self._track_left, self._track_right
+        for _ in range(self.steps_per_control):
+            v_left, v_right = self.drive.step(left_cmd_mps, right_cmd_mps)
+            # A surface moving -x pushes the body +x: a track speed v is a surface velocity -v.
+            surfacevel[left, 0] = -v_left
+            surfacevel[right, 0] = -v_right
+            mujoco.mj_step(m, d)
+        if self._obstacle_mocap:
+            self._place_obstacles()
+            mujoco.mj_forward(m, d)
+
+    def state(self) -> AgvState:
+        """Ground truth now."""
+        d = self.data
+        q = d.qpos[self._qpos : self._qpos + 7]
+        return AgvState(
+            t_s=float(d.time),
+            x_m=float(q[0]),
+            y_m=float(q[1]),
+            yaw_rad=yaw_from_quat(q[3:7]),
+            speed_mps=float(d.sensordata[self._vel_adr]),
+            yaw_rate_rps=float(d.sensordata[self._gyro_adr + 2]),
+            track_left_mps=self.drive.left_mps,
+            track_right_mps=self.drive.right_mps,
+        )
+
+    def odometry(self) -> OdometryReading:
+        """Reads the track encoders (one noise draw per call)."""
+        return self.encoders.read(self.drive.left_mps, self.drive.right_mps)
+
+    def range_readings(self) -> np.ndarray:
+        """Range sensors in :data:`agvsim.constants.RANGE_SENSORS` order: (5,) float64, m."""
+        return self.ranges.read(self.data.sensordata[self._range_adr])
+
+    def blocking_contact(self) -> str | None:
+        """Name of a wall or obstacle geom the AGV touches, or None."""
+        d = self.data
+        if d.ncon == 0:
+            return None
+        g1 = d.contact.geom1[: d.ncon]
+        g2 = d.contact.geom2[: d.ncon]
+        agv1 = np.isin(g1, self._agv_geoms)
+        agv2 = np.isin(g2, self._agv_geoms)
+        other = np.where(agv1, g2, np.where(agv2, g1, -1))
+        hit = other[np.isin(other, self._blocking_geoms)]
+        return self.model.geom(int(hit[0])).name if hit.size else None
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far, by name (empty when none)."""
+        return {
+            mujoco.mjtWarning(i).name: int(w.number)
+            for i, w in enumerate(self.data.warning)
+            if w.number > 0
+        }

@@ -1,0 +1,35 @@
+<!--
+  Corridor scene: floor, lights and the robot. The corridor's walls, ceiling, landmarks,
+  interference objects and obstacles depend on the scenario and are added by agvsim.world with
+  mujoco.MjSpec. World frame: x along the corridor, y to the left, z up; the corridor spans
+  x in [0, length], y in [-width/2, width/2].
+-->
+<mujoco model="agv_corridor">
+  <include file="../agv/agv.xml"/>
+  <include file="../common/materials.xml"/>
+
+  <compiler angle="radian"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
+
+  <visual>
+    <!-- The headlight follows whichever camera renders: keep only its (camera-independent) ambient
+         part, so every cube face of the fish-eye renderer is lit the same way. No shadows: they
+         cost ~15x on Mesa llvmpipe and would differ between faces. -->
+    <headlight ambient="0.45 0.45 0.45" diffuse="0 0 0" specular="0 0 0"/>
+    <quality shadowsize="0"/>
+    <global offwidth="1024" offheight="1024"/>
+  </visual>
+
+  <statistic center="6 0 1.5" extent="8"/>
+
+  <worldbody>
+    <!-- directional lights: the same for every camera and every position in the corridor -->
+    <light name="light_down" directional="true" dir="0 0 -1" pos="0 0 10" castshadow="false"
+           diffuse="0.45 0.45 0.45" specular="0 0 0"/>
+    <light name="light_up" directional="true" dir="0 0 1" pos="0 0 -1" castshadow="false"
+           diffuse="0.35 0.35 0.35" specular="0 0 0"/>
+    <!-- bit 1: only the tracks touch the floor. The size is set from the corridor by agvsim.world. -->
+    <geom name="floor" type="plane" size="50 50 0.05" material="floor" contype="1" conaffinity="1"
+          condim="3" friction="1.0 0.005 0.0001"/>
+  </worldbody>
+</mujoco>

@@ -1,0 +1,131 @@
+"""The tracked AGV on the real MuJoCo physics: speed, drift, turning, motor lag, range sensors."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from agvsim import constants as names
+from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario
+from agvsim.sim import Simulation
+from agvsim.world import build_model, unnamed_elements
+
+from .conftest import manual_scenario
+
+
+def _column(result, name: str) -> np.ndarray:
+    i = TRAJECTORY_COLUMNS.index(name)
+    return np.array([row[i] for row in result.rows], dtype=float)
+
+
+def test_straight_at_0_6_mps_keeps_speed_and_line():
+    # 1 s to get up to speed, then 5 s at 0.6/0.6 m/s.
+    sc = manual_scenario([(0.0, 0.6, 0.6)], duration_s=6.0)
+    result = run_scenario(sc)
+    t, x, y = _column(result, "t"), _column(result, "x"), _column(result, "y")
+    i0 = int(np.argmin(np.abs(t - 1.0)))
+    mean_speed = (x[-1] - x[i0]) / (t[-1] - t[i0])
+    assert mean_speed == pytest.approx(0.6, rel=0.02)
+    assert np.max(np.abs(y - y[0])) < 0.01
+    assert result.summary["completed"]
+
+
+def test_left_slower_than_right_turns_left():
+    sc = manual_scenario([(0.0, 0.4, 0.6)], duration_s=4.0)
+    yaw = _column(run_scenario(sc), "yaw")
+    assert yaw[-1] > 0.1
+    assert np.all(np.diff(yaw[5:]) > 0.0)  # yaw grows steadily once moving
+
+
+def test_right_slower_than_left_turns_right():
+    sc = manual_scenario([(0.0, 0.6, 0.4)], duration_s=4.0)
+    assert _column(run_scenario(sc), "yaw")[-1] < -0.1
+
+
+def test_motor_lag_is_visible_in_logged_speeds():
+    # Command a step from 0 to 0.6 m/s at t = 1 s; τ = 0.12 s with a 1.5 m/s² limit.
+    sc = manual_scenario([(0.0, 0.0, 0.0), (1.0, 0.6, 0.6)], duration_s=2.5)
+    result = run_scenario(sc)
+    t = _column(result, "t")
+    cmd, track, speed = (
+        _column(result, "v_left_cmd"),
+        _column(result, "v_left_track"),
+        _column(result, "speed_mps"),
+    )
+    after = (t > 1.0) & (t <= 1.2)
+    assert np.all(cmd[after] == 0.6)
+    assert np.all(track[after] < 0.55)  # the track lags its command ...
+    assert np.all(np.diff(track[(t >= 1.0) & (t < 1.6)]) > 0)  # ... rising monotonically ...
+    assert track[-1] == pytest.approx(0.6, abs=1e-3)  # ... and settling on it
+    assert speed[t == 1.04][0] < track[t == 1.04][0] + 1e-3  # the body follows the tracks
+
+
+@pytest.mark.parametrize("distance", [0.5, 1.5, 3.0])
+def test_front_rangefinder_sees_box_at_the_right_distance(distance):
+    start_x = 2.0
+    sensor_x = start_x + 0.36  # range_front site, models/agv/agv.xml
+    box = {"position_m": [sensor_x + distance + 0.2, 0.0], "size_m": [0.4, 0.6, 0.5]}
+    sc = manual_scenario(
+        [(0.0, 0.0, 0.0)], duration_s=0.2, obstacles=[box], agv={"start": {"x_m": start_x}}
+    )
+    front = _column(run_scenario(sc), "range_front_m")
+    assert np.all(np.abs(front - distance) < 0.02)
+
+
+def test_side_rangefinders_see_the_walls():
+    sc = manual_scenario([(0.0, 0.0, 0.0)], duration_s=0.2, agv={"start": {"y_m": 0.3}})
+    result = run_scenario(sc)
+    half_w = sc.corridor.width_m / 2
+    assert np.all(np.abs(_column(result, "range_left_m") - (half_w - 0.3 - 0.31)) < 0.02)
+    assert np.all(np.abs(_column(result, "range_right_m") - (half_w + 0.3 - 0.31)) < 0.02)
+
+
+def test_obstacle_appears_on_schedule():
+    box = {"position_m": [3.0, 0.0], "appear_s": 0.5, "disappear_s": 1.0}
+    sc = manual_scenario([(0.0, 0.0, 0.0)], duration_s=1.5, obstacles=[box])
+    result = run_scenario(sc)
+    t, front = _column(result, "t"), _column(result, "range_front_m")
+    present = (t >= 0.5) & (t < 1.0)
+    assert np.all(np.isfinite(front[present]))
+    assert np.all(np.isinf(front[~present]))
+
+
+def test_driving_into_a_wall_terminates_the_run():
+    sc = manual_scenario([(0.0, 0.6, 0.6)], duration_s=10.0, corridor={"length_m": 4.0})
+    s = run_scenario(sc).summary
+    assert not s["completed"]
+    assert s["terminated_reason"] == "collision with wall_end"
+
+
+def test_model_steps_10_s_without_warnings(rng):
+    sc = manual_scenario([(0.0, 0.6, 0.6)], duration_s=10.0)
+    sim = Simulation(sc, rng)
+    commands = [(0.6, 0.6), (0.3, 0.8), (-0.4, 0.4), (0.0, 0.0)]
+    for k in range(250):
+        sim.step(*commands[(k // 60) % len(commands)])
+    assert sim.time_s == pytest.approx(10.0)
+    assert sim.warnings() == {}
+    assert np.all(np.isfinite(sim.data.qpos))
+
+
+def test_every_element_is_named():
+    sc = manual_scenario(
+        [(0.0, 0.0, 0.0)],
+        obstacles=[{"position_m": [3.0, 0.0]}],
+        corridor={"interference": [{"kind": "window", "x_m": 3.0}]},
+    )
+    model, _ = build_model(sc)
+    assert unnamed_elements(model) == []
+    for sensor in names.RANGE_SENSORS:
+        assert model.sensor(sensor).type == mujoco.mjtSensor.mjSENS_RANGEFINDER
+
+
+def test_agv_mass_and_camera_height():
+    model, _ = build_model(manual_scenario([(0.0, 0.0, 0.0)], camera={"height_m": 1.0}))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    assert model.body(names.AGV_BODY).mass[0] == pytest.approx(59.0)
+    assert data.cam(names.CAMERA).xpos[2] == pytest.approx(1.0)
+    # looking straight up: MuJoCo cameras look along their -z
+    assert data.cam(names.CAMERA).xmat.reshape(3, 3)[:, 2] == pytest.approx([0, 0, -1])
