@@ -19,7 +19,13 @@ MAST_GEOM = "mast"
 BASE_SITE = "base"
 
 # Range sensors: the site and the sensor share the name; this order is the CSV column order.
-RANGE_SENSORS = ("range_front", "range_front_left", "range_front_right", "range_left", "range_right")
+RANGE_SENSORS = (
+    "range_front",
+    "range_front_left",
+    "range_front_right",
+    "range_left",
+    "range_right",
+)
 
 WALL_PREFIX = "wall_"
 OBSTACLE_PREFIX = "obstacle_"

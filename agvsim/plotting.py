@@ -14,7 +14,7 @@ if TYPE_CHECKING:
 
 
 def plot_trajectory(scenario: Scenario, result: RunResult, path: Path) -> None:
-    """Top view: corridor, beacons, obstacles, the planned path and the true (and estimated) path."""
+    """Top view: corridor, beacons, obstacles, the planned, true and estimated paths."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -39,19 +39,35 @@ def plot_trajectory(scenario: Scenario, result: RunResult, path: Path) -> None:
         sx, sy, _ = ob.size_m
         ax.add_patch(
             Rectangle(
-                (ob.position_m[0] - sx / 2, ob.position_m[1] - sy / 2), sx, sy,
-                color="saddlebrown", alpha=0.6, label="obstacle",
+                (ob.position_m[0] - sx / 2, ob.position_m[1] - sy / 2),
+                sx,
+                sy,
+                color="saddlebrown",
+                alpha=0.6,
+                label="obstacle",
             )
         )
     style = {"window": "lightskyblue", "radiator": "0.6", "fire_hydrant": "red"}
     for obj in c.interference:
         y = c.width_m / 2 if obj.side == "left" else -c.width_m / 2
-        ax.plot([obj.x_m - obj.width_m / 2, obj.x_m + obj.width_m / 2], [y, y],
-                color=style[obj.kind], lw=5, solid_capstyle="butt", label=obj.kind.replace("_", " "))
+        ax.plot(
+            [obj.x_m - obj.width_m / 2, obj.x_m + obj.width_m / 2],
+            [y, y],
+            color=style[obj.kind],
+            lw=5,
+            solid_capstyle="butt",
+            label=obj.kind.replace("_", " "),
+        )
     if result.beacons:
         b = np.array([bb["world_xyz"][:2] for bb in result.beacons])
-        ax.scatter(b[:, 0], b[:, 1], c=[bb["rgb"] for bb in result.beacons], s=18, zorder=3,
-                   label="beacons (ceiling)")
+        ax.scatter(
+            b[:, 0],
+            b[:, 1],
+            c=[bb["rgb"] for bb in result.beacons],
+            s=18,
+            zorder=3,
+            label="beacons (ceiling)",
+        )
     wp = scenario.path().waypoints
     ax.plot(wp[:, 0], wp[:, 1], "--", color="tab:blue", lw=1.2, label="planned path")
     ax.plot(xy[:, 0], xy[:, 1], color="tab:red", lw=1.5, label="AGV (ground truth)")
@@ -70,8 +86,15 @@ def plot_trajectory(scenario: Scenario, result: RunResult, path: Path) -> None:
     )
     handles, labels = ax.get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
-    ax.legend(unique.values(), unique.keys(), loc="upper center", bbox_to_anchor=(0.5, -0.2),
-              ncol=min(len(unique), 7), fontsize=8, frameon=False)
+    ax.legend(
+        unique.values(),
+        unique.keys(),
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.2),
+        ncol=min(len(unique), 7),
+        fontsize=8,
+        frameon=False,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

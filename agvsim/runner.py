@@ -88,7 +88,9 @@ def _rms(values: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(values**2))) if values.size else None
 
 
-def run_scenario(scenario: Scenario, *, source: str = "scenario", progress: bool = False) -> RunResult:
+def run_scenario(
+    scenario: Scenario, *, source: str = "scenario", progress: bool = False
+) -> RunResult:
     """Runs a scenario to its end (or until the AGV hits something).
 
     Args:
@@ -139,13 +141,24 @@ def run_scenario(scenario: Scenario, *, source: str = "scenario", progress: bool
             prev_xy = (state.x_m, state.y_m)
             rows.append(
                 [
-                    round(t, 9), state.x_m, state.y_m, state.yaw_rad,
-                    None, None, None,
-                    errors.cross_track_m, errors.heading_err_rad,
-                    left_cmd, right_cmd, None,
-                    state.track_left_mps, state.track_right_mps,
-                    state.speed_mps, state.yaw_rate_rps,
-                    odo.left_mps, odo.right_mps,
+                    round(t, 9),
+                    state.x_m,
+                    state.y_m,
+                    state.yaw_rad,
+                    None,
+                    None,
+                    None,
+                    errors.cross_track_m,
+                    errors.heading_err_rad,
+                    left_cmd,
+                    right_cmd,
+                    None,
+                    state.track_left_mps,
+                    state.track_right_mps,
+                    state.speed_mps,
+                    state.yaw_rate_rps,
+                    odo.left_mps,
+                    odo.right_mps,
                     *(float(r) for r in ranges),
                 ]
             )
@@ -196,7 +209,9 @@ def _check_out_dir(out: Path) -> None:
     if out.is_dir() and any(out.iterdir()):
         if not any((out / f).exists() for f in RUN_MARKER_FILES):
             raise InputError(
-                str(out), "--out", "is a non-empty directory that is not an agvsim run; not replacing it"
+                str(out),
+                "--out",
+                "is a non-empty directory that is not an agvsim run; not replacing it",
             )
 
 
@@ -225,7 +240,9 @@ def write_outputs(result: RunResult, scenario: Scenario, out: str | Path) -> Pat
 
         plot_trajectory(scenario, result, tmp / "trajectory.png")
         # summary.json last: its presence marks a complete directory.
-        (tmp / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n", encoding="utf-8")
+        (tmp / "summary.json").write_text(
+            json.dumps(result.summary, indent=2) + "\n", encoding="utf-8"
+        )
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)

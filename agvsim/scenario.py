@@ -148,8 +148,8 @@ def _default_colours() -> list[BeaconColour]:
 class LandmarkConfig(Section):
     """Two-colour beacon groups on the ceiling, equidistant along the path (paper §2.4, Fig. 5).
 
-    Group i is centred at arc length ``first_group_m + i * group_spacing_m``; its first beacon (colour
-    0) lies half the separation before the centre along the path, its second (colour 1) half after.
+    Group i is centred at arc length ``first_group_m + i * group_spacing_m``; its first beacon
+    (colour 0) lies half the separation before the centre along the path, its second half after.
     """
 
     group_spacing_m: float = Field(2.0, gt=0.2, le=50.0, description="Arc length between groups.")
@@ -401,7 +401,7 @@ def landmark_layout(scenario: Scenario) -> list[dict[str, Any]]:
     """Beacon positions along the path.
 
     Returns:
-        One dict per beacon: ``id``, ``group``, ``colour`` (name), ``rgb``, ``world_xyz`` (3 floats).
+        One dict per beacon: ``id``, ``group``, ``colour`` (name), ``rgb``, ``world_xyz``.
     """
     lm = scenario.landmarks
     path = scenario.path()
@@ -499,9 +499,7 @@ def check_consistency(scenario: Scenario, source: str) -> None:
         )
     beacons = landmark_layout(sc)
     if not beacons:
-        raise InputError(
-            source, "landmarks.first_group_m", "no landmark group fits on the path"
-        )
+        raise InputError(source, "landmarks.first_group_m", "no landmark group fits on the path")
     r = lm.disc_diameter_m / 2.0
     for b in beacons:
         x, y, _ = b["world_xyz"]
@@ -542,9 +540,7 @@ def check_consistency(scenario: Scenario, source: str) -> None:
         if ob.size_m[2] >= c.ceiling_height_m:
             raise InputError(source, f"obstacles[{i}].size_m", "the obstacle reaches the ceiling")
         if ob.disappear_s is not None and ob.disappear_s <= ob.appear_s:
-            raise InputError(
-                source, f"obstacles[{i}].disappear_s", "must be later than appear_s"
-            )
+            raise InputError(source, f"obstacles[{i}].disappear_s", "must be later than appear_s")
 
     for name, items in (
         ("manual.schedule", sc.manual.schedule),
@@ -612,7 +608,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str], source: str) -> 
         for depth, part in enumerate(parts[:-1]):
             child = _child(node, part)
             if child is None:
-                child = {}
+                child = [] if isinstance(parts[depth + 1], int) else {}
                 _set_child(node, part, child, source, parts[: depth + 1])
             node = child
         _set_child(node, parts[-1], value, source, parts)
@@ -637,13 +633,15 @@ def _set_child(node: Any, part: str | int, value: Any, source: str, parts: list)
         elif part == len(node):
             node.append(value)
         else:
-            raise InputError(source, field, f"index {part} is past the end of a list of {len(node)}")
+            raise InputError(
+                source, field, f"index {part} is past the end of a list of {len(node)}"
+            )
     else:
         raise InputError(source, field, "cannot set a field inside a value that is not a mapping")
 
 
 def read_yaml(path: Path) -> dict[str, Any]:
-    """Reads a scenario file into a mapping. Raises :class:`InputError` for every way it can fail."""
+    """Reads a scenario file into a mapping; raises :class:`InputError` on every failure."""
     source = str(path)
     try:
         text = path.read_text(encoding="utf-8")

@@ -15,7 +15,7 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.agv import OdometryReading, RangeSensors, TrackDrive, TrackEncoders
 from agvsim.scenario import Scenario
-from agvsim.world import OBSTACLE_PARKING_Z_M, WorldInfo, build_model, yaw_from_quat
+from agvsim.world import OBSTACLE_PARKING_Z_M, build_model, yaw_from_quat
 
 
 @dataclass(frozen=True)

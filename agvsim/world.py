@@ -66,19 +66,33 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
     t = WALL_THICKNESS_M
     h = c.ceiling_height_m
     walls = {
-        "left": ([c.length_m / 2.0, half_w + t / 2.0, h / 2.0], [c.length_m / 2.0 + t, t / 2.0, h / 2.0]),
-        "right": ([c.length_m / 2.0, -half_w - t / 2.0, h / 2.0], [c.length_m / 2.0 + t, t / 2.0, h / 2.0]),
+        "left": (
+            [c.length_m / 2.0, half_w + t / 2.0, h / 2.0],
+            [c.length_m / 2.0 + t, t / 2.0, h / 2.0],
+        ),
+        "right": (
+            [c.length_m / 2.0, -half_w - t / 2.0, h / 2.0],
+            [c.length_m / 2.0 + t, t / 2.0, h / 2.0],
+        ),
         "start": ([-t / 2.0, 0.0, h / 2.0], [t / 2.0, half_w, h / 2.0]),
         "end": ([c.length_m + t / 2.0, 0.0, h / 2.0], [t / 2.0, half_w, h / 2.0]),
     }
     for wall, (pos, size) in walls.items():
         world.add_geom(
-            name=f"{names.WALL_PREFIX}{wall}", type=_BOX, pos=pos, size=size, material="wall",
+            name=f"{names.WALL_PREFIX}{wall}",
+            type=_BOX,
+            pos=pos,
+            size=size,
+            material="wall",
             **_ENVIRONMENT,
         )
     world.add_geom(
-        name="ceiling", type=_BOX, pos=[c.length_m / 2.0, 0.0, h + t / 2.0],
-        size=[c.length_m / 2.0 + t, half_w + t, t / 2.0], material="ceiling", **_VISUAL_ONLY,
+        name="ceiling",
+        type=_BOX,
+        pos=[c.length_m / 2.0, 0.0, h + t / 2.0],
+        size=[c.length_m / 2.0 + t, half_w + t, t / 2.0],
+        material="ceiling",
+        **_VISUAL_ONLY,
     )
 
     # Interference on the walls: thin panels standing 1 cm proud of the wall face.
@@ -86,10 +100,12 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
         sign = 1.0 if obj.side == "left" else -1.0
         depth = 0.02 if obj.kind == "window" else 0.08
         world.add_geom(
-            name=f"{obj.kind}_{i}", type=_BOX,
+            name=f"{obj.kind}_{i}",
+            type=_BOX,
             pos=[obj.x_m, sign * (half_w - depth / 2.0), obj.bottom_m + obj.height_m / 2.0],
             size=[obj.width_m / 2.0, depth / 2.0, obj.height_m / 2.0],
-            material=obj.kind, **_VISUAL_ONLY,
+            material=obj.kind,
+            **_VISUAL_ONLY,
         )
 
     # Beacons: flat discs whose lower face is at the mounting height.
@@ -98,9 +114,12 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
     for b in beacons:
         x, y, z = b["world_xyz"]
         world.add_geom(
-            name=f"{names.BEACON_PREFIX}{b['id']}", type=_CYLINDER,
-            pos=[x, y, z + BEACON_THICKNESS_M / 2.0], size=[r, BEACON_THICKNESS_M / 2.0, 0.0],
-            rgba=[*b["rgb"], 1.0], **_VISUAL_ONLY,
+            name=f"{names.BEACON_PREFIX}{b['id']}",
+            type=_CYLINDER,
+            pos=[x, y, z + BEACON_THICKNESS_M / 2.0],
+            size=[r, BEACON_THICKNESS_M / 2.0, 0.0],
+            rgba=[*b["rgb"], 1.0],
+            **_VISUAL_ONLY,
         )
 
     # Obstacles: mocap bodies, so that they can appear and disappear during a run.
@@ -109,12 +128,17 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
         pose = (ob.position_m[0], ob.position_m[1], ob.size_m[2] / 2.0)
         poses.append(pose)
         body = world.add_body(
-            name=f"{names.OBSTACLE_PREFIX}{i}", mocap=True,
-            pos=[pose[0], pose[1], OBSTACLE_PARKING_Z_M], quat=_yaw_quat(math.radians(ob.yaw_deg)),
+            name=f"{names.OBSTACLE_PREFIX}{i}",
+            mocap=True,
+            pos=[pose[0], pose[1], OBSTACLE_PARKING_Z_M],
+            quat=_yaw_quat(math.radians(ob.yaw_deg)),
         )
         body.add_geom(
-            name=f"{names.OBSTACLE_PREFIX}{i}_box", type=_BOX,
-            size=[s / 2.0 for s in ob.size_m], material="obstacle", **_ENVIRONMENT,
+            name=f"{names.OBSTACLE_PREFIX}{i}_box",
+            type=_BOX,
+            size=[s / 2.0 for s in ob.size_m],
+            material="obstacle",
+            **_ENVIRONMENT,
         )
 
     # Camera height: move the lens and its housing, stretch the mast below it.
@@ -157,7 +181,9 @@ def unnamed_elements(model: mujoco.MjModel) -> list[str]:
         "sensor": (mujoco.mjtObj.mjOBJ_SENSOR, model.nsensor, 0),
     }
     for kind, (obj, count, first) in kinds.items():
-        missing += [f"{kind} {i}" for i in range(first, count) if not mujoco.mj_id2name(model, obj, i)]
+        missing += [
+            f"{kind} {i}" for i in range(first, count) if not mujoco.mj_id2name(model, obj, i)
+        ]
     return missing
 
 

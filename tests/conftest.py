@@ -6,14 +6,14 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+from pathlib import Path
+from typing import Any
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import yaml  # noqa: E402
+import numpy as np
+import pytest
+import yaml
 
-from agvsim.scenario import Scenario, scenario_from_mapping  # noqa: E402
+from agvsim.scenario import Scenario, scenario_from_mapping
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
@@ -25,7 +25,9 @@ def manual_scenario(schedule: list[tuple[float, float, float]], **sections: Any)
         "name": "test",
         "mode": "manual",
         "duration_s": 5.0,
-        "manual": {"schedule": [{"t_s": t, "left_mps": lv, "right_mps": rv} for t, lv, rv in schedule]},
+        "manual": {
+            "schedule": [{"t_s": t, "left_mps": lv, "right_mps": rv} for t, lv, rv in schedule]
+        },
     }
     data.update(sections)
     return scenario_from_mapping(data, "test")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bisect
+import itertools
 from collections.abc import Sequence
 
 
@@ -14,16 +15,18 @@ class ManualSchedule:
         commands_mps: one (left, right) track-speed pair per time.
     """
 
-    def __init__(self, times_s: Sequence[float], commands_mps: Sequence[tuple[float, float]]) -> None:
+    def __init__(
+        self, times_s: Sequence[float], commands_mps: Sequence[tuple[float, float]]
+    ) -> None:
         if len(times_s) != len(commands_mps):
             raise ValueError("one command per time")
-        if any(b <= a for a, b in zip(times_s, times_s[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(times_s)):
             raise ValueError("schedule times must increase strictly")
         self._times = list(times_s)
         self._commands = [tuple(map(float, c)) for c in commands_mps]
 
     def command(self, t_s: float) -> tuple[float, float]:
         """The (left, right) command in force at ``t_s``."""
-        # A small tolerance so that a command at t = 2.0 is in force at the tick computed as 1.9999999.
+        # A tolerance, so that a command at t = 2.0 is in force at a tick computed as 1.9999999.
         i = bisect.bisect_right(self._times, t_s + 1e-9) - 1
         return self._commands[i] if i >= 0 else (0.0, 0.0)

@@ -1,0 +1,149 @@
+"""Bad input ends with exit code 2 and one line naming the file and the field, never a traceback."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from agvsim.cli import main
+
+from .conftest import write_yaml
+
+MANUAL = {"mode": "manual", "manual": {"schedule": [{"t_s": 0, "left_mps": 0.1, "right_mps": 0.1}]}}
+
+
+def _run_cli(args, capsys) -> tuple[int, str]:
+    code = main(args)
+    _, err = capsys.readouterr()
+    return code, err
+
+
+def _expect_bad(args, capsys, *needles: str) -> str:
+    code, err = _run_cli(args, capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+CASES = {
+    "unknown key": ({**MANUAL, "control": {"K3": 1.0}}, "control.K3", "unknown key"),
+    "unknown top-level key": ({**MANUAL, "colour": 1}, "colour", "unknown key"),
+    "wrong type": ({**MANUAL, "control": {"K1": "fast"}}, "control.K1", "number"),
+    "out of range": ({**MANUAL, "camera": {"height_m": -1}}, "camera.height_m", "greater"),
+    "out of range nested list": (
+        {"mode": "manual", "manual": {"schedule": [{"t_s": -1, "left_mps": 0, "right_mps": 0}]}},
+        "manual.schedule[0].t_s",
+        "greater",
+    ),
+    "bad enum": ({**MANUAL, "camera": {"lens": "pinhole"}}, "camera.lens", "equidistant"),
+    "camera period not a multiple of the physics step": (
+        {**MANUAL, "camera": {"frame_rate_hz": 30}},
+        "camera.frame_rate_hz",
+        "multiple",
+    ),
+    "control period not a multiple of the physics step": (
+        {**MANUAL, "timing": {"control_period_s": 0.005}},
+        "timing.control_period_s",
+        "multiple",
+    ),
+    "path outside the corridor": (
+        {**MANUAL, "corridor": {"path": {"waypoints_m": [[0, 0], [10, 2.0]]}}},
+        "corridor.path.waypoints_m[1]",
+        "outside the corridor",
+    ),
+    "landmarks outside the corridor": (
+        {**MANUAL, "landmarks": {"lateral_offset_m": 1.5}},
+        "landmarks",
+        "outside the corridor",
+    ),
+    "landmarks above the ceiling": (
+        {**MANUAL, "landmarks": {"mounting_height_m": 3.5}},
+        "landmarks.mounting_height_m",
+        "ceiling",
+    ),
+    "start outside the corridor": (
+        {**MANUAL, "agv": {"start": {"y_m": 1.1}}},
+        "agv.start",
+        "corridor",
+    ),
+    "obstacle outside the corridor": (
+        {**MANUAL, "obstacles": [{"position_m": [30, 0]}]},
+        "obstacles[0].position_m",
+        "outside",
+    ),
+    "manual command beyond the track limit": (
+        {"mode": "manual", "manual": {"schedule": [{"t_s": 0, "left_mps": 2, "right_mps": 0}]}},
+        "manual.schedule[0].left_mps",
+        "track_speed_limit_mps",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+@pytest.mark.parametrize("command", ["run", "validate"])
+def test_bad_field_is_named(case, command, tmp_path, capsys):
+    data, field, reason = CASES[case]
+    f = write_yaml(tmp_path / "bad.yaml", data)
+    args = [command, str(f)] + (["--out", str(tmp_path / "out")] if command == "run" else [])
+    line = _expect_bad(args, capsys, str(f), field, reason)
+    assert line.index(str(f)) < line.index(field)
+    assert not (tmp_path / "out").exists()
+
+
+def test_malformed_yaml(tmp_path, capsys):
+    f = tmp_path / "broken.yaml"
+    f.write_text("mode: manual\ncontrol: {K1: 1\n  K2: [\n", encoding="utf-8")
+    _expect_bad(["run", str(f)], capsys, str(f), "malformed YAML", "line")
+
+
+@pytest.mark.parametrize(
+    "content, reason",
+    [("", "empty"), ("- 1\n- 2\n", "mapping"), (b"\xff\xfe\x00garbage", "text")],
+    ids=["empty", "list", "binary"],
+)
+def test_not_a_scenario_file(content, reason, tmp_path, capsys):
+    f = tmp_path / "odd.yaml"
+    (f.write_bytes if isinstance(content, bytes) else f.write_text)(content)
+    _expect_bad(["validate", str(f)], capsys, str(f), reason)
+
+
+def test_missing_file(tmp_path, capsys):
+    f = tmp_path / "nope.yaml"
+    _expect_bad(["run", str(f)], capsys, str(f), "file not found")
+
+
+def test_bad_override_names_the_field(tmp_path, capsys):
+    f = write_yaml(tmp_path / "s.yaml", MANUAL)
+    _expect_bad(["run", str(f), "--set", "control.K1=abc"], capsys, str(f), "--set", "control.K1")
+    _expect_bad(["validate", str(f), "--set", "noequals"], capsys, "--set", "noequals")
+
+
+def test_refuses_to_replace_a_directory_that_is_not_a_run(tmp_path, capsys):
+    f = write_yaml(tmp_path / "s.yaml", {**MANUAL, "duration_s": 0.2})
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "notes.txt").write_text("keep me")
+    _expect_bad(["run", str(f), "--out", str(precious)], capsys, str(precious), "--out")
+    assert (precious / "notes.txt").read_text() == "keep me"
+
+
+def test_mode_without_closed_loop_is_reported_not_faked(tmp_path, capsys):
+    f = write_yaml(tmp_path / "auto.yaml", {"mode": "automatic"})
+    _expect_bad(["run", str(f), "--out", str(tmp_path / "o")], capsys, str(f), "mode")
+    assert not (tmp_path / "o").exists()
+
+
+def test_console_entry_point_exits_2_without_traceback(tmp_path):
+    f = write_yaml(tmp_path / "bad.yaml", {**MANUAL, "control": {"K1": -3}})
+    proc = subprocess.run(
+        [sys.executable, "-m", "agvsim", "validate", str(f)], capture_output=True, text=True
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "control.K1" in proc.stderr
+    assert "Traceback" not in proc.stderr

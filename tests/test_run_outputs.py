@@ -1,0 +1,111 @@
+"""`agvsim run` writes the output directory of DESIGN §6, deterministically."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from agvsim.cli import main
+from agvsim.runner import TRAJECTORY_COLUMNS
+from agvsim.scenario import load_scenario
+
+from .conftest import REPO, SCENARIOS
+
+SUMMARY_KEYS = {
+    "completed", "terminated_reason", "cross_track_rms_m", "cross_track_max_m", "heading_rms_deg",
+    "localisation_rms_m", "localisation_heading_rms_deg", "mean_speed_mps", "distance_m",
+    "sim_time_s", "wall_time_s", "real_time_factor", "tracker_reinits", "frames_without_fix",
+    "seed", "sensor", "versions",
+}  # fmt: skip
+CONTRACT_COLUMNS = [
+    "t", "x", "y", "yaw", "x_est", "y_est", "yaw_est", "cross_track_m", "heading_err_rad",
+    "v_left_cmd", "v_right_cmd", "n_beacons_tracked",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "demo"
+    assert main(["run", str(SCENARIOS / "manual_demo.yaml"), "--out", str(out)]) == 0
+    return out
+
+
+def test_output_directory_is_complete(demo_run):
+    assert sorted(p.name for p in demo_run.iterdir()) == [
+        "scenario.resolved.yaml", "summary.json", "trajectory.csv", "trajectory.png",
+    ]  # fmt: skip
+    assert not list(demo_run.parent.glob(".*partial*"))
+    assert (demo_run / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_summary_has_the_contract_fields(demo_run):
+    s = json.loads((demo_run / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(s)
+    assert s["completed"] is True and s["terminated_reason"] is None
+    for key in ("localisation_rms_m", "localisation_heading_rms_deg", "tracker_reinits",
+                "frames_without_fix"):  # fmt: skip
+        assert s[key] is None
+    assert s["sim_time_s"] == pytest.approx(20.0)
+    assert s["real_time_factor"] == pytest.approx(s["sim_time_s"] / s["wall_time_s"])
+    assert 0.3 < s["mean_speed_mps"] < 0.6
+    assert s["distance_m"] == pytest.approx(s["mean_speed_mps"] * s["sim_time_s"])
+    assert set(s["versions"]) == {"agvsim", "mujoco", "numpy", "opencv", "gymnasium"}
+    assert s["mujoco_warnings"] == {}
+
+
+def test_trajectory_has_one_row_per_control_tick_and_empty_estimates(demo_run):
+    with open(demo_run / "trajectory.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[: len(CONTRACT_COLUMNS)] == CONTRACT_COLUMNS
+    assert list(rows[0]) == list(TRAJECTORY_COLUMNS)
+    assert len(rows) == round(20.0 / 0.04) + 1
+    assert float(rows[1]["t"]) - float(rows[0]["t"]) == pytest.approx(0.04)
+    assert all(
+        r["x_est"] == r["y_est"] == r["yaw_est"] == r["n_beacons_tracked"] == "" for r in rows
+    )
+    assert float(rows[-1]["x"]) > 9.0
+
+
+def test_resolved_scenario_reproduces_the_run(demo_run, tmp_path):
+    resolved = load_scenario(demo_run / "scenario.resolved.yaml")
+    assert resolved == load_scenario(SCENARIOS / "manual_demo.yaml")
+    again = tmp_path / "again"
+    assert main(["run", str(demo_run / "scenario.resolved.yaml"), "--out", str(again)]) == 0
+    assert (again / "trajectory.csv").read_bytes() == (demo_run / "trajectory.csv").read_bytes()
+
+
+def test_same_seed_gives_byte_identical_trajectory(tmp_path):
+    scenario = str(SCENARIOS / "manual_demo.yaml")
+    outs = []
+    for name, seed in (("a", 7), ("b", 7), ("c", 8)):
+        assert main(["run", scenario, "--seed", str(seed), "--set", "duration_s=4",
+                     "--out", str(tmp_path / name)]) == 0  # fmt: skip
+        outs.append((tmp_path / name / "trajectory.csv").read_bytes())
+    assert outs[0] == outs[1]
+    assert outs[0] != outs[2]  # the odometry and range noise follow the seed
+
+
+def test_rerun_replaces_a_previous_run(demo_run, tmp_path):
+    out = tmp_path / "r"
+    scenario = str(SCENARIOS / "manual_demo.yaml")
+    assert main(["run", scenario, "--set", "duration_s=1", "--out", str(out)]) == 0
+    assert main(["run", scenario, "--set", "duration_s=2", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(2.0)
+
+
+def test_console_script_and_module_both_run(tmp_path):
+    agvsim = REPO / ".venv" / "bin" / "agvsim"
+    exe = [str(agvsim)] if agvsim.exists() else [sys.executable, "-m", "agvsim"]
+    for cmd in (exe, [sys.executable, "-m", "agvsim"]):
+        proc = subprocess.run(
+            [*cmd, "run", str(SCENARIOS / "manual_demo.yaml"), "--set", "duration_s=0.4",
+             "--out", str(tmp_path / "o")],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        assert "completed" in proc.stdout
+        assert proc.stderr == ""  # no progress bar when not on a terminal

@@ -1,0 +1,111 @@
+"""Scenario schema: defaults, overrides, JSON Schema, round trip, and the shipped scenarios."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import pytest
+
+from agvsim.cli import main
+from agvsim.errors import InputError
+from agvsim.scenario import (
+    Scenario,
+    dump_scenario,
+    landmark_layout,
+    load_scenario,
+    scenario_from_mapping,
+)
+
+from .conftest import SCENARIOS, write_yaml
+
+
+def test_defaults_follow_the_paper():
+    sc = Scenario()
+    assert sc.camera.height_m == 0.88
+    assert (sc.camera.width_px, sc.camera.height_px) == (720, 576)
+    assert sc.camera.fov_deg == 185.0
+    assert sc.camera.frame_rate_hz == 25.0
+    assert sc.control.base_speed_mps == 0.6
+    assert sc.timing.physics_step_s == 0.002
+    assert sc.physics_steps_per(sc.camera_period_s) == 20
+    assert sc.path().length_m == sc.corridor.length_m
+
+
+def test_landmarks_are_equidistant_two_colour_pairs_on_the_ceiling():
+    sc = Scenario()
+    beacons = landmark_layout(sc)
+    groups = sorted({b["group"] for b in beacons})
+    assert len(beacons) == 2 * len(groups) >= 20
+    first = [b for b in beacons if b["colour"] == "red"]
+    second = [b for b in beacons if b["colour"] == "blue"]
+    gaps = {
+        round(b2["world_xyz"][0] - b1["world_xyz"][0], 9) for b1, b2 in itertools.pairwise(first)
+    }
+    assert gaps == {sc.landmarks.group_spacing_m}
+    for a, b in zip(first, second, strict=True):
+        assert b["world_xyz"][0] - a["world_xyz"][0] == pytest.approx(
+            sc.landmarks.beacon_separation_m
+        )
+    assert {b["world_xyz"][2] for b in beacons} == {sc.corridor.ceiling_height_m}
+
+
+def test_overrides_set_nested_fields_and_list_items(tmp_path):
+    f = write_yaml(
+        tmp_path / "s.yaml",
+        {"mode": "manual", "manual": {"schedule": [{"t_s": 0, "left_mps": 0.1, "right_mps": 0.1}]}},
+    )
+    sc = load_scenario(
+        f,
+        [
+            "control.K1=1.5",
+            "camera.center_px=[361, 287]",
+            "manual.schedule.0.left_mps=0.2",
+            "corridor.interference.0={kind: radiator, x_m: 3}",
+        ],
+    )
+    assert sc.control.K1 == 1.5
+    assert sc.camera.center_px == [361, 287]
+    assert sc.manual.schedule[0].left_mps == 0.2
+    assert sc.corridor.interference[0].kind == "radiator"
+
+
+def test_override_of_unknown_key_is_an_error(tmp_path):
+    f = write_yaml(tmp_path / "s.yaml", {"seed": 1})
+    with pytest.raises(InputError) as e:
+        load_scenario(f, ["control.K3=1"])
+    assert e.value.field == "control.K3"
+    assert "--set" in str(e.value)
+
+
+def test_resolved_scenario_round_trips():
+    sc = load_scenario(SCENARIOS / "manual_demo.yaml")
+    import yaml
+
+    again = scenario_from_mapping(yaml.safe_load(dump_scenario(sc)), "resolved")
+    assert again == sc
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.name)
+def test_shipped_scenarios_validate(path):
+    assert load_scenario(path).name
+
+
+def test_validate_command_reports_each_file(tmp_path, capsys):
+    good = SCENARIOS / "manual_demo.yaml"
+    bad = write_yaml(tmp_path / "bad.yaml", {"seed": -1})
+    assert main(["validate", str(good)]) == 0
+    assert main(["validate", str(good), str(bad)]) == 2
+    out, err = capsys.readouterr()
+    assert f"{good}: ok" in out
+    assert str(bad) in err and "seed" in err
+
+
+def test_schema_command_prints_json_schema_with_units_and_descriptions(capsys):
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert schema["additionalProperties"] is False
+    camera = schema["$defs"]["CameraConfig"]["properties"]
+    assert camera["height_m"]["default"] == 0.88
+    assert camera["height_m"]["description"]
+    assert schema["$defs"]["ControlConfig"]["properties"]["base_speed_mps"]["default"] == 0.6
