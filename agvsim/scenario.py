@@ -18,8 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agvsim.control.path import Polyline
 from agvsim.errors import InputError
+from agvsim.perception.lens import LENS_MODELS
 
-LENS_MODELS = ("equidistant", "equisolid", "stereographic", "orthographic", "kannala_brandt")
 FAULT_KINDS = (
     "beacon_occluded",
     "beacon_missing",

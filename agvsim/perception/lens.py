@@ -1,0 +1,357 @@
+"""Fish-eye lens models: camera-frame bearings <-> image pixels.
+
+Camera frame (OpenCV): x right (along u), y down (along v), z out of the lens. A bearing at
+off-axis angle θ = atan2(√(x²+y²), z) (atan2, so the 185° lens sees past 90°) and azimuth
+φ = atan2(y, x) lands at u = cx + r(θ)·cos φ, v = cy + r(θ)·sin φ. Pure NumPy, never MuJoCo.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+LENS_MODELS = ("equidistant", "equisolid", "stereographic", "orthographic", "kannala_brandt")
+
+# Relative slack at the FOV edge, so a bearing exactly at fov/2 survives float round-off.
+_EDGE_TOL = 1e-12
+_NEWTON_TOL = 1e-12
+_NEWTON_MAX_ITER = 100  # bisection alone reaches 1e-12 rad in ~41 halvings
+
+FloatArray = NDArray[np.float64]
+
+
+def _as_points(a: ArrayLike, dim: int, name: str) -> tuple[FloatArray, bool]:
+    """Returns `a` as an (N, dim) float64 array and whether it was a single (dim,) point."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim not in (1, 2) or arr.shape[-1] != dim:
+        raise ValueError(f"{name} must have shape ({dim},) or (N, {dim}), got {arr.shape}")
+    return np.atleast_2d(arr), arr.ndim == 1
+
+
+@dataclass(frozen=True)
+class Lens:
+    """Base class of the radial fish-eye models; use `make_lens` to build one.
+
+    Attributes:
+        width: Image width in pixels.
+        height: Image height in pixels.
+        cx: Principal point u coordinate in pixels.
+        cy: Principal point v coordinate in pixels.
+        focal_px: Focal length f in pixels per radian (the scale of r(θ)).
+        fov_deg: Full field of view in degrees; bearings beyond fov/2 off-axis are not imaged.
+    """
+
+    width: int
+    height: int
+    cx: float
+    cy: float
+    focal_px: float
+    fov_deg: float
+
+    model: ClassVar[str] = ""
+    max_fov_deg: ClassVar[float] = 360.0  # where r(θ) stops being increasing or finite
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        for name in ("cx", "cy", "focal_px", "fov_deg"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v!r}")
+            object.__setattr__(self, name, v)  # plain floats keep to_dict JSON-clean
+        if self.focal_px <= 0:
+            raise ValueError(f"focal_px must be positive, got {self.focal_px}")
+        if not 0 < self.fov_deg <= self.max_fov_deg:
+            raise ValueError(
+                f"fov_deg must be in (0, {self.max_fov_deg:g}] for the {self.model} model, "
+                f"got {self.fov_deg}"
+            )
+
+    # Unit-focal mapping ρ(θ) = r/f and its inverse; subclasses implement them for θ in range.
+    def _unit_radius(self, theta: FloatArray) -> FloatArray:
+        raise NotImplementedError
+
+    def _unit_theta(self, rho: FloatArray) -> FloatArray:
+        raise NotImplementedError
+
+    @property
+    def half_fov_rad(self) -> float:
+        """Largest imaged off-axis angle θ, in radians (fov/2)."""
+        return math.radians(self.fov_deg) / 2
+
+    @property
+    def max_radius_px(self) -> float:
+        """Radius in pixels of the image circle, r(fov/2)."""
+        return float(self.focal_px * self._unit_radius(np.float64(self.half_fov_rad)))
+
+    def theta_to_radius(self, theta: ArrayLike) -> FloatArray:
+        """Radial mapping r(θ).
+
+        Args:
+            theta: Off-axis angles in radians, any shape.
+
+        Returns:
+            Radii in pixels, same shape as `theta`; NaN where θ lies outside [0, fov/2].
+        """
+        t = np.asarray(theta, dtype=np.float64)
+        ok = (t >= 0) & (t <= self.half_fov_rad * (1 + _EDGE_TOL))
+        return np.where(ok, self.focal_px * self._unit_radius(np.where(ok, t, 0.0)), np.nan)
+
+    def radius_to_theta(self, r: ArrayLike) -> FloatArray:
+        """Inverse radial mapping θ(r).
+
+        Args:
+            r: Radii in pixels from the principal point, any shape.
+
+        Returns:
+            Off-axis angles in radians, same shape as `r`; NaN where r lies outside
+            [0, max_radius_px].
+        """
+        r = np.asarray(r, dtype=np.float64)
+        r_max = self.max_radius_px
+        ok = (r >= 0) & (r <= r_max * (1 + _EDGE_TOL))
+        rho = np.clip(np.where(ok, r, 0.0), 0.0, r_max) / self.focal_px
+        return np.where(ok, self._unit_theta(rho), np.nan)
+
+    def in_fov(self, bearings: ArrayLike) -> NDArray[np.bool_]:
+        """Whether bearings are imaged, i.e. θ ≤ fov/2.
+
+        Args:
+            bearings: (N, 3) or (3,) camera-frame directions, any non-zero length.
+
+        Returns:
+            (N,) bool mask, or a 0-d bool for a (3,) input. Zero and NaN bearings are False.
+        """
+        return np.isfinite(self.project(bearings)[..., 0])
+
+    def project(self, bearings: ArrayLike) -> FloatArray:
+        """Projects camera-frame bearings to pixels.
+
+        Args:
+            bearings: (N, 3) or (3,) float directions in the camera frame; need not be unit.
+
+        Returns:
+            (N, 2) or (2,) float64 pixels (u, v). Rows for bearings beyond fov/2 off-axis, zero
+            bearings and non-finite bearings are NaN.
+        """
+        b, single = _as_points(bearings, 3, "bearings")
+        x, y, z = b.T
+        rho = np.hypot(x, y)
+        # A zero vector has no direction: NaN, rather than atan2(0, 0) = 0 (the optical axis).
+        theta = np.where((rho > 0) | (z != 0), np.arctan2(rho, z), np.nan)
+        r, phi = self.theta_to_radius(theta), np.arctan2(y, x)
+        px = np.stack([self.cx + r * np.cos(phi), self.cy + r * np.sin(phi)], axis=-1)
+        return px[0] if single else px
+
+    def unproject(self, pixels: ArrayLike) -> FloatArray:
+        """Back-projects pixels to unit bearings.
+
+        Args:
+            pixels: (N, 2) or (2,) float pixel coordinates (u, v).
+
+        Returns:
+            (N, 3) or (3,) float64 unit bearings in the camera frame. Rows for pixels farther than
+            max_radius_px from the principal point (outside the image circle) are NaN.
+        """
+        p, single = _as_points(pixels, 2, "pixels")
+        du, dv = p[:, 0] - self.cx, p[:, 1] - self.cy
+        theta = self.radius_to_theta(np.hypot(du, dv))
+        phi = np.arctan2(dv, du)
+        s = np.sin(theta)
+        b = np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=-1)
+        return b[0] if single else b
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description of the lens (as written to frame.json)."""
+        return {
+            "model": self.model,
+            "focal_px": self.focal_px,
+            "center_px": [self.cx, self.cy],
+            "fov_deg": self.fov_deg,
+            "width": self.width,
+            "height": self.height,
+        }
+
+
+@dataclass(frozen=True)
+class EquidistantLens(Lens):
+    """Equidistant (f-θ) fish-eye: r = f·θ."""
+
+    model: ClassVar[str] = "equidistant"
+
+    def _unit_radius(self, theta: FloatArray) -> FloatArray:
+        return theta  # eq. 1: r = f·θ
+
+    def _unit_theta(self, rho: FloatArray) -> FloatArray:
+        return rho
+
+
+@dataclass(frozen=True)
+class EquisolidLens(Lens):
+    """Equisolid-angle fish-eye: r = 2f·sin(θ/2)."""
+
+    model: ClassVar[str] = "equisolid"
+
+    def _unit_radius(self, theta: FloatArray) -> FloatArray:
+        return 2 * np.sin(theta / 2)
+
+    def _unit_theta(self, rho: FloatArray) -> FloatArray:
+        return 2 * np.arcsin(np.minimum(rho / 2, 1.0))
+
+
+@dataclass(frozen=True)
+class StereographicLens(Lens):
+    """Stereographic fish-eye: r = 2f·tan(θ/2); r is infinite at θ = 180°, hence fov < 360°."""
+
+    model: ClassVar[str] = "stereographic"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.fov_deg >= 360:
+            raise ValueError("fov_deg must be < 360 for the stereographic model (r(180°) = ∞)")
+
+    def _unit_radius(self, theta: FloatArray) -> FloatArray:
+        return 2 * np.tan(theta / 2)
+
+    def _unit_theta(self, rho: FloatArray) -> FloatArray:
+        return 2 * np.arctan(rho / 2)
+
+
+@dataclass(frozen=True)
+class OrthographicLens(Lens):
+    """Orthographic fish-eye: r = f·sin θ; it folds back past 90°, so fov ≤ 180°."""
+
+    model: ClassVar[str] = "orthographic"
+    max_fov_deg: ClassVar[float] = 180.0
+
+    def _unit_radius(self, theta: FloatArray) -> FloatArray:
+        return np.sin(theta)
+
+    def _unit_theta(self, rho: FloatArray) -> FloatArray:
+        return np.arcsin(np.minimum(rho, 1.0))
+
+
+@dataclass(frozen=True)
+class KannalaBrandtLens(Lens):
+    """Kannala-Brandt polynomial fish-eye: r = f·(θ + k1θ³ + k2θ⁵ + k3θ⁷ + k4θ⁹).
+
+    Attributes:
+        k: Coefficients (k1, k2, k3, k4); r(θ) must be strictly increasing on [0, fov/2].
+    """
+
+    k: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    model: ClassVar[str] = "kannala_brandt"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        k = tuple(float(c) for c in self.k)
+        if len(k) != 4 or not all(map(math.isfinite, k)):
+            raise ValueError(f"k must be 4 finite coefficients (k1..k4), got {self.k!r}")
+        object.__setattr__(self, "k", k)
+        # Newton needs dr/dθ > 0 on the whole FOV. The slope is a quartic in s = θ²: test it on a
+        # dense grid plus at the real parts of its roots (where a dip below zero would be).
+        t_max = self.half_fov_rad
+        k1, k2, k3, k4 = k
+        s = np.roots([9 * k4, 7 * k3, 5 * k2, 3 * k1, 1.0]).real
+        s = s[(s >= 0) & (s <= t_max**2)]
+        t = np.concatenate([np.linspace(0.0, t_max, 1025), np.sqrt(s)])
+        if np.any(self._unit_slope(t) <= 0):
+            raise ValueError(
+                f"Kannala-Brandt r(θ) with k={k} is not strictly increasing up to "
+                f"θ = {self.fov_deg / 2:g}°"
+            )
+
+    def _unit_radius(self, theta: FloatArray) -> FloatArray:
+        k1, k2, k3, k4 = self.k
+        t2 = theta * theta
+        return theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+
+    def _unit_slope(self, theta: FloatArray) -> FloatArray:
+        k1, k2, k3, k4 = self.k
+        t2 = theta * theta
+        return 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+
+    def _unit_theta(self, rho: FloatArray) -> FloatArray:
+        # Newton, safeguarded by a bisection bracket on [0, fov/2] where ρ(θ) is monotone, so a
+        # step that leaves the bracket falls back to the midpoint and convergence is guaranteed.
+        lo = np.zeros_like(rho)
+        hi = np.full_like(rho, self.half_fov_rad)
+        t = np.clip(rho, lo, hi)  # equidistant first guess
+        for _ in range(_NEWTON_MAX_ITER):
+            err = self._unit_radius(t) - rho
+            lo, hi = np.where(err < 0, t, lo), np.where(err > 0, t, hi)
+            t_new = t - err / self._unit_slope(t)
+            t_new = np.where((t_new >= lo) & (t_new <= hi), t_new, 0.5 * (lo + hi))
+            done = np.all(np.abs(t_new - t) <= _NEWTON_TOL)
+            t = t_new
+            if done:
+                break
+        return t
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**super().to_dict(), "kb_coeffs": list(self.k)}
+
+
+_LENS_CLASSES: dict[str, type[Lens]] = {
+    cls.model: cls
+    for cls in (
+        EquidistantLens,
+        EquisolidLens,
+        StereographicLens,
+        OrthographicLens,
+        KannalaBrandtLens,
+    )
+}
+
+
+def make_lens(
+    model: str = "equidistant",
+    *,
+    width: int = 720,
+    height: int = 576,
+    focal_px: float | None = None,
+    center_px: tuple[float, float] | None = None,
+    fov_deg: float = 185.0,
+    kb_coeffs: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+) -> Lens:
+    """Builds a lens model.
+
+    Args:
+        model: One of `LENS_MODELS`.
+        width: Image width in pixels.
+        height: Image height in pixels.
+        focal_px: Focal length in pixels; None picks the one whose FOV circle exactly spans the
+            image height, r(fov/2) = height/2.
+        center_px: Principal point (cx, cy); None means (width/2, height/2).
+        fov_deg: Full field of view in degrees (at most 180 for "orthographic").
+        kb_coeffs: (k1, k2, k3, k4), only for "kannala_brandt".
+
+    Returns:
+        The lens (a frozen `Lens` subclass).
+
+    Raises:
+        ValueError: On an unknown model name or invalid parameters.
+    """
+    cls = _LENS_CLASSES.get(model)
+    if cls is None:
+        raise ValueError(f"unknown lens model {model!r}; expected one of {LENS_MODELS}")
+    if cls is not KannalaBrandtLens and any(c != 0 for c in kb_coeffs):
+        raise ValueError(f"kb_coeffs only apply to the kannala_brandt model, not {model!r}")
+    if center_px is None:
+        center_px = (width / 2, height / 2)
+    if len(center_px) != 2:
+        raise ValueError(f"center_px must be (cx, cy), got {center_px!r}")
+    extra = {"k": tuple(kb_coeffs)} if cls is KannalaBrandtLens else {}
+    # Build at unit focal first when none is given: r(fov/2) then scales linearly with f.
+    lens = cls(width, height, *center_px, 1.0 if focal_px is None else focal_px, fov_deg, **extra)
+    if focal_px is None:
+        lens = replace(lens, focal_px=(height / 2) / lens.max_radius_px)
+    return lens
