@@ -43,6 +43,64 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    from agvsim.scenario import load_scenario
+    from agvsim.snapshot import render_snapshot
+
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    scenario = load_scenario(args.scenario, overrides)
+    info = render_snapshot(scenario, args.out, time_s=args.time, source=args.scenario)
+    seen = sum(lm["uv"] is not None for lm in info["landmarks"])
+    total = len(info["landmarks"])
+    print(f"{args.out}: frame at t = {info['t_s']:.2f} s, {seen} of {total} beacons in view")
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from agvsim.calibration import calibrate
+    from agvsim.scenario import apply_overrides, load_scenario, scenario_from_mapping
+
+    if args.scenario:
+        scenario = load_scenario(args.scenario, args.overrides)
+    else:
+        scenario = scenario_from_mapping(apply_overrides({}, args.overrides, "--set"), "--set")
+    source = args.scenario or "defaults"
+    if scenario.camera.lens_model != "equidistant":
+        raise InputError(source, "camera.lens_model", "calibration fits the equidistant model")
+    report = calibrate(scenario)
+    r, t, e = report.result, report.true_lens, report.errors()
+    print(f"views used: {report.views_used} of {report.views_total}, {r.n_points} points")
+    print(f"{'':12}{'fitted':>12}{'true':>12}{'error':>12}")
+    print(f"{'u0 (px)':12}{r.u0:12.3f}{t.cx:12.3f}{e['u0_px']:+12.3f}")
+    print(f"{'v0 (px)':12}{r.v0:12.3f}{t.cy:12.3f}{e['v0_px']:+12.3f}")
+    print(f"{'f (px/rad)':12}{r.focal_px:12.3f}{t.focal_px:12.3f}{e['focal_rel'] * 100:+11.3f}%")
+    print(f"reprojection RMS: {r.rms_px:.3f} px")
+    if args.out:
+        import json
+
+        import cv2
+
+        from agvsim.outputs import atomic_output_dir
+
+        with atomic_output_dir(args.out, ("calibration.json",)) as tmp:
+            for i, image in enumerate(report.images):
+                cv2.imwrite(str(tmp / f"view_{i:02d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+            result = {
+                "fitted": {"u0_px": r.u0, "v0_px": r.v0, "focal_px": r.focal_px},
+                "true": t.to_dict(),
+                "errors": e,
+                "reprojection_rms_px": r.rms_px,
+                "per_view_rms_px": r.per_view_rms_px,
+                "views_used": report.views_used,
+                "views_total": report.views_total,
+                "points": r.n_points,
+            }
+            (tmp / "calibration.json").write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
 def _cmd_validate(args: argparse.Namespace) -> int:
     from agvsim.scenario import load_scenario
 
@@ -88,6 +146,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario_options(run)
     run.set_defaults(func=_cmd_run)
+
+    render = sub.add_parser("render", help="render one fish-eye frame with its ground truth")
+    render.add_argument("scenario", help="scenario YAML file")
+    render.add_argument("--out", required=True, help="output directory")
+    render.add_argument("--time", type=float, default=0.0, help="simulated time of the frame (s)")
+    render.add_argument("--seed", type=int, help="override the scenario's seed")
+    _add_scenario_options(render)
+    render.set_defaults(func=_cmd_render)
+
+    cal = sub.add_parser(
+        "calibrate", help="render a 30-dot target from several poses and fit u0, v0 and f"
+    )
+    cal.add_argument("scenario", nargs="?", help="scenario whose camera is the true lens")
+    cal.add_argument("--out", help="write calibration.json and the target views here")
+    _add_scenario_options(cal)
+    cal.set_defaults(func=_cmd_calibrate)
 
     val = sub.add_parser("validate", help="check scenario files (exit 2 if any is bad)")
     val.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files")

@@ -17,6 +17,8 @@ CAMERA = "fisheye_up"
 CAMERA_HOUSING_GEOM = "camera_housing"
 MAST_GEOM = "mast"
 BASE_SITE = "base"
+# The fish-eye renderer draws with this light only (it must be the model's first light).
+FISHEYE_LIGHT = "light_ceiling"
 
 # Range sensors: the site and the sensor share the name; this order is the CSV column order.
 RANGE_SENSORS = (

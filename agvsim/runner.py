@@ -10,8 +10,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
-import shutil
 import time
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -23,6 +21,7 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.control.manual import ManualSchedule
 from agvsim.errors import InputError
+from agvsim.outputs import atomic_output_dir
 from agvsim.scenario import Scenario, dump_scenario
 from agvsim.sim import Simulation
 
@@ -88,6 +87,14 @@ def _rms(values: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(values**2))) if values.size else None
 
 
+def manual_schedule(scenario: Scenario) -> ManualSchedule:
+    """The scenario's manual track-speed schedule."""
+    return ManualSchedule(
+        [c.t_s for c in scenario.manual.schedule],
+        [(c.left_mps, c.right_mps) for c in scenario.manual.schedule],
+    )
+
+
 def run_scenario(
     scenario: Scenario, *, source: str = "scenario", progress: bool = False
 ) -> RunResult:
@@ -117,10 +124,7 @@ def run_scenario(
     rng = np.random.default_rng(scenario.seed)
     sim = Simulation(scenario, rng)
     path = scenario.path()
-    schedule = ManualSchedule(
-        [c.t_s for c in scenario.manual.schedule],
-        [(c.left_mps, c.right_mps) for c in scenario.manual.schedule],
-    )
+    schedule = manual_schedule(scenario)
     period = scenario.timing.control_period_s
     n_ticks = round(scenario.duration_s / period)
 
@@ -203,18 +207,6 @@ def run_scenario(
     return RunResult(summary=summary, rows=rows, beacons=sim.info.beacons)
 
 
-def _check_out_dir(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise InputError(str(out), "--out", "exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
-        if not any((out / f).exists() for f in RUN_MARKER_FILES):
-            raise InputError(
-                str(out),
-                "--out",
-                "is a non-empty directory that is not an agvsim run; not replacing it",
-            )
-
-
 def _cell(value: Any) -> str:
     if value is None:
         return ""
@@ -223,14 +215,7 @@ def _cell(value: Any) -> str:
 
 def write_outputs(result: RunResult, scenario: Scenario, out: str | Path) -> Path:
     """Writes the run directory; ``out`` is replaced only once every file is complete."""
-    out = Path(out)
-    _check_out_dir(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    try:
+    with atomic_output_dir(out, RUN_MARKER_FILES) as tmp:
         with open(tmp / "trajectory.csv", "w", newline="", encoding="utf-8") as f:
             writer = csv.writer(f, lineterminator="\n")
             writer.writerow(TRAJECTORY_COLUMNS)
@@ -240,13 +225,6 @@ def write_outputs(result: RunResult, scenario: Scenario, out: str | Path) -> Pat
 
         plot_trajectory(scenario, result, tmp / "trajectory.png")
         # summary.json last: its presence marks a complete directory.
-        (tmp / "summary.json").write_text(
-            json.dumps(result.summary, indent=2) + "\n", encoding="utf-8"
-        )
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-    return out
+        text = json.dumps(result.summary, indent=2) + "\n"
+        (tmp / "summary.json").write_text(text, encoding="utf-8")
+    return Path(out)

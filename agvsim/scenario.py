@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agvsim.control.path import Polyline
 from agvsim.errors import InputError
-from agvsim.perception.lens import LENS_MODELS
+from agvsim.perception.lens import LENS_MODELS, Lens, make_lens
 
 FAULT_KINDS = (
     "beacon_occluded",
@@ -32,6 +32,10 @@ FAULT_KINDS = (
     "odometry_bias",
     "colour_distractor",
 )
+
+# Beacon discs are this thick; by default their top touches the ceiling, so the face the camera
+# sees is this far below it (flush with the ceiling face would z-fight in the renderer).
+BEACON_THICKNESS_M = 0.01
 
 # The AGV's footprint (models/agv/agv.xml): half-length and half-width of the tracks' outline.
 AGV_HALF_LENGTH_M = 0.35
@@ -171,7 +175,8 @@ class LandmarkConfig(Section):
         None,
         ge=0.5,
         le=10.0,
-        description="Height of the beacons' visible face above the floor. Null: on the ceiling.",
+        description="Height of the beacons' visible (lower) face above the floor. Null: the "
+        "discs are mounted on the ceiling, their face 1 cm below it.",
     )
 
 
@@ -227,11 +232,26 @@ class AgvConfig(Section):
 # --- camera ---------------------------------------------------------------------------------------
 
 
+class CameraEffects(Section):
+    """Image effects of the simulated sensor, each off by default; the noise is seeded."""
+
+    noise_std: float = Field(
+        0.0, ge=0.0, le=64.0, description="Additive Gaussian sensor noise, grey levels (0-255)."
+    )
+    vignetting: float = Field(
+        0.0, ge=0.0, le=1.0, description="Brightness lost at the image-circle rim (0: none)."
+    )
+    exposure_gain: float = Field(
+        1.0, gt=0.0, le=8.0, description="Brightness multiplier (1: nominal exposure)."
+    )
+    blur_sigma_px: float = Field(0.0, ge=0.0, le=10.0, description="Gaussian defocus blur.")
+
+
 class CameraConfig(Section):
     """The upward fish-eye camera (paper §2.2: 185°, 720×576 PAL, 25 fps, lens 0.88 m up)."""
 
     height_m: float = Field(0.88, ge=0.3, le=3.0, description="Lens centre above the floor.")
-    lens: Literal[LENS_MODELS] = Field("equidistant", description="Radial lens model.")  # type: ignore[valid-type]
+    lens_model: Literal[LENS_MODELS] = Field("equidistant", description="Radial lens model.")  # type: ignore[valid-type]
     focal_px: float | None = Field(
         None,
         gt=10.0,
@@ -249,6 +269,27 @@ class CameraConfig(Section):
         max_length=4,
         description="Kannala-Brandt k1..k4 (lens: kannala_brandt only).",
     )
+    effects: CameraEffects = Field(default_factory=CameraEffects, description="Image effects.")
+    face_supersample: float = Field(
+        1.0,
+        ge=0.5,
+        le=3.0,
+        description="Cube-face focal length relative to the lens focal length. At 1 the faces "
+        "sample as densely as the lens does radially; the equidistant lens stretches the rim "
+        "tangentially by up to θ/sin θ (1.57x at 90°), which only 1.6 would match.",
+    )
+
+    def lens(self) -> Lens:
+        """The lens model this section describes (raises ValueError on impossible parameters)."""
+        return make_lens(
+            self.lens_model,
+            width=self.width_px,
+            height=self.height_px,
+            focal_px=self.focal_px,
+            center_px=None if self.center_px is None else tuple(self.center_px),
+            fov_deg=self.fov_deg,
+            kb_coeffs=tuple(self.kb_coeffs),
+        )
 
 
 # --- control --------------------------------------------------------------------------------------
@@ -407,7 +448,7 @@ def landmark_layout(scenario: Scenario) -> list[dict[str, Any]]:
     path = scenario.path()
     height = lm.mounting_height_m
     if height is None:
-        height = scenario.corridor.ceiling_height_m
+        height = scenario.corridor.ceiling_height_m - BEACON_THICKNESS_M
     beacons: list[dict[str, Any]] = []
     half = lm.beacon_separation_m / 2.0
     group = 0
@@ -484,13 +525,14 @@ def check_consistency(scenario: Scenario, source: str) -> None:
 
     lm = sc.landmarks
     height = lm.mounting_height_m
-    if height is not None and height > c.ceiling_height_m:
+    if height is not None and height + BEACON_THICKNESS_M > c.ceiling_height_m + 1e-9:
         raise InputError(
             source,
             "landmarks.mounting_height_m",
-            f"{height:g} m is above the ceiling ({c.ceiling_height_m:g} m)",
+            f"{height:g} m leaves no room for the {BEACON_THICKNESS_M * 100:g} cm disc below the "
+            f"ceiling ({c.ceiling_height_m:g} m)",
         )
-    face = c.ceiling_height_m if height is None else height
+    face = c.ceiling_height_m - BEACON_THICKNESS_M if height is None else height
     if face <= sc.camera.height_m + 0.1:
         raise InputError(
             source,
@@ -566,8 +608,12 @@ def check_consistency(scenario: Scenario, source: str) -> None:
                 f"semi_automatic.commands[{i}].speed_mps",
                 "give speed_mps with set_speed, and only then",
             )
-    if sc.camera.lens == "orthographic" and sc.camera.fov_deg > 180.0:
+    if sc.camera.lens_model == "orthographic" and sc.camera.fov_deg > 180.0:
         raise InputError(source, "camera.fov_deg", "an orthographic lens sees at most 180°")
+    try:
+        sc.camera.lens()
+    except ValueError as e:
+        raise InputError(source, "camera", str(e)) from None
 
 
 # --- loading --------------------------------------------------------------------------------------

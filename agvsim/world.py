@@ -15,13 +15,14 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.scenario import Scenario, landmark_layout
+from agvsim.scenario import BEACON_THICKNESS_M, Scenario, landmark_layout
 
 _BOX = mujoco.mjtGeom.mjGEOM_BOX
-_CYLINDER = mujoco.mjtGeom.mjGEOM_CYLINDER
+_MESH = mujoco.mjtGeom.mjGEOM_MESH
 
 WALL_THICKNESS_M = 0.1
-BEACON_THICKNESS_M = 0.01
+# Beacon discs are 48-gon prisms (a mesh): MuJoCo's cylinders cost ~7x more to render on llvmpipe.
+BEACON_SEGMENTS = 48
 # Collision bits (models/agv/agv.xml): bit 1 floor <-> tracks, bit 2 AGV <-> walls and obstacles.
 # Walls and obstacles only receive (contype 0), so they never collide with each other or the floor.
 _ENVIRONMENT = {"contype": 0, "conaffinity": 2}
@@ -45,6 +46,18 @@ class WorldInfo:
 
 def _yaw_quat(yaw: float) -> list[float]:
     return [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+
+
+def _add_disc_mesh(spec: mujoco.MjSpec, name: str, radius: float) -> None:
+    """A disc of the beacon thickness centred on its origin, axis along z, as a polygon prism."""
+    a = 2.0 * np.pi * np.arange(BEACON_SEGMENTS) / BEACON_SEGMENTS
+    # Scale the polygon so its area equals the circle's: its centroid and size then match a disc.
+    rp = radius * np.sqrt(2.0 * np.pi / (BEACON_SEGMENTS * np.sin(2.0 * np.pi / BEACON_SEGMENTS)))
+    ring = np.stack([rp * np.cos(a), rp * np.sin(a)], axis=1)
+    half = BEACON_THICKNESS_M / 2.0
+    z = np.full(len(a), half)
+    verts = np.concatenate([np.c_[ring, -z], np.c_[ring, z]])
+    spec.add_mesh(name=name, uservert=verts.ravel().tolist())
 
 
 def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
@@ -110,15 +123,16 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
 
     # Beacons: flat discs whose lower face is at the mounting height.
     beacons = landmark_layout(scenario)
-    r = scenario.landmarks.disc_diameter_m / 2.0
+    _add_disc_mesh(spec, "beacon_disc", scenario.landmarks.disc_diameter_m / 2.0)
     for b in beacons:
         x, y, z = b["world_xyz"]
         world.add_geom(
             name=f"{names.BEACON_PREFIX}{b['id']}",
-            type=_CYLINDER,
+            type=_MESH,
+            meshname="beacon_disc",
             pos=[x, y, z + BEACON_THICKNESS_M / 2.0],
-            size=[r, BEACON_THICKNESS_M / 2.0, 0.0],
             rgba=[*b["rgb"], 1.0],
+            material="beacon",
             **_VISUAL_ONLY,
         )
 

@@ -41,7 +41,11 @@ CASES = {
         "manual.schedule[0].t_s",
         "greater",
     ),
-    "bad enum": ({**MANUAL, "camera": {"lens": "pinhole"}}, "camera.lens", "equidistant"),
+    "bad enum": (
+        {**MANUAL, "camera": {"lens_model": "pinhole"}},
+        "camera.lens_model",
+        "equidistant",
+    ),
     "camera period not a multiple of the physics step": (
         {**MANUAL, "camera": {"frame_rate_hz": 30}},
         "camera.frame_rate_hz",

@@ -47,7 +47,8 @@ def test_landmarks_are_equidistant_two_colour_pairs_on_the_ceiling():
         assert b["world_xyz"][0] - a["world_xyz"][0] == pytest.approx(
             sc.landmarks.beacon_separation_m
         )
-    assert {b["world_xyz"][2] for b in beacons} == {sc.corridor.ceiling_height_m}
+    # the discs hang flush under the ceiling; world_xyz is the centre of their visible face
+    assert {b["world_xyz"][2] for b in beacons} == {sc.corridor.ceiling_height_m - 0.01}
 
 
 def test_overrides_set_nested_fields_and_list_items(tmp_path):

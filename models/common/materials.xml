@@ -10,5 +10,7 @@
     <material name="radiator" rgba="0.93 0.93 0.90 1" specular="0"/>
     <material name="fire_hydrant" rgba="0.80 0.06 0.05 1" specular="0"/>
     <material name="obstacle" rgba="0.55 0.35 0.20 1" specular="0"/>
+    <!-- beacons take their colour from the geom rgba; the material only removes the specular part -->
+    <material name="beacon" rgba="1 1 1 1" specular="0" shininess="0"/>
   </asset>
 </mujoco>

@@ -1,0 +1,482 @@
+"""The fish-eye camera: cube-face rendering with MuJoCo, one ``cv2.remap`` into the lens image.
+
+MuJoCo renders only pinhole cameras (mujoco#1859), so the 185° lens is made of five pinhole faces
+around the lens centre: the zenith face and four side faces, each cropped (asymmetric frustum) to
+the part of it that the lens sees; nothing looks down. All five are drawn into one offscreen
+atlas after a single scene update and read back once; a look-up table built once per lens maps
+every fish-eye pixel to its atlas position.
+
+Frames: the camera frame is OpenCV's (DESIGN §4): x along u, y along v, z up out of the lens.
+A face is drawn with an OpenGL camera (x right, y up, looking along -z).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import cv2
+import mujoco
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.perception.lens import Lens
+from agvsim.scenario import CameraConfig, CameraEffects
+
+# OpenCV camera frame from MuJoCo's camera frame: y and z negated.
+CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
+# Faces: (name, axis the face looks along, "up" of the face image), in the camera frame.
+_FACES = (
+    ("zenith", (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)),
+    ("side_px", (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    ("side_nx", (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    ("side_py", (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    ("side_ny", (0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
+)
+NEAR_M = 0.01
+FAR_M = 200.0
+# Extra face pixels around what the lens needs, for bilinear interpolation at the crop border.
+_MARGIN_PX = 2.0
+
+
+@dataclass(frozen=True)
+class Face:
+    """One pinhole face of the cube.
+
+    Attributes:
+        name: face name.
+        gl_from_cam: (3, 3) rotation from the camera frame to the face's OpenGL camera frame.
+        tx0, tx1, ty0, ty1: the face's window on its image plane at unit distance (tangents).
+        width, height: face size in pixels; pixels are square, ``focal`` per unit tangent.
+        x0, y0: position of the face's lower-left corner in the atlas (rows count from the bottom,
+            as ``glReadPixels`` returns them).
+    """
+
+    name: str
+    gl_from_cam: np.ndarray
+    tx0: float
+    tx1: float
+    ty0: float
+    ty1: float
+    width: int
+    height: int
+    x0: int
+    y0: int
+
+
+@dataclass(frozen=True)
+class CubemapLayout:
+    """Faces, atlas size and the fish-eye look-up table (built once per lens).
+
+    Attributes:
+        faces: the faces that some fish-eye pixel uses.
+        focal: face focal length in pixels per unit tangent.
+        atlas_width, atlas_height: size of the offscreen atlas.
+        map1, map2: ``cv2.remap`` maps (fixed point, from ``cv2.convertMaps``) from fish-eye pixels
+            to atlas pixels; pixels outside the image circle map outside the atlas (black).
+        map_x, map_y: the same maps in float32, for nearest-neighbour (id mask) remaps.
+        inside: (H, W) bool, pixels inside the image circle.
+    """
+
+    faces: tuple[Face, ...]
+    focal: float
+    atlas_width: int
+    atlas_height: int
+    map1: np.ndarray
+    map2: np.ndarray
+    map_x: np.ndarray
+    map_y: np.ndarray
+    inside: np.ndarray
+
+
+def _gl_from_cam(axis: tuple[float, ...], up: tuple[float, ...]) -> np.ndarray:
+    z = -np.asarray(axis)  # OpenGL looks along -z
+    y = np.asarray(up)
+    x = np.cross(y, z)
+    return np.stack([x, y, z])
+
+
+@functools.lru_cache(maxsize=8)
+def layout_for(lens: Lens, supersample: float = 1.0) -> CubemapLayout:
+    """Builds (and caches) the faces and the look-up table for a lens.
+
+    The face focal length is ``supersample * lens.focal_px``: at 1 the faces sample as densely as
+    an equidistant lens does radially (dr/dθ = f); at the face centres a pinhole samples at exactly
+    its focal length and more densely elsewhere.
+    """
+    h, w = lens.height, lens.width
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    bearings = lens.unproject(np.stack([u.ravel(), v.ravel()], axis=1))
+    inside = np.isfinite(bearings[:, 0])
+    b = bearings[inside]
+    focal = supersample * lens.focal_px
+    margin = _MARGIN_PX / focal
+
+    # Each bearing goes to the face of its dominant axis (zenith wins ties).
+    x, y, z = np.abs(b[:, 0]), np.abs(b[:, 1]), b[:, 2]
+    choice = np.where(
+        (z >= x) & (z >= y),
+        0,
+        np.where(x >= y, np.where(b[:, 0] > 0, 1, 2), np.where(b[:, 1] > 0, 3, 4)),
+    )
+    faces: list[Face] = []
+    tangents: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for k, (name, axis, up) in enumerate(_FACES):
+        sel = np.flatnonzero(choice == k)
+        if sel.size == 0:
+            continue
+        r = _gl_from_cam(axis, up)
+        d = b[sel] @ r.T
+        tx, ty = d[:, 0] / -d[:, 2], d[:, 1] / -d[:, 2]
+        tx0, ty0 = tx.min() - margin, ty.min() - margin
+        width = math.ceil((tx.max() + margin - tx0) * focal)
+        height = math.ceil((ty.max() + margin - ty0) * focal)
+        faces.append(Face(name, r, tx0, tx0 + width / focal, ty0, ty0 + height / focal,
+                          width, height, 0, 0))  # fmt: skip
+        tangents.append((sel, tx, ty))
+
+    # Atlas: the zenith face on the left, the side faces in two columns of two to its right.
+    placed = [faces[0]]
+    col_x = faces[0].width
+    side = faces[1:]
+    for i in range(0, len(side), 2):
+        pair = side[i : i + 2]
+        y = 0
+        for f in pair:
+            placed.append(Face(**{**f.__dict__, "x0": col_x, "y0": y}))
+            y += f.height
+        col_x += max(f.width for f in pair)
+    atlas_w = col_x
+    atlas_h = max(max(f.y0 + f.height for f in placed), placed[0].height)
+
+    map_x = np.full(h * w, -10.0, np.float32)
+    map_y = np.full(h * w, -10.0, np.float32)
+    idx = np.flatnonzero(inside)
+    for f, (sel, tx, ty) in zip(placed, tangents, strict=True):
+        # Continuous face coordinates (0 at the face edge) to array indices (pixel centres at +0.5).
+        map_x[idx[sel]] = f.x0 + (tx - f.tx0) * focal - 0.5
+        map_y[idx[sel]] = f.y0 + (ty - f.ty0) * focal - 0.5
+    map_x, map_y = map_x.reshape(h, w), map_y.reshape(h, w)
+    map1, map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+    return CubemapLayout(
+        faces=tuple(placed), focal=focal, atlas_width=atlas_w, atlas_height=atlas_h,
+        map1=map1, map2=map2, map_x=map_x, map_y=map_y, inside=inside.reshape(h, w),
+    )  # fmt: skip
+
+
+class ImageEffects:
+    """Optional, seeded sensor effects applied to a rendered fish-eye image.
+
+    Order: exposure gain and vignetting (one multiplicative gain image), blur, additive noise.
+
+    Args:
+        config: the camera's effects section.
+        lens: the lens (for the image circle of the vignetting).
+        rng: generator for the noise.
+    """
+
+    def __init__(self, config: CameraEffects, lens: Lens, rng: np.random.Generator) -> None:
+        self.config = config
+        self._rng = rng
+        v, u = np.mgrid[0 : lens.height, 0 : lens.width].astype(np.float32)
+        rho = np.hypot(u - lens.cx, v - lens.cy) / max(lens.max_radius_px, 1.0)
+        # cos^4-style fall-off reaching (1 - vignetting) at the rim of the image circle.
+        falloff = 1.0 - config.vignetting * np.clip(rho, 0.0, 1.0) ** 2
+        self._gain = (config.exposure_gain * falloff)[..., None].astype(np.float32)
+        self._unity_gain = config.exposure_gain == 1.0 and config.vignetting == 0.0
+
+    @property
+    def active(self) -> bool:
+        """Whether any effect changes the image."""
+        c = self.config
+        return not self._unity_gain or c.blur_sigma_px > 0 or c.noise_std > 0
+
+    def apply(self, image: np.ndarray) -> np.ndarray:
+        """Returns a new (H, W, 3) uint8 image with the effects applied."""
+        c = self.config
+        out = image.astype(np.float32)
+        if not self._unity_gain:
+            out *= self._gain
+        if c.blur_sigma_px > 0:
+            out = cv2.GaussianBlur(out, (0, 0), c.blur_sigma_px)
+        if c.noise_std > 0:
+            # float32 draws: half the cost of float64 ones, and the image is float32 anyway.
+            noise = self._rng.standard_normal(out.shape, dtype=np.float32)
+            out += c.noise_std * noise
+        return cv2.convertScaleAbs(out)  # rounds and saturates to uint8
+
+
+class FisheyeRenderer:
+    """Renders the fish-eye image (and an id mask) from the AGV's upward camera.
+
+    Create it after any ``fork`` (EGL contexts do not survive one) and close it when done.
+
+    Args:
+        model: the compiled world (its offscreen buffer is enlarged to the atlas if needed).
+        lens: the lens model.
+        supersample: face focal length relative to the lens focal length.
+        camera: name of the MuJoCo camera that gives the lens pose.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        lens: Lens,
+        *,
+        supersample: float = 1.0,
+        camera: str = names.CAMERA,
+    ) -> None:
+        self.model = model
+        self.lens = lens
+        self.layout = layout_for(lens, supersample)
+        lay = self.layout
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, lay.atlas_width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, lay.atlas_height)
+        self._gl = mujoco.GLContext(lay.atlas_width, lay.atlas_height)
+        self._gl.make_current()
+        # No multisampling for the faces (it doubles the read-back cost on llvmpipe; the remap
+        # interpolates anyway). The setting is read when the context is made: restore it after.
+        samples, model.vis.quality.offsamples = model.vis.quality.offsamples, 0
+        try:
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        finally:
+            model.vis.quality.offsamples = samples
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * model.ngeom))
+        self._option = mujoco.MjvOption()
+        # Only the world is seen: the robot's own visual (2) and collision (3) groups sit below
+        # the lens, and decorations (frames, contact points) are not part of the image.
+        self._option.geomgroup[2] = 0
+        self._option.geomgroup[3] = 0
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = model.camera(camera).id
+        self._cam_id = self._camera.fixedcamid
+        self._catmask = int(mujoco.mjtCatBit.mjCAT_STATIC | mujoco.mjtCatBit.mjCAT_DYNAMIC)
+        self._atlas = np.empty((lay.atlas_height, lay.atlas_width, 3), np.uint8)
+        self._full = mujoco.MjrRect(0, 0, lay.atlas_width, lay.atlas_height)
+        self._rects = [mujoco.MjrRect(f.x0, f.y0, f.width, f.height) for f in lay.faces]
+        if model.nlight == 0 or model.light(0).name != names.FISHEYE_LIGHT:
+            raise ValueError(f"the model's first light must be {names.FISHEYE_LIGHT!r}")
+        self._closed = False
+
+    # --- poses ---------------------------------------------------------------------------------
+
+    def world_from_camera(self, data: mujoco.MjData) -> np.ndarray:
+        """(4, 4) rigid transform of the OpenCV-style camera frame in the world."""
+        t = np.eye(4)
+        t[:3, :3] = data.cam_xmat[self._cam_id].reshape(3, 3) @ CV_FROM_MJ
+        t[:3, 3] = data.cam_xpos[self._cam_id]
+        return t
+
+    # --- rendering -----------------------------------------------------------------------------
+
+    def _draw_faces(self, data: mujoco.MjData, segmentation: bool) -> np.ndarray:
+        if self._closed:
+            raise RuntimeError("the renderer is closed")
+        self._gl.make_current()
+        scn = self._scene
+        mujoco.mjv_updateScene(
+            self.model, data, self._option, None, self._camera, self._catmask, scn
+        )
+        scn.nlight = 1  # light_ceiling only: every further light costs ~1 ms on llvmpipe
+        scn.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segmentation
+        scn.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segmentation
+        world_from_cam = self.world_from_camera(data)
+        r_wc, pos = world_from_cam[:3, :3], world_from_cam[:3, 3]
+        for face, rect in zip(self.layout.faces, self._rects, strict=True):
+            forward = r_wc @ -face.gl_from_cam[2]
+            up = r_wc @ face.gl_from_cam[1]
+            for glcam in scn.camera:
+                glcam.pos[:] = pos
+                glcam.forward[:] = forward
+                glcam.up[:] = up
+                glcam.orthographic = 0
+                glcam.frustum_near = NEAR_M
+                glcam.frustum_far = FAR_M
+                glcam.frustum_center = NEAR_M * (face.tx0 + face.tx1) / 2.0
+                glcam.frustum_width = NEAR_M * (face.tx1 - face.tx0) / 2.0
+                glcam.frustum_bottom = NEAR_M * face.ty0
+                glcam.frustum_top = NEAR_M * face.ty1
+            mujoco.mjr_render(rect, scn, self._ctx)
+        mujoco.mjr_readPixels(self._atlas, None, self._full, self._ctx)
+        return self._atlas
+
+    def render_atlas(self, data: mujoco.MjData) -> np.ndarray:
+        """The raw face atlas (rows bottom-up), for inspection. (Ha, Wa, 3) uint8, a copy."""
+        return self._draw_faces(data, segmentation=False).copy()
+
+    def render(self, data: mujoco.MjData) -> np.ndarray:
+        """The fish-eye image: (H, W, 3) uint8 RGB, black outside the image circle (a new array)."""
+        atlas = self._draw_faces(data, segmentation=False)
+        lay = self.layout
+        return cv2.remap(
+            atlas, lay.map1, lay.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )  # fmt: skip
+
+    def render_geom_ids(self, data: mujoco.MjData) -> np.ndarray:
+        """Per-pixel id of the geom seen: (H, W) int16, -1 for nothing or outside the circle.
+
+        Made through the same look-up table as the image, with nearest-neighbour sampling.
+        """
+        atlas = self._draw_faces(data, segmentation=True)
+        # mjRND_IDCOLOR encodes (segid + 1) in the 24-bit colour; segid indexes the scene's geoms.
+        code = (
+            atlas[..., 0].astype(np.int32)
+            | (atlas[..., 1].astype(np.int32) << 8)
+            | (atlas[..., 2].astype(np.int32) << 16)
+        )
+        scn = self._scene
+        seg_to_geom = np.full(scn.ngeom + 1, -1, np.int16)
+        for i in range(scn.ngeom):
+            g = scn.geoms[i]
+            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                seg_to_geom[g.segid + 1] = g.objid
+        code = np.where(code <= scn.ngeom, code, 0)
+        ids = seg_to_geom[code].astype(np.int16)
+        lay = self.layout
+        return cv2.remap(
+            ids, lay.map_x, lay.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+            borderValue=-1,
+        )  # fmt: skip
+
+    # --- lifetime ------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Frees the GL context (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self._ctx.free()
+            self._gl.free()
+
+    def __enter__(self) -> FisheyeRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --- ground truth ---------------------------------------------------------------------------------
+
+# Rays for the occlusion test see the world's groups only (not the robot's own 2 and 3).
+_WORLD_GROUPS = np.array([1, 1, 0, 0, 1, 1], np.uint8)
+
+
+def beacon_ground_truth(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    lens: Lens,
+    world_from_camera: np.ndarray,
+    beacons: list[dict],
+) -> list[list[float] | None]:
+    """Analytic pixel position of each beacon's face centre, or None when it is not imaged.
+
+    None when the centre lies outside the field of view or when a MuJoCo ray cast from the lens
+    centre meets some other geom before the beacon (occlusion).
+
+    Args:
+        model, data: the world.
+        lens: the lens model.
+        world_from_camera: (4, 4) camera pose (OpenCV-style camera frame).
+        beacons: the world's beacons (``id`` and ``world_xyz`` of each).
+
+    Returns:
+        One ``[u, v]`` or None per beacon, in order.
+    """
+    if not beacons:
+        return []
+    r_wc, origin = world_from_camera[:3, :3], world_from_camera[:3, 3]
+    points = np.array([b["world_xyz"] for b in beacons], dtype=np.float64)
+    uv = lens.project((points - origin) @ r_wc)  # rows: R^T (p - t)
+    agv = model.body(names.AGV_BODY).id
+    geomid = np.zeros(1, np.int32)
+    out: list[list[float] | None] = []
+    for b, p, px in zip(beacons, points, uv, strict=True):
+        if not np.isfinite(px[0]):
+            out.append(None)
+            continue
+        vec = p - origin
+        dist = mujoco.mj_ray(model, data, origin, vec, _WORLD_GROUPS, 1, agv, geomid)
+        beacon_geom = model.geom(f"{names.BEACON_PREFIX}{b['id']}").id
+        # mj_ray scales by |vec|: the beacon's face is hit at distance 1.
+        visible = dist < 0 or geomid[0] == beacon_geom or dist >= 1.0 - 1e-6
+        out.append([float(px[0]), float(px[1])] if visible else None)
+    return out
+
+
+def beacon_id_mask(geom_ids: np.ndarray, model: mujoco.MjModel, n_beacons: int) -> np.ndarray:
+    """Turns a per-pixel geom-id image into a per-pixel beacon-id mask ((H, W) int16, -1: none)."""
+    lut = np.full(model.ngeom + 1, -1, np.int16)
+    for i in range(n_beacons):
+        lut[model.geom(f"{names.BEACON_PREFIX}{i}").id] = i
+    return lut[np.where(geom_ids >= 0, geom_ids, model.ngeom)]
+
+
+# --- the camera of a scenario ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame with its ground truth.
+
+    Attributes:
+        t_s: simulated time of the exposure.
+        image: (H, W, 3) uint8 RGB fish-eye image.
+        world_from_camera: (4, 4) pose of the camera frame (OpenCV style) in the world.
+        landmarks_uv: per beacon, the analytic ``[u, v]`` of its face centre, or None.
+    """
+
+    t_s: float
+    image: np.ndarray
+    world_from_camera: np.ndarray
+    landmarks_uv: list[list[float] | None]
+
+
+class Camera:
+    """The scenario's fish-eye camera: renderer, image effects and ground truth together.
+
+    Args:
+        model: the compiled world.
+        beacons: the world's beacons (:attr:`agvsim.world.WorldInfo.beacons`).
+        config: the scenario's camera section.
+        rng: generator for the image noise.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        beacons: list[dict],
+        config: CameraConfig,
+        rng: np.random.Generator,
+    ) -> None:
+        self.model = model
+        self.beacons = beacons
+        self.lens = config.lens()
+        self.renderer = FisheyeRenderer(model, self.lens, supersample=config.face_supersample)
+        self.effects = ImageEffects(config.effects, self.lens, rng)
+
+    def capture(self, data: mujoco.MjData) -> Frame:
+        """Renders the frame at the state in ``data``, applies the effects, adds ground truth."""
+        image = self.renderer.render(data)
+        if self.effects.active:
+            image = self.effects.apply(image)
+        pose = self.renderer.world_from_camera(data)
+        uv = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
+        return Frame(float(data.time), image, pose, uv)
+
+    def landmark_mask(self, data: mujoco.MjData) -> np.ndarray:
+        """Per-pixel beacon id ((H, W) int16, -1: no beacon), through the image's look-up table."""
+        ids = self.renderer.render_geom_ids(data)
+        return beacon_id_mask(ids, self.model, len(self.beacons))
+
+    def close(self) -> None:
+        """Frees the renderer."""
+        self.renderer.close()
+
+    def __enter__(self) -> Camera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
