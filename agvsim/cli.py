@@ -31,7 +31,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         overrides.append(f"seed={args.seed}")
     scenario = load_scenario(args.scenario, overrides)
     out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
-    result = run_scenario(scenario, source=args.scenario, progress=sys.stderr.isatty())
+    sensor = None if args.sensor == "none" else args.sensor
+    result = run_scenario(
+        scenario, sensor=sensor, source=args.scenario, progress=sys.stderr.isatty()
+    )
     write_outputs(result, scenario, out)
     s = result.summary
     status = "completed" if s["completed"] else f"terminated: {s['terminated_reason']}"
@@ -140,9 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, help="override the scenario's seed")
     run.add_argument(
         "--sensor",
-        choices=("rendered", "analytic"),
+        choices=("rendered", "analytic", "none"),
         default="rendered",
-        help="perception input (used by the automatic modes; manual mode runs no perception)",
+        help="perception input: the rendered fish-eye camera (default), the analytic "
+        "ground-truth projection, or none (physics only)",
     )
     _add_scenario_options(run)
     run.set_defaults(func=_cmd_run)

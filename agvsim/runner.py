@@ -19,11 +19,10 @@ from typing import Any
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.control.manual import ManualSchedule
 from agvsim.errors import InputError
+from agvsim.loop import FRAME_COLUMNS, Loop
 from agvsim.outputs import atomic_output_dir
 from agvsim.scenario import Scenario, dump_scenario
-from agvsim.sim import Simulation
 
 TRAJECTORY_COLUMNS = (
     "t",
@@ -58,11 +57,13 @@ class RunResult:
         summary: the ``summary.json`` mapping.
         rows: one list per control tick, in :data:`TRAJECTORY_COLUMNS` order (None = empty cell).
         beacons: the world's beacons (for plots).
+        frame_rows: one row per camera frame in :data:`agvsim.loop.FRAME_COLUMNS` order.
     """
 
     summary: dict[str, Any]
     rows: list[list[Any]] = field(default_factory=list)
     beacons: list[dict[str, Any]] = field(default_factory=list)
+    frame_rows: list[list[Any]] = field(default_factory=list)
 
 
 def versions() -> dict[str, str]:
@@ -87,21 +88,18 @@ def _rms(values: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(values**2))) if values.size else None
 
 
-def manual_schedule(scenario: Scenario) -> ManualSchedule:
-    """The scenario's manual track-speed schedule."""
-    return ManualSchedule(
-        [c.t_s for c in scenario.manual.schedule],
-        [(c.left_mps, c.right_mps) for c in scenario.manual.schedule],
-    )
-
-
 def run_scenario(
-    scenario: Scenario, *, source: str = "scenario", progress: bool = False
+    scenario: Scenario,
+    *,
+    sensor: str | None = "rendered",
+    source: str = "scenario",
+    progress: bool = False,
 ) -> RunResult:
     """Runs a scenario to its end (or until the AGV hits something).
 
     Args:
         scenario: a validated scenario.
+        sensor: ``"rendered"``, ``"analytic"``, or None to run the physics alone.
         source: the scenario's file name, for error messages.
         progress: show a progress bar (on a terminal).
 
@@ -112,8 +110,8 @@ def run_scenario(
         raise InputError(
             source,
             "mode",
-            f"'{scenario.mode}' needs the closed loop (perception and navigation), which this "
-            "version does not have yet; use mode: manual",
+            f"'{scenario.mode}' needs the closed loop (navigation), which this version does not "
+            "have yet; use mode: manual",
         )
     if scenario.faults:
         raise InputError(source, "faults", "fault injection is not simulated in this version yet")
@@ -121,65 +119,46 @@ def run_scenario(
     from tqdm import tqdm
 
     wall_start = time.perf_counter()
-    rng = np.random.default_rng(scenario.seed)
-    sim = Simulation(scenario, rng)
-    path = scenario.path()
-    schedule = manual_schedule(scenario)
-    period = scenario.timing.control_period_s
-    n_ticks = round(scenario.duration_s / period)
-
+    loop = Loop(scenario, sensor, np.random.default_rng(scenario.seed))
+    n_ticks = round(scenario.duration_s / loop.period)
     rows: list[list[Any]] = []
     terminated_reason: str | None = None
     distance = 0.0
     prev_xy: tuple[float, float] | None = None
-    with tqdm(total=n_ticks, disable=not progress, unit="tick", desc=scenario.name) as bar:
-        for k in range(n_ticks + 1):
-            t = k * period
-            state = sim.state()
-            errors = path.errors(state.x_m, state.y_m, state.yaw_rad)
-            left_cmd, right_cmd = schedule.command(t)
-            odo = sim.odometry()
-            ranges = sim.range_readings()
-            if prev_xy is not None:
-                distance += math.hypot(state.x_m - prev_xy[0], state.y_m - prev_xy[1])
-            prev_xy = (state.x_m, state.y_m)
-            rows.append(
-                [
-                    round(t, 9),
-                    state.x_m,
-                    state.y_m,
-                    state.yaw_rad,
-                    None,
-                    None,
-                    None,
-                    errors.cross_track_m,
-                    errors.heading_err_rad,
-                    left_cmd,
-                    right_cmd,
-                    None,
-                    state.track_left_mps,
-                    state.track_right_mps,
-                    state.speed_mps,
-                    state.yaw_rate_rps,
-                    odo.left_mps,
-                    odo.right_mps,
-                    *(float(r) for r in ranges),
-                ]
-            )
-            contact = sim.blocking_contact()
-            if contact is not None:
-                terminated_reason = f"collision with {contact}"
-                break
-            if k == n_ticks:
-                break
-            sim.step(left_cmd, right_cmd)
-            bar.update(1)
+    try:
+        with tqdm(total=n_ticks, disable=not progress, unit="tick", desc=scenario.name) as bar:
+            for k in range(n_ticks + 1):
+                tick = loop.tick()
+                s, e = tick.state, tick.estimate
+                if prev_xy is not None:
+                    distance += math.hypot(s.x_m - prev_xy[0], s.y_m - prev_xy[1])
+                prev_xy = (s.x_m, s.y_m)
+                rows.append(
+                    [
+                        round(k * loop.period, 9), s.x_m, s.y_m, s.yaw_rad,
+                        *((None,) * 3 if e is None else (float(e[0]), float(e[1]), float(e[2]))),
+                        tick.errors.cross_track_m, tick.errors.heading_err_rad,
+                        *tick.command, tick.n_beacons,
+                        s.track_left_mps, s.track_right_mps, s.speed_mps, s.yaw_rate_rps,
+                        *tick.odometry, *(float(r) for r in tick.ranges),
+                    ]
+                )  # fmt: skip
+                contact = loop.sim.blocking_contact()
+                if contact is not None:
+                    terminated_reason = f"collision with {contact}"
+                    break
+                if k == n_ticks:
+                    break
+                bar.update(1)
+    finally:
+        loop.close()
 
     wall = time.perf_counter() - wall_start
     sim_time = rows[-1][0]
     col = TRAJECTORY_COLUMNS.index
     cross = np.array([r[col("cross_track_m")] for r in rows])
     heading = np.array([r[col("heading_err_rad")] for r in rows])
+    perception = loop.stats.summary() if sensor is not None else {}
     summary: dict[str, Any] = {
         "scenario": scenario.name,
         "mode": scenario.mode,
@@ -188,23 +167,28 @@ def run_scenario(
         "cross_track_rms_m": _rms(cross),
         "cross_track_max_m": float(np.max(np.abs(cross))),
         "heading_rms_deg": math.degrees(_rms(heading) or 0.0),
-        # No perception runs in manual mode: the estimate metrics are present and null.
-        "localisation_rms_m": None,
-        "localisation_heading_rms_deg": None,
+        # Without perception the estimate metrics are present and null.
+        "localisation_rms_m": perception.get("localisation_rms_m"),
+        "localisation_heading_rms_deg": perception.get("localisation_heading_rms_deg"),
         "mean_speed_mps": distance / sim_time if sim_time > 0 else 0.0,
         "distance_m": distance,
         "sim_time_s": sim_time,
         "wall_time_s": wall,
         "real_time_factor": sim_time / wall if wall > 0 else None,
-        "tracker_reinits": None,
-        "frames_without_fix": None,
+        "tracker_reinits": perception.get("tracker_reinits"),
+        "frames_without_fix": perception.get("frames_without_fix"),
         "seed": scenario.seed,
-        "sensor": None,
+        "sensor": sensor,
+        "localisation_max_m": perception.get("localisation_max_m"),
+        "beacon_pixel_rms_px": perception.get("beacon_pixel_rms_px"),
+        "frames": perception.get("frames"),
         "control_ticks": len(rows),
-        "mujoco_warnings": sim.warnings(),
+        "mujoco_warnings": loop.sim.warnings(),
         "versions": versions(),
     }
-    return RunResult(summary=summary, rows=rows, beacons=sim.info.beacons)
+    return RunResult(
+        summary=summary, rows=rows, beacons=loop.sim.info.beacons, frame_rows=loop.stats.rows
+    )
 
 
 def _cell(value: Any) -> str:
@@ -220,6 +204,11 @@ def write_outputs(result: RunResult, scenario: Scenario, out: str | Path) -> Pat
             writer = csv.writer(f, lineterminator="\n")
             writer.writerow(TRAJECTORY_COLUMNS)
             writer.writerows([_cell(v) for v in row] for row in result.rows)
+        if result.frame_rows:
+            with open(tmp / "frames.csv", "w", newline="", encoding="utf-8") as f:
+                writer = csv.writer(f, lineterminator="\n")
+                writer.writerow(FRAME_COLUMNS)
+                writer.writerows([_cell(v) for v in row] for row in result.frame_rows)
         (tmp / "scenario.resolved.yaml").write_text(dump_scenario(scenario), encoding="utf-8")
         from agvsim.plotting import plot_trajectory
 

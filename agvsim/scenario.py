@@ -292,6 +292,60 @@ class CameraConfig(Section):
         )
 
 
+# --- perception ---------------------------------------------------------------------------------
+
+
+class AnalyticSensorConfig(Section):
+    """``--sensor analytic``: beacon pixels from the ground-truth projection, no rendering."""
+
+    pixel_noise_std_px: float = Field(0.25, ge=0.0, le=20.0, description="Noise on each pixel.")
+    miss_probability: float = Field(
+        0.0, ge=0.0, le=1.0, description="Chance that a visible beacon is not detected."
+    )
+    false_positives_per_frame: float = Field(
+        0.0, ge=0.0, le=50.0, description="Mean number of spurious detections (Poisson)."
+    )
+
+
+class PerceptionConfig(Section):
+    """Recogniser, particle-filter tracker, landmark groups and localisation (paper §4-5.1)."""
+
+    particles: int = Field(200, ge=10, le=5000, description="Particles per tracked beacon.")
+    valid_zone_deg: float = Field(
+        60.0, gt=5.0, le=92.5, description="Beacons farther off-axis than this are not used."
+    )
+    track_groups: int = Field(
+        2, ge=1, le=4, description="Landmark groups tracked at once (2 beacons each)."
+    )
+    likelihood_lambda: float = Field(20.0, gt=0.0, le=200.0, description="λ in exp(-λ d²).")
+    position_noise_px: float = Field(1.5, ge=0.0, le=50.0, description="PF diffusion per frame.")
+    velocity_noise_px: float = Field(0.5, ge=0.0, le=20.0, description="PF velocity diffusion.")
+    hue_tolerance_deg: float = Field(
+        24.0, gt=0.0, le=90.0, description="Recogniser: accepted hue difference."
+    )
+    saturation_min: int = Field(90, ge=0, le=255, description="Recogniser: saturation floor.")
+    pixel_std_px: float = Field(
+        0.4, gt=0.0, le=20.0, description="Assumed beacon pixel noise for the pose covariance."
+    )
+    fusion: Literal["ekf", "none"] = Field(
+        "ekf", description="Fuse track odometry with the vision fixes (filterpy EKF), or not."
+    )
+    effective_gauge_m: float = Field(
+        1.9,
+        gt=0.1,
+        le=10.0,
+        description="Odometry yaw rate = (v_right - v_left) / this; skid steering slips, so it is "
+        "several times the 0.48 m track gauge (measured for this AGV: ~1.9 m).",
+    )
+    start_uncertainty_m: float = Field(
+        0.3, gt=0.0, le=5.0, description="How well the AGV knows its start station (1 σ)."
+    )
+    start_uncertainty_deg: float = Field(5.0, gt=0.0, le=90.0, description="Same, for its yaw.")
+    analytic: AnalyticSensorConfig = Field(
+        default_factory=AnalyticSensorConfig, description="The analytic sensor."
+    )
+
+
 # --- control --------------------------------------------------------------------------------------
 
 
@@ -388,6 +442,13 @@ class Obstacle(Section):
         list[Annotated[float, Field(gt=0.0, le=10.0)]], Field(min_length=3, max_length=3)
     ] = Field(default_factory=lambda: [0.4, 0.4, 0.5], description="Full extents (x, y, z).")
     yaw_deg: float = Field(0.0, ge=-180.0, le=180.0, description="Rotation about z.")
+    elevation_m: float = Field(
+        0.0,
+        ge=0.0,
+        le=10.0,
+        description="Height of its underside (0: on the floor; more: hung "
+        "from above, e.g. an occluder under a beacon).",
+    )
     appear_s: float = Field(0.0, ge=0.0, description="Time it appears.")
     disappear_s: float | None = Field(None, gt=0.0, description="Time it goes. Null: never.")
 
@@ -409,6 +470,9 @@ class Scenario(Section):
     landmarks: LandmarkConfig = Field(default_factory=LandmarkConfig, description="Beacons.")
     agv: AgvConfig = Field(default_factory=AgvConfig, description="The AGV.")
     camera: CameraConfig = Field(default_factory=CameraConfig, description="The camera.")
+    perception: PerceptionConfig = Field(
+        default_factory=PerceptionConfig, description="Perception and localisation."
+    )
     control: ControlConfig = Field(default_factory=ControlConfig, description="Navigation.")
     manual: ManualConfig = Field(default_factory=ManualConfig, description="Manual mode.")
     semi_automatic: SemiAutomaticConfig = Field(
@@ -579,8 +643,10 @@ def check_consistency(scenario: Scenario, source: str) -> None:
             raise InputError(
                 source, f"obstacles[{i}].position_m", "the obstacle is outside the corridor"
             )
-        if ob.size_m[2] >= c.ceiling_height_m:
-            raise InputError(source, f"obstacles[{i}].size_m", "the obstacle reaches the ceiling")
+        if ob.elevation_m + ob.size_m[2] > c.ceiling_height_m - 0.011:
+            raise InputError(
+                source, f"obstacles[{i}].size_m", "the obstacle reaches the ceiling or its beacons"
+            )
         if ob.disappear_s is not None and ob.disappear_s <= ob.appear_s:
             raise InputError(source, f"obstacles[{i}].disappear_s", "must be later than appear_s")
 

@@ -10,9 +10,10 @@ import numpy as np
 
 from agvsim.camera import Camera
 from agvsim.errors import InputError
+from agvsim.loop import manual_schedule
 from agvsim.outputs import atomic_output_dir
 from agvsim.perception.rectify import ceiling_view
-from agvsim.runner import manual_schedule, versions
+from agvsim.runner import versions
 from agvsim.scenario import Scenario
 from agvsim.sim import Simulation
 

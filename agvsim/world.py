@@ -139,7 +139,7 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
     # Obstacles: mocap bodies, so that they can appear and disappear during a run.
     poses = []
     for i, ob in enumerate(scenario.obstacles):
-        pose = (ob.position_m[0], ob.position_m[1], ob.size_m[2] / 2.0)
+        pose = (ob.position_m[0], ob.position_m[1], ob.elevation_m + ob.size_m[2] / 2.0)
         poses.append(pose)
         body = world.add_body(
             name=f"{names.OBSTACLE_PREFIX}{i}",

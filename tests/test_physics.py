@@ -22,7 +22,7 @@ def _column(result, name: str) -> np.ndarray:
 def test_straight_at_0_6_mps_keeps_speed_and_line():
     # 1 s to get up to speed, then 5 s at 0.6/0.6 m/s.
     sc = manual_scenario([(0.0, 0.6, 0.6)], duration_s=6.0)
-    result = run_scenario(sc)
+    result = run_scenario(sc, sensor=None)
     t, x, y = _column(result, "t"), _column(result, "x"), _column(result, "y")
     i0 = int(np.argmin(np.abs(t - 1.0)))
     mean_speed = (x[-1] - x[i0]) / (t[-1] - t[i0])
@@ -33,20 +33,20 @@ def test_straight_at_0_6_mps_keeps_speed_and_line():
 
 def test_left_slower_than_right_turns_left():
     sc = manual_scenario([(0.0, 0.4, 0.6)], duration_s=4.0)
-    yaw = _column(run_scenario(sc), "yaw")
+    yaw = _column(run_scenario(sc, sensor=None), "yaw")
     assert yaw[-1] > 0.1
     assert np.all(np.diff(yaw[5:]) > 0.0)  # yaw grows steadily once moving
 
 
 def test_right_slower_than_left_turns_right():
     sc = manual_scenario([(0.0, 0.6, 0.4)], duration_s=4.0)
-    assert _column(run_scenario(sc), "yaw")[-1] < -0.1
+    assert _column(run_scenario(sc, sensor=None), "yaw")[-1] < -0.1
 
 
 def test_motor_lag_is_visible_in_logged_speeds():
     # Command a step from 0 to 0.6 m/s at t = 1 s; τ = 0.12 s with a 1.5 m/s² limit.
     sc = manual_scenario([(0.0, 0.0, 0.0), (1.0, 0.6, 0.6)], duration_s=2.5)
-    result = run_scenario(sc)
+    result = run_scenario(sc, sensor=None)
     t = _column(result, "t")
     cmd, track, speed = (
         _column(result, "v_left_cmd"),
@@ -69,13 +69,13 @@ def test_front_rangefinder_sees_box_at_the_right_distance(distance):
     sc = manual_scenario(
         [(0.0, 0.0, 0.0)], duration_s=0.2, obstacles=[box], agv={"start": {"x_m": start_x}}
     )
-    front = _column(run_scenario(sc), "range_front_m")
+    front = _column(run_scenario(sc, sensor=None), "range_front_m")
     assert np.all(np.abs(front - distance) < 0.02)
 
 
 def test_side_rangefinders_see_the_walls():
     sc = manual_scenario([(0.0, 0.0, 0.0)], duration_s=0.2, agv={"start": {"y_m": 0.3}})
-    result = run_scenario(sc)
+    result = run_scenario(sc, sensor=None)
     half_w = sc.corridor.width_m / 2
     assert np.all(np.abs(_column(result, "range_left_m") - (half_w - 0.3 - 0.31)) < 0.02)
     assert np.all(np.abs(_column(result, "range_right_m") - (half_w + 0.3 - 0.31)) < 0.02)
@@ -84,7 +84,7 @@ def test_side_rangefinders_see_the_walls():
 def test_obstacle_appears_on_schedule():
     box = {"position_m": [3.0, 0.0], "appear_s": 0.5, "disappear_s": 1.0}
     sc = manual_scenario([(0.0, 0.0, 0.0)], duration_s=1.5, obstacles=[box])
-    result = run_scenario(sc)
+    result = run_scenario(sc, sensor=None)
     t, front = _column(result, "t"), _column(result, "range_front_m")
     present = (t >= 0.5) & (t < 1.0)
     assert np.all(np.isfinite(front[present]))
@@ -93,7 +93,7 @@ def test_obstacle_appears_on_schedule():
 
 def test_driving_into_a_wall_terminates_the_run():
     sc = manual_scenario([(0.0, 0.6, 0.6)], duration_s=10.0, corridor={"length_m": 4.0})
-    s = run_scenario(sc).summary
+    s = run_scenario(sc, sensor=None).summary
     assert not s["completed"]
     assert s["terminated_reason"] == "collision with wall_end"
 

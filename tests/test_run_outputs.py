@@ -30,14 +30,19 @@ CONTRACT_COLUMNS = [
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "demo"
-    assert main(["run", str(SCENARIOS / "manual_demo.yaml"), "--out", str(out)]) == 0
+    args = ["run", str(SCENARIOS / "manual_demo.yaml"), "--sensor", "analytic", "--out", str(out)]
+    assert main(args) == 0
     return out
 
 
 def test_output_directory_is_complete(demo_run):
     assert sorted(p.name for p in demo_run.iterdir()) == [
-        "scenario.resolved.yaml", "summary.json", "trajectory.csv", "trajectory.png",
+        "frames.csv", "scenario.resolved.yaml", "summary.json", "trajectory.csv", "trajectory.png",
     ]  # fmt: skip
+    with open(demo_run / "frames.csv", newline="") as f:
+        frames = list(csv.DictReader(f))
+    assert len(frames) == 501 and all(r["fix"] == "1" for r in frames)
+    assert max(float(r["position_err_m"]) for r in frames) < 0.03
     assert not list(demo_run.parent.glob(".*partial*"))
     assert (demo_run / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -46,9 +51,10 @@ def test_summary_has_the_contract_fields(demo_run):
     s = json.loads((demo_run / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(s)
     assert s["completed"] is True and s["terminated_reason"] is None
-    for key in ("localisation_rms_m", "localisation_heading_rms_deg", "tracker_reinits",
-                "frames_without_fix"):  # fmt: skip
-        assert s[key] is None
+    assert s["sensor"] == "analytic"
+    assert 0 < s["localisation_rms_m"] < 0.02
+    assert 0 < s["localisation_heading_rms_deg"] < 0.5
+    assert s["frames"] == 501 and s["frames_without_fix"] == 0
     assert s["sim_time_s"] == pytest.approx(20.0)
     assert s["real_time_factor"] == pytest.approx(s["sim_time_s"] / s["wall_time_s"])
     assert 0.3 < s["mean_speed_mps"] < 0.6
@@ -57,24 +63,44 @@ def test_summary_has_the_contract_fields(demo_run):
     assert s["mujoco_warnings"] == {}
 
 
-def test_trajectory_has_one_row_per_control_tick_and_empty_estimates(demo_run):
+def test_trajectory_has_one_row_per_control_tick_with_estimates(demo_run):
     with open(demo_run / "trajectory.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0])[: len(CONTRACT_COLUMNS)] == CONTRACT_COLUMNS
     assert list(rows[0]) == list(TRAJECTORY_COLUMNS)
     assert len(rows) == round(20.0 / 0.04) + 1
     assert float(rows[1]["t"]) - float(rows[0]["t"]) == pytest.approx(0.04)
+    assert float(rows[-1]["x"]) > 9.0
+    # The first estimate arrives one frame (the perception latency) after the first exposure.
+    assert rows[0]["x_est"] == "" and rows[1]["x_est"] != ""
+    for r in rows[1:]:
+        assert abs(float(r["x_est"]) - float(r["x"])) < 0.03
+        assert abs(float(r["y_est"]) - float(r["y"])) < 0.03
+        assert int(r["n_beacons_tracked"]) >= 2
+
+
+def test_physics_only_run_leaves_the_estimates_empty(tmp_path):
+    out = tmp_path / "physics"
+    args = ["run", str(SCENARIOS / "manual_demo.yaml"), "--sensor", "none", "--set",
+            "duration_s=2", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("localisation_rms_m", "localisation_heading_rms_deg", "tracker_reinits",
+                "frames_without_fix"):  # fmt: skip
+        assert s[key] is None
+    with open(out / "trajectory.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
     assert all(
         r["x_est"] == r["y_est"] == r["yaw_est"] == r["n_beacons_tracked"] == "" for r in rows
     )
-    assert float(rows[-1]["x"]) > 9.0
 
 
 def test_resolved_scenario_reproduces_the_run(demo_run, tmp_path):
     resolved = load_scenario(demo_run / "scenario.resolved.yaml")
     assert resolved == load_scenario(SCENARIOS / "manual_demo.yaml")
     again = tmp_path / "again"
-    assert main(["run", str(demo_run / "scenario.resolved.yaml"), "--out", str(again)]) == 0
+    args = ["run", str(demo_run / "scenario.resolved.yaml"), "--sensor", "analytic"]
+    assert main([*args, "--out", str(again)]) == 0
     assert (again / "trajectory.csv").read_bytes() == (demo_run / "trajectory.csv").read_bytes()
 
 
@@ -83,7 +109,7 @@ def test_same_seed_gives_byte_identical_trajectory(tmp_path):
     outs = []
     for name, seed in (("a", 7), ("b", 7), ("c", 8)):
         assert main(["run", scenario, "--seed", str(seed), "--set", "duration_s=4",
-                     "--out", str(tmp_path / name)]) == 0  # fmt: skip
+                     "--sensor", "analytic", "--out", str(tmp_path / name)]) == 0  # fmt: skip
         outs.append((tmp_path / name / "trajectory.csv").read_bytes())
     assert outs[0] == outs[1]
     assert outs[0] != outs[2]  # the odometry and range noise follow the seed
@@ -92,8 +118,12 @@ def test_same_seed_gives_byte_identical_trajectory(tmp_path):
 def test_rerun_replaces_a_previous_run(demo_run, tmp_path):
     out = tmp_path / "r"
     scenario = str(SCENARIOS / "manual_demo.yaml")
-    assert main(["run", scenario, "--set", "duration_s=1", "--out", str(out)]) == 0
-    assert main(["run", scenario, "--set", "duration_s=2", "--out", str(out)]) == 0
+    assert (
+        main(["run", scenario, "--set", "duration_s=1", "--sensor", "none", "--out", str(out)]) == 0
+    )
+    assert (
+        main(["run", scenario, "--set", "duration_s=2", "--sensor", "none", "--out", str(out)]) == 0
+    )
     assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(2.0)
 
 

@@ -22,13 +22,15 @@ import numpy as np
 from agvsim.perception.lens import Lens
 
 
-def pixels_to_plane(lens: Lens, pixels: np.ndarray, plane_height_m: float) -> np.ndarray:
+def pixels_to_plane(
+    lens: Lens, pixels: np.ndarray, plane_height_m: float | np.ndarray
+) -> np.ndarray:
     """Intersects the rays of fish-eye pixels with the plane Z = ``plane_height_m``.
 
     Args:
         lens: the lens model.
         pixels: (N, 2) or (2,) float64 (u, v).
-        plane_height_m: height of the plane above the lens centre (> 0).
+        plane_height_m: height of the plane above the lens centre (> 0); or (N,), one per pixel.
 
     Returns:
         (N, 2) or (2,) float64 (X, Y) in metres, camera frame; NaN for rays that do not reach the

@@ -1,0 +1,233 @@
+"""The loop: physics → camera → perception → (delivery over the serial link) → commands → physics.
+
+:class:`Loop` advances one control period per :meth:`Loop.tick` and returns what happened as a
+:class:`Tick`. Perception runs at the camera rate on the frame exposed at the tick; its result
+reaches the on-board computer ``perception_latency_frames`` camera periods plus the serial delay
+later, and is carried forward to the current tick with the track odometry (dead reckoning).
+Simulated time never depends on the wall clock.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agvsim.control.manual import ManualSchedule
+from agvsim.control.path import PathErrors
+from agvsim.perception.localiser import PoseEstimate, propagate_pose, wrap
+from agvsim.scenario import Scenario
+from agvsim.sensing import SENSORS, SensedFrame, make_sensor
+from agvsim.sim import AgvState, Simulation
+
+
+def manual_schedule(scenario: Scenario) -> ManualSchedule:
+    """The scenario's manual track-speed schedule."""
+    return ManualSchedule(
+        [c.t_s for c in scenario.manual.schedule],
+        [(c.left_mps, c.right_mps) for c in scenario.manual.schedule],
+    )
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One control tick.
+
+    Attributes:
+        state: ground truth at the tick.
+        errors: ground-truth path errors.
+        command: (left, right) track-speed command applied until the next tick.
+        estimate: the on-board pose estimate at the tick (delivered and carried forward), or None.
+        n_beacons: beacons measured in the last delivered frame (None without perception).
+        odometry: encoder readings (left, right) over the previous period.
+        ranges: range-sensor readings (m, inf = no return).
+        frame: the frame sensed at this tick, if one was.
+    """
+
+    state: AgvState
+    errors: PathErrors
+    command: tuple[float, float]
+    estimate: np.ndarray | None
+    n_beacons: int | None
+    odometry: tuple[float, float]
+    ranges: np.ndarray
+    frame: SensedFrame | None = None
+
+
+FRAME_COLUMNS = (
+    "t", "n_candidates", "n_beacons", "beacon_ids", "groups", "fix", "x_fix", "y_fix", "yaw_fix",
+    "x_est", "y_est", "yaw_est", "position_err_m", "heading_err_rad", "pixel_err_max_px",
+    "reinits",
+)  # fmt: skip
+
+
+@dataclass
+class PerceptionStats:
+    """Per-frame diagnostics of perception against ground truth, accumulated over a run.
+
+    ``rows`` holds one row per camera frame in :data:`FRAME_COLUMNS` order (``frames.csv``).
+    """
+
+    frames: int = 0
+    frames_without_fix: int = 0
+    reinits: int = 0
+    pixel_errors: list[float] = field(default_factory=list)
+    position_errors: list[float] = field(default_factory=list)
+    heading_errors: list[float] = field(default_factory=list)
+    rows: list[list] = field(default_factory=list)
+
+    def add(self, frame: SensedFrame, truth: AgvState) -> None:
+        """Scores one frame against the ground truth at its exposure."""
+        out = frame.output
+        self.frames += 1
+        self.reinits += out.reinits
+        if out.fix is None:
+            self.frames_without_fix += 1
+        errors = []
+        for b in out.beacons:
+            gt = frame.truth_uv[b.id]
+            if gt is not None:
+                errors.append(float(math.hypot(b.uv[0] - gt[0], b.uv[1] - gt[1])))
+        self.pixel_errors += errors
+        pos = head = None
+        if out.estimate is not None:
+            e = out.estimate.pose
+            pos = math.hypot(e[0] - truth.x_m, e[1] - truth.y_m)
+            head = wrap(e[2] - truth.yaw_rad)
+            self.position_errors.append(pos)
+            self.heading_errors.append(head)
+        fix = out.fix.pose if out.fix is not None else (None, None, None)
+        est = out.estimate.pose if out.estimate is not None else (None, None, None)
+        self.rows.append([
+            round(truth.t_s, 9), len(out.candidates), len(out.beacons),
+            " ".join(str(b.id) for b in out.beacons), " ".join(map(str, out.groups)),
+            int(out.fix is not None), *map(_opt_float, fix), *map(_opt_float, est), pos, head,
+            max(errors) if errors else None, out.reinits,
+        ])  # fmt: skip
+
+    def summary(self) -> dict[str, float | int | None]:
+        """The run's perception metrics for ``summary.json``."""
+
+        def rms(values: list[float]) -> float | None:
+            return float(np.sqrt(np.mean(np.square(values)))) if values else None
+
+        heading = rms(self.heading_errors)
+        return {
+            "localisation_rms_m": rms(self.position_errors),
+            "localisation_max_m": max(self.position_errors) if self.position_errors else None,
+            "localisation_heading_rms_deg": None if heading is None else math.degrees(heading),
+            "beacon_pixel_rms_px": rms(self.pixel_errors),
+            "tracker_reinits": self.reinits,
+            "frames": self.frames,
+            "frames_without_fix": self.frames_without_fix,
+        }
+
+
+def _opt_float(value: float | None) -> float | None:
+    return None if value is None else float(value)
+
+
+class Loop:
+    """The simulated AGV with its sensor, perception and mode logic.
+
+    Args:
+        scenario: a validated scenario.
+        sensor: ``"rendered"``, ``"analytic"`` or None (no perception at all).
+        rng: the run's generator (split between physics noise, sensor and perception).
+    """
+
+    def __init__(self, scenario: Scenario, sensor: str | None, rng: np.random.Generator) -> None:
+        if sensor is not None and sensor not in SENSORS:
+            raise ValueError(f"unknown sensor {sensor!r}; expected one of {SENSORS}")
+        self.scenario = scenario
+        sim_rng, sensor_rng = rng.spawn(2)
+        self.sim = Simulation(scenario, sim_rng)
+        self.path = scenario.path()
+        self.period = scenario.timing.control_period_s
+        self.camera_period = scenario.camera_period_s
+        self.sensor = (
+            None
+            if sensor is None
+            else make_sensor(sensor, scenario, self.sim.model, self.sim.info.beacons, sensor_rng)
+        )
+        self.stats = PerceptionStats()
+        self.schedule = manual_schedule(scenario)
+        t = scenario.timing
+        self.delivery_delay = t.perception_latency_frames * self.camera_period + t.serial_delay_s
+        self._in_flight: collections.deque[tuple[float, PoseEstimate, int]] = collections.deque()
+        self._delivered: tuple[float, PoseEstimate, int] | None = None
+        self._odometry: collections.deque[tuple[float, float, float]] = collections.deque()
+        self._last_odometry = (0.0, 0.0)
+        self._k = 0
+        self._next_frame_s = 0.0
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the next tick."""
+        return self._k * self.period
+
+    def _sense(self, state: AgvState) -> SensedFrame | None:
+        if self.sensor is None or self.time_s + 1e-9 < self._next_frame_s:
+            return None
+        self._next_frame_s += self.camera_period
+        frame = self.sensor.sense(self.sim.data)
+        self.stats.add(frame, state)
+        est = frame.output.estimate
+        if est is not None:
+            deliver_at = state.t_s + self.delivery_delay
+            self._in_flight.append((deliver_at, est, len(frame.output.beacons)))
+        return frame
+
+    def _on_board_estimate(self, t: float) -> tuple[np.ndarray | None, int | None]:
+        while self._in_flight and self._in_flight[0][0] <= t + 1e-9:
+            deliver_at, est, n = self._in_flight.popleft()
+            self._delivered = (deliver_at - self.delivery_delay, est, n)
+        if self._delivered is None:
+            return None, (0 if self.sensor is not None else None)
+        exposed, est, n = self._delivered
+        pose = est.pose
+        gauge = self.scenario.perception.effective_gauge_m
+        for t_read, left, right in self._odometry:
+            if t_read > exposed + 1e-9:
+                pose = propagate_pose(pose, left, right, self.period, gauge)
+        return pose, n
+
+    def tick(self, command: tuple[float, float] | None = None) -> Tick:
+        """Observes at the current time, applies a command for one control period.
+
+        Args:
+            command: (left, right) track speeds; None lets the scenario's mode decide (manual
+                mode: the schedule).
+        """
+        t = self.time_s
+        state = self.sim.state()
+        errors = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
+        frame = self._sense(state)
+        estimate, n_beacons = self._on_board_estimate(t)
+        if command is None:
+            command = self.schedule.command(t)
+        ranges = self.sim.range_readings()
+        tick = Tick(state, errors, command, estimate, n_beacons, self._last_odometry, ranges, frame)
+        self.sim.step(*command)
+        self._k += 1
+        odo = self.sim.odometry()
+        self._last_odometry = (odo.left_mps, odo.right_mps)
+        # Readings are stamped with the end of their period and kept while an estimate exposed
+        # before them may still need carrying forward.
+        self._odometry.append((self.time_s, odo.left_mps, odo.right_mps))
+        if self._delivered is not None:
+            horizon = self._delivered[0]
+        else:
+            horizon = self.time_s - self.delivery_delay - 2 * self.camera_period
+        while self._odometry and self._odometry[0][0] <= horizon + 1e-9:
+            self._odometry.popleft()
+        if self.sensor is not None:
+            self.sensor.perception.predict(odo.left_mps, odo.right_mps, self.period)
+        return tick
+
+    def close(self) -> None:
+        """Frees the sensor's renderer."""
+        if self.sensor is not None:
+            self.sensor.close()

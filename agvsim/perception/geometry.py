@@ -1,0 +1,130 @@
+"""The landmark map and the camera's mounting on the AGV: world points to pixels and back.
+
+Frames (DESIGN §4): world x along the corridor, y left, z up; body x forward, y left. The camera
+frame (OpenCV style, z up out of the lens) has x along body +y and y along body −x, so its xy
+axes are the body's turned by +90° about z: a proper rotation, with no mirror, even though the
+image seen from below looks like a mirrored map.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agvsim.perception.lens import Lens
+
+# Yaw of the camera frame's xy axes relative to the body's.
+CAMERA_YAW_OFFSET_RAD = math.pi / 2.0
+
+
+@dataclass(frozen=True)
+class Beacon:
+    """One ceiling beacon of the map.
+
+    Attributes:
+        id: index in the map.
+        group: index of its two-colour group along the path.
+        colour: 0 or 1, its colour class within the group (path order).
+        xyz: (3,) float64 centre of its visible face in the world frame.
+    """
+
+    id: int
+    group: int
+    colour: int
+    xyz: np.ndarray
+
+
+@dataclass(frozen=True)
+class LandmarkMap:
+    """The beacons the AGV knows, grouped in two-colour pairs along the path.
+
+    Attributes:
+        beacons: all beacons, by id.
+        colour_names: the two colour names, in class order.
+    """
+
+    beacons: tuple[Beacon, ...]
+    colour_names: tuple[str, str]
+
+    @classmethod
+    def from_layout(cls, layout: list[dict], colour_names: tuple[str, str]) -> LandmarkMap:
+        """From :func:`agvsim.scenario.landmark_layout` dicts."""
+        beacons = tuple(
+            Beacon(
+                id=b["id"],
+                group=b["group"],
+                colour=colour_names.index(b["colour"]),
+                xyz=np.asarray(b["world_xyz"], dtype=np.float64),
+            )
+            for b in layout
+        )
+        return cls(beacons=beacons, colour_names=colour_names)
+
+    @property
+    def n_groups(self) -> int:
+        """Number of groups."""
+        return 1 + max(b.group for b in self.beacons) if self.beacons else 0
+
+    def group(self, g: int) -> tuple[Beacon, ...]:
+        """The beacons of group ``g`` in colour order."""
+        return tuple(b for b in self.beacons if b.group == g)
+
+    def xyz(self) -> np.ndarray:
+        """(N, 3) float64 positions of all beacons."""
+        return np.array([b.xyz for b in self.beacons]).reshape(-1, 3)
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Where the lens sits on the AGV.
+
+    Attributes:
+        lens: the (calibrated) lens model.
+        height_m: lens centre above the floor.
+        offset_xy_m: lens centre in the body frame (x forward, y left).
+    """
+
+    lens: Lens
+    height_m: float
+    offset_xy_m: tuple[float, float]
+
+    def camera_pose(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of the camera frame for an AGV pose.
+
+        Args:
+            pose: (3,) (x, y, yaw) of the body frame.
+
+        Returns:
+            rotation (3, 3) world_from_camera and origin (3,).
+        """
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy = self.offset_xy_m
+        origin = np.array([x + c * ox - s * oy, y + s * ox + c * oy, self.height_m])
+        # columns: camera x = body +y, camera y = body -x, camera z = up
+        rot = np.array([[-s, -c, 0.0], [c, -s, 0.0], [0.0, 0.0, 1.0]])
+        return rot, origin
+
+    def to_camera(self, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """World points (N, 3) to camera-frame points (N, 3) for the AGV pose (x, y, yaw)."""
+        rot, origin = self.camera_pose(pose)
+        return (np.asarray(points) - origin) @ rot
+
+    def project(self, pose: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World points (N, 3) to pixels (N, 2) and off-axis angles θ (N,) in radians."""
+        p = self.to_camera(pose, points)
+        theta = np.arctan2(np.hypot(p[:, 0], p[:, 1]), p[:, 2])
+        return self.lens.project(p), theta
+
+    def body_from_camera_xy(self, cam_xy: np.ndarray, cam_yaw: float) -> np.ndarray:
+        """AGV body pose (x, y, yaw) from the camera's world position (2,) and camera-frame yaw."""
+        yaw = cam_yaw - CAMERA_YAW_OFFSET_RAD
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy = self.offset_xy_m
+        return np.array([cam_xy[0] - (c * ox - s * oy), cam_xy[1] - (s * ox + c * oy), _wrap(yaw)])
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -1,0 +1,202 @@
+"""Colour recogniser: finds the beacons anywhere in the fish-eye image from colour alone.
+
+HSV thresholds on each beacon colour's hue (OpenCV's 0–179 hue circle, with a saturation and a
+value floor), connected components, then rejection of what cannot be a ceiling disc: blobs
+outside the valid zone near the rim, blobs that are not compact, and blobs whose area is far from
+what a disc of the known diameter on the ceiling plane would cover at that pixel. The last test
+is what rejects a red fire-hydrant cabinet on the wall: near the horizon a ceiling disc is a few
+pixels, the cabinet hundreds. :meth:`Recogniser.pairs` pairs the two colours at the known
+separation on the ceiling, for acquiring a group from nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from agvsim.perception.lens import Lens
+from agvsim.perception.rectify import pixels_to_plane, plane_to_pixels
+
+_GRID = 4  # px, step of the expected-area look-up grid
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A blob that may be a beacon.
+
+    Attributes:
+        colour: colour class (index into the recogniser's colours).
+        uv: (2,) float64 centroid in pixels.
+        area_px: blob area.
+        expected_area_px: area a beacon disc would have at ``uv``.
+        score: in (0, 1], how well the blob matches a beacon (size and shape).
+    """
+
+    colour: int
+    uv: np.ndarray
+    area_px: float
+    expected_area_px: float
+    score: float
+
+
+def rgb_to_hue(rgb: tuple[float, float, float]) -> int:
+    """OpenCV hue (0–179) of a linear RGB colour in [0, 1]."""
+    px = np.uint8([[np.clip(np.asarray(rgb) * 255.0, 0, 255)]])
+    return int(cv2.cvtColor(px, cv2.COLOR_RGB2HSV)[0, 0, 0])
+
+
+class Recogniser:
+    """Finds beacon candidates of each colour.
+
+    Args:
+        colours_rgb: the beacon colours (class order).
+        lens: the lens model.
+        plane_height_m: height of the beacons' faces above the lens.
+        disc_diameter_m: beacon diameter.
+        separation_m: distance between the two beacons of a group.
+        valid_zone_rad: largest off-axis angle at which beacons are used.
+        hue_tolerance: accepted hue difference (OpenCV units, 2° each).
+        saturation_min, value_min: floors that reject white, grey and dark surfaces.
+        size_ratio: accepted range of measured / expected area.
+    """
+
+    def __init__(
+        self,
+        colours_rgb: list[tuple[float, float, float]],
+        lens: Lens,
+        *,
+        plane_height_m: float,
+        disc_diameter_m: float,
+        separation_m: float,
+        valid_zone_rad: float,
+        hue_tolerance: int = 12,
+        saturation_min: int = 90,
+        value_min: int = 40,
+        size_ratio: tuple[float, float] = (0.3, 3.0),
+    ) -> None:
+        self.lens = lens
+        self.plane_height_m = plane_height_m
+        self.disc_radius_m = disc_diameter_m / 2.0
+        self.separation_m = separation_m
+        self.valid_zone_rad = valid_zone_rad
+        self.size_ratio = size_ratio
+        self.hues = [rgb_to_hue(c) for c in colours_rgb]
+        idx = np.arange(256)
+        self._hue_luts = []
+        for hue in self.hues:
+            d = np.abs((idx - hue + 90) % 180 - 90)
+            self._hue_luts.append(
+                np.where((d <= hue_tolerance) & (idx < 180), 255, 0).astype(np.uint8)
+            )
+        self._sat_min = saturation_min
+        self._val_min = value_min
+        v, u = np.mgrid[0 : lens.height, 0 : lens.width]
+        theta = lens.radius_to_theta(np.hypot(u - lens.cx, v - lens.cy))
+        zone = np.nan_to_num(theta, nan=9.0) <= valid_zone_rad
+        rows, cols = np.nonzero(zone)
+        # Masks and components are computed on the valid zone's bounding box only.
+        self._box = (
+            (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
+            if rows.size
+            else (0, 0, 0, 0)
+        )
+        r0, r1, c0, c1 = self._box
+        self.zone_mask = np.where(zone, 255, 0).astype(np.uint8)
+        self._zone_crop = np.ascontiguousarray(self.zone_mask[r0:r1, c0:c1])
+        # Expected beacon area on a coarse grid over the zone (it varies slowly): a look-up.
+        gv, gu = np.mgrid[r0 : r1 + _GRID : _GRID, c0 : c1 + _GRID : _GRID]
+        grid = np.stack([gu.ravel(), gv.ravel()], axis=1).astype(np.float64)
+        self._area_grid = self._expected_area_exact(grid).reshape(gu.shape)
+
+    # --- geometry -----------------------------------------------------------------------------
+
+    def expected_area_px(self, uv: np.ndarray) -> np.ndarray:
+        """Area (px²) of a beacon disc imaged at pixels ``uv`` ((N, 2) → (N,)), in the zone."""
+        uv = np.atleast_2d(np.asarray(uv, dtype=np.float64))
+        r0, _, c0, _ = self._box
+        gh, gw = self._area_grid.shape
+        i = np.clip(np.rint((uv[:, 1] - r0) / _GRID).astype(int), 0, gh - 1)
+        j = np.clip(np.rint((uv[:, 0] - c0) / _GRID).astype(int), 0, gw - 1)
+        return self._area_grid[i, j]
+
+    def _expected_area_exact(self, uv: np.ndarray) -> np.ndarray:
+        h = self.plane_height_m
+        p = pixels_to_plane(self.lens, uv, h)
+        e = 0.01
+        px = plane_to_pixels(self.lens, p + np.array([e, 0.0]), h) - uv
+        py = plane_to_pixels(self.lens, p + np.array([0.0, e]), h) - uv
+        det = np.abs(px[:, 0] * py[:, 1] - px[:, 1] * py[:, 0]) / (e * e)  # px² per m²
+        return np.pi * self.disc_radius_m**2 * det
+
+    def expected_radius_px(self, uv: np.ndarray) -> np.ndarray:
+        """Radius (px) of a disc with the beacon's area at ``uv``."""
+        return np.sqrt(self.expected_area_px(uv) / np.pi)
+
+    # --- detection ------------------------------------------------------------------------------
+
+    @staticmethod
+    def hsv(image: np.ndarray) -> np.ndarray:
+        """RGB (H, W, 3) uint8 to OpenCV HSV."""
+        return cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
+
+    def colour_mask(self, hsv: np.ndarray, colour: int) -> np.ndarray:
+        """Mask (255) of the colour's pixels inside the valid zone, over the zone's bounding box.
+
+        Returns:
+            (h, w) uint8 for the box; :attr:`box_origin` gives its top-left pixel.
+        """
+        r0, r1, c0, c1 = self._box
+        h, s, v = cv2.split(hsv[r0:r1, c0:c1])
+        mask = cv2.LUT(h, self._hue_luts[colour])
+        mask &= cv2.threshold(s, self._sat_min - 1, 255, cv2.THRESH_BINARY)[1]
+        mask &= cv2.threshold(v, self._val_min - 1, 255, cv2.THRESH_BINARY)[1]
+        return mask & self._zone_crop
+
+    @property
+    def box_origin(self) -> tuple[int, int]:
+        """(u, v) of the top-left pixel of the valid zone's bounding box."""
+        return self._box[2], self._box[0]
+
+    def detect(self, hsv: np.ndarray) -> list[Candidate]:
+        """Beacon candidates in the whole image (``hsv`` from :meth:`hsv`)."""
+        out: list[Candidate] = []
+        for colour in range(len(self.hues)):
+            mask = self.colour_mask(hsv, colour)
+            n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            if n <= 1:
+                continue
+            stats, centroids = stats[1:], centroids[1:] + self.box_origin
+            keep = stats[:, cv2.CC_STAT_AREA] >= 2
+            stats, centroids = stats[keep], centroids[keep]
+            if len(stats) == 0:
+                continue
+            expected = self.expected_area_px(centroids)
+            for (_x, _y, w, h, area), uv, exp in zip(stats, centroids, expected, strict=True):
+                ratio = area / max(exp, 1e-9)
+                fill = area / float(w * h)
+                aspect = max(w, h) / max(min(w, h), 1)
+                if not (self.size_ratio[0] <= ratio <= self.size_ratio[1]):
+                    continue
+                if fill < 0.45 or aspect > 3.0:
+                    continue
+                score = float(np.exp(-abs(np.log(ratio))) * min(1.0, fill / 0.75))
+                out.append(Candidate(colour, uv.astype(np.float64), float(area), float(exp), score))
+        return out
+
+    def pairs(self, candidates: list[Candidate], tolerance: float = 0.25) -> list[tuple[int, int]]:
+        """Index pairs (colour-0 candidate, colour-1 candidate) at the group separation."""
+        a = [i for i, c in enumerate(candidates) if c.colour == 0]
+        b = [i for i, c in enumerate(candidates) if c.colour == 1]
+        if not a or not b:
+            return []
+        pa = pixels_to_plane(
+            self.lens, np.array([candidates[i].uv for i in a]), self.plane_height_m
+        )
+        pb = pixels_to_plane(
+            self.lens, np.array([candidates[i].uv for i in b]), self.plane_height_m
+        )
+        d = np.linalg.norm(pa[:, None, :] - pb[None, :, :], axis=2)
+        ok = np.abs(d - self.separation_m) <= tolerance * self.separation_m
+        return [(a[i], b[j]) for i, j in zip(*np.nonzero(ok), strict=True)]

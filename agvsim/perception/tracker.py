@@ -1,0 +1,162 @@
+"""Colour-histogram particle filter for one beacon (Pérez et al. 2002; the paper's §4, Fig. 9).
+
+State in image coordinates with a constant-velocity model: (u, v, du, dv) in pixels and pixels per
+frame. The likelihood of a particle compares the HSV histogram of a disc around it (Epanechnikov
+kernel) with the reference histogram taken at initialisation, through the Bhattacharyya distance:
+w = exp(−λ d²), d² = 1 − Σ √(h·q). Resampling is systematic and draws from the filter's own
+``numpy.random.Generator`` (filterpy's resamplers use the global RNG and break on weights that
+sum to slightly under one). Steps 1–4 of the paper's algorithm are marked below.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+HS_BINS = 8
+V_BINS = 8
+N_BINS = HS_BINS * HS_BINS + V_BINS
+# Pixels below this saturation or value have an unreliable hue: they go to the value bins.
+_SAT_FLOOR = 50
+_VAL_FLOOR = 40
+
+
+def hsv_bins(hsv: np.ndarray) -> np.ndarray:
+    """Histogram bin of every pixel of an OpenCV HSV image: (H, W) int32 in [0, N_BINS)."""
+    h = hsv[..., 0].astype(np.int32)
+    s = hsv[..., 1].astype(np.int32)
+    v = hsv[..., 2].astype(np.int32)
+    colourful = (s >= _SAT_FLOOR) & (v >= _VAL_FLOOR)
+    hs = (h * HS_BINS // 180) * HS_BINS + (s * HS_BINS // 256)
+    return np.where(colourful, hs, HS_BINS * HS_BINS + v * V_BINS // 256)
+
+
+@functools.lru_cache(maxsize=256)
+def _kernel(radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel offsets inside a disc of the radius and their Epanechnikov weights (summing to 1)."""
+    r = max(radius_px, 1.5)
+    n = int(np.ceil(r))
+    dy, dx = np.mgrid[-n : n + 1, -n : n + 1]
+    d2 = (dx * dx + dy * dy) / (r * r)
+    inside = d2 < 1.0
+    offsets = np.stack([dx[inside], dy[inside]], axis=1)
+    weights = 1.0 - d2[inside]  # Epanechnikov
+    return offsets, weights / weights.sum()
+
+
+@dataclass(frozen=True)
+class FilterStep:
+    """The result of one filter step.
+
+    Attributes:
+        uv: (2,) posterior mean position.
+        best_likelihood: largest particle likelihood before normalisation.
+        collapsed: all weights (near) zero or not finite: the filter has lost the target.
+    """
+
+    uv: np.ndarray
+    best_likelihood: float
+    collapsed: bool
+
+
+class ColourParticleFilter:
+    """Particle filter tracking one colour blob in image coordinates.
+
+    Args:
+        n_particles: number of particles (default about 200 in the scenario).
+        rng: the filter's generator.
+        position_noise_px: standard deviation of the position diffusion per frame.
+        velocity_noise_px: standard deviation of the velocity diffusion per frame.
+        likelihood_lambda: λ in w = exp(−λ d²).
+        min_likelihood: below this best likelihood the filter counts as collapsed.
+    """
+
+    def __init__(
+        self,
+        n_particles: int,
+        rng: np.random.Generator,
+        *,
+        position_noise_px: float = 1.5,
+        velocity_noise_px: float = 0.5,
+        likelihood_lambda: float = 20.0,
+        min_likelihood: float = 1e-3,
+    ) -> None:
+        self.n = n_particles
+        self.rng = rng
+        self.position_noise_px = position_noise_px
+        self.velocity_noise_px = velocity_noise_px
+        self.lam = likelihood_lambda
+        self.min_likelihood = min_likelihood
+        self.particles = np.zeros((n_particles, 4))
+        self.weights = np.full(n_particles, 1.0 / n_particles)
+        self.reference = np.zeros(N_BINS)
+        self.radius_px = 3.0
+
+    # --- histograms ---------------------------------------------------------------------------
+
+    def _histograms(
+        self, bins_image: np.ndarray, origin: tuple[int, int], uv: np.ndarray
+    ) -> np.ndarray:
+        """Kernel-weighted histograms around each position: (N, 2) → (N, N_BINS)."""
+        offsets, weights = _kernel(round(self.radius_px, 1))
+        x0, y0 = origin
+        h, w = bins_image.shape
+        cols = np.clip(np.rint(uv[:, 0]).astype(int)[:, None] + offsets[None, :, 0] - x0, 0, w - 1)
+        rows = np.clip(np.rint(uv[:, 1]).astype(int)[:, None] + offsets[None, :, 1] - y0, 0, h - 1)
+        b = bins_image[rows, cols]
+        idx = (np.arange(len(uv))[:, None] * N_BINS + b).ravel()
+        hist = np.bincount(idx, weights=np.broadcast_to(weights, b.shape).ravel(),
+                           minlength=len(uv) * N_BINS)  # fmt: skip
+        return hist.reshape(len(uv), N_BINS)
+
+    def _roi(self, hsv: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
+        pad = int(np.ceil(self.radius_px)) + 2
+        x0 = max(int(np.floor(uv[:, 0].min())) - pad, 0)
+        y0 = max(int(np.floor(uv[:, 1].min())) - pad, 0)
+        x1 = min(int(np.ceil(uv[:, 0].max())) + pad + 1, hsv.shape[1])
+        y1 = min(int(np.ceil(uv[:, 1].max())) + pad + 1, hsv.shape[0])
+        if x1 <= x0 or y1 <= y0:
+            return np.zeros((1, 1), np.int32), (0, 0)
+        return hsv_bins(hsv[y0:y1, x0:x1]), (x0, y0)
+
+    # --- the algorithm ----------------------------------------------------------------------------
+
+    def initialise(self, hsv: np.ndarray, uv: np.ndarray, radius_px: float) -> None:
+        """Step 1: particles around ``uv`` and the reference histogram taken there."""
+        self.radius_px = float(radius_px)
+        spread = max(0.3 * radius_px, 0.5)
+        self.particles[:, :2] = uv + self.rng.normal(0.0, spread, (self.n, 2))
+        self.particles[:, 2:] = 0.0
+        self.weights[:] = 1.0 / self.n
+        centre = np.asarray(uv, dtype=np.float64).reshape(1, 2)
+        bins, origin = self._roi(hsv, centre)
+        self.reference = self._histograms(bins, origin, centre)[0]
+
+    def step(self, hsv: np.ndarray, radius_px: float) -> FilterStep:
+        """Steps 2–4 on a new frame: propagate, weigh, output, resample."""
+        self.radius_px = float(radius_px)
+        p = self.particles
+        # 2a) propagation: constant velocity plus diffusion
+        p[:, :2] += p[:, 2:] + self.rng.normal(0.0, self.position_noise_px, (self.n, 2))
+        p[:, 2:] += self.rng.normal(0.0, self.velocity_noise_px, (self.n, 2))
+        # 2b) weights from the Bhattacharyya distance of the colour histograms
+        bins, origin = self._roi(hsv, p[:, :2])
+        hist = self._histograms(bins, origin, p[:, :2])
+        rho = np.sqrt(hist * self.reference).sum(axis=1)
+        likelihood = np.exp(-self.lam * (1.0 - rho))
+        best = float(np.max(likelihood)) if likelihood.size else 0.0
+        total = float(likelihood.sum())
+        if not np.isfinite(total) or total <= 0.0 or best < self.min_likelihood:
+            return FilterStep(uv=p[:, :2].mean(axis=0), best_likelihood=best, collapsed=True)
+        # 2c) normalisation; 3) output: the posterior mean
+        w = likelihood / total
+        uv = w @ p[:, :2]
+        # 4) systematic resampling with the filter's generator
+        cdf = np.cumsum(w)
+        cdf[-1] = 1.0
+        positions = (self.rng.random() + np.arange(self.n)) / self.n
+        self.particles = p[np.searchsorted(cdf, positions)]
+        self.weights[:] = 1.0 / self.n
+        return FilterStep(uv=uv, best_likelihood=best, collapsed=False)

@@ -1,0 +1,178 @@
+"""The two sensors that feed perception, and building perception from a scenario.
+
+``rendered``: the MuJoCo fish-eye camera, the recogniser and the particle filters.
+``analytic``: the ground-truth projection of the beacons (with MuJoCo ray casts for occlusion),
+pixel noise, missed detections and false positives, and no rendering — for fast sweeps and RL.
+Both return the same :class:`SensedFrame`; perception downstream is the same code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.camera import CV_FROM_MJ, Camera, beacon_ground_truth
+from agvsim.perception.geometry import CameraMount, LandmarkMap
+from agvsim.perception.localiser import PoseEstimate
+from agvsim.perception.pipeline import Perception, PerceptionOutput, TrackerSettings
+from agvsim.perception.recogniser import Candidate, Recogniser
+from agvsim.scenario import Scenario
+
+SENSORS = ("rendered", "analytic")
+
+
+@dataclass(frozen=True)
+class SensedFrame:
+    """One frame through a sensor and perception, with the ground truth to score it.
+
+    Attributes:
+        output: what perception reported.
+        truth_uv: per beacon id, the ground-truth pixel or None (not imaged).
+        image: the fish-eye image (rendered sensor only).
+    """
+
+    output: PerceptionOutput
+    truth_uv: list[list[float] | None]
+    image: np.ndarray | None = None
+
+
+def camera_mount(scenario: Scenario, model: mujoco.MjModel) -> CameraMount:
+    """The camera's mounting on the AGV, from the model (lens position) and the scenario."""
+    pos = model.cam_pos[model.camera(names.CAMERA).id]
+    return CameraMount(
+        lens=scenario.camera.lens(), height_m=scenario.camera.height_m,
+        offset_xy_m=(float(pos[0]), float(pos[1])),
+    )  # fmt: skip
+
+
+def build_perception(
+    scenario: Scenario, model: mujoco.MjModel, beacons: list[dict], rng: np.random.Generator
+) -> Perception:
+    """The perception stack the scenario describes (the AGV knows its map and start station)."""
+    p = scenario.perception
+    lm = scenario.landmarks
+    colours = tuple(c.name for c in lm.colours)
+    landmarks = LandmarkMap.from_layout(beacons, colours)
+    mount = camera_mount(scenario, model)
+    face = float(np.mean([b["world_xyz"][2] for b in beacons]))
+    recogniser = Recogniser(
+        [c.resolved_rgb() for c in lm.colours], mount.lens,
+        plane_height_m=face - mount.height_m, disc_diameter_m=lm.disc_diameter_m,
+        separation_m=lm.beacon_separation_m, valid_zone_rad=math.radians(p.valid_zone_deg),
+        hue_tolerance=max(1, round(p.hue_tolerance_deg / 2.0)), saturation_min=p.saturation_min,
+    )  # fmt: skip
+    settings = TrackerSettings(
+        particles=p.particles, valid_zone_rad=math.radians(p.valid_zone_deg),
+        track_groups=p.track_groups, likelihood_lambda=p.likelihood_lambda,
+        position_noise_px=p.position_noise_px, velocity_noise_px=p.velocity_noise_px,
+        pixel_std_px=p.pixel_std_px, fusion=p.fusion == "ekf",
+        effective_gauge_m=p.effective_gauge_m,
+    )  # fmt: skip
+    st = scenario.agv.start
+    start = PoseEstimate(
+        pose=np.array([st.x_m, st.y_m, math.radians(st.yaw_deg)]),
+        cov=np.diag([p.start_uncertainty_m**2] * 2 + [math.radians(p.start_uncertainty_deg) ** 2]),
+        n_beacons=0,
+    )
+    return Perception(landmarks, mount, recogniser, settings, start, rng)
+
+
+def _world_from_camera(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    cam = model.camera(names.CAMERA).id
+    t = np.eye(4)
+    t[:3, :3] = data.cam_xmat[cam].reshape(3, 3) @ CV_FROM_MJ
+    t[:3, 3] = data.cam_xpos[cam]
+    return t
+
+
+class RenderedSensor:
+    """The rendered fish-eye camera feeding the full perception stack.
+
+    Args:
+        scenario, model, beacons: the world.
+        perception: the perception stack.
+        rng: generator for the image effects.
+    """
+
+    name = "rendered"
+
+    def __init__(self, scenario: Scenario, model: mujoco.MjModel, beacons: list[dict],
+                 perception: Perception, rng: np.random.Generator) -> None:  # fmt: skip
+        self.camera = Camera(model, beacons, scenario.camera, rng)
+        self.perception = perception
+
+    def sense(self, data: mujoco.MjData) -> SensedFrame:
+        """Captures a frame at the state in ``data`` and runs perception on it."""
+        frame = self.camera.capture(data)
+        output = self.perception.process_image(frame.image, frame.t_s)
+        return SensedFrame(output=output, truth_uv=frame.landmarks_uv, image=frame.image)
+
+    def close(self) -> None:
+        """Frees the renderer."""
+        self.camera.close()
+
+
+class AnalyticSensor:
+    """Beacon detections from the ground-truth projection: noise, misses, false positives.
+
+    Args:
+        scenario, model, beacons: the world.
+        perception: the perception stack (its recogniser defines the valid zone and sizes).
+        rng: generator for the noise, misses and false positives.
+    """
+
+    name = "analytic"
+
+    def __init__(self, scenario: Scenario, model: mujoco.MjModel, beacons: list[dict],
+                 perception: Perception, rng: np.random.Generator) -> None:  # fmt: skip
+        self.config = scenario.perception.analytic
+        self.model = model
+        self.beacons = beacons
+        self.perception = perception
+        self.lens = perception.mount.lens
+        self.colours = [perception.map.colour_names.index(b["colour"]) for b in beacons]
+        self.rng = rng
+
+    def sense(self, data: mujoco.MjData) -> SensedFrame:
+        """Detections at the state in ``data``, run through perception."""
+        cfg, rng, rec = self.config, self.rng, self.perception.recogniser
+        pose = _world_from_camera(self.model, data)
+        truth = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
+        # Draw every random number every frame, so that the streams do not depend on what is seen.
+        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
+        missed = rng.random(len(truth)) < cfg.miss_probability
+        n_false = int(rng.poisson(cfg.false_positives_per_frame))
+        radius = rng.random(n_false) * self.lens.max_radius_px * 0.9
+        angle = rng.random(n_false) * 2.0 * math.pi
+        false_colour = rng.integers(0, 2, n_false)
+        detections = []
+        for uv, n, miss, colour in zip(truth, noise, missed, self.colours, strict=True):
+            if uv is None or miss:
+                continue
+            p = np.asarray(uv) + n
+            theta = self.lens.radius_to_theta(math.hypot(p[0] - self.lens.cx, p[1] - self.lens.cy))
+            if not theta <= rec.valid_zone_rad:
+                continue
+            area = float(rec.expected_area_px(p)[0])
+            detections.append(Candidate(colour, p, area, area, 1.0))
+        for r, a, c in zip(radius, angle, false_colour, strict=True):
+            p = np.array([self.lens.cx + r * math.cos(a), self.lens.cy + r * math.sin(a)])
+            detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
+        output = self.perception.process_detections(detections, float(data.time))
+        return SensedFrame(output=output, truth_uv=truth)
+
+    def close(self) -> None:
+        """Nothing to free."""
+
+
+def make_sensor(name: str, scenario: Scenario, model: mujoco.MjModel, beacons: list[dict],
+                rng: np.random.Generator) -> RenderedSensor | AnalyticSensor:  # fmt: skip
+    """The named sensor with its perception stack (``rng`` is split between them)."""
+    perception_rng, sensor_rng = rng.spawn(2)
+    perception = build_perception(scenario, model, beacons, perception_rng)
+    cls = {"rendered": RenderedSensor, "analytic": AnalyticSensor}[name]
+    return cls(scenario, model, beacons, perception, sensor_rng)

@@ -1,0 +1,244 @@
+"""Perception on real rendered frames: recogniser, particle filters, groups, localisation."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from agvsim.loop import Loop
+from agvsim.perception.geometry import CameraMount, LandmarkMap
+from agvsim.perception.lens import make_lens
+from agvsim.perception.localiser import Localiser, eq6_two_beacons, rigid_fit
+from agvsim.perception.recogniser import Recogniser
+from agvsim.perception.tracker import ColourParticleFilter, hsv_bins
+from agvsim.scenario import Scenario
+
+HYDRANTS = [
+    {"kind": "fire_hydrant", "x_m": 5.0, "side": "left"},
+    {"kind": "fire_hydrant", "x_m": 9.0, "side": "right"},
+    {"kind": "window", "x_m": 7.0, "side": "right"},
+    {"kind": "radiator", "x_m": 11.0, "side": "left"},
+]
+
+
+def _drive(sensor: str, seconds: float, **sections):
+    """A straight manual drive at 0.6 m/s; returns the loop's ticks with their frames."""
+    data = {
+        "mode": "manual",
+        "duration_s": seconds,
+        "manual": {"schedule": [{"t_s": 0.0, "left_mps": 0.6, "right_mps": 0.6}]},
+        "agv": {"start": {"x_m": 1.0, "y_m": 0.15, "yaw_deg": 2.0}},
+        **sections,
+    }
+    sc = Scenario.model_validate(data)
+    loop = Loop(sc, sensor, np.random.default_rng(3))
+    ticks = [loop.tick() for _ in range(round(seconds / 0.04))]
+    loop.close()
+    return sc, loop, ticks
+
+
+@pytest.fixture(scope="module")
+def rendered_drive():
+    return _drive("rendered", 24.0, corridor={"interference": HYDRANTS})
+
+
+# --- eq. 6 and the rigid fit -------------------------------------------------------------------
+
+
+def test_eq6_against_a_hand_computed_pose():
+    # Camera at (2, 1), its frame turned by 30°: a beacon at camera-frame (X, Y) sits at
+    # (2, 1) + R(30°)(X, Y) in the world.
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    cam1, cam2 = np.array([0.5, 0.0]), np.array([0.5, 0.4])
+    world1 = np.array([2 + 0.5 * c, 1 + 0.5 * s])  # (2.4330, 1.25)
+    world2 = np.array([2 + 0.5 * c - 0.4 * s, 1 + 0.5 * s + 0.4 * c])  # (2.2330, 1.5964)
+    assert world1 == pytest.approx([2.4330127, 1.25])
+    assert world2 == pytest.approx([2.2330127, 1.5964102])
+    x0, y0, theta = eq6_two_beacons(world1, world2, cam1, cam2)
+    assert (x0, y0) == pytest.approx((2.0, 1.0), abs=1e-12)
+    assert theta == pytest.approx(math.radians(30), abs=1e-12)
+    # atan2 keeps the full circle: a camera turned by 170°
+    c, s = math.cos(math.radians(170)), math.sin(math.radians(170))
+    w1 = np.array([c * 0.5, s * 0.5])
+    w2 = np.array([c * 0.5 - s * 0.4, s * 0.5 + c * 0.4])
+    assert eq6_two_beacons(w1, w2, cam1, cam2) == pytest.approx(
+        (0, 0, math.radians(170)), abs=1e-12
+    )
+
+
+def test_rigid_fit_and_eq6_agree_on_two_beacons():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        theta, t = rng.uniform(-math.pi, math.pi), rng.uniform(-5, 5, 2)
+        cam = rng.uniform(-2, 2, (2, 2))
+        rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+        world = cam @ rot.T + t
+        a = eq6_two_beacons(world[0], world[1], cam[0], cam[1])
+        b = rigid_fit(world, cam)
+        assert a == pytest.approx(b, abs=1e-9)
+        assert a == pytest.approx((t[0], t[1], theta), abs=1e-9)
+
+
+def test_localiser_inverts_the_projection_with_a_covariance():
+    lens = make_lens("equidistant")
+    mount = CameraMount(lens=lens, height_m=0.88, offset_xy_m=(-0.2, 0.0))
+    layout = [
+        {"id": i, "group": i // 2, "colour": ("red", "blue")[i % 2], "world_xyz": [x, y, 2.79]}
+        for i, (x, y) in enumerate([(3.8, 0.0), (4.2, 0.0), (5.8, 0.1), (6.2, 0.1)])
+    ]
+    landmarks = LandmarkMap.from_layout(layout, ("red", "blue"))
+    pose = np.array([4.6, 0.12, math.radians(7.0)])
+    uv, _ = mount.project(pose, landmarks.xyz())
+    loc = Localiser(mount, pixel_std_px=0.5)
+    for ids in ([0, 1], [0, 1, 2, 3]):
+        est = loc.locate(landmarks.xyz()[ids], uv[ids])
+        assert est.pose == pytest.approx(pose, abs=1e-9)
+        assert np.all(np.linalg.eigvalsh(est.cov) > 0)
+    two = loc.locate(landmarks.xyz()[[0, 1]], uv[[0, 1]])
+    four = loc.locate(landmarks.xyz(), uv)
+    assert four.cov[2, 2] < two.cov[2, 2]  # a longer baseline pins the heading better
+    assert loc.locate(landmarks.xyz()[:1], uv[:1]) is None
+
+
+# --- the particle filter -----------------------------------------------------------------------
+
+
+def _disc_image(u: float, v: float, r: float = 5.0) -> np.ndarray:
+    import cv2
+
+    img = np.full((120, 160, 3), 180, np.uint8)
+    cv2.circle(img, (round(u * 8), round(v * 8)), round(r * 8), (215, 20, 20), -1, cv2.LINE_AA, 3)
+    return cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+
+
+def test_particle_filter_follows_a_moving_blob_and_is_seeded():
+    def run(seed):
+        pf = ColourParticleFilter(200, np.random.default_rng(seed))
+        pf.initialise(_disc_image(40, 60), np.array([40.0, 60.0]), 7.0)
+        out = []
+        for k in range(1, 30):
+            out.append(pf.step(_disc_image(40 + 1.5 * k, 60 - 0.5 * k), 7.0))
+        return out
+
+    steps = run(1)
+    assert not any(s.collapsed for s in steps)
+    final = steps[-1].uv
+    assert final == pytest.approx([40 + 1.5 * 29, 60 - 0.5 * 29], abs=1.5)
+    again = run(1)
+    assert all(np.array_equal(a.uv, b.uv) for a, b in zip(steps, again, strict=True))
+    assert not np.array_equal(run(2)[-1].uv, final)
+
+
+def test_particle_filter_reports_collapse_when_the_blob_is_gone():
+    pf = ColourParticleFilter(200, np.random.default_rng(0))
+    pf.initialise(_disc_image(40, 60), np.array([40.0, 60.0]), 7.0)
+    empty = np.zeros((120, 160, 3), np.uint8)
+    empty[..., 2] = 180  # grey: no colour anywhere
+    assert pf.step(empty, 7.0).collapsed
+
+
+def test_histogram_bins_cover_colour_and_grey():
+    import cv2
+
+    hsv = cv2.cvtColor(
+        np.uint8([[[220, 20, 20], [128, 128, 128], [20, 40, 220]]]), cv2.COLOR_RGB2HSV
+    )
+    bins = hsv_bins(hsv)[0]
+    assert bins[0] < 64 and bins[2] < 64 and bins[1] >= 64  # grey goes to the value bins
+    assert bins[0] != bins[2]
+
+
+# --- on rendered frames of a drive -------------------------------------------------------------
+
+
+def test_tracked_beacons_and_pose_are_accurate_over_a_drive(rendered_drive):
+    _, loop, ticks = rendered_drive
+    stats = loop.stats.summary()
+    assert stats["frames"] == len(ticks)
+    assert stats["beacon_pixel_rms_px"] <= 0.7
+    assert stats["localisation_rms_m"] <= 0.02
+    assert stats["localisation_heading_rms_deg"] <= 0.5
+    assert stats["frames_without_fix"] == 0
+    # The current group is kept until one of its beacons leaves the 60° zone, ~3.3 m behind the
+    # lens at this ceiling height: over ~14 m that is at least three switches, each to a group
+    # further along.
+    groups = [t.frame.output.groups[0] for t in ticks if t.frame.output.groups]
+    switches = [(a, b) for a, b in itertools.pairwise(groups) if a != b]
+    assert len(switches) >= 3
+    assert all(b > a for a, b in switches)
+    assert ticks[-1].state.x_m > 14.0
+
+
+def test_fire_hydrants_never_capture_a_red_filter(rendered_drive):
+    _, loop, ticks = rendered_drive
+    red = [b["id"] for b in loop.sim.info.beacons if b["colour"] == "red"]
+    checked = 0
+    for t in ticks:
+        f = t.frame
+        for b in f.output.beacons:
+            if b.id in red:
+                gt = f.truth_uv[b.id]
+                assert gt is not None and math.hypot(*(b.uv - gt)) < 2.0
+                checked += 1
+    assert checked > 500
+
+
+def test_recogniser_rejects_hydrants_by_size_even_without_the_zone(rendered_drive):
+    sc, loop, ticks = rendered_drive
+    per = loop.sensor.perception
+    wide = Recogniser(
+        [c.resolved_rgb() for c in sc.landmarks.colours], per.mount.lens,
+        plane_height_m=per.recogniser.plane_height_m, disc_diameter_m=sc.landmarks.disc_diameter_m,
+        separation_m=sc.landmarks.beacon_separation_m, valid_zone_rad=math.radians(92.5),
+    )  # fmt: skip
+    seen = 0
+    for t in ticks[::10]:
+        image = t.frame.image
+        hsv = wide.hsv(image)
+        for c in wide.detect(hsv):
+            if c.colour != 0:
+                continue
+            # every red candidate is a beacon: close to some red beacon's ground truth
+            d = [math.hypot(*(c.uv - uv)) for b, uv in zip(loop.sim.info.beacons, t.frame.truth_uv,
+                 strict=True) if uv is not None and b["colour"] == "red"]  # fmt: skip
+            assert d and min(d) < 3.0
+        # the hydrants are in the picture: plenty of saturated red pixels the zone cut would hide
+        seen += int(np.count_nonzero(wide.colour_mask(hsv, 0)) > 400)
+    assert seen >= 3
+
+
+def test_an_occluded_beacon_is_reacquired_and_the_pose_does_not_jump():
+    # A plate hangs under beacon 3 (group 1, x = 3.2 m) from 3 s to 4 s.
+    occluder = {"position_m": [3.2, 0.0], "size_m": [0.25, 0.25, 0.01], "elevation_m": 2.7,
+                "appear_s": 3.0, "disappear_s": 4.0}  # fmt: skip
+    _, _, ticks = _drive("rendered", 6.0, obstacles=[occluder])
+    times = [round(t.state.t_s, 6) for t in ticks]
+    hidden = [t for t, s in zip(ticks, times, strict=True) if 3.0 <= s < 4.0]
+    assert len(hidden) == 25
+    assert all(3 not in {b.id for b in t.frame.output.beacons} for t in hidden)
+    before = [t for t, s in zip(ticks, times, strict=True) if s < 3.0]
+    assert 3 in {b.id for b in before[-1].frame.output.beacons}
+    after = [t for t, s in zip(ticks, times, strict=True) if s >= 4.0]
+    back = next(i for i, t in enumerate(after) if 3 in {b.id for b in t.frame.output.beacons})
+    assert back <= 3
+    poses = np.array([t.frame.output.estimate.pose for t in ticks])
+    truth = np.array([[t.state.x_m, t.state.y_m] for t in ticks])
+    assert np.max(np.hypot(*(poses[:, :2] - truth).T)) < 0.10
+    steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    assert np.max(steps) < 0.10
+
+
+def test_analytic_sensor_localises_through_misses_and_false_positives():
+    analytic = {"analytic": {"pixel_noise_std_px": 0.3, "miss_probability": 0.2,
+                             "false_positives_per_frame": 2.0}}  # fmt: skip
+    _, loop, ticks = _drive("analytic", 12.0, perception=analytic)
+    stats = loop.stats.summary()
+    assert stats["localisation_rms_m"] < 0.02
+    assert stats["frames_without_fix"] < 0.1 * stats["frames"]
+    _, _, ticks2 = _drive("analytic", 12.0, perception=analytic)
+    a = [t.frame.output.estimate.pose for t in ticks]
+    b = [t.frame.output.estimate.pose for t in ticks2]
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
