@@ -7,7 +7,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
 MESA_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2
-RUN_SCENARIO ?= scenarios/manual_demo.yaml
+RUN_SCENARIO ?= scenarios/paper_corridor.yaml
 RUN_OUT ?= runs/$(basename $(notdir $(RUN_SCENARIO)))
 
 .PHONY: run test test-fast bench lint egl setup setup-dev clean

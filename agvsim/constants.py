@@ -29,6 +29,9 @@ RANGE_SENSORS = (
     "range_right",
 )
 
+# The first three look forward: the protective stop watches them.
+FRONT_RANGE_SENSORS = RANGE_SENSORS[:3]
+
 WALL_PREFIX = "wall_"
 OBSTACLE_PREFIX = "obstacle_"
 BEACON_PREFIX = "beacon_"

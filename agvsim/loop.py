@@ -15,12 +15,34 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agvsim import constants as names
 from agvsim.control.manual import ManualSchedule
+from agvsim.control.navigator import Navigator, NavigatorSettings, OperatorAction
 from agvsim.control.path import PathErrors
+from agvsim.control.pid import IncrementalGains
 from agvsim.perception.localiser import PoseEstimate, propagate_pose, wrap
 from agvsim.scenario import Scenario
 from agvsim.sensing import SENSORS, SensedFrame, make_sensor
 from agvsim.sim import AgvState, Simulation
+
+
+def make_navigator(scenario: Scenario) -> Navigator:
+    """The navigator the scenario's control section describes (operator actions when semi)."""
+    c = scenario.control
+    settings = NavigatorSettings(
+        base_speed_mps=c.base_speed_mps, k1=c.K1, k2=c.K2,
+        gains=IncrementalGains(*c.pid.incremental()), track_speed_limit_mps=c.track_speed_limit_mps,
+        stop_distance_m=c.protective_stop_distance_m, resume_clearance_m=c.resume_clearance_m,
+        turn_speed_mps=c.turn_speed_mps, approach_decel_mps2=c.approach_decel_mps2,
+        control_period_s=scenario.timing.control_period_s,
+    )  # fmt: skip
+    operator = []
+    if scenario.mode == "semi_automatic":
+        operator = [
+            OperatorAction(op.t_s, op.action, op.speed_mps)
+            for op in scenario.semi_automatic.commands
+        ]
+    return Navigator(scenario.path(), settings, operator)
 
 
 def manual_schedule(scenario: Scenario) -> ManualSchedule:
@@ -43,6 +65,8 @@ class Tick:
         n_beacons: beacons measured in the last delivered frame (None without perception).
         odometry: encoder readings (left, right) over the previous period.
         ranges: range-sensor readings (m, inf = no return).
+        status: what the mode logic did (``manual``, ``following``, ``turning``,
+            ``protective_stop``, ``operator_stop``, ``waiting_for_fix``, ``goal``, ``external``).
         frame: the frame sensed at this tick, if one was.
     """
 
@@ -53,6 +77,7 @@ class Tick:
     n_beacons: int | None
     odometry: tuple[float, float]
     ranges: np.ndarray
+    status: str
     frame: SensedFrame | None = None
 
 
@@ -154,6 +179,7 @@ class Loop:
         )
         self.stats = PerceptionStats()
         self.schedule = manual_schedule(scenario)
+        self.navigator = make_navigator(scenario) if scenario.mode != "manual" else None
         t = scenario.timing
         self.delivery_delay = t.perception_latency_frames * self.camera_period + t.serial_delay_s
         self._in_flight: collections.deque[tuple[float, PoseEstimate, int]] = collections.deque()
@@ -206,10 +232,18 @@ class Loop:
         errors = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
         frame = self._sense(state)
         estimate, n_beacons = self._on_board_estimate(t)
-        if command is None:
-            command = self.schedule.command(t)
         ranges = self.sim.range_readings()
-        tick = Tick(state, errors, command, estimate, n_beacons, self._last_odometry, ranges, frame)
+        if command is not None:
+            status = "external"
+        elif self.navigator is None:
+            command, status = self.schedule.command(t), "manual"
+        else:
+            front = ranges[: len(names.FRONT_RANGE_SENSORS)]
+            command = self.navigator.command(t, estimate, front)
+            status = self.navigator.status
+        tick = Tick(
+            state, errors, command, estimate, n_beacons, self._last_odometry, ranges, status, frame
+        )
         self.sim.step(*command)
         self._k += 1
         odo = self.sim.odometry()

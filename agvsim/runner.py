@@ -45,7 +45,10 @@ TRAJECTORY_COLUMNS = (
     "odom_left_mps",
     "odom_right_mps",
     *(f"{s}_m" for s in names.RANGE_SENSORS),
+    "status",
 )
+# Seconds after which the start offset counts as corrected, for the settled cross-track metrics.
+SETTLE_S = 5.0
 RUN_MARKER_FILES = ("summary.json", "scenario.resolved.yaml")
 
 
@@ -106,12 +109,9 @@ def run_scenario(
     Raises:
         InputError: when the scenario asks for what this version cannot simulate yet.
     """
-    if scenario.mode != "manual":
+    if scenario.mode != "manual" and sensor is None:
         raise InputError(
-            source,
-            "mode",
-            f"'{scenario.mode}' needs the closed loop (navigation), which this version does not "
-            "have yet; use mode: manual",
+            source, "--sensor", f"mode '{scenario.mode}' navigates by the camera: it needs a sensor"
         )
     if scenario.faults:
         raise InputError(source, "faults", "fault injection is not simulated in this version yet")
@@ -123,6 +123,9 @@ def run_scenario(
     n_ticks = round(scenario.duration_s / loop.period)
     rows: list[list[Any]] = []
     terminated_reason: str | None = None
+    end_reason = "duration"
+    protective_stops = 0
+    previous_status = ""
     distance = 0.0
     prev_xy: tuple[float, float] | None = None
     try:
@@ -140,12 +143,18 @@ def run_scenario(
                         tick.errors.cross_track_m, tick.errors.heading_err_rad,
                         *tick.command, tick.n_beacons,
                         s.track_left_mps, s.track_right_mps, s.speed_mps, s.yaw_rate_rps,
-                        *tick.odometry, *(float(r) for r in tick.ranges),
+                        *tick.odometry, *(float(r) for r in tick.ranges), tick.status,
                     ]
                 )  # fmt: skip
+                if tick.status == "protective_stop" and previous_status != "protective_stop":
+                    protective_stops += 1
+                previous_status = tick.status
                 contact = loop.sim.blocking_contact()
                 if contact is not None:
                     terminated_reason = f"collision with {contact}"
+                    break
+                if tick.status == "goal" and abs(s.speed_mps) < 0.005:
+                    end_reason = "goal_reached"
                     break
                 if k == n_ticks:
                     break
@@ -158,14 +167,22 @@ def run_scenario(
     col = TRAJECTORY_COLUMNS.index
     cross = np.array([r[col("cross_track_m")] for r in rows])
     heading = np.array([r[col("heading_err_rad")] for r in rows])
+    times = np.array([r[col("t")] for r in rows])
+    settled = cross[times >= SETTLE_S]
+    front = np.array([r[col("range_front_m")] for r in rows])
     perception = loop.stats.summary() if sensor is not None else {}
     summary: dict[str, Any] = {
         "scenario": scenario.name,
         "mode": scenario.mode,
         "completed": terminated_reason is None,
         "terminated_reason": terminated_reason,
+        "end_reason": end_reason if terminated_reason is None else "terminated",
         "cross_track_rms_m": _rms(cross),
         "cross_track_max_m": float(np.max(np.abs(cross))),
+        # After the first SETTLE_S seconds, when the start offset has been corrected.
+        "cross_track_rms_after_5s_m": _rms(settled),
+        "cross_track_max_after_5s_m": float(np.max(np.abs(settled))) if settled.size else None,
+        "final_cross_track_m": float(cross[-1]),
         "heading_rms_deg": math.degrees(_rms(heading) or 0.0),
         # Without perception the estimate metrics are present and null.
         "localisation_rms_m": perception.get("localisation_rms_m"),
@@ -182,6 +199,8 @@ def run_scenario(
         "localisation_max_m": perception.get("localisation_max_m"),
         "beacon_pixel_rms_px": perception.get("beacon_pixel_rms_px"),
         "frames": perception.get("frames"),
+        "protective_stops": protective_stops,
+        "min_front_range_m": float(np.min(front)) if np.isfinite(front).any() else None,
         "control_ticks": len(rows),
         "mujoco_warnings": loop.sim.warnings(),
         "versions": versions(),

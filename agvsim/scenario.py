@@ -61,7 +61,7 @@ class PathConfig(Section):
         None,
         min_length=2,
         description="Path vertices [[x, y], ...] in metres. Null: the straight centreline from "
-        "x = 0 to x = corridor length.",
+        "x = 0 to 1 m before the end wall (room to stop at the goal).",
     )
 
 
@@ -352,9 +352,9 @@ class PerceptionConfig(Section):
 class PidGains(Section):
     """Incremental PID gains (paper eq. 8): A = Kp+Ki+Kd, B = -(Kp+2Kd), C = Kd."""
 
-    kp: float = Field(0.25, ge=0.0, le=100.0, description="Proportional gain.")
-    ki: float = Field(0.02, ge=0.0, le=100.0, description="Integral gain (per control tick).")
-    kd: float = Field(0.5, ge=0.0, le=100.0, description="Derivative gain (per control tick).")
+    kp: float = Field(0.5, ge=0.0, le=100.0, description="Proportional gain (m/s per unit e).")
+    ki: float = Field(0.002, ge=0.0, le=100.0, description="Integral gain (per control tick).")
+    kd: float = Field(0.0, ge=0.0, le=100.0, description="Derivative gain (per control tick).")
     abc: list[float] | None = Field(
         None,
         min_length=3,
@@ -362,16 +362,34 @@ class PidGains(Section):
         description="Give A, B, C directly instead of Kp, Ki, Kd (they are then ignored).",
     )
 
+    def incremental(self) -> tuple[float, float, float]:
+        """(A, B, C) of eq. 8."""
+        if self.abc is not None:
+            return (self.abc[0], self.abc[1], self.abc[2])
+        return (self.kp + self.ki + self.kd, -(self.kp + 2.0 * self.kd), self.kd)
+
 
 class ControlConfig(Section):
     """Navigation control (paper §5.2, eq. 7-9): e = K1·θ + K2·r, left/right = V ∓ u."""
 
     base_speed_mps: float = Field(0.6, ge=0.0, le=3.0, description="V, the straight-line speed.")
-    K1: float = Field(1.0, ge=0.0, le=100.0, description="Weight of the angle error θ (per rad).")
-    K2: float = Field(2.0, ge=0.0, le=100.0, description="Weight of the position error r (per m).")
+    K1: float = Field(6.0, ge=0.0, le=100.0, description="Weight of the angle error θ (per rad).")
+    K2: float = Field(10.0, ge=0.0, le=100.0, description="Weight of the position error r (per m).")
     pid: PidGains = Field(default_factory=PidGains, description="Incremental PID gains.")
     track_speed_limit_mps: float = Field(
         1.0, gt=0.0, le=5.0, description="Saturation of each commanded track speed."
+    )
+    protective_stop_distance_m: float = Field(
+        0.5, gt=0.0, le=5.0, description="Stop when a front range sensor reads less than this."
+    )
+    resume_clearance_m: float = Field(
+        0.15, ge=0.0, le=5.0, description="Resume once all read stop distance + this (for 0.5 s)."
+    )
+    turn_speed_mps: float = Field(
+        0.25, gt=0.0, le=2.0, description="Track speed of the spot turn at a sharp corner."
+    )
+    approach_decel_mps2: float = Field(
+        0.6, gt=0.0, le=10.0, description="Planned deceleration towards corners and the goal."
     )
 
 
@@ -486,7 +504,7 @@ class Scenario(Section):
         """The planned path as a polyline."""
         wp = self.corridor.path.waypoints_m
         if wp is None:
-            wp = [[0.0, 0.0], [self.corridor.length_m, 0.0]]
+            wp = [[0.0, 0.0], [self.corridor.length_m - 1.0, 0.0]]
         return Polyline(wp)
 
     def physics_steps_per(self, period_s: float) -> int:

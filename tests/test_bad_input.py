@@ -137,10 +137,17 @@ def test_refuses_to_replace_a_directory_that_is_not_a_run(tmp_path, capsys):
     assert (precious / "notes.txt").read_text() == "keep me"
 
 
-def test_mode_without_closed_loop_is_reported_not_faked(tmp_path, capsys):
+def test_navigation_without_a_sensor_is_refused(tmp_path, capsys):
     f = write_yaml(tmp_path / "auto.yaml", {"mode": "automatic"})
-    _expect_bad(["run", str(f), "--out", str(tmp_path / "o")], capsys, str(f), "mode")
+    args = ["run", str(f), "--sensor", "none", "--out", str(tmp_path / "o")]
+    _expect_bad(args, capsys, str(f), "--sensor")
     assert not (tmp_path / "o").exists()
+
+
+def test_faults_are_refused_until_they_are_simulated(tmp_path, capsys):
+    fault = {"kind": "dropped_frames", "onset_s": 1.0, "duration_s": 1.0}
+    f = write_yaml(tmp_path / "f.yaml", {**MANUAL, "faults": [fault]})
+    _expect_bad(["run", str(f), "--out", str(tmp_path / "o")], capsys, str(f), "faults")
 
 
 def test_console_entry_point_exits_2_without_traceback(tmp_path):

@@ -29,7 +29,7 @@ def test_defaults_follow_the_paper():
     assert sc.control.base_speed_mps == 0.6
     assert sc.timing.physics_step_s == 0.002
     assert sc.physics_steps_per(sc.camera_period_s) == 20
-    assert sc.path().length_m == sc.corridor.length_m
+    assert sc.path().length_m == sc.corridor.length_m - 1.0  # room to stop before the end wall
 
 
 def test_landmarks_are_equidistant_two_colour_pairs_on_the_ceiling():

@@ -1,0 +1,209 @@
+"""Navigation along the planned path: the on-board computer's side of the loop.
+
+From the pose estimate the navigator follows the current path segment with the incremental PID;
+it slows down before a corner, turns on the spot to the next segment (tracks can), and stops at
+the end of the path. On top: the operator's buttons (semi-automatic mode: stop, resume, speed)
+and the protective stop on the range sensors, which resumes once the way is clear.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agvsim.control.path import Polyline, wrap_angle
+from agvsim.control.pid import IncrementalGains, IncrementalPid
+
+
+@dataclass(frozen=True)
+class NavigatorSettings:
+    """Navigation settings (from the scenario's control section).
+
+    Attributes:
+        base_speed_mps: V.
+        k1, k2: weights of the angle and position deviations.
+        gains: A, B, C of the incremental PID.
+        track_speed_limit_mps: track-speed saturation.
+        stop_distance_m: protective stop when a front range sensor reads less.
+        resume_clearance_m: resume once all read more than stop distance + this, for resume_s.
+        resume_s: how long the way must stay clear.
+        turn_speed_mps: track speed of a spot turn at a corner.
+        approach_decel_mps2: deceleration used to plan stopping at corners and at the goal.
+        control_period_s: the controller's period.
+    """
+
+    base_speed_mps: float
+    k1: float
+    k2: float
+    gains: IncrementalGains
+    track_speed_limit_mps: float
+    stop_distance_m: float = 0.5
+    resume_clearance_m: float = 0.15
+    resume_s: float = 0.5
+    turn_speed_mps: float = 0.25
+    approach_decel_mps2: float = 0.6
+    control_period_s: float = 0.04
+
+
+@dataclass(frozen=True)
+class OperatorAction:
+    """A scheduled operator command: ``stop``, ``resume`` or ``set_speed``."""
+
+    t_s: float
+    action: str
+    speed_mps: float | None = None
+
+
+# Corners sharper than this are taken by stopping and turning on the spot.
+_SPOT_TURN_RAD = math.radians(20.0)
+_ALIGNED_RAD = math.radians(2.0)
+_CREEP_MPS = 0.05
+
+
+class Navigator:
+    """Path following with the incremental PID, corners, goal, operator and protective stop.
+
+    Args:
+        path: the planned path.
+        settings: navigation settings.
+        operator: scheduled operator actions (semi-automatic mode), in time order.
+    """
+
+    def __init__(
+        self,
+        path: Polyline,
+        settings: NavigatorSettings,
+        operator: list[OperatorAction] | None = None,
+    ) -> None:
+        self.path = path
+        self.settings = settings
+        self.operator = list(operator or [])
+        self.pid = IncrementalPid(
+            settings.gains, settings.k1, settings.k2, settings.track_speed_limit_mps
+        )
+        self.segment = 0
+        self.turning = False
+        self.goal_reached = False
+        self.operator_stopped = False
+        self.speed = settings.base_speed_mps
+        self.protective_stop = False
+        self._clear_since: float | None = None
+        self._next_op = 0
+        self.status = "start"
+
+    # --- geometry of the current segment ------------------------------------------------------
+
+    def _segment(self, i: int) -> tuple[np.ndarray, np.ndarray, float]:
+        a, b = self.path.waypoints[i], self.path.waypoints[i + 1]
+        d = b - a
+        length = float(np.hypot(*d))
+        return a, d / length, length
+
+    def _errors(self, pose: np.ndarray, i: int) -> tuple[float, float, float]:
+        """(along, cross-track, heading error) of the pose against segment ``i``."""
+        a, d, _ = self._segment(i)
+        rel = pose[:2] - a
+        along = float(rel @ d)
+        cross = float(d[0] * rel[1] - d[1] * rel[0])
+        heading = float(wrap_angle(pose[2] - math.atan2(d[1], d[0])))
+        return along, cross, heading
+
+    def _corner_angle(self, i: int) -> float:
+        """Turn at the end of segment ``i`` (0 at the goal)."""
+        if i + 1 >= len(self.path.waypoints) - 1:
+            return 0.0
+        _, d0, _ = self._segment(i)
+        _, d1, _ = self._segment(i + 1)
+        return float(wrap_angle(math.atan2(d1[1], d1[0]) - math.atan2(d0[1], d0[0])))
+
+    # --- the tick -------------------------------------------------------------------------------
+
+    def _apply_operator(self, t: float) -> None:
+        while self._next_op < len(self.operator) and self.operator[self._next_op].t_s <= t + 1e-9:
+            op = self.operator[self._next_op]
+            self._next_op += 1
+            if op.action == "stop":
+                self.operator_stopped = True
+            elif op.action == "resume":
+                self.operator_stopped = False
+            elif op.action == "set_speed" and op.speed_mps is not None:
+                self.speed = op.speed_mps
+
+    def _update_protective_stop(self, t: float, front_ranges: np.ndarray) -> None:
+        s = self.settings
+        nearest = float(np.min(front_ranges)) if front_ranges.size else math.inf
+        if nearest < s.stop_distance_m:
+            self.protective_stop = True
+            self._clear_since = None
+        elif self.protective_stop:
+            if nearest > s.stop_distance_m + s.resume_clearance_m:
+                if self._clear_since is None:
+                    self._clear_since = t
+                if t - self._clear_since >= s.resume_s - 1e-9:
+                    self.protective_stop = False
+            else:
+                self._clear_since = None
+
+    def command(
+        self, t: float, pose: np.ndarray | None, front_ranges: np.ndarray
+    ) -> tuple[float, float]:
+        """Track-speed commands for this tick.
+
+        Args:
+            t: simulated time.
+            pose: the on-board pose estimate (x, y, yaw), or None while there is none.
+            front_ranges: readings of the forward-looking range sensors (m, inf = clear).
+
+        Returns:
+            (left, right) in m/s.
+        """
+        s = self.settings
+        self._apply_operator(t)
+        self._update_protective_stop(t, front_ranges)
+        if self.goal_reached:
+            self.status = "goal"
+            return 0.0, 0.0
+        for reason, active in (
+            ("waiting_for_fix", pose is None),
+            ("protective_stop", self.protective_stop),
+            ("operator_stop", self.operator_stopped),
+        ):
+            if active:
+                self.status = reason
+                self.pid.reset()
+                return 0.0, 0.0
+        assert pose is not None
+        if self.turning:
+            # Spot turn onto the next segment, then follow it.
+            _, _, h_next = self._errors(pose, self.segment + 1)
+            if abs(h_next) <= _ALIGNED_RAD:
+                self.turning = False
+                self.segment += 1
+                self.pid.reset()
+            else:
+                self.status = "turning"
+                u = -math.copysign(min(s.turn_speed_mps, 2.0 * abs(h_next) + 0.03), h_next)
+                return -u, u
+
+        along, cross, heading = self._errors(pose, self.segment)
+        _, _, length = self._segment(self.segment)
+        corner = self._corner_angle(self.segment)
+        last = self.segment + 1 >= len(self.path.waypoints) - 1
+        remaining = length - along
+        stop_here = last or abs(corner) >= _SPOT_TURN_RAD
+        speed = self.speed
+        if stop_here:
+            if remaining <= 0.01:
+                if last:
+                    self.goal_reached = True
+                    self.status = "goal"
+                    return 0.0, 0.0
+                self.turning = True
+                self.status = "turning"
+                return 0.0, 0.0
+            # Plan to arrive at the corner (or the goal) at creeping speed.
+            speed = min(speed, max(_CREEP_MPS, math.sqrt(2.0 * s.approach_decel_mps2 * remaining)))
+        self.status = "following"
+        return self.pid.update(heading, cross, speed)

@@ -1,0 +1,109 @@
+"""The paper's incremental PID (§5.2, eq. 7–9) on the combined angle and position error.
+
+    e(k)  = K1·θ(k) + K2·r(k)                                   (eq. 9, last line)
+    Δu(k) = A·e(k) + B·e(k−1) + C·e(k−2),
+            A = Kp + Ki + Kd, B = −(Kp + 2 Kd), C = Kd          (eq. 7, 8)
+    u(k)  = u(k−1) + Δu(k)
+    left  = V − u(k),  right = V + u(k)                         (eq. 9)
+
+How we read eq. 9. As printed it says SpeedL = Speed − Δu(k), SpeedR = Speed + Δu(k) while the
+text says the increments are used "in the calculation of u(k)". Read literally, the speed
+difference would be the increment alone — a PID on the rate of change of the steering, which
+does not hold a correction once the error stops changing. We read Speed as the speed *command*
+being updated (SpeedL(k) = SpeedL(k−1) − Δu(k)), which is the velocity-form PID: the track speeds
+are V ∓ u(k) with u(k) the sum of the increments. That is also what the incremental form is for.
+
+Signs. θ(k) and r(k) in eq. 9 are the deviations *of the path from the AGV*: positive when the
+path lies to the AGV's left (so that a positive e steers left, right track faster). Our path
+errors (DESIGN §4) are those of the AGV from the path, positive when the AGV is left of the
+path: the paper's θ, r are their negatives, and :meth:`IncrementalPid.update` takes ours.
+
+Saturation and anti-windup: the commanded u is clamped so that both track speeds stay within the
+limit. Clamping the velocity-form state itself would be wrong: it throws away the proportional
+part of a large error (the P increments then pull u back while the error is still large and only
+the I term is left to close it, slowly). So the state u(k) = u(k−1) + Δu(k) keeps its P and D
+increments, and the integral increment Ki·e(k) (= (A + B + C)·e(k)) is skipped while the
+output is saturated in its direction (conditional integration): u cannot run away, and the
+controller comes out of saturation as soon as the error allows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class IncrementalGains:
+    """A, B, C of eq. 8.
+
+    Attributes:
+        a, b, c: the increment's weights on e(k), e(k−1), e(k−2).
+    """
+
+    a: float
+    b: float
+    c: float
+
+    @classmethod
+    def from_pid(cls, kp: float, ki: float, kd: float) -> IncrementalGains:
+        """Eq. 8: A = Kp + Ki + Kd, B = −(Kp + 2 Kd), C = Kd."""
+        return cls(a=kp + ki + kd, b=-(kp + 2.0 * kd), c=kd)
+
+
+class IncrementalPid:
+    """The incremental PID of eq. 7–9 with track-speed saturation.
+
+    Args:
+        gains: A, B, C.
+        k1: weight of the angle deviation θ (per rad).
+        k2: weight of the position deviation r (per m).
+        track_speed_limit_mps: each commanded track speed stays within ±this.
+    """
+
+    def __init__(
+        self, gains: IncrementalGains, k1: float, k2: float, track_speed_limit_mps: float
+    ) -> None:
+        self.gains = gains
+        self.k1 = k1
+        self.k2 = k2
+        self.limit = track_speed_limit_mps
+        self.reset()
+
+    def reset(self) -> None:
+        """Forgets the error history and the steering state."""
+        self.u = 0.0
+        self.e1 = 0.0
+        self.e2 = 0.0
+        self.saturated = False
+
+    def error(self, heading_err_rad: float, cross_track_m: float) -> float:
+        """e(k) of eq. 9 from our path errors (the paper's deviations are their negatives)."""
+        return -(self.k1 * heading_err_rad + self.k2 * cross_track_m)
+
+    def update(
+        self, heading_err_rad: float, cross_track_m: float, speed_mps: float
+    ) -> tuple[float, float]:
+        """One control tick.
+
+        Args:
+            heading_err_rad: θ > 0 when the AGV points left of the path (DESIGN §4).
+            cross_track_m: r > 0 when the AGV is left of the path.
+            speed_mps: V, the base speed this tick.
+
+        Returns:
+            (left, right) track-speed commands.
+        """
+        g = self.gains
+        e = self.error(heading_err_rad, cross_track_m)
+        du = g.a * e + g.b * self.e1 + g.c * self.e2  # eq. 8
+        self.e2, self.e1 = self.e1, e
+        # Both V − u and V + u within ±limit.
+        room = max(self.limit - abs(speed_mps), 0.0)
+        du_integral = (g.a + g.b + g.c) * e  # the Ki·e(k) part of Δu(k)
+        u = self.u + du  # eq. 7: u(k) = u(k−1) + Δu(k)
+        if abs(u) > room and du_integral * u > 0:
+            u -= du_integral  # conditional integration: no windup while saturated
+        self.u = u
+        self.saturated = abs(u) > room
+        out = min(max(u, -room), room)
+        return speed_mps - out, speed_mps + out  # eq. 9
