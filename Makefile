@@ -24,10 +24,13 @@ test-fast: setup-dev egl
 
 bench: setup egl
 	$(PY) benchmarks/bench_physics.py
+	$(PY) benchmarks/bench_camera.py
+	$(PY) benchmarks/bench_perception.py
+	$(PY) benchmarks/bench_loop.py
 
 lint: setup-dev
-	$(VENV)/bin/ruff check agvsim tests benchmarks
-	$(VENV)/bin/ruff format --check agvsim tests benchmarks
+	$(VENV)/bin/ruff check agvsim tests benchmarks scripts
+	$(VENV)/bin/ruff format --check agvsim tests benchmarks scripts
 
 setup: $(VENV)/.installed
 setup-dev: $(VENV)/.installed-dev

@@ -104,6 +104,20 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from agvsim.analyze import lateral_model, report_text, write_map
+    from agvsim.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    model = lateral_model(scenario, compensated=not args.uncompensated)
+    print(report_text(scenario, model))
+    out = Path(args.out) if args.out else Path("runs") / f"{Path(args.scenario).stem}_analysis"
+    out.mkdir(parents=True, exist_ok=True)
+    write_map(scenario, model, out / "k1_k2_map.png")
+    print(f"K1 x K2 map: {out / 'k1_k2_map.png'}")
+    return 0
+
+
 def _cmd_validate(args: argparse.Namespace) -> int:
     from agvsim.scenario import load_scenario
 
@@ -166,6 +180,19 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--out", help="write calibration.json and the target views here")
     _add_scenario_options(cal)
     cal.set_defaults(func=_cmd_calibrate)
+
+    ana = sub.add_parser(
+        "analyze", help="margins, closed-loop poles and a K1 x K2 stability map (python-control)"
+    )
+    ana.add_argument("scenario", help="scenario YAML file")
+    ana.add_argument("--out", help="directory for k1_k2_map.png (default: runs/<name>_analysis)")
+    ana.add_argument(
+        "--uncompensated",
+        action="store_true",
+        help="model the perception latency as a pure delay (the loop compensates it by odometry)",
+    )
+    _add_scenario_options(ana)
+    ana.set_defaults(func=_cmd_analyze)
 
     val = sub.add_parser("validate", help="check scenario files (exit 2 if any is bad)")
     val.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files")

@@ -149,16 +149,16 @@ class AnalyticSensor:
         radius = rng.random(n_false) * self.lens.max_radius_px * 0.9
         angle = rng.random(n_false) * 2.0 * math.pi
         false_colour = rng.integers(0, 2, n_false)
+        seen = [i for i, uv in enumerate(truth) if uv is not None and not missed[i]]
         detections = []
-        for uv, n, miss, colour in zip(truth, noise, missed, self.colours, strict=True):
-            if uv is None or miss:
-                continue
-            p = np.asarray(uv) + n
-            theta = self.lens.radius_to_theta(math.hypot(p[0] - self.lens.cx, p[1] - self.lens.cy))
-            if not theta <= rec.valid_zone_rad:
-                continue
-            area = float(rec.expected_area_px(p)[0])
-            detections.append(Candidate(colour, p, area, area, 1.0))
+        if seen:
+            p = np.array([truth[i] for i in seen]) + noise[seen]
+            lens = self.lens
+            theta = lens.radius_to_theta(np.hypot(p[:, 0] - lens.cx, p[:, 1] - lens.cy))
+            areas = rec.expected_area_px(p)
+            for i, uv, th, area in zip(seen, p, theta, areas, strict=True):
+                if th <= rec.valid_zone_rad:  # NaN (outside the image circle) fails too
+                    detections.append(Candidate(self.colours[i], uv, float(area), float(area), 1.0))
         for r, a, c in zip(radius, angle, false_colour, strict=True):
             p = np.array([self.lens.cx + r * math.cos(a), self.lens.cy + r * math.sin(a)])
             detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))

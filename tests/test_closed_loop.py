@@ -1,0 +1,163 @@
+"""The closed loop on the real physics: the paper's experiment, corners, stops, loop analysis."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agvsim.analyze import lateral_model
+from agvsim.cli import main
+from agvsim.control.analysis import analyse
+from agvsim.control.pid import IncrementalGains, IncrementalPid
+from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario
+from agvsim.scenario import load_scenario
+
+from .conftest import SCENARIOS
+
+SENSORS = [
+    pytest.param("analytic", id="analytic"),
+    pytest.param("rendered", id="rendered", marks=pytest.mark.slow),
+]
+
+
+def _run(name: str, sensor: str, *overrides: str):
+    scenario = load_scenario(SCENARIOS / f"{name}.yaml", list(overrides))
+    return run_scenario(scenario, sensor=sensor)
+
+
+def _col(result, name: str) -> np.ndarray:
+    i = TRAJECTORY_COLUMNS.index(name)
+    return np.array([row[i] for row in result.rows], dtype=float)
+
+
+# --- the controller alone -----------------------------------------------------------------------
+
+
+def test_incremental_gains_follow_eq_8():
+    g = IncrementalGains.from_pid(kp=0.5, ki=0.01, kd=0.2)
+    assert (g.a, g.b, g.c) == pytest.approx((0.71, -0.9, 0.2))
+
+
+def test_pid_steers_back_towards_the_path():
+    pid = IncrementalPid(IncrementalGains.from_pid(0.5, 0.0, 0.0), k1=6.0, k2=10.0,
+                         track_speed_limit_mps=1.0)  # fmt: skip
+    left, right = pid.update(heading_err_rad=0.0, cross_track_m=0.01, speed_mps=0.6)
+    assert left > 0.6 > right  # left of the path: turn right
+    pid.reset()
+    left, right = pid.update(heading_err_rad=-0.02, cross_track_m=0.0, speed_mps=0.6)
+    assert right > 0.6 > left  # pointing right of the path: turn left
+
+
+def test_pid_saturates_without_winding_up():
+    pid = IncrementalPid(IncrementalGains.from_pid(0.5, 0.05, 0.0), k1=6.0, k2=10.0,
+                         track_speed_limit_mps=1.0)  # fmt: skip
+    for _ in range(500):  # a large error held for 20 s
+        left, right = pid.update(0.0, 1.0, 0.6)
+        assert -1.0 <= left <= 1.0 and -1.0 <= right <= 1.0
+    assert (left, right) == pytest.approx((1.0, 0.2))
+    assert abs(pid.u) < 10.0  # P part only: the integral did not run away
+    # Once the error is gone the command leaves saturation at once.
+    left, right = pid.update(0.0, 0.0, 0.6)
+    assert left == pytest.approx(right, abs=0.05)
+
+
+# --- scenarios ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_paper_corridor(sensor):
+    s = _run("paper_corridor", sensor).summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    assert s["cross_track_rms_after_5s_m"] <= 0.03
+    assert s["cross_track_max_after_5s_m"] <= 0.05
+    assert s["localisation_rms_m"] <= 0.02
+    assert s["distance_m"] > 20.0
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_fig13_pair(sensor):
+    angle_only = _run("paper_fig13_angle_only", sensor).summary
+    both = _run("paper_fig13_angle_position", sensor).summary
+    assert abs(angle_only["final_cross_track_m"]) >= 0.15  # at least half of the 0.3 m remains
+    assert abs(both["final_cross_track_m"]) <= 0.03
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_l_turn(sensor):
+    result = _run("l_turn", sensor)
+    s = result.summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    assert s["cross_track_max_m"] <= 0.10
+    y = _col(result, "y")
+    assert y[-1] > 2.5  # went round the corner and up the second leg
+    assert "turning" in {row[-1] for row in result.rows}
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_obstacle_stop(sensor):
+    result = _run("obstacle_stop", sensor)
+    s = result.summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"  # never touched the box
+    t, speed, front = _col(result, "t"), _col(result, "speed_mps"), _col(result, "range_front_m")
+    box = t < 14.0
+    assert np.nanmin(front[box]) >= 0.2  # clearance from the front sensor (the AGV's nose)
+    stopped = box & (speed < 0.01) & (t > 2.0)
+    assert stopped.sum() > 50  # it waited in front of the box
+    assert np.max(speed[t > 16.0]) > 0.4  # and went on once the box was gone
+    assert s["protective_stops"] == 1
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_semi_automatic_stops_and_resumes_on_schedule(sensor):
+    result = _run("semi_automatic", sensor)
+    t, speed = _col(result, "t"), _col(result, "speed_mps")
+    status = [row[-1] for row in result.rows]
+    assert all(st == "operator_stop" for st, tt in zip(status, t, strict=True) if 6.0 <= tt < 10.0)
+    assert np.all(np.abs(speed[(t > 7.0) & (t < 10.0)]) < 0.01)
+    assert np.all(speed[(t > 4.0) & (t < 6.0)] > 0.55)
+    assert np.all(speed[(t > 11.5) & (t < 14.0)] > 0.55)
+    assert np.all(np.abs(speed[(t > 15.5) & (t < 20.0)] - 0.4) < 0.02)
+    assert result.summary["completed"]
+
+
+@pytest.mark.slow
+def test_rendered_closed_loop_is_byte_identical(tmp_path):
+    outs = []
+    for name in ("a", "b"):
+        args = ["run", str(SCENARIOS / "paper_corridor.yaml"), "--set", "duration_s=4",
+                "--out", str(tmp_path / name)]  # fmt: skip
+        assert main(args) == 0
+        outs.append((tmp_path / name / "trajectory.csv").read_bytes())
+    assert outs[0] == outs[1]
+
+
+# --- loop analysis ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "k1, k2", [(6.0, 10.0), (3.0, 4.0), (0.0, 10.0), (1.0, 40.0)], ids=lambda v: f"{v:g}"
+)
+def test_stability_map_agrees_with_closed_loop_runs(k1, k2):
+    scenario = load_scenario(
+        SCENARIOS / "paper_corridor.yaml", [f"control.K1={k1}", f"control.K2={k2}"]
+    )
+    predicted = analyse(lateral_model(scenario), k1, k2, scenario.control.pid.incremental()).stable
+    result = run_scenario(scenario, sensor="analytic")
+    t, cross = _col(result, "t"), np.abs(_col(result, "cross_track_m"))
+    late = cross[(t > 15.0) & (t < 25.0)]
+    if predicted:
+        assert result.summary["completed"]
+        assert late.max() < 0.03
+    else:
+        assert not result.summary["completed"] or late.max() > 0.10 or cross.max() > 0.6
+
+
+def test_analyze_command_prints_margins_and_writes_the_map(tmp_path, capsys):
+    assert main(["analyze", str(SCENARIOS / "paper_corridor.yaml"), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "phase margin" in out and "closed-loop poles" in out and "stable" in out
+    png = tmp_path / "k1_k2_map.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert math.isfinite(float(out.split("phase margin ")[1].split("°")[0]))
