@@ -27,6 +27,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_camera.py
 	$(PY) benchmarks/bench_perception.py
 	$(PY) benchmarks/bench_loop.py
+	$(PY) benchmarks/bench_rerun.py
 
 lint: setup-dev
 	$(VENV)/bin/ruff check agvsim tests benchmarks scripts

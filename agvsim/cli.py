@@ -23,7 +23,8 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from agvsim.runner import run_scenario, write_outputs
+    from agvsim.outputs import atomic_output_dir
+    from agvsim.runner import RUN_MARKER_FILES, run_scenario, write_run_files
     from agvsim.scenario import load_scenario
 
     overrides = list(args.overrides)
@@ -32,10 +33,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, overrides)
     out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
     sensor = None if args.sensor == "none" else args.sensor
-    result = run_scenario(
-        scenario, sensor=sensor, source=args.scenario, progress=sys.stderr.isatty()
-    )
-    write_outputs(result, scenario, out)
+    if args.video and sensor != "rendered":
+        raise InputError("--video", "--sensor", "a video needs the rendered camera")
+    with atomic_output_dir(out, RUN_MARKER_FILES) as tmp:
+        observers = []
+        if args.rerun != "off" or args.rerun_connect:
+            from agvsim.viz import RerunRecorder
+
+            mode = "connect" if args.rerun_connect else args.rerun
+            observers.append(
+                lambda loop: RerunRecorder(
+                    scenario, loop, mode=mode, path=tmp / "run.rrd", url=args.rerun_connect
+                )
+            )
+        if args.video:
+            from agvsim.video import FisheyeVideo
+
+            observers.append(lambda loop: FisheyeVideo(tmp / "fisheye.mp4", loop))
+        result = run_scenario(
+            scenario, sensor=sensor, source=args.scenario, progress=sys.stderr.isatty(),
+            observers=observers,
+        )  # fmt: skip
+        write_run_files(result, scenario, tmp)
     s = result.summary
     status = "completed" if s["completed"] else f"terminated: {s['terminated_reason']}"
     print(
@@ -162,6 +181,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="perception input: the rendered fish-eye camera (default), the analytic "
         "ground-truth projection, or none (physics only)",
     )
+    run.add_argument(
+        "--rerun",
+        choices=("off", "save", "spawn"),
+        default="off",
+        help="record the run for the Rerun viewer: save run.rrd in the output directory, or "
+        "spawn a viewer",
+    )
+    run.add_argument("--rerun-connect", metavar="URL", help="stream to a running Rerun viewer")
+    run.add_argument("--video", action="store_true", help="write fisheye.mp4 (rendered sensor)")
     _add_scenario_options(run)
     run.set_defaults(func=_cmd_run)
 

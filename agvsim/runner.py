@@ -11,16 +11,17 @@ import csv
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from agvsim import constants as names
 from agvsim.errors import InputError
-from agvsim.loop import FRAME_COLUMNS, Loop
+from agvsim.loop import FRAME_COLUMNS, Loop, Tick
 from agvsim.outputs import atomic_output_dir
 from agvsim.scenario import Scenario, dump_scenario
 
@@ -50,6 +51,14 @@ TRAJECTORY_COLUMNS = (
 # Seconds after which the start offset counts as corrected, for the settled cross-track metrics.
 SETTLE_S = 5.0
 RUN_MARKER_FILES = ("summary.json", "scenario.resolved.yaml")
+
+
+class Observer(Protocol):
+    """Sees every tick of a run; closed at its end."""
+
+    def __call__(self, tick: Tick) -> None: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -97,6 +106,7 @@ def run_scenario(
     sensor: str | None = "rendered",
     source: str = "scenario",
     progress: bool = False,
+    observers: list[Callable[[Loop], Observer]] | None = None,
 ) -> RunResult:
     """Runs a scenario to its end (or until the AGV hits something).
 
@@ -105,6 +115,8 @@ def run_scenario(
         sensor: ``"rendered"``, ``"analytic"``, or None to run the physics alone.
         source: the scenario's file name, for error messages.
         progress: show a progress bar (on a terminal).
+        observers: factories, each given the loop, of callables that see every tick and are
+            closed at the end (the Rerun recorder, the video writer).
 
     Raises:
         InputError: when the scenario asks for what this version cannot simulate yet.
@@ -120,6 +132,7 @@ def run_scenario(
 
     wall_start = time.perf_counter()
     loop = Loop(scenario, sensor, np.random.default_rng(scenario.seed))
+    watchers: list[Observer] = []
     n_ticks = round(scenario.duration_s / loop.period)
     rows: list[list[Any]] = []
     terminated_reason: str | None = None
@@ -129,9 +142,12 @@ def run_scenario(
     distance = 0.0
     prev_xy: tuple[float, float] | None = None
     try:
+        watchers = [make(loop) for make in observers or []]
         with tqdm(total=n_ticks, disable=not progress, unit="tick", desc=scenario.name) as bar:
             for k in range(n_ticks + 1):
                 tick = loop.tick()
+                for watch in watchers:
+                    watch(tick)
                 s, e = tick.state, tick.estimate
                 if prev_xy is not None:
                     distance += math.hypot(s.x_m - prev_xy[0], s.y_m - prev_xy[1])
@@ -160,6 +176,8 @@ def run_scenario(
                     break
                 bar.update(1)
     finally:
+        for watch in watchers:
+            watch.close()
         loop.close()
 
     wall = time.perf_counter() - wall_start
@@ -219,20 +237,25 @@ def _cell(value: Any) -> str:
 def write_outputs(result: RunResult, scenario: Scenario, out: str | Path) -> Path:
     """Writes the run directory; ``out`` is replaced only once every file is complete."""
     with atomic_output_dir(out, RUN_MARKER_FILES) as tmp:
-        with open(tmp / "trajectory.csv", "w", newline="", encoding="utf-8") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            writer.writerow(TRAJECTORY_COLUMNS)
-            writer.writerows([_cell(v) for v in row] for row in result.rows)
-        if result.frame_rows:
-            with open(tmp / "frames.csv", "w", newline="", encoding="utf-8") as f:
-                writer = csv.writer(f, lineterminator="\n")
-                writer.writerow(FRAME_COLUMNS)
-                writer.writerows([_cell(v) for v in row] for row in result.frame_rows)
-        (tmp / "scenario.resolved.yaml").write_text(dump_scenario(scenario), encoding="utf-8")
-        from agvsim.plotting import plot_trajectory
-
-        plot_trajectory(scenario, result, tmp / "trajectory.png")
-        # summary.json last: its presence marks a complete directory.
-        text = json.dumps(result.summary, indent=2) + "\n"
-        (tmp / "summary.json").write_text(text, encoding="utf-8")
+        write_run_files(result, scenario, tmp)
     return Path(out)
+
+
+def write_run_files(result: RunResult, scenario: Scenario, tmp: Path) -> None:
+    """Writes a run's files into the (temporary) directory ``tmp``; ``summary.json`` last."""
+    with open(tmp / "trajectory.csv", "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(TRAJECTORY_COLUMNS)
+        writer.writerows([_cell(v) for v in row] for row in result.rows)
+    if result.frame_rows:
+        with open(tmp / "frames.csv", "w", newline="", encoding="utf-8") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(FRAME_COLUMNS)
+            writer.writerows([_cell(v) for v in row] for row in result.frame_rows)
+    (tmp / "scenario.resolved.yaml").write_text(dump_scenario(scenario), encoding="utf-8")
+    from agvsim.plotting import plot_trajectory
+
+    plot_trajectory(scenario, result, tmp / "trajectory.png")
+    # summary.json last: its presence marks a complete directory.
+    text = json.dumps(result.summary, indent=2) + "\n"
+    (tmp / "summary.json").write_text(text, encoding="utf-8")

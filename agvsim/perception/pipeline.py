@@ -132,6 +132,10 @@ class Perception:
         """The current pose estimate (fused, or the last fix without fusion)."""
         return self._filter.estimate if self.settings.fusion else self._last
 
+    def particles(self) -> dict[int, np.ndarray]:
+        """Each active filter's particle positions: beacon id → (N, 2) pixels (copies)."""
+        return {bid: pf.particles[:, :2].copy() for bid, pf in self._filters.items()}
+
     # --- groups --------------------------------------------------------------------------------
 
     def _choose_groups(self, theta: np.ndarray, heading: float) -> tuple[int, ...]:

@@ -14,6 +14,7 @@ Pure NumPy/OpenCV, never MuJoCo.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -76,8 +77,16 @@ class Rectifier:
     plane_height_m: float | None = None
     origin_m: tuple[float, float] | None = None
 
+    @functools.cached_property
+    def _fixed_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        # Fixed-point maps remap about three times faster than float ones (1/32 px steps).
+        return cv2.convertMaps(self.map_x, self.map_y, cv2.CV_16SC2)
+
     def apply(self, image: np.ndarray, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
         """Remaps a fish-eye image (any dtype/channels cv2 supports) into this view."""
+        if interpolation == cv2.INTER_LINEAR:
+            map1, map2 = self._fixed_maps
+            return cv2.remap(image, map1, map2, interpolation, borderMode=cv2.BORDER_CONSTANT)
         return cv2.remap(
             image, self.map_x, self.map_y, interpolation, borderMode=cv2.BORDER_CONSTANT
         )

@@ -1,0 +1,82 @@
+"""Rerun recordings and the fish-eye video of a run, read back with their own readers."""
+
+from __future__ import annotations
+
+import collections
+import json
+
+import cv2
+import pytest
+
+from agvsim.cli import main
+
+from .conftest import SCENARIOS
+
+PER_TICK = [
+    "/world/agv", "/world/agv_est", "/world/agv_est/covariance",
+    "/metrics/errors/cross_track_m", "/metrics/errors/heading_err_deg",
+    "/metrics/errors/localisation_m", "/metrics/tracks/left_cmd_mps",
+    "/metrics/tracks/right_cmd_mps", "/metrics/tracks/left_actual_mps",
+    "/metrics/tracks/right_actual_mps", "/metrics/pid/u_mps", "/metrics/pid/e",
+    "/metrics/ranges/range_left_m", "/metrics/ranges/range_right_m",
+]  # fmt: skip
+PER_FRAME = [
+    "/camera/fisheye", "/camera/fisheye/detections", "/camera/fisheye/particles",
+    "/camera/fisheye/landmarks_gt", "/camera/rectified", "/metrics/tracker_reinits",
+]  # fmt: skip
+STATIC = ["/world/corridor", "/world/landmarks", "/world/path", "/world/interference"]
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("viz") / "run"
+    args = ["run", str(SCENARIOS / "paper_corridor.yaml"), "--set", "duration_s=2",
+            "--rerun", "save", "--video", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    return out
+
+
+def test_recording_has_every_entity_with_the_expected_frames(recorded_run):
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(recorded_run / "run.rrd")
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    rows: collections.Counter[str] = collections.Counter()
+    static: set[str] = set()
+    for chunk in reader.store().stream().to_chunks():
+        path = str(chunk.entity_path)
+        if chunk.is_static:
+            static.add(path)
+        else:
+            rows[path] += chunk.num_rows
+    ticks = 51  # 2 s at 25 Hz, both ends
+    frames = json.loads((recorded_run / "summary.json").read_text())["frames"]
+    assert frames == ticks
+    assert rows["/world/agv"] == ticks
+    for path in PER_TICK:
+        # the estimate arrives one frame late: one tick fewer
+        assert rows[path] in (ticks, ticks - 1), path
+    for path in PER_FRAME:
+        assert rows[path] == frames, path
+    assert rows["/world/trajectory_gt"] >= 3 and rows["/world/trajectory_est"] >= 3
+    assert set(STATIC) <= static
+
+
+def test_video_has_one_frame_per_camera_frame(recorded_run):
+    cap = cv2.VideoCapture(str(recorded_run / "fisheye.mp4"))
+    count, shape = 0, None
+    while True:
+        ok, image = cap.read()
+        if not ok:
+            break
+        count, shape = count + 1, image.shape
+    cap.release()
+    assert count == 51
+    assert shape == (576, 720, 3)
+
+
+def test_video_needs_the_rendered_sensor(tmp_path, capsys):
+    args = ["run", str(SCENARIOS / "paper_corridor.yaml"), "--sensor", "analytic", "--video",
+            "--out", str(tmp_path / "o")]  # fmt: skip
+    assert main(args) == 2
+    assert "--video" in capsys.readouterr().err
