@@ -28,6 +28,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_perception.py
 	$(PY) benchmarks/bench_loop.py
 	$(PY) benchmarks/bench_rerun.py
+	$(PY) benchmarks/bench_sweep.py
 
 lint: setup-dev
 	$(VENV)/bin/ruff check agvsim tests benchmarks scripts
@@ -45,7 +46,7 @@ $(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
 	touch $@
 
 $(VENV)/.installed-dev: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,tune,distributed]'
 	touch $@ $(VENV)/.installed
 
 # Headless rendering needs Mesa's EGL (llvmpipe on CPU machines). Install it when missing and we are

@@ -137,6 +137,48 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sensor(name: str) -> str | None:
+    return None if name == "none" else name
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from agvsim.sweep import RESULTS, run_sweep
+
+    out = Path(args.out)
+    rows = run_sweep(
+        args.scenario, args.grid, out, overrides=args.overrides, seeds=args.seeds,
+        workers=args.workers, sensor=_sensor(args.sensor), backend_name=args.backend,
+        address=args.address, rerun=args.rerun == "save",
+    )  # fmt: skip
+    failed = sum(r.get("status") != "ok" for r in rows)
+    print(f"{out / RESULTS}: {len(rows)} runs, {failed} failed")
+    return 0
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from agvsim.tune import best_gains_text, run_tune
+
+    result = run_tune(
+        args.scenario, Path(args.out), trials=args.trials, params=args.param,
+        overrides=args.overrides, sampler=args.sampler, grid_points=args.grid_points,
+        seeds=args.seeds, workers=args.workers, sensor=_sensor(args.sensor),
+        backend_name=args.backend, address=args.address, storage=args.storage, metric=args.metric,
+    )  # fmt: skip
+    print(best_gains_text(result))
+    return 0
+
+
+def _add_backend_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="output directory (re-running resumes)")
+    p.add_argument("--seeds", type=int, default=1, help="runs per point: seed, seed+1, ...")
+    p.add_argument("--workers", type=int, default=1, help="runs in parallel")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="a local process pool, or Ray (extra 'distributed')")  # fmt: skip
+    p.add_argument("--address", help="an existing Ray cluster (default: start a local one)")
+    p.add_argument("--sensor", choices=("analytic", "rendered", "none"), default="analytic",
+                   help="perception input of every run (default: analytic, for speed)")  # fmt: skip
+
+
 def _cmd_validate(args: argparse.Namespace) -> int:
     from agvsim.scenario import load_scenario
 
@@ -221,6 +263,36 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario_options(ana)
     ana.set_defaults(func=_cmd_analyze)
+
+    sweep = sub.add_parser("sweep", help="run a grid over scenario fields (results.csv)")
+    sweep.add_argument("scenario", help="scenario YAML file")
+    sweep.add_argument(
+        "--grid", action="append", default=[], metavar="KEY.PATH=V1,V2,...",
+        help="a field and its values, or start:stop:count (repeatable: the grid is the product)",
+    )  # fmt: skip
+    _add_backend_options(sweep)
+    sweep.add_argument("--rerun", choices=("off", "save"), default="off",
+                       help="save one Rerun recording per run (own recording id)")  # fmt: skip
+    _add_scenario_options(sweep)
+    sweep.set_defaults(func=_cmd_sweep)
+
+    tune = sub.add_parser("tune", help="Optuna search over gains (extra 'tune')")
+    tune.add_argument("scenario", help="scenario YAML file")
+    tune.add_argument("--trials", type=int, required=True, help="trials in the study (in all)")
+    tune.add_argument(
+        "--param", action="append", metavar="KEY.PATH=LOW:HIGH",
+        help="a field to tune and its range (repeatable; default control.K1=0:20, "
+        "control.K2=0:40)",
+    )  # fmt: skip
+    tune.add_argument("--sampler", choices=("tpe", "grid"), default="tpe")
+    tune.add_argument("--grid-points", type=int, default=5, help="per parameter, grid sampler")
+    tune.add_argument("--storage", metavar="URL", help="an RDB server shared by several machines")
+    tune.add_argument(
+        "--metric", default="cross_track_rms_m", help="summary.json metric to minimise"
+    )
+    _add_backend_options(tune)
+    _add_scenario_options(tune)
+    tune.set_defaults(func=_cmd_tune)
 
     val = sub.add_parser("validate", help="check scenario files (exit 2 if any is bad)")
     val.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files")

@@ -1,0 +1,359 @@
+"""``agvsim sweep``: a grid over scenario fields, run on a local process pool or a Ray cluster.
+
+Each point of the grid is run once per seed (``--seeds N``: the scenario's seed, +1, ... +N−1).
+Every finished run appends one row to ``results.csv`` (the parameters, the seed, the status and
+every ``summary.json`` metric), so re-running the same command resumes: runs already recorded
+are skipped. A run that fails is recorded with its error and does not stop the sweep. At the end
+the file is rewritten in grid order, and a two-parameter grid gets ``heatmap.png`` of the mean
+cross-track RMS.
+
+Workers are separate processes (``spawn``: an EGL renderer does not survive a ``fork``), each
+building its own world and renderer.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import multiprocessing
+import sys
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agvsim.errors import InputError
+
+RESULTS = "results.csv"
+SPEC = "sweep.json"
+BASE_COLUMNS = ("point", "seed", "status", "error")
+# Metrics that depend on the machine, not on the simulation: left out when comparing runs.
+TIMING_METRICS = ("wall_time_s", "real_time_factor")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run of a sweep.
+
+    Attributes:
+        point: index of the grid point.
+        params: the overridden fields and their values.
+        seed: the run's seed.
+    """
+
+    point: int
+    params: tuple[tuple[str, Any], ...]
+    seed: int
+
+    @property
+    def key(self) -> tuple[int, int]:
+        """(point, seed): what identifies a finished run in results.csv."""
+        return self.point, self.seed
+
+
+def parse_grid(spec: str) -> tuple[str, list[Any]]:
+    """``key.path=v1,v2,...`` or ``key.path=start:stop:count`` (inclusive, evenly spaced).
+
+    Raises:
+        InputError: naming ``--grid`` and the spec.
+    """
+    key, sep, raw = spec.partition("=")
+    key = key.strip()
+    if not sep or not key or not raw.strip():
+        raise InputError("--grid", spec, "expected key.path=v1,v2,... or key.path=start:stop:count")
+    parts = raw.split(":")
+    if len(parts) == 3 and "," not in raw:
+        try:
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+        except ValueError:
+            raise InputError("--grid", spec, "a range is start:stop:count with numbers") from None
+        if count < 1:
+            raise InputError("--grid", spec, "a range needs at least one point")
+        return key, [float(v) for v in np.linspace(start, stop, count)]
+    # The values as a YAML flow sequence: commas inside [...] or {...} stay with their value.
+    try:
+        values = yaml.safe_load(f"[{raw}]")
+    except yaml.YAMLError:
+        raise InputError("--grid", spec, "the values are not a comma-separated YAML list") from None
+    return key, values
+
+
+def make_tasks(grids: list[tuple[str, list[Any]]], base_seed: int, seeds: int) -> list[Task]:
+    """The cartesian product of the grids, each point repeated over ``seeds`` seeds."""
+    keys = [k for k, _ in grids]
+    tasks = []
+    for point, combo in enumerate(itertools.product(*(v for _, v in grids))):
+        params = tuple(zip(keys, combo, strict=True))
+        for i in range(seeds):
+            tasks.append(Task(point=point, params=params, seed=base_seed + i))
+    return tasks
+
+
+def overrides_for(task: Task) -> list[str]:
+    """``--set`` strings of a task (values in YAML flow style)."""
+    out = [f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
+           for k, v in task.params]  # fmt: skip
+    return [*out, f"seed={task.seed}"]
+
+
+def run_task(
+    scenario_path: str,
+    base_overrides: list[str],
+    task: Task,
+    sensor: str | None,
+    rerun_dir: str | None = None,
+) -> dict[str, Any]:
+    """Runs one task and returns its results row (this is what a worker executes).
+
+    A failing run returns a row with ``status`` ``error`` and the error's message.
+    """
+    from agvsim.runner import run_scenario
+    from agvsim.scenario import load_scenario
+
+    row: dict[str, Any] = {"point": task.point, "seed": task.seed, **dict(task.params)}
+    try:
+        scenario = load_scenario(scenario_path, [*base_overrides, *overrides_for(task)])
+        observers = []
+        if rerun_dir is not None:
+            from agvsim.viz import RerunRecorder
+
+            path = Path(rerun_dir) / f"point{task.point:04d}_seed{task.seed}.rrd"
+            rid = f"sweep-{Path(scenario_path).stem}-{task.point}-{task.seed}"
+            observers.append(
+                lambda loop: RerunRecorder(scenario, loop, mode="save", path=path, recording_id=rid)
+            )
+        summary = run_scenario(
+            scenario, sensor=sensor, source=scenario_path, observers=observers
+        ).summary
+    except Exception as e:  # a sweep records every failure (with its message) and goes on
+        row.update(status="error", error=f"{type(e).__name__}: {e}".replace("\n", " "))
+        return row
+    row.update(status="ok", error="")
+    for k, v in summary.items():
+        if k in ("versions", "mujoco_warnings"):
+            continue
+        row[k] = v
+    return row
+
+
+# --- backends -------------------------------------------------------------------------------------
+
+
+def _local_backend(workers: int) -> Callable[[Callable, list], Iterator]:
+    def run(fn: Callable, argsets: list) -> Iterator:
+        if workers <= 1:
+            for args in argsets:
+                yield fn(*args)
+            return
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            pending = {pool.submit(fn, *args) for args in argsets}
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield fut.result()
+
+    return run
+
+
+def _ray_backend(workers: int, address: str | None) -> Callable[[Callable, list], Iterator]:
+    try:
+        import ray
+    except ImportError:
+        raise InputError(
+            "--backend", "ray", "needs the 'distributed' extra: pip install 'agvsim[distributed]'"
+        ) from None
+
+    def run(fn: Callable, argsets: list) -> Iterator:
+        started = not ray.is_initialized()
+        if started:
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        try:
+            remote = ray.remote(num_cpus=1)(fn)
+            pending = [remote.remote(*args) for args in argsets]
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    yield ray.get(ref)
+        finally:
+            if started:
+                ray.shutdown()
+
+    return run
+
+
+def backend(name: str, workers: int, address: str | None = None):
+    """A function ``run(fn, argsets)`` yielding results as they complete."""
+    if name == "local":
+        if address:
+            raise InputError("--address", address, "only the ray backend takes an address")
+        return _local_backend(workers)
+    if name == "ray":
+        return _ray_backend(workers, address)
+    raise InputError("--backend", name, "expected local or ray")
+
+
+# --- results --------------------------------------------------------------------------------------
+
+
+def read_results(path: Path) -> list[dict[str, str]]:
+    """Rows of an existing results.csv (empty when there is none)."""
+    if not path.exists():
+        return []
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def _columns(keys: list[str], rows: list[dict[str, Any]]) -> list[str]:
+    metrics = sorted({k for r in rows for k in r} - set(BASE_COLUMNS) - set(keys))
+    return [*BASE_COLUMNS[:2], *keys, *BASE_COLUMNS[2:], *metrics]
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)
+    return str(v)
+
+
+def write_results(path: Path, keys: list[str], rows: list[dict[str, Any]]) -> None:
+    """Writes all rows, sorted by (point, seed), atomically."""
+    rows = sorted(rows, key=lambda r: (int(r["point"]), int(r["seed"])))
+    columns = _columns(keys, rows)
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(columns)
+        for r in rows:
+            writer.writerow([_cell(r.get(c)) for c in columns])
+    tmp.replace(path)
+
+
+def heatmap(path: Path, grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]]) -> bool:
+    """``heatmap.png`` of the mean cross-track RMS over a two-parameter grid (False if not one)."""
+    if len(grids) != 2:
+        return False
+    (kx, vx), (ky, vy) = grids
+    try:
+        xs, ys = [float(v) for v in vx], [float(v) for v in vy]
+    except (TypeError, ValueError):
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = np.full((len(ys), len(xs)), np.nan)
+    by_point: dict[int, list[float]] = {}
+    for r in rows:
+        if r.get("status") == "ok" and r.get("cross_track_rms_m") not in ("", None):
+            by_point.setdefault(int(r["point"]), []).append(float(r["cross_track_rms_m"]))
+    for i in range(len(xs)):
+        for j in range(len(ys)):
+            vals = by_point.get(i * len(ys) + j)  # points run in itertools.product order
+            if vals:
+                grid[j, i] = np.mean(vals) * 100
+    fig, ax = plt.subplots(figsize=(1.2 * len(xs) + 3, 0.9 * len(ys) + 2.5))
+    im = ax.imshow(grid, origin="lower", cmap="viridis_r", aspect="auto")
+    ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
+    ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+    ax.set_xlabel(kx)
+    ax.set_ylabel(ky)
+    for j in range(len(ys)):
+        for i in range(len(xs)):
+            text = "failed" if np.isnan(grid[j, i]) else f"{grid[j, i]:.1f}"
+            ax.text(i, j, text, ha="center", va="center", color="w", fontsize=8)
+    fig.colorbar(im, ax=ax, label="cross-track RMS (cm), mean over seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def run_sweep(
+    scenario_path: str,
+    grid_specs: list[str],
+    out: Path,
+    *,
+    overrides: list[str] | None = None,
+    seeds: int = 1,
+    workers: int = 1,
+    sensor: str | None = "analytic",
+    backend_name: str = "local",
+    address: str | None = None,
+    rerun: bool = False,
+    progress: bool | None = None,
+) -> list[dict[str, Any]]:
+    """Runs (or resumes) a sweep; returns all its rows in grid order.
+
+    Raises:
+        InputError: on a bad grid, a grid point whose scenario does not validate, or an output
+            directory that holds a different sweep.
+    """
+    from tqdm import tqdm
+
+    from agvsim.scenario import load_scenario
+
+    if not grid_specs:
+        raise InputError("--grid", "", "give at least one --grid key.path=values")
+    if seeds < 1 or workers < 1:
+        raise InputError("--seeds/--workers", str(min(seeds, workers)), "must be at least 1")
+    grids = [parse_grid(s) for s in grid_specs]
+    keys = [k for k, _ in grids]
+    base = load_scenario(scenario_path, overrides or [])
+    tasks = make_tasks(grids, base.seed, seeds)
+    # Every point must validate before anything runs (bad input is exit 2, not a failed row).
+    for task in tasks[::seeds]:
+        load_scenario(scenario_path, [*(overrides or []), *overrides_for(task)[:-1]])
+    out.mkdir(parents=True, exist_ok=True)
+    spec = {"scenario": str(scenario_path), "grid": grid_specs, "overrides": overrides or [],
+            "seeds": seeds, "sensor": sensor}  # fmt: skip
+    spec_path = out / SPEC
+    if spec_path.exists() and json.loads(spec_path.read_text()) != spec:
+        raise InputError(str(out), "--out", "holds a different sweep; use another directory")
+    spec_path.write_text(json.dumps(spec, indent=2) + "\n")
+    results = out / RESULTS
+    rows: list[dict[str, Any]] = read_results(results)
+    done = {(int(r["point"]), int(r["seed"])) for r in rows}
+    todo = [t for t in tasks if t.key not in done]
+    rerun_dir = None
+    if rerun:
+        (out / "recordings").mkdir(exist_ok=True)
+        rerun_dir = str(out / "recordings")
+    run = backend(backend_name, workers, address)
+    show = sys.stderr.isatty() if progress is None else progress
+    with tqdm(
+        total=len(tasks), initial=len(tasks) - len(todo), disable=not show, unit="run"
+    ) as bar:
+        argsets = [(str(scenario_path), list(overrides or []), t, sensor, rerun_dir) for t in todo]
+        for row in run(run_task, argsets):
+            rows.append(row)
+            _append(results, keys, row, rows)
+            bar.update(1)
+    write_results(results, keys, rows)
+    heatmap(out / "heatmap.png", grids, rows)
+    return sorted(rows, key=lambda r: (int(r["point"]), int(r["seed"])))
+
+
+def _append(path: Path, keys: list[str], row: dict[str, Any], rows: list[dict[str, Any]]) -> None:
+    # Rewrite when a new metric column appears (the first success, say); otherwise append.
+    columns = _columns(keys, rows)
+    if path.exists():
+        with open(path, newline="", encoding="utf-8") as f:
+            header = next(csv.reader(f), [])
+        if header == columns:
+            with open(path, "a", newline="", encoding="utf-8") as f:
+                csv.writer(f, lineterminator="\n").writerow([_cell(row.get(c)) for c in columns])
+            return
+    write_results(path, keys, rows)
