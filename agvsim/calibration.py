@@ -25,7 +25,7 @@ from agvsim.perception.calibration import (
 )
 from agvsim.perception.lens import Lens, make_lens
 from agvsim.scenario import Scenario
-from agvsim.world import _add_disc_mesh
+from agvsim.world import add_disc_mesh
 
 GRID = (6, 5)  # columns, rows: 30 points
 DOT_SPACING_M = 0.12
@@ -79,7 +79,7 @@ def build_calibration_model(scenario: Scenario) -> mujoco.MjModel:
         size=[BOARD_M[0] / 2, BOARD_M[1] / 2, 0.005], pos=[0, 0, 0.005],
         rgba=[0.95, 0.95, 0.95, 1], material="beacon", contype=0, conaffinity=0,
     )  # fmt: skip
-    _add_disc_mesh(spec, "calib_dot", DOT_DIAMETER_M / 2.0)
+    add_disc_mesh(spec, "calib_dot", DOT_DIAMETER_M / 2.0)
     for i, p in enumerate(target_points()):
         # The dot meshes are 1 cm thick: sink them into the board so 1 mm stands proud.
         body.add_geom(

@@ -40,6 +40,14 @@ FAR_M = 200.0
 _MARGIN_PX = 2.0
 
 
+def world_from_camera(data: mujoco.MjData, cam_id: int) -> np.ndarray:
+    """(4, 4) pose in the world of MuJoCo camera ``cam_id``'s OpenCV-style frame (DESIGN §4)."""
+    t = np.eye(4)
+    t[:3, :3] = data.cam_xmat[cam_id].reshape(3, 3) @ CV_FROM_MJ
+    t[:3, 3] = data.cam_xpos[cam_id]
+    return t
+
+
 @dataclass(frozen=True)
 class Face:
     """One pinhole face of the cube.
@@ -265,10 +273,7 @@ class FisheyeRenderer:
 
     def world_from_camera(self, data: mujoco.MjData) -> np.ndarray:
         """(4, 4) rigid transform of the OpenCV-style camera frame in the world."""
-        t = np.eye(4)
-        t[:3, :3] = data.cam_xmat[self._cam_id].reshape(3, 3) @ CV_FROM_MJ
-        t[:3, 3] = data.cam_xpos[self._cam_id]
-        return t
+        return world_from_camera(data, self._cam_id)
 
     # --- rendering -----------------------------------------------------------------------------
 

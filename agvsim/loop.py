@@ -20,7 +20,8 @@ from agvsim.control.manual import ManualSchedule
 from agvsim.control.navigator import Navigator, NavigatorSettings, OperatorAction
 from agvsim.control.path import PathErrors
 from agvsim.control.pid import IncrementalGains
-from agvsim.perception.localiser import PoseEstimate, propagate_pose, wrap
+from agvsim.perception.geometry import wrap
+from agvsim.perception.localiser import PoseEstimate, propagate_pose
 from agvsim.scenario import Scenario
 from agvsim.sensing import SENSORS, SensedFrame, make_sensor
 from agvsim.sim import AgvState, Simulation

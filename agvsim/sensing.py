@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.camera import CV_FROM_MJ, Camera, beacon_ground_truth
+from agvsim.camera import Camera, beacon_ground_truth, world_from_camera
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.localiser import PoseEstimate
 from agvsim.perception.pipeline import Perception, PerceptionOutput, TrackerSettings
@@ -81,14 +81,6 @@ def build_perception(
     return Perception(landmarks, mount, recogniser, settings, start, rng)
 
 
-def _world_from_camera(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-    cam = model.camera(names.CAMERA).id
-    t = np.eye(4)
-    t[:3, :3] = data.cam_xmat[cam].reshape(3, 3) @ CV_FROM_MJ
-    t[:3, 3] = data.cam_xpos[cam]
-    return t
-
-
 class RenderedSensor:
     """The rendered fish-eye camera feeding the full perception stack.
 
@@ -135,12 +127,13 @@ class AnalyticSensor:
         self.perception = perception
         self.lens = perception.mount.lens
         self.colours = [perception.map.colour_names.index(b["colour"]) for b in beacons]
+        self._cam_id = model.camera(names.CAMERA).id
         self.rng = rng
 
     def sense(self, data: mujoco.MjData) -> SensedFrame:
         """Detections at the state in ``data``, run through perception."""
         cfg, rng, rec = self.config, self.rng, self.perception.recogniser
-        pose = _world_from_camera(self.model, data)
+        pose = world_from_camera(data, self._cam_id)
         truth = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
         # Draw every random number every frame, so that the streams do not depend on what is seen.
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))

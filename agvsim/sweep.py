@@ -96,8 +96,12 @@ def make_tasks(grids: list[tuple[str, list[Any]]], base_seed: int, seeds: int) -
 
 def overrides_for(task: Task) -> list[str]:
     """``--set`` strings of a task (values in YAML flow style)."""
-    out = [f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
-           for k, v in task.params]  # fmt: skip
+
+    def flow(value: Any) -> str:
+        value = value.item() if isinstance(value, np.generic) else value  # numpy scalars
+        return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
+
+    out = [f"{k}={flow(v)}" for k, v in task.params]
     return [*out, f"seed={task.seed}"]
 
 

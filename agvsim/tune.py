@@ -85,7 +85,7 @@ def run_tune(
     else:
         storage_obj = storage
     if sampler == "grid":
-        search = {k: list(np.linspace(lo, hi, grid_points)) for k, lo, hi in space}
+        search = {k: [float(v) for v in np.linspace(lo, hi, grid_points)] for k, lo, hi in space}
         smp = optuna.samplers.GridSampler(search, seed=base.seed)
     elif sampler == "tpe":
         smp = optuna.samplers.TPESampler(seed=base.seed)

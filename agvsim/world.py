@@ -48,7 +48,7 @@ def _yaw_quat(yaw: float) -> list[float]:
     return [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
 
 
-def _add_disc_mesh(spec: mujoco.MjSpec, name: str, radius: float) -> None:
+def add_disc_mesh(spec: mujoco.MjSpec, name: str, radius: float) -> None:
     """A disc of the beacon thickness centred on its origin, axis along z, as a polygon prism."""
     a = 2.0 * np.pi * np.arange(BEACON_SEGMENTS) / BEACON_SEGMENTS
     # Scale the polygon so its area equals the circle's: its centroid and size then match a disc.
@@ -123,7 +123,7 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
 
     # Beacons: flat discs whose lower face is at the mounting height.
     beacons = landmark_layout(scenario)
-    _add_disc_mesh(spec, "beacon_disc", scenario.landmarks.disc_diameter_m / 2.0)
+    add_disc_mesh(spec, "beacon_disc", scenario.landmarks.disc_diameter_m / 2.0)
     for b in beacons:
         x, y, z = b["world_xyz"]
         world.add_geom(

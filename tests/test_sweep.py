@@ -124,3 +124,25 @@ def test_tune_writes_its_study_and_the_best_gains(tmp_path, capsys):
     assert json.loads((tmp_path / "best.json").read_text())["trials"] == 6
     with open(tmp_path / "study.journal") as f:
         assert sum(1 for _ in f) > 10
+
+
+def test_sweep_saves_one_recording_per_run_with_its_own_id(tmp_path):
+    from rerun.chunk import RrdReader
+
+    run_sweep(SCENARIO, ["control.K2=5,10"], tmp_path, overrides=["duration_s=1"], rerun=True,
+              progress=False)  # fmt: skip
+    files = sorted((tmp_path / "recordings").glob("*.rrd"))
+    assert [f.name for f in files] == ["point0000_seed7.rrd", "point0001_seed7.rrd"]
+    ids = {RrdReader(f).recordings()[0].recording_id for f in files}
+    assert ids == {"sweep-paper_corridor-0-7", "sweep-paper_corridor-1-7"}
+
+
+def test_tune_takes_an_rdb_storage_url(tmp_path):
+    pytest.importorskip("optuna")
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    args = ["tune", SCENARIO, "--trials", "2", "--storage", url, "--out", str(tmp_path),
+            "--set", "duration_s=2", "--sampler", "grid", "--grid-points", "2"]  # fmt: skip
+    assert main(args) == 0
+    assert (tmp_path / "study.db").stat().st_size > 0
+    assert not (tmp_path / "study.journal").exists()
+    assert json.loads((tmp_path / "best.json").read_text())["storage"] == url

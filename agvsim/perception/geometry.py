@@ -123,8 +123,9 @@ class CameraMount:
         yaw = cam_yaw - CAMERA_YAW_OFFSET_RAD
         c, s = math.cos(yaw), math.sin(yaw)
         ox, oy = self.offset_xy_m
-        return np.array([cam_xy[0] - (c * ox - s * oy), cam_xy[1] - (s * ox + c * oy), _wrap(yaw)])
+        return np.array([cam_xy[0] - (c * ox - s * oy), cam_xy[1] - (s * ox + c * oy), wrap(yaw)])
 
 
-def _wrap(angle: float) -> float:
+def wrap(angle: float) -> float:
+    """Wraps an angle to [-π, π)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -23,13 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from agvsim.perception.geometry import CameraMount
+from agvsim.perception.geometry import CameraMount, wrap
 from agvsim.perception.rectify import pixels_to_plane
-
-
-def wrap(angle: float) -> float:
-    """Wraps an angle to [-π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def eq6_two_beacons(

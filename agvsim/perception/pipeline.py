@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.localiser import Localiser, PoseEstimate, PoseFilter, wrap
+from agvsim.perception.geometry import CameraMount, LandmarkMap, wrap
+from agvsim.perception.localiser import Localiser, PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
 from agvsim.perception.rectify import pixels_to_plane
 from agvsim.perception.tracker import ColourParticleFilter
