@@ -29,6 +29,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_loop.py
 	$(PY) benchmarks/bench_rerun.py
 	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_envs.py
 
 lint: setup-dev
 	$(VENV)/bin/ruff check agvsim tests benchmarks scripts

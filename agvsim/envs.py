@@ -1,0 +1,400 @@
+"""Gymnasium environments: ``AgvSim/Corridor-v0`` (RL on the steering) and ``AgvSim/GainTuning-v0``.
+
+Both wrap :class:`agvsim.loop.Loop` — the real physics, camera (or analytic sensor), perception
+and delivery delays — and are registered on ``import agvsim``. In spawned vector-env workers make
+them as ``gym.make("agvsim:AgvSim/Corridor-v0")`` so that the worker imports the package; the
+renderer is created in ``reset``, inside the worker.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from agvsim.constants import MODELS_DIR
+from agvsim.loop import Loop, Tick
+from agvsim.scenario import Scenario, load_scenario
+
+DEFAULT_SCENARIO = MODELS_DIR.parent / "scenarios" / "paper_corridor.yaml"
+IMAGE_SHAPE = (72, 90, 3)
+
+
+def _load(scenario: str | Path | Scenario | None, overrides: list[str] | None) -> Scenario:
+    if isinstance(scenario, Scenario):
+        if overrides:
+            raise ValueError("give overrides with a scenario file, not with a Scenario object")
+        return scenario
+    return load_scenario(scenario or DEFAULT_SCENARIO, list(overrides or []))
+
+
+def _seed_from(np_random: np.random.Generator) -> np.random.Generator:
+    return np.random.default_rng(int(np_random.integers(0, 2**63 - 1)))
+
+
+class _LoopEnv(gym.Env):
+    """Shared parts: scenario loading, the loop's lifetime, rendering."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        scenario,
+        overrides,
+        sensor: str,
+        render_mode: str | None,
+        start_jitter: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        self.scenario = _load(scenario, overrides)
+        self.start_jitter = start_jitter
+        if sensor not in ("analytic", "rendered"):
+            raise ValueError("sensor must be 'analytic' or 'rendered'")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unsupported render_mode {render_mode!r}")
+        self.sensor = sensor
+        self.render_mode = render_mode
+        self.loop: Loop | None = None
+        self._last: Tick | None = None
+        self._view = None
+
+    def _new_loop(self) -> Loop:
+        """A new run, its start pose jittered by up to ``start_jitter`` (drawn from np_random)."""
+        self._close_loop()
+        rng = _seed_from(self.np_random)
+        scenario = self.scenario
+        jitter_m, jitter_deg = self.start_jitter
+        if jitter_m > 0 or jitter_deg > 0:
+            scenario = scenario.model_copy(deep=True)
+            st = scenario.agv.start
+            st.y_m += float(rng.uniform(-jitter_m, jitter_m))
+            st.x_m += float(rng.uniform(-jitter_m, jitter_m))
+            st.yaw_deg += float(rng.uniform(-jitter_deg, jitter_deg))
+        self.loop = Loop(scenario, self.sensor, rng)
+        return self.loop
+
+    def _close_loop(self) -> None:
+        if self._view is not None:
+            self._view.close()
+            self._view = None
+        if self.loop is not None:
+            self.loop.close()
+            self.loop = None
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the latest fish-eye frame (rendered sensor) or a third-person view."""
+        if self.render_mode is None or self.loop is None:
+            return None
+        frame = self._last.frame if self._last is not None else None
+        if frame is not None and frame.image is not None:
+            return frame.image.copy()
+        import mujoco
+
+        if self._view is None:
+            self._view = mujoco.Renderer(self.loop.sim.model, 240, 320)
+        cam = mujoco.MjvCamera()
+        s = self.loop.sim.state()
+        cam.lookat[:] = [s.x_m, s.y_m, 0.3]
+        cam.distance, cam.elevation, cam.azimuth = 3.5, -30.0, math.degrees(s.yaw_rad) + 180.0
+        self._view.update_scene(self.loop.sim.data, camera=cam)
+        return self._view.render().copy()
+
+    def close(self) -> None:
+        """Frees the renderers."""
+        self._close_loop()
+
+
+class CorridorEnv(_LoopEnv):
+    """The AGV in its corridor; the policy replaces the PID's output u.
+
+    The loop runs as in ``agvsim run``: physics at 2 ms, camera and perception at 25 Hz with their
+    latency, and the policy acting at the control rate. Track speeds are left = V − u and
+    right = V + u (paper eq. 9), u = action[0] · (limit − V).
+
+    ## Action space
+
+    | index | meaning | range | unit |
+    |---|---|---|---|
+    | 0 | steering u, normalised to the track-speed room left by V | [−1, 1] | — |
+    | 1 | base speed V, share of the scenario's (``control_speed`` only) | [−1, 1] ↦ [0, 1] | — |
+
+    ## Observation space
+
+    ``observation="state"``: float32, from what the AGV itself knows (its on-board estimate):
+
+    | index | meaning | unit |
+    |---|---|---|
+    | 0 | heading error θ of the estimate against the path (> 0: pointing left of it) | rad |
+    | 1 | cross-track error r of the estimate (> 0: left of the path) | m |
+    | 2 | speed from the track encoders | m/s |
+    | 3 | turn of the path over the next metre per metre (curvature ahead, > 0: left) | 1/m |
+    | 4 | 1 if a localisation fix has been delivered, else 0 | — |
+
+    ``observation="image"`` (``sensor="rendered"``): the fish-eye frame downscaled to 72×90×3,
+    uint8.
+
+    ## Rewards
+
+    ``info["reward_terms"]`` holds the terms; they sum to the reward (from ground truth):
+    ``cross_track`` = −w_r·|r|, ``heading`` = −w_θ·|θ|, ``progress`` = w_p·(distance along the path
+    gained this tick), ``smoothness`` = −w_u·(Δaction)².
+
+    ## Episode end
+
+    ``terminated`` when the AGV touches a wall or an obstacle, leaves the corridor, or reaches
+    the end of the path; ``truncated`` by ``TimeLimit`` (``max_episode_steps``, the scenario's
+    duration at the control rate, set at registration).
+
+    ## Arguments
+
+    ``scenario`` (file or :class:`~agvsim.scenario.Scenario`; default the paper corridor),
+    ``overrides`` (``--set``-style strings), ``sensor`` (``"analytic"`` or ``"rendered"``),
+    ``observation`` (``"state"`` or ``"image"``), ``control_speed``, ``render_mode``,
+    ``reward_weights`` (``cross_track``, ``heading``, ``progress``, ``smoothness``),
+    ``start_jitter`` ((metres, degrees): the start pose is drawn uniformly within ± these around
+    the scenario's, from the env's generator; default (0.05, 2)). ``reset`` holds the AGV still
+    until the first localisation fix has been delivered.
+
+    ## Version history
+
+    * v0: first version.
+    """
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario | None = None,
+        overrides: list[str] | None = None,
+        *,
+        sensor: str = "analytic",
+        observation: str = "state",
+        control_speed: bool = False,
+        render_mode: str | None = None,
+        reward_weights: dict[str, float] | None = None,
+        start_jitter: tuple[float, float] = (0.05, 2.0),
+    ) -> None:
+        super().__init__(scenario, overrides, sensor, render_mode, start_jitter)
+        if observation not in ("state", "image"):
+            raise ValueError("observation must be 'state' or 'image'")
+        if observation == "image" and sensor != "rendered":
+            raise ValueError("image observations need sensor='rendered'")
+        self.observation_mode = observation
+        self.control_speed = control_speed
+        self.weights = {"cross_track": 1.0, "heading": 0.2, "progress": 1.0, "smoothness": 0.05}
+        self.weights.update(reward_weights or {})
+        self.action_space = spaces.Box(-1.0, 1.0, (2 if control_speed else 1,), np.float32)
+        if observation == "state":
+            high = np.array([math.pi, 50.0, 5.0, 10.0, 1.0], np.float32)
+            low = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
+            self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        else:
+            self.observation_space = spaces.Box(0, 255, IMAGE_SHAPE, np.uint8)
+        c = self.scenario.control
+        self._v_nominal = c.base_speed_mps
+        self._limit = c.track_speed_limit_mps
+        self._path = self.scenario.path()
+        self._prev_action = np.zeros(self.action_space.shape, np.float32)
+        self._s = 0.0
+
+    # --- observation --------------------------------------------------------------------------
+
+    def _curvature_ahead(self, s: float) -> float:
+        p = self._path
+        turn = float(np.angle(np.exp(1j * (p.direction_at(s + 1.0) - p.direction_at(s)))))
+        return turn / 1.0
+
+    def _observe(self, tick: Tick) -> np.ndarray:
+        if self.observation_mode == "image":
+            import cv2
+
+            image = tick.frame.image if tick.frame is not None else None
+            if image is None:
+                return np.zeros(IMAGE_SHAPE, np.uint8)
+            return cv2.resize(image, IMAGE_SHAPE[1::-1], interpolation=cv2.INTER_AREA)
+        speed = 0.5 * (tick.odometry[0] + tick.odometry[1])
+        if tick.estimate is None:
+            theta = r = 0.0
+            s, fix = self._s, 0.0
+        else:
+            e = self._path.errors(*tick.estimate)
+            theta, r, s, fix = e.heading_err_rad, e.cross_track_m, e.s_m, 1.0
+        obs = np.array([theta, r, speed, self._curvature_ahead(s), fix], np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    # --- the API --------------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Starts a new run of the scenario (a new world; the renderer is made here)."""
+        super().reset(seed=seed)
+        loop = self._new_loop()
+        self._prev_action = np.zeros(self.action_space.shape, np.float32)
+        # Standing still until the first fix is delivered (the perception latency).
+        for _ in range(10):
+            tick = loop.tick((0.0, 0.0))
+            if tick.estimate is not None:
+                break
+        self._last = tick
+        self._s = tick.errors.s_m
+        return self._observe(tick), self._info(tick, {})
+
+    def _command(self, action: np.ndarray) -> tuple[float, float]:
+        v = self._v_nominal
+        if self.control_speed:
+            v *= 0.5 * (float(action[1]) + 1.0)
+        u = float(action[0]) * max(self._limit - v, 0.0)
+        return v - u, v + u
+
+    def step(self, action):
+        """Applies the action for one control period."""
+        assert self.loop is not None, "call reset() first"
+        action = np.clip(np.asarray(action, np.float32).reshape(self.action_space.shape), -1, 1)
+        tick = self.loop.tick(self._command(action))
+        self._last = tick
+        w = self.weights
+        progress = tick.errors.s_m - self._s
+        self._s = tick.errors.s_m
+        terms = {
+            "cross_track": -w["cross_track"] * abs(tick.errors.cross_track_m),
+            "heading": -w["heading"] * abs(tick.errors.heading_err_rad),
+            "progress": w["progress"] * progress,
+            "smoothness": -w["smoothness"] * float(np.sum((action - self._prev_action) ** 2)),
+        }
+        self._prev_action = action
+        reward = float(sum(terms.values()))
+        half_w = self.scenario.corridor.width_m / 2.0
+        contact = self.loop.sim.blocking_contact()
+        outside = (
+            abs(tick.state.y_m) > half_w
+            or not 0.0 <= tick.state.x_m <= self.scenario.corridor.length_m
+        )
+        goal = self._path.length_m - tick.errors.s_m < 0.05
+        terminated = bool(contact is not None or outside or goal)
+        reason = (
+            "collision" if contact else "left_corridor" if outside else "goal" if goal else None
+        )
+        return self._observe(tick), reward, terminated, False, self._info(tick, terms, reason)
+
+    def _info(self, tick: Tick, terms: dict[str, float], reason: str | None = None) -> dict:
+        s = tick.state
+        return {
+            "reward_terms": dict(terms),
+            "t_s": s.t_s,
+            "pose": np.array([s.x_m, s.y_m, s.yaw_rad]),
+            "cross_track_m": tick.errors.cross_track_m,
+            "heading_err_rad": tick.errors.heading_err_rad,
+            "has_fix": tick.estimate is not None,
+            "terminated_reason": reason,
+        }
+
+
+class GainTuningEnv(_LoopEnv):
+    """Gain scheduling / black-box tuning: each step runs the closed loop for one path segment.
+
+    The incremental PID navigates as in ``agvsim run``; the action sets its K1 and K2 for the next
+    segment (``segment_s`` simulated seconds, default 2 s), and the observation is that segment's
+    tracking statistics. An episode is one run of the scenario.
+
+    ## Action space
+
+    | index | meaning | range | unit |
+    |---|---|---|---|
+    | 0 | K1, weight of the angle error | [0, ``k1_max``] (20) | 1/rad |
+    | 1 | K2, weight of the position error | [0, ``k2_max``] (40) | 1/m |
+
+    ## Observation space (float32, ground truth of the segment)
+
+    | index | meaning | unit |
+    |---|---|---|
+    | 0 | cross-track RMS over the segment | m |
+    | 1 | largest |cross-track error| over the segment | m |
+    | 2 | heading-error RMS over the segment | rad |
+    | 3 | cross-track error at the segment's end | m |
+    | 4 | heading error at the segment's end | rad |
+    | 5 | mean speed over the segment | m/s |
+
+    ## Rewards
+
+    ``info["reward_terms"]``: ``tracking`` = −(cross-track RMS of the segment) and ``effort`` =
+    −``effort_weight`` · mean |Δu| (the PID's steering changes, m/s per tick); their sum is the
+    reward.
+
+    ## Episode end
+
+    ``terminated`` on a collision or at the goal; ``truncated`` by ``TimeLimit`` (the scenario's
+    duration in segments, set at registration).
+
+    ## Version history
+
+    * v0: first version.
+    """
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario | None = None,
+        overrides: list[str] | None = None,
+        *,
+        sensor: str = "analytic",
+        segment_s: float = 2.0,
+        effort_weight: float = 0.0,
+        k1_max: float = 20.0,
+        k2_max: float = 40.0,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__(scenario, overrides, sensor, render_mode)
+        if self.scenario.mode == "manual":
+            raise ValueError("gain tuning needs mode automatic or semi_automatic")
+        self.ticks_per_step = max(1, round(segment_s / self.scenario.timing.control_period_s))
+        self.effort_weight = effort_weight
+        self.action_space = spaces.Box(
+            np.array([0.0, 0.0], np.float32), np.array([k1_max, k2_max], np.float32)
+        )
+        self.observation_space = spaces.Box(
+            np.array([0, 0, 0, -50, -math.pi, -5], np.float32),
+            np.array([50, 50, math.pi, 50, math.pi, 5], np.float32),
+        )
+
+    def _segment(self, ticks: list[Tick]) -> np.ndarray:
+        r = np.array([t.errors.cross_track_m for t in ticks])
+        h = np.array([t.errors.heading_err_rad for t in ticks])
+        v = np.array([t.state.speed_mps for t in ticks])
+        obs = np.array([np.sqrt(np.mean(r**2)), np.max(np.abs(r)), np.sqrt(np.mean(h**2)), r[-1],
+                        h[-1], np.mean(v)], np.float32)  # fmt: skip
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Starts a new run with the scenario's gains for the first segment."""
+        super().reset(seed=seed)
+        loop = self._new_loop()
+        ticks = [loop.tick() for _ in range(self.ticks_per_step)]
+        self._last = ticks[-1]
+        return self._segment(ticks), {"reward_terms": {}, "t_s": ticks[-1].state.t_s}
+
+    def step(self, action):
+        """Runs one segment with gains (K1, K2) = action."""
+        assert self.loop is not None, "call reset() first"
+        k1, k2 = np.clip(
+            np.asarray(action, np.float64), self.action_space.low, self.action_space.high
+        )
+        pid = self.loop.navigator.pid
+        pid.k1, pid.k2 = float(k1), float(k2)
+        ticks, du = [], []
+        terminated, reason = False, None
+        for _ in range(self.ticks_per_step):
+            u0 = pid.u
+            tick = self.loop.tick()
+            ticks.append(tick)
+            du.append(abs(pid.u - u0))
+            if self.loop.sim.blocking_contact() is not None:
+                terminated, reason = True, "collision"
+                break
+            if tick.status == "goal":
+                terminated, reason = True, "goal"
+                break
+        self._last = ticks[-1]
+        obs = self._segment(ticks)
+        terms = {"tracking": -float(obs[0]), "effort": -self.effort_weight * float(np.mean(du))}
+        info = {"reward_terms": terms, "t_s": ticks[-1].state.t_s, "terminated_reason": reason,
+                "gains": (float(k1), float(k2))}  # fmt: skip
+        return obs, float(sum(terms.values())), terminated, False, info

@@ -1,0 +1,195 @@
+"""The Gymnasium environments: checker, determinism, rewards, episode ends, vector envs."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import agvsim  # noqa: F401  (registers the ids)
+
+# Warnings check_env may give, each for a reason: GainTuning's actions are gains, not [-1, 1].
+ALLOWED_WARNINGS = ("we recommend using a symmetric and normalized space",)
+
+
+def _check(env) -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    unexpected = [str(w.message) for w in caught
+                  if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]  # fmt: skip
+    assert unexpected == []
+
+
+@pytest.mark.parametrize("env_id", ["AgvSim/Corridor-v0", "AgvSim/GainTuning-v0"])
+def test_check_env_passes(env_id):
+    env = gym.make(env_id)
+    try:
+        _check(env)
+    finally:
+        env.close()
+
+
+def _rollout(env, seed, noise):
+    """A simple steering law on the observation plus the given noise, as the actions."""
+    obs, info = env.reset(seed=seed)
+    out = [(obs, 0.0, info)]
+    for n in noise:
+        a = np.clip([-1.5 * obs[0] - 3.0 * obs[1] + n[0]], -1, 1).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append((obs, reward, info))
+        if terminated or truncated:
+            break
+    return out
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, np.ndarray):
+        return np.array_equal(a, b)
+    return a == b
+
+
+def test_same_seed_gives_bit_identical_rollouts_over_200_steps():
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.2, 0.2, (200, 1))
+    a = gym.make("AgvSim/Corridor-v0")
+    b = gym.make("AgvSim/Corridor-v0")
+    try:
+        ra, rb = _rollout(a, 5, actions), _rollout(b, 5, actions)
+        assert len(ra) == len(rb) == 201
+        for (oa, wa, ia), (ob, wb, ib) in zip(ra, rb, strict=True):
+            assert np.array_equal(oa, ob) and wa == wb and _same(ia, ib)
+        # another seed: another start and other noise
+        other = a.reset(seed=6)[0]
+        assert not np.array_equal(other, ra[0][0])
+    finally:
+        a.close()
+        b.close()
+
+
+def test_observations_do_not_alias_internal_buffers():
+    env = gym.make("AgvSim/Corridor-v0")
+    try:
+        obs, _ = env.reset(seed=1)
+        kept = obs.copy()
+        obs[:] = 99.0  # scribbling on what we were given ...
+        nxt, *_ = env.step(np.zeros(1, np.float32))
+        assert not np.shares_memory(obs, nxt)
+        assert np.all(np.abs(nxt - kept) < 1.0)  # ... changed nothing inside the env
+    finally:
+        env.close()
+
+
+def test_reward_terms_sum_to_the_reward():
+    env = gym.make("AgvSim/Corridor-v0")
+    try:
+        env.reset(seed=2)
+        for k in range(40):
+            _, reward, _, _, info = env.step(np.array([0.2 * np.sin(k / 5)], np.float32))
+            terms = info["reward_terms"]
+            assert set(terms) == {"cross_track", "heading", "progress", "smoothness"}
+            assert sum(terms.values()) == pytest.approx(reward, abs=1e-12)
+    finally:
+        env.close()
+
+
+def test_steering_into_the_wall_terminates():
+    env = gym.make("AgvSim/Corridor-v0")
+    try:
+        env.reset(seed=3)
+        for _ in range(600):
+            _, _, terminated, truncated, info = env.step(np.array([1.0], np.float32))
+            if terminated or truncated:
+                break
+        assert terminated and info["terminated_reason"] in ("collision", "left_corridor")
+    finally:
+        env.close()
+
+
+def test_time_limit_truncates():
+    env = gym.make("AgvSim/Corridor-v0", max_episode_steps=30)
+    try:
+        env.reset(seed=0)
+        ends = [env.step(np.zeros(1, np.float32))[2:4] for _ in range(30)]
+        assert ends[-1] == (False, True)  # (terminated, truncated) at the 30th step
+        assert not any(t or u for t, u in ends[:-1])
+    finally:
+        env.close()
+
+
+def test_gain_tuning_rewards_good_gains():
+    def segment_reward(gains):
+        env = gym.make("AgvSim/GainTuning-v0")
+        try:
+            env.reset(seed=0)
+            total = 0.0
+            for _ in range(4):
+                obs, reward, _, _, info = env.step(np.array(gains, np.float32))
+                assert sum(info["reward_terms"].values()) == pytest.approx(reward)
+                assert reward == pytest.approx(-obs[0])
+                total += reward
+            return total
+        finally:
+            env.close()
+
+    assert segment_reward([6.0, 10.0]) > segment_reward([0.5, 30.0])
+
+
+def test_render_gives_the_fisheye_or_a_third_person_view():
+    env = gym.make("AgvSim/Corridor-v0", render_mode="rgb_array")
+    try:
+        env.reset(seed=0)
+        view = env.render()
+        assert view.shape == (240, 320, 3) and view.dtype == np.uint8 and view.std() > 5
+    finally:
+        env.close()
+    env = gym.make("AgvSim/Corridor-v0", sensor="rendered", render_mode="rgb_array")
+    try:
+        env.reset(seed=0)
+        env.step(np.zeros(1, np.float32))
+        assert env.render().shape == (576, 720, 3)
+    finally:
+        env.close()
+
+
+def test_image_observations():
+    env = gym.make("AgvSim/Corridor-v0", sensor="rendered", observation="image")
+    try:
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == (72, 90, 3) and obs.dtype == np.uint8
+        assert env.observation_space.contains(obs) and obs.max() > 100
+    finally:
+        env.close()
+
+
+def test_sync_vector_env_of_analytic_envs():
+    envs = gym.vector.SyncVectorEnv([lambda: gym.make("AgvSim/Corridor-v0")] * 2)
+    try:
+        obs, _ = envs.reset(seed=[0, 1])
+        assert obs.shape == (2, 5) and not np.array_equal(obs[0], obs[1])
+        for _ in range(20):
+            obs, reward, *_ = envs.step(np.zeros((2, 1), np.float32))
+        assert reward.shape == (2,)
+    finally:
+        envs.close()
+
+
+@pytest.mark.slow
+def test_async_vector_env_of_rendered_envs_runs_and_closes():
+    def make():
+        return gym.make("agvsim:AgvSim/Corridor-v0", sensor="rendered")
+
+    envs = gym.vector.AsyncVectorEnv([make, make], context="spawn")
+    try:
+        obs, _ = envs.reset(seed=[0, 1])
+        for _ in range(50):
+            obs, *_ = envs.step(np.zeros((2, 1), np.float32))
+        assert obs.shape == (2, 5) and np.all(np.isfinite(obs))
+    finally:
+        envs.close()
+    assert envs.closed
