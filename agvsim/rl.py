@@ -1,0 +1,215 @@
+"""RL baseline (extra ``rl``): PPO from stable-baselines3 on the analytic ``AgvSim/Corridor-v0``.
+
+    python -m agvsim.rl train --algo ppo --timesteps 150000 --envs 2 --out runs/rl
+    python -m agvsim.rl evaluate --model runs/rl/ppo_corridor.zip --seeds 5 --out runs/rl
+
+``evaluate`` runs the trained policy and the incremental PID on the same scenarios and seeds
+(from the same start: no start jitter) and writes ``comparison.csv`` and ``comparison.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agvsim.errors import InputError
+
+EVAL_SCENARIOS = ("paper_corridor", "paper_fig13_angle_position", "semi_automatic")
+SETTLE_S = 5.0
+
+
+def _sb3():
+    try:
+        import stable_baselines3
+    except ImportError:
+        raise InputError(
+            "agvsim.rl", "stable-baselines3",
+            "needs the 'rl' extra: pip install torch==2.13.0 'agvsim[rl]'",
+        ) from None  # fmt: skip
+    return stable_baselines3
+
+
+def _scenario_path(name: str) -> Path:
+    from agvsim.envs import DEFAULT_SCENARIO
+
+    path = Path(name)
+    return path if path.suffix in (".yaml", ".yml") else DEFAULT_SCENARIO.parent / f"{name}.yaml"
+
+
+def train(
+    out: Path,
+    *,
+    timesteps: int,
+    seed: int = 0,
+    envs: int = 1,
+    scenario: str = "paper_corridor",
+    overrides: list[str] | None = None,
+) -> dict[str, Any]:
+    """Trains PPO and saves ``ppo_corridor.zip`` and ``train.json``."""
+    sb3 = _sb3()
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    import agvsim  # noqa: F401
+
+    path = str(_scenario_path(scenario))
+    out.mkdir(parents=True, exist_ok=True)
+    kwargs = {"scenario": path, "overrides": list(overrides or [])}
+    vec = make_vec_env(
+        lambda: gym.make("agvsim:AgvSim/Corridor-v0", **kwargs), n_envs=envs, seed=seed,
+        vec_env_cls=SubprocVecEnv if envs > 1 else DummyVecEnv,
+        vec_env_kwargs={"start_method": "spawn"} if envs > 1 else None,
+    )  # fmt: skip
+    model = sb3.PPO("MlpPolicy", vec, seed=seed, n_steps=1024 // envs if envs > 1 else 1024,
+                    batch_size=256, learning_rate=3e-4, gamma=0.99, verbose=0)  # fmt: skip
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps)
+    wall = time.perf_counter() - t0
+    model.save(out / "ppo_corridor.zip")
+    vec.close()
+    info = {"algo": "ppo", "timesteps": timesteps, "envs": envs, "seed": seed, "scenario": path,
+            "overrides": list(overrides or []), "wall_time_s": wall,
+            "stable_baselines3": sb3.__version__}  # fmt: skip
+    (out / "train.json").write_text(json.dumps(info, indent=2) + "\n")
+    return info
+
+
+def _metrics(times: np.ndarray, cross: np.ndarray, completed: bool) -> dict[str, Any]:
+    settled = cross[times >= SETTLE_S]
+    return {
+        "completed": completed,
+        "cross_track_rms_m": float(np.sqrt(np.mean(cross**2))),
+        "cross_track_rms_after_5s_m": float(np.sqrt(np.mean(settled**2)))
+        if settled.size
+        else math.nan,
+        "cross_track_max_after_5s_m": float(np.max(np.abs(settled))) if settled.size else math.nan,
+        "final_cross_track_m": float(cross[-1]),
+        "sim_time_s": float(times[-1]),
+    }
+
+
+def _run_policy(model: Any, path: str, seed: int, overrides: list[str]) -> dict[str, Any]:
+    import gymnasium as gym
+
+    import agvsim  # noqa: F401
+
+    env = gym.make("AgvSim/Corridor-v0", scenario=path, overrides=overrides, start_jitter=(0, 0))
+    try:
+        obs, info = env.reset(seed=seed)
+        times, cross = [info["t_s"]], [info["cross_track_m"]]
+        done, reason = False, None
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            times.append(info["t_s"])
+            cross.append(info["cross_track_m"])
+            done, reason = terminated or truncated, info["terminated_reason"]
+    finally:
+        env.close()
+    return _metrics(np.array(times), np.array(cross), reason in (None, "goal"))
+
+
+def _run_pid(path: str, seed: int, overrides: list[str]) -> dict[str, Any]:
+    from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario
+    from agvsim.scenario import load_scenario
+
+    result = run_scenario(load_scenario(path, [*overrides, f"seed={seed}"]), sensor="analytic")
+    col = TRAJECTORY_COLUMNS.index
+    times = np.array([r[col("t")] for r in result.rows])
+    cross = np.array([r[col("cross_track_m")] for r in result.rows])
+    return _metrics(times, cross, bool(result.summary["completed"]))
+
+
+def evaluate(model_path: Path, out: Path, *, seeds: int = 3,
+             scenarios: tuple[str, ...] = EVAL_SCENARIOS,
+             overrides: list[str] | None = None) -> list[dict[str, Any]]:  # fmt: skip
+    """PPO and the PID on the same scenarios and seeds; writes comparison.csv and .md."""
+    sb3 = _sb3()
+    model = sb3.PPO.load(model_path)
+    rows = []
+    for name in scenarios:
+        path = str(_scenario_path(name))
+        for seed in range(seeds):
+            ppo = _run_policy(model, path, seed, list(overrides or []))
+            pid = _run_pid(path, seed, list(overrides or []))
+            rows.append({"scenario": name, "seed": seed, "controller": "ppo", **ppo})
+            rows.append({"scenario": name, "seed": seed, "controller": "pid", **pid})
+    out.mkdir(parents=True, exist_ok=True)
+    keys = list(rows[0])
+    with open(out / "comparison.csv", "w", encoding="utf-8") as f:
+        f.write(",".join(keys) + "\n")
+        for r in rows:
+            f.write(",".join(str(r[k]) for k in keys) + "\n")
+    (out / "comparison.md").write_text(comparison_table(rows), encoding="utf-8")
+    return rows
+
+
+def comparison_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: per scenario and controller, means over seeds."""
+    lines = ["| scenario | controller | completed | cross-track RMS | RMS after 5 s "
+             "| max after 5 s | final offset |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name in dict.fromkeys(r["scenario"] for r in rows):
+        for ctrl in ("pid", "ppo"):
+            sel = [r for r in rows if r["scenario"] == name and r["controller"] == ctrl]
+            if not sel:
+                continue
+
+            def cm(key: str, rs: list = sel) -> str:
+                return f"{np.mean([abs(r[key]) for r in rs]) * 100:.1f} cm"
+
+            done = sum(r["completed"] for r in sel)
+            lines.append(
+                f"| {name} | {ctrl.upper()} | {done}/{len(sel)} | {cm('cross_track_rms_m')} "
+                f"| {cm('cross_track_rms_after_5s_m')} | {cm('cross_track_max_after_5s_m')} "
+                f"| {cm('final_cross_track_m')} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agvsim.rl train|evaluate``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m agvsim.rl", description=__doc__.splitlines()[0]
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    tr = sub.add_parser("train", help="train PPO on the analytic Corridor-v0")
+    tr.add_argument("--algo", choices=("ppo",), default="ppo")
+    tr.add_argument("--timesteps", type=int, default=150_000)
+    tr.add_argument("--envs", type=int, default=1)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--scenario", default="paper_corridor")
+    tr.add_argument("--set", dest="overrides", action="append", default=[])
+    tr.add_argument("--out", required=True)
+    ev = sub.add_parser("evaluate", help="PPO against the PID on the same scenarios and seeds")
+    ev.add_argument("--model", required=True)
+    ev.add_argument("--seeds", type=int, default=3)
+    ev.add_argument("--scenario", action="append", help="default: " + ", ".join(EVAL_SCENARIOS))
+    ev.add_argument("--set", dest="overrides", action="append", default=[])
+    ev.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "train":
+            info = train(Path(args.out), timesteps=args.timesteps, seed=args.seed, envs=args.envs,
+                         scenario=args.scenario, overrides=args.overrides)  # fmt: skip
+            print(f"trained {info['timesteps']} steps in {info['wall_time_s']:.0f} s -> {args.out}")
+        else:
+            rows = evaluate(Path(args.model), Path(args.out), seeds=args.seeds,
+                            scenarios=tuple(args.scenario or EVAL_SCENARIOS),
+                            overrides=args.overrides)  # fmt: skip
+            print(comparison_table(rows))
+    except InputError as e:
+        print(f"agvsim.rl: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
