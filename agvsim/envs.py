@@ -139,8 +139,10 @@ class CorridorEnv(_LoopEnv):
     ## Rewards
 
     ``info["reward_terms"]`` holds the terms; they sum to the reward (from ground truth):
-    ``cross_track`` = −w_r·|r|, ``heading`` = −w_θ·|θ|, ``progress`` = w_p·(distance along the path
-    gained this tick), ``smoothness`` = −w_u·(Δaction)².
+    ``progress`` = w_p · (path distance gained) / (V·T), about w_p per tick on the path;
+    ``cross_track`` = −w_r · min(|r| / 0.5 m, 1); ``heading`` = −w_θ · min(|θ| / 0.5 rad, 1);
+    ``smoothness`` = −w_u · (Δaction)²; ``termination`` = −w_t on a collision or leaving the
+    corridor. Defaults: w_p = 1, w_r = 1, w_θ = 0.2, w_u = 0.05, w_t = 50.
 
     ## Episode end
 
@@ -153,7 +155,8 @@ class CorridorEnv(_LoopEnv):
     ``scenario`` (file or :class:`~agvsim.scenario.Scenario`; default the paper corridor),
     ``overrides`` (``--set``-style strings), ``sensor`` (``"analytic"`` or ``"rendered"``),
     ``observation`` (``"state"`` or ``"image"``), ``control_speed``, ``render_mode``,
-    ``reward_weights`` (``cross_track``, ``heading``, ``progress``, ``smoothness``),
+    ``reward_weights`` (``progress``, ``cross_track``, ``heading``, ``smoothness``,
+    ``termination``),
     ``start_jitter`` ((metres, degrees): the start pose is drawn uniformly within ± these around
     the scenario's, from the env's generator; default (0.05, 2)). ``reset`` holds the AGV still
     until the first localisation fix has been delivered.
@@ -182,7 +185,8 @@ class CorridorEnv(_LoopEnv):
             raise ValueError("image observations need sensor='rendered'")
         self.observation_mode = observation
         self.control_speed = control_speed
-        self.weights = {"cross_track": 1.0, "heading": 0.2, "progress": 1.0, "smoothness": 0.05}
+        self.weights = {"progress": 1.0, "cross_track": 1.0, "heading": 0.2, "smoothness": 0.05,
+                        "termination": 50.0}  # fmt: skip
         self.weights.update(reward_weights or {})
         self.action_space = spaces.Box(-1.0, 1.0, (2 if control_speed else 1,), np.float32)
         if observation == "state":
@@ -255,14 +259,7 @@ class CorridorEnv(_LoopEnv):
         w = self.weights
         progress = tick.errors.s_m - self._s
         self._s = tick.errors.s_m
-        terms = {
-            "cross_track": -w["cross_track"] * abs(tick.errors.cross_track_m),
-            "heading": -w["heading"] * abs(tick.errors.heading_err_rad),
-            "progress": w["progress"] * progress,
-            "smoothness": -w["smoothness"] * float(np.sum((action - self._prev_action) ** 2)),
-        }
-        self._prev_action = action
-        reward = float(sum(terms.values()))
+        nominal_step = self._v_nominal * self.scenario.timing.control_period_s
         half_w = self.scenario.corridor.width_m / 2.0
         contact = self.loop.sim.blocking_contact()
         outside = (
@@ -274,6 +271,17 @@ class CorridorEnv(_LoopEnv):
         reason = (
             "collision" if contact else "left_corridor" if outside else "goal" if goal else None
         )
+        # Per tick about +1 on the path at the nominal speed, down to 0 at 0.5 m off: staying on
+        # the path always pays more than ending the episode, which costs the termination term.
+        terms = {
+            "progress": w["progress"] * progress / max(nominal_step, 1e-9),
+            "cross_track": -w["cross_track"] * min(abs(tick.errors.cross_track_m) / 0.5, 1.0),
+            "heading": -w["heading"] * min(abs(tick.errors.heading_err_rad) / 0.5, 1.0),
+            "smoothness": -w["smoothness"] * float(np.sum((action - self._prev_action) ** 2)),
+            "termination": -w["termination"] if reason in ("collision", "left_corridor") else 0.0,
+        }
+        self._prev_action = action
+        reward = float(sum(terms.values()))
         return self._observe(tick), reward, terminated, False, self._info(tick, terms, reason)
 
     def _info(self, tick: Tick, terms: dict[str, float], reason: str | None = None) -> dict:

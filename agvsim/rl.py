@@ -55,11 +55,14 @@ def train(
     """Trains PPO and saves ``ppo_corridor.zip`` and ``train.json``."""
     sb3 = _sb3()
     import gymnasium as gym
+    import torch
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     import agvsim  # noqa: F401
 
+    # A small MLP: one torch thread leaves the cores to the simulation workers.
+    torch.set_num_threads(1)
     path = str(_scenario_path(scenario))
     out.mkdir(parents=True, exist_ok=True)
     kwargs = {"scenario": path, "overrides": list(overrides or [])}
@@ -174,6 +177,44 @@ def comparison_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def write_report(path: Path, model: Path, rows: list[dict[str, Any]], seeds: int) -> None:
+    """The baseline report: training budget, exact commands, the comparison table."""
+    train_info = json.loads((model.parent / "train.json").read_text())
+    hours = train_info["timesteps"] * 0.04 / 3600
+    budget = (f"{train_info['timesteps']:,} environment steps ({hours:.1f} "
+              f"simulated hours) on {train_info['envs']} worker(s), seed {train_info['seed']}, "
+              f"{train_info['wall_time_s'] / 60:.0f} min of wall time on a 2-core CPU machine; "
+              f"stable-baselines3 {train_info['stable_baselines3']}")  # fmt: skip
+    text = [
+        "# RL baseline: PPO against the incremental PID",
+        "",
+        "PPO (stable-baselines3, `MlpPolicy`, default hyper-parameters but `n_steps` 1024 in all "
+        "and batch 256) learns the steering u of `AgvSim/Corridor-v0` with the analytic sensor on "
+        "`scenarios/paper_corridor.yaml` (the AGV starts 0.3 m and 5° off the path, with a "
+        "±5 cm / ±2° start jitter in training). Its observation is the AGV's own estimate "
+        "(heading and cross-track error, encoder speed, curvature ahead, fix flag); the reward "
+        "is about +1 per tick for progress at the nominal speed, minus min(|r|/0.5 m, 1), minus "
+        "0.2 min(|θ|/0.5, 1), minus 0.05 (Δa)², and −50 for hitting a wall. The PID is the "
+        "scenario's incremental PID (K1 = 6, K2 = 10). Both run the same scenarios and seeds "
+        "from the same start.",
+        "",
+        f"Training budget: {budget}.",
+        "",
+        "```sh",
+        f"python -m agvsim.rl train --algo ppo --timesteps {train_info['timesteps']} "
+        f"--envs {train_info['envs']} --seed {train_info['seed']} --out runs/rl",
+        f"python -m agvsim.rl evaluate --model runs/rl/ppo_corridor.zip --seeds {seeds} "
+        "--out runs/rl --doc docs/rl_baseline.md",
+        "```",
+        "",
+        f"Means over {seeds} seeds (cross-track errors against ground truth):",
+        "",
+        comparison_table(rows),
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(text), encoding="utf-8")
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m agvsim.rl train|evaluate``."""
     parser = argparse.ArgumentParser(
@@ -194,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--scenario", action="append", help="default: " + ", ".join(EVAL_SCENARIOS))
     ev.add_argument("--set", dest="overrides", action="append", default=[])
     ev.add_argument("--out", required=True)
+    ev.add_argument("--doc", help="also write a Markdown report (e.g. docs/rl_baseline.md)")
     args = parser.parse_args(argv)
     try:
         if args.command == "train":
@@ -205,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
                             scenarios=tuple(args.scenario or EVAL_SCENARIOS),
                             overrides=args.overrides)  # fmt: skip
             print(comparison_table(rows))
+            if args.doc:
+                write_report(Path(args.doc), Path(args.model), rows, args.seeds)
     except InputError as e:
         print(f"agvsim.rl: {e}", file=sys.stderr)
         return 2

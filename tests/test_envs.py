@@ -92,7 +92,7 @@ def test_reward_terms_sum_to_the_reward():
         for k in range(40):
             _, reward, _, _, info = env.step(np.array([0.2 * np.sin(k / 5)], np.float32))
             terms = info["reward_terms"]
-            assert set(terms) == {"cross_track", "heading", "progress", "smoothness"}
+            assert set(terms) == {"cross_track", "heading", "progress", "smoothness", "termination"}
             assert sum(terms.values()) == pytest.approx(reward, abs=1e-12)
     finally:
         env.close()
