@@ -21,7 +21,9 @@ import numpy as np
 
 from agvsim.errors import InputError
 
-EVAL_SCENARIOS = ("paper_corridor", "paper_fig13_angle_position", "semi_automatic")
+# The corridor it was trained on, and a corner it never saw (the PID turns on the spot there;
+# the policy has no speed control by default).
+EVAL_SCENARIOS = ("paper_corridor", "l_turn")
 SETTLE_S = 5.0
 
 
@@ -177,6 +179,19 @@ def comparison_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _verdicts(rows: list[dict[str, Any]]) -> list[str]:
+    out = []
+    for name in dict.fromkeys(r["scenario"] for r in rows):
+
+        def worst(ctrl: str, name: str = name) -> float:
+            sel = [r for r in rows if r["scenario"] == name and r["controller"] == ctrl]
+            return 100 * float(np.mean([r["cross_track_max_after_5s_m"] for r in sel]))
+
+        out.append(f"- {name}: after the first 5 s PPO strays up to {worst('ppo'):.1f} cm from the "
+                   f"path on average, the PID {worst('pid'):.1f} cm.")  # fmt: skip
+    return out
+
+
 def write_report(path: Path, model: Path, rows: list[dict[str, Any]], seeds: int) -> None:
     """The baseline report: training budget, exact commands, the comparison table."""
     train_info = json.loads((model.parent / "train.json").read_text())
@@ -207,9 +222,16 @@ def write_report(path: Path, model: Path, rows: list[dict[str, Any]], seeds: int
         "--out runs/rl --doc docs/rl_baseline.md",
         "```",
         "",
-        f"Means over {seeds} seeds (cross-track errors against ground truth):",
+        f"Means over {seeds} seeds (cross-track errors against ground truth; for an episode "
+        "that did not complete, up to where it ended):",
         "",
         comparison_table(rows),
+        *_verdicts(rows),
+        "",
+        "The policy was trained on the straight paper corridor only and cannot change its speed "
+        "(`control_speed` is off): a corner is outside what it learnt, where the PID slows down "
+        "and turns on the spot.",
+        "",
     ]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(text), encoding="utf-8")

@@ -110,3 +110,14 @@ def test_schema_command_prints_json_schema_with_units_and_descriptions(capsys):
     assert camera["height_m"]["default"] == 0.88
     assert camera["height_m"]["description"]
     assert schema["$defs"]["ControlConfig"]["properties"]["base_speed_mps"]["default"] == 0.6
+
+
+def test_path_errors_at_a_corner_are_the_distance_to_it():
+    from agvsim.control.path import Polyline
+
+    path = Polyline([[0.0, 0.0], [8.0, 0.0], [8.0, 5.0]])
+    assert path.errors(4.0, 0.2, 0.0).cross_track_m == pytest.approx(0.2)  # left of the first leg
+    assert path.errors(8.0, 2.0, 1.6).cross_track_m == pytest.approx(0.0)
+    beyond = path.errors(11.0, -0.01, 0.0)  # ran past the corner: 3 m from the path, not 1 cm
+    assert abs(beyond.cross_track_m) == pytest.approx(3.0, abs=1e-3)
+    assert path.errors(10.0, 0.0, 0.0).s_m == pytest.approx(8.0)

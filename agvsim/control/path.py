@@ -6,6 +6,7 @@ Signs (DESIGN §4): the cross-track error r > 0 when the AGV is left of the path
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +78,11 @@ class Polyline:
         rel = np.array([x, y]) - closest[i]
         # 2-D cross product dir × rel: positive when the point is to the left of the direction.
         r = float(self._dir[i, 0] * rel[1] - self._dir[i, 1] * rel[0])
+        at_corner = (t[i] <= 0.0 and i > 0) or (t[i] >= self._seg_len[i] and i < len(t) - 1)
+        if at_corner:
+            # Nearest to a corner vertex: the error is the distance to it (with the side's sign),
+            # not the offset from the segment's extension.
+            r = math.copysign(float(dist[i]), r if r != 0.0 else 1.0)
         path_yaw = float(np.arctan2(self._dir[i, 1], self._dir[i, 0]))
         return PathErrors(
             s_m=float(self._s0[i] + t[i]),
