@@ -20,7 +20,7 @@ def _run_cli(args, capsys) -> tuple[int, str]:
     return code, err
 
 
-def _expect_bad(args, capsys, *needles: str) -> str:
+def assert_bad_input(args, capsys, *needles: str) -> str:
     code, err = _run_cli(args, capsys)
     assert code == 2
     lines = err.strip().splitlines()
@@ -95,7 +95,7 @@ def test_bad_field_is_named(case, command, tmp_path, capsys):
     data, field, reason = CASES[case]
     f = write_yaml(tmp_path / "bad.yaml", data)
     args = [command, str(f)] + (["--out", str(tmp_path / "out")] if command == "run" else [])
-    line = _expect_bad(args, capsys, str(f), field, reason)
+    line = assert_bad_input(args, capsys, str(f), field, reason)
     assert line.index(str(f)) < line.index(field)
     assert not (tmp_path / "out").exists()
 
@@ -103,7 +103,7 @@ def test_bad_field_is_named(case, command, tmp_path, capsys):
 def test_malformed_yaml(tmp_path, capsys):
     f = tmp_path / "broken.yaml"
     f.write_text("mode: manual\ncontrol: {K1: 1\n  K2: [\n", encoding="utf-8")
-    _expect_bad(["run", str(f)], capsys, str(f), "malformed YAML", "line")
+    assert_bad_input(["run", str(f)], capsys, str(f), "malformed YAML", "line")
 
 
 @pytest.mark.parametrize(
@@ -114,18 +114,20 @@ def test_malformed_yaml(tmp_path, capsys):
 def test_not_a_scenario_file(content, reason, tmp_path, capsys):
     f = tmp_path / "odd.yaml"
     (f.write_bytes if isinstance(content, bytes) else f.write_text)(content)
-    _expect_bad(["validate", str(f)], capsys, str(f), reason)
+    assert_bad_input(["validate", str(f)], capsys, str(f), reason)
 
 
 def test_missing_file(tmp_path, capsys):
     f = tmp_path / "nope.yaml"
-    _expect_bad(["run", str(f)], capsys, str(f), "file not found")
+    assert_bad_input(["run", str(f)], capsys, str(f), "file not found")
 
 
 def test_bad_override_names_the_field(tmp_path, capsys):
     f = write_yaml(tmp_path / "s.yaml", MANUAL)
-    _expect_bad(["run", str(f), "--set", "control.K1=abc"], capsys, str(f), "--set", "control.K1")
-    _expect_bad(["validate", str(f), "--set", "noequals"], capsys, "--set", "noequals")
+    assert_bad_input(
+        ["run", str(f), "--set", "control.K1=abc"], capsys, str(f), "--set", "control.K1"
+    )
+    assert_bad_input(["validate", str(f), "--set", "noequals"], capsys, "--set", "noequals")
 
 
 def test_refuses_to_replace_a_directory_that_is_not_a_run(tmp_path, capsys):
@@ -133,21 +135,21 @@ def test_refuses_to_replace_a_directory_that_is_not_a_run(tmp_path, capsys):
     precious = tmp_path / "precious"
     precious.mkdir()
     (precious / "notes.txt").write_text("keep me")
-    _expect_bad(["run", str(f), "--out", str(precious)], capsys, str(precious), "--out")
+    assert_bad_input(["run", str(f), "--out", str(precious)], capsys, str(precious), "--out")
     assert (precious / "notes.txt").read_text() == "keep me"
 
 
 def test_navigation_without_a_sensor_is_refused(tmp_path, capsys):
     f = write_yaml(tmp_path / "auto.yaml", {"mode": "automatic"})
     args = ["run", str(f), "--sensor", "none", "--out", str(tmp_path / "o")]
-    _expect_bad(args, capsys, str(f), "--sensor")
+    assert_bad_input(args, capsys, str(f), "--sensor")
     assert not (tmp_path / "o").exists()
 
 
 def test_faults_are_refused_until_they_are_simulated(tmp_path, capsys):
     fault = {"kind": "dropped_frames", "onset_s": 1.0, "duration_s": 1.0}
     f = write_yaml(tmp_path / "f.yaml", {**MANUAL, "faults": [fault]})
-    _expect_bad(["run", str(f), "--out", str(tmp_path / "o")], capsys, str(f), "faults")
+    assert_bad_input(["run", str(f), "--out", str(tmp_path / "o")], capsys, str(f), "faults")
 
 
 def test_console_entry_point_exits_2_without_traceback(tmp_path):

@@ -248,9 +248,11 @@ def test_bad_parameters_raise(kwargs, match):
 
 
 def test_edge_valid_parameters_accepted():
-    make_lens("orthographic", fov_deg=180.0)
-    make_lens("equidistant", fov_deg=360.0)
-    make_lens("kannala_brandt", kb_coeffs=(-0.05, 0, 0, 0))  # slope 1 - 0.15θ² stays positive
+    assert make_lens("orthographic", fov_deg=180.0).max_radius_px == pytest.approx(288.0)
+    assert make_lens("equidistant", fov_deg=360.0).fov_deg == 360.0
+    # slope 1 - 0.15θ² stays positive up to 92.5°
+    kb = make_lens("kannala_brandt", kb_coeffs=(-0.05, 0, 0, 0))
+    assert kb.max_radius_px == pytest.approx(288.0)
 
 
 def test_bad_shapes_raise():
