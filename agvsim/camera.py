@@ -308,10 +308,6 @@ class FisheyeRenderer:
         mujoco.mjr_readPixels(self._atlas, None, self._full, self._ctx)
         return self._atlas
 
-    def render_atlas(self, data: mujoco.MjData) -> np.ndarray:
-        """The raw face atlas (rows bottom-up), for inspection. (Ha, Wa, 3) uint8, a copy."""
-        return self._draw_faces(data, segmentation=False).copy()
-
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """The fish-eye image: (H, W, 3) uint8 RGB, black outside the image circle (a new array)."""
         atlas = self._draw_faces(data, segmentation=False)

@@ -1,8 +1,9 @@
 """Running a scenario and writing its output directory (DESIGN §6).
 
-:func:`run_scenario` steps the loop and collects one row per control tick; :func:`write_outputs`
-writes ``summary.json``, ``trajectory.csv``, ``scenario.resolved.yaml`` and ``trajectory.png``
-into a temporary directory that replaces ``out`` only once everything is written.
+:func:`run_scenario` steps the loop and collects one row per control tick; :func:`write_run_files`
+writes ``summary.json``, ``trajectory.csv``, ``frames.csv``, ``scenario.resolved.yaml`` and
+``trajectory.png`` into the temporary directory that :func:`agvsim.outputs.atomic_output_dir`
+turns into ``--out`` only once everything is written.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.errors import InputError
 from agvsim.loop import FRAME_COLUMNS, Loop, Tick
-from agvsim.outputs import atomic_output_dir
 from agvsim.scenario import Scenario, dump_scenario
 
 TRAJECTORY_COLUMNS = (
@@ -232,13 +232,6 @@ def _cell(value: Any) -> str:
     if value is None:
         return ""
     return repr(float(value)) if isinstance(value, float) else str(value)
-
-
-def write_outputs(result: RunResult, scenario: Scenario, out: str | Path) -> Path:
-    """Writes the run directory; ``out`` is replaced only once every file is complete."""
-    with atomic_output_dir(out, RUN_MARKER_FILES) as tmp:
-        write_run_files(result, scenario, tmp)
-    return Path(out)
 
 
 def write_run_files(result: RunResult, scenario: Scenario, tmp: Path) -> None:

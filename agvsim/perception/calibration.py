@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from agvsim.perception.lens import EquidistantLens, Lens
+from agvsim.perception.lens import Lens
 from agvsim.perception.rectify import perspective_view
 
 
@@ -205,10 +205,3 @@ def fit_equidistant(views: list[tuple[np.ndarray, np.ndarray]], nominal: Lens) -
         rms_px=float(np.sqrt(np.mean(np.sum(r**2, axis=1)))), per_view_rms_px=per_view,
         n_points=int(sum(sizes)),
     )  # fmt: skip
-
-
-def fitted_lens(result: CalibrationResult, nominal: Lens) -> EquidistantLens:
-    """The calibrated lens (image size and field of view from ``nominal``)."""
-    return EquidistantLens(
-        nominal.width, nominal.height, result.u0, result.v0, result.focal_px, nominal.fov_deg
-    )

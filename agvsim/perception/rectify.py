@@ -91,12 +91,6 @@ class Rectifier:
             image, self.map_x, self.map_y, interpolation, borderMode=cv2.BORDER_CONSTANT
         )
 
-    def view_to_plane(self, pixels: np.ndarray) -> np.ndarray:
-        """Ceiling-view pixels (N, 2) to plane metres (N, 2) (ceiling views only)."""
-        if self.metres_per_px is None or self.origin_m is None:
-            raise ValueError("only a ceiling-plane view has metric pixels")
-        return np.asarray(self.origin_m) + np.asarray(pixels, dtype=np.float64) * self.metres_per_px
-
 
 def _maps_from_bearings(lens: Lens, bearings: np.ndarray, shape: tuple[int, int]) -> tuple:
     px = lens.project(bearings.reshape(-1, 3))
