@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import mujoco
@@ -200,18 +201,24 @@ class ImageEffects:
         c = self.config
         return not self._unity_gain or c.blur_sigma_px > 0 or c.noise_std > 0
 
-    def apply(self, image: np.ndarray) -> np.ndarray:
-        """Returns a new (H, W, 3) uint8 image with the effects applied."""
+    def apply(self, image: np.ndarray, extra_noise_std: float = 0.0) -> np.ndarray:
+        """Returns a new (H, W, 3) uint8 image with the effects applied.
+
+        Args:
+            image: (H, W, 3) uint8.
+            extra_noise_std: noise added on top of the configured one (a fault's noise burst).
+        """
         c = self.config
         out = image.astype(np.float32)
         if not self._unity_gain:
             out *= self._gain
         if c.blur_sigma_px > 0:
             out = cv2.GaussianBlur(out, (0, 0), c.blur_sigma_px)
-        if c.noise_std > 0:
+        sigma = math.hypot(c.noise_std, extra_noise_std)
+        if sigma > 0:
             # float32 draws: half the cost of float64 ones, and the image is float32 anyway.
             noise = self._rng.standard_normal(out.shape, dtype=np.float32)
-            out += c.noise_std * noise
+            out += sigma * noise
         return cv2.convertScaleAbs(out)  # rounds and saturates to uint8
 
 
@@ -226,6 +233,9 @@ class FisheyeRenderer:
         supersample: face focal length relative to the lens focal length.
         camera: name of the MuJoCo camera that gives the lens pose.
     """
+
+    # Renderers made and not yet closed, for leak checks (:func:`open_renderers`).
+    _open: ClassVar[int] = 0
 
     def __init__(
         self,
@@ -268,6 +278,7 @@ class FisheyeRenderer:
         if model.nlight == 0 or model.light(0).name != names.FISHEYE_LIGHT:
             raise ValueError(f"the model's first light must be {names.FISHEYE_LIGHT!r}")
         self._closed = False
+        FisheyeRenderer._open += 1
 
     # --- poses ---------------------------------------------------------------------------------
 
@@ -349,14 +360,24 @@ class FisheyeRenderer:
         """Frees the GL context (idempotent)."""
         if not self._closed:
             self._closed = True
+            self._gl.make_current()  # the MjrContext's GL objects belong to this context
             self._ctx.free()
             self._gl.free()
+            FisheyeRenderer._open -= 1
 
     def __enter__(self) -> FisheyeRenderer:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def open_renderers() -> int:
+    """How many :class:`FisheyeRenderer` are open: made and not yet closed.
+
+    For leak checks: a process that closes every camera (or env) it made returns to its count.
+    """
+    return FisheyeRenderer._open
 
 
 # --- ground truth ---------------------------------------------------------------------------------
@@ -381,7 +402,8 @@ def beacon_ground_truth(
         model, data: the world.
         lens: the lens model.
         world_from_camera: (4, 4) camera pose (OpenCV-style camera frame).
-        beacons: the world's beacons (``id`` and ``world_xyz`` of each).
+        beacons: the world's beacons (``id`` and ``world_xyz`` of each; ``geom``, the geom id,
+            where the geom is not ``beacon_<id>``).
 
     Returns:
         One ``[u, v]`` or None per beacon, in order.
@@ -395,12 +417,16 @@ def beacon_ground_truth(
     geomid = np.zeros(1, np.int32)
     out: list[list[float] | None] = []
     for b, p, px in zip(beacons, points, uv, strict=True):
-        if not np.isfinite(px[0]):
+        beacon_geom = b.get("geom")
+        if beacon_geom is None:
+            beacon_geom = model.geom(f"{names.BEACON_PREFIX}{b['id']}").id
+        # A beacon taken away (a fault) is no longer where the map has it.
+        removed = abs(data.geom_xpos[beacon_geom][2] - p[2]) > 0.5
+        if removed or not np.isfinite(px[0]):
             out.append(None)
             continue
         vec = p - origin
         dist = mujoco.mj_ray(model, data, origin, vec, _WORLD_GROUPS, 1, agv, geomid)
-        beacon_geom = model.geom(f"{names.BEACON_PREFIX}{b['id']}").id
         # mj_ray scales by |vec|: the beacon's face is hit at distance 1.
         visible = dist < 0 or geomid[0] == beacon_geom or dist >= 1.0 - 1e-6
         out.append([float(px[0]), float(px[1])] if visible else None)
@@ -455,14 +481,19 @@ class Camera:
         self.model = model
         self.beacons = beacons
         self.lens = config.lens()
-        self.renderer = FisheyeRenderer(model, self.lens, supersample=config.face_supersample)
         self.effects = ImageEffects(config.effects, self.lens, rng)
+        self.renderer = FisheyeRenderer(model, self.lens, supersample=config.face_supersample)
 
-    def capture(self, data: mujoco.MjData) -> Frame:
-        """Renders the frame at the state in ``data``, applies the effects, adds ground truth."""
+    def capture(self, data: mujoco.MjData, extra_noise_std: float = 0.0) -> Frame:
+        """Renders the frame at the state in ``data``, applies the effects, adds ground truth.
+
+        Args:
+            data: the state.
+            extra_noise_std: image noise added on top of the configured effects (grey levels).
+        """
         image = self.renderer.render(data)
-        if self.effects.active:
-            image = self.effects.apply(image)
+        if self.effects.active or extra_noise_std > 0:
+            image = self.effects.apply(image, extra_noise_std)
         pose = self.renderer.world_from_camera(data)
         uv = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
         return Frame(float(data.time), image, pose, uv)

@@ -35,3 +35,5 @@ FRONT_RANGE_SENSORS = RANGE_SENSORS[:3]
 WALL_PREFIX = "wall_"
 OBSTACLE_PREFIX = "obstacle_"
 BEACON_PREFIX = "beacon_"
+# Bodies that faults bring into the world (occluders, distractors): fault_<index in faults>.
+FAULT_PREFIX = "fault_"

@@ -18,10 +18,12 @@ from gymnasium import spaces
 
 from agvsim.constants import MODELS_DIR
 from agvsim.loop import Loop, Tick
-from agvsim.scenario import Scenario, load_scenario
+from agvsim.scenario import Scenario, load_scenario, scenario_from_mapping
 
 DEFAULT_SCENARIO = MODELS_DIR.parent / "scenarios" / "paper_corridor.yaml"
 IMAGE_SHAPE = (72, 90, 3)
+# Corridor-v0's default randomisation: the start within ±5 cm and ±2° of the start station.
+RL_RANDOMISATION: dict[str, Any] = {"start_offset_m": 0.05, "start_yaw_deg": 2.0}
 
 
 def _load(scenario: str | Path | Scenario | None, overrides: list[str] | None) -> Scenario:
@@ -30,6 +32,15 @@ def _load(scenario: str | Path | Scenario | None, overrides: list[str] | None) -
             raise ValueError("give overrides with a scenario file, not with a Scenario object")
         return scenario
     return load_scenario(scenario or DEFAULT_SCENARIO, list(overrides or []))
+
+
+def _with_randomisation(scenario: Scenario, fields: dict[str, Any] | None) -> Scenario:
+    """The scenario with ``fields`` replacing those of its randomisation section (validated)."""
+    if not fields:
+        return scenario
+    data = scenario.model_dump(mode="json")
+    data["randomisation"].update(fields)
+    return scenario_from_mapping(data, "randomisation")
 
 
 def _seed_from(np_random: np.random.Generator) -> np.random.Generator:
@@ -47,10 +58,9 @@ class _LoopEnv(gym.Env):
         overrides,
         sensor: str,
         render_mode: str | None,
-        start_jitter: tuple[float, float] = (0.0, 0.0),
+        randomisation: dict[str, Any] | None = None,
     ) -> None:
-        self.scenario = _load(scenario, overrides)
-        self.start_jitter = start_jitter
+        self.scenario = _with_randomisation(_load(scenario, overrides), randomisation)
         if sensor not in ("analytic", "rendered"):
             raise ValueError("sensor must be 'analytic' or 'rendered'")
         if render_mode not in (None, "rgb_array"):
@@ -62,18 +72,9 @@ class _LoopEnv(gym.Env):
         self._view = None
 
     def _new_loop(self) -> Loop:
-        """A new run, its start pose jittered by up to ``start_jitter`` (drawn from np_random)."""
+        """A new run; its world (randomisation, faults' draws) comes from np_random."""
         self._close_loop()
-        rng = _seed_from(self.np_random)
-        scenario = self.scenario
-        jitter_m, jitter_deg = self.start_jitter
-        if jitter_m > 0 or jitter_deg > 0:
-            scenario = scenario.model_copy(deep=True)
-            st = scenario.agv.start
-            st.y_m += float(rng.uniform(-jitter_m, jitter_m))
-            st.x_m += float(rng.uniform(-jitter_m, jitter_m))
-            st.yaw_deg += float(rng.uniform(-jitter_deg, jitter_deg))
-        self.loop = Loop(scenario, self.sensor, rng)
+        self.loop = Loop(self.scenario, self.sensor, _seed_from(self.np_random))
         return self.loop
 
     def _close_loop(self) -> None:
@@ -157,9 +158,14 @@ class CorridorEnv(_LoopEnv):
     ``observation`` (``"state"`` or ``"image"``), ``control_speed``, ``render_mode``,
     ``reward_weights`` (``progress``, ``cross_track``, ``heading``, ``smoothness``,
     ``termination``),
-    ``start_jitter`` ((metres, degrees): the start pose is drawn uniformly within ± these around
-    the scenario's, from the env's generator; default (0.05, 2)). ``reset`` holds the AGV still
-    until the first localisation fix has been delivered.
+    ``randomisation`` (fields of the scenario's ``randomisation`` section that replace its own,
+    e.g. ``{"light_scale": [0.6, 1.2], "focal_scale": [0.98, 1.02]}``; each episode's world is
+    drawn from the env's generator; default ``RL_RANDOMISATION``: the start pose within ±5 cm
+    and ±2° of the start station; ``{}`` keeps the scenario's section). ``reset`` holds the AGV
+    still until the first localisation fix has been delivered.
+
+    Faults in the scenario are injected in every episode; the loop's protective stop on lost
+    localisation overrides the policy (``info["status"]`` says ``localisation_lost``).
 
     ## Version history
 
@@ -176,9 +182,9 @@ class CorridorEnv(_LoopEnv):
         control_speed: bool = False,
         render_mode: str | None = None,
         reward_weights: dict[str, float] | None = None,
-        start_jitter: tuple[float, float] = (0.05, 2.0),
+        randomisation: dict[str, Any] | None = RL_RANDOMISATION,
     ) -> None:
-        super().__init__(scenario, overrides, sensor, render_mode, start_jitter)
+        super().__init__(scenario, overrides, sensor, render_mode, randomisation)
         if observation not in ("state", "image"):
             raise ValueError("observation must be 'state' or 'image'")
         if observation == "image" and sensor != "rendered":
@@ -293,6 +299,8 @@ class CorridorEnv(_LoopEnv):
             "cross_track_m": tick.errors.cross_track_m,
             "heading_err_rad": tick.errors.heading_err_rad,
             "has_fix": tick.estimate is not None,
+            "status": tick.status,
+            "faults": tick.faults,
             "terminated_reason": reason,
         }
 
@@ -333,6 +341,13 @@ class GainTuningEnv(_LoopEnv):
     ``terminated`` on a collision or at the goal; ``truncated`` by ``TimeLimit`` (the scenario's
     duration in segments, set at registration).
 
+    ## Arguments
+
+    ``scenario``, ``overrides``, ``sensor``, ``render_mode`` as for ``Corridor-v0``;
+    ``segment_s``; ``effort_weight``; ``k1_max``, ``k2_max``; ``randomisation`` (fields replacing
+    the scenario's ``randomisation`` section; default: the scenario's own), drawn per episode from
+    the env's generator.
+
     ## Version history
 
     * v0: first version.
@@ -349,8 +364,9 @@ class GainTuningEnv(_LoopEnv):
         k1_max: float = 20.0,
         k2_max: float = 40.0,
         render_mode: str | None = None,
+        randomisation: dict[str, Any] | None = None,
     ) -> None:
-        super().__init__(scenario, overrides, sensor, render_mode)
+        super().__init__(scenario, overrides, sensor, render_mode, randomisation)
         if self.scenario.mode == "manual":
             raise ValueError("gain tuning needs mode automatic or semi_automatic")
         self.ticks_per_step = max(1, round(segment_s / self.scenario.timing.control_period_s))

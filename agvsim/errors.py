@@ -20,4 +20,13 @@ class InputError(Exception):
 
     def __str__(self) -> str:
         where = f"{self.source}: {self.field}" if self.field else self.source
-        return f"{where}: {self.message}"
+        return one_line(f"{where}: {self.message}")
+
+
+def one_line(text: str) -> str:
+    """The text with line breaks and other unprintable characters escaped (``\\n``, ``\\x0b``).
+
+    A key or value from a scenario file can hold any character; the message about it stays one
+    line on the terminal.
+    """
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)

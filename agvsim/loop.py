@@ -4,7 +4,10 @@
 :class:`Tick`. Perception runs at the camera rate on the frame exposed at the tick; its result
 reaches the on-board computer ``perception_latency_frames`` camera periods plus the serial delay
 later, and is carried forward to the current tick with the track odometry (dead reckoning).
-Simulated time never depends on the wall clock.
+The scenario's faults act on the world, the frames and the links (:mod:`agvsim.faults`); its
+randomisation draws the world the AGV meets (:mod:`agvsim.randomisation`). When no vision fix
+has reached the controller for ``control.localisation_timeout_s`` the loop stops the AGV
+(status ``localisation_lost``) until one does. Simulated time never depends on the wall clock.
 """
 
 from __future__ import annotations
@@ -20,9 +23,11 @@ from agvsim.control.manual import ManualSchedule
 from agvsim.control.navigator import Navigator, NavigatorSettings, OperatorAction
 from agvsim.control.path import PathErrors
 from agvsim.control.pid import IncrementalGains
+from agvsim.faults import FaultInjector
 from agvsim.perception.geometry import wrap
 from agvsim.perception.localiser import PoseEstimate, propagate_pose
-from agvsim.scenario import Scenario
+from agvsim.randomisation import WorldDraw, apply_to_model, draw_world
+from agvsim.scenario import Scenario, landmark_layout
 from agvsim.sensing import SENSORS, SensedFrame, make_sensor
 from agvsim.sim import AgvState, Simulation
 
@@ -67,8 +72,12 @@ class Tick:
         odometry: encoder readings (left, right) over the previous period.
         ranges: range-sensor readings (m, inf = no return).
         status: what the mode logic did (``manual``, ``following``, ``turning``,
-            ``protective_stop``, ``operator_stop``, ``waiting_for_fix``, ``goal``, ``external``).
+            ``protective_stop``, ``operator_stop``, ``waiting_for_fix``, ``localisation_lost``,
+            ``goal``, ``external``).
         frame: the frame sensed at this tick, if one was.
+        fix_age_s: time since the exposure of the last vision fix that reached the controller
+            (None without perception).
+        faults: the faults in force (``index:kind``, space-separated; empty: none).
     """
 
     state: AgvState
@@ -80,6 +89,8 @@ class Tick:
     ranges: np.ndarray
     status: str
     frame: SensedFrame | None = None
+    fix_age_s: float | None = None
+    faults: str = ""
 
 
 FRAME_COLUMNS = (
@@ -98,6 +109,7 @@ class PerceptionStats:
 
     frames: int = 0
     frames_without_fix: int = 0
+    frames_dropped: int = 0
     reinits: int = 0
     pixel_errors: list[float] = field(default_factory=list)
     position_errors: list[float] = field(default_factory=list)
@@ -148,6 +160,7 @@ class PerceptionStats:
             "tracker_reinits": self.reinits,
             "frames": self.frames,
             "frames_without_fix": self.frames_without_fix,
+            "frames_dropped": self.frames_dropped,
         }
 
 
@@ -161,7 +174,8 @@ class Loop:
     Args:
         scenario: a validated scenario.
         sensor: ``"rendered"``, ``"analytic"`` or None (no perception at all).
-        rng: the run's generator (split between physics noise, sensor and perception).
+        rng: the run's generator (split between physics noise, sensor and perception, faults
+            and the randomisation draw).
     """
 
     def __init__(self, scenario: Scenario, sensor: str | None, rng: np.random.Generator) -> None:
@@ -169,22 +183,39 @@ class Loop:
             raise ValueError(f"unknown sensor {sensor!r}; expected one of {SENSORS}")
         self.scenario = scenario
         sim_rng, sensor_rng = rng.spawn(2)
-        self.sim = Simulation(scenario, sim_rng)
+        fault_rng, world_rng = rng.spawn(2)
+        self.draw: WorldDraw | None = None
+        world = scenario
+        if scenario.randomisation.active:
+            self.draw = draw_world(scenario, len(landmark_layout(scenario)), world_rng)
+            world = self.draw.scenario
+        self.world = world
+        self.sim = Simulation(world, sim_rng)
+        if self.draw is not None:
+            apply_to_model(self.draw, self.sim.model, self.sim.info.beacons)
+        self.faults = FaultInjector(world.faults, self.sim, fault_rng)
         self.path = scenario.path()
         self.period = scenario.timing.control_period_s
         self.camera_period = scenario.camera_period_s
         self.sensor = (
             None
             if sensor is None
-            else make_sensor(sensor, scenario, self.sim.model, self.sim.info.beacons, sensor_rng)
+            else make_sensor(
+                sensor, world, scenario, self.sim.model, self.sim.info.beacons, sensor_rng
+            )
         )
         self.stats = PerceptionStats()
         self.schedule = manual_schedule(scenario)
         self.navigator = make_navigator(scenario) if scenario.mode != "manual" else None
         t = scenario.timing
         self.delivery_delay = t.perception_latency_frames * self.camera_period + t.serial_delay_s
-        self._in_flight: collections.deque[tuple[float, PoseEstimate, int]] = collections.deque()
+        self.localisation_timeout = scenario.control.localisation_timeout_s
+        # (delivery time, exposure time, estimate, beacons measured, whether it holds a fix)
+        self._in_flight: collections.deque[tuple[float, float, PoseEstimate, int, bool]] = (
+            collections.deque()
+        )
         self._delivered: tuple[float, PoseEstimate, int] | None = None
+        self._last_fix_exposed = 0.0  # the start station counts as the first fix
         self._odometry: collections.deque[tuple[float, float, float]] = collections.deque()
         self._last_odometry = (0.0, 0.0)
         self._k = 0
@@ -199,18 +230,29 @@ class Loop:
         if self.sensor is None or self.time_s + 1e-9 < self._next_frame_s:
             return None
         self._next_frame_s += self.camera_period
-        frame = self.sensor.sense(self.sim.data)
+        conditions = self.faults.frame(state.t_s)
+        if conditions.dropped:
+            self.stats.frames_dropped += 1
+            return None
+        frame = self.sensor.sense(self.sim.data, conditions)
         self.stats.add(frame, state)
         est = frame.output.estimate
         if est is not None:
-            deliver_at = state.t_s + self.delivery_delay
-            self._in_flight.append((deliver_at, est, len(frame.output.beacons)))
+            # The serial link keeps the order of what it carries: a delayed result holds up the
+            # ones behind it.
+            deliver_at = state.t_s + self.delivery_delay + self.faults.extra_delay_s(state.t_s)
+            if self._in_flight:
+                deliver_at = max(deliver_at, self._in_flight[-1][0])
+            has_fix = frame.output.fix is not None
+            self._in_flight.append((deliver_at, state.t_s, est, len(frame.output.beacons), has_fix))
         return frame
 
     def _on_board_estimate(self, t: float) -> tuple[np.ndarray | None, int | None]:
         while self._in_flight and self._in_flight[0][0] <= t + 1e-9:
-            deliver_at, est, n = self._in_flight.popleft()
-            self._delivered = (deliver_at - self.delivery_delay, est, n)
+            _, exposed, est, n, has_fix = self._in_flight.popleft()
+            self._delivered = (exposed, est, n)
+            if has_fix:
+                self._last_fix_exposed = exposed
         if self._delivered is None:
             return None, (0 if self.sensor is not None else None)
         exposed, est, n = self._delivered
@@ -226,32 +268,40 @@ class Loop:
 
         Args:
             command: (left, right) track speeds; None lets the scenario's mode decide (manual
-                mode: the schedule).
+                mode: the schedule). Either way the localisation timeout stops the AGV.
         """
         t = self.time_s
+        self.faults.update(t)
         state = self.sim.state()
         errors = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
         frame = self._sense(state)
         estimate, n_beacons = self._on_board_estimate(t)
+        fix_age = None if self.sensor is None else t - self._last_fix_exposed
+        lost = fix_age is not None and fix_age > self.localisation_timeout + 1e-9
         ranges = self.sim.range_readings()
         if command is not None:
             status = "external"
+            if lost:
+                command, status = (0.0, 0.0), "localisation_lost"
         elif self.navigator is None:
             command, status = self.schedule.command(t), "manual"
         else:
             front = ranges[: len(names.FRONT_RANGE_SENSORS)]
-            command = self.navigator.command(t, estimate, front)
+            command = self.navigator.command(t, estimate, front, localised=not lost)
             status = self.navigator.status
         tick = Tick(
-            state, errors, command, estimate, n_beacons, self._last_odometry, ranges, status, frame
-        )
+            state, errors, command, estimate, n_beacons, self._last_odometry, ranges, status,
+            frame, fix_age, self.faults.labels(t),
+        )  # fmt: skip
         self.sim.step(*command)
         self._k += 1
         odo = self.sim.odometry()
-        self._last_odometry = (odo.left_mps, odo.right_mps)
+        scale_left, scale_right = self.faults.odometry_scale(t)
+        self._last_odometry = (odo.left_mps * scale_left, odo.right_mps * scale_right)
+        left, right = self._last_odometry
         # Readings are stamped with the end of their period and kept while an estimate exposed
         # before them may still need carrying forward.
-        self._odometry.append((self.time_s, odo.left_mps, odo.right_mps))
+        self._odometry.append((self.time_s, left, right))
         if self._delivered is not None:
             horizon = self._delivered[0]
         else:
@@ -259,7 +309,7 @@ class Loop:
         while self._odometry and self._odometry[0][0] <= horizon + 1e-9:
             self._odometry.popleft()
         if self.sensor is not None:
-            self.sensor.perception.predict(odo.left_mps, odo.right_mps, self.period)
+            self.sensor.perception.predict(left, right, self.period)
         return tick
 
     def close(self) -> None:

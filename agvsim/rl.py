@@ -106,7 +106,7 @@ def _run_policy(model: Any, path: str, seed: int, overrides: list[str]) -> dict[
 
     import agvsim  # noqa: F401
 
-    env = gym.make("AgvSim/Corridor-v0", scenario=path, overrides=overrides, start_jitter=(0, 0))
+    env = gym.make("AgvSim/Corridor-v0", scenario=path, overrides=overrides, randomisation={})
     try:
         obs, info = env.reset(seed=seed)
         times, cross = [info["t_s"]], [info["cross_track_m"]]

@@ -22,7 +22,9 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim.errors import InputError
+from agvsim.faults import fault_report
 from agvsim.loop import FRAME_COLUMNS, Loop, Tick
+from agvsim.randomisation import describe
 from agvsim.scenario import Scenario, dump_scenario
 
 TRAJECTORY_COLUMNS = (
@@ -47,7 +49,10 @@ TRAJECTORY_COLUMNS = (
     "odom_right_mps",
     *(f"{s}_m" for s in names.RANGE_SENSORS),
     "status",
+    "fix_age_s",
+    "faults",
 )
+col_status = TRAJECTORY_COLUMNS.index("status")
 # Seconds after which the start offset counts as corrected, for the settled cross-track metrics.
 SETTLE_S = 5.0
 RUN_MARKER_FILES = ("summary.json", "scenario.resolved.yaml")
@@ -125,9 +130,6 @@ def run_scenario(
         raise InputError(
             source, "--sensor", f"mode '{scenario.mode}' navigates by the camera: it needs a sensor"
         )
-    if scenario.faults:
-        raise InputError(source, "faults", "fault injection is not simulated in this version yet")
-
     from tqdm import tqdm
 
     wall_start = time.perf_counter()
@@ -138,6 +140,7 @@ def run_scenario(
     terminated_reason: str | None = None
     end_reason = "duration"
     protective_stops = 0
+    localisation_stops = 0
     previous_status = ""
     distance = 0.0
     prev_xy: tuple[float, float] | None = None
@@ -160,10 +163,12 @@ def run_scenario(
                         *tick.command, tick.n_beacons,
                         s.track_left_mps, s.track_right_mps, s.speed_mps, s.yaw_rate_rps,
                         *tick.odometry, *(float(r) for r in tick.ranges), tick.status,
+                        tick.fix_age_s, tick.faults,
                     ]
                 )  # fmt: skip
-                if tick.status == "protective_stop" and previous_status != "protective_stop":
-                    protective_stops += 1
+                if tick.status != previous_status:
+                    protective_stops += tick.status == "protective_stop"
+                    localisation_stops += tick.status == "localisation_lost"
                 previous_status = tick.status
                 contact = loop.sim.blocking_contact()
                 if contact is not None:
@@ -181,6 +186,13 @@ def run_scenario(
         loop.close()
 
     wall = time.perf_counter() - wall_start
+    if terminated_reason is None and rows[-1][col_status] == "localisation_lost":
+        age = rows[-1][TRAJECTORY_COLUMNS.index("fix_age_s")]
+        terminated_reason = (
+            f"localisation lost: no vision fix for {age:.2f} s (more than "
+            f"control.localisation_timeout_s = {scenario.control.localisation_timeout_s:g} s); "
+            "the AGV stopped safely and was still waiting at the end of the run"
+        )
     sim_time = rows[-1][0]
     col = TRAJECTORY_COLUMNS.index
     cross = np.array([r[col("cross_track_m")] for r in rows])
@@ -218,13 +230,34 @@ def run_scenario(
         "beacon_pixel_rms_px": perception.get("beacon_pixel_rms_px"),
         "frames": perception.get("frames"),
         "protective_stops": protective_stops,
+        "localisation_lost_stops": localisation_stops,
+        "frames_dropped": perception.get("frames_dropped"),
         "min_front_range_m": float(np.min(front)) if np.isfinite(front).any() else None,
         "control_ticks": len(rows),
         "mujoco_warnings": loop.sim.warnings(),
+        "faults": fault_report(
+            scenario.faults,
+            times,
+            cross,
+            _localisation_errors(rows),
+            [r[col_status] for r in rows],
+            loop.stats.rows,
+            FRAME_COLUMNS,
+        ),
+        "randomisation": None if loop.draw is None else describe(loop.draw, scenario),
         "versions": versions(),
     }
     return RunResult(
         summary=summary, rows=rows, beacons=loop.sim.info.beacons, frame_rows=loop.stats.rows
+    )
+
+
+def _localisation_errors(rows: list[list[Any]]) -> np.ndarray:
+    """Per tick, distance of the on-board estimate from the truth (NaN while there is none)."""
+    col = TRAJECTORY_COLUMNS.index
+    x, y, xe, ye = col("x"), col("y"), col("x_est"), col("y_est")
+    return np.array(
+        [math.nan if r[xe] is None else math.hypot(r[xe] - r[x], r[ye] - r[y]) for r in rows]
     )
 
 

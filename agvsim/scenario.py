@@ -8,7 +8,9 @@ name the field they are about.
 
 from __future__ import annotations
 
+import functools
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -20,18 +22,23 @@ from agvsim.control.path import Polyline
 from agvsim.errors import InputError
 from agvsim.perception.lens import LENS_MODELS, Lens, make_lens
 
-FAULT_KINDS = (
-    "beacon_occluded",
-    "beacon_missing",
-    "lighting_dim",
-    "lighting_flicker",
-    "camera_noise_burst",
-    "dropped_frames",
-    "latency_spike",
-    "track_slip",
-    "odometry_bias",
-    "colour_distractor",
-)
+# Each fault kind: whether it needs a beacon_id, and its magnitude's meaning, default and bounds.
+FAULT_SPECS: dict[str, tuple[bool, str, float | None, float, float]] = {
+    "beacon_occluded": (True, "unused", None, 0.0, 0.0),
+    "beacon_missing": (True, "unused", None, 0.0, 0.0),
+    "lighting_dim": (False, "brightness left (share of nominal)", 0.3, 0.0, 1.0),
+    "lighting_flicker": (False, "flicker depth m: brightness in [1 - m, 1]", 0.8, 0.0, 1.0),
+    "camera_noise_burst": (False, "added image noise, grey levels (1 σ)", 25.0, 0.0, 64.0),
+    "dropped_frames": (False, "chance that a frame is lost", 1.0, 0.0, 1.0),
+    "latency_spike": (False, "extra serial-link delay, s", 0.3, 0.0, 2.0),
+    "track_slip": (False, "track-floor friction left (share of nominal)", 0.15, 0.01, 1.0),
+    "odometry_bias": (False, "scale error added to the left encoder", 0.1, -0.5, 0.5),
+    "colour_distractor": (
+        True, "offset (m, across the corridor) from the beacon whose colour it copies", 0.3, -5.0,
+        5.0,
+    ),
+}  # fmt: skip
+FAULT_KINDS = tuple(FAULT_SPECS)
 
 # Beacon discs are this thick; by default their top touches the ceiling, so the face the camera
 # sees is this far below it (flush with the ceiling face would z-fight in the renderer).
@@ -41,6 +48,13 @@ BEACON_THICKNESS_M = 0.01
 AGV_HALF_LENGTH_M = 0.35
 AGV_HALF_WIDTH_M = 0.30
 
+# Top of the AGV's collision box above the floor: an obstacle hung higher passes over it.
+AGV_HEIGHT_M = 0.31
+
+# Smallest extent of an obstacle or a wall object: below it MuJoCo's half-size of a box can round
+# to zero (a compile error), and nothing so small matters to the AGV or its camera.
+MIN_SIZE_M = 0.01
+
 Rgb = Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=3, max_length=3)]
 Xy = Annotated[list[float], Field(min_length=2, max_length=2)]
 
@@ -49,6 +63,20 @@ class Section(BaseModel):
     """Base of every scenario section: unknown keys are errors, values are checked on assignment."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    @field_validator("*")
+    @classmethod
+    def _no_negative_zero(cls, value: Any) -> Any:
+        # YAML's -0.0 passes ge=0 bounds, but numpy refuses it as a scale (``scale < 0``).
+        return _positive_zero(value)
+
+
+def _positive_zero(value: Any) -> Any:
+    if isinstance(value, float) and value == 0.0:
+        return 0.0
+    if isinstance(value, list):
+        return [_positive_zero(v) for v in value]
+    return value
 
 
 # --- corridor -----------------------------------------------------------------------------------
@@ -74,8 +102,8 @@ class Window(_Interference):
     """A bright window in a side wall (light source interference)."""
 
     kind: Literal["window"] = "window"
-    width_m: float = Field(1.2, gt=0.0, le=10.0, description="Extent along the wall.")
-    height_m: float = Field(1.2, gt=0.0, le=5.0, description="Vertical extent.")
+    width_m: float = Field(1.2, ge=MIN_SIZE_M, le=10.0, description="Extent along the wall.")
+    height_m: float = Field(1.2, ge=MIN_SIZE_M, le=5.0, description="Vertical extent.")
     bottom_m: float = Field(0.9, ge=0.0, le=5.0, description="Height of the lower edge.")
 
 
@@ -83,8 +111,8 @@ class Radiator(_Interference):
     """A radiator panel on a side wall."""
 
     kind: Literal["radiator"] = "radiator"
-    width_m: float = Field(1.0, gt=0.0, le=5.0, description="Extent along the wall.")
-    height_m: float = Field(0.6, gt=0.0, le=2.0, description="Vertical extent.")
+    width_m: float = Field(1.0, ge=MIN_SIZE_M, le=5.0, description="Extent along the wall.")
+    height_m: float = Field(0.6, ge=MIN_SIZE_M, le=2.0, description="Vertical extent.")
     bottom_m: float = Field(0.15, ge=0.0, le=3.0, description="Height of the lower edge.")
 
 
@@ -92,8 +120,8 @@ class FireHydrant(_Interference):
     """A red fire-hydrant cabinet on a side wall (a colour distractor for red beacons)."""
 
     kind: Literal["fire_hydrant"] = "fire_hydrant"
-    width_m: float = Field(0.7, gt=0.0, le=3.0, description="Extent along the wall.")
-    height_m: float = Field(0.8, gt=0.0, le=3.0, description="Vertical extent.")
+    width_m: float = Field(0.7, ge=MIN_SIZE_M, le=3.0, description="Extent along the wall.")
+    height_m: float = Field(0.8, ge=MIN_SIZE_M, le=3.0, description="Vertical extent.")
     bottom_m: float = Field(0.8, ge=0.0, le=3.0, description="Height of the lower edge.")
 
 
@@ -391,6 +419,13 @@ class ControlConfig(Section):
     approach_decel_mps2: float = Field(
         0.6, gt=0.0, le=10.0, description="Planned deceleration towards corners and the goal."
     )
+    localisation_timeout_s: float = Field(
+        1.0,
+        gt=0.0,
+        le=600.0,
+        description="Protective stop when no vision fix has reached the controller for this "
+        "long (odometry alone drifts); it resumes with the next fix.",
+    )
 
 
 # --- mode -----------------------------------------------------------------------------------------
@@ -443,13 +478,79 @@ class TimingConfig(Section):
 
 
 class Fault(Section):
-    """A fault injected at ``onset_s`` for ``duration_s`` (simulated in a later version)."""
+    """A fault injected at ``onset_s`` for ``duration_s``; ``magnitude`` depends on the kind.
+
+    beacon_occluded (``beacon_id``): a dark panel hangs under the beacon. beacon_missing
+    (``beacon_id``): the beacon is gone. lighting_dim: brightness left, default 0.3.
+    lighting_flicker: depth m, each frame's brightness drawn in [1 - m, 1], default 0.8.
+    camera_noise_burst: added image noise (grey levels), default 25. dropped_frames: chance that a
+    frame is lost, default 1. latency_spike: extra serial delay (s), default 0.3. track_slip:
+    track-floor friction left, default 0.15. odometry_bias: scale error added to the left
+    encoder, default 0.1. colour_distractor (``beacon_id``): a disc of that beacon's colour
+    appears ``magnitude`` m (default 0.3) across the corridor from it.
+    """
 
     kind: Literal[FAULT_KINDS] = Field(description="What goes wrong.")  # type: ignore[valid-type]
-    onset_s: float = Field(ge=0.0, description="Start time.")
+    onset_s: float = Field(ge=0.0, le=7200.0, description="Start time.")
     duration_s: float = Field(gt=0.0, le=3600.0, description="How long it lasts.")
-    beacon_id: int | None = Field(None, ge=0, description="Affected beacon, where one is.")
-    magnitude: float | None = Field(None, description="Strength; meaning depends on the kind.")
+    beacon_id: int | None = Field(
+        None, ge=0, le=100000, description="Affected beacon (occluded, missing, distractor)."
+    )
+    magnitude: float | None = Field(
+        None, description="Strength; meaning and default depend on the kind. Null: the default."
+    )
+
+    def strength(self) -> float | None:
+        """The magnitude, or the kind's default."""
+        return FAULT_SPECS[self.kind][2] if self.magnitude is None else self.magnitude
+
+    @property
+    def end_s(self) -> float:
+        """When it ends."""
+        return self.onset_s + self.duration_s
+
+
+Span = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class RandomisationConfig(Section):
+    """Domain randomisation: each run (env episode, sweep trial) draws its world from these.
+
+    What the AGV believes (its calibrated lens, the beacon colours it looks for, its start
+    station) stays nominal; the world it meets is drawn from the run's generator.
+    """
+
+    light_scale: Span | None = Field(
+        None, description="[lo, hi] multiplier of the ceiling light (ambient and diffuse)."
+    )
+    beacon_rgb_tolerance: float = Field(
+        0.0, ge=0.0, le=0.3, description="Each beacon's RGB channels move by up to ± this."
+    )
+    camera_noise_std: Span | None = Field(
+        None, description="[lo, hi] image noise, grey levels (replaces camera.effects.noise_std)."
+    )
+    focal_scale: Span | None = Field(
+        None, description="[lo, hi] true focal length relative to the calibrated one."
+    )
+    center_offset_px: float = Field(
+        0.0, ge=0.0, le=50.0, description="True principal point off the calibrated one by ± this."
+    )
+    start_offset_m: float = Field(
+        0.0, ge=0.0, le=2.0, description="Start x and y off the start station by ± this."
+    )
+    start_yaw_deg: float = Field(0.0, ge=0.0, le=45.0, description="Start yaw off by ± this.")
+
+    @property
+    def active(self) -> bool:
+        """Whether anything is randomised."""
+        return self != RandomisationConfig()
+
+
+_SPAN_BOUNDS = {
+    "light_scale": (0.0, 4.0),
+    "camera_noise_std": (0.0, 64.0),
+    "focal_scale": (0.8, 1.25),
+}
 
 
 class Obstacle(Section):
@@ -457,7 +558,7 @@ class Obstacle(Section):
 
     position_m: Xy = Field(description="Centre (x, y) on the floor.")
     size_m: Annotated[
-        list[Annotated[float, Field(gt=0.0, le=10.0)]], Field(min_length=3, max_length=3)
+        list[Annotated[float, Field(ge=MIN_SIZE_M, le=10.0)]], Field(min_length=3, max_length=3)
     ] = Field(default_factory=lambda: [0.4, 0.4, 0.5], description="Full extents (x, y, z).")
     yaw_deg: float = Field(0.0, ge=-180.0, le=180.0, description="Rotation about z.")
     elevation_m: float = Field(
@@ -497,8 +598,16 @@ class Scenario(Section):
         default_factory=SemiAutomaticConfig, description="Semi-automatic mode."
     )
     timing: TimingConfig = Field(default_factory=TimingConfig, description="Rates and delays.")
-    obstacles: list[Obstacle] = Field(default_factory=list, description="Boxes on the floor.")
-    faults: list[Fault] = Field(default_factory=list, description="Injected faults.")
+    # MuJoCo's default arena overflows in the broadphase somewhere past 1000 obstacle boxes.
+    obstacles: list[Obstacle] = Field(
+        default_factory=list, max_length=200, description="Boxes on the floor (at most 200)."
+    )
+    faults: list[Fault] = Field(
+        default_factory=list, max_length=100, description="Injected faults."
+    )
+    randomisation: RandomisationConfig = Field(
+        default_factory=RandomisationConfig, description="Domain randomisation of the world."
+    )
 
     def path(self) -> Polyline:
         """The planned path as a polyline."""
@@ -558,6 +667,30 @@ def landmark_layout(scenario: Scenario) -> list[dict[str, Any]]:
 
 
 # --- consistency checks ---------------------------------------------------------------------------
+
+
+def _rectangles_overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    """Whether two rectangles ``(x, y, yaw_rad, half_length, half_width)`` overlap.
+
+    Separating axes: convex shapes are apart exactly when their projections onto one of the edge
+    normals are; touching is not overlapping.
+    """
+
+    def corners_and_axes(x: float, y: float, yaw: float, hl: float, hw: float) -> tuple:
+        c, s = math.cos(yaw), math.sin(yaw)
+        corners = [
+            (x + c * dx - s * dy, y + s * dx + c * dy) for dx in (-hl, hl) for dy in (-hw, hw)
+        ]
+        return corners, [(c, s), (-s, c)]
+
+    corners_a, axes_a = corners_and_axes(*a)
+    corners_b, axes_b = corners_and_axes(*b)
+    for ux, uy in axes_a + axes_b:
+        pa = [ux * px + uy * py for px, py in corners_a]
+        pb = [ux * px + uy * py for px, py in corners_b]
+        if max(pa) <= min(pb) or max(pb) <= min(pa):
+            return False
+    return True
 
 
 def _is_multiple(period: float, step: float) -> bool:
@@ -645,15 +778,33 @@ def check_consistency(scenario: Scenario, source: str) -> None:
                 source, f"corridor.interference[{i}].height_m", "the object reaches the ceiling"
             )
 
+    def footprint_inside(x: float, y: float, yaw: float) -> bool:
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        return all(
+            inside(x + cy * dx - sy * dy, y + sy * dx + cy * dy)
+            for dx in (-AGV_HALF_LENGTH_M, AGV_HALF_LENGTH_M)
+            for dy in (-AGV_HALF_WIDTH_M, AGV_HALF_WIDTH_M)
+        )
+
     st = sc.agv.start
     yaw = math.radians(st.yaw_deg)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    for dx in (-AGV_HALF_LENGTH_M, AGV_HALF_LENGTH_M):
-        for dy in (-AGV_HALF_WIDTH_M, AGV_HALF_WIDTH_M):
-            if not inside(st.x_m + cy * dx - sy * dy, st.y_m + sy * dx + cy * dy):
-                raise InputError(
-                    source, "agv.start", "the AGV's footprint is not inside the corridor"
-                )
+    if not footprint_inside(st.x_m, st.y_m, yaw):
+        raise InputError(source, "agv.start", "the AGV's footprint is not inside the corridor")
+    # A randomised start: the corners are linear in the offset, so the offset range's corners
+    # are its extremes; the yaw range is sampled (at most 45° in 8 steps: within 0.1 mm).
+    d, a = sc.randomisation.start_offset_m, sc.randomisation.start_yaw_deg
+    if (d > 0 or a > 0) and not all(
+        footprint_inside(st.x_m + ox, st.y_m + oy, math.radians(st.yaw_deg + a * (k / 4 - 1)))
+        for ox in (-d, d)
+        for oy in (-d, d)
+        for k in range(9)
+    ):
+        raise InputError(
+            source,
+            "randomisation.start_offset_m",
+            f"a start drawn up to {d:g} m and {a:g}° off agv.start can put the AGV's footprint "
+            "outside the corridor",
+        )
 
     for i, ob in enumerate(sc.obstacles):
         x, y = ob.position_m
@@ -667,6 +818,19 @@ def check_consistency(scenario: Scenario, source: str) -> None:
             )
         if ob.disappear_s is not None and ob.disappear_s <= ob.appear_s:
             raise InputError(source, f"obstacles[{i}].disappear_s", "must be later than appear_s")
+        footprint = (x, y, math.radians(ob.yaw_deg), ob.size_m[0] / 2.0, ob.size_m[1] / 2.0)
+        if (
+            ob.appear_s == 0.0
+            and ob.elevation_m < AGV_HEIGHT_M
+            and _rectangles_overlap(
+                footprint, (st.x_m, st.y_m, yaw, AGV_HALF_LENGTH_M, AGV_HALF_WIDTH_M)
+            )
+        ):
+            raise InputError(
+                source,
+                f"obstacles[{i}].position_m",
+                "the obstacle is where the AGV starts (agv.start)",
+            )
 
     for name, items in (
         ("manual.schedule", sc.manual.schedule),
@@ -692,6 +856,8 @@ def check_consistency(scenario: Scenario, source: str) -> None:
                 f"semi_automatic.commands[{i}].speed_mps",
                 "give speed_mps with set_speed, and only then",
             )
+    _check_faults(sc, source, beacons)
+    _check_randomisation(sc, source)
     if sc.camera.lens_model == "orthographic" and sc.camera.fov_deg > 180.0:
         raise InputError(source, "camera.fov_deg", "an orthographic lens sees at most 180°")
     try:
@@ -700,17 +866,106 @@ def check_consistency(scenario: Scenario, source: str) -> None:
         raise InputError(source, "camera", str(e)) from None
 
 
+def _check_faults(sc: Scenario, source: str, beacons: list[dict[str, Any]]) -> None:
+    half_w = sc.corridor.width_m / 2.0
+    for i, fault in enumerate(sc.faults):
+        needs_beacon, meaning, _, lo, hi = FAULT_SPECS[fault.kind]
+        where = f"faults[{i}]"
+        if needs_beacon:
+            if fault.beacon_id is None:
+                raise InputError(source, f"{where}.beacon_id", f"{fault.kind} needs a beacon_id")
+            if fault.beacon_id >= len(beacons):
+                raise InputError(
+                    source, f"{where}.beacon_id",
+                    f"no beacon {fault.beacon_id} (the corridor has {len(beacons)})",
+                )  # fmt: skip
+        elif fault.beacon_id is not None:
+            raise InputError(source, f"{where}.beacon_id", f"{fault.kind} takes no beacon_id")
+        if meaning == "unused":
+            if fault.magnitude is not None:
+                raise InputError(source, f"{where}.magnitude", f"{fault.kind} takes no magnitude")
+            continue
+        m = fault.strength()
+        if not (lo <= m <= hi and math.isfinite(m)):
+            raise InputError(
+                source, f"{where}.magnitude", f"{m:g} is outside [{lo:g}, {hi:g}] ({meaning})"
+            )
+        if fault.kind == "colour_distractor":
+            y = beacons[fault.beacon_id]["world_xyz"][1] + m
+            r = sc.landmarks.disc_diameter_m / 2.0
+            if abs(y) > half_w - r:
+                raise InputError(
+                    source, f"{where}.magnitude", "the distractor would be outside the corridor"
+                )
+
+
+def _check_randomisation(sc: Scenario, source: str) -> None:
+    dr = sc.randomisation
+    for name, (lo, hi) in _SPAN_BOUNDS.items():
+        span = getattr(dr, name)
+        if span is None:
+            continue
+        a, b = span
+        if not (lo <= a <= b <= hi):
+            raise InputError(
+                source,
+                f"randomisation.{name}",
+                f"[{a:g}, {b:g}] must satisfy {lo:g} <= lo <= hi <= {hi:g}",
+            )
+
+
 # --- loading --------------------------------------------------------------------------------------
 
 
-def _loc(loc: tuple[Any, ...]) -> str:
+_PLAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+@functools.cache
+def _schema() -> dict[str, Any]:
+    return Scenario.model_json_schema()
+
+
+def _deref(node: dict[str, Any] | None, defs: dict[str, Any]) -> dict[str, Any] | None:
+    """The node with its ``$ref`` followed, and of ``X | None`` the ``X``."""
+    while node is not None:
+        if "$ref" in node:
+            node = defs.get(node["$ref"].removeprefix("#/$defs/"))
+        elif "anyOf" in node:
+            node = next((a for a in node["anyOf"] if a.get("type") != "null"), None)
+        else:
+            break
+    return node
+
+
+def _walk(
+    loc: tuple[Any, ...], schema: dict[str, Any] | None = None
+) -> tuple[str, dict[str, Any] | None]:
+    """A location as a dotted field path (``corridor.interference[0].width_m``), and its node.
+
+    Following ``schema``, the tags that pydantic puts in the location of a discriminated union's
+    error (``interference[0].window.width_m``) are left out. A key that is not a plain name (with
+    a space, a dot, a number) is quoted, so that the path still reads as one.
+    """
+    defs = schema.get("$defs", {}) if schema else {}
+    node = schema
     out = ""
     for part in loc:
-        if isinstance(part, int):
+        node = _deref(node, defs)
+        tags = (node or {}).get("discriminator", {}).get("mapping", {})
+        if isinstance(part, str) and part in tags:
+            node = {"$ref": tags[part]}
+        elif isinstance(part, int) and (node is None or "items" in node):
             out += f"[{part}]"
+            node = node.get("items") if node else None
         else:
-            out += ("." if out else "") + str(part)
-    return out
+            plain = isinstance(part, str) and _PLAIN_KEY.fullmatch(part)
+            out += (("." if out else "") + part) if plain else f"[{part!r}]"
+            node = (node or {}).get("properties", {}).get(part) if isinstance(part, str) else None
+    return out, _deref(node, defs)
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    return _walk(loc)[0]
 
 
 def parse_override(text: str) -> tuple[list[str | int], Any]:
@@ -790,6 +1045,9 @@ def read_yaml(path: Path) -> dict[str, Any]:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise InputError(source, "", f"malformed YAML{where}: {problem}") from None
+    except RecursionError:
+        # PyYAML composes nested collections recursively: a few hundred levels exhaust the stack.
+        raise InputError(source, "", "malformed YAML: nested too deeply") from None
     if data is None:
         raise InputError(source, "", "empty scenario file")
     if not isinstance(data, dict):
@@ -803,10 +1061,17 @@ def scenario_from_mapping(data: dict[str, Any], source: str) -> Scenario:
         scenario = Scenario.model_validate(data)
     except ValidationError as e:
         err = e.errors()[0]
-        field = _loc(tuple(err["loc"]))
+        field, node = _walk(tuple(err["loc"]), _schema())
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
+        elif err["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            # Name the tag field itself (``interference[0].kind``) and what it may be.
+            key = err["ctx"]["discriminator"].strip("'")
+            tags = ", ".join((node or {}).get("discriminator", {}).get("mapping", {}))
+            field = f"{field}.{key}"
+            given = "expected" if err["type"] == "union_tag_invalid" else "required,"
+            msg = f"{given} one of: {tags}" if tags else err["msg"]
         raise InputError(source, field, msg) from None
     check_consistency(scenario, source)
     return scenario

@@ -4,6 +4,9 @@
 ``analytic``: the ground-truth projection of the beacons (with MuJoCo ray casts for occlusion),
 pixel noise, missed detections and false positives, and no rendering — for fast sweeps and RL.
 Both return the same :class:`SensedFrame`; perception downstream is the same code.
+
+Each sensor sees the world as it is (``world``: the drawn lens, the light, the faults); the
+perception stack it feeds is built from what the AGV believes (``nominal``).
 """
 
 from __future__ import annotations
@@ -16,13 +19,15 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim.camera import Camera, beacon_ground_truth, world_from_camera
+from agvsim.faults import FrameConditions
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.localiser import PoseEstimate
 from agvsim.perception.pipeline import Perception, PerceptionOutput, TrackerSettings
 from agvsim.perception.recogniser import Candidate, Recogniser
-from agvsim.scenario import Scenario
+from agvsim.scenario import BEACON_THICKNESS_M, Scenario
 
 SENSORS = ("rendered", "analytic")
+NO_FAULT = FrameConditions()
 
 
 @dataclass(frozen=True)
@@ -97,9 +102,9 @@ class RenderedSensor:
         self.camera = Camera(model, beacons, scenario.camera, rng)
         self.perception = perception
 
-    def sense(self, data: mujoco.MjData) -> SensedFrame:
+    def sense(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> SensedFrame:
         """Captures a frame at the state in ``data`` and runs perception on it."""
-        frame = self.camera.capture(data)
+        frame = self.camera.capture(data, conditions.extra_noise_std)
         output = self.perception.process_image(frame.image, frame.t_s)
         return SensedFrame(output=output, truth_uv=frame.landmarks_uv, image=frame.image)
 
@@ -111,8 +116,16 @@ class RenderedSensor:
 class AnalyticSensor:
     """Beacon detections from the ground-truth projection: noise, misses, false positives.
 
+    A photometric check stands in for the recogniser's value floor: a beacon is detected only
+    when its brightness under the ceiling light (albedo × (ambient + diffuse · cos incidence) ×
+    exposure gain) reaches it, so dimmed lighting loses beacons as in the rendered image. Image
+    noise σ (the camera's and a noise burst's) adds 0.5 σ / V · disc radius of pixel noise and
+    loses the beacon when σ exceeds V / 3. Fault distractors on the ceiling are detected like
+    beacons of their colour.
+
     Args:
-        scenario, model, beacons: the world.
+        scenario: the world's scenario (its camera is the true one).
+        model, beacons: the world.
         perception: the perception stack (its recogniser defines the valid zone and sizes).
         rng: generator for the noise, misses and false positives.
     """
@@ -125,16 +138,52 @@ class AnalyticSensor:
         self.model = model
         self.beacons = beacons
         self.perception = perception
-        self.lens = perception.mount.lens
+        self.lens = scenario.camera.lens()
+        self.noise_std = scenario.camera.effects.noise_std
+        self.exposure_gain = scenario.camera.effects.exposure_gain
         self.colours = [perception.map.colour_names.index(b["colour"]) for b in beacons]
         self._cam_id = model.camera(names.CAMERA).id
+        self._beacon_geoms = np.array(
+            [model.geom(f"{names.BEACON_PREFIX}{b['id']}").id for b in beacons], int
+        )
+        self._light = model.light(names.FISHEYE_LIGHT).id
+        d = model.light_dir[self._light]
+        self._cos_incidence = abs(float(d[2])) / max(float(np.linalg.norm(d)), 1e-12)
+        # Distractors that faults bring: (geom id, colour index).
+        self._distractors = [
+            (model.geom(f"{names.FAULT_PREFIX}{i}_distractor").id, self.colours[f.beacon_id])
+            for i, f in enumerate(scenario.faults)
+            if f.kind == "colour_distractor"
+        ]
         self.rng = rng
 
-    def sense(self, data: mujoco.MjData) -> SensedFrame:
+    def _brightness(self, geoms: np.ndarray) -> np.ndarray:
+        """Grey level (0-255) of each geom's face under the ceiling light."""
+        m = self.model
+        light = m.light_ambient[self._light] + m.light_diffuse[self._light] * self._cos_incidence
+        rgb = m.geom_rgba[geoms, :3] * light
+        return 255.0 * np.clip(rgb * self.exposure_gain, 0.0, 1.0).max(axis=1)
+
+    def _distractor_detections(self, data: mujoco.MjData, pose: np.ndarray) -> list[Candidate]:
+        out = []
+        for geom, colour in self._distractors:
+            xyz = data.geom_xpos[geom].copy()
+            if xyz[2] < 0.0:
+                continue  # parked below the floor: not in force
+            xyz[2] -= BEACON_THICKNESS_M / 2.0
+            spot = [{"id": 0, "world_xyz": xyz, "geom": geom}]
+            uv = beacon_ground_truth(self.model, data, self.lens, pose, spot)[0]
+            if uv is not None:
+                out.append((colour, np.array(uv), geom))
+        return out
+
+    def sense(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> SensedFrame:
         """Detections at the state in ``data``, run through perception."""
         cfg, rng, rec = self.config, self.rng, self.perception.recogniser
         pose = world_from_camera(data, self._cam_id)
         truth = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
+        extra = self._distractor_detections(data, pose)
+        n = len(truth) + len(extra)
         # Draw every random number every frame, so that the streams do not depend on what is seen.
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
         missed = rng.random(len(truth)) < cfg.miss_probability
@@ -142,16 +191,30 @@ class AnalyticSensor:
         radius = rng.random(n_false) * self.lens.max_radius_px * 0.9
         angle = rng.random(n_false) * 2.0 * math.pi
         false_colour = rng.integers(0, 2, n_false)
-        seen = [i for i, uv in enumerate(truth) if uv is not None and not missed[i]]
+        image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
+        geoms = np.concatenate([self._beacon_geoms, [g for _, _, g in extra]]).astype(int)
+        value = self._brightness(geoms) if n else np.zeros(0)
+        visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
+        points = [
+            (self.colours[i], np.asarray(uv, float) + noise[i], i)
+            for i, uv in enumerate(truth)
+            if uv is not None and not missed[i]
+        ]
+        points += [(c, uv, len(truth) + k) for k, (c, uv, _) in enumerate(extra)]
+        points = [p for p in points if visible[p[2]]]
         detections = []
-        if seen:
-            p = np.array([truth[i] for i in seen]) + noise[seen]
+        if points:
+            p = np.array([q[1] for q in points])
             lens = self.lens
             theta = lens.radius_to_theta(np.hypot(p[:, 0] - lens.cx, p[:, 1] - lens.cy))
             areas = rec.expected_area_px(p)
-            for i, uv, th, area in zip(seen, p, theta, areas, strict=True):
+            if image_noise > 0:
+                # Noise on the blob's rim moves its centroid (drawn only when there is noise).
+                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points]], 1.0)
+                p = p + rng.normal(0.0, 1.0, p.shape) * (sigma * np.sqrt(areas / math.pi))[:, None]
+            for (colour, _, _), uv, th, area in zip(points, p, theta, areas, strict=True):
                 if th <= rec.valid_zone_rad:  # NaN (outside the image circle) fails too
-                    detections.append(Candidate(self.colours[i], uv, float(area), float(area), 1.0))
+                    detections.append(Candidate(colour, uv, float(area), float(area), 1.0))
         for r, a, c in zip(radius, angle, false_colour, strict=True):
             p = np.array([self.lens.cx + r * math.cos(a), self.lens.cy + r * math.sin(a)])
             detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
@@ -162,10 +225,19 @@ class AnalyticSensor:
         """Nothing to free."""
 
 
-def make_sensor(name: str, scenario: Scenario, model: mujoco.MjModel, beacons: list[dict],
-                rng: np.random.Generator) -> RenderedSensor | AnalyticSensor:  # fmt: skip
-    """The named sensor with its perception stack (``rng`` is split between them)."""
+def make_sensor(
+    name: str,
+    world: Scenario,
+    nominal: Scenario,
+    model: mujoco.MjModel,
+    beacons: list[dict],
+    rng: np.random.Generator,
+) -> RenderedSensor | AnalyticSensor:
+    """The named sensor of the ``world`` with the perception stack of the ``nominal`` scenario.
+
+    ``rng`` is split between the two.
+    """
     perception_rng, sensor_rng = rng.spawn(2)
-    perception = build_perception(scenario, model, beacons, perception_rng)
+    perception = build_perception(nominal, model, beacons, perception_rng)
     cls = {"rendered": RenderedSensor, "analytic": AnalyticSensor}[name]
-    return cls(scenario, model, beacons, perception, sensor_rng)
+    return cls(world, model, beacons, perception, sensor_rng)

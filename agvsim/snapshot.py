@@ -10,6 +10,7 @@ import numpy as np
 
 from agvsim.camera import Camera
 from agvsim.errors import InputError
+from agvsim.faults import FaultInjector
 from agvsim.loop import manual_schedule
 from agvsim.outputs import atomic_output_dir
 from agvsim.perception.rectify import ceiling_view
@@ -26,6 +27,9 @@ def render_snapshot(
     scenario: Scenario, out: str | Path, *, time_s: float = 0.0, source: str = "scenario"
 ) -> dict:
     """Renders the frame at the first control tick at or after ``time_s`` and writes ``out``.
+
+    The scenario's faults in force at that time are in the image (a dropped frame is not: the
+    snapshot shows what the camera saw).
 
     Writes ``fisheye.png`` (RGB), ``rectified.png`` (the metric ceiling-plane view) and
     ``frame.json`` (lens, ``world_from_camera``, landmarks with their ground-truth ``uv``).
@@ -45,10 +49,15 @@ def render_snapshot(
     rng = np.random.default_rng(scenario.seed)
     sim = Simulation(scenario, rng)
     schedule = manual_schedule(scenario)
+    camera_rng, fault_rng = rng.spawn(2)
+    faults = FaultInjector(scenario.faults, sim, fault_rng)
     while sim.time_s < time_s - 1e-9:
+        faults.update(sim.time_s)
         sim.step(*schedule.command(sim.time_s))
-    with Camera(sim.model, sim.info.beacons, scenario.camera, rng.spawn(1)[0]) as camera:
-        frame = camera.capture(sim.data)
+    faults.update(sim.time_s)
+    conditions = faults.frame(sim.time_s)
+    with Camera(sim.model, sim.info.beacons, scenario.camera, camera_rng) as camera:
+        frame = camera.capture(sim.data, conditions.extra_noise_std)
         lens = camera.lens
     lm = scenario.landmarks
     face = sim.info.beacons[0]["world_xyz"][2] if sim.info.beacons else lm.mounting_height_m

@@ -69,6 +69,7 @@ def blueprint():
                 rrb.TimeSeriesView(origin="/metrics/errors", name="errors"),
                 rrb.TimeSeriesView(origin="/metrics/tracks", name="track speeds"),
                 rrb.TimeSeriesView(origin="/metrics/ranges", name="range sensors"),
+                rrb.TextLogView(origin="/events", name="faults and stops"),
             ),
             column_shares=[2, 2, 1.5],
         ),
@@ -130,6 +131,8 @@ class RerunRecorder:
         self._scalars: dict[str, tuple[list[float], list[float]]] = {}
         self._poses: dict[str, tuple[list[float], list[list[float]], list[list[float]]]] = {}
         self._rectifier = None
+        self._faults = ""
+        self._status = ""
         sensor = loop.sensor
         if sensor is not None and sensor.name == "rendered":
             per = sensor.perception
@@ -256,6 +259,15 @@ class RerunRecorder:
         for name, value in zip(names.RANGE_SENSORS, tick.ranges, strict=True):
             if math.isfinite(value):
                 self._scalar(f"/metrics/ranges/{name}_m", t, float(value))
+        if tick.fix_age_s is not None:
+            self._scalar("/metrics/fix_age_s", t, tick.fix_age_s)
+        self._scalar("/metrics/faults_active", t, float(len(tick.faults.split())))
+        if tick.faults != self._faults or tick.status != self._status:
+            # Fault onsets and ends, and the mode logic's changes (stops, resumes), as a log.
+            text = f"status {tick.status}; faults: {tick.faults or 'none'}"
+            level = "WARN" if tick.faults or tick.status == "localisation_lost" else "INFO"
+            self.rec.log("/events", self.rr.TextLog(text, level=level))
+            self._faults, self._status = tick.faults, tick.status
         if tick.frame is not None:
             self._scalar("/metrics/tracker_reinits", t, float(self.loop.stats.reinits))
             if e is not None:

@@ -38,10 +38,12 @@ class WorldInfo:
     Attributes:
         beacons: one dict per beacon (see :func:`agvsim.scenario.landmark_layout`).
         obstacle_poses: (x, y, z) of each obstacle's centre when present.
+        fault_poses: fault index → (x, y, z) of the body it brings (occluder or distractor).
     """
 
     beacons: list[dict[str, Any]] = field(default_factory=list)
     obstacle_poses: list[tuple[float, float, float]] = field(default_factory=list)
+    fault_poses: dict[int, tuple[float, float, float]] = field(default_factory=dict)
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -155,6 +157,8 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
             **_ENVIRONMENT,
         )
 
+    fault_poses = _add_fault_bodies(spec, scenario, beacons)
+
     # Camera height: move the lens and its housing, stretch the mast below it.
     cam = spec.camera(names.CAMERA)
     z_cam = scenario.camera.height_m
@@ -174,7 +178,42 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
     body = spec.body(names.AGV_BODY)
     body.pos = [start.x_m, start.y_m, 0.0]
     body.quat = _yaw_quat(math.radians(start.yaw_deg))
-    return spec, WorldInfo(beacons=beacons, obstacle_poses=poses)
+    return spec, WorldInfo(beacons=beacons, obstacle_poses=poses, fault_poses=fault_poses)
+
+
+# An occluder is a dark panel this far below the beacon's face, this many disc diameters across.
+OCCLUDER_DROP_M = 0.12
+OCCLUDER_SCALE = 2.5
+
+
+def _add_fault_bodies(
+    spec: mujoco.MjSpec, scenario: Scenario, beacons: list[dict[str, Any]]
+) -> dict[int, tuple[float, float, float]]:
+    """Mocap bodies for the faults that bring something into view, parked until their onset."""
+    poses = {}
+    diameter = scenario.landmarks.disc_diameter_m
+    for i, fault in enumerate(scenario.faults):
+        if fault.kind not in ("beacon_occluded", "colour_distractor"):
+            continue
+        b = beacons[fault.beacon_id]
+        x, y, z = b["world_xyz"]
+        body = spec.worldbody.add_body(
+            name=f"{names.FAULT_PREFIX}{i}", mocap=True, pos=[x, y, OBSTACLE_PARKING_Z_M]
+        )
+        if fault.kind == "beacon_occluded":
+            half = OCCLUDER_SCALE * diameter / 2.0
+            poses[i] = (x, y, z - OCCLUDER_DROP_M)
+            body.add_geom(
+                name=f"{names.FAULT_PREFIX}{i}_occluder", type=_BOX, size=[half, half, 0.005],
+                rgba=[0.2, 0.2, 0.2, 1.0], material="obstacle", **_VISUAL_ONLY,
+            )  # fmt: skip
+        else:
+            poses[i] = (x, y + fault.strength(), z + BEACON_THICKNESS_M / 2.0)
+            body.add_geom(
+                name=f"{names.FAULT_PREFIX}{i}_distractor", type=_MESH, meshname="beacon_disc",
+                rgba=[*b["rgb"], 1.0], material="beacon", **_VISUAL_ONLY,
+            )  # fmt: skip
+    return poses
 
 
 def build_model(scenario: Scenario) -> tuple[mujoco.MjModel, WorldInfo]:

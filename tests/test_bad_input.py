@@ -146,10 +146,45 @@ def test_navigation_without_a_sensor_is_refused(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_faults_are_refused_until_they_are_simulated(tmp_path, capsys):
-    fault = {"kind": "dropped_frames", "onset_s": 1.0, "duration_s": 1.0}
+FAULT_CASES = {
+    "beacon fault without a beacon": (
+        {"kind": "beacon_missing", "onset_s": 1, "duration_s": 1}, "faults[0].beacon_id", "needs"
+    ),
+    "beacon that does not exist": (
+        {"kind": "beacon_occluded", "onset_s": 1, "duration_s": 1, "beacon_id": 500},
+        "faults[0].beacon_id", "no beacon 500",
+    ),
+    "beacon given to a fault that takes none": (
+        {"kind": "track_slip", "onset_s": 1, "duration_s": 1, "beacon_id": 0},
+        "faults[0].beacon_id", "takes no",
+    ),
+    "magnitude out of range": (
+        {"kind": "dropped_frames", "onset_s": 1, "duration_s": 1, "magnitude": 1.5},
+        "faults[0].magnitude", "outside [0, 1]",
+    ),
+    "distractor outside the corridor": (
+        {"kind": "colour_distractor", "onset_s": 1, "duration_s": 1, "beacon_id": 0,
+         "magnitude": 3.0},
+        "faults[0].magnitude", "outside the corridor",
+    ),
+    "unknown fault kind": (
+        {"kind": "gremlins", "onset_s": 1, "duration_s": 1}, "faults[0].kind", "beacon_occluded"
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(FAULT_CASES))
+def test_bad_faults_name_the_field(name, tmp_path, capsys):
+    fault, field, needle = FAULT_CASES[name]
     f = write_yaml(tmp_path / "f.yaml", {**MANUAL, "faults": [fault]})
-    assert_bad_input(["run", str(f), "--out", str(tmp_path / "o")], capsys, str(f), "faults")
+    out = tmp_path / "o"
+    assert_bad_input(["run", str(f), "--out", str(out)], capsys, str(f), field, needle)
+    assert not out.exists()
+
+
+def test_bad_randomisation_range_names_the_field(tmp_path, capsys):
+    f = write_yaml(tmp_path / "r.yaml", {**MANUAL, "randomisation": {"light_scale": [1.2, 0.5]}})
+    assert_bad_input(["validate", str(f)], capsys, str(f), "randomisation.light_scale")
 
 
 def test_console_entry_point_exits_2_without_traceback(tmp_path):

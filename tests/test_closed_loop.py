@@ -16,6 +16,8 @@ from agvsim.scenario import load_scenario
 
 from .conftest import SCENARIOS
 
+STATUS = TRAJECTORY_COLUMNS.index("status")
+
 SENSORS = [
     pytest.param("analytic", id="analytic"),
     pytest.param("rendered", id="rendered", marks=pytest.mark.slow),
@@ -92,7 +94,7 @@ def test_l_turn(sensor):
     assert s["cross_track_max_m"] <= 0.10
     y = _col(result, "y")
     assert y[-1] > 2.5  # went round the corner and up the second leg
-    assert "turning" in {row[-1] for row in result.rows}
+    assert "turning" in {row[STATUS] for row in result.rows}
 
 
 @pytest.mark.parametrize("sensor", SENSORS)
@@ -113,7 +115,7 @@ def test_obstacle_stop(sensor):
 def test_semi_automatic_stops_and_resumes_on_schedule(sensor):
     result = _run("semi_automatic", sensor)
     t, speed = _col(result, "t"), _col(result, "speed_mps")
-    status = [row[-1] for row in result.rows]
+    status = [row[STATUS] for row in result.rows]
     assert all(st == "operator_stop" for st, tt in zip(status, t, strict=True) if 6.0 <= tt < 10.0)
     assert np.all(np.abs(speed[(t > 7.0) & (t < 10.0)]) < 0.01)
     assert np.all(speed[(t > 4.0) & (t < 6.0)] > 0.55)

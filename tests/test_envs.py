@@ -193,3 +193,30 @@ def test_async_vector_env_of_rendered_envs_runs_and_closes():
     finally:
         envs.close()
     assert envs.closed
+
+
+def test_corridor_env_randomises_each_episode_from_its_generator():
+    dr = {"light_scale": [0.6, 1.2], "focal_scale": [0.98, 1.02], "start_offset_m": 0.1}
+    env = gym.make("AgvSim/Corridor-v0", randomisation=dr)
+    try:
+        starts = []
+        for seed in (3, 3, 4):
+            env.reset(seed=seed)
+            loop = env.unwrapped.loop
+            starts.append((loop.world.agv.start.x_m, loop.draw.light_scale))
+        assert starts[0] == starts[1] != starts[2]
+    finally:
+        env.close()
+
+
+def test_corridor_env_reports_faults_and_the_safety_stop():
+    faults = ["faults=[{kind: dropped_frames, onset_s: 1, duration_s: 30}]"]
+    env = gym.make("AgvSim/Corridor-v0", overrides=faults, max_episode_steps=80)
+    try:
+        env.reset(seed=0)
+        for _ in range(70):
+            _, _, terminated, _, info = env.step(np.zeros(1, np.float32))
+            assert not terminated
+        assert info["faults"] == "0:dropped_frames" and info["status"] == "localisation_lost"
+    finally:
+        env.close()

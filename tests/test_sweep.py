@@ -87,10 +87,21 @@ def test_interrupted_sweep_resumes_and_skips_what_is_done(tmp_path):
         )
 
 
-def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys):
-    fault = "[{kind: dropped_frames, onset_s: 1, duration_s: 1}]"
-    args = ["sweep", SCENARIO, "--grid", f"faults=[],{fault}", "--out", str(tmp_path),
-            "--set", "duration_s=2"]  # fmt: skip
+def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, monkeypatch):
+    # Every input that can fail is refused before the sweep starts; a run failing mid-way
+    # (here: a simulated crash for K1 = 7, in-process with one worker) is recorded.
+    import agvsim.runner
+
+    real = agvsim.runner.run_scenario
+
+    def crash_for_k1_7(scenario, **kwargs):
+        if scenario.control.K1 == 7:
+            raise RuntimeError("simulated crash in faults")
+        return real(scenario, **kwargs)
+
+    monkeypatch.setattr(agvsim.runner, "run_scenario", crash_for_k1_7)
+    args = ["sweep", SCENARIO, "--grid", "control.K1=6,7", "--out", str(tmp_path),
+            "--set", "duration_s=2", "--workers", "1"]  # fmt: skip
     assert main(args) == 0
     rows = read_results(tmp_path / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "error"]

@@ -30,8 +30,9 @@ STATIC = ["/world/corridor", "/world/landmarks", "/world/path", "/world/interfer
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("viz") / "run"
+    fault = "faults=[{kind: camera_noise_burst, onset_s: 1, duration_s: 0.5}]"
     args = ["run", str(SCENARIOS / "paper_corridor.yaml"), "--set", "duration_s=2",
-            "--rerun", "save", "--video", "--out", str(out)]  # fmt: skip
+            "--set", fault, "--rerun", "save", "--video", "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     return out
 
@@ -60,6 +61,9 @@ def test_recording_has_every_entity_with_the_expected_frames(recorded_run):
         assert rows[path] == frames, path
     assert rows["/world/trajectory_gt"] >= 3 and rows["/world/trajectory_est"] >= 3
     assert set(STATIC) <= static
+    # Events: waiting for the first fix, following, the fault's onset and its end.
+    assert rows["/events"] == 4
+    assert rows["/metrics/faults_active"] == ticks and rows["/metrics/fix_age_s"] == ticks
 
 
 def test_video_has_one_frame_per_camera_frame(recorded_run):

@@ -147,7 +147,12 @@ class Navigator:
                 self._clear_since = None
 
     def command(
-        self, t: float, pose: np.ndarray | None, front_ranges: np.ndarray
+        self,
+        t: float,
+        pose: np.ndarray | None,
+        front_ranges: np.ndarray,
+        *,
+        localised: bool = True,
     ) -> tuple[float, float]:
         """Track-speed commands for this tick.
 
@@ -155,6 +160,8 @@ class Navigator:
             t: simulated time.
             pose: the on-board pose estimate (x, y, yaw), or None while there is none.
             front_ranges: readings of the forward-looking range sensors (m, inf = clear).
+            localised: False while vision fixes have stopped arriving for too long: the AGV
+                stops (status ``localisation_lost``) until they return.
 
         Returns:
             (left, right) in m/s.
@@ -167,6 +174,7 @@ class Navigator:
             return 0.0, 0.0
         for reason, active in (
             ("waiting_for_fix", pose is None),
+            ("localisation_lost", not localised),
             ("protective_stop", self.protective_stop),
             ("operator_stop", self.operator_stopped),
         ):

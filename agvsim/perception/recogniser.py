@@ -91,7 +91,7 @@ class Recogniser:
                 np.where((d <= hue_tolerance) & (idx < 180), 255, 0).astype(np.uint8)
             )
         self._sat_min = saturation_min
-        self._val_min = value_min
+        self.value_min = value_min
         v, u = np.mgrid[0 : lens.height, 0 : lens.width]
         theta = lens.radius_to_theta(np.hypot(u - lens.cx, v - lens.cy))
         zone = np.nan_to_num(theta, nan=9.0) <= valid_zone_rad
@@ -115,11 +115,13 @@ class Recogniser:
     def expected_area_px(self, uv: np.ndarray) -> np.ndarray:
         """Area (px²) of a beacon disc imaged at pixels ``uv`` ((N, 2) → (N,)), in the zone."""
         uv = np.atleast_2d(np.asarray(uv, dtype=np.float64))
+        finite = np.isfinite(uv).all(axis=1)
+        uv = np.where(finite[:, None], uv, 0.0)
         r0, _, c0, _ = self._box
         gh, gw = self._area_grid.shape
-        i = np.clip(np.rint((uv[:, 1] - r0) / _GRID).astype(int), 0, gh - 1)
-        j = np.clip(np.rint((uv[:, 0] - c0) / _GRID).astype(int), 0, gw - 1)
-        return self._area_grid[i, j]
+        i = np.clip(np.rint((uv[:, 1] - r0) / _GRID), 0, gh - 1).astype(int)
+        j = np.clip(np.rint((uv[:, 0] - c0) / _GRID), 0, gw - 1).astype(int)
+        return np.where(finite, self._area_grid[i, j], np.nan)  # NaN: not a pixel
 
     def _expected_area_exact(self, uv: np.ndarray) -> np.ndarray:
         h = self.plane_height_m
@@ -151,7 +153,7 @@ class Recogniser:
         h, s, v = cv2.split(hsv[r0:r1, c0:c1])
         mask = cv2.LUT(h, self._hue_luts[colour])
         mask &= cv2.threshold(s, self._sat_min - 1, 255, cv2.THRESH_BINARY)[1]
-        mask &= cv2.threshold(v, self._val_min - 1, 255, cv2.THRESH_BINARY)[1]
+        mask &= cv2.threshold(v, self.value_min - 1, 255, cv2.THRESH_BINARY)[1]
         return mask & self._zone_crop
 
     @property

@@ -1,0 +1,251 @@
+"""Fault injection: the scenario's ``faults:`` list, applied to the world, the camera and the links.
+
+:class:`FaultInjector` knows, for any simulated time, which faults are in force and what they do:
+
+- in the world (MuJoCo model and data): an occluder panel under a beacon, a beacon removed, the
+  ceiling light dimmed or flickering, the track-floor friction lowered, a distractor disc of a
+  beacon's colour on the ceiling;
+- per camera frame: extra image noise, a dropped frame;
+- on the links: extra serial delay, a scale error on the left track encoder.
+
+Its random draws (flicker, dropped frames) come from the generator it is given, and only while
+a fault that needs them is in force. :func:`fault_report` scores each fault of a finished run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.scenario import Fault
+from agvsim.sim import Simulation
+from agvsim.world import OBSTACLE_PARKING_Z_M
+
+_EPS = 1e-9
+# A removed beacon is moved this far below the floor, where no ray or camera finds it.
+_REMOVED_DZ_M = -100.0
+
+
+@dataclass(frozen=True)
+class FrameConditions:
+    """What the faults do to one camera frame.
+
+    Attributes:
+        dropped: the frame never reaches perception.
+        extra_noise_std: image noise added on top of the camera's own (grey levels, 1 σ).
+    """
+
+    dropped: bool = False
+    extra_noise_std: float = 0.0
+
+
+def _active(fault: Fault, t: float) -> bool:
+    return fault.onset_s - _EPS <= t < fault.end_s - _EPS
+
+
+class FaultInjector:
+    """Applies a scenario's faults to one simulation.
+
+    Args:
+        faults: the scenario's faults (validated).
+        sim: the simulation they act on (its world holds the fault bodies).
+        rng: generator for flicker and dropped frames.
+    """
+
+    def __init__(self, faults: list[Fault], sim: Simulation, rng: np.random.Generator) -> None:
+        self.faults = list(faults)
+        self.sim = sim
+        self._rng = rng
+        m = sim.model
+        self._light = m.light(names.FISHEYE_LIGHT).id
+        self._ambient = m.light_ambient[self._light].copy()
+        self._diffuse = m.light_diffuse[self._light].copy()
+        self._friction_geoms = [
+            m.geom(g).id for g in (names.FLOOR_GEOM, names.TRACK_LEFT_GEOM, names.TRACK_RIGHT_GEOM)
+        ]
+        self._friction = m.geom_friction[self._friction_geoms, 0].copy()
+        self._beacon_geom = {
+            i: m.geom(f"{names.BEACON_PREFIX}{f.beacon_id}").id
+            for i, f in enumerate(self.faults)
+            if f.kind == "beacon_missing"
+        }
+        self._beacon_z = {i: float(m.geom_pos[g, 2]) for i, g in self._beacon_geom.items()}
+        self._mocap = {
+            i: m.body_mocapid[m.body(f"{names.FAULT_PREFIX}{i}").id] for i in sim.info.fault_poses
+        }
+        self._applied = [False] * len(self.faults)
+        self._light_scale = 1.0
+
+    def active(self, t: float) -> list[int]:
+        """Indices of the faults in force at ``t``."""
+        return [i for i, f in enumerate(self.faults) if _active(f, t)]
+
+    def labels(self, t: float) -> str:
+        """The faults in force, as ``index:kind`` separated by spaces (for ``trajectory.csv``)."""
+        return " ".join(f"{i}:{self.faults[i].kind}" for i in self.active(t))
+
+    def _product(self, kind: str, t: float) -> float:
+        out = 1.0
+        for f in self.faults:
+            if f.kind == kind and _active(f, t):
+                out *= f.strength()
+        return out
+
+    def update(self, t: float) -> None:
+        """Brings the world to the faults in force at ``t`` (call once per control tick)."""
+        if not self.faults:
+            return
+        m, d = self.sim.model, self.sim.data
+        moved = False
+        for i, fault in enumerate(self.faults):
+            on = _active(fault, t)
+            if on == self._applied[i]:
+                continue
+            self._applied[i] = on
+            if i in self._beacon_geom:
+                z = self._beacon_z[i] + (_REMOVED_DZ_M if on else 0.0)
+                m.geom_pos[self._beacon_geom[i], 2] = z
+                moved = True
+            elif i in self._mocap:
+                x, y, z = self.sim.info.fault_poses[i]
+                d.mocap_pos[self._mocap[i]] = (x, y, z if on else OBSTACLE_PARKING_Z_M)
+                moved = True
+        m.geom_friction[self._friction_geoms, 0] = self._friction * self._product("track_slip", t)
+        self._set_light(self._product("lighting_dim", t))
+        if moved:
+            mujoco.mj_forward(m, d)
+
+    def _set_light(self, scale: float) -> None:
+        self._light_scale = scale
+        m = self.sim.model
+        m.light_ambient[self._light] = self._ambient * scale
+        m.light_diffuse[self._light] = self._diffuse * scale
+
+    def frame(self, t: float) -> FrameConditions:
+        """Conditions of the frame exposed at ``t``; sets this frame's flicker on the light."""
+        if not self.faults:
+            return FrameConditions()
+        scale = self._product("lighting_dim", t)
+        dropped = False
+        noise_var = 0.0
+        for f in self.faults:
+            if not _active(f, t):
+                continue
+            if f.kind == "lighting_flicker":
+                scale *= 1.0 - f.strength() * float(self._rng.random())
+            elif f.kind == "dropped_frames":
+                dropped |= bool(self._rng.random() < f.strength())
+            elif f.kind == "camera_noise_burst":
+                noise_var += f.strength() ** 2
+        self._set_light(scale)
+        return FrameConditions(dropped=dropped, extra_noise_std=math.sqrt(noise_var))
+
+    def extra_delay_s(self, t: float) -> float:
+        """Extra serial-link delay of a result sent at ``t``."""
+        return sum(f.strength() for f in self.faults if f.kind == "latency_spike" and _active(f, t))
+
+    def odometry_scale(self, t: float) -> tuple[float, float]:
+        """(left, right) factors on the encoder readings of the period ending at ``t``."""
+        bias = sum(f.strength() for f in self.faults if f.kind == "odometry_bias" and _active(f, t))
+        return 1.0 + bias, 1.0
+
+
+# --- scoring a run --------------------------------------------------------------------------------
+
+# A fault counts as recovered from once the AGV has moved again and the on-board estimate and the
+# path error have stayed within these bounds for RECOVERED_HOLD_S.
+RECOVERED_LOCALISATION_M = 0.10
+RECOVERED_CROSS_TRACK_M = 0.10
+RECOVERED_HOLD_S = 1.0
+STOP_STATUSES = ("localisation_lost",)
+
+
+def fault_report(
+    faults: list[Fault],
+    times: np.ndarray,
+    cross_track: np.ndarray,
+    localisation_error: np.ndarray,
+    status: list[str],
+    frames: list[list[Any]],
+    frame_columns: tuple[str, ...],
+) -> list[dict[str, Any]]:
+    """What each fault did, from a run's per-tick and per-frame records.
+
+    Args:
+        faults: the run's faults.
+        times, cross_track: per control tick (s, m).
+        localisation_error: per tick, distance of the on-board estimate from the truth (NaN: none).
+        status: per tick, the mode logic's status.
+        frames: the per-frame rows (``frames.csv``) in ``frame_columns`` order.
+
+    Returns:
+        One mapping per fault for ``summary.json``: the fault, the frames in its window (how many,
+        how many without a fix, tracker re-initialisations, in how many the fault's beacon was
+        measured, the worst pixel error of a measured beacon), the worst localisation and
+        cross-track errors from its onset until recovery (or the run's end), whether the AGV
+        stopped for lost localisation, and ``recovery_time_s`` after its end (None: not within
+        the run).
+    """
+    col = frame_columns.index
+    f_t = np.array([r[col("t")] for r in frames], float) if frames else np.zeros(0)
+    f_fix = np.array([r[col("fix")] for r in frames], float) if frames else np.zeros(0)
+    f_reinit = np.array([r[col("reinits")] for r in frames], float) if frames else np.zeros(0)
+    f_ids = [set(r[col("beacon_ids")].split()) for r in frames]
+    f_pixel = np.array(
+        [math.nan if r[col("pixel_err_max_px")] is None else r[col("pixel_err_max_px")]
+         for r in frames], float,
+    )  # fmt: skip
+    stopped = np.array([s in STOP_STATUSES for s in status])
+    good = (
+        (np.nan_to_num(localisation_error, nan=np.inf) <= RECOVERED_LOCALISATION_M)
+        & (np.abs(cross_track) <= RECOVERED_CROSS_TRACK_M)
+        & ~stopped
+    )
+    dt = float(times[1] - times[0]) if times.size > 1 else 0.04
+    hold = max(1, round(RECOVERED_HOLD_S / dt))
+    out = []
+    for fault in faults:
+        end = fault.end_s
+        recovery = None
+        after = np.flatnonzero(times >= end - _EPS)
+        run = 0
+        for k in after:
+            run = run + 1 if good[k] else 0
+            if run >= hold:
+                recovery = max(0.0, float(times[k - hold + 1]) - end)
+                break
+        stop_at = end + recovery if recovery is not None else np.inf
+        span = (times >= fault.onset_s - _EPS) & (times <= stop_at + _EPS)
+        in_window = (f_t >= fault.onset_s - _EPS) & (f_t < end - _EPS)
+        loc = localisation_error[span]
+        loc = loc[np.isfinite(loc)]
+        pixel = f_pixel[in_window]
+        pixel = pixel[np.isfinite(pixel)]
+        seen = None
+        if fault.beacon_id is not None:
+            bid = str(fault.beacon_id)
+            seen = sum(bid in ids for ids, w in zip(f_ids, in_window, strict=True) if w)
+        out.append(
+            {
+                "kind": fault.kind,
+                "onset_s": fault.onset_s,
+                "duration_s": fault.duration_s,
+                "beacon_id": fault.beacon_id,
+                "magnitude": fault.strength(),
+                "frames_in_window": int(in_window.sum()),
+                "frames_without_fix_in_window": int((f_fix[in_window] == 0).sum()),
+                "tracker_reinits_in_window": int(f_reinit[in_window].sum()),
+                "beacon_measured_frames_in_window": seen,
+                "beacon_pixel_err_max_px_in_window": float(pixel.max()) if pixel.size else None,
+                "max_localisation_error_m": float(loc.max()) if loc.size else None,
+                "max_cross_track_m": float(np.abs(cross_track[span]).max()) if span.any() else None,
+                "stopped_for_localisation": bool(stopped[span].any()),
+                "recovery_time_s": recovery,
+            }
+        )
+    return out

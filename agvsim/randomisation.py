@@ -1,0 +1,90 @@
+"""Domain randomisation: the world of one run drawn from the scenario's ``randomisation:`` ranges.
+
+What the AGV believes stays the scenario's (nominal): its calibrated lens, the colours its
+recogniser looks for, its start station. :func:`draw_world` returns the world it meets instead —
+a scenario whose true lens, image noise and start pose are drawn — and the model-level draws
+(light, beacon colours) that :func:`apply_to_model` writes into the compiled world.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class WorldDraw:
+    """One run's draw.
+
+    Attributes:
+        scenario: the world's scenario (true lens, noise, start pose).
+        light_scale: multiplier of the ceiling light's ambient and diffuse parts.
+        beacon_rgb_offsets: (n_beacons, 3) offsets added to each beacon's colour (then clipped
+            to [0, 1]).
+    """
+
+    scenario: Scenario
+    light_scale: float
+    beacon_rgb_offsets: np.ndarray
+
+
+def _uniform(rng: np.random.Generator, span: list[float] | None, default: float) -> float:
+    # Always one draw, so that a range left out does not shift the draws of the others.
+    u = float(rng.random())
+    return default if span is None else span[0] + (span[1] - span[0]) * u
+
+
+def draw_world(scenario: Scenario, n_beacons: int, rng: np.random.Generator) -> WorldDraw:
+    """Draws the world of one run (the same number of draws whatever the ranges are)."""
+    dr = scenario.randomisation
+    world = scenario.model_copy(deep=True)
+    light = _uniform(rng, dr.light_scale, 1.0)
+    tol = dr.beacon_rgb_tolerance
+    offsets = rng.uniform(-tol, tol, (n_beacons, 3)) if tol > 0 else np.zeros((n_beacons, 3))
+    noise = _uniform(rng, dr.camera_noise_std, scenario.camera.effects.noise_std)
+    focal = _uniform(rng, dr.focal_scale, 1.0)
+    centre = rng.uniform(-1.0, 1.0, 2) * dr.center_offset_px
+    start = rng.uniform(-1.0, 1.0, 3) * (dr.start_offset_m, dr.start_offset_m, dr.start_yaw_deg)
+    if dr.camera_noise_std is not None:
+        world.camera.effects.noise_std = noise
+    if dr.focal_scale is not None or dr.center_offset_px > 0:
+        lens = scenario.camera.lens()
+        world.camera.focal_px = lens.focal_px * focal
+        world.camera.center_px = [lens.cx + float(centre[0]), lens.cy + float(centre[1])]
+    st = world.agv.start
+    st.x_m += float(start[0])
+    st.y_m += float(start[1])
+    st.yaw_deg += float(start[2])
+    return WorldDraw(world, light, offsets)
+
+
+def apply_to_model(draw: WorldDraw, model: mujoco.MjModel, beacons: list[dict]) -> None:
+    """Writes the light and beacon-colour draws into the compiled world."""
+    light = model.light(names.FISHEYE_LIGHT).id
+    model.light_ambient[light] *= draw.light_scale
+    model.light_diffuse[light] *= draw.light_scale
+    for b, offset in zip(beacons, draw.beacon_rgb_offsets, strict=True):
+        g = model.geom(f"{names.BEACON_PREFIX}{b['id']}").id
+        model.geom_rgba[g, :3] = np.clip(np.asarray(b["rgb"]) + offset, 0.0, 1.0)
+
+
+def describe(draw: WorldDraw, nominal: Scenario) -> dict[str, float]:
+    """The draw as plain numbers (for ``summary.json``)."""
+    w, n = draw.scenario, nominal
+    lens, true_lens = n.camera.lens(), w.camera.lens()
+    return {
+        "light_scale": draw.light_scale,
+        "beacon_rgb_offset_max": float(np.abs(draw.beacon_rgb_offsets).max(initial=0.0)),
+        "camera_noise_std": w.camera.effects.noise_std,
+        "focal_scale": true_lens.focal_px / lens.focal_px,
+        "center_offset_px": math.hypot(true_lens.cx - lens.cx, true_lens.cy - lens.cy),
+        "start_dx_m": w.agv.start.x_m - n.agv.start.x_m,
+        "start_dy_m": w.agv.start.y_m - n.agv.start.y_m,
+        "start_dyaw_deg": w.agv.start.yaw_deg - n.agv.start.yaw_deg,
+    }
