@@ -30,6 +30,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_rerun.py
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_envs.py
+	$(PY) benchmarks/bench_soak.py
 
 lint: setup-dev
 	$(VENV)/bin/ruff check agvsim tests benchmarks scripts
