@@ -30,7 +30,7 @@ def _gl_contexts() -> int:
     return sum(
         1
         for o in gc.get_objects()
-        if isinstance(o, mujoco.GLContext) and getattr(o, "_context", None)
+        if issubclass(type(o), mujoco.GLContext) and getattr(o, "_context", None)
     )
 
 
