@@ -141,8 +141,23 @@ def run_task(
     for k, v in summary.items():
         if k in ("versions", "mujoco_warnings"):
             continue
-        row[k] = v
+        row.update(_flatten(k, v))
     return row
+
+
+def _flatten(key: str, value: Any) -> dict[str, Any]:
+    """One column per number: ``randomisation.light_scale``, ``faults[0].recovery_time_s``."""
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(_flatten(f"{key}.{k}", v))
+        return out
+    if isinstance(value, list):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(_flatten(f"{key}[{i}]", v))
+        return out
+    return {key: value}
 
 
 # --- backends -------------------------------------------------------------------------------------

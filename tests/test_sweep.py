@@ -157,3 +157,17 @@ def test_tune_takes_an_rdb_storage_url(tmp_path):
     assert (tmp_path / "study.db").stat().st_size > 0
     assert not (tmp_path / "study.journal").exists()
     assert json.loads((tmp_path / "best.json").read_text())["storage"] == url
+
+
+def test_sweeps_draw_each_run_s_world_from_its_seed(tmp_path):
+    args = ["sweep", str(SCENARIOS / "robustness.yaml"), "--grid", "control.K1=6", "--seeds", "2",
+            "--set", "duration_s=1", "--set", "randomisation={light_scale: [0.5, 1.5]}",
+            "--set", "faults=[{kind: latency_spike, onset_s: 0.2, duration_s: 0.4}]",
+            "--workers", "1"]  # fmt: skip
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    a, b = (read_results(tmp_path / d / "results.csv") for d in "ab")
+    scales = [float(r["randomisation.light_scale"]) for r in a]
+    assert scales[0] != scales[1] and all(0.5 <= x <= 1.5 for x in scales)
+    assert scales == [float(r["randomisation.light_scale"]) for r in b]
+    assert all(r["faults[0].kind"] == "latency_spike" for r in a)
