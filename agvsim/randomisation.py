@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -43,7 +44,6 @@ def _uniform(rng: np.random.Generator, span: list[float] | None, default: float)
 def draw_world(scenario: Scenario, n_beacons: int, rng: np.random.Generator) -> WorldDraw:
     """Draws the world of one run (the same number of draws whatever the ranges are)."""
     dr = scenario.randomisation
-    world = scenario.model_copy(deep=True)
     light = _uniform(rng, dr.light_scale, 1.0)
     tol = dr.beacon_rgb_tolerance
     offsets = rng.uniform(-tol, tol, (n_beacons, 3)) if tol > 0 else np.zeros((n_beacons, 3))
@@ -51,16 +51,27 @@ def draw_world(scenario: Scenario, n_beacons: int, rng: np.random.Generator) -> 
     focal = _uniform(rng, dr.focal_scale, 1.0)
     centre = rng.uniform(-1.0, 1.0, 2) * dr.center_offset_px
     start = rng.uniform(-1.0, 1.0, 3) * (dr.start_offset_m, dr.start_offset_m, dr.start_yaw_deg)
+    # model_copy(update=...) does not re-check the fields' bounds: a drawn world may lie just
+    # past them (a focal length over the schema's limit, a yaw past 180°, wrapped here).
+    cam = scenario.camera
+    update: dict[str, Any] = {}
     if dr.camera_noise_std is not None:
-        world.camera.effects.noise_std = noise
+        update["effects"] = cam.effects.model_copy(update={"noise_std": noise})
     if dr.focal_scale is not None or dr.center_offset_px > 0:
-        lens = scenario.camera.lens()
-        world.camera.focal_px = lens.focal_px * focal
-        world.camera.center_px = [lens.cx + float(centre[0]), lens.cy + float(centre[1])]
-    st = world.agv.start
-    st.x_m += float(start[0])
-    st.y_m += float(start[1])
-    st.yaw_deg += float(start[2])
+        lens = cam.lens()
+        update["focal_px"] = lens.focal_px * focal
+        update["center_px"] = [lens.cx + float(centre[0]), lens.cy + float(centre[1])]
+    st = scenario.agv.start
+    yaw = (st.yaw_deg + float(start[2]) + 180.0) % 360.0 - 180.0
+    new_start = st.model_copy(
+        update={"x_m": st.x_m + float(start[0]), "y_m": st.y_m + float(start[1]), "yaw_deg": yaw}
+    )
+    world = scenario.model_copy(
+        update={
+            "camera": cam.model_copy(update=update),
+            "agv": scenario.agv.model_copy(update={"start": new_start}),
+        }
+    )
     return WorldDraw(world, light, offsets)
 
 
@@ -86,5 +97,5 @@ def describe(draw: WorldDraw, nominal: Scenario) -> dict[str, float]:
         "center_offset_px": math.hypot(true_lens.cx - lens.cx, true_lens.cy - lens.cy),
         "start_dx_m": w.agv.start.x_m - n.agv.start.x_m,
         "start_dy_m": w.agv.start.y_m - n.agv.start.y_m,
-        "start_dyaw_deg": w.agv.start.yaw_deg - n.agv.start.yaw_deg,
+        "start_dyaw_deg": (w.agv.start.yaw_deg - n.agv.start.yaw_deg + 180.0) % 360.0 - 180.0,
     }

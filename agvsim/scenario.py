@@ -291,11 +291,12 @@ class CameraConfig(Section):
     width_px: int = Field(720, ge=32, le=4096, description="Image width.")
     height_px: int = Field(576, ge=32, le=4096, description="Image height.")
     frame_rate_hz: float = Field(25.0, gt=0.5, le=500.0, description="Frame rate.")
-    kb_coeffs: list[float] = Field(
+    # Fitted lenses have |k| well below 1; the bound keeps r(θ) from overflowing.
+    kb_coeffs: list[Annotated[float, Field(ge=-10.0, le=10.0)]] = Field(
         default_factory=lambda: [0.0, 0.0, 0.0, 0.0],
         min_length=4,
         max_length=4,
-        description="Kannala-Brandt k1..k4 (lens: kannala_brandt only).",
+        description="Kannala-Brandt k1..k4, each in [-10, 10] (lens: kannala_brandt only).",
     )
     effects: CameraEffects = Field(default_factory=CameraEffects, description="Image effects.")
     face_supersample: float = Field(
@@ -383,11 +384,13 @@ class PidGains(Section):
     kp: float = Field(0.5, ge=0.0, le=100.0, description="Proportional gain (m/s per unit e).")
     ki: float = Field(0.002, ge=0.0, le=100.0, description="Integral gain (per control tick).")
     kd: float = Field(0.0, ge=0.0, le=100.0, description="Derivative gain (per control tick).")
-    abc: list[float] | None = Field(
+    # Kp, Ki, Kd within [0, 100] give |A|, |B| <= 300; unbounded, Δu overflows to inf and NaN.
+    abc: list[Annotated[float, Field(ge=-1000.0, le=1000.0)]] | None = Field(
         None,
         min_length=3,
         max_length=3,
-        description="Give A, B, C directly instead of Kp, Ki, Kd (they are then ignored).",
+        description="Give A, B, C directly instead of Kp, Ki, Kd (they are then ignored); "
+        "each in [-1000, 1000].",
     )
 
     def incremental(self) -> tuple[float, float, float]:
@@ -806,6 +809,11 @@ def check_consistency(scenario: Scenario, source: str) -> None:
             "outside the corridor",
         )
 
+    dr = sc.randomisation
+    # How far a randomised start can move a corner of the AGV's footprint.
+    reach = math.sqrt(2.0) * dr.start_offset_m + math.hypot(
+        AGV_HALF_LENGTH_M, AGV_HALF_WIDTH_M
+    ) * math.radians(dr.start_yaw_deg)
     for i, ob in enumerate(sc.obstacles):
         x, y = ob.position_m
         if not inside(x, y):
@@ -823,7 +831,9 @@ def check_consistency(scenario: Scenario, source: str) -> None:
             ob.appear_s == 0.0
             and ob.elevation_m < AGV_HEIGHT_M
             and _rectangles_overlap(
-                footprint, (st.x_m, st.y_m, yaw, AGV_HALF_LENGTH_M, AGV_HALF_WIDTH_M)
+                # A randomised start may be anywhere within its offset: the footprint grows.
+                footprint,
+                (st.x_m, st.y_m, yaw, AGV_HALF_LENGTH_M + reach, AGV_HALF_WIDTH_M + reach),
             )
         ):
             raise InputError(
@@ -858,6 +868,15 @@ def check_consistency(scenario: Scenario, source: str) -> None:
             )
     _check_faults(sc, source, beacons)
     _check_randomisation(sc, source)
+    cam = sc.camera
+    if cam.center_px is not None:
+        u0, v0 = cam.center_px
+        if not (0.0 <= u0 <= cam.width_px and 0.0 <= v0 <= cam.height_px):
+            raise InputError(
+                source,
+                "camera.center_px",
+                f"({u0:g}, {v0:g}) is outside the {cam.width_px}×{cam.height_px} image",
+            )
     if sc.camera.lens_model == "orthographic" and sc.camera.fov_deg > 180.0:
         raise InputError(source, "camera.fov_deg", "an orthographic lens sees at most 180°")
     try:

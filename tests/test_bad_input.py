@@ -86,6 +86,65 @@ CASES = {
         "manual.schedule[0].left_mps",
         "track_speed_limit_mps",
     ),
+    # Found by tests/test_fuzz.py:
+    "key with a line break, escaped on its one line": (
+        {**MANUAL, "control": {"K1\nK2": 1.0}},
+        "control['K1\\nK2']",
+        "unknown key",
+    ),
+    "field of a wall object, without the union tag": (
+        {**MANUAL, "corridor": {"interference": [{"kind": "window", "x_m": 3, "width_m": -1}]}},
+        "corridor.interference[0].width_m",
+        "greater",
+    ),
+    "unknown kind of wall object": (
+        {**MANUAL, "corridor": {"interference": [{"kind": "door", "x_m": 3}]}},
+        "corridor.interference[0].kind",
+        "expected one of",
+    ),
+    "obstacle too small to build": (
+        {**MANUAL, "obstacles": [{"position_m": [5, 0], "size_m": [5e-324, 0.4, 0.5]}]},
+        "obstacles[0].size_m[0]",
+        "0.01",
+    ),
+    "wall object too small to build": (
+        {
+            **MANUAL,
+            "corridor": {"interference": [{"kind": "radiator", "x_m": 3, "width_m": 5e-324}]},
+        },
+        "corridor.interference[0].width_m",
+        "0.01",
+    ),
+    "obstacle where the AGV starts": (
+        {**MANUAL, "obstacles": [{"position_m": [1.2, 0.4]}]},
+        "obstacles[0].position_m",
+        "where the AGV starts",
+    ),
+    "too many obstacles": (
+        {**MANUAL, "obstacles": [{"position_m": [5, 0]}] * 201},
+        "obstacles",
+        "at most 200",
+    ),
+    "randomised start outside the corridor": (
+        {**MANUAL, "randomisation": {"start_offset_m": 2.0}},
+        "randomisation.start_offset_m",
+        "outside the corridor",
+    ),
+    "lens coefficient that overflows": (
+        {**MANUAL, "camera": {"lens_model": "kannala_brandt", "kb_coeffs": [1e308, 0, 0, 0]}},
+        "camera.kb_coeffs[0]",
+        "less than or equal to 10",
+    ),
+    "PID coefficients that overflow": (
+        {**MANUAL, "control": {"pid": {"abc": [1.7976931348623157e308, 1.9, -1e308]}}},
+        "control.pid.abc[0]",
+        "less than or equal to 1000",
+    ),
+    "principal point outside the image": (
+        {**MANUAL, "camera": {"center_px": [1e6, 300]}},
+        "camera.center_px",
+        "outside the 720×576 image",
+    ),
 }
 
 
@@ -104,6 +163,22 @@ def test_malformed_yaml(tmp_path, capsys):
     f = tmp_path / "broken.yaml"
     f.write_text("mode: manual\ncontrol: {K1: 1\n  K2: [\n", encoding="utf-8")
     assert_bad_input(["run", str(f)], capsys, str(f), "malformed YAML", "line")
+
+
+def test_yaml_nested_too_deeply_for_the_parser(tmp_path, capsys):
+    # PyYAML composes recursively: this used to end in a RecursionError traceback.
+    f = tmp_path / "deep.yaml"
+    f.write_text("obstacles: " + "[" * 5000 + "]" * 5000, encoding="utf-8")
+    assert_bad_input(["validate", str(f)], capsys, str(f), "nested too deeply")
+
+
+def test_negative_zero_is_zero(tmp_path, capsys):
+    # -0.0 passes ge=0 bounds but numpy refuses it as a scale (ValueError: scale < 0).
+    data = {**MANUAL, "duration_s": 0.2, "perception": {"analytic": {"pixel_noise_std_px": -0.0}}}
+    f = write_yaml(tmp_path / "z.yaml", data)
+    args = ["run", str(f), "--sensor", "analytic", "--out", str(tmp_path / "o")]
+    assert main(args) == 0, capsys.readouterr().err
+    assert (tmp_path / "o" / "summary.json").exists()
 
 
 @pytest.mark.parametrize(
