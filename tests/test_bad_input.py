@@ -270,3 +270,12 @@ def test_console_entry_point_exits_2_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "control.K1" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_an_obstacle_a_randomised_start_could_land_on_is_refused(tmp_path, capsys):
+    data = {**MANUAL, "obstacles": [{"position_m": [1.8, 0.0]}],
+            "randomisation": {"start_offset_m": 0.5}}  # fmt: skip
+    f = write_yaml(tmp_path / "o.yaml", data)
+    assert_bad_input(["validate", str(f)], capsys, str(f), "obstacles[0].position_m")
+    data["randomisation"] = {}
+    assert main(["validate", str(write_yaml(tmp_path / "p.yaml", data))]) == 0
