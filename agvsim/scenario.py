@@ -828,7 +828,8 @@ def check_consistency(scenario: Scenario, source: str) -> None:
             raise InputError(source, f"obstacles[{i}].disappear_s", "must be later than appear_s")
         footprint = (x, y, math.radians(ob.yaw_deg), ob.size_m[0] / 2.0, ob.size_m[1] / 2.0)
         if (
-            ob.appear_s == 0.0
+            # Obstacles appear at control-period boundaries: by the first the AGV has not moved.
+            ob.appear_s <= sc.timing.control_period_s + 1e-9
             and ob.elevation_m < AGV_HEIGHT_M
             and _rectangles_overlap(
                 # A randomised start may be anywhere within its offset: the footprint grows.

@@ -279,3 +279,10 @@ def test_an_obstacle_a_randomised_start_could_land_on_is_refused(tmp_path, capsy
     assert_bad_input(["validate", str(f)], capsys, str(f), "obstacles[0].position_m")
     data["randomisation"] = {}
     assert main(["validate", str(write_yaml(tmp_path / "p.yaml", data))]) == 0
+
+
+def test_an_obstacle_appearing_on_the_agv_in_its_first_tick_is_refused(tmp_path, capsys):
+    # Found by the fuzzer: it appeared at the first control boundary and "hit" the AGV at 0 s.
+    ob = {"position_m": [0.0, 0.0], "size_m": [2.0, 1.0, 1.0], "appear_s": 0.03125}
+    f = write_yaml(tmp_path / "o.yaml", {**MANUAL, "obstacles": [ob]})
+    assert_bad_input(["validate", str(f)], capsys, str(f), "obstacles[0].position_m")
