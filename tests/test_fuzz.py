@@ -315,8 +315,11 @@ def _assert_complete_run(out: Path) -> None:
 # --- properties -----------------------------------------------------------------------------------
 
 
-def _check_scenario(data: dict[str, Any], tmp_path: Path, capfd: pytest.CaptureFixture) -> None:
-    """Runs the mapping for a second: it completes cleanly, or is refused naming a field."""
+def _check_scenario(data: dict[str, Any], tmp_path: Path, capfd: pytest.CaptureFixture) -> int:
+    """Runs the mapping for a second: it completes cleanly, or is refused naming a field.
+
+    Returns the exit code (0 or 2) once the run's outputs or the refusal have been checked.
+    """
     work = _fresh_dir(tmp_path)
     path = work / "scenario.yaml"
     path.write_text(yaml.safe_dump(data, allow_unicode=True), encoding="utf-8")
@@ -336,19 +339,20 @@ def _check_scenario(data: dict[str, Any], tmp_path: Path, capfd: pytest.CaptureF
     else:
         assert "Traceback" not in err, err
         _assert_complete_run(out)
+    return code
 
 
 @settings(FUZZ, max_examples=300)
 @given(data=scenario_mappings)
 def test_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd):
-    _check_scenario(data, tmp_path, capfd)
+    assert _check_scenario(data, tmp_path, capfd) in (0, 2)
 
 
 @pytest.mark.slow
 @settings(FUZZ, max_examples=2000)
 @given(data=scenario_mappings)
 def test_many_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd):
-    _check_scenario(data, tmp_path, capfd)
+    assert _check_scenario(data, tmp_path, capfd) in (0, 2)
 
 
 @settings(FUZZ, max_examples=250)
