@@ -79,7 +79,6 @@ class FaultInjector:
             i: m.body_mocapid[m.body(f"{names.FAULT_PREFIX}{i}").id] for i in sim.info.fault_poses
         }
         self._applied = [False] * len(self.faults)
-        self._light_scale = 1.0
 
     def active(self, t: float) -> list[int]:
         """Indices of the faults in force at ``t``."""
@@ -101,12 +100,13 @@ class FaultInjector:
         if not self.faults:
             return
         m, d = self.sim.model, self.sim.data
-        moved = False
+        moved = changed = False
         for i, fault in enumerate(self.faults):
             on = _active(fault, t)
             if on == self._applied[i]:
                 continue
             self._applied[i] = on
+            changed = True
             if i in self._beacon_geom:
                 z = self._beacon_z[i] + (_REMOVED_DZ_M if on else 0.0)
                 m.geom_pos[self._beacon_geom[i], 2] = z
@@ -115,19 +115,23 @@ class FaultInjector:
                 x, y, z = self.sim.info.fault_poses[i]
                 d.mocap_pos[self._mocap[i]] = (x, y, z if on else OBSTACLE_PARKING_Z_M)
                 moved = True
-        m.geom_friction[self._friction_geoms, 0] = self._friction * self._product("track_slip", t)
-        self._set_light(self._product("lighting_dim", t))
+        if changed:
+            slip = self._product("track_slip", t)
+            m.geom_friction[self._friction_geoms, 0] = self._friction * slip
         if moved:
             mujoco.mj_forward(m, d)
 
     def _set_light(self, scale: float) -> None:
-        self._light_scale = scale
         m = self.sim.model
         m.light_ambient[self._light] = self._ambient * scale
         m.light_diffuse[self._light] = self._diffuse * scale
 
     def frame(self, t: float) -> FrameConditions:
-        """Conditions of the frame exposed at ``t``; sets this frame's flicker on the light."""
+        """Conditions of the frame exposed at ``t``; sets the light it is exposed under.
+
+        The light only matters to a frame, so it is set here (dimming and flicker), not in
+        :meth:`update`.
+        """
         if not self.faults:
             return FrameConditions()
         scale = self._product("lighting_dim", t)

@@ -84,9 +84,11 @@ def test_lighting_and_friction_faults_change_the_model_and_restore_it():
     nominal = (m.light_diffuse[light].copy(), m.geom_friction[track, 0])
     injector: FaultInjector = loop.faults
     injector.update(1.5)
+    injector.frame(1.5)  # the light is set for each frame
     assert np.allclose(m.light_diffuse[light], 0.5 * nominal[0])
     assert math.isclose(m.geom_friction[track, 0], 0.2 * nominal[1])
     injector.update(2.0)
+    injector.frame(2.0)
     assert np.allclose(m.light_diffuse[light], nominal[0])
     assert math.isclose(m.geom_friction[track, 0], nominal[1])
     loop.close()
