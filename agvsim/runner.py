@@ -52,7 +52,7 @@ TRAJECTORY_COLUMNS = (
     "fix_age_s",
     "faults",
 )
-col_status = TRAJECTORY_COLUMNS.index("status")
+_STATUS_COL = TRAJECTORY_COLUMNS.index("status")  # where the mode logic's status is in a row
 # Seconds after which the start offset counts as corrected, for the settled cross-track metrics.
 SETTLE_S = 5.0
 RUN_MARKER_FILES = ("summary.json", "scenario.resolved.yaml")
@@ -186,7 +186,7 @@ def run_scenario(
         loop.close()
 
     wall = time.perf_counter() - wall_start
-    if terminated_reason is None and rows[-1][col_status] == "localisation_lost":
+    if terminated_reason is None and rows[-1][_STATUS_COL] == "localisation_lost":
         age = rows[-1][TRAJECTORY_COLUMNS.index("fix_age_s")]
         terminated_reason = (
             f"localisation lost: no vision fix for {age:.2f} s (more than "
@@ -240,7 +240,7 @@ def run_scenario(
             times,
             cross,
             _localisation_errors(rows),
-            [r[col_status] for r in rows],
+            [r[_STATUS_COL] for r in rows],
             loop.stats.rows,
             FRAME_COLUMNS,
         ),

@@ -164,7 +164,10 @@ class AnalyticSensor:
         rgb = m.geom_rgba[geoms, :3] * light
         return 255.0 * np.clip(rgb * self.exposure_gain, 0.0, 1.0).max(axis=1)
 
-    def _distractor_detections(self, data: mujoco.MjData, pose: np.ndarray) -> list[Candidate]:
+    def _distractor_detections(
+        self, data: mujoco.MjData, pose: np.ndarray
+    ) -> list[tuple[int, np.ndarray, int]]:
+        """(colour, pixel, geom id) of each distractor in force and in view."""
         out = []
         for geom, colour in self._distractors:
             xyz = data.geom_xpos[geom].copy()
@@ -183,7 +186,6 @@ class AnalyticSensor:
         pose = world_from_camera(data, self._cam_id)
         truth = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
         extra = self._distractor_detections(data, pose)
-        n = len(truth) + len(extra)
         # Draw every random number every frame, so that the streams do not depend on what is seen.
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
         missed = rng.random(len(truth)) < cfg.miss_probability
@@ -193,7 +195,7 @@ class AnalyticSensor:
         false_colour = rng.integers(0, 2, n_false)
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
         geoms = np.concatenate([self._beacon_geoms, [g for _, _, g in extra]]).astype(int)
-        value = self._brightness(geoms) if n else np.zeros(0)
+        value = self._brightness(geoms)
         visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
         points = [
             (self.colours[i], np.asarray(uv, float) + noise[i], i)
