@@ -6,7 +6,8 @@
   ceiling light dimmed or flickering, the track-floor friction lowered, a distractor disc of a
   beacon's colour on the ceiling;
 - per camera frame: extra image noise, a dropped frame;
-- on the links: extra serial delay, a scale error on the left track encoder.
+- on the links: extra serial delay, a scale error on the left track encoder;
+- on the on-board computer: a jump of its pose estimate (a kidnap), applied once at the onset.
 
 Its random draws (flicker, dropped frames) come from the generator it is given, and only while
 a fault that needs them is in force. :func:`fault_report` scores each fault of a finished run.
@@ -79,6 +80,7 @@ class FaultInjector:
             i: m.body_mocapid[m.body(f"{names.FAULT_PREFIX}{i}").id] for i in sim.info.fault_poses
         }
         self._applied = [False] * len(self.faults)
+        self._jumped = [False] * len(self.faults)
 
     def active(self, t: float) -> list[int]:
         """Indices of the faults in force at ``t``."""
@@ -153,6 +155,18 @@ class FaultInjector:
         """Extra serial-link delay of a result sent at ``t``."""
         return sum(f.strength() for f in self.faults if f.kind == "latency_spike" and _active(f, t))
 
+    def estimate_jumps(self, t: float) -> list[tuple[float, float]]:
+        """Jumps of the on-board estimate due at ``t``: (metres to the AGV's left, yaw in rad).
+
+        Each ``estimate_jump`` fault fires once, at the first tick of its window.
+        """
+        out = []
+        for i, f in enumerate(self.faults):
+            if f.kind == "estimate_jump" and not self._jumped[i] and _active(f, t):
+                self._jumped[i] = True
+                out.append((float(f.strength()), math.radians(f.jump_yaw_deg())))
+        return out
+
     def odometry_scale(self, t: float) -> tuple[float, float]:
         """(left, right) factors on the encoder readings of the period ending at ``t``."""
         bias = sum(f.strength() for f in self.faults if f.kind == "odometry_bias" and _active(f, t))
@@ -192,13 +206,15 @@ def fault_report(
         how many without a fix, tracker re-initialisations, in how many the fault's beacon was
         measured, the worst pixel error of a measured beacon), the worst localisation and
         cross-track errors from its onset until recovery (or the run's end), whether the AGV
-        stopped for lost localisation, and ``recovery_time_s`` after its end (None: not within
-        the run).
+        stopped for lost localisation, ``recovery_time_s`` after its end (None: not within
+        the run), the relocalisations from its onset until recovery and the time from its
+        onset to the first of them (None: none).
     """
     col = frame_columns.index
     f_t = np.array([r[col("t")] for r in frames], float) if frames else np.zeros(0)
     f_fix = np.array([r[col("fix")] for r in frames], float) if frames else np.zeros(0)
     f_reinit = np.array([r[col("reinits")] for r in frames], float) if frames else np.zeros(0)
+    f_reloc = np.array([r[col("relocalised")] for r in frames], float) if frames else np.zeros(0)
     f_ids = [set(r[col("beacon_ids")].split()) for r in frames]
     f_pixel = np.array(
         [math.nan if r[col("pixel_err_max_px")] is None else r[col("pixel_err_max_px")]
@@ -226,6 +242,8 @@ def fault_report(
         stop_at = end + recovery if recovery is not None else np.inf
         span = (times >= fault.onset_s - _EPS) & (times <= stop_at + _EPS)
         in_window = (f_t >= fault.onset_s - _EPS) & (f_t < end - _EPS)
+        since_onset = (f_t >= fault.onset_s - _EPS) & (f_t <= stop_at + _EPS)
+        relocs = f_t[since_onset & (f_reloc > 0)]
         loc = localisation_error[span]
         loc = loc[np.isfinite(loc)]
         pixel = f_pixel[in_window]
@@ -250,6 +268,8 @@ def fault_report(
                 "max_cross_track_m": float(np.abs(cross_track[span]).max()) if span.any() else None,
                 "stopped_for_localisation": bool(stopped[span].any()),
                 "recovery_time_s": recovery,
+                "relocalisations": int(relocs.size),
+                "relocalised_after_s": float(relocs[0] - fault.onset_s) if relocs.size else None,
             }
         )
     return out

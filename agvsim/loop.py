@@ -35,12 +35,15 @@ from agvsim.sim import AgvState, Simulation
 def make_navigator(scenario: Scenario) -> Navigator:
     """The navigator the scenario's control section describes (operator actions when semi)."""
     c = scenario.control
+    rate = None if c.max_turn_rate_dps is None else math.radians(c.max_turn_rate_dps)
     settings = NavigatorSettings(
         base_speed_mps=c.base_speed_mps, k1=c.K1, k2=c.K2,
         gains=IncrementalGains(*c.pid.incremental()), track_speed_limit_mps=c.track_speed_limit_mps,
         stop_distance_m=c.protective_stop_distance_m, resume_clearance_m=c.resume_clearance_m,
         turn_speed_mps=c.turn_speed_mps, approach_decel_mps2=c.approach_decel_mps2,
         control_period_s=scenario.timing.control_period_s,
+        max_turn_rate_rps=rate,
+        gauge_m=scenario.perception.effective_gauge_m,
     )  # fmt: skip
     operator = []
     if scenario.mode == "semi_automatic":
@@ -78,6 +81,8 @@ class Tick:
         fix_age_s: time since the exposure of the last vision fix that reached the controller
             (None without perception).
         faults: the faults in force (``index:kind``, space-separated; empty: none).
+        relocalised: the frame sensed at this tick relocalised the AGV from vision alone after
+            its estimate had stopped being trusted (the run's first fix does not count).
     """
 
     state: AgvState
@@ -91,12 +96,13 @@ class Tick:
     frame: SensedFrame | None = None
     fix_age_s: float | None = None
     faults: str = ""
+    relocalised: bool = False
 
 
 FRAME_COLUMNS = (
     "t", "n_candidates", "n_beacons", "beacon_ids", "groups", "fix", "x_fix", "y_fix", "yaw_fix",
     "x_est", "y_est", "yaw_est", "position_err_m", "heading_err_rad", "pixel_err_max_px",
-    "reinits",
+    "reinits", "relocalised",
 )  # fmt: skip
 
 
@@ -111,18 +117,28 @@ class PerceptionStats:
     frames_without_fix: int = 0
     frames_dropped: int = 0
     reinits: int = 0
+    relocalisations: int = 0
+    first_fix_s: float | None = None
     pixel_errors: list[float] = field(default_factory=list)
     position_errors: list[float] = field(default_factory=list)
     heading_errors: list[float] = field(default_factory=list)
     rows: list[list] = field(default_factory=list)
 
-    def add(self, frame: SensedFrame, truth: AgvState) -> None:
-        """Scores one frame against the ground truth at its exposure."""
+    def add(self, frame: SensedFrame, truth: AgvState) -> bool:
+        """Scores one frame against the ground truth at its exposure.
+
+        Returns:
+            Whether the frame relocalised the AGV (a search fix after the first fix).
+        """
         out = frame.output
         self.frames += 1
         self.reinits += out.reinits
+        relocalised = out.relocalised and self.first_fix_s is not None
+        self.relocalisations += relocalised
         if out.fix is None:
             self.frames_without_fix += 1
+        elif self.first_fix_s is None:
+            self.first_fix_s = truth.t_s
         errors = []
         for b in out.beacons:
             gt = frame.truth_uv[b.id]
@@ -142,8 +158,9 @@ class PerceptionStats:
             round(truth.t_s, 9), len(out.candidates), len(out.beacons),
             " ".join(str(b.id) for b in out.beacons), " ".join(map(str, out.groups)),
             int(out.fix is not None), *map(_opt_float, fix), *map(_opt_float, est), pos, head,
-            max(errors) if errors else None, out.reinits,
+            max(errors) if errors else None, out.reinits, int(relocalised),
         ])  # fmt: skip
+        return relocalised
 
     def summary(self) -> dict[str, float | int | None]:
         """The run's perception metrics for ``summary.json``."""
@@ -158,6 +175,8 @@ class PerceptionStats:
             "localisation_heading_rms_deg": None if heading is None else math.degrees(heading),
             "beacon_pixel_rms_px": rms(self.pixel_errors),
             "tracker_reinits": self.reinits,
+            "relocalisations": self.relocalisations,
+            "first_fix_s": self.first_fix_s,
             "frames": self.frames,
             "frames_without_fix": self.frames_without_fix,
             "frames_dropped": self.frames_dropped,
@@ -220,6 +239,7 @@ class Loop:
         self._last_odometry = (0.0, 0.0)
         self._k = 0
         self._next_frame_s = 0.0
+        self._relocalised = False
 
     @property
     def time_s(self) -> float:
@@ -235,7 +255,7 @@ class Loop:
             self.stats.frames_dropped += 1
             return None
         frame = self.sensor.sense(self.sim.data, conditions)
-        self.stats.add(frame, state)
+        self._relocalised = self.stats.add(frame, state)
         est = frame.output.estimate
         if est is not None:
             # The serial link keeps the order of what it carries: a delayed result holds up the
@@ -272,8 +292,15 @@ class Loop:
         """
         t = self.time_s
         self.faults.update(t)
+        if self.sensor is not None:
+            for left_m, yaw_rad in self.faults.estimate_jumps(t):
+                # Kidnap the on-board estimate: it jumps to the AGV's (believed) left and turns.
+                yaw = float(self.sensor.perception.estimate.pose[2])
+                delta = np.array([-math.sin(yaw) * left_m, math.cos(yaw) * left_m, yaw_rad])
+                self.sensor.perception.displace(delta)
         state = self.sim.state()
         errors = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
+        self._relocalised = False
         frame = self._sense(state)
         estimate, n_beacons = self._on_board_estimate(t)
         fix_age = None if self.sensor is None else t - self._last_fix_exposed
@@ -291,7 +318,7 @@ class Loop:
             status = self.navigator.status
         tick = Tick(
             state, errors, command, estimate, n_beacons, self._last_odometry, ranges, status,
-            frame, fix_age, self.faults.labels(t),
+            frame, fix_age, self.faults.labels(t), self._relocalised,
         )  # fmt: skip
         self.sim.step(*command)
         self._k += 1

@@ -6,6 +6,9 @@ Every case runs ``scenarios/robustness.yaml`` (the paper corridor for 14 s) with
 localisation, and resume within ``within_s`` of the fault's end (or, with ``within_s`` None,
 still be stopped at the end of the run and say why in ``terminated_reason``).
 
+A case may also require the AGV to relocalise from vision alone within ``relocalise_within_s``
+of the fault's onset (a kidnap of the on-board estimate).
+
 ``scripts/robustness_table.py`` writes ``docs/robustness.md`` from these cases; the tests run
 each of them with both sensors and assert its outcome.
 """
@@ -35,6 +38,8 @@ class FaultCase:
         expect: ``recovers`` or ``stops``.
         within_s: recovery time allowed after the (last) fault's end; None: the run ends first.
         note: what the case shows.
+        overrides: ``--set`` overrides of the base scenario.
+        relocalise_within_s: the first relocalisation must come this soon after the onset.
     """
 
     name: str
@@ -43,6 +48,7 @@ class FaultCase:
     within_s: float | None
     note: str = ""
     overrides: list[str] = field(default_factory=list)
+    relocalise_within_s: float | None = None
 
 
 def _f(kind: str, onset: float = 4.0, duration: float = 3.0, **extra: Any) -> dict[str, Any]:
@@ -79,6 +85,18 @@ CASES: list[FaultCase] = [
               "left encoder reads 10 % high"),
     FaultCase("colour distractor", [_f("colour_distractor", beacon_id=5, magnitude=0.3)],
               "recovers", 1.0, "a disc of beacon 5's colour 0.3 m beside it"),
+    FaultCase("estimate jump (kidnap)", [_f("estimate_jump", onset=6.0, duration=1.0,
+                                            magnitude=0.3, yaw_deg=10.0)], "recovers", 1.0,
+              "the on-board estimate jumps 0.3 m left and 10°: relocalised from vision alone",
+              relocalise_within_s=1.0),
+    FaultCase("estimate jump to the right", [_f("estimate_jump", onset=6.0, duration=1.0,
+                                                magnitude=-0.5, yaw_deg=-15.0)], "recovers", 1.0,
+              "0.5 m right and -15°", relocalise_within_s=1.0),
+    FaultCase("wrong estimate while stopped", [_f("lighting_dim", magnitude=0.1),
+                                               _f("estimate_jump", onset=5.0, duration=2.0,
+                                                  magnitude=0.3, yaw_deg=10.0)], "stops", 2.0,
+              "lights out, and the estimate jumps while the AGV waits: it relocalises when "
+              "the lights return and resumes", relocalise_within_s=3.0),
     FaultCase("lights out to the end", [_f("lighting_dim", onset=8.0, duration=100.0,
                                            magnitude=0.0)], "stops", None,
               "the run ends while the AGV waits"),
@@ -140,6 +158,10 @@ def run_case(case: FaultCase, sensor: str) -> CaseResult:
         rec = r["recovery_time_s"]
         if rec is None or rec > case.within_s:
             reasons.append(f"recovery {rec} s, allowed {case.within_s} s")
+    if case.relocalise_within_s is not None:
+        after = r["relocalised_after_s"]
+        if after is None or after > case.relocalise_within_s:
+            reasons.append(f"relocalised after {after} s, allowed {case.relocalise_within_s} s")
     return CaseResult(case, result, not reasons, reasons)
 
 

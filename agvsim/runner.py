@@ -51,6 +51,7 @@ TRAJECTORY_COLUMNS = (
     "status",
     "fix_age_s",
     "faults",
+    "relocalised",
 )
 _STATUS_COL = TRAJECTORY_COLUMNS.index("status")  # where the mode logic's status is in a row
 # Seconds after which the start offset counts as corrected, for the settled cross-track metrics.
@@ -163,7 +164,7 @@ def run_scenario(
                         *tick.command, tick.n_beacons,
                         s.track_left_mps, s.track_right_mps, s.speed_mps, s.yaw_rate_rps,
                         *tick.odometry, *(float(r) for r in tick.ranges), tick.status,
-                        tick.fix_age_s, tick.faults,
+                        tick.fix_age_s, tick.faults, int(tick.relocalised),
                     ]
                 )  # fmt: skip
                 if tick.status != previous_status:
@@ -224,6 +225,11 @@ def run_scenario(
         "real_time_factor": sim_time / wall if wall > 0 else None,
         "tracker_reinits": perception.get("tracker_reinits"),
         "frames_without_fix": perception.get("frames_without_fix"),
+        # Relocalisations from vision alone after the first fix, and the longest time the
+        # controller went without a trusted fix (the start station counts as one at t = 0).
+        "relocalisations": perception.get("relocalisations"),
+        "longest_without_fix_s": _longest_without_fix(rows),
+        "first_fix_s": perception.get("first_fix_s"),
         "seed": scenario.seed,
         "sensor": sensor,
         "localisation_max_m": perception.get("localisation_max_m"),
@@ -250,6 +256,13 @@ def run_scenario(
     return RunResult(
         summary=summary, rows=rows, beacons=loop.sim.info.beacons, frame_rows=loop.stats.rows
     )
+
+
+def _longest_without_fix(rows: list[list[Any]]) -> float | None:
+    """The largest fix age any tick saw (None without perception)."""
+    col = TRAJECTORY_COLUMNS.index("fix_age_s")
+    ages = [r[col] for r in rows if r[col] is not None]
+    return float(max(ages)) if ages else None
 
 
 def _localisation_errors(rows: list[list[Any]]) -> np.ndarray:

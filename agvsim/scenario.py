@@ -37,7 +37,13 @@ FAULT_SPECS: dict[str, tuple[bool, str, float | None, float, float]] = {
         True, "offset (m, across the corridor) from the beacon whose colour it copies", 0.3, -5.0,
         5.0,
     ),
+    "estimate_jump": (
+        False, "jump of the on-board estimate to the AGV's left, m (negative: right)", 0.3, -2.0,
+        2.0,
+    ),
 }  # fmt: skip
+# estimate_jump: the yaw added to the estimate unless the fault gives yaw_deg.
+ESTIMATE_JUMP_YAW_DEG = 10.0
 FAULT_KINDS = tuple(FAULT_SPECS)
 
 # Beacon discs are this thick; by default their top touches the ceiling, so the face the camera
@@ -370,6 +376,13 @@ class PerceptionConfig(Section):
         0.3, gt=0.0, le=5.0, description="How well the AGV knows its start station (1 σ)."
     )
     start_uncertainty_deg: float = Field(5.0, gt=0.0, le=90.0, description="Same, for its yaw.")
+    relocalise_after_frames: int = Field(
+        5,
+        ge=1,
+        le=250,
+        description="Relocalise from vision alone (a search over the landmark groups near the "
+        "estimate) after this many frames in a row show a full group but give no accepted fix.",
+    )
     analytic: AnalyticSensorConfig = Field(
         default_factory=AnalyticSensorConfig, description="The analytic sensor."
     )
@@ -421,6 +434,15 @@ class ControlConfig(Section):
     )
     approach_decel_mps2: float = Field(
         0.6, gt=0.0, le=10.0, description="Planned deceleration towards corners and the goal."
+    )
+    max_turn_rate_dps: float | None = Field(
+        15.0,
+        gt=0.0,
+        le=360.0,
+        description="While following, the commanded yaw rate ((right - left) / "
+        "perception.effective_gauge_m) stays within this: a large error turns the AGV at a "
+        "bounded rate instead of saturating the PID into a spot turn that can carry the "
+        "landmarks out of view. Null: the paper's controller (track-speed limit only).",
     )
     localisation_timeout_s: float = Field(
         1.0,
@@ -490,7 +512,9 @@ class Fault(Section):
     frame is lost, default 1. latency_spike: extra serial delay (s), default 0.3. track_slip:
     track-floor friction left, default 0.15. odometry_bias: scale error added to the left
     encoder, default 0.1. colour_distractor (``beacon_id``): a disc of that beacon's colour
-    appears ``magnitude`` m (default 0.3) across the corridor from it.
+    appears ``magnitude`` m (default 0.3) across the corridor from it. estimate_jump: at the
+    onset the on-board pose estimate jumps ``magnitude`` m (default 0.3) to the AGV's left and
+    turns by ``yaw_deg`` (default 10°), a kidnap; the window is what the report scores.
     """
 
     kind: Literal[FAULT_KINDS] = Field(description="What goes wrong.")  # type: ignore[valid-type]
@@ -502,10 +526,20 @@ class Fault(Section):
     magnitude: float | None = Field(
         None, description="Strength; meaning and default depend on the kind. Null: the default."
     )
+    yaw_deg: float | None = Field(
+        None,
+        ge=-180.0,
+        le=180.0,
+        description="estimate_jump only: yaw added to the estimate, degrees. Null: 10.",
+    )
 
     def strength(self) -> float | None:
         """The magnitude, or the kind's default."""
         return FAULT_SPECS[self.kind][2] if self.magnitude is None else self.magnitude
+
+    def jump_yaw_deg(self) -> float:
+        """estimate_jump: the yaw jump, degrees."""
+        return ESTIMATE_JUMP_YAW_DEG if self.yaw_deg is None else self.yaw_deg
 
     @property
     def end_s(self) -> float:
@@ -901,6 +935,8 @@ def _check_faults(sc: Scenario, source: str, beacons: list[dict[str, Any]]) -> N
                 )  # fmt: skip
         elif fault.beacon_id is not None:
             raise InputError(source, f"{where}.beacon_id", f"{fault.kind} takes no beacon_id")
+        if fault.yaw_deg is not None and fault.kind != "estimate_jump":
+            raise InputError(source, f"{where}.yaw_deg", f"{fault.kind} takes no yaw_deg")
         if meaning == "unused":
             if fault.magnitude is not None:
                 raise InputError(source, f"{where}.magnitude", f"{fault.kind} takes no magnitude")

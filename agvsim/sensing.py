@@ -75,7 +75,7 @@ def build_perception(
         track_groups=p.track_groups, likelihood_lambda=p.likelihood_lambda,
         position_noise_px=p.position_noise_px, velocity_noise_px=p.velocity_noise_px,
         pixel_std_px=p.pixel_std_px, fusion=p.fusion == "ekf",
-        effective_gauge_m=p.effective_gauge_m,
+        effective_gauge_m=p.effective_gauge_m, relocalise_after_frames=p.relocalise_after_frames,
     )  # fmt: skip
     st = scenario.agv.start
     start = PoseEstimate(

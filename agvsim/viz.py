@@ -268,6 +268,12 @@ class RerunRecorder:
             level = "WARN" if tick.faults or tick.status == "localisation_lost" else "INFO"
             self.rec.log("/events", self.rr.TextLog(text, level=level))
             self._faults, self._status = tick.faults, tick.status
+        if tick.relocalised:
+            fix = tick.frame.output.fix if tick.frame is not None else None
+            where = "" if fix is None else f" at ({fix.pose[0]:.2f}, {fix.pose[1]:.2f}) m"
+            text = f"relocalised from vision alone{where}"
+            self.rec.log("/events", self.rr.TextLog(text, level="WARN"))
+            self._scalar("/metrics/relocalisations", t, float(self.loop.stats.relocalisations))
         if tick.frame is not None:
             self._scalar("/metrics/tracker_reinits", t, float(self.loop.stats.reinits))
             if e is not None:

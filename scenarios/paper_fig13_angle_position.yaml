@@ -31,3 +31,5 @@ agv:
   start: {x_m: 1.0, y_m: 0.3, yaw_deg: 5.0}
 control:
   base_speed_mps: 0.6
+  # The paper's controller as printed: no turn-rate bound, only the track-speed limit.
+  max_turn_rate_dps: null

@@ -36,6 +36,7 @@ def _fault_text(case) -> str:
     for f in case.faults:
         beacon = f" b{f['beacon_id']}" if "beacon_id" in f else ""
         mag = f" m={f['magnitude']:g}" if "magnitude" in f else ""
+        mag += f" {f['yaw_deg']:g}°" if "yaw_deg" in f else ""
         end = f["onset_s"] + f["duration_s"]
         parts.append(f"`{f['kind']}`{beacon}{mag}, {f['onset_s']:g}–{end:g} s")
     return "; ".join(parts)
@@ -45,7 +46,10 @@ def _expected(case) -> str:
     if case.within_s is None:
         return "stops; run ends stopped"
     verb = "rides it out" if case.expect == "recovers" else "stops, resumes"
-    return f"{verb}, back ≤ {case.within_s:g} s"
+    text = f"{verb}, back ≤ {case.within_s:g} s"
+    if case.relocalise_within_s is not None:
+        text += f", relocalised ≤ {case.relocalise_within_s:g} s after the onset"
+    return text
 
 
 def _row(res: CaseResult) -> str:
@@ -61,6 +65,11 @@ def _row(res: CaseResult) -> str:
     localiser = f"max error {_num(r['max_localisation_error_m'], '.3f')} m"
     if r["beacon_pixel_err_max_px_in_window"] is not None:
         localiser += f", beacon px error ≤ {r['beacon_pixel_err_max_px_in_window']:.1f}"
+    if r["relocalisations"]:
+        localiser += (
+            f", relocalised {r['relocalisations']}× (first {r['relocalised_after_s']:.2f} s "
+            "after the onset)"
+        )
     stop = "stopped" if r["stopped_for_localisation"] else "kept going"
     recovery = _num(r["recovery_time_s"], ".2f", "not in the run")
     verdict = "✅" if res.ok else "❌ " + "; ".join(res.reasons)
@@ -109,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         "fix, the colour particle filters' re-initialisations, and for beacon faults the frames "
         "in which that beacon was measured.",
         "- **localiser**: the largest distance of the on-board estimate from the truth, from the "
-        "fault's onset until recovery; the largest pixel error of a measured beacon in the window.",
+        "fault's onset until recovery; the largest pixel error of a measured beacon in the window; "
+        "relocalisations from vision alone (the group search) from the onset until recovery.",
         "- **AGV**: whether it made the protective stop for lost localisation (no vision fix for "
         "more than `control.localisation_timeout_s`, 1 s here; it resumes with the next fix).",
         f"- **recovery**: time after the fault's end until the estimate is within "
@@ -125,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         "camera_noise_burst the added noise in grey levels, dropped_frames the chance of losing a "
         "frame, latency_spike the extra serial delay in s, track_slip the friction left, "
         "odometry_bias the scale error on the left encoder, colour_distractor the offset across "
-        "the corridor in m.",
+        "the corridor in m, estimate_jump the jump of the on-board estimate to the AGV's left in m "
+        "(with its yaw jump after it).",
         "",
     ]
     Path(args.out).write_text("\n".join(lines), encoding="utf-8")

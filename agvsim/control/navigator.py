@@ -32,6 +32,12 @@ class NavigatorSettings:
         turn_speed_mps: track speed of a spot turn at a corner.
         approach_decel_mps2: deceleration used to plan stopping at corners and at the goal.
         control_period_s: the controller's period.
+        max_turn_rate_rps: while following, the commanded yaw rate (track-speed difference over
+            ``gauge_m``) stays within this: a large error (a start off the path, a jump of the
+            estimate after a relocalisation) turns the AGV at a bounded rate instead of
+            saturating the PID into a spot turn. None: the paper's controller, limited by the
+            track speeds alone.
+        gauge_m: the odometry's effective gauge, to turn the rate into a track-speed difference.
     """
 
     base_speed_mps: float
@@ -45,6 +51,15 @@ class NavigatorSettings:
     turn_speed_mps: float = 0.25
     approach_decel_mps2: float = 0.6
     control_period_s: float = 0.04
+    max_turn_rate_rps: float | None = None
+    gauge_m: float = 1.9
+
+    @property
+    def steer_limit_mps(self) -> float:
+        """The largest u of eq. 9 (half the track-speed difference) while following."""
+        if self.max_turn_rate_rps is None:
+            return math.inf
+        return 0.5 * self.max_turn_rate_rps * self.gauge_m
 
 
 @dataclass(frozen=True)
@@ -81,8 +96,9 @@ class Navigator:
         self.settings = settings
         self.operator = list(operator or [])
         self.pid = IncrementalPid(
-            settings.gains, settings.k1, settings.k2, settings.track_speed_limit_mps
-        )
+            settings.gains, settings.k1, settings.k2, settings.track_speed_limit_mps,
+            settings.steer_limit_mps,
+        )  # fmt: skip
         self.segment = 0
         self.turning = False
         self.goal_reached = False

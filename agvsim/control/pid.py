@@ -19,7 +19,8 @@ errors (DESIGN §4) are those of the AGV from the path, positive when the AGV is
 path: the paper's θ, r are their negatives, and :meth:`IncrementalPid.update` takes ours.
 
 Saturation and anti-windup: the commanded u is clamped so that both track speeds stay within the
-limit. Clamping the velocity-form state itself would be wrong: it throws away the proportional
+limit, and within an optional steering limit (a bounded turn rate, see the navigator). Clamping
+the velocity-form state itself would be wrong: it throws away the proportional
 part of a large error (the P increments then pull u back while the error is still large and only
 the I term is left to close it, slowly). So the state u(k) = u(k−1) + Δu(k) keeps its P and D
 increments, and the integral increment Ki·e(k) (= (A + B + C)·e(k)) is skipped while the
@@ -29,6 +30,7 @@ controller comes out of saturation as soon as the error allows.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -58,15 +60,23 @@ class IncrementalPid:
         k1: weight of the angle deviation θ (per rad).
         k2: weight of the position deviation r (per m).
         track_speed_limit_mps: each commanded track speed stays within ±this.
+        steer_limit_mps: |u| stays within this (half the track-speed difference); inf: only
+            the track-speed limit binds (the paper's controller).
     """
 
     def __init__(
-        self, gains: IncrementalGains, k1: float, k2: float, track_speed_limit_mps: float
+        self,
+        gains: IncrementalGains,
+        k1: float,
+        k2: float,
+        track_speed_limit_mps: float,
+        steer_limit_mps: float = math.inf,
     ) -> None:
         self.gains = gains
         self.k1 = k1
         self.k2 = k2
         self.limit = track_speed_limit_mps
+        self.steer_limit = steer_limit_mps
         self.reset()
 
     def reset(self) -> None:
@@ -97,8 +107,8 @@ class IncrementalPid:
         e = self.error(heading_err_rad, cross_track_m)
         du = g.a * e + g.b * self.e1 + g.c * self.e2  # eq. 8
         self.e2, self.e1 = self.e1, e
-        # Both V − u and V + u within ±limit.
-        room = max(self.limit - abs(speed_mps), 0.0)
+        # Both V − u and V + u within ±limit, and |u| within the steering limit.
+        room = min(max(self.limit - abs(speed_mps), 0.0), self.steer_limit)
         du_integral = (g.a + g.b + g.c) * e  # the Ki·e(k) part of Δu(k)
         u = self.u + du  # eq. 7: u(k) = u(k−1) + Δu(k)
         if abs(u) > room and du_integral * u > 0:

@@ -165,13 +165,25 @@ class PoseFilter:
 
     Bridges the frames without a fix. The odometry model is the differential drive with an
     *effective* track gauge (skid steering slips: the effective gauge is several times the real
-    one), and its process noise grows with the distance driven and the turn commanded.
+    one). Its process noise has three parts:
+
+    - the encoders' speed error, a share of the speed;
+    - track slip, which grows with the track-speed difference: a skid-steered vehicle turning
+      hard drags its tracks sideways and its body does not move at the mean track speed (in a
+      saturated turn at 0.3 m/s the body was seen to move a twentieth of what the encoders say);
+    - a random walk in time, which holds even standing still: what odometry cannot see (a push,
+      a slip with the tracks at rest, a wrong fix taken earlier) makes the estimate less certain
+      the longer no fix confirms it, so a prediction is never more certain than its age allows.
 
     Args:
         initial: the starting estimate (e.g. the start station with its uncertainty).
         effective_gauge_m: v_yaw = (v_right − v_left) / gauge.
         speed_noise: standard deviation of the odometry speed error, as a fraction of the speed.
         yaw_rate_noise_rps: standard deviation of the yaw-rate error (rad/s) at full differential.
+        slip_noise: standard deviation of the forward-speed error per m/s of track-speed
+            difference (skid slip).
+        random_walk_m: position random walk, m/√s.
+        random_walk_rad: yaw random walk, rad/√s.
     """
 
     def __init__(
@@ -181,13 +193,18 @@ class PoseFilter:
         effective_gauge_m: float,
         speed_noise: float = 0.03,
         yaw_rate_noise_rps: float = 0.05,
+        slip_noise: float = 0.5,
+        random_walk_m: float = 0.01,
+        random_walk_rad: float = math.radians(0.5),
     ) -> None:
         self._ekf = ExtendedKalmanFilter(dim_x=3, dim_z=3)
-        self._ekf.x = initial.pose.astype(np.float64).reshape(3, 1).copy()
-        self._ekf.P = initial.cov.astype(np.float64).copy()
         self.gauge = effective_gauge_m
         self.speed_noise = speed_noise
         self.yaw_rate_noise = yaw_rate_noise_rps
+        self.slip_noise = slip_noise
+        self.random_walk_m = random_walk_m
+        self.random_walk_rad = random_walk_rad
+        self.reset(initial)
 
     @property
     def estimate(self) -> PoseEstimate:
@@ -195,6 +212,17 @@ class PoseFilter:
         x = self._ekf.x.ravel().copy()
         x[2] = wrap(x[2])
         return PoseEstimate(pose=x, cov=self._ekf.P.copy(), n_beacons=0)
+
+    def reset(self, estimate: PoseEstimate) -> None:
+        """Re-seeds the filter: forgets everything but ``estimate`` (a relocalisation)."""
+        self._ekf.x = estimate.pose.astype(np.float64).reshape(3, 1).copy()
+        self._ekf.P = estimate.cov.astype(np.float64).copy()
+
+    def displace(self, delta: np.ndarray) -> None:
+        """Moves the estimate by ``delta`` (x, y, yaw) and keeps its covariance (a fault)."""
+        x = self._ekf.x.ravel() + np.asarray(delta, dtype=np.float64)
+        x[2] = wrap(float(x[2]))
+        self._ekf.x = x.reshape(3, 1)
 
     def predict(self, v_left: float, v_right: float, dt: float) -> None:
         """Propagates with the measured track speeds over ``dt`` seconds."""
@@ -206,9 +234,16 @@ class PoseFilter:
         f = np.array(
             [[1.0, 0.0, -v * math.sin(mid) * dt], [0.0, 1.0, v * math.cos(mid) * dt], [0, 0, 1.0]]
         )
-        sv = self.speed_noise * abs(v) * dt + 1e-4
+        sv = (self.speed_noise * abs(v) + self.slip_noise * abs(v_right - v_left)) * dt + 1e-4
         sw = self.yaw_rate_noise * dt + 0.5 * abs(w) * dt
-        q = np.diag([(sv * math.cos(mid)) ** 2 + 1e-8, (sv * math.sin(mid)) ** 2 + 1e-8, sw**2])
+        walk_xy = self.random_walk_m**2 * dt
+        q = np.diag(
+            [
+                (sv * math.cos(mid)) ** 2 + walk_xy + 1e-8,
+                (sv * math.sin(mid)) ** 2 + walk_xy + 1e-8,
+                sw**2 + self.random_walk_rad**2 * dt,
+            ]
+        )
         ekf.P = f @ ekf.P @ f.T + q
 
     def update(self, fix: PoseEstimate) -> None:

@@ -9,9 +9,15 @@ Per frame (paper Fig. 9 and §5.1):
 3. for each tracked beacon, step its colour particle filter and let the recogniser validate the
    estimate; on disagreement or collapse, re-initialise the filter from the recogniser's
    candidate nearest the beacon's predicted pixel (the paper's "improved" filter);
-4. localise from the validated beacons (eq. 6 for two, a rigid fit for more) and fuse.
+4. localise from the validated beacons (eq. 6 for two, a rigid fit for more) and fuse;
+5. relocalise from vision alone (:mod:`agvsim.perception.relocalise`) when the estimate is not
+   trusted: before the first fix, and once ``relocalise_after_frames`` frames in a row have
+   shown a full group (two detections at the mapped separation) without a fix being accepted
+   (fixes that disagree with the prediction, or a prediction so wrong that nothing associates).
+   The search takes the group nearest the prediction that explains the detections, and its fix
+   re-seeds the EKF and the particle filters.
 
-The same steps 1, 2 and 4 run on the analytic sensor's detections (``process_detections``),
+The same steps 1, 2, 4 and 5 run on the analytic sensor's detections (``process_detections``),
 which stand in for the recogniser and need no tracker.
 """
 
@@ -25,7 +31,7 @@ import numpy as np
 from agvsim.perception.geometry import CameraMount, LandmarkMap, wrap
 from agvsim.perception.localiser import Localiser, PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
-from agvsim.perception.rectify import pixels_to_plane
+from agvsim.perception.relocalise import GroupSearch, distance_tolerance, plane_points
 from agvsim.perception.tracker import ColourParticleFilter
 
 
@@ -42,6 +48,10 @@ class TrackerSettings:
     pixel_std_px: float = 0.4
     fusion: bool = True
     effective_gauge_m: float = 1.9
+    relocalise_after_frames: int = 5
+    random_walk_m: float = 0.01
+    random_walk_rad: float = math.radians(0.5)
+    slip_noise: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -74,6 +84,10 @@ class PerceptionOutput:
         reinits: tracker re-initialisations in this frame.
         groups: the landmark groups tracked.
         candidates: the recogniser's (or analytic sensor's) detections.
+        relocalised: this frame's fix came from the search (vision alone) and re-seeded the
+            estimate; the first fix of a run counts too.
+        trusted: the estimate after this frame is confirmed by vision (False before the first
+            fix and while relocalising).
     """
 
     t_s: float
@@ -84,6 +98,8 @@ class PerceptionOutput:
     reinits: int
     groups: tuple[int, ...]
     candidates: list[Candidate] = field(default_factory=list)
+    relocalised: bool = False
+    trusted: bool = True
 
 
 class Perception:
@@ -113,13 +129,21 @@ class Perception:
         self.settings = settings
         self.localiser = Localiser(mount, settings.pixel_std_px)
         self.rng = rng
-        self._filter = PoseFilter(start, effective_gauge_m=settings.effective_gauge_m)
+        self._filter = PoseFilter(
+            start, effective_gauge_m=settings.effective_gauge_m, slip_noise=settings.slip_noise,
+            random_walk_m=settings.random_walk_m, random_walk_rad=settings.random_walk_rad,
+        )  # fmt: skip
         self._last = start
         self._last_t = 0.0
         self._filters: dict[int, ColourParticleFilter] = {}
         self._current_group: int | None = None
         self._xyz = landmarks.xyz()
+        self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
+        # The start station is a prior, not a fix: the first fix comes from the search.
+        self._trusted = False
+        self._unconfirmed = 0  # frames in a row with a full group in view and no accepted fix
         self.total_reinits = 0
+        self.relocalisations = 0
 
     # --- prediction ----------------------------------------------------------------------------
 
@@ -131,6 +155,19 @@ class Perception:
     def estimate(self) -> PoseEstimate:
         """The current pose estimate (fused, or the last fix without fusion)."""
         return self._filter.estimate if self.settings.fusion else self._last
+
+    @property
+    def trusted(self) -> bool:
+        """Whether the estimate is confirmed by vision (not before the first fix, not lost)."""
+        return self._trusted
+
+    def displace(self, delta: np.ndarray) -> None:
+        """Moves the on-board estimate by ``delta`` (x, y, yaw): the ``estimate_jump`` fault."""
+        delta = np.asarray(delta, dtype=np.float64)
+        self._filter.displace(delta)
+        pose = self._last.pose + delta
+        pose[2] = wrap(float(pose[2]))
+        self._last = PoseEstimate(pose, self._last.cov, self._last.n_beacons)
 
     def particles(self) -> dict[int, np.ndarray]:
         """Each active filter's particle positions: beacon id → (N, 2) pixels (copies)."""
@@ -185,7 +222,7 @@ class Perception:
                 best, best_d = c, d
         return best
 
-    def _process(self, t_s: float, hsv: np.ndarray | None, candidates: list[Candidate]):
+    def _predicted(self, t_s: float) -> PoseEstimate:
         predicted = self.estimate
         if not self.settings.fusion:
             # Without odometry the last fix is all we have: it gets less certain with time, at
@@ -193,20 +230,33 @@ class Perception:
             dt = t_s - self._last_t
             grow = np.diag([dt**2, dt**2, dt**2])
             predicted = PoseEstimate(predicted.pose, predicted.cov + grow, predicted.n_beacons)
-        pix, theta = self.mount.project(predicted.pose, self._xyz)
-        theta = np.where(np.isfinite(pix[:, 0]), theta, np.inf)
-        groups = self._choose_groups(theta, float(predicted.pose[2]))
-        wanted = [b for g in groups for b in self.map.group(g)]
-        for bid in list(self._filters):
-            if bid not in {b.id for b in wanted}:
-                del self._filters[bid]
+        return predicted
 
+    def _new_filter(self, bid: int) -> ColourParticleFilter:
+        pf = ColourParticleFilter(
+            self.settings.particles, self.rng,
+            position_noise_px=self.settings.position_noise_px,
+            velocity_noise_px=self.settings.velocity_noise_px,
+            likelihood_lambda=self.settings.likelihood_lambda,
+        )  # fmt: skip
+        self._filters[bid] = pf
+        return pf
+
+    def _track(
+        self,
+        hsv: np.ndarray | None,
+        candidates: list[Candidate],
+        predicted: PoseEstimate,
+        wanted: list,
+        pix: np.ndarray,
+    ) -> tuple[list[TrackedBeacon], int]:
+        """Steps 3: the wanted beacons measured (filters validated by the recogniser)."""
         measured: list[TrackedBeacon] = []
         reinits = 0
+        lens = self.mount.lens
         for beacon in wanted:
             pred_uv = pix[beacon.id]
             radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
-            lens = self.mount.lens
             gate = self._gate_px(predicted, math.hypot(pred_uv[0] - lens.cx, pred_uv[1] - lens.cy))
             if hsv is None:  # analytic detections: association only
                 c = self._nearest(candidates, beacon.colour, pred_uv, gate)
@@ -233,26 +283,83 @@ class Perception:
             if c is None:
                 continue  # not seen (occluded, missing): the filter waits for the recogniser
             if pf is None:
-                pf = ColourParticleFilter(
-                    self.settings.particles, self.rng,
-                    position_noise_px=self.settings.position_noise_px,
-                    velocity_noise_px=self.settings.velocity_noise_px,
-                    likelihood_lambda=self.settings.likelihood_lambda,
-                )  # fmt: skip
-                self._filters[beacon.id] = pf
+                pf = self._new_filter(beacon.id)
             else:
                 reinits += 1
             pf.initialise(hsv, c.uv, 1.5 * radius)
             measured.append(TrackedBeacon(beacon.id, c.uv, step_uv, True))
+        return measured, reinits
 
+    def _relocalise(
+        self, hsv: np.ndarray | None, candidates: list[Candidate], predicted: PoseEstimate
+    ) -> tuple[PoseEstimate, list[TrackedBeacon], tuple[int, ...]] | None:
+        """Step 5: a fix from vision alone, near the prediction; it re-seeds the filters."""
+        if not candidates:
+            return None
+        colours = np.array([c.colour for c in candidates], dtype=int)
+        uv = np.array([c.uv for c in candidates], dtype=np.float64)
+        std = math.sqrt(max(predicted.cov[0, 0] + predicted.cov[1, 1], 0.0))
+        found = self._search.search(colours, uv, predicted.pose, std)
+        if found is None:
+            return None
+        ids = list(found.beacon_ids)
+        fix = self.localiser.locate(self._xyz[ids], uv[list(found.detections)])
+        if fix is None:
+            return None
+        self._filters.clear()
+        self._current_group = None
+        measured = []
+        for bid, k in zip(ids, found.detections, strict=True):
+            if hsv is not None:
+                radius = float(self.recogniser.expected_radius_px(uv[k])[0])
+                self._new_filter(bid).initialise(hsv, uv[k], 1.5 * radius)
+            measured.append(TrackedBeacon(bid, uv[k].copy(), None, hsv is not None))
+        groups = tuple(sorted({self.map.beacons[b].group for b in ids}))
+        return fix, measured, groups
+
+    def _process(self, t_s: float, hsv: np.ndarray | None, candidates: list[Candidate]):
+        predicted = self._predicted(t_s)
         fix = None
-        consistent = self._consistent(measured)
-        if len(consistent) >= 2:
-            ids = [m.id for m in consistent]
-            fix = self.localiser.locate(self._xyz[ids], np.array([m.uv for m in consistent]))
-            if fix is not None and not self._plausible(fix, predicted):
-                fix = None  # inconsistent with where we are: a wrong association
-        if fix is not None:
+        measured: list[TrackedBeacon] = []
+        reinits = 0
+        groups: tuple[int, ...] = ()
+        if self._trusted:
+            pix, theta = self.mount.project(predicted.pose, self._xyz)
+            theta = np.where(np.isfinite(pix[:, 0]), theta, np.inf)
+            groups = self._choose_groups(theta, float(predicted.pose[2]))
+            wanted = [b for g in groups for b in self.map.group(g)]
+            for bid in list(self._filters):
+                if bid not in {b.id for b in wanted}:
+                    del self._filters[bid]
+            measured, reinits = self._track(hsv, candidates, predicted, wanted, pix)
+            consistent = self._consistent(measured)
+            if len(consistent) >= 2:
+                ids = [m.id for m in consistent]
+                fix = self.localiser.locate(self._xyz[ids], np.array([m.uv for m in consistent]))
+                if fix is not None and not self._plausible(fix, predicted):
+                    fix = None  # inconsistent with where we are: a wrong association
+            if fix is not None:
+                self._unconfirmed = 0
+            elif self._search.group_observations(
+                np.array([c.colour for c in candidates], dtype=int),
+                np.array([c.uv for c in candidates], dtype=np.float64).reshape(-1, 2),
+            ):
+                # A full group in view and still no fix: the prediction may be what is wrong.
+                self._unconfirmed += 1
+                if self._unconfirmed >= self.settings.relocalise_after_frames:
+                    self._trusted = False
+        relocalised = False
+        if not self._trusted:
+            found = self._relocalise(hsv, candidates, predicted)
+            if found is not None:
+                fix, measured, groups = found
+                relocalised = True
+                self._trusted = True
+                self._unconfirmed = 0
+                self.relocalisations += 1
+                self._filter.reset(fix)
+                self._last, self._last_t = fix, t_s
+        if fix is not None and not relocalised:
             self._last, self._last_t = fix, t_s
             if self.settings.fusion:
                 self._filter.update(fix)
@@ -260,7 +367,8 @@ class Perception:
         estimate = self.estimate if (fix is not None or self.settings.fusion) else None
         return PerceptionOutput(
             t_s=t_s, beacons=measured, fix=fix, estimate=estimate, predicted=predicted,
-            reinits=reinits, groups=groups, candidates=candidates,
+            reinits=reinits, groups=groups, candidates=candidates, relocalised=relocalised,
+            trusted=self._trusted,
         )  # fmt: skip
 
     def _consistent(self, measured: list[TrackedBeacon]) -> list[TrackedBeacon]:
@@ -273,12 +381,14 @@ class Perception:
         while len(keep) >= 2:
             ids = [m.id for m in keep]
             heights = self._xyz[ids, 2] - self.mount.height_m
-            plane = pixels_to_plane(self.mount.lens, np.array([m.uv for m in keep]), heights)
+            uv = np.array([m.uv for m in keep])
+            plane, sigma = plane_points(self.mount, uv, heights, self.settings.pixel_std_px)
             d_meas = np.linalg.norm(plane[:, None] - plane[None], axis=2)
             d_map = np.linalg.norm(
                 self._xyz[ids][:, None, :2] - self._xyz[ids][None, :, :2], axis=2
             )
-            bad = np.abs(d_meas - d_map) > 0.05 + 0.05 * d_map
+            tol = distance_tolerance(d_map, sigma[:, None], sigma[None, :])
+            bad = ~(np.abs(d_meas - d_map) <= tol)  # NaN (off the plane) is bad too
             if not bad.any():
                 return keep
             keep.pop(int(np.argmax(bad.sum(axis=1))))
