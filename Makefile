@@ -7,19 +7,20 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
 MESA_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2
+PG_PACKAGES := postgresql
 RUN_SCENARIO ?= scenarios/paper_corridor.yaml
 RUN_OUT ?= runs/$(basename $(notdir $(RUN_SCENARIO)))
 
-.PHONY: run test test-fast bench lint egl setup setup-dev clean
+.PHONY: run test test-fast bench lint egl postgres setup setup-dev clean
 
 run: setup egl
 	$(PY) -m agvsim run $(RUN_SCENARIO) --out $(RUN_OUT)
 
 # pytest exits 5 when it collects no test: make fails on it like on any other non-zero status.
-test: setup-dev egl
+test: setup-dev egl postgres
 	@$(PY) -m pytest -q; rc=$$?; [ $$rc -ne 5 ] || echo "pytest collected no tests" >&2; exit $$rc
 
-test-fast: setup-dev egl
+test-fast: setup-dev egl postgres
 	$(PY) -m pytest -q -m "not slow"
 
 bench: setup egl
@@ -33,8 +34,8 @@ bench: setup egl
 	$(PY) benchmarks/bench_soak.py
 
 lint: setup-dev
-	$(VENV)/bin/ruff check agvsim tests benchmarks scripts
-	$(VENV)/bin/ruff format --check agvsim tests benchmarks scripts
+	$(VENV)/bin/ruff check agvsim tests benchmarks scripts examples
+	$(VENV)/bin/ruff format --check agvsim tests benchmarks scripts examples
 
 setup: $(VENV)/.installed
 setup-dev: $(VENV)/.installed-dev
@@ -53,7 +54,7 @@ TORCH ?= torch==2.13.0
 
 $(VENV)/.installed-dev: pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install --quiet '$(TORCH)'
-	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl]'
+	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl,postgres]'
 	touch $@ $(VENV)/.installed
 
 # Headless rendering needs Mesa's EGL (llvmpipe on CPU machines). Install it when missing and we are
@@ -65,6 +66,19 @@ egl:
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(MESA_PACKAGES); \
 	  else \
 	    echo "libEGL.so.1 missing: run  sudo apt-get install -y $(MESA_PACKAGES)"; exit 1; \
+	  fi; \
+	fi
+
+# The shared-study test of `agvsim tune --storage postgresql://` starts (and stops) its own
+# PostgreSQL server from Debian's binaries, as an unprivileged user. Install them when missing and
+# we are root; otherwise that test is skipped, and we say how.
+postgres:
+	@if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 && ! command -v initdb >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "PostgreSQL server missing: installing $(PG_PACKAGES)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(PG_PACKAGES); \
+	  else \
+	    echo "PostgreSQL server missing (its test will be skipped): run  sudo apt-get install -y $(PG_PACKAGES)"; \
 	  fi; \
 	fi
 

@@ -12,6 +12,7 @@ from agvsim.scenario import Scenario
 
 K1_GRID = np.linspace(0.0, 30.0, 41)
 K2_GRID = np.linspace(0.0, 60.0, 41)
+ANALYSIS_MARKER_FILES = ("k1_k2_map.png", "report.txt")
 
 
 def lateral_model(scenario: Scenario, *, compensated: bool = True) -> LateralModel:
@@ -61,15 +62,30 @@ def _fmt(x: float) -> str:
     return "inf" if not math.isfinite(x) else f"{x:.3g}"
 
 
-def write_map(scenario: Scenario, model: LateralModel, path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Writes the K1 × K2 stability and damping map as PNG; returns (stable, damping)."""
+def write_map(
+    scenario: Scenario, model: LateralModel, path: Path, *, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Writes the K1 × K2 stability and damping map as PNG; returns (stable, damping).
+
+    Args:
+        scenario: the scenario (its PID and gains).
+        model: the linearised loop.
+        path: the PNG to write.
+        progress: show a progress bar over the map's rows (on a terminal).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from tqdm import tqdm
 
     abc = scenario.control.pid.incremental()
-    stable, damping = stability_map(model, abc, K1_GRID, K2_GRID)
+    rows = [
+        stability_map(model, abc, K1_GRID, K2_GRID[i : i + 1])
+        for i in tqdm(range(len(K2_GRID)), disable=not progress, unit="row", desc="K1 x K2 map")
+    ]  # one K2 row at a time, so that the bar moves
+    stable = np.vstack([r[0] for r in rows])
+    damping = np.vstack([r[1] for r in rows])
     fig, ax = plt.subplots(figsize=(7, 5.5))
     mesh = ax.pcolormesh(
         K1_GRID, K2_GRID, damping, cmap="viridis", vmin=0, vmax=1, shading="nearest"

@@ -32,6 +32,7 @@ DOT_SPACING_M = 0.12
 DOT_DIAMETER_M = 0.04
 BOARD_M = (0.86, 0.74)
 TARGET = "calib_target"
+CALIBRATION_MARKER_FILES = ("calibration.json",)
 
 # Target poses relative to the lens: (off-axis angle of the board centre °, azimuth °, distance m,
 # tilt of the board away from facing the lens °, spin about its normal °).

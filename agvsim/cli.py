@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agvsim.errors import InputError
+from agvsim.errors import InputError, one_line
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default, unless it has none worth showing or the help names it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        d = action.default
+        empty = d is None or d is False or d is argparse.SUPPRESS or (isinstance(d, list) and not d)
+        if empty or "default" in text.lower():
+            return text
+        return super()._get_help_string(action)
 
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
@@ -22,8 +35,13 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _default_out(scenario: str, suffix: str = "") -> Path:
+    """``runs/<scenario name><suffix>``: the output directory when ``--out`` is not given."""
+    return Path("runs") / f"{Path(scenario).stem}{suffix}"
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    from agvsim.outputs import atomic_output_dir
+    from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
     from agvsim.runner import RUN_MARKER_FILES, run_scenario, write_run_files
     from agvsim.scenario import load_scenario
 
@@ -31,21 +49,31 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
     scenario = load_scenario(args.scenario, overrides)
-    out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
+    out = Path(args.out) if args.out else _default_out(args.scenario)
     sensor = None if args.sensor == "none" else args.sensor
     if args.video and sensor != "rendered":
         raise InputError("--video", "--sensor", "a video needs the rendered camera")
-    with atomic_output_dir(out, RUN_MARKER_FILES) as tmp:
+    if args.rerun_connect:
+        from agvsim.viz import viewer_address
+
+        viewer_address(args.rerun_connect)
+    replaced = check_output_dir(out, RUN_MARKER_FILES, "run")
+    recorders = []
+    with atomic_output_dir(out, RUN_MARKER_FILES, "run") as tmp:
         observers = []
         if args.rerun != "off" or args.rerun_connect:
             from agvsim.viz import RerunRecorder
 
             mode = "connect" if args.rerun_connect else args.rerun
-            observers.append(
-                lambda loop: RerunRecorder(
+
+            def recorder(loop):
+                rec = RerunRecorder(
                     scenario, loop, mode=mode, path=tmp / "run.rrd", url=args.rerun_connect
                 )
-            )
+                recorders.append(rec)
+                return rec
+
+            observers.append(recorder)
         if args.video:
             from agvsim.video import FisheyeVideo
 
@@ -58,30 +86,47 @@ def _cmd_run(args: argparse.Namespace) -> int:
     s = result.summary
     status = "completed" if s["completed"] else f"terminated: {s['terminated_reason']}"
     print(
-        f"{out}: {status}; {s['sim_time_s']:.2f} s simulated, {s['distance_m']:.2f} m, "
-        f"cross-track RMS {s['cross_track_rms_m']:.4f} m, real-time factor "
-        f"{s['real_time_factor']:.1f}"
+        f"{out}{replaced_note(replaced)}: {status}; {s['sim_time_s']:.2f} s simulated, "
+        f"{s['distance_m']:.2f} m, cross-track RMS {s['cross_track_rms_m']:.4f} m, "
+        f"real-time factor {s['real_time_factor']:.1f}"
     )
+    lost = [r.unreachable for r in recorders if r.unreachable]
+    if lost:
+        # The run and its files are complete; what was asked of the viewer was not done.
+        print(
+            f"agvsim: {one_line(lost[0])}; the run's files are in {out}, without a Rerun "
+            "recording (--rerun save writes one to view later)",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
+    from agvsim.outputs import check_output_dir, replaced_note
     from agvsim.scenario import load_scenario
-    from agvsim.snapshot import render_snapshot
+    from agvsim.snapshot import SNAPSHOT_MARKER_FILES, render_snapshot
 
     overrides = list(args.overrides)
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
     scenario = load_scenario(args.scenario, overrides)
-    info = render_snapshot(scenario, args.out, time_s=args.time, source=args.scenario)
+    replaced = check_output_dir(args.out, SNAPSHOT_MARKER_FILES, "render")
+    info = render_snapshot(
+        scenario, args.out, time_s=args.time, sensor=_sensor(args.sensor), source=args.scenario
+    )
     seen = sum(lm["uv"] is not None for lm in info["landmarks"])
     total = len(info["landmarks"])
-    print(f"{args.out}: frame at t = {info['t_s']:.2f} s, {seen} of {total} beacons in view")
+    print(
+        f"{args.out}{replaced_note(replaced)}: frame at t = {info['t_s']:.2f} s, "
+        f"{seen} of {total} beacons in view"
+    )
     return 0
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from agvsim.calibration import calibrate
+    from agvsim.calibration import CALIBRATION_MARKER_FILES, calibrate
+    from agvsim.outputs import check_output_dir, replaced_note
     from agvsim.scenario import apply_overrides, load_scenario, scenario_from_mapping
 
     if args.scenario:
@@ -91,6 +136,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     source = args.scenario or "defaults"
     if scenario.camera.lens_model != "equidistant":
         raise InputError(source, "camera.lens_model", "calibration fits the equidistant model")
+    replaced = args.out and check_output_dir(args.out, CALIBRATION_MARKER_FILES, "calibrate")
     report = calibrate(scenario)
     r, t, e = report.result, report.true_lens, report.errors()
     print(f"views used: {report.views_used} of {report.views_total}, {r.n_points} points")
@@ -106,7 +152,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
         from agvsim.outputs import atomic_output_dir
 
-        with atomic_output_dir(args.out, ("calibration.json",)) as tmp:
+        with atomic_output_dir(args.out, CALIBRATION_MARKER_FILES, "calibrate") as tmp:
             for i, image in enumerate(report.images):
                 cv2.imwrite(str(tmp / f"view_{i:02d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
             result = {
@@ -120,20 +166,26 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                 "points": r.n_points,
             }
             (tmp / "calibration.json").write_text(json.dumps(result, indent=2) + "\n")
+        views = len(report.images)
+        print(f"calibration.json and {views} views: {args.out}{replaced_note(replaced)}")
     return 0
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from agvsim.analyze import lateral_model, report_text, write_map
+    from agvsim.analyze import ANALYSIS_MARKER_FILES, lateral_model, report_text, write_map
+    from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
     from agvsim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.overrides)
+    out = Path(args.out) if args.out else _default_out(args.scenario, "_analysis")
+    replaced = check_output_dir(out, ANALYSIS_MARKER_FILES, "analyze")
     model = lateral_model(scenario, compensated=not args.uncompensated)
-    print(report_text(scenario, model))
-    out = Path(args.out) if args.out else Path("runs") / f"{Path(args.scenario).stem}_analysis"
-    out.mkdir(parents=True, exist_ok=True)
-    write_map(scenario, model, out / "k1_k2_map.png")
-    print(f"K1 x K2 map: {out / 'k1_k2_map.png'}")
+    text = report_text(scenario, model)
+    print(text)
+    with atomic_output_dir(out, ANALYSIS_MARKER_FILES, "analyze") as tmp:
+        (tmp / "report.txt").write_text(text + "\n", encoding="utf-8")
+        write_map(scenario, model, tmp / "k1_k2_map.png", progress=sys.stderr.isatty())
+    print(f"K1 x K2 map: {out / 'k1_k2_map.png'}{replaced_note(replaced)}")
     return 0
 
 
@@ -142,9 +194,12 @@ def _sensor(name: str) -> str | None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from agvsim.sweep import RESULTS, run_sweep
+    from agvsim.outputs import check_output_dir
+    from agvsim.sweep import RESULTS, SPEC, parse_grids, run_sweep
 
+    parse_grids(args.grid)  # bad or repeated grids are refused before anything else
     out = Path(args.out)
+    check_output_dir(out, (SPEC, RESULTS), "sweep")  # its own earlier output is resumed
     rows = run_sweep(
         args.scenario, args.grid, out, overrides=args.overrides, seeds=args.seeds,
         workers=args.workers, sensor=_sensor(args.sensor), backend_name=args.backend,
@@ -156,8 +211,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    from agvsim.outputs import check_output_dir
     from agvsim.tune import best_gains_text, run_tune
 
+    # Its own earlier output (the study journal, best.json) is resumed.
+    check_output_dir(args.out, ("study.journal", "best.json"), "tune")
     result = run_tune(
         args.scenario, Path(args.out), trials=args.trials, params=args.param,
         overrides=args.overrides, sampler=args.sampler, grid_points=args.grid_points,
@@ -199,7 +257,9 @@ def _cmd_schema(args: argparse.Namespace) -> int:
 
     text = json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
     if args.out:
-        Path(args.out).write_text(text, encoding="utf-8")
+        from agvsim.outputs import write_text_file
+
+        write_text_file(args.out, text)
     else:
         sys.stdout.write(text)
     return 0
@@ -207,14 +267,24 @@ def _cmd_schema(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``agvsim`` command."""
+    from agvsim import __version__
+
     parser = argparse.ArgumentParser(
         prog="agvsim", description="Closed-loop simulator of a fish-eye vision-guided tracked AGV."
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"agvsim {__version__}")
+    # Every subcommand's help shows the defaults.
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND",
+        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=_HelpFormatter),
+    )  # fmt: skip
 
     run = sub.add_parser("run", help="run a scenario headless and write its output directory")
     run.add_argument("scenario", help="scenario YAML file")
-    run.add_argument("--out", help="output directory (default: runs/<scenario name>)")
+    run.add_argument(
+        "--out",
+        help="output directory (default: runs/<scenario name>, replacing an earlier run there)",
+    )
     run.add_argument("--seed", type=int, help="override the scenario's seed")
     run.add_argument(
         "--sensor",
@@ -228,9 +298,15 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("off", "save", "spawn"),
         default="off",
         help="record the run for the Rerun viewer: save run.rrd in the output directory, or "
-        "spawn a viewer",
+        "spawn a viewer (needs a display; if the viewer cannot start, the run still writes its "
+        "files and exits 1)",
     )
-    run.add_argument("--rerun-connect", metavar="URL", help="stream to a running Rerun viewer")
+    run.add_argument(
+        "--rerun-connect",
+        metavar="URL",
+        help="stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy "
+        "(if none listens there, the run still writes its files and exits 1)",
+    )
     run.add_argument("--video", action="store_true", help="write fisheye.mp4 (rendered sensor)")
     _add_scenario_options(run)
     run.set_defaults(func=_cmd_run)
@@ -238,7 +314,16 @@ def build_parser() -> argparse.ArgumentParser:
     render = sub.add_parser("render", help="render one fish-eye frame with its ground truth")
     render.add_argument("scenario", help="scenario YAML file")
     render.add_argument("--out", required=True, help="output directory")
-    render.add_argument("--time", type=float, default=0.0, help="simulated time of the frame (s)")
+    render.add_argument(
+        "--time", type=float, default=0.0,
+        help="simulated time of the frame (s): the scenario runs closed loop, in any mode, to "
+        "the first control tick at or after it",
+    )  # fmt: skip
+    render.add_argument(
+        "--sensor", choices=("rendered", "analytic"), default="rendered",
+        help="what the AGV navigates by on its way to --time (as agvsim run --sensor; manual "
+        "mode needs none)",
+    )  # fmt: skip
     render.add_argument("--seed", type=int, help="override the scenario's seed")
     _add_scenario_options(render)
     render.set_defaults(func=_cmd_render)
@@ -278,18 +363,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     tune = sub.add_parser("tune", help="Optuna search over gains (extra 'tune')")
     tune.add_argument("scenario", help="scenario YAML file")
-    tune.add_argument("--trials", type=int, required=True, help="trials in the study (in all)")
+    tune.add_argument(
+        "--trials", type=int, required=True,
+        help="trials in the study in all, whichever process ran them (a grid study also ends "
+        "when its grid is exhausted)",
+    )  # fmt: skip
     tune.add_argument(
         "--param", action="append", metavar="KEY.PATH=LOW:HIGH",
         help="a field to tune and its range (repeatable; default control.K1=0:20, "
         "control.K2=0:40)",
     )  # fmt: skip
-    tune.add_argument("--sampler", choices=("tpe", "grid"), default="tpe")
-    tune.add_argument("--grid-points", type=int, default=5, help="per parameter, grid sampler")
-    tune.add_argument("--storage", metavar="URL", help="an RDB server shared by several machines")
     tune.add_argument(
-        "--metric", default="cross_track_rms_m", help="summary.json metric to minimise"
-    )
+        "--sampler", choices=("tpe", "grid"), default="tpe",
+        help="Optuna's sampler: tpe (Bayesian search over the --param ranges) or grid "
+        "(--grid-points values per parameter; the study ends when the grid is exhausted)",
+    )  # fmt: skip
+    tune.add_argument("--grid-points", type=int, default=5, help="per parameter, grid sampler")
+    tune.add_argument(
+        "--storage", metavar="URL",
+        help="an RDB server shared by several machines (postgresql:// needs the extra 'postgres')",
+    )  # fmt: skip
+    tune.add_argument(
+        "--metric", default="cross_track_rms_m",
+        help="summary.json metric to minimise (default cross_track_rms_m; an unknown name is "
+        "refused with the list)",
+    )  # fmt: skip
     _add_backend_options(tune)
     _add_scenario_options(tune)
     tune.set_defaults(func=_cmd_tune)
@@ -313,8 +411,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as e:
         print(f"agvsim: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("agvsim: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        print(f"agvsim: {e}" if e.args else "agvsim: interrupted", file=sys.stderr)
         return 130
 
 

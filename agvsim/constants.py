@@ -2,10 +2,34 @@
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+def package_data_dir(name: str) -> Path:
+    """A folder of shipped data, ``"models"`` or ``"scenarios"``, as a path on disk.
+
+    The repository's top-level ``models/`` and ``scenarios/`` are installed as the packages
+    ``agvsim.models`` and ``agvsim.scenarios`` (pyproject.toml maps them): an editable install
+    resolves them to the source tree, a wheel to its own copy.
+    """
+    root = resources.files(f"agvsim.{name}")
+    if not isinstance(root, Path):  # a zip import: MuJoCo reads models from real files only
+        raise RuntimeError(
+            f"agvsim.{name} is not on the file system ({root}); install agvsim unzipped"
+        )
+    return root
+
+
+MODELS_DIR = package_data_dir("models")
+SCENARIOS_DIR = package_data_dir("scenarios")
 SCENE_XML = MODELS_DIR / "corridor" / "scene.xml"
+
+
+def shipped_scenarios() -> list[Path]:
+    """The scenario files that come with agvsim, sorted by name."""
+    return sorted(SCENARIOS_DIR.glob("*.yaml"))
+
 
 AGV_BODY = "agv"
 AGV_FREEJOINT = "agv_root"

@@ -16,11 +16,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agvsim.constants import MODELS_DIR
+from agvsim.constants import SCENARIOS_DIR
 from agvsim.loop import Loop, Tick
 from agvsim.scenario import Scenario, load_scenario, scenario_from_mapping
 
-DEFAULT_SCENARIO = MODELS_DIR.parent / "scenarios" / "paper_corridor.yaml"
+DEFAULT_SCENARIO = SCENARIOS_DIR / "paper_corridor.yaml"
 IMAGE_SHAPE = (72, 90, 3)
 # Corridor-v0's default randomisation: the start within ±5 cm and ±2° of the start station.
 RL_RANDOMISATION: dict[str, Any] = {"start_offset_m": 0.05, "start_yaw_deg": 2.0}

@@ -1,4 +1,11 @@
-"""Output directories that appear whole or not at all."""
+"""Output directories: one rule for every command, and directories that appear whole or not at all.
+
+The rule (:func:`check_output_dir`): ``--out`` may be missing, empty, or a directory that an
+earlier run of the same command wrote (it holds one of that command's marker files); a file, a
+non-empty directory of anything else, or a path that cannot be created is refused as bad input
+before any work starts. :func:`atomic_output_dir` applies the rule again and writes through a
+temporary directory that replaces ``--out`` only once complete.
+"""
 
 from __future__ import annotations
 
@@ -11,28 +18,79 @@ from pathlib import Path
 from agvsim.errors import InputError
 
 
-@contextlib.contextmanager
-def atomic_output_dir(out: str | Path, marker_files: tuple[str, ...]) -> Iterator[Path]:
-    """Yields a temporary directory that replaces ``out`` when the block completes.
+def _os_reason(e: OSError) -> str:
+    return e.strerror or type(e).__name__
 
-    If the block raises, ``out`` is left as it was and the temporary directory is removed. An
-    existing non-empty ``out`` is replaced only when it holds one of ``marker_files`` (it is then
-    an earlier agvsim output); anything else is refused with an :class:`InputError`.
+
+def check_output_dir(out: str | Path, marker_files: tuple[str, ...], command: str) -> bool:
+    """Checks that ``command`` may write ``out`` and creates its parent directories.
+
+    Args:
+        out: the output directory.
+        marker_files: files whose presence marks earlier output of ``command``.
+        command: the command's name, for the message (``run``, ``sweep``...).
+
+    Returns:
+        True when ``out`` holds earlier output of the command (it will be replaced, or resumed by
+        ``sweep`` and ``tune``), False when it is missing or empty.
+
+    Raises:
+        InputError: naming ``out`` and ``--out``: a file, a non-empty directory that is not
+            earlier output of the command, or a path whose parent cannot be created.
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(str(out), "--out", "exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not any((out / f).exists() for f in marker_files):
+    try:
+        if out.exists() and not out.is_dir():
+            raise InputError(str(out), "--out", "exists and is not a directory")
+        earlier = out.is_dir() and any(out.iterdir())
+    except OSError as e:
+        raise InputError(str(out), "--out", f"cannot be read: {_os_reason(e)}") from None
+    if earlier and not any((out / f).exists() for f in marker_files):
         raise InputError(
             str(out),
             "--out",
-            "is a non-empty directory that is not agvsim output; not replacing it",
+            f"is a non-empty directory that is not earlier 'agvsim {command}' output "
+            f"(no {' or '.join(marker_files)}); not writing into it",
         )
-    out.parent.mkdir(parents=True, exist_ok=True)
+    for parent in out.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise InputError(str(out), "--out", f"cannot be created: {parent} is a file")
+            break
+    # Create the parents and a directory beside ``out``: the surest test that it can be written.
+    probe = out.parent / f".{out.name}.probe-{os.getpid()}"
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as e:
+        raise InputError(str(out), "--out", f"cannot be created: {_os_reason(e)}") from None
+    return earlier
+
+
+def replaced_note(replaced: bool) -> str:
+    """What a command appends to its output path when it replaced earlier output."""
+    return " (replaced the earlier output)" if replaced else ""
+
+
+@contextlib.contextmanager
+def atomic_output_dir(
+    out: str | Path, marker_files: tuple[str, ...], command: str = "run"
+) -> Iterator[Path]:
+    """Yields a temporary directory that replaces ``out`` when the block completes.
+
+    ``out`` is checked by :func:`check_output_dir` first. If the block raises, ``out`` is left
+    as it was and the temporary directory is removed.
+    """
+    out = Path(out)
+    check_output_dir(out, marker_files, command)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
+    try:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+    except OSError as e:
+        raise InputError(str(out), "--out", f"cannot be created: {_os_reason(e)}") from None
     try:
         yield tmp
         if out.exists():
@@ -41,3 +99,29 @@ def atomic_output_dir(out: str | Path, marker_files: tuple[str, ...]) -> Iterato
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+
+
+def write_text_file(path: str | Path, text: str) -> None:
+    """Writes an output file whole (through a temporary file), creating its parent directories.
+
+    Raises:
+        InputError: naming ``path`` and ``--out`` when it is a directory or cannot be written.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(str(path), "--out", "is a directory; give a file name")
+    for parent in path.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise InputError(str(path), "--out", f"cannot be created: {parent} is a file")
+            break
+    tmp = path.parent / f".{path.name}.partial-{os.getpid()}"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+    except OSError as e:
+        raise InputError(str(path), "--out", f"cannot be written: {_os_reason(e)}") from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()

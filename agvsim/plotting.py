@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -15,24 +15,49 @@ if TYPE_CHECKING:
 
 
 def plot_trajectory(scenario: Scenario, result: RunResult, path: Path) -> None:
-    """Top view: corridor, beacons, obstacles, the planned, true and estimated paths."""
+    """Writes ``trajectory.png`` (:func:`trajectory_figure`)."""
+    import matplotlib.pyplot as plt
+
+    fig = trajectory_figure(scenario, result)
+    with warnings.catch_warnings():
+        # A scenario name in a script the font lacks draws as boxes; that is no reason to warn.
+        warnings.filterwarnings("ignore", "Glyph .* missing from font", UserWarning)
+        fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def trajectory_figure(scenario: Scenario, result: RunResult) -> Any:
+    """Top view (corridor, beacons, obstacles, planned, true and estimated paths) over a panel of
+    the errors along the way, where true and estimated paths that overlap at the top view's
+    scale come apart: the cross-track error of the truth and the estimate's position error.
+
+    Returns:
+        The matplotlib figure (laid out; the caller saves and closes it).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
+    from matplotlib.ticker import FuncFormatter
 
     from agvsim.runner import TRAJECTORY_COLUMNS
 
     c = scenario.corridor
     col = TRAJECTORY_COLUMNS.index
     rows = result.rows
+    t = np.array([r[col("t")] for r in rows])
     xy = np.array([[r[col("x")], r[col("y")]] for r in rows])
+    has_est = np.array([r[col("x_est")] is not None for r in rows])
     est = np.array(
         [[r[col("x_est")], r[col("y_est")]] for r in rows if r[col("x_est")] is not None]
     )
+    cross = np.array([r[col("cross_track_m")] for r in rows])
     aspect = c.width_m / c.length_m
-    fig, ax = plt.subplots(figsize=(12, max(2.5, min(8.0, 12 * aspect + 1.5))))
+    top_h = max(2.0, min(7.0, 12 * aspect + 1.0))
+    fig, (ax, err_ax) = plt.subplots(
+        2, 1, figsize=(12, top_h + 3.4), gridspec_kw={"height_ratios": [top_h, 2.2]}
+    )
     ax.add_patch(
         Rectangle((0, -c.width_m / 2), c.length_m, c.width_m, fill=False, lw=1.5, ec="0.3")
     )
@@ -59,21 +84,17 @@ def plot_trajectory(scenario: Scenario, result: RunResult, path: Path) -> None:
             solid_capstyle="butt",
             label=obj.kind.replace("_", " "),
         )
-    if result.beacons:
-        b = np.array([bb["world_xyz"][:2] for bb in result.beacons])
-        ax.scatter(
-            b[:, 0],
-            b[:, 1],
-            c=[bb["rgb"] for bb in result.beacons],
-            s=18,
-            zorder=3,
-            label="beacons (ceiling)",
-        )
+    # One legend entry per beacon colour (a single scatter showed only the first colour).
+    for name in dict.fromkeys(bb["colour"] for bb in result.beacons):
+        same = [bb for bb in result.beacons if bb["colour"] == name]
+        b = np.array([bb["world_xyz"][:2] for bb in same])
+        ax.scatter(b[:, 0], b[:, 1], color=same[0]["rgb"], s=18, zorder=3,
+                   label=f"beacon {name} (ceiling)")  # fmt: skip
     wp = scenario.path().waypoints
     ax.plot(wp[:, 0], wp[:, 1], "--", color="tab:blue", lw=1.2, label="planned path")
-    ax.plot(xy[:, 0], xy[:, 1], color="tab:red", lw=1.5, label="AGV (ground truth)")
+    ax.plot(xy[:, 0], xy[:, 1], color="tab:red", lw=3.0, alpha=0.45, label="AGV (ground truth)")
     if est.size:
-        ax.plot(est[:, 0], est[:, 1], color="tab:green", lw=1.0, label="AGV (estimate)")
+        ax.plot(est[:, 0], est[:, 1], ":", color="tab:green", lw=1.4, label="AGV (estimate)")
     ax.set_aspect("equal")
     ax.set_xlim(-0.3, c.length_m + 0.3)
     ax.set_ylim(-c.width_m / 2 - 0.3, c.width_m / 2 + 0.3)
@@ -87,18 +108,24 @@ def plot_trajectory(scenario: Scenario, result: RunResult, path: Path) -> None:
     )
     handles, labels = ax.get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
-    ax.legend(
-        unique.values(),
-        unique.keys(),
-        loc="upper center",
-        bbox_to_anchor=(0.5, -0.2),
-        ncol=min(len(unique), 7),
-        fontsize=8,
-        frameon=False,
-    )
+    # Right of the top view, clear of its x label.
+    ax.legend(unique.values(), unique.keys(), loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              fontsize=8, frameon=False)  # fmt: skip
+
+    err_ax.plot(t, cross * 100, color="tab:red", lw=1.2, label="cross-track error (truth)")
+    if est.size:
+        loc_err = np.hypot(*(est - xy[has_est]).T)
+        err_ax.plot(t[has_est], loc_err * 100, color="tab:green", lw=1.0,
+                    label="localisation error |estimate - truth|")  # fmt: skip
+    err_ax.axhline(0.0, color="tab:blue", ls="--", lw=0.8)
+    err_ax.set_xlabel("t (s)")
+    # Symmetric log: the start offset (tens of cm) and the millimetres after it both readable.
+    err_ax.set_yscale("symlog", linthresh=1.0)
+    err_ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    err_ax.set_ylabel("error (cm; log beyond ±1)")
+    err_ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    err_ax.grid(alpha=0.3)
     with warnings.catch_warnings():
-        # A scenario name in a script the font lacks draws as boxes; that is no reason to warn.
         warnings.filterwarnings("ignore", "Glyph .* missing from font", UserWarning)
         fig.tight_layout()
-        fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig

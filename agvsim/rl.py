@@ -53,8 +53,12 @@ def train(
     envs: int = 1,
     scenario: str = "paper_corridor",
     overrides: list[str] | None = None,
+    progress: bool | None = None,
 ) -> dict[str, Any]:
-    """Trains PPO and saves ``ppo_corridor.zip`` and ``train.json``."""
+    """Trains PPO and saves ``ppo_corridor.zip`` and ``train.json``.
+
+    ``progress``: a bar of the steps trained on stderr (None: only on a terminal).
+    """
     sb3 = _sb3()
     import gymnasium as gym
     import torch
@@ -76,7 +80,8 @@ def train(
     model = sb3.PPO("MlpPolicy", vec, seed=seed, n_steps=1024 // envs if envs > 1 else 1024,
                     batch_size=256, learning_rate=3e-4, gamma=0.99, verbose=0)  # fmt: skip
     t0 = time.perf_counter()
-    model.learn(total_timesteps=timesteps)
+    show = sys.stderr.isatty() if progress is None else progress
+    model.learn(total_timesteps=timesteps, callback=_progress_callback(sb3, timesteps, show))
     wall = time.perf_counter() - t0
     model.save(out / "ppo_corridor.zip")
     vec.close()
@@ -85,6 +90,26 @@ def train(
             "stable_baselines3": sb3.__version__}  # fmt: skip
     (out / "train.json").write_text(json.dumps(info, indent=2) + "\n")
     return info
+
+
+def _progress_callback(sb3: Any, timesteps: int, show: bool) -> Any:
+    """An SB3 callback driving a tqdm bar (SB3's own needs ``rich``, which we do not ship)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class Progress(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=timesteps, unit="step", desc="PPO", disable=not show)
+
+        def _on_step(self) -> bool:
+            self.bar.n = min(self.num_timesteps, timesteps)
+            self.bar.refresh()
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return Progress()
 
 
 def _metrics(times: np.ndarray, cross: np.ndarray, completed: bool) -> dict[str, Any]:
@@ -105,8 +130,14 @@ def _run_policy(model: Any, path: str, seed: int, overrides: list[str]) -> dict[
     import gymnasium as gym
 
     import agvsim  # noqa: F401
+    from agvsim.scenario import load_scenario
 
-    env = gym.make("AgvSim/Corridor-v0", scenario=path, overrides=overrides, randomisation={})
+    # The time limit of the scenario as run (its duration_s, overrides included), as for the PID;
+    # the env's reset already takes the first tick.
+    sc = load_scenario(path, overrides)
+    steps = max(1, round(sc.duration_s / sc.timing.control_period_s) - 1)
+    env = gym.make("AgvSim/Corridor-v0", scenario=path, overrides=overrides, randomisation={},
+                   max_episode_steps=steps)  # fmt: skip
     try:
         obs, info = env.reset(seed=seed)
         times, cross = [info["t_s"]], [info["cross_track_m"]]
@@ -237,28 +268,45 @@ def write_report(path: Path, model: Path, rows: list[dict[str, Any]], seeds: int
     path.write_text("\n".join(text), encoding="utf-8")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agvsim.rl train|evaluate``."""
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m agvsim.rl``."""
+    fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(
-        prog="python -m agvsim.rl", description=__doc__.splitlines()[0]
+        prog="python -m agvsim.rl", description=__doc__.splitlines()[0], formatter_class=fmt
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    tr = sub.add_parser("train", help="train PPO on the analytic Corridor-v0")
-    tr.add_argument("--algo", choices=("ppo",), default="ppo")
-    tr.add_argument("--timesteps", type=int, default=150_000)
-    tr.add_argument("--envs", type=int, default=1)
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--scenario", default="paper_corridor")
-    tr.add_argument("--set", dest="overrides", action="append", default=[])
-    tr.add_argument("--out", required=True)
-    ev = sub.add_parser("evaluate", help="PPO against the PID on the same scenarios and seeds")
-    ev.add_argument("--model", required=True)
-    ev.add_argument("--seeds", type=int, default=3)
-    ev.add_argument("--scenario", action="append", help="default: " + ", ".join(EVAL_SCENARIOS))
-    ev.add_argument("--set", dest="overrides", action="append", default=[])
-    ev.add_argument("--out", required=True)
+    tr = sub.add_parser("train", help="train PPO on the analytic Corridor-v0", formatter_class=fmt)
+    tr.add_argument("--algo", choices=("ppo",), default="ppo", help="the learning algorithm")
+    tr.add_argument("--timesteps", type=int, default=150_000, help="env steps to train for")
+    tr.add_argument(
+        "--envs", type=int, default=1, help="parallel envs (more than 1: spawned processes)"
+    )
+    tr.add_argument("--seed", type=int, default=0, help="seed of the policy and the envs")
+    tr.add_argument(
+        "--scenario", default="paper_corridor", help="a shipped scenario's name or a YAML file"
+    )
+    override = {
+        "dest": "overrides", "action": "append", "default": [], "metavar": "KEY.PATH=VALUE",
+        "help": "override a scenario field (repeatable)",
+    }  # fmt: skip
+    tr.add_argument("--set", **override)
+    tr.add_argument("--out", required=True, help="directory for ppo_corridor.zip and train.json")
+    ev = sub.add_parser("evaluate", help="PPO against the PID on the same scenarios and seeds",
+                        formatter_class=fmt)  # fmt: skip
+    ev.add_argument("--model", required=True, help="the trained ppo_corridor.zip")
+    ev.add_argument("--seeds", type=int, default=3, help="seeds per scenario, for both")
+    ev.add_argument("--scenario", action="append",
+                    help="scenario to compare on (repeatable); default: "
+                    + ", ".join(EVAL_SCENARIOS))  # fmt: skip
+    ev.add_argument("--set", **override)
+    ev.add_argument("--out", required=True, help="directory for the comparison's results")
     ev.add_argument("--doc", help="also write a Markdown report (e.g. docs/rl_baseline.md)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agvsim.rl train|evaluate``."""
+    args = build_parser().parse_args(argv)
     try:
         if args.command == "train":
             info = train(Path(args.out), timesteps=args.timesteps, seed=args.seed, envs=args.envs,

@@ -19,11 +19,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from agvsim.constants import MODELS_DIR
+from agvsim.constants import SCENARIOS_DIR
 from agvsim.runner import RunResult, run_scenario
 from agvsim.scenario import load_scenario
 
-BASE_SCENARIO = MODELS_DIR.parent / "scenarios" / "robustness.yaml"
+BASE_SCENARIO = SCENARIOS_DIR / "robustness.yaml"
 # Worst cross-track error any case may reach (m): the corridor is 2.4 m wide, the AGV 0.6 m.
 MAX_CROSS_TRACK_M = 0.15
 

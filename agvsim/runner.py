@@ -181,6 +181,8 @@ def run_scenario(
                 if k == n_ticks:
                     break
                 bar.update(1)
+            bar.total = bar.n  # a run that ends early (at the goal, say) ends its bar at 100 %
+            bar.refresh()
     finally:
         for watch in watchers:
             watch.close()

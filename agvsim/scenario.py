@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from agvsim.constants import SCENARIOS_DIR
 from agvsim.control.path import Polyline
 from agvsim.errors import InputError
 from agvsim.perception.lens import LENS_MODELS, Lens, make_lens
@@ -1024,6 +1025,74 @@ def _loc(loc: tuple[Any, ...]) -> str:
     return _walk(loc)[0]
 
 
+_INT_TAG = "tag:yaml.org,2002:int"
+_FLOAT_TAG = "tag:yaml.org,2002:float"
+
+
+def load_yaml_text(text: str, source: str, prefix: tuple[Any, ...] = ()) -> Any:
+    """Parses YAML text (PyYAML's safe loader), refusing what YAML 1.1 reads surprisingly.
+
+    Two things are refused, naming the field: a mapping key given twice (PyYAML keeps the
+    last one silently), and a plain base-60 number such as ``1:5`` (YAML 1.1 reads it as 65;
+    YAML 1.2 dropped them). A quoted ``"1:5"`` is a string as usual.
+
+    Args:
+        text: the YAML text.
+        source: the file (or ``--set``, ``--grid``) for the error.
+        prefix: the field path of the text's top level (a ``--set`` value's key).
+
+    Raises:
+        InputError: for the two cases above; ``yaml.YAMLError`` (and ``RecursionError``) from
+            the parser pass through for the caller to report.
+    """
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node, source, prefix)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def _check_nodes(root: yaml.Node, source: str, prefix: tuple[Any, ...]) -> None:
+    """Duplicate keys and base-60 numbers anywhere under ``root`` (iteratively: no recursion)."""
+    seen: set[int] = set()  # an alias repeats a node: look at each once
+    stack: list[tuple[yaml.Node, tuple[Any, ...]]] = [(root, prefix)]
+    while stack:
+        node, loc = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.ScalarNode):
+            if node.tag in (_INT_TAG, _FLOAT_TAG) and node.style is None and ":" in node.value:
+                raise InputError(
+                    source,
+                    _loc(loc),
+                    f"{node.value} is a base-60 number in YAML 1.1 (not accepted here); write "
+                    "the number in decimal, or quote it for a string",
+                )
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((item, (*loc, i)) for i, item in enumerate(node.value))
+        elif isinstance(node, yaml.MappingNode):
+            lines: dict[Any, int] = {}
+            for key_node, value_node in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    stack.append((value_node, loc))
+                    continue
+                key = key_node.value if isinstance(key_node, yaml.ScalarNode) else id(key_node)
+                line = key_node.start_mark.line + 1
+                if key in lines:
+                    raise InputError(
+                        source,
+                        _loc((*loc, key)),
+                        f"duplicate key (at lines {lines[key]} and {line})",
+                    )
+                lines[key] = line
+                stack.append((value_node, (*loc, key)))
+
+
 def parse_override(text: str) -> tuple[list[str | int], Any]:
     """Parses ``key.path=value`` (value in YAML syntax; ``a.0.b`` indexes a list).
 
@@ -1033,11 +1102,11 @@ def parse_override(text: str) -> tuple[list[str | int], Any]:
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
         raise InputError("--set", text, "expected key.path=value")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError as e:
-        raise InputError("--set", key, f"value is not valid YAML: {e}") from None
     parts: list[str | int] = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    try:
+        value = load_yaml_text(raw, "--set", tuple(parts)) if raw.strip() else None
+    except (yaml.YAMLError, RecursionError) as e:
+        raise InputError("--set", key, f"value is not valid YAML: {e}") from None
     return parts, value
 
 
@@ -1095,7 +1164,7 @@ def read_yaml(path: Path) -> dict[str, Any]:
     except OSError as e:
         raise InputError(source, "", f"cannot read: {e.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml_text(text, source)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -1133,17 +1202,30 @@ def scenario_from_mapping(data: dict[str, Any], source: str) -> Scenario:
     return scenario
 
 
+def resolve_scenario_path(path: str | Path) -> Path:
+    """``path``, or the shipped scenario of that name when ``path`` is a bare file name not found.
+
+    So ``agvsim run paper_corridor.yaml`` works from any directory; a file of that name in the
+    working directory comes first.
+    """
+    path = Path(path)
+    if path.parent == Path(".") and not path.exists() and (SCENARIOS_DIR / path.name).is_file():
+        return SCENARIOS_DIR / path.name
+    return path
+
+
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
     """Loads, overrides, validates and checks a scenario file.
 
     Args:
-        path: the YAML file.
+        path: the YAML file; a bare name not in the working directory may name a shipped
+            scenario (:func:`resolve_scenario_path`).
         overrides: ``key.path=value`` strings, applied in order before validation.
 
     Raises:
         InputError: on any bad input, naming the file and the field.
     """
-    path = Path(path)
+    path = resolve_scenario_path(path)
     data = read_yaml(path)
     source = str(path) if not overrides else f"{path} (with --set)"
     data = apply_overrides(data, list(overrides or []), source)

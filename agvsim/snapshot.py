@@ -10,13 +10,11 @@ import numpy as np
 
 from agvsim.camera import Camera
 from agvsim.errors import InputError
-from agvsim.faults import FaultInjector
-from agvsim.loop import manual_schedule
-from agvsim.outputs import atomic_output_dir
+from agvsim.loop import Loop
+from agvsim.outputs import atomic_output_dir, check_output_dir
 from agvsim.perception.rectify import ceiling_view
 from agvsim.runner import versions
 from agvsim.scenario import Scenario
-from agvsim.sim import Simulation
 
 SNAPSHOT_MARKER_FILES = ("frame.json",)
 # The ceiling view written next to the fish-eye image: 5 mm pixels.
@@ -24,42 +22,54 @@ RECTIFIED_METRES_PER_PX = 0.005
 
 
 def render_snapshot(
-    scenario: Scenario, out: str | Path, *, time_s: float = 0.0, source: str = "scenario"
+    scenario: Scenario,
+    out: str | Path,
+    *,
+    time_s: float = 0.0,
+    sensor: str | None = "rendered",
+    source: str = "scenario",
 ) -> dict:
     """Renders the frame at the first control tick at or after ``time_s`` and writes ``out``.
 
-    The scenario's faults in force at that time are in the image (a dropped frame is not: the
-    snapshot shows what the camera saw).
+    The AGV gets there as ``agvsim run`` would take it: a closed-loop run of the scenario (any
+    mode) with the same seed, navigating by ``sensor`` (manual mode needs none: its schedule
+    drives it open loop). The scenario's faults in force at that time are in the image (a dropped
+    frame is not: the snapshot shows what the camera saw).
 
     Writes ``fisheye.png`` (RGB), ``rectified.png`` (the metric ceiling-plane view) and
     ``frame.json`` (lens, ``world_from_camera``, landmarks with their ground-truth ``uv``).
 
     Raises:
-        InputError: for a time outside the run, or a time > 0 in a mode this version cannot drive.
+        InputError: for a time outside the run, a navigating mode without a sensor, or an
+            output directory that cannot be written (checked before the run).
 
     Returns:
         The ``frame.json`` mapping.
     """
-    if time_s < 0 or time_s > scenario.duration_s:
+    if not 0 <= time_s <= scenario.duration_s:
         raise InputError(source, "--time", f"must lie in [0, duration_s = {scenario.duration_s:g}]")
-    if time_s > 0 and scenario.mode != "manual":
+    if scenario.mode == "manual":
+        sensor = None
+    elif sensor is None:
         raise InputError(
-            source, "mode", "only manual mode can be driven to --time > 0 in this version"
+            source, "--sensor", f"mode '{scenario.mode}' navigates by the camera: it needs a sensor"
         )
+    check_output_dir(out, SNAPSHOT_MARKER_FILES, "render")
     rng = np.random.default_rng(scenario.seed)
-    sim = Simulation(scenario, rng)
-    schedule = manual_schedule(scenario)
-    camera_rng, fault_rng = rng.spawn(2)
-    faults = FaultInjector(scenario.faults, sim, fault_rng)
-    while sim.time_s < time_s - 1e-9:
-        faults.update(sim.time_s)
-        sim.step(*schedule.command(sim.time_s))
-    faults.update(sim.time_s)
-    conditions = faults.frame(sim.time_s)
-    with Camera(sim.model, sim.info.beacons, scenario.camera, camera_rng) as camera:
+    loop = Loop(scenario, sensor, rng)
+    try:
+        while loop.time_s < time_s - 1e-9:
+            loop.tick()
+    finally:
+        loop.close()
+    sim, world = loop.sim, loop.world
+    loop.faults.update(loop.time_s)
+    conditions = loop.faults.frame(loop.time_s)
+    camera_rng = rng.spawn(1)[0]  # the snapshot's own image noise, apart from the run's
+    with Camera(sim.model, sim.info.beacons, world.camera, camera_rng) as camera:
         frame = camera.capture(sim.data, conditions.extra_noise_std)
         lens = camera.lens
-    lm = scenario.landmarks
+    lm = world.landmarks
     face = sim.info.beacons[0]["world_xyz"][2] if sim.info.beacons else lm.mounting_height_m
     ceiling = ceiling_view(
         lens,
@@ -92,7 +102,7 @@ def render_snapshot(
         "seed": scenario.seed,
         "versions": versions(),
     }
-    with atomic_output_dir(out, SNAPSHOT_MARKER_FILES) as tmp:
+    with atomic_output_dir(out, SNAPSHOT_MARKER_FILES, "render") as tmp:
         cv2.imwrite(str(tmp / "fisheye.png"), cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR))
         rectified = ceiling.apply(frame.image)
         cv2.imwrite(str(tmp / "rectified.png"), cv2.cvtColor(rectified, cv2.COLOR_RGB2BGR))

@@ -5,7 +5,8 @@ Every finished run appends one row to ``results.csv`` (the parameters, the seed,
 every ``summary.json`` metric), so re-running the same command resumes: runs already recorded
 are skipped. A run that fails is recorded with its error and does not stop the sweep. At the end
 the file is rewritten in grid order, and a two-parameter grid gets ``heatmap.png`` of the mean
-cross-track RMS.
+cross-track RMS. Ctrl-C (SIGINT) stops the workers (or cancels the Ray tasks) at once, keeps every
+run that had finished and says how to resume; a terminal shows a progress bar.
 
 Workers are separate processes (``spawn``: an EGL renderer does not survive a ``fork``), each
 building its own world and renderer.
@@ -17,7 +18,9 @@ import csv
 import itertools
 import json
 import multiprocessing
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -75,12 +78,32 @@ def parse_grid(spec: str) -> tuple[str, list[Any]]:
         if count < 1:
             raise InputError("--grid", spec, "a range needs at least one point")
         return key, [float(v) for v in np.linspace(start, stop, count)]
+    if len(parts) == 2 and "," not in raw and not raw.lstrip().startswith(("[", "{", '"', "'")):
+        # YAML 1.1 would read 1:5 as the base-60 number 65.
+        raise InputError("--grid", spec, "a range is start:stop:count (the count is missing)")
+    from agvsim.scenario import load_yaml_text
+
     # The values as a YAML flow sequence: commas inside [...] or {...} stay with their value.
     try:
-        values = yaml.safe_load(f"[{raw}]")
-    except yaml.YAMLError:
+        path = tuple(int(p) if p.isdigit() else p for p in key.split("."))
+        values = load_yaml_text(f"[{raw}]", "--grid", path)
+    except (yaml.YAMLError, RecursionError):
         raise InputError("--grid", spec, "the values are not a comma-separated YAML list") from None
     return key, values
+
+
+def parse_grids(specs: list[str]) -> list[tuple[str, list[Any]]]:
+    """:func:`parse_grid` of each spec; a key given twice is refused (its grids would multiply).
+
+    Raises:
+        InputError: naming ``--grid`` and the repeated key.
+    """
+    grids = [parse_grid(s) for s in specs]
+    keys = [k for k, _ in grids]
+    for key in keys:
+        if keys.count(key) > 1:
+            raise InputError("--grid", key, "given twice; list all its values in one --grid")
+    return grids
 
 
 def make_tasks(grids: list[tuple[str, list[Any]]], base_seed: int, seeds: int) -> list[Task]:
@@ -163,6 +186,29 @@ def _flatten(key: str, value: Any) -> dict[str, Any]:
 # --- backends -------------------------------------------------------------------------------------
 
 
+def _init_worker() -> None:
+    # Ctrl-C reaches the whole process group: the parent alone handles it and stops the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # tqdm's default lock is a named semaphore, reported as leaked when the parent terminates a
+    # worker; a worker draws no bars of its own, so a thread lock is enough.
+    from tqdm import tqdm
+
+    tqdm.set_lock(threading.RLock())
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Ends the pool now, its running tasks included (a run takes seconds to minutes)."""
+    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
+        pool.terminate_workers()
+        return
+    procs = list((pool._processes or {}).values())  # before 3.14 only the executor holds them
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _local_backend(workers: int) -> Callable[[Callable, list], Iterator]:
     def run(fn: Callable, argsets: list) -> Iterator:
         if workers <= 1:
@@ -170,12 +216,27 @@ def _local_backend(workers: int) -> Callable[[Callable, list], Iterator]:
                 yield fn(*args)
             return
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            pending = {pool.submit(fn, *args) for args in argsets}
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
+        pending = {pool.submit(fn, *args) for args in argsets}
+        try:
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
                     yield fut.result()
+        except KeyboardInterrupt:
+            # Runs that finished while we waited are kept; the running ones are stopped.
+            finished = [f for f in pending if f.done() and not f.cancelled()]
+            _stop_workers(pool)
+            pending = set()
+            for fut in finished:
+                if fut.exception() is None:
+                    yield fut.result()
+            raise
+        finally:
+            if pending:  # interrupted, or the caller stopped early
+                _stop_workers(pool)
+            else:
+                pool.shutdown(wait=True)
 
     return run
 
@@ -195,6 +256,7 @@ def _ray_backend(workers: int, address: str | None) -> Callable[[Callable, list]
                 ray.init(address=address, log_to_driver=False)
             else:
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        pending: list = []
         try:
             remote = ray.remote(num_cpus=1)(fn)
             pending = [remote.remote(*args) for args in argsets]
@@ -202,7 +264,20 @@ def _ray_backend(workers: int, address: str | None) -> Callable[[Callable, list]
                 done, pending = ray.wait(pending, num_returns=1)
                 for ref in done:
                     yield ray.get(ref)
+        except KeyboardInterrupt:
+            # Runs that finished while we waited are kept; the others are cancelled (finally).
+            finished: list = []
+            if pending:
+                finished, pending = ray.wait(pending, num_returns=len(pending), timeout=0)
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            pending = []
+            for ref in finished:
+                yield ray.get(ref)
+            raise
         finally:
+            for ref in pending:  # the caller stopped early: free the cluster's CPUs
+                ray.cancel(ref, force=True)
             if started:
                 ray.shutdown()
 
@@ -259,15 +334,63 @@ def write_results(path: Path, keys: list[str], rows: list[dict[str, Any]]) -> No
     tmp.replace(path)
 
 
-def heatmap(path: Path, grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]]) -> bool:
-    """``heatmap.png`` of the mean cross-track RMS over a two-parameter grid (False if not one)."""
+def colour_limits(values: np.ndarray) -> tuple[float, float]:
+    """Colour-scale limits that one outlier cannot flatten.
+
+    The range of the values within Tukey's fences (1.5 interquartile ranges beyond the
+    quartiles): values outside them are drawn in the end colour and marked, so the other cells
+    keep their contrast. Data without outliers keeps its full range.
+
+    Args:
+        values: the cells, any shape; NaN (failed) cells are ignored.
+    """
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return 0.0, 1.0
+    if v.size >= 4:  # quartiles of fewer values say little
+        q1, q3 = np.percentile(v, [25, 75])
+        v = v[(v >= q1 - 1.5 * (q3 - q1)) & (v <= q3 + 1.5 * (q3 - q1))]
+    lo, hi = float(v.min()), float(v.max())
+    if hi <= lo:  # all (inner) cells alike
+        pad = 0.05 * abs(lo) or 0.5
+        lo, hi = lo - pad, hi + pad
+    return lo, hi
+
+
+def label_colour(rgba: tuple[float, ...]) -> str:
+    """``"black"`` on a light cell, ``"white"`` on a dark one.
+
+    The threshold 0.179 on the WCAG relative luminance is where black and white text have the
+    same contrast ratio with the cell.
+
+    Args:
+        rgba: the cell's colour, sRGB components in [0, 1] (alpha ignored).
+    """
+    lin = [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in rgba[:3]]
+    luminance = 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+    return "black" if luminance > 0.179 else "white"
+
+
+def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]], scenario: str):
+    """The figure of ``heatmap.png`` (a matplotlib Figure), or None if the grid is not 2-D numbers.
+
+    Each cell is the mean cross-track RMS over its seeds, labelled with its value in a colour that
+    contrasts with the cell; cells beyond the colour scale (see `colour_limits`) are labelled
+    with ▲ or ▼, failed points are grey.
+
+    Args:
+        grids: the two grids, (key, values): x then y.
+        rows: results rows (``point`` in ``itertools.product`` order, ``status``, the metric).
+        scenario: how the title names the scenario.
+    """
     if len(grids) != 2:
-        return False
+        return None
     (kx, vx), (ky, vy) = grids
     try:
         xs, ys = [float(v) for v in vx], [float(v) for v in vy]
     except (TypeError, ValueError):
-        return False
+        return None
     import matplotlib
 
     matplotlib.use("Agg")
@@ -283,18 +406,46 @@ def heatmap(path: Path, grids: list[tuple[str, list[Any]]], rows: list[dict[str,
             vals = by_point.get(i * len(ys) + j)  # points run in itertools.product order
             if vals:
                 grid[j, i] = np.mean(vals) * 100
+    lo, hi = colour_limits(grid)
+    finite = grid[np.isfinite(grid)]
+    below, above = bool((finite < lo).any()), bool((finite > hi).any())
+    cmap = matplotlib.colormaps["viridis_r"].with_extremes(bad="0.85")
     fig, ax = plt.subplots(figsize=(1.2 * len(xs) + 3, 0.9 * len(ys) + 2.5))
-    im = ax.imshow(grid, origin="lower", cmap="viridis_r", aspect="auto")
+    im = ax.imshow(grid, origin="lower", cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
     ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
     ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
     ax.set_xlabel(kx)
     ax.set_ylabel(ky)
     for j in range(len(ys)):
         for i in range(len(xs)):
-            text = "failed" if np.isnan(grid[j, i]) else f"{grid[j, i]:.1f}"
-            ax.text(i, j, text, ha="center", va="center", color="w", fontsize=8)
-    fig.colorbar(im, ax=ax, label="cross-track RMS (cm), mean over seeds")
+            value = grid[j, i]
+            if np.isnan(value):
+                text = "failed"
+            else:
+                text = f"{value:.1f}" + ("▲" if value > hi else "▼" if value < lo else "")
+            colour = label_colour(cmap(im.norm(value)))
+            ax.text(i, j, text, ha="center", va="center", color=colour, fontsize=8)
+    seeds = max((len(v) for v in by_point.values()), default=1)
+    ax.set_title(
+        f"Cross-track RMS (cm), mean over {seeds} seed{'s' if seeds > 1 else ''}\n{scenario}",
+        fontsize=10,
+    )
+    extend = {(False, False): "neither", (True, False): "min", (False, True): "max"}
+    label = "cross-track RMS (cm)" + (": ▲▼ beyond the scale" if below or above else "")
+    fig.colorbar(im, ax=ax, label=label, extend=extend.get((below, above), "both"))
     fig.tight_layout()
+    return fig
+
+
+def heatmap(
+    path: Path, grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]], scenario: str = ""
+) -> bool:
+    """Writes ``heatmap.png`` (see `heatmap_figure`); False if the grid is not 2-D numbers."""
+    fig = heatmap_figure(grids, rows, scenario)
+    if fig is None:
+        return False
+    import matplotlib.pyplot as plt
+
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return True
@@ -328,7 +479,7 @@ def run_sweep(
         raise InputError("--grid", "", "give at least one --grid key.path=values")
     if seeds < 1 or workers < 1:
         raise InputError("--seeds/--workers", str(min(seeds, workers)), "must be at least 1")
-    grids = [parse_grid(s) for s in grid_specs]
+    grids = parse_grids(grid_specs)
     keys = [k for k, _ in grids]
     base = load_scenario(scenario_path, overrides or [])
     tasks = make_tasks(grids, base.seed, seeds)
@@ -352,16 +503,26 @@ def run_sweep(
         rerun_dir = str(out / "recordings")
     run = backend(backend_name, workers, address)
     show = sys.stderr.isatty() if progress is None else progress
-    with tqdm(
-        total=len(tasks), initial=len(tasks) - len(todo), disable=not show, unit="run"
-    ) as bar:
-        argsets = [(str(scenario_path), list(overrides or []), t, sensor, rerun_dir) for t in todo]
-        for row in run(run_task, argsets):
-            rows.append(row)
-            _append(results, keys, row, rows)
-            bar.update(1)
+    argsets = [(str(scenario_path), list(overrides or []), t, sensor, rerun_dir) for t in todo]
+    finished = run(run_task, argsets)
+    try:
+        with tqdm(
+            total=len(tasks), initial=len(tasks) - len(todo), disable=not show, unit="run"
+        ) as bar:
+            for row in finished:
+                rows.append(row)
+                _append(results, keys, row, rows)
+                bar.update(1)
+    except KeyboardInterrupt:
+        finished.close()  # stops the workers if the backend has not already
+        write_results(results, keys, rows)
+        # One line for the user: the CLI prints the interrupt's message instead of its own.
+        raise KeyboardInterrupt(
+            f"sweep interrupted: {len(rows)} of {len(tasks)} runs kept in {results}; "
+            f"run the same command again to run the other {len(tasks) - len(rows)}"
+        ) from None
     write_results(results, keys, rows)
-    heatmap(out / "heatmap.png", grids, rows)
+    heatmap(out / "heatmap.png", grids, rows, scenario=f"{base.name} ({Path(scenario_path).name})")
     return sorted(rows, key=lambda r: (int(r["point"]), int(r["seed"])))
 
 

@@ -1,16 +1,27 @@
 """``agvsim tune``: Optuna search over controller gains (extra ``tune``), on the sweep backends.
 
 The study is stored as an Optuna journal file in the output directory (``study.journal``; safe for
-several processes), or in an RDB server with ``--storage URL`` (several machines). Trials are
-asked in batches of ``--workers``, each run over ``--seeds`` seeds on the local pool or Ray, and
-told the mean of the metric; a run that fails (or does not complete) fails its trial. The best
-gains go to ``best.json`` and the optimisation history to ``history.png``.
+several processes), or in an RDB server with ``--storage URL`` (several machines; PostgreSQL needs
+the extra ``postgres``). Trials are asked up to ``--workers`` at a time, each run over ``--seeds``
+seeds on the local pool or Ray, and told the mean of the metric; a run that fails (or does not
+complete) fails its trial. ``--trials`` counts the trials of the whole study, whichever process
+ran them, so several processes or machines sharing a study share its budget. A grid study ends
+when every point of its grid is evaluated. The best gains go to ``best.json`` and the
+optimisation history to ``history.png``.
+
+A study records what it optimises (the resolved scenario, the parameters and their ranges, the
+metric, the sampler, seeds and sensor); continuing it with a different one is refused.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import shlex
+import socket
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +31,21 @@ from agvsim.errors import InputError
 from agvsim.sweep import Task, backend, run_task
 
 DEFAULT_PARAMS = ("control.K1=0:20", "control.K2=0:40")
+# summary.json numbers that make sense to minimise.
+METRICS = (
+    "cross_track_rms_m", "cross_track_max_m", "cross_track_rms_after_5s_m",
+    "cross_track_max_after_5s_m", "heading_rms_deg", "localisation_rms_m", "localisation_max_m",
+    "localisation_heading_rms_deg", "beacon_pixel_rms_px", "tracker_reinits", "relocalisations",
+    "frames_without_fix", "frames_dropped", "first_fix_s", "longest_without_fix_s",
+    "protective_stops", "localisation_lost_stops", "sim_time_s",
+)  # fmt: skip
+# Of those, the ones perception reports: null in every run without a sensor.
+PERCEPTION_METRICS = (
+    "localisation_rms_m", "localisation_max_m", "localisation_heading_rms_deg",
+    "beacon_pixel_rms_px", "tracker_reinits", "relocalisations", "frames_without_fix",
+    "frames_dropped", "first_fix_s",
+)  # fmt: skip
+SPEC_ATTR = "agvsim"  # the study's user attribute that records what it optimises
 
 
 def _optuna():
@@ -48,6 +74,118 @@ def parse_param(spec: str) -> tuple[str, float, float]:
     return key.strip(), low, high
 
 
+def check_metric(metric: str, sensor: str | None) -> None:
+    """Refuses a metric that no run reports (before any trial runs).
+
+    Raises:
+        InputError: naming ``--metric`` and the valid ones.
+    """
+    if metric not in METRICS:
+        raise InputError(
+            "--metric", metric, f"unknown metric; expected one of {', '.join(METRICS)}"
+        )
+    if sensor is None and metric in PERCEPTION_METRICS:
+        raise InputError(
+            "--metric", metric, "is null in every run without a sensor (--sensor none)"
+        )
+
+
+def shown_url(url: str) -> str:
+    """The storage URL without its password (for messages and ``best.json``)."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        parsed = make_url(url)
+    except ArgumentError:
+        return url
+    return url if parsed.password is None else parsed.render_as_string(hide_password=True)
+
+
+def open_storage(optuna: Any, storage: str | None, out: Path) -> Any:
+    """The journal file in ``out``, or the RDB storage at ``storage``.
+
+    Raises:
+        InputError: naming ``--storage`` when its URL is malformed, its database driver is not
+            installed (with the extra to install), or its server cannot be reached.
+    """
+    if storage is None:
+        from optuna.storages import JournalStorage
+        from optuna.storages.journal import JournalFileBackend
+
+        return JournalStorage(JournalFileBackend(str(out / "study.journal")))
+    from sqlalchemy.exc import ArgumentError, IntegrityError, OperationalError, ProgrammingError
+
+    shown = shown_url(storage)
+    try:
+        for attempt in range(4):
+            try:
+                return optuna.storages.RDBStorage(storage)
+            except (IntegrityError, ProgrammingError):
+                # Two processes creating the tables of an empty database at once: one of them
+                # finds a table or type the other has just made. Again, it finds them all.
+                time.sleep(0.2 * (attempt + 1))
+        return optuna.storages.RDBStorage(storage)
+    except ImportError as e:  # optuna re-raises the driver's ImportError as its cause
+        cause = e.__cause__ if isinstance(e.__cause__, ImportError) else e
+        driver = f"the database driver '{cause.name}'" if cause.name else "its database driver"
+        raise InputError(
+            "--storage", shown,
+            f"{driver} is not installed; for postgresql:// URLs install the 'postgres' extra: "
+            "pip install 'agvsim[postgres]'",
+        ) from None  # fmt: skip
+    except ArgumentError as e:
+        raise InputError("--storage", shown, f"not a database URL ({e})") from None
+    except OperationalError as e:
+        reason = str(e.orig).strip().splitlines()[0] if e.orig is not None else str(e)
+        raise InputError("--storage", shown, f"cannot open the database: {reason}") from None
+
+
+def _grid_sampler(optuna: Any, search: dict[str, list[float]], seed: int) -> Any:
+    class Grid(optuna.samplers.GridSampler):
+        """Optuna's grid sampler, minus its ``study.stop()`` (which only works inside
+        ``study.optimize``): our ask-and-tell loop ends the study when the grid is exhausted."""
+
+        def after_trial(self, study: Any, trial: Any, state: Any, values: Any) -> None:
+            pass
+
+    return Grid(search, seed=seed)
+
+
+def _check_spec(study: Any, spec: dict[str, Any], source: str, field: str) -> None:
+    """Records what a new study optimises; refuses to continue one that optimises another."""
+    held = study.user_attrs.get(SPEC_ATTR)
+    place = "another --out" if field == "--out" else "another database in --storage"
+    if held is None:
+        if study.trials:
+            raise InputError(
+                source, field,
+                f"holds a study ({study.study_name}) that does not record what it optimises "
+                f"(an older agvsim); use {place}",
+            )  # fmt: skip
+        study.set_user_attr(SPEC_ATTR, spec)
+        return
+    if held == spec:
+        return
+
+    def text(key: str, value: Any) -> str:
+        if key == "params":
+            return "--param " + " ".join(f"{k}={lo:g}:{hi:g}" for k, lo, hi in value)
+        return f"--{key.replace('_', '-')} {value}"
+
+    diffs = [
+        "another scenario or other --set values"
+        if k == "scenario"
+        else f"{text(k, held.get(k))}, not {text(k, spec[k])}"
+        for k in spec
+        if held.get(k) != spec[k]
+    ]
+    raise InputError(
+        source, field,
+        f"holds a different study, {study.study_name}, made with {'; '.join(diffs)}; use {place}",
+    )  # fmt: skip
+
+
 def run_tune(
     scenario_path: str,
     out: Path,
@@ -64,9 +202,30 @@ def run_tune(
     address: str | None = None,
     storage: str | None = None,
     metric: str = "cross_track_rms_m",
+    progress: bool | None = None,
 ) -> dict[str, Any]:
-    """Runs (or continues) a study; returns the best trial as ``best.json`` has it."""
+    """Runs (or continues) a study; returns the best trial as ``best.json`` has it.
+
+    Args:
+        progress: show a progress bar on stderr (trials done, best value so far); by default
+            only when stderr is a terminal.
+
+    Raises:
+        InputError: on a bad argument, scenario or storage, or an output directory (or storage)
+            that holds a study of something else.
+    """
+    if trials < 1:
+        raise InputError("--trials", str(trials), "must be at least 1")
+    if seeds < 1 or workers < 1:
+        raise InputError("--seeds/--workers", str(min(seeds, workers)), "must be at least 1")
+    if sampler not in ("tpe", "grid"):
+        raise InputError("--sampler", sampler, "expected tpe or grid")
+    if sampler == "grid" and grid_points < 1:
+        raise InputError("--grid-points", str(grid_points), "must be at least 1")
+    check_metric(metric, sensor)
     optuna = _optuna()
+    from tqdm import tqdm
+
     from agvsim.scenario import load_scenario
 
     space = [parse_param(p) for p in (params or DEFAULT_PARAMS)]
@@ -74,48 +233,81 @@ def run_tune(
     for key, low, high in space:  # the bounds must be valid scenario values
         load_scenario(scenario_path, [*(overrides or []), f"{key}={low}"])
         load_scenario(scenario_path, [*(overrides or []), f"{key}={high}"])
-    if trials < 1:
-        raise InputError("--trials", str(trials), "must be at least 1")
     out.mkdir(parents=True, exist_ok=True)
-    if storage is None:
-        from optuna.storages import JournalStorage
-        from optuna.storages.journal import JournalFileBackend
-
-        storage_obj: Any = JournalStorage(JournalFileBackend(str(out / "study.journal")))
-    else:
-        storage_obj = storage
+    storage_obj = open_storage(optuna, storage, out)
+    target = trials
     if sampler == "grid":
         search = {k: [float(v) for v in np.linspace(lo, hi, grid_points)] for k, lo, hi in space}
-        smp = optuna.samplers.GridSampler(search, seed=base.seed)
-    elif sampler == "tpe":
-        smp = optuna.samplers.TPESampler(seed=base.seed)
+        smp = _grid_sampler(optuna, search, base.seed)
+        # Optuna gives trial n < grid size the grid's point n: the first trials cover the grid.
+        target = min(trials, grid_points ** len(space))
     else:
-        raise InputError("--sampler", sampler, "expected tpe or grid")
+        smp = optuna.samplers.TPESampler(seed=base.seed)
     study = optuna.create_study(
         study_name=f"agvsim-{Path(scenario_path).stem}", storage=storage_obj, sampler=smp,
         direction="minimize", load_if_exists=True,
     )  # fmt: skip
+    spec = {
+        "scenario": base.model_dump(mode="json"),
+        "params": [[k, lo, hi] for k, lo, hi in space],
+        "metric": metric,
+        "sampler": sampler,
+        "grid_points": grid_points if sampler == "grid" else None,
+        "seeds": seeds,
+        "sensor": sensor,
+    }
+    if storage is None:
+        _check_spec(study, spec, str(out), "--out")
+    else:
+        _check_spec(study, spec, "--storage", shown_url(storage))
     run = backend(backend_name, workers, address)
-    finished = sum(t.state.is_finished() for t in study.trials)
-    while finished < trials:
-        batch = [study.ask() for _ in range(min(workers, trials - finished))]
-        tasks = []
-        for trial in batch:
-            values = tuple((k, trial.suggest_float(k, lo, hi)) for k, lo, hi in space)
-            tasks += [Task(trial.number, values, base.seed + i) for i in range(seeds)]
-        argsets = [(str(scenario_path), list(overrides or []), t, sensor, None) for t in tasks]
-        results: dict[int, list[dict[str, Any]]] = {}
-        for row in run(run_task, argsets):
-            results.setdefault(int(row["point"]), []).append(row)
-        for trial in batch:
-            rows = results.get(trial.number, [])
-            good = [r for r in rows if r.get("status") == "ok" and r.get("completed")]
-            if len(good) < seeds or any(r.get(metric) is None for r in good):
-                study.tell(trial, state=optuna.trial.TrialState.FAIL)
-            else:
-                study.tell(trial, float(np.mean([r[metric] for r in good])))
-            finished += 1
-    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    state = optuna.trial.TrialState
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+
+    def taken() -> int:  # trials finished or running, by any process sharing the study
+        return len(study.get_trials(deepcopy=False, states=(*_finished(state), state.RUNNING)))
+
+    def finished() -> int:
+        return len(study.get_trials(deepcopy=False, states=_finished(state)))
+
+    show = sys.stderr.isatty() if progress is None else progress
+    with tqdm(total=target, initial=min(finished(), target), disable=not show, unit="trial",
+              desc="tune") as bar:  # fmt: skip
+        _show_best(bar, study, metric)
+        while True:
+            # One trial at a time, each after counting the study again: processes sharing it
+            # stop together at --trials.
+            batch = []
+            while len(batch) < workers and taken() < target:
+                trial = study.ask()
+                trial.set_user_attr("worker", worker)
+                batch.append(trial)
+            if not batch:
+                break
+            told: set[int] = set()
+            try:
+                tasks = []
+                for trial in batch:
+                    values = tuple((k, trial.suggest_float(k, lo, hi)) for k, lo, hi in space)
+                    tasks += [Task(trial.number, values, base.seed + i) for i in range(seeds)]
+                argsets = [(str(scenario_path), list(overrides or []), t, sensor, None)
+                           for t in tasks]  # fmt: skip
+                by_number = {trial.number: trial for trial in batch}
+                results: dict[int, list[dict[str, Any]]] = {}
+                for row in run(run_task, argsets):
+                    number = int(row["point"])
+                    rows = results.setdefault(number, [])
+                    rows.append(row)
+                    if len(rows) == seeds:  # every seed of this trial is in: tell it now
+                        _tell(optuna, study, by_number[number], rows, metric)
+                        told.add(number)
+                        bar.n = min(finished(), target)
+                        _show_best(bar, study, metric)
+            finally:  # a trial left running (an error, Ctrl-C) would count forever: fail it
+                for trial in batch:
+                    if trial.number not in told:
+                        study.tell(trial, state=state.FAIL)
+    complete = study.get_trials(deepcopy=False, states=(state.COMPLETE,))
     if not complete:
         raise InputError(str(scenario_path), "tune", "no trial completed; see the runs' errors")
     best = study.best_trial
@@ -127,14 +319,39 @@ def run_tune(
         "trials": len(study.trials),
         "complete": len(complete),
         "sampler": sampler,
-        "storage": storage or str(out / "study.journal"),
-        "run_best": "agvsim run "
-        + str(scenario_path)
-        + "".join(f" --set {k}={v:.6g}" for k, v in best.params.items()),
+        "storage": shown_url(storage) if storage else str(out / "study.journal"),
+        "run_best": shlex.join(
+            ["agvsim", "run", str(scenario_path)]
+            + [a for o in overrides or [] for a in ("--set", o)]
+            + [a for k, v in best.params.items() for a in ("--set", f"{k}={v:.6g}")]
+        ),
     }
+    if sampler == "grid":
+        result["grid_size"] = grid_points ** len(space)
     (out / "best.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     _history_plot(optuna, study, out / "history.png")
     return result
+
+
+def _finished(state: Any) -> tuple[Any, ...]:
+    return (state.COMPLETE, state.FAIL, state.PRUNED)
+
+
+def _tell(optuna: Any, study: Any, trial: Any, rows: list[dict[str, Any]], metric: str) -> None:
+    good = [r for r in rows if r.get("status") == "ok" and r.get("completed")]
+    if len(good) < len(rows) or any(r.get(metric) is None for r in good):
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+    else:
+        study.tell(trial, float(np.mean([r[metric] for r in good])))
+
+
+def _show_best(bar: Any, study: Any, metric: str) -> None:
+    if bar.disable:
+        return
+    try:
+        bar.set_postfix_str(f"best {metric} = {study.best_value:.4g}")
+    except ValueError:  # no trial has completed yet
+        bar.set_postfix_str(f"best {metric} = -")
 
 
 def _history_plot(optuna: Any, study: Any, path: Path) -> None:
@@ -159,7 +376,11 @@ def best_gains_text(result: dict[str, Any]) -> str:
     params = ", ".join(f"{k} = {v:.4g}" for k, v in result["best_params"].items())
     value = result["best_value"]
     shown = f"{value:.4g}" if math.isfinite(value) else str(value)
-    return (
+    text = (
         f"best of {result['complete']} completed trials (#{result['best_trial']}): {params}; "
         f"{result['metric']} = {shown}\nrun it: {result['run_best']}"
     )
+    grid = result.get("grid_size")
+    if grid is not None and result["trials"] >= grid:
+        text += f"\nthe grid is exhausted: all its {grid} points are evaluated"
+    return text

@@ -1,11 +1,17 @@
-"""``--video``: the fish-eye stream as ``fisheye.mp4`` with what perception saw drawn in."""
+"""``--video``: the fish-eye stream as ``fisheye.mp4`` with what perception saw drawn in.
+
+The file is H.264 (yuv420p) in MP4, written with PyAV (FFmpeg's libx264), so that browsers and
+the Rerun viewer play it; OpenCV's writer only offers MPEG-4 part 2 ("mp4v"), which they do not.
+"""
 
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import av
 import cv2
 import numpy as np
 
@@ -25,18 +31,22 @@ class FisheyeVideo:
         loop: the loop being run (for the frame rate and the particles).
     """
 
+    # Constant quality (x264's CRF; 18 is visually lossless) and a fast preset.
+    CRF = 20
+    PRESET = "veryfast"
+
     def __init__(self, path: Path, loop: Loop) -> None:
         self.loop = loop
         lens = loop.scenario.camera
         self.size = (lens.width_px, lens.height_px)
-        self.writer = cv2.VideoWriter(
-            str(path),
-            cv2.VideoWriter_fourcc(*"mp4v"),
-            loop.scenario.camera.frame_rate_hz,
-            self.size,
-        )
-        if not self.writer.isOpened():
-            raise RuntimeError(f"cannot open a video writer for {path}")
+        self._container = av.open(str(path), mode="w")
+        rate = loop.scenario.camera.frame_rate_hz
+        # yuv420p wants even sizes: an odd image is padded by a pixel (never cropped).
+        self._stream = self._container.add_stream("libx264", rate=_rational(rate))
+        self._stream.width = self.size[0] + self.size[0] % 2
+        self._stream.height = self.size[1] + self.size[1] % 2
+        self._stream.pix_fmt = "yuv420p"
+        self._stream.options = {"crf": str(self.CRF), "preset": self.PRESET}
         self.frames = 0
 
     def __call__(self, tick: Tick) -> None:
@@ -72,9 +82,24 @@ class FisheyeVideo:
         cv2.putText(
             img, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA
         )
-        self.writer.write(img)
+        pad_v, pad_u = self._stream.height - img.shape[0], self._stream.width - img.shape[1]
+        if pad_u or pad_v:
+            img = cv2.copyMakeBorder(img, 0, pad_v, 0, pad_u, cv2.BORDER_REPLICATE)
+        video_frame = av.VideoFrame.from_ndarray(img, format="bgr24")
+        for packet in self._stream.encode(video_frame):
+            self._container.mux(packet)
         self.frames += 1
 
     def close(self) -> None:
-        """Finishes the file."""
-        self.writer.release()
+        """Flushes the encoder and finishes the file."""
+        if self._container is None:
+            return
+        for packet in self._stream.encode():
+            self._container.mux(packet)
+        self._container.close()
+        self._container = None
+
+
+def _rational(rate_hz: float) -> Fraction:
+    """A frame rate as the exact fraction FFmpeg wants (25 → 25/1, 29.97 → 2997/100)."""
+    return Fraction(rate_hz).limit_denominator(1001)

@@ -20,9 +20,14 @@ Entities, on the ``sim_time`` timeline (simulated seconds):
 from __future__ import annotations
 
 import math
+import os
+import socket
+import sys
+import time
 import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING
+from urllib.parse import urlsplit
 
 import cv2
 import numpy as np
@@ -43,6 +48,51 @@ _JPEG = [int(cv2.IMWRITE_JPEG_QUALITY), 70]
 _PARTICLE_STRIDE = 4
 # Scalars and poses are sent in columns, and the trajectories redrawn, once a simulated second.
 _FLUSH_EVERY_S = 1.0
+# Bounded waits for a viewer (Rerun's own flush waits forever by default): how long a spawned
+# viewer gets to start listening, a connection attempt, and the final flush to a viewer or file.
+SPAWN_WAIT_S = 8.0
+CONNECT_TIMEOUT_S = 3.0
+VIEWER_FLUSH_TIMEOUT_S = 10.0
+FILE_FLUSH_TIMEOUT_S = 120.0
+SPAWN_PORT = 9876
+
+
+def viewer_address(url: str) -> tuple[str, int]:
+    """Host and port of a viewer's gRPC URL (``rerun+http://HOST:PORT/proxy``).
+
+    Raises:
+        InputError: naming ``--rerun-connect`` when the URL is not of that form.
+    """
+    parts = urlsplit(url)
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if parts.scheme not in ("rerun+http", "rerun+https", "rerun") or not parts.hostname:
+        raise InputError("--rerun-connect", url, "expected rerun+http://HOST:PORT/proxy")
+    if port is None:
+        port = 443 if parts.scheme == "rerun+https" else SPAWN_PORT
+    return parts.hostname, port
+
+
+def _listening(host: str, port: int, wait_s: float) -> bool:
+    """Whether something accepts TCP connections at host:port within ``wait_s`` seconds."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+            return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.2)
+
+
+def _no_display() -> bool:
+    """True on Linux without an X or Wayland display, where the native viewer cannot open."""
+    if not sys.platform.startswith("linux"):
+        return False
+    return not any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
 
 
 def _rerun():
@@ -98,7 +148,12 @@ class RerunRecorder:
         path: the ``.rrd`` file for ``save``.
         url: a running viewer's gRPC URL for ``connect``.
         recording_id: the recording's id (a new UUID by default; sweeps give each run its own).
+
+    A viewer that cannot be started or reached does not stop the run: nothing is sent, and
+    :attr:`unreachable` says why (also when the final flush to the viewer times out).
     """
+
+    unreachable: str | None
 
     def __init__(
         self,
@@ -117,14 +172,24 @@ class RerunRecorder:
         # Simulated time is the only clock that matters: no wall-clock or log-tick timelines.
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
+        self.mode = mode
+        self.unreachable = None
         if mode == "save":
             self.rec.save(str(path), default_blueprint=blueprint())
         elif mode == "spawn":
-            self.rec.spawn(default_blueprint=blueprint())
+            self.url = f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
+            self.unreachable = self._spawn()
         elif mode == "connect":
-            self.rec.connect_grpc(url, default_blueprint=blueprint())
+            self.url = url or ""
+            host, port = viewer_address(self.url)
+            if _listening(host, port, 0.0):
+                self.rec.connect_grpc(url, default_blueprint=blueprint())
+            else:
+                self.unreachable = f"no Rerun viewer is listening at {url}"
         else:
             raise ValueError(f"unknown rerun mode {mode!r}")
+        if self.unreachable is not None:
+            return
         self._truth: list[list[float]] = []
         self._estimate: list[list[float]] = []
         self._next_flush_s = 0.0
@@ -142,6 +207,19 @@ class RerunRecorder:
                 height=RECTIFIED_SIZE[1],
             )  # fmt: skip
         self._log_world(scenario)
+
+    def _spawn(self) -> str | None:
+        """Starts a viewer and connects to it; returns why it could not, or None."""
+        if _no_display():
+            return "cannot start the Rerun viewer: no display (DISPLAY and WAYLAND_DISPLAY unset)"
+        try:
+            self.rec.spawn(port=SPAWN_PORT, connect=False)
+        except RuntimeError as e:  # no viewer executable on PATH
+            return f"cannot start the Rerun viewer: {str(e).strip().splitlines()[0]}"
+        if not _listening("127.0.0.1", SPAWN_PORT, SPAWN_WAIT_S):
+            return f"the Rerun viewer did not start listening on port {SPAWN_PORT}"
+        self.rec.connect_grpc(self.url, default_blueprint=blueprint())
+        return None
 
     # --- static -------------------------------------------------------------------------------
 
@@ -229,6 +307,8 @@ class RerunRecorder:
 
     def __call__(self, tick: Tick) -> None:
         """Logs one control tick (and its frame, if one was taken)."""
+        if self.unreachable is not None:
+            return
         s = tick.state
         t = round(s.t_s, 6)
         self.rec.set_time("sim_time", duration=t)
@@ -353,8 +433,20 @@ class RerunRecorder:
         rec.log("/camera/fisheye/landmarks_gt", gt_points)
 
     def close(self) -> None:
-        """Logs what is buffered and the final trajectories, and closes the recording."""
+        """Logs what is buffered and the final trajectories, and closes the recording.
+
+        The flush waits a bounded time; a viewer that does not take the data within it sets
+        :attr:`unreachable` (a file that cannot be written raises).
+        """
+        if self.unreachable is not None:
+            return
         self._log_strips()
         self._flush_columns()
-        self.rec.flush()
+        if self.mode == "save":
+            self.rec.flush(timeout_sec=FILE_FLUSH_TIMEOUT_S)
+        else:
+            try:
+                self.rec.flush(timeout_sec=VIEWER_FLUSH_TIMEOUT_S)
+            except RuntimeError as e:
+                self.unreachable = f"the Rerun viewer at {self.url} did not take the data ({e})"
         self.rec.disconnect()

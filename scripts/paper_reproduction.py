@@ -31,6 +31,22 @@ RUNS = (
 )
 
 
+def fig13_figure(curves: list[tuple[str, np.ndarray, np.ndarray]], sensor: str) -> plt.Figure:
+    """The Fig. 13 plot: cross-track error (cm) along x for each (label, x, cross) curve."""
+    fig, ax = plt.subplots(figsize=(11, 4.2))
+    for label, x, cross in curves:
+        ax.plot(x, cross * 100, lw=1.6, label=label)
+    ax.axhline(0, color="tab:blue", ls="--", lw=1, label="planned path")
+    ax.axhspan(-10, 10, color="0.9", zorder=0, label="the paper's ~10 cm")
+    ax.set_xlabel("distance along the corridor x (m)")
+    ax.set_ylabel("cross-track error (cm)")
+    ax.set_title(f"Fig. 13 reproduced: start 0.3 m off the path, 5° off, 0.6 m/s ({sensor} camera)")
+    # Below the axes: inside, it covered the end of the angle-only curve.
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=4, fontsize=8, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sensor", choices=("rendered", "analytic"), default="rendered")
@@ -39,8 +55,7 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    fig, ax = plt.subplots(figsize=(11, 3.6))
-    rows = []
+    rows, curves = [], []
     col = TRAJECTORY_COLUMNS.index
     for name, label in RUNS:
         scenario = load_scenario(REPO / "scenarios" / f"{name}.yaml")
@@ -48,17 +63,9 @@ def main() -> None:
         s = result.summary
         x = np.array([r[col("x")] for r in result.rows])
         cross = np.array([r[col("cross_track_m")] for r in result.rows])
-        ax.plot(x, cross * 100, lw=1.6, label=label)
+        curves.append((label, x, cross))
         rows.append((label, scenario, s))
-    ax.axhline(0, color="tab:blue", ls="--", lw=1, label="planned path")
-    ax.axhspan(-10, 10, color="0.9", zorder=0, label="the paper's ~10 cm")
-    ax.set_xlabel("distance along the corridor x (m)")
-    ax.set_ylabel("cross-track error (cm)")
-    ax.set_title(
-        f"Fig. 13 reproduced: start 0.3 m off the path, 5° off, 0.6 m/s ({args.sensor} camera)"
-    )
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
+    fig = fig13_figure(curves, args.sensor)
     fig.savefig(out / "paper_fig13.png", dpi=110)
     plt.close(fig)
 
@@ -99,8 +106,12 @@ def main() -> None:
         "AGV "
         f"is within {both['cross_track_max_after_5s_m'] * 100:.1f} cm of the path after the first "
         f"5 s and ends {abs(both['final_cross_track_m']) * 100:.1f} cm from it: well inside the "
-        "paper's ~10 cm (the simulated camera is ideal: calibrated, noise-free, with exact "
-        "landmark positions; faults and domain randomisation are yet to come).",
+        "paper's ~10 cm. These two runs use the world as built, without the faults and the "
+        "domain randomisation the simulator offers (`docs/robustness.md`): a calibrated lens, "
+        "exact landmark positions, a rigid camera mount and a flat floor, and the paper's "
+        "controller as printed (`control.max_turn_rate_dps: null`, no turn-rate bound). The "
+        "physical error sources that separate these millimetres from the paper's centimetres are "
+        "the subject of their own issue (the reality gap).",
         "",
     ]
     (out / "paper_reproduction.md").write_text("\n".join(lines), encoding="utf-8")

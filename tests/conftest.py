@@ -5,6 +5,11 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Ray in the tests stays on the loopback interface: on Linux it swaps 127.0.0.1 for the machine's
+# routable address unless this is "0" (read when ray is first imported, so set here, before any
+# test imports it). No usage statistics either.
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 from pathlib import Path
 from typing import Any
@@ -41,3 +46,15 @@ def write_yaml(path: Path, data: dict[str, Any]) -> Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)
+
+
+def ray_home(root: Path) -> Path:
+    """A HOME for Ray's processes that keeps them off the network.
+
+    Ray's dashboard process (started even without the dashboard, for its usage-statistics
+    module) asks the cloud metadata address (169.254.169.254) which cloud it runs on unless
+    ``~/ray_bootstrap_config.yaml`` names the cluster's provider; this one says ``local``.
+    """
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "ray_bootstrap_config.yaml").write_text("provider:\n  type: local\n", encoding="utf-8")
+    return root

@@ -3,16 +3,26 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from agvsim.cli import main
-from agvsim.sweep import TIMING_METRICS, read_results, run_sweep
+from agvsim.sweep import (
+    TIMING_METRICS,
+    colour_limits,
+    heatmap_figure,
+    label_colour,
+    read_results,
+    run_sweep,
+)
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, ray_home
 
 SCENARIO = str(SCENARIOS / "paper_corridor.yaml")
 SHORT = ["duration_s=3"]
@@ -51,8 +61,9 @@ def test_same_seeds_same_metrics_whatever_the_worker_count(local_sweep, tmp_path
     assert len(rows) == 4
 
 
-def test_ray_backend_gives_the_same_results(local_sweep, tmp_path):
+def test_ray_backend_gives_the_same_results(local_sweep, tmp_path, monkeypatch):
     pytest.importorskip("ray")
+    monkeypatch.setenv("HOME", str(ray_home(tmp_path / "home")))
     run_sweep(SCENARIO, ["control.K1=3,6", "control.K2=5,10"], tmp_path / "ray", overrides=SHORT,
               workers=2, backend_name="ray", progress=False)  # fmt: skip
     assert _comparable(read_results(tmp_path / "ray" / "results.csv")) == _comparable(
@@ -171,3 +182,152 @@ def test_sweeps_draw_each_run_s_world_from_its_seed(tmp_path):
     assert scales[0] != scales[1] and all(0.5 <= x <= 1.5 for x in scales)
     assert scales == [float(r["randomisation.light_scale"]) for r in b]
     assert all(r["faults[0].kind"] == "latency_spike" for r in a)
+
+
+@pytest.fixture
+def sweep_process():
+    """Starts ``python -m agvsim sweep`` in its own process group; kills the group at the end."""
+    procs: list[subprocess.Popen] = []
+
+    def start(cmd: list[str]) -> subprocess.Popen:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)  # fmt: skip
+        procs.append(proc)
+        return proc
+
+    yield start
+    for proc in procs:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the sweep and any worker it left
+        except ProcessLookupError:
+            pass
+        proc.communicate()
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("to", ["group", "parent"])
+def test_ctrl_c_stops_the_sweep_keeps_what_finished_and_the_rerun_does_the_rest(
+    tmp_path, sweep_process, to
+):
+    # "group": Ctrl-C on a terminal (the sweep and its workers get SIGINT); "parent": `kill -INT`
+    # or a scheduler's `timeout -s INT` (the sweep alone gets it).
+    out = tmp_path / "ctrl_c"
+    cmd = [sys.executable, "-m", "agvsim", "sweep", SCENARIO, "--grid", "control.K1=2:8:4",
+           "--set", "duration_s=30", "--workers", "2", "--out", str(out)]  # fmt: skip
+    proc = sweep_process(cmd)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and not read_results(out / "results.csv"):
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    seen = read_results(out / "results.csv")
+    assert seen, "no run finished in time"
+    if to == "group":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=15)  # a bound, not a timing assertion
+    assert proc.returncode == 130, err
+    kept = read_results(out / "results.csv")
+    assert len(seen) <= len(kept) < 4  # every run that had finished, and it did stop early
+    assert {r["point"] for r in seen} <= {r["point"] for r in kept}
+    lines = [line for line in err.splitlines() if "kept" in line]
+    assert len(lines) == 1, err
+    assert "agvsim: interrupted" not in err, err  # one line, not two
+    assert "Traceback" not in err and "Warning" not in err, err  # no noise from stopped workers
+    assert f"{len(kept)} of 4 runs kept" in lines[0] and "same command again" in lines[0]
+    # The workers went with it (none left running a simulation in the background).
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and _group_alive(proc.pid):
+        time.sleep(0.1)
+    assert not _group_alive(proc.pid)
+    if to == "parent":
+        return  # resuming is the same either way
+    # Re-running resumes: the kept runs are not run again.
+    rerun = sweep_process(cmd)
+    _, err = rerun.communicate(timeout=300)
+    assert rerun.returncode == 0, err
+    rows = read_results(out / "results.csv")
+    assert [r["point"] for r in rows] == ["0", "1", "2", "3"]
+    assert all(r["status"] == "ok" for r in rows)
+    for old in kept:  # even the wall time is the first sweep's
+        new = next(r for r in rows if r["point"] == old["point"])
+        assert new["wall_time_s"] == old["wall_time_s"]
+
+
+def test_progress_shows_on_a_terminal_and_not_in_a_pipe(tmp_path, monkeypatch, capsys):
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    args = [SCENARIO, ["control.K2=5,10"]]
+    kwargs = {"overrides": ["duration_s=1"], "workers": 1}
+    run_sweep(*args, tmp_path / "pipe", **kwargs)  # stderr is pytest's capture: not a TTY
+    assert "2/2" not in capsys.readouterr().err
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))  # 80 x 24
+    with os.fdopen(slave, "w") as tty:
+        monkeypatch.setattr(sys, "stderr", tty)
+        run_sweep(*args, tmp_path / "tty", **kwargs)
+    monkeypatch.undo()
+    shown = b""
+    while True:  # the slave is closed: read what the bar wrote until the pty runs dry
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        shown += chunk
+    os.close(master)
+    assert b"2/2" in shown and b"run/s" in shown
+
+
+# 5 x 4 gains with one point far out (41 cm) and one failed point.
+HEAT_GRIDS = [("control.K1", [2, 4, 6, 8, 10]), ("control.K2", [5, 10, 15, 20])]
+HEAT_ROWS = [
+    {"point": p, "seed": 7, "status": "error" if p == 7 else "ok",
+     "cross_track_rms_m": "" if p == 7 else (0.41 if p == 3 else 0.02 + 0.002 * p)}
+    for p in range(20)
+]  # fmt: skip
+
+
+@pytest.fixture
+def heat_figure():
+    import matplotlib.pyplot as plt
+
+    fig = heatmap_figure(HEAT_GRIDS, HEAT_ROWS, "paper_corridor (paper_corridor.yaml)")
+    yield fig
+    plt.close(fig)
+
+
+def _cell_labels(fig):
+    return {t.get_text(): t.get_color() for t in fig.axes[0].texts}
+
+
+def test_heatmap_scale_ignores_one_outlier_and_marks_it(heat_figure):
+    fig = heat_figure
+    low, high = fig.axes[0].images[0].get_clim()
+    assert (low, high) == pytest.approx((2.0, 5.8))  # the other 18 cells span the colours
+    labels = _cell_labels(fig)
+    assert "41.0▲" in labels and "failed" in labels and len(labels) == 20
+    assert colour_limits(np.linspace(1.0, 5.0, 20)) == (1.0, 5.0)  # nothing to clip: all of it
+
+
+def test_heatmap_labels_contrast_with_their_cells_and_the_title_names_metric_scenario(heat_figure):
+    fig = heat_figure
+    labels = _cell_labels(fig)
+    assert labels["2.0"] == "black"  # the lowest: yellow in viridis_r
+    assert labels["5.8"] == "white" and labels["41.0▲"] == "white"  # dark purple
+    assert labels["failed"] == "black"  # light grey
+    assert label_colour((1.0, 1.0, 0.0, 1.0)) == "black"
+    assert label_colour((0.27, 0.0, 0.33, 1.0)) == "white"
+    title = fig.axes[0].get_title()
+    assert "Cross-track RMS (cm)" in title and "paper_corridor" in title

@@ -77,6 +77,14 @@ def test_video_has_one_frame_per_camera_frame(recorded_run):
     cap.release()
     assert count == 51
     assert shape == (576, 720, 3)
+    # H.264 in yuv420p: what browsers and the Rerun viewer play (MPEG-4 part 2 they do not).
+    import av
+
+    with av.open(str(recorded_run / "fisheye.mp4")) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264"
+        assert stream.codec_context.pix_fmt == "yuv420p"
+        assert stream.average_rate == 25
 
 
 def test_video_needs_the_rendered_sensor(tmp_path, capsys):

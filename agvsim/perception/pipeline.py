@@ -31,6 +31,7 @@ import numpy as np
 from agvsim.perception.geometry import CameraMount, LandmarkMap, wrap
 from agvsim.perception.localiser import Localiser, PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
+from agvsim.perception.rectify import pixels_to_plane
 from agvsim.perception.relocalise import GroupSearch, distance_tolerance, plane_points
 from agvsim.perception.tracker import ColourParticleFilter
 
@@ -382,14 +383,20 @@ class Perception:
             ids = [m.id for m in keep]
             heights = self._xyz[ids, 2] - self.mount.height_m
             uv = np.array([m.uv for m in keep])
-            plane, sigma = plane_points(self.mount, uv, heights, self.settings.pixel_std_px)
+            plane = pixels_to_plane(self.mount.lens, uv, heights)
             d_meas = np.linalg.norm(plane[:, None] - plane[None], axis=2)
             d_map = np.linalg.norm(
                 self._xyz[ids][:, None, :2] - self._xyz[ids][None, :, :2], axis=2
             )
-            tol = distance_tolerance(d_map, sigma[:, None], sigma[None, :])
-            bad = ~(np.abs(d_meas - d_map) <= tol)  # NaN (off the plane) is bad too
-            if not bad.any():
+            off = np.abs(d_meas - d_map)
+            # The noise term only widens the tolerance: it is worked out (a Jacobian per beacon)
+            # only when the plain tolerance finds a disagreement.
+            zero = np.zeros(len(keep))
+            bad = ~(off <= distance_tolerance(d_map, zero[:, None], zero[None, :]))
+            if bad.any():
+                _, sigma = plane_points(self.mount, uv, heights, self.settings.pixel_std_px)
+                bad = ~(off <= distance_tolerance(d_map, sigma[:, None], sigma[None, :]))
+            if not bad.any():  # NaN (off the plane) is bad too
                 return keep
             keep.pop(int(np.argmax(bad.sum(axis=1))))
         return keep

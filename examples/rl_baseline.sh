@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# The RL baseline (README, "Gymnasium environments"; extra `rl`): train PPO on Corridor-v0, then
+# compare the policy with the PID on the same scenarios and seeds. Results go to ./runs/rl/.
+# The defaults are the README's; a quick try: TIMESTEPS=256 SEEDS=1 bash examples/rl_baseline.sh
+set -euo pipefail
+TIMESTEPS=${TIMESTEPS:-200000} SEEDS=${SEEDS:-3}
+
+python -m agvsim.rl train --algo ppo --timesteps "$TIMESTEPS" --envs 2 --out runs/rl
+python -m agvsim.rl evaluate --model runs/rl/ppo_corridor.zip --seeds "$SEEDS" --out runs/rl

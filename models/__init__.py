@@ -1,0 +1,1 @@
+"""The MJCF models as package data: installed as ``agvsim.models`` (see ``agvsim.constants``)."""
