@@ -55,7 +55,8 @@ def train(
     overrides: list[str] | None = None,
     progress: bool | None = None,
 ) -> dict[str, Any]:
-    """Trains PPO and saves ``ppo_corridor.zip`` and ``train.json``.
+    """Trains PPO and saves ``ppo_corridor.zip``, ``train.json`` and ``progress.csv`` (SB3's
+    training log).
 
     ``progress``: a bar of the steps trained on stderr (None: only on a terminal).
     """
@@ -79,6 +80,11 @@ def train(
     )  # fmt: skip
     model = sb3.PPO("MlpPolicy", vec, seed=seed, n_steps=1024 // envs if envs > 1 else 1024,
                     batch_size=256, learning_rate=3e-4, gamma=0.99, verbose=0)  # fmt: skip
+    # The training curve goes to out/progress.csv (left alone, SB3 makes a /tmp/SB3-* folder
+    # for every run).
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(str(out), ["csv"]))
     t0 = time.perf_counter()
     show = sys.stderr.isatty() if progress is None else progress
     model.learn(total_timesteps=timesteps, callback=_progress_callback(sb3, timesteps, show))

@@ -10,9 +10,16 @@ from agvsim.rl import main
 
 
 def test_ppo_trains_and_is_compared_with_the_pid(tmp_path, capsys):
+    import tempfile
+    from pathlib import Path
+
+    scratch = set(Path(tempfile.gettempdir()).glob("SB3-*"))
     assert main(["train", "--timesteps", "2048", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "ppo_corridor.zip").stat().st_size > 0
     assert (tmp_path / "train.json").exists()
+    # The training log is in the output directory, not a new /tmp/SB3-* folder.
+    assert "time/total_timesteps" in (tmp_path / "progress.csv").read_text().splitlines()[0]
+    assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == scratch
     model = str(tmp_path / "ppo_corridor.zip")
     args = ["evaluate", "--model", model, "--seeds", "1", "--scenario", "paper_corridor",
             "--set", "duration_s=4", "--out", str(tmp_path)]  # fmt: skip
