@@ -52,11 +52,7 @@ def check_output_dir(out: str | Path, marker_files: tuple[str, ...], command: st
             f"is a non-empty directory that is not earlier 'agvsim {command}' output "
             f"(no {' or '.join(marker_files)}); not writing into it",
         )
-    for parent in out.parents:
-        if parent.exists() or parent.is_symlink():
-            if not parent.is_dir():
-                raise InputError(str(out), "--out", f"cannot be created: {parent} is a file")
-            break
+    _refuse_a_file_above(out)
     # Create the parents and a directory beside ``out``: the surest test that it can be written.
     probe = out.parent / f".{out.name}.probe-{os.getpid()}"
     try:
@@ -66,6 +62,15 @@ def check_output_dir(out: str | Path, marker_files: tuple[str, ...], command: st
     except OSError as e:
         raise InputError(str(out), "--out", f"cannot be created: {_os_reason(e)}") from None
     return earlier
+
+
+def _refuse_a_file_above(path: Path) -> None:
+    """Raises :class:`InputError` when the nearest existing parent of ``path`` is not a folder."""
+    for parent in path.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise InputError(str(path), "--out", f"cannot be created: {parent} is a file")
+            return
 
 
 def replaced_note(replaced: bool) -> str:
@@ -110,11 +115,7 @@ def write_text_file(path: str | Path, text: str) -> None:
     path = Path(path)
     if path.is_dir():
         raise InputError(str(path), "--out", "is a directory; give a file name")
-    for parent in path.parents:
-        if parent.exists() or parent.is_symlink():
-            if not parent.is_dir():
-                raise InputError(str(path), "--out", f"cannot be created: {parent} is a file")
-            break
+    _refuse_a_file_above(path)
     tmp = path.parent / f".{path.name}.partial-{os.getpid()}"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

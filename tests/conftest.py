@@ -58,3 +58,18 @@ def ray_home(root: Path) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     (root / "ray_bootstrap_config.yaml").write_text("provider:\n  type: local\n", encoding="utf-8")
     return root
+
+
+def assert_bad_input(args: list[str], capsys: pytest.CaptureFixture[str], *needles: str) -> str:
+    """Runs the CLI and checks it refused the input: exit 2, one line holding every needle."""
+    from agvsim.cli import main
+
+    code = main(args)
+    _, err = capsys.readouterr()
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]

@@ -9,7 +9,7 @@ import pytest
 
 from agvsim.cli import main
 
-from .conftest import write_yaml
+from .conftest import assert_bad_input, write_yaml
 
 MANUAL = {"mode": "manual", "manual": {"schedule": [{"t_s": 0, "left_mps": 0.1, "right_mps": 0.1}]}}
 
@@ -18,17 +18,6 @@ def _run_cli(args, capsys) -> tuple[int, str]:
     code = main(args)
     _, err = capsys.readouterr()
     return code, err
-
-
-def assert_bad_input(args, capsys, *needles: str) -> str:
-    code, err = _run_cli(args, capsys)
-    assert code == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
 
 
 CASES = {

@@ -18,7 +18,7 @@ from agvsim.cli import build_parser, main
 from agvsim.runner import run_scenario
 from agvsim.scenario import load_scenario
 
-from .conftest import SCENARIOS, write_yaml
+from .conftest import SCENARIOS, assert_bad_input, write_yaml
 
 MANUAL = {"mode": "manual", "manual": {"schedule": [{"t_s": 0, "left_mps": 0.1, "right_mps": 0.1}]}}
 DEMO = str(SCENARIOS / "manual_demo.yaml")
@@ -27,16 +27,7 @@ QUICK = ["--sensor", "none", "--set", "duration_s=1"]
 RUN_FILES = {"summary.json", "trajectory.csv", "scenario.resolved.yaml", "trajectory.png"}
 
 
-def _bad_input(args, capsys, *needles: str) -> str:
-    code = main(args)
-    _, err = capsys.readouterr()
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
+_bad_input = assert_bad_input
 
 
 def _free_port() -> int:
