@@ -27,9 +27,6 @@ QUICK = ["--sensor", "none", "--set", "duration_s=1"]
 RUN_FILES = {"summary.json", "trajectory.csv", "scenario.resolved.yaml", "trajectory.png"}
 
 
-_bad_input = assert_bad_input
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -80,7 +77,7 @@ def test_rerun_spawn_without_a_display_finishes_and_writes_the_run(tmp_path):
 
 def test_a_bad_viewer_url_is_bad_input(tmp_path, capsys):
     args = ["run", DEMO, *QUICK, "--rerun-connect", "localhost:9876", "--out", str(tmp_path / "o")]
-    _bad_input(args, capsys, "--rerun-connect", "rerun+http://")
+    assert_bad_input(args, capsys, "--rerun-connect", "rerun+http://")
     assert not (tmp_path / "o").exists()
 
 
@@ -90,18 +87,49 @@ def test_a_bad_viewer_url_is_bad_input(tmp_path, capsys):
 def test_an_out_below_a_file_is_bad_input(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     out = str(tmp_path / "afile" / "sub")
-    _bad_input(["run", DEMO, *QUICK, "--out", out], capsys, out, "--out", "is a file")
-    _bad_input(["schema", "--out", f"{out}/x.json"], capsys, "--out", "is a file")
+    line = assert_bad_input(["run", DEMO, *QUICK, "--out", out], capsys)
+    assert all(
+        n in line
+        for n in (
+            out,
+            "--out",
+            "is a file",
+        )
+    ), line
+    line = assert_bad_input(["schema", "--out", f"{out}/x.json"], capsys)
+    assert all(
+        n in line
+        for n in (
+            "--out",
+            "is a file",
+        )
+    ), line
 
 
 @pytest.mark.skipif(not Path("/proc/self").exists(), reason="needs /proc")
 def test_an_out_that_cannot_be_created_is_bad_input(capsys):
-    _bad_input(["run", DEMO, *QUICK, "--out", "/proc/foo"], capsys, "/proc/foo", "--out")
-    _bad_input(["schema", "--out", "/proc/foo/x.json"], capsys, "/proc/foo/x.json", "--out")
+    line = assert_bad_input(["run", DEMO, *QUICK, "--out", "/proc/foo"], capsys)
+    assert all(
+        n in line
+        for n in (
+            "/proc/foo",
+            "--out",
+        )
+    ), line
+    line = assert_bad_input(["schema", "--out", "/proc/foo/x.json"], capsys)
+    assert all(
+        n in line
+        for n in (
+            "/proc/foo/x.json",
+            "--out",
+        )
+    ), line
 
 
 def test_schema_out_a_directory_is_bad_input_and_missing_parents_are_created(tmp_path, capsys):
-    _bad_input(["schema", "--out", str(tmp_path)], capsys, str(tmp_path), "--out", "directory")
+    assert_bad_input(
+        ["schema", "--out", str(tmp_path)], capsys, str(tmp_path), "--out", "directory"
+    )
     target = tmp_path / "missing" / "x.json"
     assert main(["schema", "--out", str(target)]) == 0
     assert json.loads(target.read_text())["title"] == "Scenario"
@@ -111,13 +139,28 @@ def test_schema_out_a_directory_is_bad_input_and_missing_parents_are_created(tmp
 
 
 def test_set_refuses_a_base_60_number(capsys):
-    _bad_input(["validate", DEMO, "--set", "control.K1=1:5"], capsys, "control.K1", "base-60")
+    line = assert_bad_input(["validate", DEMO, "--set", "control.K1=1:5"], capsys)
+    assert all(
+        n in line
+        for n in (
+            "control.K1",
+            "base-60",
+        )
+    ), line
 
 
 def test_a_scenario_file_refuses_a_base_60_number(tmp_path, capsys):
     path = tmp_path / "s.yaml"
     path.write_text("mode: manual\ncontrol:\n  K2: 2:30\n", encoding="utf-8")
-    _bad_input(["validate", str(path)], capsys, str(path), "control.K2", "base-60")
+    line = assert_bad_input(["validate", str(path)], capsys)
+    assert all(
+        n in line
+        for n in (
+            str(path),
+            "control.K2",
+            "base-60",
+        )
+    ), line
 
 
 def test_a_quoted_colon_is_still_a_string(tmp_path):
@@ -128,7 +171,9 @@ def test_a_quoted_colon_is_still_a_string(tmp_path):
 @pytest.mark.parametrize("grid", ["control.K1=1:5", "control.K1=1:5,2"])
 def test_grid_refuses_a_base_60_number(grid, tmp_path, capsys):
     out = tmp_path / "sweep"
-    _bad_input(["sweep", DEMO, "--grid", grid, "--out", str(out)], capsys, "--grid", "control.K1")
+    assert_bad_input(
+        ["sweep", DEMO, "--grid", grid, "--out", str(out)], capsys, "--grid", "control.K1"
+    )
     assert not out.exists()
 
 
@@ -138,19 +183,36 @@ def test_grid_refuses_a_base_60_number(grid, tmp_path, capsys):
 def test_a_duplicate_yaml_key_is_refused(tmp_path, capsys):
     path = tmp_path / "s.yaml"
     path.write_text("mode: manual\ncontrol:\n  K1: 1.0\n  K2: 3.0\n  K1: 2.0\n", encoding="utf-8")
-    _bad_input(["validate", str(path)], capsys, str(path), "control.K1", "duplicate key", "3", "5")
+    line = assert_bad_input(["validate", str(path)], capsys)
+    assert all(
+        n in line
+        for n in (
+            str(path),
+            "control.K1",
+            "duplicate key",
+            "3",
+            "5",
+        )
+    ), line
 
 
 def test_a_duplicate_top_level_key_is_refused(tmp_path, capsys):
     path = tmp_path / "s.yaml"
     path.write_text("mode: automatic\nmode: manual\n", encoding="utf-8")
-    _bad_input(["validate", str(path)], capsys, "mode", "duplicate key")
+    line = assert_bad_input(["validate", str(path)], capsys)
+    assert all(
+        n in line
+        for n in (
+            "mode",
+            "duplicate key",
+        )
+    ), line
 
 
 def test_a_duplicate_grid_key_is_refused(tmp_path, capsys):
     out = tmp_path / "sweep"
     args = ["sweep", DEMO, "--grid", "control.K1=1,2", "--grid", "control.K1=3", "--out", str(out)]
-    _bad_input(args, capsys, "--grid", "control.K1", "twice")
+    assert_bad_input(args, capsys, "--grid", "control.K1", "twice")
     assert not out.exists()
 
 
@@ -197,7 +259,7 @@ def test_every_command_refuses_a_directory_that_is_not_its_output(args, foreign,
 def test_a_run_does_not_replace_another_commands_output(tmp_path, capsys):
     out = tmp_path / "frame"
     assert main(["render", DEMO, "--out", str(out)]) == 0
-    _bad_input(["run", DEMO, *QUICK, "--out", str(out)], capsys, "agvsim run", "summary.json")
+    assert_bad_input(["run", DEMO, *QUICK, "--out", str(out)], capsys, "agvsim run", "summary.json")
     assert (out / "frame.json").exists()
 
 

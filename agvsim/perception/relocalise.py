@@ -126,7 +126,11 @@ class GroupSearch:
         """Pairs (i, j) of detections, colour 0 then colour 1, at a mapped group separation."""
         if not self._groups or len(uv) < 2:
             return []
-        plane, sigma = self._plane(uv)
+        return self._pairs(colours, *self._plane(uv))
+
+    def _pairs(
+        self, colours: np.ndarray, plane: np.ndarray, sigma: np.ndarray
+    ) -> list[tuple[int, int]]:
         ok = np.isfinite(plane).all(axis=1)
         seps = np.unique(
             np.round([np.linalg.norm(g[1].xyz[:2] - g[0].xyz[:2]) for g in self._groups], 6)
@@ -159,10 +163,12 @@ class GroupSearch:
         """
         colours = np.asarray(colours, dtype=int)
         uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-        pairs = self.group_observations(colours, uv)
-        if not pairs:
+        if not self._groups or len(uv) < 2:
             return None
         plane, sigma = self._plane(uv)
+        pairs = self._pairs(colours, plane, sigma)
+        if not pairs:
+            return None
         finite = np.isfinite(plane).all(axis=1)
         spacing = self.spacing_m if math.isfinite(self.spacing_m) else 0.0
         reach = spacing + 3.0 * prior_std_m + 0.1
