@@ -279,17 +279,17 @@ def geometries(draw: st.DrawFn) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _lost_in_view_s(data: dict[str, Any], sensor: str) -> float:
-    """Runs a drawn geometry; the longest time stopped for a fix with a full group in view."""
+def _check_geometry(data: dict[str, Any], sensor: str) -> None:
     try:
         scenario = scenario_from_mapping(data, "property.yaml")  # checks consistency too
     except InputError:
-        scenario = None  # outside the schema's domain: not an example
-    assume(scenario is not None)
+        assume(False)
+        return
     result = run_scenario(scenario, sensor=sensor)
     mount = camera_mount(scenario, Simulation(scenario, np.random.default_rng(0)).model)
     in_view = full_group_in_view(result, scenario, mount)
-    return longest_lost_in_view(result, in_view, scenario.timing.control_period_s)
+    lost = longest_lost_in_view(result, in_view, scenario.timing.control_period_s)
+    assert lost <= GRACE_S, (lost, result.summary["terminated_reason"])
 
 
 PROPERTY = settings(
@@ -301,11 +301,11 @@ PROPERTY = settings(
 @settings(PROPERTY, max_examples=60)
 @given(data=geometries())
 def test_no_lock_out_with_a_full_group_in_view_analytic(data):
-    assert _lost_in_view_s(data, "analytic") <= GRACE_S
+    _check_geometry(data, "analytic")
 
 
 @pytest.mark.slow
 @settings(PROPERTY, max_examples=8)
 @given(data=geometries())
 def test_no_lock_out_with_a_full_group_in_view_rendered(data):
-    assert _lost_in_view_s(data, "rendered") <= GRACE_S
+    _check_geometry(data, "rendered")
