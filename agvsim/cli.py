@@ -66,9 +66,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
             mode = "connect" if args.rerun_connect else args.rerun
 
-            def recorder(loop):
+            def recorder(info):
                 rec = RerunRecorder(
-                    scenario, loop, mode=mode, path=tmp / "run.rrd", url=args.rerun_connect
+                    scenario, info, mode=mode, path=tmp / "run.rrd", url=args.rerun_connect
                 )
                 recorders.append(rec)
                 return rec
@@ -77,7 +77,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if args.video:
             from agvsim.video import FisheyeVideo
 
-            observers.append(lambda loop: FisheyeVideo(tmp / "fisheye.mp4", loop))
+            observers.append(lambda info: FisheyeVideo(tmp / "fisheye.mp4", info))
         result = run_scenario(
             scenario, sensor=sensor, source=args.scenario, progress=sys.stderr.isatty(),
             observers=observers,

@@ -18,10 +18,13 @@ from gymnasium import spaces
 
 from agvsim.constants import SCENARIOS_DIR
 from agvsim.loop import Loop, Tick
+from agvsim.metrics import max_abs, rms
 from agvsim.scenario import Scenario, load_scenario, scenario_from_mapping
 
 DEFAULT_SCENARIO = SCENARIOS_DIR / "paper_corridor.yaml"
 IMAGE_SHAPE = (72, 90, 3)
+# The env's name for each end of the task the loop decides (``info["terminated_reason"]``).
+_REASONS = {"collision": "collision", "left_corridor": "left_corridor", "goal_reached": "goal"}
 # Corridor-v0's default randomisation: the start within ±5 cm and ±2° of the start station.
 RL_RANDOMISATION: dict[str, Any] = {"start_offset_m": 0.05, "start_yaw_deg": 2.0}
 
@@ -69,7 +72,6 @@ class _LoopEnv(gym.Env):
         self.render_mode = render_mode
         self.loop: Loop | None = None
         self._last: Tick | None = None
-        self._view = None
 
     def _new_loop(self) -> Loop:
         """A new run; its world (randomisation, faults' draws) comes from np_random."""
@@ -78,9 +80,6 @@ class _LoopEnv(gym.Env):
         return self.loop
 
     def _close_loop(self) -> None:
-        if self._view is not None:
-            self._view.close()
-            self._view = None
         if self.loop is not None:
             self.loop.close()
             self.loop = None
@@ -92,16 +91,7 @@ class _LoopEnv(gym.Env):
         frame = self._last.frame if self._last is not None else None
         if frame is not None and frame.image is not None:
             return frame.image.copy()
-        import mujoco
-
-        if self._view is None:
-            self._view = mujoco.Renderer(self.loop.sim.model, 240, 320)
-        cam = mujoco.MjvCamera()
-        s = self.loop.sim.state()
-        cam.lookat[:] = [s.x_m, s.y_m, 0.3]
-        cam.distance, cam.elevation, cam.azimuth = 3.5, -30.0, math.degrees(s.yaw_rad) + 180.0
-        self._view.update_scene(self.loop.sim.data, camera=cam)
-        return self._view.render().copy()
+        return self.loop.third_person_view()
 
     def close(self) -> None:
         """Frees the renderers."""
@@ -147,9 +137,10 @@ class CorridorEnv(_LoopEnv):
 
     ## Episode end
 
-    ``terminated`` when the AGV touches a wall or an obstacle, leaves the corridor, or reaches
-    the end of the path; ``truncated`` by ``TimeLimit`` (``max_episode_steps``, the scenario's
-    duration at the control rate, set at registration).
+    ``terminated`` when the AGV touches a wall or an obstacle, leaves the corridor, or comes
+    within 5 cm of the end of the path (the loop's end rule, :attr:`agvsim.loop.Tick.end`);
+    ``truncated`` by ``TimeLimit`` (``max_episode_steps``, the scenario's duration at the
+    control rate, set at registration).
 
     ## Arguments
 
@@ -266,17 +257,9 @@ class CorridorEnv(_LoopEnv):
         progress = tick.errors.s_m - self._s
         self._s = tick.errors.s_m
         nominal_step = self._v_nominal * self.scenario.timing.control_period_s
-        half_w = self.scenario.corridor.width_m / 2.0
-        contact = self.loop.sim.blocking_contact()
-        outside = (
-            abs(tick.state.y_m) > half_w
-            or not 0.0 <= tick.state.x_m <= self.scenario.corridor.length_m
-        )
-        goal = self._path.length_m - tick.errors.s_m < 0.05
-        terminated = bool(contact is not None or outside or goal)
-        reason = (
-            "collision" if contact else "left_corridor" if outside else "goal" if goal else None
-        )
+        # The loop decides the end; the scenario's duration is TimeLimit's (truncation).
+        terminated = tick.end is not None and tick.end.terminal
+        reason = _REASONS[tick.end.reason] if terminated else None
         # Per tick about +1 on the path at the nominal speed, down to 0 at 0.5 m off: staying on
         # the path always pays more than ending the episode, which costs the termination term.
         terms = {
@@ -338,8 +321,9 @@ class GainTuningEnv(_LoopEnv):
 
     ## Episode end
 
-    ``terminated`` on a collision or at the goal; ``truncated`` by ``TimeLimit`` (the scenario's
-    duration in segments, set at registration).
+    ``terminated`` on a collision, on leaving the corridor, or once the AGV has stopped at the
+    goal (the loop's end rule, :attr:`agvsim.loop.Tick.end`, as in ``agvsim run``);
+    ``truncated`` by ``TimeLimit`` (the scenario's duration in segments, set at registration).
 
     ## Arguments
 
@@ -350,7 +334,8 @@ class GainTuningEnv(_LoopEnv):
 
     ## Version history
 
-    * v0: first version.
+    * v0: first version (the episode ends at the goal once the AGV has stopped there; before
+      the loop decided the end, it ended at the tick the navigator reached it).
     """
 
     def __init__(
@@ -383,8 +368,8 @@ class GainTuningEnv(_LoopEnv):
         r = np.array([t.errors.cross_track_m for t in ticks])
         h = np.array([t.errors.heading_err_rad for t in ticks])
         v = np.array([t.state.speed_mps for t in ticks])
-        obs = np.array([np.sqrt(np.mean(r**2)), np.max(np.abs(r)), np.sqrt(np.mean(h**2)), r[-1],
-                        h[-1], np.mean(v)], np.float32)  # fmt: skip
+        obs = np.array([rms(r), max_abs(r), rms(h), r[-1], h[-1], np.mean(v)],
+                       np.float32)  # fmt: skip
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -401,20 +386,17 @@ class GainTuningEnv(_LoopEnv):
         k1, k2 = np.clip(
             np.asarray(action, np.float64), self.action_space.low, self.action_space.high
         )
-        pid = self.loop.navigator.pid
-        pid.k1, pid.k2 = float(k1), float(k2)
+        self.loop.set_gains(float(k1), float(k2))
         ticks, du = [], []
         terminated, reason = False, None
+        u0 = self._last.pid.u
         for _ in range(self.ticks_per_step):
-            u0 = pid.u
             tick = self.loop.tick()
             ticks.append(tick)
-            du.append(abs(pid.u - u0))
-            if self.loop.sim.blocking_contact() is not None:
-                terminated, reason = True, "collision"
-                break
-            if tick.status == "goal":
-                terminated, reason = True, "goal"
+            du.append(abs(tick.pid.u - u0))
+            u0 = tick.pid.u
+            if tick.end is not None and tick.end.terminal:
+                terminated, reason = True, _REASONS[tick.end.reason]
                 break
         self._last = ticks[-1]
         obs = self._segment(ticks)

@@ -10,14 +10,14 @@
 - on the on-board computer: a jump of its pose estimate (a kidnap), applied once at the onset.
 
 Its random draws (flicker, dropped frames) come from the generator it is given, and only while
-a fault that needs them is in force. :func:`fault_report` scores each fault of a finished run.
+a fault that needs them is in force. :func:`agvsim.metrics.fault_report` scores each fault of a
+finished run.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import mujoco
 import numpy as np
@@ -171,105 +171,3 @@ class FaultInjector:
         """(left, right) factors on the encoder readings of the period ending at ``t``."""
         bias = sum(f.strength() for f in self.faults if f.kind == "odometry_bias" and _active(f, t))
         return 1.0 + bias, 1.0
-
-
-# --- scoring a run --------------------------------------------------------------------------------
-
-# A fault counts as recovered from once the AGV has moved again and the on-board estimate and the
-# path error have stayed within these bounds for RECOVERED_HOLD_S.
-RECOVERED_LOCALISATION_M = 0.10
-RECOVERED_CROSS_TRACK_M = 0.10
-RECOVERED_HOLD_S = 1.0
-STOP_STATUSES = ("localisation_lost",)
-
-
-def fault_report(
-    faults: list[Fault],
-    times: np.ndarray,
-    cross_track: np.ndarray,
-    localisation_error: np.ndarray,
-    status: list[str],
-    frames: list[list[Any]],
-    frame_columns: tuple[str, ...],
-) -> list[dict[str, Any]]:
-    """What each fault did, from a run's per-tick and per-frame records.
-
-    Args:
-        faults: the run's faults.
-        times, cross_track: per control tick (s, m).
-        localisation_error: per tick, distance of the on-board estimate from the truth (NaN: none).
-        status: per tick, the mode logic's status.
-        frames: the per-frame rows (``frames.csv``) in ``frame_columns`` order.
-
-    Returns:
-        One mapping per fault for ``summary.json``: the fault, the frames in its window (how many,
-        how many without a fix, tracker re-initialisations, in how many the fault's beacon was
-        measured, the worst pixel error of a measured beacon), the worst localisation and
-        cross-track errors from its onset until recovery (or the run's end), whether the AGV
-        stopped for lost localisation, ``recovery_time_s`` after its end (None: not within
-        the run), the relocalisations from its onset until recovery and the time from its
-        onset to the first of them (None: none).
-    """
-    col = frame_columns.index
-    f_t = np.array([r[col("t")] for r in frames], float) if frames else np.zeros(0)
-    f_fix = np.array([r[col("fix")] for r in frames], float) if frames else np.zeros(0)
-    f_reinit = np.array([r[col("reinits")] for r in frames], float) if frames else np.zeros(0)
-    f_reloc = np.array([r[col("relocalised")] for r in frames], float) if frames else np.zeros(0)
-    f_ids = [set(r[col("beacon_ids")].split()) for r in frames]
-    f_pixel = np.array(
-        [math.nan if r[col("pixel_err_max_px")] is None else r[col("pixel_err_max_px")]
-         for r in frames], float,
-    )  # fmt: skip
-    stopped = np.array([s in STOP_STATUSES for s in status])
-    good = (
-        (np.nan_to_num(localisation_error, nan=np.inf) <= RECOVERED_LOCALISATION_M)
-        & (np.abs(cross_track) <= RECOVERED_CROSS_TRACK_M)
-        & ~stopped
-    )
-    dt = float(times[1] - times[0]) if times.size > 1 else 0.04
-    hold = max(1, round(RECOVERED_HOLD_S / dt))
-    out = []
-    for fault in faults:
-        end = fault.end_s
-        recovery = None
-        after = np.flatnonzero(times >= end - _EPS)
-        run = 0
-        for k in after:
-            run = run + 1 if good[k] else 0
-            if run >= hold:
-                recovery = max(0.0, float(times[k - hold + 1]) - end)
-                break
-        stop_at = end + recovery if recovery is not None else np.inf
-        span = (times >= fault.onset_s - _EPS) & (times <= stop_at + _EPS)
-        in_window = (f_t >= fault.onset_s - _EPS) & (f_t < end - _EPS)
-        since_onset = (f_t >= fault.onset_s - _EPS) & (f_t <= stop_at + _EPS)
-        relocs = f_t[since_onset & (f_reloc > 0)]
-        loc = localisation_error[span]
-        loc = loc[np.isfinite(loc)]
-        pixel = f_pixel[in_window]
-        pixel = pixel[np.isfinite(pixel)]
-        seen = None
-        if fault.beacon_id is not None:
-            bid = str(fault.beacon_id)
-            seen = sum(bid in ids for ids, w in zip(f_ids, in_window, strict=True) if w)
-        out.append(
-            {
-                "kind": fault.kind,
-                "onset_s": fault.onset_s,
-                "duration_s": fault.duration_s,
-                "beacon_id": fault.beacon_id,
-                "magnitude": fault.strength(),
-                "frames_in_window": int(in_window.sum()),
-                "frames_without_fix_in_window": int((f_fix[in_window] == 0).sum()),
-                "tracker_reinits_in_window": int(f_reinit[in_window].sum()),
-                "beacon_measured_frames_in_window": seen,
-                "beacon_pixel_err_max_px_in_window": float(pixel.max()) if pixel.size else None,
-                "max_localisation_error_m": float(loc.max()) if loc.size else None,
-                "max_cross_track_m": float(np.abs(cross_track[span]).max()) if span.any() else None,
-                "stopped_for_localisation": bool(stopped[span].any()),
-                "recovery_time_s": recovery,
-                "relocalisations": int(relocs.size),
-                "relocalised_after_s": float(relocs[0] - fault.onset_s) if relocs.size else None,
-            }
-        )
-    return out

@@ -11,7 +11,7 @@ import numpy as np
 from agvsim.scenario import Scenario
 
 if TYPE_CHECKING:
-    from agvsim.runner import RunResult
+    from agvsim.records import RunResult
 
 
 def plot_trajectory(scenario: Scenario, result: RunResult, path: Path) -> None:
@@ -41,18 +41,13 @@ def trajectory_figure(scenario: Scenario, result: RunResult) -> Any:
     from matplotlib.patches import Rectangle
     from matplotlib.ticker import FuncFormatter
 
-    from agvsim.runner import TRAJECTORY_COLUMNS
-
     c = scenario.corridor
-    col = TRAJECTORY_COLUMNS.index
-    rows = result.rows
-    t = np.array([r[col("t")] for r in rows])
-    xy = np.array([[r[col("x")], r[col("y")]] for r in rows])
-    has_est = np.array([r[col("x_est")] is not None for r in rows])
-    est = np.array(
-        [[r[col("x_est")], r[col("y_est")]] for r in rows if r[col("x_est")] is not None]
-    )
-    cross = np.array([r[col("cross_track_m")] for r in rows])
+    log = result.trajectory
+    t = log.array("t")
+    xy = np.column_stack([log.array("x"), log.array("y")])
+    has_est = np.array([v is not None for v in log.values("x_est")], dtype=bool)
+    est = np.column_stack([log.array("x_est"), log.array("y_est")])[has_est]
+    cross = log.array("cross_track_m")
     aspect = c.width_m / c.length_m
     top_h = max(2.0, min(7.0, 12 * aspect + 1.0))
     fig, (ax, err_ax) = plt.subplots(

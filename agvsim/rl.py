@@ -24,7 +24,6 @@ from agvsim.errors import InputError
 # The corridor it was trained on, and a corner it never saw (the PID turns on the spot there;
 # the policy has no speed control by default).
 EVAL_SCENARIOS = ("paper_corridor", "l_turn")
-SETTLE_S = 5.0
 
 
 def _sb3():
@@ -119,15 +118,15 @@ def _progress_callback(sb3: Any, timesteps: int, show: bool) -> Any:
 
 
 def _metrics(times: np.ndarray, cross: np.ndarray, completed: bool) -> dict[str, Any]:
-    settled = cross[times >= SETTLE_S]
+    from agvsim.metrics import CrossTrack
+
+    m = CrossTrack.of(times, cross)
     return {
         "completed": completed,
-        "cross_track_rms_m": float(np.sqrt(np.mean(cross**2))),
-        "cross_track_rms_after_5s_m": float(np.sqrt(np.mean(settled**2)))
-        if settled.size
-        else math.nan,
-        "cross_track_max_after_5s_m": float(np.max(np.abs(settled))) if settled.size else math.nan,
-        "final_cross_track_m": float(cross[-1]),
+        "cross_track_rms_m": m.rms_m,
+        "cross_track_rms_after_5s_m": math.nan if m.rms_after_m is None else m.rms_after_m,
+        "cross_track_max_after_5s_m": math.nan if m.max_after_m is None else m.max_after_m,
+        "final_cross_track_m": m.final_m,
         "sim_time_s": float(times[-1]),
     }
 
@@ -160,14 +159,12 @@ def _run_policy(model: Any, path: str, seed: int, overrides: list[str]) -> dict[
 
 
 def _run_pid(path: str, seed: int, overrides: list[str]) -> dict[str, Any]:
-    from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario
+    from agvsim.runner import run_scenario
     from agvsim.scenario import load_scenario
 
     result = run_scenario(load_scenario(path, [*overrides, f"seed={seed}"]), sensor="analytic")
-    col = TRAJECTORY_COLUMNS.index
-    times = np.array([r[col("t")] for r in result.rows])
-    cross = np.array([r[col("cross_track_m")] for r in result.rows])
-    return _metrics(times, cross, bool(result.summary["completed"]))
+    log = result.trajectory
+    return _metrics(log.array("t"), log.array("cross_track_m"), bool(result.summary["completed"]))
 
 
 def evaluate(model_path: Path, out: Path, *, seeds: int = 3,

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from agvsim.constants import SCENARIOS_DIR
-from agvsim.runner import RunResult, run_scenario
+from agvsim.records import RunResult
+from agvsim.runner import run_scenario
 from agvsim.scenario import load_scenario
 
 BASE_SCENARIO = SCENARIOS_DIR / "robustness.yaml"
@@ -127,8 +128,8 @@ def has_nan(result: RunResult) -> list[str]:
     for i, entry in enumerate(result.summary["faults"]):
         bad += [f"summary.faults[{i}].{k}" for k, v in entry.items()
                 if isinstance(v, float) and not math.isfinite(v)]  # fmt: skip
-    for name, rows in (("trajectory", result.rows), ("frames", result.frame_rows)):
-        for k, row in enumerate(rows):
+    for name, log in (("trajectory", result.trajectory), ("frames", result.frames)):
+        for k, row in enumerate(log.rows()):
             if any(isinstance(v, float) and math.isnan(v) for v in row):
                 bad.append(f"{name} row {k}")
                 break

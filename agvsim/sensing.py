@@ -1,12 +1,14 @@
-"""The two sensors that feed perception, and building perception from a scenario.
+"""The two sensors of the plant, and building perception (the on-board side) from a scenario.
 
-``rendered``: the MuJoCo fish-eye camera, the recogniser and the particle filters.
+``rendered``: the MuJoCo fish-eye camera; its measurement is the image.
 ``analytic``: the ground-truth projection of the beacons (with MuJoCo ray casts for occlusion),
-pixel noise, missed detections and false positives, and no rendering — for fast sweeps and RL.
-Both return the same :class:`SensedFrame`; perception downstream is the same code.
+pixel noise, missed detections and false positives, and no rendering — for fast sweeps and RL;
+its measurement is the detections.
+Both return a :class:`Capture`: the :class:`Measurement` the vehicle gets, and the ground truth
+kept apart. Perception runs on the on-board computer (:mod:`agvsim.onboard`), not in the sensor.
 
 Each sensor sees the world as it is (``world``: the drawn lens, the light, the faults); the
-perception stack it feeds is built from what the AGV believes (``nominal``).
+perception stack is built from what the AGV believes (``nominal``).
 """
 
 from __future__ import annotations
@@ -31,8 +33,36 @@ NO_FAULT = FrameConditions()
 
 
 @dataclass(frozen=True)
+class Measurement:
+    """What the camera hands the on-board computer for one frame.
+
+    Attributes:
+        t_s: exposure time.
+        image: (H, W, 3) uint8 RGB fish-eye image (rendered sensor), or None.
+        detections: the beacon detections (analytic sensor), or None.
+    """
+
+    t_s: float
+    image: np.ndarray | None = None
+    detections: list[Candidate] | None = None
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One frame from the plant: the measurement, and the ground truth kept apart.
+
+    Attributes:
+        measurement: what the vehicle gets.
+        truth_uv: per beacon id, the ground-truth pixel or None (not imaged); for scoring only.
+    """
+
+    measurement: Measurement
+    truth_uv: list[list[float] | None]
+
+
+@dataclass(frozen=True)
 class SensedFrame:
-    """One frame through a sensor and perception, with the ground truth to score it.
+    """One frame through the sensor and perception, with the ground truth to score it.
 
     Attributes:
         output: what perception reported.
@@ -87,26 +117,23 @@ def build_perception(
 
 
 class RenderedSensor:
-    """The rendered fish-eye camera feeding the full perception stack.
+    """The rendered fish-eye camera.
 
     Args:
         scenario, model, beacons: the world.
-        perception: the perception stack.
         rng: generator for the image effects.
     """
 
     name = "rendered"
 
     def __init__(self, scenario: Scenario, model: mujoco.MjModel, beacons: list[dict],
-                 perception: Perception, rng: np.random.Generator) -> None:  # fmt: skip
+                 rng: np.random.Generator) -> None:  # fmt: skip
         self.camera = Camera(model, beacons, scenario.camera, rng)
-        self.perception = perception
 
-    def sense(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> SensedFrame:
-        """Captures a frame at the state in ``data`` and runs perception on it."""
+    def capture(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> Capture:
+        """Captures a frame at the state in ``data``: the image, and the beacons' true pixels."""
         frame = self.camera.capture(data, conditions.extra_noise_std)
-        output = self.perception.process_image(frame.image, frame.t_s)
-        return SensedFrame(output=output, truth_uv=frame.landmarks_uv, image=frame.image)
+        return Capture(Measurement(frame.t_s, image=frame.image), frame.landmarks_uv)
 
     def close(self) -> None:
         """Frees the renderer."""
@@ -180,8 +207,10 @@ class AnalyticSensor:
                 out.append((colour, np.array(uv), geom))
         return out
 
-    def sense(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> SensedFrame:
-        """Detections at the state in ``data``, run through perception."""
+    def detect(
+        self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT
+    ) -> tuple[list[Candidate], list[list[float] | None]]:
+        """Detections at the state in ``data``, and the true pixel of each beacon (or None)."""
         cfg, rng, rec = self.config, self.rng, self.perception.recogniser
         pose = world_from_camera(data, self._cam_id)
         truth = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
@@ -220,8 +249,12 @@ class AnalyticSensor:
         for r, a, c in zip(radius, angle, false_colour, strict=True):
             p = np.array([self.lens.cx + r * math.cos(a), self.lens.cy + r * math.sin(a)])
             detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
-        output = self.perception.process_detections(detections, float(data.time))
-        return SensedFrame(output=output, truth_uv=truth)
+        return detections, truth
+
+    def capture(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> Capture:
+        """The frame at the state in ``data``: the detections, and the beacons' true pixels."""
+        detections, truth = self.detect(data, conditions)
+        return Capture(Measurement(float(data.time), detections=detections), truth)
 
     def close(self) -> None:
         """Nothing to free."""
@@ -230,16 +263,18 @@ class AnalyticSensor:
 def make_sensor(
     name: str,
     world: Scenario,
-    nominal: Scenario,
     model: mujoco.MjModel,
     beacons: list[dict],
+    perception: Perception,
     rng: np.random.Generator,
 ) -> RenderedSensor | AnalyticSensor:
-    """The named sensor of the ``world`` with the perception stack of the ``nominal`` scenario.
+    """The named sensor of the ``world``.
 
-    ``rng`` is split between the two.
+    The analytic sensor stands in for the recogniser, so it takes the recogniser's sizes and
+    valid zone (and the map's colour order) from ``perception``; the rendered camera ignores it.
     """
-    perception_rng, sensor_rng = rng.spawn(2)
-    perception = build_perception(nominal, model, beacons, perception_rng)
-    cls = {"rendered": RenderedSensor, "analytic": AnalyticSensor}[name]
-    return cls(world, model, beacons, perception, sensor_rng)
+    if name == "rendered":
+        return RenderedSensor(world, model, beacons, rng)
+    if name == "analytic":
+        return AnalyticSensor(world, model, beacons, perception, rng)
+    raise ValueError(f"unknown sensor {name!r}; expected one of {SENSORS}")

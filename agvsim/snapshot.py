@@ -62,9 +62,11 @@ def render_snapshot(
             loop.tick()
     finally:
         loop.close()
-    sim, world = loop.sim, loop.world
-    loop.faults.update(loop.time_s)
-    conditions = loop.faults.frame(loop.time_s)
+    # The plant as the run left it: the same world, the faults in force at the time.
+    plant = loop.plant
+    sim, world = plant.sim, plant.world
+    plant.faults.update(loop.time_s)
+    conditions = plant.faults.frame(loop.time_s)
     camera_rng = rng.spawn(1)[0]  # the snapshot's own image noise, apart from the run's
     with Camera(sim.model, sim.info.beacons, world.camera, camera_rng) as camera:
         frame = camera.capture(sim.data, conditions.extra_noise_std)

@@ -152,7 +152,7 @@ def run_task(
             path = Path(rerun_dir) / f"point{task.point:04d}_seed{task.seed}.rrd"
             rid = f"sweep-{Path(scenario_path).stem}-{task.point}-{task.seed}"
             observers.append(
-                lambda loop: RerunRecorder(scenario, loop, mode="save", path=path, recording_id=rid)
+                lambda info: RerunRecorder(scenario, info, mode="save", path=path, recording_id=rid)
             )
         summary = run_scenario(
             scenario, sensor=sensor, source=scenario_path, observers=observers

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 if TYPE_CHECKING:
-    from agvsim.loop import Loop, Tick
+    from agvsim.loop import RunInfo, Tick
 
 
 class FisheyeVideo:
@@ -28,19 +28,19 @@ class FisheyeVideo:
 
     Args:
         path: the ``.mp4`` file.
-        loop: the loop being run (for the frame rate and the particles).
+        info: the run (for the image size and the frame rate); the particles and the rest come
+            with each :class:`~agvsim.loop.Tick`.
     """
 
     # Constant quality (x264's CRF; 18 is visually lossless) and a fast preset.
     CRF = 20
     PRESET = "veryfast"
 
-    def __init__(self, path: Path, loop: Loop) -> None:
-        self.loop = loop
-        lens = loop.scenario.camera
+    def __init__(self, path: Path, info: RunInfo) -> None:
+        lens = info.scenario.camera
         self.size = (lens.width_px, lens.height_px)
         self._container = av.open(str(path), mode="w")
-        rate = loop.scenario.camera.frame_rate_hz
+        rate = info.scenario.camera.frame_rate_hz
         # yuv420p wants even sizes: an odd image is padded by a pixel (never cropped).
         self._stream = self._container.add_stream("libx264", rate=_rational(rate))
         self._stream.width = self.size[0] + self.size[0] % 2
@@ -55,8 +55,7 @@ class FisheyeVideo:
         if frame is None or frame.image is None:
             return
         img = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
-        sensor = self.loop.sensor
-        for pts in sensor.perception.particles().values():
+        for pts in (tick.particles or {}).values():
             for u, v in np.rint(pts).astype(int):
                 if 0 <= u < self.size[0] and 0 <= v < self.size[1]:
                     img[v, u] = (255, 0, 255)

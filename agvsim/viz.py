@@ -38,7 +38,7 @@ from agvsim.perception.rectify import ceiling_view
 from agvsim.scenario import Scenario
 
 if TYPE_CHECKING:
-    from agvsim.loop import Loop, Tick
+    from agvsim.loop import RunInfo, Tick
 
 RERUN_MODES = ("off", "save", "spawn")
 RECTIFIED_SIZE = (240, 192)
@@ -141,9 +141,11 @@ def _yaw_quat(yaw: float) -> list[float]:
 class RerunRecorder:
     """Logs a run to Rerun, tick by tick (an observer of :class:`agvsim.loop.Loop`).
 
+    Reads only the run's :class:`~agvsim.loop.RunInfo` and each :class:`~agvsim.loop.Tick`.
+
     Args:
         scenario: the scenario (for the static world).
-        loop: the loop being run.
+        info: the run being logged.
         mode: ``save`` (to ``path``), ``spawn`` (open a viewer), or ``connect`` (to ``url``).
         path: the ``.rrd`` file for ``save``.
         url: a running viewer's gRPC URL for ``connect``.
@@ -158,7 +160,7 @@ class RerunRecorder:
     def __init__(
         self,
         scenario: Scenario,
-        loop: Loop,
+        info: RunInfo,
         *,
         mode: str,
         path: Path | None = None,
@@ -167,7 +169,7 @@ class RerunRecorder:
     ) -> None:
         rr, _ = _rerun()
         self.rr = rr
-        self.loop = loop
+        self.info = info
         self.rec = rr.RecordingStream("agvsim", recording_id=recording_id or str(uuid.uuid4()))
         # Simulated time is the only clock that matters: no wall-clock or log-tick timelines.
         self.rec.set_log_time_enabled(False)
@@ -198,11 +200,12 @@ class RerunRecorder:
         self._rectifier = None
         self._faults = ""
         self._status = ""
-        sensor = loop.sensor
-        if sensor is not None and sensor.name == "rendered":
-            per = sensor.perception
+        self._reinits = 0
+        self._relocalisations = 0
+        if info.sensor == "rendered" and info.ceiling_plane is not None:
+            lens, plane_height_m = info.ceiling_plane
             self._rectifier = ceiling_view(
-                per.mount.lens, plane_height_m=per.recogniser.plane_height_m,
+                lens, plane_height_m=plane_height_m,
                 metres_per_px=RECTIFIED_METRES_PER_PX, width=RECTIFIED_SIZE[0],
                 height=RECTIFIED_SIZE[1],
             )  # fmt: skip
@@ -258,7 +261,7 @@ class RerunRecorder:
                 ),
                 static=True,
             )  # fmt: skip
-        beacons = self.loop.sim.info.beacons
+        beacons = self.info.beacons
         rec.log(
             "/world/landmarks",
             rr.Ellipsoids3D(
@@ -332,10 +335,9 @@ class RerunRecorder:
             ("right_actual", s.track_right_mps),
         ):
             self._scalar(f"/metrics/tracks/{name}_mps", t, value)  # fmt: skip
-        nav = self.loop.navigator
-        if nav is not None:
-            self._scalar("/metrics/pid/u_mps", t, nav.pid.u)
-            self._scalar("/metrics/pid/e", t, nav.pid.e1)
+        if tick.pid is not None:
+            self._scalar("/metrics/pid/u_mps", t, tick.pid.u)
+            self._scalar("/metrics/pid/e", t, tick.pid.e)
         for name, value in zip(names.RANGE_SENSORS, tick.ranges, strict=True):
             if math.isfinite(value):
                 self._scalar(f"/metrics/ranges/{name}_m", t, float(value))
@@ -353,23 +355,22 @@ class RerunRecorder:
             where = "" if fix is None else f" at ({fix.pose[0]:.2f}, {fix.pose[1]:.2f}) m"
             text = f"relocalised from vision alone{where}"
             self.rec.log("/events", self.rr.TextLog(text, level="WARN"))
-            self._scalar("/metrics/relocalisations", t, float(self.loop.stats.relocalisations))
+            self._relocalisations += 1
+            self._scalar("/metrics/relocalisations", t, float(self._relocalisations))
         if tick.frame is not None:
-            self._scalar("/metrics/tracker_reinits", t, float(self.loop.stats.reinits))
-            if e is not None:
-                self._log_covariance()
+            self._reinits += tick.frame.output.reinits
+            self._scalar("/metrics/tracker_reinits", t, float(self._reinits))
+            if e is not None and tick.covariance is not None:
+                self._log_covariance(tick.covariance)
             self._log_frame(tick)
         if s.t_s + 1e-9 >= self._next_flush_s:
             self._log_strips()
             self._flush_columns()
             self._next_flush_s += _FLUSH_EVERY_S
 
-    def _log_covariance(self) -> None:
+    def _log_covariance(self, covariance: np.ndarray) -> None:
         rr = self.rr
-        sensor = self.loop.sensor
-        if sensor is None:
-            return
-        cov = sensor.perception.estimate.cov[:2, :2]
+        cov = covariance[:2, :2]
         vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
         half = 3.0 * np.sqrt(np.maximum(vals, 1e-12))
         angle = math.atan2(vecs[1, 0], vecs[0, 0])
@@ -420,8 +421,7 @@ class RerunRecorder:
                 labels=[""] * len(cands) + [str(b.id) for b in tracked],
             ),
         )  # fmt: skip
-        sensor = self.loop.sensor
-        parts = sensor.perception.particles() if sensor is not None else {}
+        parts = tick.particles or {}
         allp = (
             np.concatenate([p[::_PARTICLE_STRIDE] for p in parts.values()])
             if parts

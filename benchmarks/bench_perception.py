@@ -41,7 +41,7 @@ def main() -> None:
         }
     )
     loop = Loop(scenario, "rendered", np.random.default_rng(0))
-    per = loop.sensor.perception
+    per = loop.onboard.perception
     frames = []
     for _ in range(args.frames):
         tick = loop.tick()

@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario, versions
+from agvsim.runner import run_scenario, versions
 from agvsim.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -56,13 +56,12 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
 
     rows, curves = [], []
-    col = TRAJECTORY_COLUMNS.index
     for name, label in RUNS:
         scenario = load_scenario(REPO / "scenarios" / f"{name}.yaml")
         result = run_scenario(scenario, sensor=args.sensor)
         s = result.summary
-        x = np.array([r[col("x")] for r in result.rows])
-        cross = np.array([r[col("cross_track_m")] for r in result.rows])
+        x = result.trajectory.array("x")
+        cross = result.trajectory.array("cross_track_m")
         curves.append((label, x, cross))
         rows.append((label, scenario, s))
     fig = fig13_figure(curves, args.sensor)

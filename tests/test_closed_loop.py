@@ -11,12 +11,10 @@ from agvsim.analyze import lateral_model
 from agvsim.cli import main
 from agvsim.control.analysis import analyse
 from agvsim.control.pid import IncrementalGains, IncrementalPid
-from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario
+from agvsim.runner import run_scenario
 from agvsim.scenario import load_scenario
 
 from .conftest import SCENARIOS
-
-STATUS = TRAJECTORY_COLUMNS.index("status")
 
 SENSORS = [
     pytest.param("analytic", id="analytic"),
@@ -30,8 +28,7 @@ def _run(name: str, sensor: str, *overrides: str):
 
 
 def _col(result, name: str) -> np.ndarray:
-    i = TRAJECTORY_COLUMNS.index(name)
-    return np.array([row[i] for row in result.rows], dtype=float)
+    return result.trajectory.array(name)
 
 
 # --- the controller alone -----------------------------------------------------------------------
@@ -94,7 +91,7 @@ def test_l_turn(sensor):
     assert s["cross_track_max_m"] <= 0.10
     y = _col(result, "y")
     assert y[-1] > 2.5  # went round the corner and up the second leg
-    assert "turning" in {row[STATUS] for row in result.rows}
+    assert "turning" in set(result.trajectory.values("status"))
 
 
 @pytest.mark.parametrize("sensor", SENSORS)
@@ -115,7 +112,7 @@ def test_obstacle_stop(sensor):
 def test_semi_automatic_stops_and_resumes_on_schedule(sensor):
     result = _run("semi_automatic", sensor)
     t, speed = _col(result, "t"), _col(result, "speed_mps")
-    status = [row[STATUS] for row in result.rows]
+    status = result.trajectory.values("status")
     assert all(st == "operator_stop" for st, tt in zip(status, t, strict=True) if 6.0 <= tt < 10.0)
     assert np.all(np.abs(speed[(t > 7.0) & (t < 10.0)]) < 0.01)
     assert np.all(speed[(t > 4.0) & (t < 6.0)] > 0.55)

@@ -15,10 +15,8 @@ import pytest
 from agvsim.faults import FaultInjector
 from agvsim.loop import Loop
 from agvsim.robustness import BASE_SCENARIO, CASES, has_nan, run_case
-from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario
+from agvsim.runner import run_scenario
 from agvsim.scenario import load_scenario
-
-COL = TRAJECTORY_COLUMNS.index
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
@@ -41,7 +39,8 @@ def _scenario(faults: str, *more: str):
 def test_faults_are_in_the_trajectory_and_the_summary():
     sc = _scenario("[{kind: latency_spike, onset_s: 2, duration_s: 1}]", "duration_s=4")
     result = run_scenario(sc, sensor="analytic")
-    labels = {round(r[COL("t")], 2): r[COL("faults")] for r in result.rows}
+    log = result.trajectory
+    labels = dict(zip((round(t, 2) for t in log.values("t")), log.values("faults"), strict=True))
     assert labels[1.96] == "" and labels[2.0] == "0:latency_spike" and labels[3.0] == ""
     (entry,) = result.summary["faults"]
     assert entry["kind"] == "latency_spike" and entry["magnitude"] == 0.3
@@ -56,18 +55,19 @@ def test_beacon_faults_act_on_both_sensors():
         "duration_s=1",
     )
     loop = Loop(sc, "analytic", np.random.default_rng(0))
+    plant = loop.plant
     try:
-        loop.faults.update(0.0)
-        frame = loop.sensor.sense(loop.sim.data)
-        assert frame.truth_uv[1] is None and frame.truth_uv[2] is None
-        assert frame.truth_uv[0] is not None and frame.truth_uv[3] is not None
+        plant.faults.update(0.0)
+        detections, truth_uv = plant.sensor.detect(plant.sim.data)
+        assert truth_uv[1] is None and truth_uv[2] is None
+        assert truth_uv[0] is not None and truth_uv[3] is not None
         # The distractor is a detection of beacon 3's colour near beacon 3.
-        blue = [c for c in frame.output.candidates if c.colour == loop.sensor.colours[3]]
-        near = [c for c in blue if np.hypot(*(c.uv - frame.truth_uv[3])) < 60]
+        blue = [c for c in detections if c.colour == plant.sensor.colours[3]]
+        near = [c for c in blue if np.hypot(*(c.uv - truth_uv[3])) < 60]
         assert len(near) == 2
-        loop.faults.update(1.0)  # over: the beacon is back, the panels gone
-        frame = loop.sensor.sense(loop.sim.data)
-        assert frame.truth_uv[1] is not None and frame.truth_uv[2] is not None
+        plant.faults.update(1.0)  # over: the beacon is back, the panels gone
+        _, truth_uv = plant.sensor.detect(plant.sim.data)
+        assert truth_uv[1] is not None and truth_uv[2] is not None
     finally:
         loop.close()
 
@@ -78,11 +78,11 @@ def test_lighting_and_friction_faults_change_the_model_and_restore_it():
         " {kind: track_slip, onset_s: 1, duration_s: 1, magnitude: 0.2}]"
     )
     loop = Loop(sc, None if sc.mode == "manual" else "analytic", np.random.default_rng(0))
-    m = loop.sim.model
+    m = loop.plant.sim.model
     light = m.light("light_ceiling").id
     track = m.geom("track_left").id
     nominal = (m.light_diffuse[light].copy(), m.geom_friction[track, 0])
-    injector: FaultInjector = loop.faults
+    injector: FaultInjector = loop.plant.faults
     injector.update(1.5)
     injector.frame(1.5)  # the light is set for each frame
     assert np.allclose(m.light_diffuse[light], 0.5 * nominal[0])
@@ -96,7 +96,7 @@ def test_lighting_and_friction_faults_change_the_model_and_restore_it():
 
 def test_odometry_bias_scales_the_left_encoder_only():
     sc = _scenario("[{kind: odometry_bias, onset_s: 0, duration_s: 10, magnitude: 0.2}]")
-    injector = Loop(sc, "analytic", np.random.default_rng(0)).faults
+    injector = Loop(sc, "analytic", np.random.default_rng(0)).plant.faults
     assert injector.odometry_scale(1.0) == (1.2, 1.0)
     assert injector.odometry_scale(10.0) == (1.0, 1.0)
 
@@ -104,9 +104,9 @@ def test_odometry_bias_scales_the_left_encoder_only():
 def test_the_agv_stops_without_fixes_and_resumes_when_they_return():
     sc = _scenario("[{kind: dropped_frames, onset_s: 4, duration_s: 3}]")
     result = run_scenario(sc, sensor="analytic")
-    t = np.array([r[COL("t")] for r in result.rows])
-    status = np.array([r[COL("status")] for r in result.rows])
-    speed = np.array([r[COL("speed_mps")] for r in result.rows])
+    t = result.trajectory.array("t")
+    status = np.array(result.trajectory.values("status"))
+    speed = result.trajectory.array("speed_mps")
     lost = t[status == "localisation_lost"]
     # Stopped once the last fix is older than the 1 s timeout (the last frame before the
     # drop-out was exposed at 3.96 s), and until the first fix after it is delivered.
@@ -137,9 +137,9 @@ def test_external_commands_are_overridden_while_localisation_is_lost():
 
 def test_a_flicker_run_is_deterministic():
     sc = _scenario("[{kind: lighting_flicker, onset_s: 1, duration_s: 2}]", "duration_s=3")
-    a = run_scenario(sc, sensor="analytic").rows
-    b = run_scenario(sc, sensor="analytic").rows
-    assert a == b
+    a = run_scenario(sc, sensor="analytic")
+    b = run_scenario(sc, sensor="analytic")
+    assert a.trajectory == b.trajectory and a.frames == b.frames
 
 
 # --- domain randomisation ---------------------------------------------------------------------
@@ -155,16 +155,17 @@ def test_randomisation_draws_the_world_and_keeps_the_belief_nominal():
     draws = []
     for seed in (1, 2):
         loop = Loop(sc, "analytic", np.random.default_rng(seed))
-        w, per = loop.world, loop.sensor.perception
+        w, per, sensor = loop.world, loop.onboard.perception, loop.plant.sensor
         nominal = sc.camera.lens()
         assert per.mount.lens.focal_px == nominal.focal_px  # the calibrated lens
-        assert loop.sensor.lens.focal_px != nominal.focal_px  # the true one
-        assert 0.97 <= loop.sensor.lens.focal_px / nominal.focal_px <= 1.03
+        assert sensor.lens.focal_px != nominal.focal_px  # the true one
+        assert 0.97 <= sensor.lens.focal_px / nominal.focal_px <= 1.03
         assert abs(w.agv.start.y_m - sc.agv.start.y_m) <= 0.1
         assert 0.5 <= loop.draw.light_scale <= 1.5
         assert 0 <= w.camera.effects.noise_std <= 8
-        rgb = loop.sim.model.geom_rgba[loop.sim.model.geom("beacon_0").id, :3]
-        assert np.all(np.abs(rgb - loop.sim.info.beacons[0]["rgb"]) <= 0.05 + 1e-12)
+        model = loop.plant.sim.model
+        rgb = model.geom_rgba[model.geom("beacon_0").id, :3]
+        assert np.all(np.abs(rgb - loop.info.beacons[0]["rgb"]) <= 0.05 + 1e-12)
         draws.append((w.agv.start.x_m, loop.draw.light_scale))
         loop.close()
     assert draws[0] != draws[1]
@@ -176,7 +177,8 @@ def test_a_randomised_run_is_reported_and_still_localises():
     s = result.summary
     assert s["completed"] and set(s["randomisation"]) >= {"light_scale", "focal_scale"}
     assert s["localisation_rms_m"] < 0.1 and not has_nan(result)
-    assert run_scenario(sc, sensor="analytic").rows == result.rows  # same seed, same world
+    again = run_scenario(sc, sensor="analytic")  # same seed, same world
+    assert again.trajectory == result.trajectory
 
 
 @pytest.mark.slow

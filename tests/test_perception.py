@@ -174,7 +174,7 @@ def test_tracked_beacons_and_pose_are_accurate_over_a_drive(rendered_drive):
 
 def test_fire_hydrants_never_capture_a_red_filter(rendered_drive):
     _, loop, ticks = rendered_drive
-    red = [b["id"] for b in loop.sim.info.beacons if b["colour"] == "red"]
+    red = [b["id"] for b in loop.info.beacons if b["colour"] == "red"]
     checked = 0
     for t in ticks:
         f = t.frame
@@ -188,7 +188,7 @@ def test_fire_hydrants_never_capture_a_red_filter(rendered_drive):
 
 def test_recogniser_rejects_hydrants_by_size_even_without_the_zone(rendered_drive):
     sc, loop, ticks = rendered_drive
-    per = loop.sensor.perception
+    per = loop.onboard.perception
     wide = Recogniser(
         [c.resolved_rgb() for c in sc.landmarks.colours], per.mount.lens,
         plane_height_m=per.recogniser.plane_height_m, disc_diameter_m=sc.landmarks.disc_diameter_m,
@@ -202,7 +202,7 @@ def test_recogniser_rejects_hydrants_by_size_even_without_the_zone(rendered_driv
             if c.colour != 0:
                 continue
             # every red candidate is a beacon: close to some red beacon's ground truth
-            d = [math.hypot(*(c.uv - uv)) for b, uv in zip(loop.sim.info.beacons, t.frame.truth_uv,
+            d = [math.hypot(*(c.uv - uv)) for b, uv in zip(loop.info.beacons, t.frame.truth_uv,
                  strict=True) if uv is not None and b["colour"] == "red"]  # fmt: skip
             assert d and min(d) < 3.0
         # the hydrants are in the picture: plenty of saturated red pixels the zone cut would hide

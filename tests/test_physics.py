@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from agvsim import constants as names
-from agvsim.runner import TRAJECTORY_COLUMNS, run_scenario
+from agvsim.runner import run_scenario
 from agvsim.sim import Simulation
 from agvsim.world import build_model, unnamed_elements
 
@@ -15,8 +15,7 @@ from .conftest import manual_scenario
 
 
 def _column(result, name: str) -> np.ndarray:
-    i = TRAJECTORY_COLUMNS.index(name)
-    return np.array([row[i] for row in result.rows], dtype=float)
+    return result.trajectory.array(name)
 
 
 def test_straight_at_0_6_mps_keeps_speed_and_line():

@@ -22,7 +22,7 @@ from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.lens import make_lens
 from agvsim.perception.localiser import PoseEstimate, PoseFilter
 from agvsim.perception.relocalise import GroupSearch
-from agvsim.runner import TRAJECTORY_COLUMNS, RunResult, run_scenario
+from agvsim.runner import RunResult, run_scenario
 from agvsim.scenario import COLOUR_NAMES, Scenario, landmark_layout, scenario_from_mapping
 from agvsim.sensing import camera_mount
 from agvsim.sim import Simulation
@@ -227,8 +227,8 @@ GRACE_S = 1.0
 
 def full_group_in_view(result: RunResult, scenario: Scenario, mount: CameraMount) -> np.ndarray:
     """Per tick, whether some group has both beacons inside the valid zone (ground truth)."""
-    col = TRAJECTORY_COLUMNS.index
-    poses = np.array([[r[col("x")], r[col("y")], r[col("yaw")]] for r in result.rows])
+    log = result.trajectory
+    poses = np.column_stack([log.array("x"), log.array("y"), log.array("yaw")])
     layout = landmark_layout(scenario)
     xyz = np.array([b["world_xyz"] for b in layout])
     group = np.array([b["group"] for b in layout])
@@ -243,7 +243,7 @@ def full_group_in_view(result: RunResult, scenario: Scenario, mount: CameraMount
 
 def longest_lost_in_view(result: RunResult, in_view: np.ndarray, period: float) -> float:
     """The longest stretch stopped for lost localisation with a full group in view (s)."""
-    status = [r[TRAJECTORY_COLUMNS.index("status")] for r in result.rows]
+    status = result.trajectory.values("status")
     run = best = 0
     stopped = (s in ("localisation_lost", "waiting_for_fix") for s in status)
     for lost, seen in zip(stopped, in_view, strict=True):

@@ -1,0 +1,277 @@
+"""The on-board computer: what the vehicle itself runs, fed only what the vehicle would have.
+
+:class:`OnboardComputer` takes the camera's measurements (an image or detections), the range
+readings and the track encoders' readings, and holds:
+
+- perception (:class:`~agvsim.perception.pipeline.Perception`), run on each measurement;
+- the serial link to the IPC: a result reaches the controller ``perception_latency_frames``
+  camera periods plus the serial delay (plus any link fault's extra delay) after its exposure,
+  in the order sent;
+- dead reckoning: the delivered estimate carried forward to the current tick with the odometry;
+- the supervisor: no vision fix for ``control.localisation_timeout_s`` stops the AGV (status
+  ``localisation_lost``) until one arrives, whoever commands it;
+- the navigator (automatic and semi-automatic modes), the manual schedule, or an external
+  command given to :meth:`OnboardComputer.decide`.
+
+It never sees the ground truth or MuJoCo.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+from typing import cast
+
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.control.manual import ManualSchedule
+from agvsim.control.navigator import Navigator, NavigatorSettings, OperatorAction
+from agvsim.control.pid import IncrementalGains
+from agvsim.perception.localiser import PoseEstimate, propagate_pose
+from agvsim.perception.pipeline import Perception, PerceptionOutput
+from agvsim.records import Status
+from agvsim.scenario import Scenario
+from agvsim.sensing import Measurement
+
+
+def make_navigator(scenario: Scenario) -> Navigator:
+    """The navigator the scenario's control section describes (operator actions when semi)."""
+    c = scenario.control
+    rate = None if c.max_turn_rate_dps is None else math.radians(c.max_turn_rate_dps)
+    settings = NavigatorSettings(
+        base_speed_mps=c.base_speed_mps, k1=c.K1, k2=c.K2,
+        gains=IncrementalGains(*c.pid.incremental()), track_speed_limit_mps=c.track_speed_limit_mps,
+        stop_distance_m=c.protective_stop_distance_m, resume_clearance_m=c.resume_clearance_m,
+        turn_speed_mps=c.turn_speed_mps, approach_decel_mps2=c.approach_decel_mps2,
+        control_period_s=scenario.timing.control_period_s,
+        max_turn_rate_rps=rate,
+        gauge_m=scenario.perception.effective_gauge_m,
+    )  # fmt: skip
+    operator = []
+    if scenario.mode == "semi_automatic":
+        operator = [
+            OperatorAction(op.t_s, op.action, op.speed_mps)
+            for op in scenario.semi_automatic.commands
+        ]
+    return Navigator(scenario.path(), settings, operator)
+
+
+def manual_schedule(scenario: Scenario) -> ManualSchedule:
+    """The scenario's manual track-speed schedule."""
+    return ManualSchedule(
+        [c.t_s for c in scenario.manual.schedule],
+        [(c.left_mps, c.right_mps) for c in scenario.manual.schedule],
+    )
+
+
+@dataclass(frozen=True)
+class PidTerms:
+    """A read-only view of the incremental PID after a tick (for observers and envs).
+
+    Attributes:
+        u: the steering u(k) (m/s; before saturation).
+        e: the combined error e(k) of eq. 9.
+        e_prev: e(k−1).
+        k1, k2: the gains in force.
+        saturated: whether u exceeded the room left by the track-speed limits.
+    """
+
+    u: float
+    e: float
+    e_prev: float
+    k1: float
+    k2: float
+    saturated: bool
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the on-board computer decided at a tick.
+
+    Attributes:
+        command: (left, right) track speeds for the next period.
+        status: what the mode logic did.
+        estimate: the pose estimate (delivered and carried forward), or None.
+        n_beacons: beacons measured in the last delivered frame (None without perception).
+        fix_age_s: time since the exposure of the last vision fix delivered (None without
+            perception).
+    """
+
+    command: tuple[float, float]
+    status: Status
+    estimate: np.ndarray | None
+    n_beacons: int | None
+    fix_age_s: float | None
+
+
+class OnboardComputer:
+    """Perception, the serial link, dead reckoning, the supervisor and the navigator.
+
+    Args:
+        scenario: the nominal scenario (what the AGV believes).
+        perception: the perception stack, or None (no camera: manual runs).
+    """
+
+    def __init__(self, scenario: Scenario, perception: Perception | None) -> None:
+        self._perception = perception
+        self._schedule = manual_schedule(scenario)
+        self._navigator = make_navigator(scenario) if scenario.mode != "manual" else None
+        t = scenario.timing
+        self.period = t.control_period_s
+        self._camera_period = scenario.camera_period_s
+        self.delivery_delay = t.perception_latency_frames * self._camera_period + t.serial_delay_s
+        self.localisation_timeout = scenario.control.localisation_timeout_s
+        self._gauge = scenario.perception.effective_gauge_m
+        # (delivery time, exposure time, estimate, beacons measured, whether it holds a fix)
+        self._in_flight: collections.deque[tuple[float, float, PoseEstimate, int, bool]] = (
+            collections.deque()
+        )
+        self._delivered: tuple[float, PoseEstimate, int] | None = None
+        self._last_fix_exposed = 0.0  # the start station counts as the first fix
+        self._odometry: collections.deque[tuple[float, float, float]] = collections.deque()
+        self.last_odometry = (0.0, 0.0)
+        self._had_fix = False
+
+    @property
+    def perception(self) -> Perception | None:
+        """The perception stack (for tests and benchmarks of perception itself; observers read
+        the :class:`~agvsim.loop.Tick` instead)."""
+        return self._perception
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def kidnap(self, left_m: float, yaw_rad: float) -> None:
+        """The ``estimate_jump`` fault: the estimate jumps to the AGV's (believed) left, turns."""
+        if self._perception is None:
+            return
+        yaw = float(self._perception.estimate.pose[2])
+        delta = np.array([-math.sin(yaw) * left_m, math.cos(yaw) * left_m, yaw_rad])
+        self._perception.displace(delta)
+
+    def perceive(
+        self, measurement: Measurement, link_delay_s: float = 0.0
+    ) -> tuple[PerceptionOutput, bool]:
+        """Runs perception on a frame and sends its estimate over the serial link.
+
+        Args:
+            measurement: the camera's image or detections.
+            link_delay_s: extra delay of the link for this result (a fault).
+
+        Returns:
+            (output, relocalised): what perception reported, and whether the frame relocalised
+            the AGV from vision alone after an earlier fix (the run's first fix does not count).
+        """
+        assert self._perception is not None, "no perception on board"
+        t = measurement.t_s
+        if measurement.image is not None:
+            out = self._perception.process_image(measurement.image, t)
+        else:
+            out = self._perception.process_detections(measurement.detections or [], t)
+        relocalised = out.relocalised and self._had_fix
+        self._had_fix |= out.fix is not None
+        est = out.estimate
+        if est is not None:
+            # The serial link keeps the order of what it carries: a delayed result holds up the
+            # ones behind it.
+            deliver_at = t + self.delivery_delay + link_delay_s
+            if self._in_flight:
+                deliver_at = max(deliver_at, self._in_flight[-1][0])
+            has_fix = out.fix is not None
+            self._in_flight.append((deliver_at, t, est, len(out.beacons), has_fix))
+        return out, relocalised
+
+    def odometry(self, t_read: float, left_mps: float, right_mps: float) -> None:
+        """Takes the track encoders' readings of the period ending at ``t_read``."""
+        self.last_odometry = (left_mps, right_mps)
+        # Readings are stamped with the end of their period and kept while an estimate exposed
+        # before them may still need carrying forward.
+        self._odometry.append((t_read, left_mps, right_mps))
+        if self._delivered is not None:
+            horizon = self._delivered[0]
+        else:
+            horizon = t_read - self.delivery_delay - 2 * self._camera_period
+        while self._odometry and self._odometry[0][0] <= horizon + 1e-9:
+            self._odometry.popleft()
+        if self._perception is not None:
+            self._perception.predict(left_mps, right_mps, self.period)
+
+    # --- the decision ----------------------------------------------------------------------
+
+    def _estimate(self, t: float) -> tuple[np.ndarray | None, int | None]:
+        while self._in_flight and self._in_flight[0][0] <= t + 1e-9:
+            _, exposed, est, n, has_fix = self._in_flight.popleft()
+            self._delivered = (exposed, est, n)
+            if has_fix:
+                self._last_fix_exposed = exposed
+        if self._delivered is None:
+            return None, (0 if self._perception is not None else None)
+        exposed, est, n = self._delivered
+        pose = est.pose
+        for t_read, left, right in self._odometry:
+            if t_read > exposed + 1e-9:
+                pose = propagate_pose(pose, left, right, self.period, self._gauge)
+        return pose, n
+
+    def decide(
+        self, t: float, ranges: np.ndarray, command: tuple[float, float] | None = None
+    ) -> Decision:
+        """The track-speed command for the period starting at ``t``.
+
+        Args:
+            t: simulated time of the tick.
+            ranges: the range sensors' readings (front sensors first).
+            command: an external (left, right) command; None lets the scenario's mode decide
+                (manual mode: the schedule). Either way the localisation timeout stops the AGV.
+        """
+        estimate, n_beacons = self._estimate(t)
+        fix_age = None if self._perception is None else t - self._last_fix_exposed
+        lost = fix_age is not None and fix_age > self.localisation_timeout + 1e-9
+        if command is not None:
+            status = "external"
+            if lost:
+                command, status = (0.0, 0.0), "localisation_lost"
+        elif self._navigator is None:
+            command, status = self._schedule.command(t), "manual"
+        else:
+            front = ranges[: len(names.FRONT_RANGE_SENSORS)]
+            command = self._navigator.command(t, estimate, front, localised=not lost)
+            status = self._navigator.status
+        return Decision(command, cast(Status, status), estimate, n_beacons, fix_age)
+
+    # --- settings and diagnostics ----------------------------------------------------------
+
+    def set_gains(self, k1: float, k2: float) -> None:
+        """Sets the navigator's K1 and K2 (the PID keeps its state).
+
+        Raises:
+            ValueError: without a navigator (manual mode).
+        """
+        if self._navigator is None:
+            raise ValueError("no navigator on board (manual mode): no gains to set")
+        self._navigator.pid.k1, self._navigator.pid.k2 = float(k1), float(k2)
+
+    @property
+    def pid_terms(self) -> PidTerms | None:
+        """The PID's terms now (None without a navigator)."""
+        if self._navigator is None:
+            return None
+        p = self._navigator.pid
+        return PidTerms(p.u, p.e1, p.e2, p.k1, p.k2, p.saturated)
+
+    def covariance(self) -> np.ndarray | None:
+        """(3, 3) covariance of perception's current estimate (x, y, yaw), a copy, or None."""
+        if self._perception is None:
+            return None
+        return np.array(self._perception.estimate.cov, dtype=np.float64)
+
+    def particles(self) -> dict[int, np.ndarray]:
+        """Each active particle filter's particles: beacon id → (N, 2) pixels (copies)."""
+        return {} if self._perception is None else self._perception.particles()
+
+    def ceiling_plane(self) -> tuple[object, float] | None:
+        """(lens, ceiling plane height above the lens in m) as calibrated on board, or None."""
+        if self._perception is None:
+            return None
+        return self._perception.mount.lens, self._perception.recogniser.plane_height_m

@@ -1,0 +1,147 @@
+"""Typed records that pass between the loop, the metrics and the tools (no MuJoCo, no plotting).
+
+- :data:`Status` — what the on-board mode logic did at a tick; :data:`EndReason` and :class:`End`
+  — why a run ends (decided once, by :class:`agvsim.loop.Loop`);
+- :class:`ColumnLog` — named columns appended one record at a time, read as arrays, written to
+  CSV only at the edge (:meth:`ColumnLog.to_csv`); :data:`TRAJECTORY_COLUMNS` (``trajectory.csv``)
+  and :data:`FRAME_COLUMNS` (``frames.csv``) are their contracts;
+- :class:`RunResult` — what a run produced.
+
+Both the runner and the plots import from here, so neither imports the other.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from agvsim import constants as names
+
+Status = Literal[
+    "start", "manual", "following", "turning", "protective_stop", "operator_stop",
+    "waiting_for_fix", "localisation_lost", "goal", "external",
+]  # fmt: skip
+"""What the mode logic did at a tick (``external``: a command given to :meth:`Loop.tick`)."""
+
+EndReason = Literal["collision", "left_corridor", "goal_reached", "duration"]
+"""Why a run ends: the AGV touched a wall or an obstacle, left the corridor, stopped at the end
+of its path (or, driven from outside, came within :data:`agvsim.loop.GOAL_TOLERANCE_M` of it),
+or the scenario's duration ran out."""
+
+
+@dataclass(frozen=True)
+class End:
+    """The end of a run, decided at the tick it happens.
+
+    Attributes:
+        reason: why.
+        detail: what was touched (``collision``), else empty.
+    """
+
+    reason: EndReason
+    detail: str = ""
+
+    @property
+    def terminal(self) -> bool:
+        """An end of the task itself (collision, left the corridor, goal), not the time limit."""
+        return self.reason != "duration"
+
+
+TRAJECTORY_COLUMNS = (
+    "t", "x", "y", "yaw", "x_est", "y_est", "yaw_est", "cross_track_m", "heading_err_rad",
+    "v_left_cmd", "v_right_cmd", "n_beacons_tracked",
+    # Beyond the contract: what the physics and the on-board sensors saw.
+    "v_left_track", "v_right_track", "speed_mps", "yaw_rate_rps", "odom_left_mps",
+    "odom_right_mps", *(f"{s}_m" for s in names.RANGE_SENSORS), "status", "fix_age_s", "faults",
+    "relocalised",
+)  # fmt: skip
+
+FRAME_COLUMNS = (
+    "t", "n_candidates", "n_beacons", "beacon_ids", "groups", "fix", "x_fix", "y_fix", "yaw_fix",
+    "x_est", "y_est", "yaw_est", "position_err_m", "heading_err_rad", "pixel_err_max_px",
+    "reinits", "relocalised",
+)  # fmt: skip
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+class ColumnLog:
+    """A table kept as columns: one record appended at a time, each column read as an array.
+
+    Values are kept as given (floats, ints, strings, None for an empty cell), so the CSV is
+    exactly what was logged; :meth:`array` gives a column as an ndarray.
+
+    Args:
+        columns: the column names, in the CSV's order.
+    """
+
+    def __init__(self, columns: Sequence[str]) -> None:
+        self.columns = tuple(columns)
+        self._data: dict[str, list[Any]] = {c: [] for c in self.columns}
+        self._lists = [self._data[c] for c in self.columns]
+
+    def append(self, values: Sequence[Any]) -> None:
+        """Adds one record: a value per column, in column order."""
+        if len(values) != len(self._lists):
+            raise ValueError(f"{len(values)} values for {len(self._lists)} columns")
+        for column, value in zip(self._lists, values):  # noqa: B905 - checked above, and hot
+            column.append(value)
+
+    def __len__(self) -> int:
+        return len(self._lists[0]) if self._lists else 0
+
+    def values(self, name: str) -> list[Any]:
+        """A column's values as logged (a read-only view by convention: do not modify)."""
+        return self._data[name]
+
+    def array(self, name: str) -> np.ndarray:
+        """A numeric column as float64 (an empty cell is NaN)."""
+        return np.array([np.nan if v is None else v for v in self._data[name]], dtype=np.float64)
+
+    def last(self, name: str) -> Any:
+        """The last record's value in a column."""
+        return self._data[name][-1]
+
+    def rows(self) -> Iterator[tuple[Any, ...]]:
+        """The records as tuples in column order (for checks; the log itself is columnar)."""
+        return zip(*self._lists, strict=True)
+
+    def to_csv(self, path: str | Path) -> None:
+        """Writes the table with a header (floats as ``repr``, None as an empty cell)."""
+        with open(path, "w", newline="", encoding="utf-8") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(self.columns)
+            writer.writerows([_cell(v) for v in row] for row in self.rows())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ColumnLog):
+            return NotImplemented
+        return self.columns == other.columns and self._data == other._data
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+@dataclass
+class RunResult:
+    """What a run produced.
+
+    Attributes:
+        summary: the ``summary.json`` mapping.
+        trajectory: one record per control tick (:data:`TRAJECTORY_COLUMNS`, ``trajectory.csv``).
+        beacons: the world's beacons (for plots).
+        frames: one record per camera frame (:data:`FRAME_COLUMNS`, ``frames.csv``).
+    """
+
+    summary: dict[str, Any]
+    trajectory: ColumnLog = field(default_factory=lambda: ColumnLog(TRAJECTORY_COLUMNS))
+    beacons: list[dict[str, Any]] = field(default_factory=list)
+    frames: ColumnLog = field(default_factory=lambda: ColumnLog(FRAME_COLUMNS))
