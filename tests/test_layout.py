@@ -33,3 +33,66 @@ def test_python_control_is_not_shadowed():
     import control
 
     assert hasattr(control, "tf"), "the import name 'control' must be python-control"
+
+
+def _agvsim_import_graph() -> dict[str, set[str]]:
+    """Module → the agvsim modules it imports anywhere (top level, in functions, for typing)."""
+    import ast
+    from pathlib import Path
+
+    import agvsim
+
+    root = Path(agvsim.__file__).parent
+    files = {}
+    for p in root.rglob("*.py"):
+        parts = p.relative_to(root.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        files[name] = p
+    graph = {}
+    for name, p in files.items():
+        deps = set()
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                deps.add(node.module)
+                deps.update(f"{node.module}.{a.name}" for a in node.names)
+        # Every module imports the package itself on the way: that edge is no circle.
+        graph[name] = {d for d in deps if d in files and d not in (name, "agvsim")}
+    return graph
+
+
+def test_agvsim_modules_import_each_other_without_a_circle():
+    graph = _agvsim_import_graph()
+    assert "agvsim.runner" in graph["agvsim.cli"]  # the graph sees imports inside functions
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(m: str, path: list[str]) -> None:
+        state[m] = 1
+        for d in sorted(graph[m]):
+            assert state.get(d) != 1, "import circle: " + " -> ".join([*path, m, d])
+            if d not in state:
+                visit(d, [*path, m])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+
+
+def test_observers_and_envs_read_no_loop_internals():
+    """Rerun, the video and the envs see the run through Tick and RunInfo only."""
+    import ast
+    from pathlib import Path
+
+    import agvsim
+
+    internals = {"sim", "sensor", "navigator", "stats", "plant", "onboard", "perception"}
+    root = Path(agvsim.__file__).parent
+    for module in ("viz.py", "video.py", "envs.py"):
+        tree = ast.parse((root / module).read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr in internals:
+                owner = node.value
+                name = owner.id if isinstance(owner, ast.Name) else getattr(owner, "attr", "")
+                assert name != "loop", f"{module}:{node.lineno} reads loop.{node.attr}"
