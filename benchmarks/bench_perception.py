@@ -69,7 +69,7 @@ def main() -> None:
             times["tracker"].append(time.perf_counter() - t0)
     # The whole stack, frame by frame, on a fresh perception with the same frames.
     loop2 = Loop(scenario, "rendered", np.random.default_rng(0))
-    per2 = loop2.sensor.perception
+    per2 = loop2.onboard.perception
     loop2.close()
     whole = []
     for image, _, _ in frames:

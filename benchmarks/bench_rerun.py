@@ -37,7 +37,7 @@ def main() -> None:
         rrd = Path(tmp) / "run.rrd"
         for label, observers in (
             ("without", []),
-            ("with --rerun save", [lambda lp: RerunRecorder(scenario, lp, mode="save", path=rrd)]),
+            ("with --rerun save", [lambda i: RerunRecorder(scenario, i, mode="save", path=rrd)]),
         ):
             t0 = time.perf_counter()
             run_scenario(scenario, sensor="rendered", observers=observers)
