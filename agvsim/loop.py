@@ -20,6 +20,7 @@ import numpy as np
 from agvsim.control.path import PathErrors
 from agvsim.metrics import PerceptionStats
 from agvsim.onboard import OnboardComputer, PidTerms
+from agvsim.perception.lens import Lens
 from agvsim.plant import Plant
 from agvsim.randomisation import WorldDraw
 from agvsim.records import FRAME_COLUMNS, End, Status
@@ -101,7 +102,7 @@ class RunInfo:
     world: Scenario
     beacons: list[dict]
     sensor: str | None
-    ceiling_plane: tuple[object, float] | None
+    ceiling_plane: tuple[Lens, float] | None
 
 
 class Loop:

@@ -29,6 +29,7 @@ from agvsim import constants as names
 from agvsim.control.manual import ManualSchedule
 from agvsim.control.navigator import Navigator, NavigatorSettings, OperatorAction
 from agvsim.control.pid import IncrementalGains
+from agvsim.perception.lens import Lens
 from agvsim.perception.localiser import PoseEstimate, propagate_pose
 from agvsim.perception.pipeline import Perception, PerceptionOutput
 from agvsim.records import Status
@@ -270,7 +271,7 @@ class OnboardComputer:
         """Each active particle filter's particles: beacon id → (N, 2) pixels (copies)."""
         return {} if self._perception is None else self._perception.particles()
 
-    def ceiling_plane(self) -> tuple[object, float] | None:
+    def ceiling_plane(self) -> tuple[Lens, float] | None:
         """(lens, ceiling plane height above the lens in m) as calibrated on board, or None."""
         if self._perception is None:
             return None
