@@ -189,13 +189,13 @@ class Loop:
             cov, particles = onboard.covariance(), onboard.particles()
         return Tick(
             state, errors, decision.command, decision.estimate, decision.n_beacons, odometry,
-            ranges, decision.status, frame, decision.fix_age_s, plant.faults.labels(t),
+            ranges, decision.status, frame, decision.fix_age_s, plant.fault_labels(t),
             relocalised, pid, cov, particles, dropped,
-            self._end(state, errors, decision.status, command is not None, t),
+            self._end(state, errors, decision.status, command is not None),
         )  # fmt: skip
 
     def _end(
-        self, state: AgvState, errors: PathErrors, status: Status, external: bool, t: float
+        self, state: AgvState, errors: PathErrors, status: Status, external: bool
     ) -> End | None:
         """Why the run ends at this tick (after its step), or None: the one rule for all."""
         contact = self.plant.blocking_contact()

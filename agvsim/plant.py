@@ -104,6 +104,10 @@ class Plant:
             return None, True
         return self.sensor.capture(self.sim.data, conditions), False
 
+    def fault_labels(self, t: float) -> str:
+        """The faults in force at ``t`` (``index:kind``, space-separated; empty: none)."""
+        return self.faults.labels(t)
+
     def link_delay_s(self, t: float) -> float:
         """Extra serial-link delay (a fault) of a result sent at ``t``."""
         return self.faults.extra_delay_s(t)

@@ -143,7 +143,7 @@ def test_column_log_keeps_values_and_writes_the_csv_only_at_the_edge(tmp_path):
     with pytest.raises(ValueError, match="3 values for 4 columns"):
         log.append((1.0, 2.0, 3))
     log.to_csv(tmp_path / "log.csv")
-    assert (tmp_path / "log.csv").read_text() == 't,x,n,s\n0.0,0.1,3,a b\n0.04,,,\n'
+    assert (tmp_path / "log.csv").read_text() == "t,x,n,s\n0.0,0.1,3,a b\n0.04,,,\n"
 
 
 def test_metrics_are_none_without_values_and_settle_after_5_s():
