@@ -24,7 +24,7 @@ from agvsim.perception.localiser import PoseEstimate, PoseFilter
 from agvsim.perception.relocalise import GroupSearch
 from agvsim.runner import TRAJECTORY_COLUMNS, RunResult, run_scenario
 from agvsim.scenario import COLOUR_NAMES, Scenario, landmark_layout, scenario_from_mapping
-from agvsim.sensing import camera_mount
+from agvsim.sensing import camera_mount, make_sensor
 from agvsim.sim import Simulation
 
 # --- the search on its own ------------------------------------------------------------------------
@@ -279,17 +279,32 @@ def geometries(draw: st.DrawFn) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _check_geometry(data: dict[str, Any], sensor: str) -> None:
+def discs_overlap(scenario: Scenario) -> bool:
+    """Whether two beacon discs of the layout intersect (centres closer than one diameter).
+
+    Such a world cannot be built: two solid discs in one place on the ceiling. The schema lets
+    it through (a separation equal to the spacing puts a group's second beacon exactly on the
+    next group's first), but the camera then sees only one of the two discs, so the groups the
+    map promises are not in the image and no search can find them. Not an example.
+    """
+    xy = np.array([b["world_xyz"][:2] for b in landmark_layout(scenario)])
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return bool((d < scenario.landmarks.disc_diameter_m - 1e-9).any())
+
+
+def _lost_in_view_s(data: dict[str, Any], sensor: str) -> tuple[float, str | None]:
+    """Runs a drawn geometry: the longest time stopped with a full group in view, and why."""
     try:
         scenario = scenario_from_mapping(data, "property.yaml")  # checks consistency too
     except InputError:
-        assume(False)
-        return
+        scenario = None  # outside the schema's domain: not an example
+    assume(scenario is not None and not discs_overlap(scenario))
     result = run_scenario(scenario, sensor=sensor)
     mount = camera_mount(scenario, Simulation(scenario, np.random.default_rng(0)).model)
     in_view = full_group_in_view(result, scenario, mount)
     lost = longest_lost_in_view(result, in_view, scenario.timing.control_period_s)
-    assert lost <= GRACE_S, (lost, result.summary["terminated_reason"])
+    return lost, result.summary["terminated_reason"]
 
 
 PROPERTY = settings(
@@ -301,11 +316,73 @@ PROPERTY = settings(
 @settings(PROPERTY, max_examples=60)
 @given(data=geometries())
 def test_no_lock_out_with_a_full_group_in_view_analytic(data):
-    _check_geometry(data, "analytic")
+    lost, why = _lost_in_view_s(data, "analytic")
+    assert lost <= GRACE_S, why
 
 
 @pytest.mark.slow
 @settings(PROPERTY, max_examples=8)
 @given(data=geometries())
 def test_no_lock_out_with_a_full_group_in_view_rendered(data):
-    _check_geometry(data, "rendered")
+    lost, why = _lost_in_view_s(data, "rendered")
+    assert lost <= GRACE_S, why
+
+
+# --- beacons that cannot both be there ------------------------------------------------------------
+
+# The rendered property test once drew this run, stopped 9 s with a full group in view: the
+# separation equals the spacing, so each group's cyan disc lies exactly on the next group's blue.
+COINCIDENT = {
+    "name": "coincident", "seed": 0, "duration_s": 10.0, "mode": "automatic",
+    "corridor": {"length_m": 16.0, "width_m": 2.0, "ceiling_height_m": 2.0},
+    "landmarks": {"group_spacing_m": 1.0, "beacon_separation_m": 1.0, "first_group_m": 1.0,
+                  "colours": [{"name": "blue"}, {"name": "cyan"}]},
+    "camera": {"height_m": 1.0},
+    "agv": {"start": {"x_m": 1.0, "y_m": 0.0, "yaw_deg": 0.0}},
+    "control": {"base_speed_mps": 1.0},
+}  # fmt: skip
+
+
+@pytest.mark.slow
+def test_coincident_discs_leave_no_group_in_the_image():
+    """The map promises full groups in the zone; the image shows one disc per place, so there
+    is no group to find (the property leaves such worlds out, see :func:`discs_overlap`)."""
+    scenario = scenario_from_mapping(COINCIDENT, "coincident")
+    assert discs_overlap(scenario)
+    sim = Simulation(scenario, np.random.default_rng(0))
+    sensor = make_sensor(
+        "rendered", scenario, scenario, sim.model, sim.info.beacons, np.random.default_rng(0)
+    )
+    try:
+        frame = sensor.sense(sim.data)
+    finally:
+        sensor.close()
+    mount = sensor.perception.mount
+    # Group 0 (blue at 0.5 m, cyan at 1.5 m) is in the zone at the start...
+    _, theta = mount.project(np.array([1.0, 0.0, 0.0]), sensor.perception.map.xyz()[:2])
+    assert (theta <= math.radians(scenario.perception.valid_zone_deg)).all()
+    # ...but the cyan disc shares its place with group 1's blue one, and the image holds no pair
+    # of the two colours at the separation: not one group observation.
+    cands = frame.output.candidates
+    colours = np.array([c.colour for c in cands], dtype=int)
+    uv = np.array([c.uv for c in cands])
+    search = GroupSearch(sensor.perception.map, mount, scenario.perception.pixel_std_px)
+    assert len(cands) >= 2
+    assert search.group_observations(colours, uv) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("separation", [0.86, 1.14])
+def test_the_same_corridor_with_the_discs_apart_keeps_its_fix_rendered(separation):
+    # 0.14 m between a group's cyan and the next group's blue (2 cm edge to edge), before it
+    # (0.86) or past it (1.14, the groups interleave): blue beside cyan, every pair at 1 m or
+    # so, and still one fix after another.
+    landmarks = {**COINCIDENT["landmarks"], "beacon_separation_m": separation}
+    scenario = scenario_from_mapping({**COINCIDENT, "landmarks": landmarks}, "apart")
+    assert not discs_overlap(scenario)
+    r = run_scenario(scenario, sensor="rendered").summary
+    assert r["completed"], r["terminated_reason"]
+    assert r["localisation_lost_stops"] == 0
+    assert r["relocalisations"] == 0
+    assert r["longest_without_fix_s"] < 0.1
+    assert r["localisation_max_m"] < 0.02
