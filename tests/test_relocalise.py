@@ -2,7 +2,8 @@
 kidnap, and a property test over the schema's start, camera and landmark geometry.
 
 A full group in the valid zone must give a fix: a run may stop for lost localisation only while
-no group is fully in view (or for less than a second while one is).
+no group is fully in view (or for less than a second while one is). The property draws only
+worlds that can be built: the schema's, less those whose beacon discs overlap.
 """
 
 from __future__ import annotations
