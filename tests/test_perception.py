@@ -9,9 +9,16 @@ import numpy as np
 import pytest
 
 from agvsim.loop import Loop
-from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.lens import make_lens
-from agvsim.perception.localiser import Localiser, eq6_two_beacons, rigid_fit
+from agvsim.perception.geometry import CameraMount, LandmarkMap, wrap
+from agvsim.perception.lens import LENS_MODELS, make_lens
+from agvsim.perception.localiser import (
+    Localiser,
+    PoseEstimate,
+    PoseFilter,
+    eq6_two_beacons,
+    propagate_pose,
+    rigid_fit,
+)
 from agvsim.perception.recogniser import Recogniser
 from agvsim.perception.tracker import ColourParticleFilter, hsv_bins
 from agvsim.scenario import Scenario
@@ -101,6 +108,116 @@ def test_localiser_inverts_the_projection_with_a_covariance():
     four = loc.locate(landmarks.xyz(), uv)
     assert four.cov[2, 2] < two.cov[2, 2]  # a longer baseline pins the heading better
     assert loc.locate(landmarks.xyz()[:1], uv[:1]) is None
+
+
+def _numerical_cov(loc: Localiser, world: np.ndarray, plane: np.ndarray, jac: np.ndarray,
+                   h: float, central: bool) -> np.ndarray:  # fmt: skip
+    """The oracle: J Σ Jᵀ with ∂pose/∂plane by finite differences of the localiser's own fit."""
+
+    def pose(p: np.ndarray) -> np.ndarray:
+        return loc.locate_on_plane(world, p, jac).pose
+
+    base = pose(plane)
+    cov = np.zeros((3, 3))
+    for k in range(len(plane)):
+        grad = np.empty((3, 2))
+        for j in range(2):
+            up, down = plane.copy(), plane.copy()
+            up[k, j] += h
+            down[k, j] -= h
+            diff = pose(up) - (pose(down) if central else base)
+            diff[2] = wrap(diff[2])
+            grad[:, j] = diff / (2 * h if central else h)
+        d_pose_d_px = grad @ jac[k]
+        cov += d_pose_d_px @ d_pose_d_px.T
+    return loc.pixel_std_px**2 * cov
+
+
+def _lens(model: str):
+    kw = {"fov_deg": 180.0} if model == "orthographic" else {}
+    if model == "kannala_brandt":
+        kw["kb_coeffs"] = (-0.02, 0.003, 0.0, 0.0)
+    return make_lens(model, **kw)
+
+
+@pytest.mark.parametrize("model", LENS_MODELS)
+def test_analytic_covariance_matches_numerical_differences(model):
+    # Noisy pixels (non-zero residuals: eq. 6 and the rigid fit differ there), 2 to 6 beacons at
+    # uneven heights, poses all round the circle, an off-centre lens.
+    mount = CameraMount(lens=_lens(model), height_m=0.88, offset_xy_m=(-0.2, 0.05))
+    loc = Localiser(mount, pixel_std_px=0.4)
+    rng = np.random.default_rng(7)
+    checked = 0
+    for n in (2, 2, 3, 4, 6):
+        for _ in range(6):
+            pose = np.array([rng.uniform(0, 10), rng.uniform(-1, 1), rng.uniform(-3.1, 3.1)])
+            xy = pose[:2] + rng.uniform(-1.5, 1.5, (n, 2))
+            world = np.column_stack([xy, rng.uniform(2.6, 2.9, n)])
+            uv = mount.project(pose, world)[0] + rng.normal(0.0, 0.5, (n, 2))
+            plane, jac = loc.plane(world, uv)
+            est = loc.locate(world, uv)
+            assert est is not None and est.n_beacons == n
+            assert np.array_equal(est.pose, loc.locate_on_plane(world, plane, jac).pose)
+            scale = np.abs(est.cov).max()
+            central = _numerical_cov(loc, world, plane, jac, 1e-6, central=True)
+            assert np.abs(est.cov - central).max() <= 1e-6 * scale
+            # The numerical covariance this replaces: forward differences of 0.1 mm, which are
+            # off by their truncation error, ~1e-4 of the covariance.
+            forward = _numerical_cov(loc, world, plane, jac, 1e-4, central=False)
+            assert np.abs(est.cov - forward).max() <= 2e-3 * scale
+            assert np.all(np.linalg.eigvalsh(est.cov) > 0)
+            checked += 1
+    assert checked == 30
+
+
+def test_pose_filter_matches_filterpy():
+    from filterpy.kalman import ExtendedKalmanFilter  # the oracle
+
+    start = PoseEstimate(np.array([1.0, 0.2, 3.1]), np.diag([0.01, 0.02, 0.003]), 0)
+    ours = PoseFilter(start, effective_gauge_m=1.9)
+    ekf = ExtendedKalmanFilter(dim_x=3, dim_z=3)
+    ekf.x, ekf.P = start.pose.reshape(3, 1).copy(), start.cov.copy()
+
+    def oracle_predict(vl: float, vr: float, dt: float) -> None:
+        # The process model and noise as the filter documents them, in plain matrices.
+        v, w = 0.5 * (vl + vr), (vr - vl) / ours.gauge
+        mid = float(ekf.x[2, 0]) + 0.5 * w * dt
+        ekf.x = propagate_pose(ekf.x.ravel(), vl, vr, dt, ours.gauge).reshape(3, 1)
+        f = np.array([[1, 0, -v * math.sin(mid) * dt], [0, 1, v * math.cos(mid) * dt], [0, 0, 1]])
+        sv = (ours.speed_noise * abs(v) + ours.slip_noise * abs(vr - vl)) * dt + 1e-4
+        sw = ours.yaw_rate_noise * dt + 0.5 * abs(w) * dt
+        walk = ours.random_walk_m**2 * dt
+        q = np.diag([(sv * math.cos(mid)) ** 2 + walk + 1e-8, (sv * math.sin(mid)) ** 2 + walk
+                     + 1e-8, sw**2 + ours.random_walk_rad**2 * dt])  # fmt: skip
+        ekf.P = f @ ekf.P @ f.T + q
+
+    def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        r = a - b
+        r[2, 0] = wrap(float(r[2, 0]))
+        return r
+
+    rng = np.random.default_rng(5)
+    updates = 0
+    for k in range(400):
+        vl, vr = rng.uniform(-0.6, 0.6, 2)
+        ours.predict(vl, vr, 0.04)
+        oracle_predict(vl, vr, 0.04)
+        if k % 3 == 0:  # fixes around the truth, some across the ±π seam
+            pose = ours.estimate.pose + rng.normal(0.0, 0.02, 3)
+            pose[2] = wrap(pose[2])
+            fix = PoseEstimate(pose, np.diag(rng.uniform(1e-6, 1e-3, 3)), 2)
+            ours.update(fix)
+            ekf.update(fix.pose.reshape(3, 1), HJacobian=lambda _x: np.eye(3), Hx=lambda x: x,
+                       R=fix.cov + np.eye(3) * 1e-10, residual=residual)  # fmt: skip
+            ekf.x[2, 0] = wrap(float(ekf.x[2, 0]))
+            updates += 1
+        est = ours.estimate
+        x = ekf.x.ravel().copy()
+        x[2] = wrap(x[2])
+        assert np.abs(est.pose - x).max() <= 1e-12
+        assert np.abs(est.cov - ekf.P).max() <= 1e-12 * np.abs(ekf.P).max()
+    assert updates == 134
+    assert abs(ours.estimate.pose[2]) > 2.5  # it did run near the seam
 
 
 # --- the particle filter -----------------------------------------------------------------------

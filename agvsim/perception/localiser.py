@@ -21,10 +21,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
-from agvsim.perception.geometry import CameraMount, wrap
+from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, wrap
+from agvsim.perception.lens import Lens
 from agvsim.perception.rectify import pixels_to_plane
+
+_EYE3 = np.eye(3)
+_R_FLOOR = np.eye(3) * 1e-10  # keeps a perfect fix's covariance invertible
+
+# Pixel step of the forward differences that give d(plane)/d(pixel).
+PLANE_JACOBIAN_STEP_PX = 0.05
 
 
 def eq6_two_beacons(
@@ -48,6 +54,68 @@ def eq6_two_beacons(
     return x0, y0, wrap(theta)
 
 
+def _kabsch(
+    wx: list[float], wy: list[float], cx: list[float], cy: list[float]
+) -> tuple[float, float, float, list[tuple[float, float, float, float, float, float]] | None]:
+    """The rigid fit on plain floats, with its derivative with respect to the plane points.
+
+    Returns:
+        (tx, ty, θ unwrapped, grads): grads[k] = (∂tx/∂cx_k, ∂tx/∂cy_k, ∂ty/∂cx_k, ∂ty/∂cy_k,
+        ∂θ/∂cx_k, ∂θ/∂cy_k), or None where θ is undefined (all points coincide).
+    """
+    n = len(wx)
+    mwx = mwy = mcx = mcy = 0.0
+    for k in range(n):
+        mwx += wx[k]
+        mwy += wy[k]
+        mcx += cx[k]
+        mcy += cy[k]
+    mwx, mwy, mcx, mcy = mwx / n, mwy / n, mcx / n, mcy / n
+    dwx = [w - mwx for w in wx]
+    dwy = [w - mwy for w in wy]
+    # maximise Σ dw · R dc: θ = atan2(Σ dc × dw, Σ dc · dw)
+    sn = cs = 0.0
+    for k in range(n):
+        dcx, dcy = cx[k] - mcx, cy[k] - mcy
+        sn += dcx * dwy[k] - dcy * dwx[k]
+        cs += dcx * dwx[k] + dcy * dwy[k]
+    theta = math.atan2(sn, cs)
+    c, s = math.cos(theta), math.sin(theta)
+    tx, ty = mwx - (c * mcx - s * mcy), mwy - (s * mcx + c * mcy)
+    q = sn * sn + cs * cs
+    if q == 0.0:
+        return tx, ty, theta, None
+    # dθ = (C dS − S dC)/(S² + C²), ∂S/∂c_k = (dwy_k, −dwx_k), ∂C/∂c_k = (dwx_k, dwy_k) (Σ dw = 0);
+    # t = m_w − R(θ) m_c: ∂t/∂c_k = −R/n − (J R m_c) ∂θ/∂c_k, J the +90° turn.
+    ax, ay = -(s * mcx + c * mcy), c * mcx - s * mcy  # J R m_c
+    grads = []
+    for k in range(n):
+        hx = (cs * dwy[k] - sn * dwx[k]) / q
+        hy = (-cs * dwx[k] - sn * dwy[k]) / q
+        grads.append(
+            (-c / n - ax * hx, s / n - ax * hy, -s / n - ay * hx, -c / n - ay * hy, hx, hy)
+        )
+    return tx, ty, theta, grads
+
+
+def _eq6_grads(
+    cx: list[float], cy: list[float], theta: float
+) -> list[tuple[float, float, float, float, float, float]] | None:
+    """Derivative of eq. 6 (camera position and θ) with respect to the two plane points."""
+    du, dv = cx[1] - cx[0], cy[1] - cy[0]
+    q = du * du + dv * dv
+    if q == 0.0:
+        return None
+    # θ = const − atan2(dv, du); p0 = p1 − R(θ) c1: ∂p0/∂c1 = −R − (J R c1) ∂θ/∂c1.
+    hx, hy = dv / q, -du / q  # ∂θ/∂c2 = −∂θ/∂c1
+    c, s = math.cos(theta), math.sin(theta)
+    ax, ay = -(s * cx[0] + c * cy[0]), c * cx[0] - s * cy[0]  # J R c1
+    return [
+        (-c + ax * hx, s + ax * hy, -s + ay * hx, -c + ay * hy, -hx, -hy),
+        (-ax * hx, -ax * hy, -ay * hx, -ay * hy, hx, hy),
+    ]
+
+
 def rigid_fit(world: np.ndarray, cam: np.ndarray) -> tuple[float, float, float]:
     """Least-squares 2-D rigid transform world ≈ R(θ) cam + t (Kabsch, no scale).
 
@@ -58,15 +126,36 @@ def rigid_fit(world: np.ndarray, cam: np.ndarray) -> tuple[float, float, float]:
     Returns:
         (tx, ty, θ).
     """
-    mw, mc = world.mean(axis=0), cam.mean(axis=0)
-    dw, dc = world - mw, cam - mc
-    # maximise Σ dw · R dc: θ = atan2(Σ dc × dw, Σ dc · dw)
-    theta = math.atan2(
-        float(np.sum(dc[:, 0] * dw[:, 1] - dc[:, 1] * dw[:, 0])), float(np.sum(dc * dw))
+    world, cam = np.asarray(world, dtype=np.float64), np.asarray(cam, dtype=np.float64)
+    tx, ty, theta, _ = _kabsch(
+        world[:, 0].tolist(), world[:, 1].tolist(), cam[:, 0].tolist(), cam[:, 1].tolist()
     )
-    c, s = math.cos(theta), math.sin(theta)
-    t = mw - np.array([c * mc[0] - s * mc[1], s * mc[0] + c * mc[1]])
-    return float(t[0]), float(t[1]), wrap(theta)
+    return tx, ty, wrap(theta)
+
+
+def plane_with_jacobian(
+    lens: Lens, uv: np.ndarray, heights_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels onto their ceiling planes, with d(plane)/d(pixel), in one batched call.
+
+    Args:
+        lens: the lens model.
+        uv: (N, 2) pixels.
+        heights_m: (N,) height of each point's plane above the lens centre.
+
+    Returns:
+        (N, 2) plane coordinates (metres, camera frame; NaN where the ray misses the plane) and
+        (N, 2, 2) their Jacobian, ``jac[k, a, b] = ∂plane_a / ∂pixel_b`` (forward differences of
+        :data:`PLANE_JACOBIAN_STEP_PX`).
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    n = len(uv)
+    eps = PLANE_JACOBIAN_STEP_PX
+    shifted = np.concatenate([uv, uv + np.array([eps, 0.0]), uv + np.array([0.0, eps])])
+    plane = pixels_to_plane(lens, shifted, np.tile(heights_m, 3))
+    p = plane[:n]
+    jac = np.stack([(plane[n : 2 * n] - p) / eps, (plane[2 * n :] - p) / eps], axis=2)
+    return p, jac
 
 
 def propagate_pose(
@@ -99,8 +188,11 @@ class PoseEstimate:
 class Localiser:
     """Pose of the AGV from beacons measured in the fish-eye image.
 
-    Two beacons use eq. 6 as written; more use the least-squares rigid fit. The covariance comes
-    from propagating an isotropic pixel noise through the whole computation (numerically).
+    Two beacons use eq. 6 as written; more use the least-squares rigid fit. The covariance
+    propagates an isotropic pixel noise through the whole computation to first order,
+    J Σ Jᵀ with J = ∂pose/∂pixel: the pixel-to-plane part by forward differences (one batched
+    lens call, shared with the consistency check), the plane-to-pose part by the analytic
+    derivative of eq. 6 or of the rigid fit at the solution.
 
     Args:
         mount: the camera's mounting (its lens is the calibrated one).
@@ -111,12 +203,15 @@ class Localiser:
         self.mount = mount
         self.pixel_std_px = pixel_std_px
 
-    def _pose_from_plane(self, world_xy: np.ndarray, cam: np.ndarray) -> np.ndarray:
-        if len(cam) == 2:
-            x0, y0, theta = eq6_two_beacons(world_xy[0], world_xy[1], cam[0], cam[1])
-        else:
-            x0, y0, theta = rigid_fit(world_xy, cam)
-        return self.mount.body_from_camera_xy(np.array([x0, y0]), theta)
+    def plane(self, world_xyz: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The beacons' plane coordinates and d(plane)/d(pixel) (:func:`plane_with_jacobian`).
+
+        Args:
+            world_xyz: (N, 3) map positions of the measured beacons (their heights matter).
+            uv: (N, 2) their measured pixels.
+        """
+        heights = np.asarray(world_xyz, dtype=np.float64)[:, 2] - self.mount.height_m
+        return plane_with_jacobian(self.mount.lens, uv, heights)
 
     def locate(self, world_xyz: np.ndarray, uv: np.ndarray) -> PoseEstimate | None:
         """The AGV pose from N ≥ 2 beacons.
@@ -129,39 +224,62 @@ class Localiser:
             The estimate, or None with fewer than two beacons or a degenerate geometry.
         """
         world_xyz = np.asarray(world_xyz, dtype=np.float64)
-        uv = np.asarray(uv, dtype=np.float64)
-        n = len(uv)
-        if n < 2:
+        if len(world_xyz) < 2:
             return None
-        lens, heights = self.mount.lens, world_xyz[:, 2] - self.mount.height_m
-        # Plane coordinates of the beacons and, by forward differences, d(plane)/d(pixel).
-        eps = 0.05
-        shifted = np.concatenate([uv, uv + np.array([eps, 0.0]), uv + np.array([0.0, eps])])
-        plane = pixels_to_plane(lens, shifted, np.tile(heights, 3))
-        cam = plane[:n]
-        if not np.all(np.isfinite(plane)):
+        return self.locate_on_plane(world_xyz, *self.plane(world_xyz, uv))
+
+    def locate_on_plane(
+        self, world_xyz: np.ndarray, plane: np.ndarray, jac: np.ndarray
+    ) -> PoseEstimate | None:
+        """:meth:`locate` from plane coordinates already worked out by :meth:`plane`.
+
+        Args:
+            world_xyz: (N, 3) map positions of the measured beacons.
+            plane: (N, 2) their plane coordinates.
+            jac: (N, 2, 2) d(plane)/d(pixel).
+        """
+        n = len(plane)
+        if n < 2 or not (np.isfinite(plane).all() and np.isfinite(jac).all()):
             return None
-        pose = self._pose_from_plane(world_xyz[:, :2], cam)
-        d_du = (plane[n : 2 * n] - cam) / eps
-        d_dv = (plane[2 * n :] - cam) / eps
-        # Pose covariance J Σ Jᵀ: pixel noise → plane noise (per beacon) → pose (numerically).
-        cov = np.zeros((3, 3))
-        h = 1e-4
-        for i in range(n):
-            grad = np.empty((3, 2))
-            for j in range(2):
-                moved = cam.copy()
-                moved[i, j] += h
-                diff = self._pose_from_plane(world_xyz[:, :2], moved) - pose
-                diff[2] = wrap(diff[2])
-                grad[:, j] = diff / h
-            jac = grad @ np.stack([d_du[i], d_dv[i]], axis=1)  # d pose / d pixel, (3, 2)
-            cov += jac @ jac.T
-        return PoseEstimate(pose=pose, cov=self.pixel_std_px**2 * cov, n_beacons=n)
+        wx, wy = world_xyz[:, 0].tolist(), world_xyz[:, 1].tolist()
+        cx, cy = plane[:, 0].tolist(), plane[:, 1].tolist()
+        if n == 2:
+            x0, y0, theta = eq6_two_beacons((wx[0], wy[0]), (wx[1], wy[1]), (cx[0], cy[0]),
+                                            (cx[1], cy[1]))  # fmt: skip
+            grads = _eq6_grads(cx, cy, theta)
+        else:
+            x0, y0, theta, grads = _kabsch(wx, wy, cx, cy)
+            theta = wrap(theta)
+        if grads is None:
+            return None
+        # Body pose (CameraMount.body_from_camera_xy): p = p0 − R(yaw) o, yaw = θ − 90°.
+        yaw = theta - CAMERA_YAW_OFFSET_RAD
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy = self.mount.offset_xy_m
+        pose = np.array([x0 - (c * ox - s * oy), y0 - (s * ox + c * oy), wrap(yaw)])
+        e0, e1 = s * ox + c * oy, -(c * ox - s * oy)  # ∂p/∂yaw
+        # Σ_k J_k J_kᵀ, J_k = ∂pose/∂plane_k (3×2) · ∂plane_k/∂pixel_k (2×2).
+        c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+        for (gxx, gxy, gyx, gyy, hx, hy), ((pxu, pxv), (pyu, pyv)) in zip(
+            grads, jac.tolist(), strict=True
+        ):
+            rxx, rxy, ryx, ryy = gxx + e0 * hx, gxy + e0 * hy, gyx + e1 * hx, gyy + e1 * hy
+            ju0, jv0 = rxx * pxu + rxy * pyu, rxx * pxv + rxy * pyv
+            ju1, jv1 = ryx * pxu + ryy * pyu, ryx * pxv + ryy * pyv
+            ju2, jv2 = hx * pxu + hy * pyu, hx * pxv + hy * pyv
+            c00 += ju0 * ju0 + jv0 * jv0
+            c01 += ju0 * ju1 + jv0 * jv1
+            c02 += ju0 * ju2 + jv0 * jv2
+            c11 += ju1 * ju1 + jv1 * jv1
+            c12 += ju1 * ju2 + jv1 * jv2
+            c22 += ju2 * ju2 + jv2 * jv2
+        var = self.pixel_std_px**2
+        cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
+        return PoseEstimate(pose=pose, cov=var * cov, n_beacons=n)
 
 
 class PoseFilter:
-    """EKF (filterpy) over (x, y, yaw): track odometry predicts, vision fixes correct.
+    """EKF over (x, y, yaw): track odometry predicts, vision fixes correct.
 
     Bridges the frames without a fix. The odometry model is the differential drive with an
     *effective* track gauge (skid steering slips: the effective gauge is several times the real
@@ -197,7 +315,6 @@ class PoseFilter:
         random_walk_m: float = 0.01,
         random_walk_rad: float = math.radians(0.5),
     ) -> None:
-        self._ekf = ExtendedKalmanFilter(dim_x=3, dim_z=3)
         self.gauge = effective_gauge_m
         self.speed_noise = speed_noise
         self.yaw_rate_noise = yaw_rate_noise_rps
@@ -209,56 +326,57 @@ class PoseFilter:
     @property
     def estimate(self) -> PoseEstimate:
         """The current fused estimate (copies)."""
-        x = self._ekf.x.ravel().copy()
-        x[2] = wrap(x[2])
-        return PoseEstimate(pose=x, cov=self._ekf.P.copy(), n_beacons=0)
+        x = self._x.copy()
+        x[2] = wrap(float(x[2]))
+        return PoseEstimate(pose=x, cov=self._p.copy(), n_beacons=0)
 
     def reset(self, estimate: PoseEstimate) -> None:
         """Re-seeds the filter: forgets everything but ``estimate`` (a relocalisation)."""
-        self._ekf.x = estimate.pose.astype(np.float64).reshape(3, 1).copy()
-        self._ekf.P = estimate.cov.astype(np.float64).copy()
+        self._x = np.array(estimate.pose, dtype=np.float64).reshape(3)
+        self._p = np.array(estimate.cov, dtype=np.float64).reshape(3, 3)
 
     def displace(self, delta: np.ndarray) -> None:
         """Moves the estimate by ``delta`` (x, y, yaw) and keeps its covariance (a fault)."""
-        x = self._ekf.x.ravel() + np.asarray(delta, dtype=np.float64)
+        x = self._x + np.asarray(delta, dtype=np.float64)
         x[2] = wrap(float(x[2]))
-        self._ekf.x = x.reshape(3, 1)
+        self._x = x
 
     def predict(self, v_left: float, v_right: float, dt: float) -> None:
         """Propagates with the measured track speeds over ``dt`` seconds."""
-        ekf = self._ekf
         v = 0.5 * (v_left + v_right)
         w = (v_right - v_left) / self.gauge
-        mid = float(ekf.x[2, 0]) + 0.5 * w * dt
-        ekf.x = propagate_pose(ekf.x.ravel(), v_left, v_right, dt, self.gauge).reshape(3, 1)
-        f = np.array(
-            [[1.0, 0.0, -v * math.sin(mid) * dt], [0.0, 1.0, v * math.cos(mid) * dt], [0, 0, 1.0]]
-        )
+        mid = float(self._x[2]) + 0.5 * w * dt
+        self._x = propagate_pose(self._x, v_left, v_right, dt, self.gauge)
+        cm, sm = math.cos(mid), math.sin(mid)
         sv = (self.speed_noise * abs(v) + self.slip_noise * abs(v_right - v_left)) * dt + 1e-4
         sw = self.yaw_rate_noise * dt + 0.5 * abs(w) * dt
         walk_xy = self.random_walk_m**2 * dt
-        q = np.diag(
+        # P ← F P Fᵀ + Q with F = I + (a, b, 0) in the yaw column, Q diagonal.
+        a, b = -v * sm * dt, v * cm * dt
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._p.tolist()
+        r00, r01, r02 = p00 + a * p20, p01 + a * p21, p02 + a * p22  # rows of F P
+        r10, r11, r12 = p10 + b * p20, p11 + b * p21, p12 + b * p22
+        self._p = np.array(
             [
-                (sv * math.cos(mid)) ** 2 + walk_xy + 1e-8,
-                (sv * math.sin(mid)) ** 2 + walk_xy + 1e-8,
-                sw**2 + self.random_walk_rad**2 * dt,
+                [r00 + a * r02 + ((sv * cm) ** 2 + walk_xy + 1e-8), r01 + b * r02, r02],
+                [r10 + a * r12, r11 + b * r12 + ((sv * sm) ** 2 + walk_xy + 1e-8), r12],
+                [p20 + a * p22, p21 + b * p22, p22 + (sw**2 + self.random_walk_rad**2 * dt)],
             ]
         )
-        ekf.P = f @ ekf.P @ f.T + q
 
     def update(self, fix: PoseEstimate) -> None:
-        """Corrects with a vision fix (its covariance as the measurement noise)."""
+        """Corrects with a vision fix (its covariance as the measurement noise).
 
-        def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-            r = a - b
-            r[2, 0] = wrap(float(r[2, 0]))
-            return r
-
-        self._ekf.update(
-            fix.pose.reshape(3, 1),
-            HJacobian=lambda _x: np.eye(3),
-            Hx=lambda x: x,
-            R=fix.cov + np.eye(3) * 1e-10,
-            residual=residual,
-        )
-        self._ekf.x[2, 0] = wrap(float(self._ekf.x[2, 0]))
+        The measurement is the pose itself (H = I); the covariance update is Joseph's form,
+        P ← (I − K) P (I − K)ᵀ + K R Kᵀ, as filterpy's ``ExtendedKalmanFilter.update``.
+        """
+        p = self._p
+        r = fix.cov + _R_FLOOR
+        k = p @ np.linalg.inv(p + r)
+        y = fix.pose - self._x
+        y[2] = wrap(float(y[2]))
+        x = self._x + k @ y
+        x[2] = wrap(float(x[2]))
+        i_k = _EYE3 - k
+        self._x = x
+        self._p = i_k @ p @ i_k.T + k @ r @ k.T
