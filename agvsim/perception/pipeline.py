@@ -31,8 +31,7 @@ import numpy as np
 from agvsim.perception.geometry import CameraMount, LandmarkMap, wrap
 from agvsim.perception.localiser import Localiser, PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
-from agvsim.perception.rectify import pixels_to_plane
-from agvsim.perception.relocalise import GroupSearch, distance_tolerance, plane_points
+from agvsim.perception.relocalise import GroupSearch, distance_tolerance
 from agvsim.perception.tracker import ColourParticleFilter
 
 
@@ -139,6 +138,19 @@ class Perception:
         self._filters: dict[int, ColourParticleFilter] = {}
         self._current_group: int | None = None
         self._xyz = landmarks.xyz()
+        # Worked out once: the groups' members and centres, the mapped distances between
+        # beacons, and the gate's pixels per metre on the ceiling.
+        self._members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
+        self._centres = [
+            tuple(np.mean([b.xyz[:2] for b in landmarks.group(g)], axis=0).tolist())
+            if self._members[g]
+            else (math.nan, math.nan)
+            for g in range(landmarks.n_groups)
+        ]
+        xy = self._xyz[:, :2]
+        self._d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        depth = self._xyz[:, 2].mean() if len(self._xyz) else 0.0
+        self._px_per_m = mount.lens.focal_px / max(depth - mount.height_m, 0.3)
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search.
         self._trusted = False
@@ -176,49 +188,53 @@ class Perception:
 
     # --- groups --------------------------------------------------------------------------------
 
-    def _choose_groups(self, theta: np.ndarray, heading: float) -> tuple[int, ...]:
+    def _choose_groups(self, theta: np.ndarray, pose: np.ndarray) -> tuple[int, ...]:
         zone = self.settings.valid_zone_rad
-        groups = range(self.map.n_groups)
-        in_zone = [g for g in groups if all(theta[b.id] <= zone for b in self.map.group(g))]
+        th = theta.tolist()
+        worst = [max((th[i] for i in m), default=-math.inf) for m in self._members]
+        in_zone = [g for g, m in enumerate(self._members) if all(th[i] <= zone for i in m)]
         if not in_zone:
             self._current_group = None
             return ()
         if self._current_group not in in_zone:
             # Switch to the next group along the way: ahead of the AGV and nearest the axis.
-            forward = np.array([math.cos(heading), math.sin(heading)])
-            centre = self.mount.camera_pose(self.estimate.pose)[1][:2]
-
-            def ahead(g: int) -> float:
-                mid = np.mean([b.xyz[:2] for b in self.map.group(g)], axis=0)
-                return float((mid - centre) @ forward)
-
-            ahead_groups = [g for g in in_zone if ahead(g) > -0.5] or in_zone
-            self._current_group = min(
-                ahead_groups, key=lambda g: max(theta[b.id] for b in self.map.group(g))
-            )
-        others = sorted(
-            (g for g in in_zone if g != self._current_group),
-            key=lambda g: max(theta[b.id] for b in self.map.group(g)),
-        )
+            x, y, heading = pose.tolist()
+            fx, fy = math.cos(heading), math.sin(heading)
+            ox, oy = self.mount.offset_xy_m
+            cx, cy = x + fx * ox - fy * oy, y + fy * ox + fx * oy  # the lens (camera_pose)
+            centres = self._centres
+            ahead_groups = [
+                g for g in in_zone if (centres[g][0] - cx) * fx + (centres[g][1] - cy) * fy > -0.5
+            ] or in_zone
+            self._current_group = min(ahead_groups, key=worst.__getitem__)
+        others = sorted((g for g in in_zone if g != self._current_group), key=worst.__getitem__)
         return (self._current_group, *others[: self.settings.track_groups - 1])
 
     # --- the frame -----------------------------------------------------------------------------
 
-    def _gate_px(self, predicted: PoseEstimate, radius_from_centre_px: float) -> float:
-        # Pixel uncertainty of a predicted beacon: ~f/d px per metre, plus the rotation about
-        # the lens centre, plus the beacon's own size. 3 σ, never under 6 px.
-        f = self.mount.lens.focal_px
-        px_per_m = f / max(self._xyz[:, 2].mean() - self.mount.height_m, 0.3)
-        sxy = math.sqrt(max(predicted.cov[0, 0] + predicted.cov[1, 1], 0.0))
-        syaw = math.sqrt(max(predicted.cov[2, 2], 0.0))
-        return max(6.0, 3.0 * (sxy * px_per_m + syaw * radius_from_centre_px) + 4.0)
+    def _gate_terms(self, predicted: PoseEstimate) -> tuple[float, float]:
+        """(a, b) of a predicted beacon's pixel gate 3 (a + b r) + 4 px, r px from the centre.
 
-    def _nearest(self, candidates: list[Candidate], colour: int, uv: np.ndarray, gate: float):
+        Its pixel uncertainty: ~f/d px per metre, plus the rotation about the lens centre, plus
+        the beacon's own size. 3 σ, never under 6 px (:func:`_gate_px`).
+        """
+        cov = predicted.cov
+        sxy = math.sqrt(max(float(cov[0, 0] + cov[1, 1]), 0.0))
+        syaw = math.sqrt(max(float(cov[2, 2]), 0.0))
+        return sxy * self._px_per_m, syaw
+
+    @staticmethod
+    def _nearest(cands: list[tuple], colour: int, u: float, v: float, gate: float):
+        """The candidate of ``colour`` nearest (u, v) within ``gate`` px (the last of equals).
+
+        Args:
+            cands: (colour, u, v, candidate) per candidate (:func:`_candidate_rows`).
+        """
         best, best_d = None, gate
-        for c in candidates:
-            if c.colour != colour:
+        for c_colour, cu, cv, c in cands:
+            if c_colour != colour:
                 continue
-            d = float(np.hypot(*(c.uv - uv)))
+            d = math.hypot(cu - u, cv - v)
             if d <= best_d:
                 best, best_d = c, d
         return best
@@ -255,32 +271,34 @@ class Perception:
         measured: list[TrackedBeacon] = []
         reinits = 0
         lens = self.mount.lens
+        cands = _candidate_rows(candidates)
+        gate_a, gate_b = self._gate_terms(predicted)
         for beacon in wanted:
-            pred_uv = pix[beacon.id]
-            radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
-            gate = self._gate_px(predicted, math.hypot(pred_uv[0] - lens.cx, pred_uv[1] - lens.cy))
+            u, v = pix[beacon.id].tolist()
+            gate = _gate_px(gate_a, gate_b, math.hypot(u - lens.cx, v - lens.cy))
             if hsv is None:  # analytic detections: association only
-                c = self._nearest(candidates, beacon.colour, pred_uv, gate)
+                c = self._nearest(cands, beacon.colour, u, v, gate)
                 if c is not None:
                     measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
                 continue
+            pred_uv = pix[beacon.id]
+            radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
             pf = self._filters.get(beacon.id)
             step_uv = None
             if pf is not None:
                 step = pf.step(hsv, 1.5 * radius)
                 step_uv = step.uv
                 # The recogniser validates the filter's estimate.
-                check = (
-                    None
-                    if step.collapsed
-                    else self._nearest(candidates, beacon.colour, step.uv, max(3.0, 1.2 * radius))
-                )
+                check = None
+                if not step.collapsed:
+                    su, sv = float(step.uv[0]), float(step.uv[1])
+                    check = self._nearest(cands, beacon.colour, su, sv, max(3.0, 1.2 * radius))
                 if check is not None:
                     measured.append(TrackedBeacon(beacon.id, check.uv, step.uv, False))
                     continue
             # No filter yet, or it disagrees with the recogniser / collapsed: (re)initialise it
             # from the candidate nearest the beacon's predicted pixel.
-            c = self._nearest(candidates, beacon.colour, pred_uv, gate)
+            c = self._nearest(cands, beacon.colour, u, v, gate)
             if c is None:
                 continue  # not seen (occluded, missing): the filter waits for the recogniser
             if pf is None:
@@ -327,16 +345,16 @@ class Perception:
         if self._trusted:
             pix, theta = self.mount.project(predicted.pose, self._xyz)
             theta = np.where(np.isfinite(pix[:, 0]), theta, np.inf)
-            groups = self._choose_groups(theta, float(predicted.pose[2]))
-            wanted = [b for g in groups for b in self.map.group(g)]
-            for bid in list(self._filters):
-                if bid not in {b.id for b in wanted}:
-                    del self._filters[bid]
+            groups = self._choose_groups(theta, predicted.pose)
+            wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
+            wanted_ids = {b.id for b in wanted}
+            for bid in [bid for bid in self._filters if bid not in wanted_ids]:
+                del self._filters[bid]
             measured, reinits = self._track(hsv, candidates, predicted, wanted, pix)
-            consistent = self._consistent(measured)
-            if len(consistent) >= 2:
-                ids = [m.id for m in consistent]
-                fix = self.localiser.locate(self._xyz[ids], np.array([m.uv for m in consistent]))
+            keep, plane, jac = self._consistent(measured)
+            if len(keep) >= 2:
+                ids = [measured[k].id for k in keep]
+                fix = self.localiser.locate_on_plane(self._xyz[ids], plane[keep], jac[keep])
                 if fix is not None and not self._plausible(fix, predicted):
                     fix = None  # inconsistent with where we are: a wrong association
             if fix is not None:
@@ -372,34 +390,44 @@ class Perception:
             trusted=self._trusted,
         )  # fmt: skip
 
-    def _consistent(self, measured: list[TrackedBeacon]) -> list[TrackedBeacon]:
+    def _consistent(
+        self, measured: list[TrackedBeacon]
+    ) -> tuple[list[int], np.ndarray, np.ndarray]:
         """Drops beacons whose distances on the ceiling to the others disagree with the map.
 
         A wrong association (a false detection taken for a beacon) shows as pairs whose measured
         distance differs from the mapped one; the beacon in most such pairs goes first.
+
+        Returns:
+            The indices into ``measured`` of the beacons kept, and all measured beacons' plane
+            coordinates (N, 2) and d(plane)/d(pixel) (N, 2, 2), for the localiser.
         """
-        keep = list(measured)
+        ids = [m.id for m in measured]
+        if not ids:
+            return [], np.zeros((0, 2)), np.zeros((0, 2, 2))
+        plane, jac = self.localiser.plane(self._xyz[ids], np.array([m.uv for m in measured]))
+        keep = list(range(len(measured)))
+        sigma = None
         while len(keep) >= 2:
-            ids = [m.id for m in keep]
-            heights = self._xyz[ids, 2] - self.mount.height_m
-            uv = np.array([m.uv for m in keep])
-            plane = pixels_to_plane(self.mount.lens, uv, heights)
-            d_meas = np.linalg.norm(plane[:, None] - plane[None], axis=2)
-            d_map = np.linalg.norm(
-                self._xyz[ids][:, None, :2] - self._xyz[ids][None, :, :2], axis=2
-            )
+            kept = [ids[k] for k in keep]
+            p = plane[keep]
+            d_meas = np.linalg.norm(p[:, None] - p[None], axis=2)
+            d_map = self._d_map[np.ix_(kept, kept)]
             off = np.abs(d_meas - d_map)
-            # The noise term only widens the tolerance: it is worked out (a Jacobian per beacon)
+            # The noise term only widens the tolerance: it is worked out (from the Jacobians)
             # only when the plain tolerance finds a disagreement.
             zero = np.zeros(len(keep))
             bad = ~(off <= distance_tolerance(d_map, zero[:, None], zero[None, :]))
             if bad.any():
-                _, sigma = plane_points(self.mount, uv, heights, self.settings.pixel_std_px)
-                bad = ~(off <= distance_tolerance(d_map, sigma[:, None], sigma[None, :]))
+                if sigma is None:  # as relocalise.plane_points: the larger singular value
+                    with np.errstate(invalid="ignore"):
+                        sigma = self.settings.pixel_std_px * np.linalg.norm(jac, ord=2, axis=(1, 2))
+                s = sigma[keep]
+                bad = ~(off <= distance_tolerance(d_map, s[:, None], s[None, :]))
             if not bad.any():  # NaN (off the plane) is bad too
-                return keep
+                return keep, plane, jac
             keep.pop(int(np.argmax(bad.sum(axis=1))))
-        return keep
+        return keep, plane, jac
 
     def _plausible(self, fix: PoseEstimate, predicted: PoseEstimate) -> bool:
         """A fix within 5 cm / 2° of the prediction, or within its 99.9 % ellipsoid."""
@@ -422,3 +450,13 @@ class Perception:
     def process_detections(self, candidates: list[Candidate], t_s: float) -> PerceptionOutput:
         """One frame of the analytic sensor's detections."""
         return self._process(t_s, None, candidates)
+
+
+def _candidate_rows(candidates: list[Candidate]) -> list[tuple[int, float, float, Candidate]]:
+    """(colour, u, v, candidate) per candidate, plain floats for the association loops."""
+    return [(c.colour, float(c.uv[0]), float(c.uv[1]), c) for c in candidates]
+
+
+def _gate_px(sxy_px: float, syaw: float, radius_from_centre_px: float) -> float:
+    """The association gate around a predicted beacon (:meth:`Perception._gate_terms`)."""
+    return max(6.0, 3.0 * (sxy_px + syaw * radius_from_centre_px) + 4.0)
