@@ -16,10 +16,12 @@ from agvsim.perception.localiser import (
     PoseEstimate,
     PoseFilter,
     eq6_two_beacons,
+    plane_with_jacobian,
     propagate_pose,
     rigid_fit,
 )
 from agvsim.perception.recogniser import Recogniser
+from agvsim.perception.rectify import pixels_to_plane
 from agvsim.perception.tracker import ColourParticleFilter, hsv_bins
 from agvsim.scenario import Scenario
 
@@ -110,27 +112,23 @@ def test_localiser_inverts_the_projection_with_a_covariance():
     assert loc.locate(landmarks.xyz()[:1], uv[:1]) is None
 
 
-def _numerical_cov(loc: Localiser, world: np.ndarray, plane: np.ndarray, jac: np.ndarray,
-                   h: float, central: bool) -> np.ndarray:  # fmt: skip
-    """The oracle: J Σ Jᵀ with ∂pose/∂plane by finite differences of the localiser's own fit."""
+def _numerical_cov(loc: Localiser, world: np.ndarray, uv: np.ndarray, h: float,
+                   central: bool) -> np.ndarray:  # fmt: skip
+    """The oracle: σ² J Jᵀ, J = ∂pose/∂pixel by finite differences of the whole localiser."""
 
     def pose(p: np.ndarray) -> np.ndarray:
-        return loc.locate_on_plane(world, p, jac).pose
+        return loc.locate(world, p).pose
 
-    base = pose(plane)
-    cov = np.zeros((3, 3))
-    for k in range(len(plane)):
-        grad = np.empty((3, 2))
-        for j in range(2):
-            up, down = plane.copy(), plane.copy()
-            up[k, j] += h
-            down[k, j] -= h
-            diff = pose(up) - (pose(down) if central else base)
-            diff[2] = wrap(diff[2])
-            grad[:, j] = diff / (2 * h if central else h)
-        d_pose_d_px = grad @ jac[k]
-        cov += d_pose_d_px @ d_pose_d_px.T
-    return loc.pixel_std_px**2 * cov
+    base = pose(uv)
+    jac = np.empty((3, uv.size))
+    for k in range(uv.size):
+        up, down = uv.copy(), uv.copy()
+        up.flat[k] += h
+        down.flat[k] -= h
+        diff = pose(up) - (pose(down) if central else base)
+        diff[2] = wrap(diff[2])
+        jac[:, k] = diff / (2 * h if central else h)
+    return loc.pixel_std_px**2 * jac @ jac.T
 
 
 def _lens(model: str):
@@ -154,20 +152,40 @@ def test_analytic_covariance_matches_numerical_differences(model):
             xy = pose[:2] + rng.uniform(-1.5, 1.5, (n, 2))
             world = np.column_stack([xy, rng.uniform(2.6, 2.9, n)])
             uv = mount.project(pose, world)[0] + rng.normal(0.0, 0.5, (n, 2))
-            plane, jac = loc.plane(world, uv)
             est = loc.locate(world, uv)
             assert est is not None and est.n_beacons == n
-            assert np.array_equal(est.pose, loc.locate_on_plane(world, plane, jac).pose)
             scale = np.abs(est.cov).max()
-            central = _numerical_cov(loc, world, plane, jac, 1e-6, central=True)
-            assert np.abs(est.cov - central).max() <= 1e-6 * scale
-            # The numerical covariance this replaces: forward differences of 0.1 mm, which are
-            # off by their truncation error, ~1e-4 of the covariance.
-            forward = _numerical_cov(loc, world, plane, jac, 1e-4, central=False)
-            assert np.abs(est.cov - forward).max() <= 2e-3 * scale
+            central = _numerical_cov(loc, world, uv, 1e-4, central=True)
+            assert np.abs(est.cov - central).max() <= 1e-5 * scale
+            # The numerical covariance this replaces differenced 0.05 px (and 0.1 mm on the
+            # plane) forwards: off by its truncation error, ~1e-4 of the covariance.
+            forward = _numerical_cov(loc, world, uv, 0.05, central=False)
+            assert np.abs(est.cov - forward).max() <= 3e-3 * scale
             assert np.all(np.linalg.eigvalsh(est.cov) > 0)
             checked += 1
     assert checked == 30
+
+
+@pytest.mark.parametrize("model", LENS_MODELS)
+def test_plane_jacobian_is_the_derivative_of_pixels_to_plane(model):
+    lens = _lens(model)
+    rng = np.random.default_rng(3)
+    uv = np.array([lens.cx, lens.cy]) + rng.uniform(-300, 300, (60, 2))
+    uv[0], uv[1] = (lens.cx, lens.cy), (lens.cx + 1e-3, lens.cy - 2e-3)  # on and next to the axis
+    heights = rng.uniform(1.5, 2.1, len(uv))
+    plane, jac = plane_with_jacobian(lens, uv, heights)
+    ref = pixels_to_plane(lens, uv, heights)
+    seen = np.isfinite(ref).all(axis=1)
+    assert 40 <= seen.sum() < len(uv)  # some rays miss the plane or the image circle
+    assert np.array_equal(np.isfinite(plane).all(axis=1), seen)
+    assert np.isnan(jac[~seen]).all(axis=(1, 2)).all()
+    assert np.abs(plane[seen] - ref[seen]).max() <= 1e-12
+    e = 1e-4
+    num = np.stack(
+        [(pixels_to_plane(lens, uv + d, heights) - pixels_to_plane(lens, uv - d, heights)) / (2 * e)
+         for d in (np.array([e, 0.0]), np.array([0.0, e]))], axis=2,
+    )  # fmt: skip
+    assert np.abs(jac[seen] - num[seen]).max() <= 1e-7 * np.abs(num[seen]).max()
 
 
 def test_pose_filter_matches_filterpy():

@@ -81,6 +81,9 @@ class Lens:
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         raise NotImplementedError
 
+    def _unit_slope(self, theta: FloatArray) -> FloatArray:
+        raise NotImplementedError
+
     @property
     def half_fov_rad(self) -> float:
         """Largest imaged off-axis angle θ, in radians (fov/2)."""
@@ -103,6 +106,19 @@ class Lens:
         t = np.asarray(theta, dtype=np.float64)
         ok = (t >= 0) & (t <= self.half_fov_rad * (1 + _EDGE_TOL))
         return np.where(ok, self.focal_px * self._unit_radius(np.where(ok, t, 0.0)), np.nan)
+
+    def radius_slope(self, theta: ArrayLike) -> FloatArray:
+        """The radial mapping's derivative dr/dθ (pixels per radian), for θ in [0, fov/2].
+
+        Args:
+            theta: Off-axis angles in radians, any shape.
+
+        Returns:
+            dr/dθ, same shape as `theta`; NaN where θ lies outside [0, fov/2].
+        """
+        t = np.asarray(theta, dtype=np.float64)
+        ok = (t >= 0) & (t <= self.half_fov_rad * (1 + _EDGE_TOL))
+        return np.where(ok, self.focal_px * self._unit_slope(np.where(ok, t, 0.0)), np.nan)
 
     def radius_to_theta(self, r: ArrayLike) -> FloatArray:
         """Inverse radial mapping θ(r).
@@ -192,6 +208,9 @@ class EquidistantLens(Lens):
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return rho
 
+    def _unit_slope(self, theta: FloatArray) -> FloatArray:
+        return np.ones_like(theta)
+
 
 @dataclass(frozen=True)
 class EquisolidLens(Lens):
@@ -204,6 +223,9 @@ class EquisolidLens(Lens):
 
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return 2 * np.arcsin(np.minimum(rho / 2, 1.0))
+
+    def _unit_slope(self, theta: FloatArray) -> FloatArray:
+        return np.cos(theta / 2)
 
 
 @dataclass(frozen=True)
@@ -223,6 +245,9 @@ class StereographicLens(Lens):
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return 2 * np.arctan(rho / 2)
 
+    def _unit_slope(self, theta: FloatArray) -> FloatArray:
+        return 1 / np.cos(theta / 2) ** 2
+
 
 @dataclass(frozen=True)
 class OrthographicLens(Lens):
@@ -236,6 +261,9 @@ class OrthographicLens(Lens):
 
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return np.arcsin(np.minimum(rho, 1.0))
+
+    def _unit_slope(self, theta: FloatArray) -> FloatArray:
+        return np.cos(theta)
 
 
 @dataclass(frozen=True)

@@ -24,13 +24,9 @@ import numpy as np
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, wrap
 from agvsim.perception.lens import Lens
-from agvsim.perception.rectify import pixels_to_plane
 
 _EYE3 = np.eye(3)
 _R_FLOOR = np.eye(3) * 1e-10  # keeps a perfect fix's covariance invertible
-
-# Pixel step of the forward differences that give d(plane)/d(pixel).
-PLANE_JACOBIAN_STEP_PX = 0.05
 
 
 def eq6_two_beacons(
@@ -136,7 +132,12 @@ def rigid_fit(world: np.ndarray, cam: np.ndarray) -> tuple[float, float, float]:
 def plane_with_jacobian(
     lens: Lens, uv: np.ndarray, heights_m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels onto their ceiling planes, with d(plane)/d(pixel), in one batched call.
+    """Pixels onto their ceiling planes, with d(plane)/d(pixel).
+
+    The plane point is :func:`agvsim.perception.rectify.pixels_to_plane`'s. A pixel at
+    (du, dv) from the principal point, radius r, sees its plane at (X, Y) = g(r)·(du, dv) with
+    g = h·tan θ(r)/r, so ∂(X, Y)/∂(u, v) = g·I + (g′/r)·(du, dv)ᵀ(du, dv), where
+    g′ = h·(r θ′ sec²θ − tan θ)/r² and θ′ = 1/(dr/dθ) from the lens.
 
     Args:
         lens: the lens model.
@@ -144,18 +145,28 @@ def plane_with_jacobian(
         heights_m: (N,) height of each point's plane above the lens centre.
 
     Returns:
-        (N, 2) plane coordinates (metres, camera frame; NaN where the ray misses the plane) and
-        (N, 2, 2) their Jacobian, ``jac[k, a, b] = ∂plane_a / ∂pixel_b`` (forward differences of
-        :data:`PLANE_JACOBIAN_STEP_PX`).
+        (N, 2) plane coordinates (metres, camera frame) and (N, 2, 2) their Jacobian,
+        ``jac[k, a, b] = ∂plane_a / ∂pixel_b``; NaN rows where the ray misses the plane (θ ≥ 90°)
+        or the pixel is outside the image circle.
     """
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    n = len(uv)
-    eps = PLANE_JACOBIAN_STEP_PX
-    shifted = np.concatenate([uv, uv + np.array([eps, 0.0]), uv + np.array([0.0, eps])])
-    plane = pixels_to_plane(lens, shifted, np.tile(heights_m, 3))
-    p = plane[:n]
-    jac = np.stack([(plane[n : 2 * n] - p) / eps, (plane[2 * n :] - p) / eps], axis=2)
-    return p, jac
+    h = np.asarray(heights_m, dtype=np.float64)
+    du, dv = uv[:, 0] - lens.cx, uv[:, 1] - lens.cy
+    r = np.hypot(du, dv)
+    theta = lens.radius_to_theta(r)
+    cos = np.cos(theta)
+    ok = cos > 1e-9  # False for NaN too
+    with np.errstate(divide="ignore", invalid="ignore"):
+        theta = np.where(ok, theta, np.nan)
+        tan, dtheta_dr = np.tan(theta), 1.0 / lens.radius_slope(theta)
+        centre = r == 0.0
+        rr = np.where(centre, 1.0, r)
+        g = h * np.where(centre, dtheta_dr, tan / rr)  # tan θ / r → θ′(0) on the axis
+        gp_r = np.where(centre, 0.0, h * (rr * dtheta_dr / cos**2 - tan) / rr**3)  # g′/r
+    cross = gp_r * du * dv
+    plane = np.stack([g * du, g * dv], axis=1)
+    jac = np.stack([g + gp_r * du * du, cross, cross, g + gp_r * dv * dv], axis=1).reshape(-1, 2, 2)
+    return plane, jac
 
 
 def propagate_pose(
@@ -190,9 +201,9 @@ class Localiser:
 
     Two beacons use eq. 6 as written; more use the least-squares rigid fit. The covariance
     propagates an isotropic pixel noise through the whole computation to first order,
-    J Σ Jᵀ with J = ∂pose/∂pixel: the pixel-to-plane part by forward differences (one batched
-    lens call, shared with the consistency check), the plane-to-pose part by the analytic
-    derivative of eq. 6 or of the rigid fit at the solution.
+    J Σ Jᵀ with J = ∂pose/∂pixel, analytic: the lens' pixel-to-plane Jacobian
+    (:func:`plane_with_jacobian`, shared with the consistency check) times the derivative of
+    eq. 6 or of the rigid fit at the solution.
 
     Args:
         mount: the camera's mounting (its lens is the calibrated one).

@@ -403,30 +403,32 @@ class Perception:
             coordinates (N, 2) and d(plane)/d(pixel) (N, 2, 2), for the localiser.
         """
         ids = [m.id for m in measured]
-        if not ids:
+        n = len(ids)
+        if not n:
             return [], np.zeros((0, 2)), np.zeros((0, 2, 2))
         plane, jac = self.localiser.plane(self._xyz[ids], np.array([m.uv for m in measured]))
-        keep = list(range(len(measured)))
-        sigma = None
+        px, py = plane[:, 0].tolist(), plane[:, 1].tolist()
+        d_map = self._d_map[np.ix_(ids, ids)]
+        dm = d_map.tolist()
+        off = [[abs(math.hypot(px[i] - px[j], py[i] - py[j]) - dm[i][j]) for j in range(n)]
+               for i in range(n)]  # fmt: skip
+        plain = distance_tolerance(d_map, 0.0, 0.0).tolist()
+        widened = None
+        keep = list(range(n))
         while len(keep) >= 2:
-            kept = [ids[k] for k in keep]
-            p = plane[keep]
-            d_meas = np.linalg.norm(p[:, None] - p[None], axis=2)
-            d_map = self._d_map[np.ix_(kept, kept)]
-            off = np.abs(d_meas - d_map)
+            # NaN (off the plane) is bad too.
+            bad = [sum(not off[i][j] <= plain[i][j] for j in keep) for i in keep]
+            if not any(bad):
+                return keep, plane, jac
             # The noise term only widens the tolerance: it is worked out (from the Jacobians)
             # only when the plain tolerance finds a disagreement.
-            zero = np.zeros(len(keep))
-            bad = ~(off <= distance_tolerance(d_map, zero[:, None], zero[None, :]))
-            if bad.any():
-                if sigma is None:  # as relocalise.plane_points: the larger singular value
-                    with np.errstate(invalid="ignore"):
-                        sigma = self.settings.pixel_std_px * np.linalg.norm(jac, ord=2, axis=(1, 2))
-                s = sigma[keep]
-                bad = ~(off <= distance_tolerance(d_map, s[:, None], s[None, :]))
-            if not bad.any():  # NaN (off the plane) is bad too
+            if widened is None:
+                sigma = self.settings.pixel_std_px * _spectral_norm(jac)
+                widened = distance_tolerance(d_map, sigma[:, None], sigma[None, :]).tolist()
+            bad = [sum(not off[i][j] <= widened[i][j] for j in keep) for i in keep]
+            if not any(bad):
                 return keep, plane, jac
-            keep.pop(int(np.argmax(bad.sum(axis=1))))
+            keep.pop(bad.index(max(bad)))
         return keep, plane, jac
 
     def _plausible(self, fix: PoseEstimate, predicted: PoseEstimate) -> bool:
@@ -460,3 +462,9 @@ def _candidate_rows(candidates: list[Candidate]) -> list[tuple[int, float, float
 def _gate_px(sxy_px: float, syaw: float, radius_from_centre_px: float) -> float:
     """The association gate around a predicted beacon (:meth:`Perception._gate_terms`)."""
     return max(6.0, 3.0 * (sxy_px + syaw * radius_from_centre_px) + 4.0)
+
+
+def _spectral_norm(jac: np.ndarray) -> np.ndarray:
+    """The larger singular value of each 2×2 matrix (N, 2, 2), in closed form (NaN stays NaN)."""
+    a, b, c, d = jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], jac[:, 1, 1]
+    return 0.5 * (np.hypot(a + d, c - b) + np.hypot(a - d, b + c))
