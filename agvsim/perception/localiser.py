@@ -142,7 +142,7 @@ def plane_with_jacobian(
     Args:
         lens: the lens model.
         uv: (N, 2) pixels.
-        heights_m: (N,) height of each point's plane above the lens centre.
+        heights_m: (N,) height of each point's plane above the lens centre, or one for all.
 
     Returns:
         (N, 2) plane coordinates (metres, camera frame) and (N, 2, 2) their Jacobian,
@@ -150,23 +150,34 @@ def plane_with_jacobian(
         or the pixel is outside the image circle.
     """
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    h = np.asarray(heights_m, dtype=np.float64)
-    du, dv = uv[:, 0] - lens.cx, uv[:, 1] - lens.cy
-    r = np.hypot(du, dv)
-    theta = lens.radius_to_theta(r)
-    cos = np.cos(theta)
-    ok = cos > 1e-9  # False for NaN too
-    with np.errstate(divide="ignore", invalid="ignore"):
-        theta = np.where(ok, theta, np.nan)
-        tan, dtheta_dr = np.tan(theta), 1.0 / lens.radius_slope(theta)
-        centre = r == 0.0
-        rr = np.where(centre, 1.0, r)
-        g = h * np.where(centre, dtheta_dr, tan / rr)  # tan θ / r → θ′(0) on the axis
-        gp_r = np.where(centre, 0.0, h * (rr * dtheta_dr / cos**2 - tan) / rr**3)  # g′/r
-    cross = gp_r * du * dv
-    plane = np.stack([g * du, g * dv], axis=1)
-    jac = np.stack([g + gp_r * du * du, cross, cross, g + gp_r * dv * dv], axis=1).reshape(-1, 2, 2)
-    return plane, jac
+    n = len(uv)
+    du = (uv[:, 0] - lens.cx).tolist()
+    dv = (uv[:, 1] - lens.cy).tolist()
+    r = [math.hypot(a, b) for a, b in zip(du, dv, strict=True)]
+    # The lens' inverse and slope once for all points, the rest on plain floats.
+    theta = lens.radius_to_theta(np.array(r))
+    slope = lens.radius_slope(theta).tolist()
+    heights = np.asarray(heights_m, dtype=np.float64).tolist()
+    if not isinstance(heights, list):  # one height for all
+        heights = [heights] * n
+    nan = math.nan
+    plane, jac = [], []
+    for k, (t, h) in enumerate(zip(theta.tolist(), heights, strict=True)):
+        cos = math.cos(t)
+        if not cos > 1e-9:  # the ray misses the plane, or the pixel is outside the circle
+            plane.append((nan, nan))
+            jac.append(((nan, nan), (nan, nan)))
+            continue
+        x, y, rk, dtheta_dr = du[k], dv[k], r[k], 1.0 / slope[k]
+        if rk == 0.0:  # on the axis: tan θ / r → θ′(0)
+            g, gp_r = h * dtheta_dr, 0.0
+        else:
+            tan = math.tan(t)
+            g, gp_r = h * tan / rk, h * (rk * dtheta_dr / (cos * cos) - tan) / rk**3  # g, g′/r
+        cross = gp_r * x * y
+        plane.append((g * x, g * y))
+        jac.append(((g + gp_r * x * x, cross), (cross, g + gp_r * y * y)))
+    return np.array(plane).reshape(n, 2), np.array(jac).reshape(n, 2, 2)
 
 
 def propagate_pose(

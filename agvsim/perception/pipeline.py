@@ -408,7 +408,7 @@ class Perception:
             return [], np.zeros((0, 2)), np.zeros((0, 2, 2))
         plane, jac = self.localiser.plane(self._xyz[ids], np.array([m.uv for m in measured]))
         px, py = plane[:, 0].tolist(), plane[:, 1].tolist()
-        d_map = self._d_map[np.ix_(ids, ids)]
+        d_map = self._d_map[ids][:, ids]
         dm = d_map.tolist()
         off = [[abs(math.hypot(px[i] - px[j], py[i] - py[j]) - dm[i][j]) for j in range(n)]
                for i in range(n)]  # fmt: skip
