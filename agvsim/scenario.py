@@ -22,6 +22,7 @@ from agvsim.constants import SCENARIOS_DIR
 from agvsim.control.path import Polyline
 from agvsim.errors import InputError
 from agvsim.perception.lens import LENS_MODELS, Lens, make_lens
+from agvsim.timing import physics_step_s
 
 # Each fault kind: whether it needs a beacon_id, and its magnitude's meaning, default and bounds.
 FAULT_SPECS: dict[str, tuple[bool, str, float | None, float, float]] = {
@@ -493,7 +494,15 @@ class SemiAutomaticConfig(Section):
 class TimingConfig(Section):
     """Rates and delays (DESIGN §5). The camera period is 1 / camera.frame_rate_hz."""
 
-    physics_step_s: float = Field(0.002, ge=1e-4, le=0.02, description="MuJoCo timestep.")
+    profile: Literal["auto", "reference", "fast"] = Field(
+        "auto",
+        description="Physics profile (agvsim.timing): reference (2 ms, the ground truth), fast "
+        "(4 ms, proven against it) or auto (fast for the analytic sensor and physics alone, "
+        "reference for the rendered sensor).",
+    )
+    physics_step_s: float | None = Field(
+        None, ge=1e-4, le=0.02, description="MuJoCo timestep; null: the profile's."
+    )
     control_period_s: float = Field(0.04, ge=1e-3, le=1.0, description="Controller period.")
     perception_latency_frames: int = Field(
         1, ge=0, le=10, description="Frames between exposure and the perception result."
@@ -656,7 +665,7 @@ class Scenario(Section):
 
     def physics_steps_per(self, period_s: float) -> int:
         """Number of physics steps in ``period_s`` (checked to be an integer by validation)."""
-        return round(period_s / self.timing.physics_step_s)
+        return round(period_s / physics_step_s(self.timing))
 
     @property
     def camera_period_s(self) -> float:
@@ -739,7 +748,18 @@ def _is_multiple(period: float, step: float) -> bool:
 def check_consistency(scenario: Scenario, source: str) -> None:
     """Checks that involve several fields. Raises :class:`InputError` naming the field."""
     sc = scenario
-    step = sc.timing.physics_step_s
+    step = physics_step_s(sc.timing)
+    # An unresolved auto is checked at the reference step: it falls back to it where fast's fails.
+    if sc.timing.profile == "fast" and sc.timing.physics_step_s is None:
+        periods = {"camera": sc.camera_period_s, "control": sc.timing.control_period_s}
+        for what, period in periods.items():
+            if not _is_multiple(period, step):
+                raise InputError(
+                    source,
+                    "timing.profile",
+                    f"fast's {step * 1e3:g} ms step does not divide the {what} period "
+                    f"{period:g} s; use reference or auto, or set timing.physics_step_s",
+                )
     if not _is_multiple(sc.camera_period_s, step):
         raise InputError(
             source,

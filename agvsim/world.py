@@ -16,6 +16,7 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim.scenario import BEACON_THICKNESS_M, Scenario, landmark_layout
+from agvsim.timing import physics_step_s
 
 _BOX = mujoco.mjtGeom.mjGEOM_BOX
 _MESH = mujoco.mjtGeom.mjGEOM_MESH
@@ -65,7 +66,7 @@ def add_disc_mesh(spec: mujoco.MjSpec, name: str, radius: float) -> None:
 def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
     """Builds the MjSpec of the scenario's world (not compiled)."""
     spec = mujoco.MjSpec.from_file(str(names.SCENE_XML))
-    spec.option.timestep = scenario.timing.physics_step_s
+    spec.option.timestep = physics_step_s(scenario.timing)
     c = scenario.corridor
     half_w = c.width_m / 2.0
     world = spec.worldbody

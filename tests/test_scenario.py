@@ -27,7 +27,7 @@ def test_defaults_follow_the_paper():
     assert sc.camera.fov_deg == 185.0
     assert sc.camera.frame_rate_hz == 25.0
     assert sc.control.base_speed_mps == 0.6
-    assert sc.timing.physics_step_s == 0.002
+    assert sc.timing.profile == "auto" and sc.timing.physics_step_s is None  # the profile's step
     assert sc.physics_steps_per(sc.camera_period_s) == 20
     assert sc.path().length_m == sc.corridor.length_m - 1.0  # room to stop before the end wall
 
