@@ -23,7 +23,7 @@ class TrackDrive:
 
     Args:
         config: the motor section of the scenario.
-        dt: physics step (s).
+        dt: the drive's step (s): the physics step or a whole fraction of it.
         speed_limit_mps: saturation of the commanded speed.
     """
 
@@ -45,7 +45,7 @@ class TrackDrive:
         return speed + dv
 
     def step(self, left_cmd_mps: float, right_cmd_mps: float) -> tuple[float, float]:
-        """Advances one physics step (plain floats: this runs 500 times per simulated second).
+        """Advances one step (plain floats: this runs 500 times per simulated second).
 
         Args:
             left_cmd_mps: commanded left track speed.
@@ -57,6 +57,24 @@ class TrackDrive:
         self.left_mps = self._follow(self.left_mps, left_cmd_mps)
         self.right_mps = self._follow(self.right_mps, right_cmd_mps)
         return self.left_mps, self.right_mps
+
+    def advance(self, left_cmd_mps: float, right_cmd_mps: float, n: int) -> tuple[float, float]:
+        """Advances ``n`` steps under one command.
+
+        Returns:
+            The mean (left, right) track speeds over the ``n`` steps (each step's speed after
+            it), m/s: the constant speeds that move each track as far as the exact lag did.
+        """
+        left, right = self.left_mps, self.right_mps
+        sum_left = sum_right = 0.0
+        follow = self._follow
+        for _ in range(n):
+            left = follow(left, left_cmd_mps)
+            right = follow(right, right_cmd_mps)
+            sum_left += left
+            sum_right += right
+        self.left_mps, self.right_mps = left, right
+        return sum_left / n, sum_right / n
 
 
 @dataclass(frozen=True)

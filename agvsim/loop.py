@@ -30,6 +30,7 @@ from agvsim.randomisation import WorldDraw, apply_to_model, draw_world
 from agvsim.scenario import Scenario, landmark_layout
 from agvsim.sensing import SENSORS, SensedFrame, make_sensor
 from agvsim.sim import AgvState, Simulation
+from agvsim.timing import resolve_profile
 
 
 def make_navigator(scenario: Scenario) -> Navigator:
@@ -200,6 +201,7 @@ class Loop:
     def __init__(self, scenario: Scenario, sensor: str | None, rng: np.random.Generator) -> None:
         if sensor is not None and sensor not in SENSORS:
             raise ValueError(f"unknown sensor {sensor!r}; expected one of {SENSORS}")
+        scenario = resolve_profile(scenario, sensor)  # the physics profile (agvsim.timing)
         self.scenario = scenario
         sim_rng, sensor_rng = rng.spawn(2)
         fault_rng, world_rng = rng.spawn(2)

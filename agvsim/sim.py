@@ -2,7 +2,8 @@
 
 :class:`Simulation` advances the world one control period at a time for a commanded pair of track
 speeds and reports ground truth and sensor readings as plain values. It knows nothing of perception,
-control or output files.
+control or output files. How finely it integrates is the scenario's physics profile
+(:mod:`agvsim.timing`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.agv import OdometryReading, RangeSensors, TrackDrive, TrackEncoders
 from agvsim.scenario import Scenario
+from agvsim.timing import DRIVE_STEP_S, PROFILES, resolve_profile
 from agvsim.world import OBSTACLE_PARKING_Z_M, build_model, yaw_from_quat
+
+_SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
 
 @dataclass(frozen=True)
@@ -41,21 +45,34 @@ class AgvState:
 
 
 class Simulation:
-    """The world of one scenario, stepped at the physics rate.
+    """The world of one scenario, stepped at the physics rate of its profile.
+
+    The drive model runs at the physics step, or a whole fraction of it no longer than
+    :data:`agvsim.timing.DRIVE_STEP_S` (2 ms: four drive steps per 8 ms physics step). MuJoCo
+    computes the sensors on the last physics step of a tick only (they are read once a tick);
+    after the tick the kinematics and the camera pose are brought up to the new state, so the
+    camera and ray casts see the AGV where its ``qpos`` says. Sensor values (speed, gyro, ranges)
+    are those of MuJoCo's last step, as MuJoCo gives them: one physics step old.
 
     Args:
-        scenario: a validated scenario.
+        scenario: a validated scenario; an ``auto`` profile is resolved for physics alone
+            (:func:`agvsim.timing.resolve_profile`; the loop resolves it for its sensor first).
         rng: the run's generator; the sensors draw from children spawned from it.
     """
 
     def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        scenario = resolve_profile(scenario, None)
         self.scenario = scenario
+        self.profile = PROFILES[scenario.timing.profile]
         self.model, self.info = build_model(scenario)
         self.data = mujoco.MjData(self.model)
         m = self.model
         odo_rng, range_rng = rng.spawn(2)
+        self.drive_steps_per_physics = max(1, round(m.opt.timestep / DRIVE_STEP_S))
         self.drive = TrackDrive(
-            scenario.agv.motor, m.opt.timestep, scenario.control.track_speed_limit_mps
+            scenario.agv.motor,
+            m.opt.timestep / self.drive_steps_per_physics,
+            scenario.control.track_speed_limit_mps,
         )
         self.encoders = TrackEncoders(scenario.agv.odometry, odo_rng)
         self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
@@ -87,14 +104,18 @@ class Simulation:
         """Simulated time."""
         return float(self.data.time)
 
-    def _place_obstacles(self) -> None:
+    def _place_obstacles(self) -> bool:
+        """Puts each obstacle where it is now (present or parked); True if any moved."""
         t = self.data.time + 1e-9
+        moved = False
         for ob, mocap, pose in zip(
             self.scenario.obstacles, self._obstacle_mocap, self.info.obstacle_poses, strict=True
         ):
             present = t >= ob.appear_s and (ob.disappear_s is None or t < ob.disappear_s)
             z = pose[2] if present else OBSTACLE_PARKING_Z_M
+            moved = moved or self.data.mocap_pos[mocap][2] != z
             self.data.mocap_pos[mocap] = (pose[0], pose[1], z)
+        return moved
 
     def step(self, left_cmd_mps: float, right_cmd_mps: float) -> None:
         """Advances one control period with the given track-speed commands.
@@ -104,15 +125,38 @@ class Simulation:
         m, d = self.model, self.data
         surfacevel = m.geom_surfacevel
         left, right = self._track_left, self._track_right
-        for _ in range(self.steps_per_control):
-            v_left, v_right = self.drive.step(left_cmd_mps, right_cmd_mps)
-            # A surface moving -x pushes the body +x: a track speed v is a surface velocity -v.
+        n, per_step = self.steps_per_control, self.drive_steps_per_physics
+        flags = m.opt.disableflags
+        # A surface moving -x pushes the body +x: a track speed v is a surface velocity -v.
+        if self.profile.per_tick:
+            v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, n * per_step)
             surfacevel[left, 0] = -v_left
             surfacevel[right, 0] = -v_right
+            if n > 1:
+                m.opt.disableflags = flags | _SENSORS_OFF
+                mujoco.mj_step(m, d, n - 1)
+                m.opt.disableflags = flags
             mujoco.mj_step(m, d)
-        if self._obstacle_mocap:
-            self._place_obstacles()
+        else:
+            # The reference: the exact track speeds before every step, as MuJoCo always had them.
+            m.opt.disableflags = flags | _SENSORS_OFF
+            for k in range(n):
+                if k == n - 1:
+                    m.opt.disableflags = flags
+                v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, per_step)
+                surfacevel[left, 0] = -v_left
+                surfacevel[right, 0] = -v_right
+                mujoco.mj_step(m, d)
+        moved = bool(self._obstacle_mocap) and self._place_obstacles()
+        if moved or (self._obstacle_mocap and not self.profile.per_tick):
+            # The reference's way with obstacles (it also warm-starts the next step); fast's when
+            # one appears or goes, so that the range sensors see it at once.
             mujoco.mj_forward(m, d)
+        else:
+            # mj_step leaves positions as they were before its last integration: bring the
+            # bodies, geoms (moved obstacles too) and the camera up to the new qpos.
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_camlight(m, d)
 
     def state(self) -> AgvState:
         """Ground truth now."""

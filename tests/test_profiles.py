@@ -1,0 +1,164 @@
+"""Physics profiles (agvsim.timing): auto's resolution; reference is today's; fast is faithful."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from agvsim.loop import Loop
+from agvsim.runner import run_scenario
+from agvsim.scenario import load_scenario
+from agvsim.sim import Simulation
+from agvsim.timing import resolve_profile
+
+from .conftest import SCENARIOS, assert_bad_input, manual_scenario, write_yaml
+
+
+def _open_floor(profile: str, **timing) -> object:
+    """A manual scenario with room to turn for half a minute."""
+    return manual_scenario(
+        [(0.0, 0.0, 0.0)],
+        timing={"profile": profile, **timing},
+        corridor={"length_m": 100.0, "width_m": 40.0},
+        agv={"start": {"x_m": 50.0}},
+    )
+
+
+def _yaw_rate(profile: str, command: tuple[float, float], seconds: float = 26.0) -> float:
+    """Mean yaw rate from 2 s to ``seconds`` under a fixed command (rad/s)."""
+    sim = Simulation(_open_floor(profile), np.random.default_rng(0))
+    yaws = []
+    for _ in range(round(seconds / 0.04)):
+        sim.step(*command)
+        yaws.append(sim.state().yaw_rad)
+    yaws = np.unwrap(yaws)
+    return float((yaws[-1] - yaws[49]) / ((len(yaws) - 50) * 0.04))
+
+
+# --- resolution ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "sensor, expected", [("analytic", "fast"), (None, "fast"), ("rendered", "reference")]
+)
+def test_auto_resolves_by_sensor(sensor, expected):
+    sc = manual_scenario([(0.0, 0.0, 0.0)])
+    assert sc.timing.profile == "auto" and sc.timing.physics_step_s is None
+    resolved = resolve_profile(sc, sensor)
+    assert resolved.timing.profile == expected
+    assert resolved.timing.physics_step_s == {"fast": 0.004, "reference": 0.002}[expected]
+    assert resolve_profile(resolved, sensor) is resolved  # concrete stays as it is
+    assert Loop(sc, sensor, np.random.default_rng(0)).scenario.timing == resolved.timing
+
+
+def test_auto_falls_back_to_reference_where_fast_does_not_fit():
+    # A 42 ms control period: a whole number of 2 ms steps, not of 4 ms ones.
+    sc = manual_scenario([(0.0, 0.0, 0.0)], timing={"control_period_s": 0.042})
+    assert resolve_profile(sc, "analytic").timing.profile == "reference"
+    # An explicit step pins the physics: auto keeps it, in the reference profile.
+    pinned = manual_scenario([(0.0, 0.0, 0.0)], timing={"physics_step_s": 0.004})
+    assert resolve_profile(pinned, "analytic").timing.model_dump() == {
+        **pinned.timing.model_dump(),
+        "profile": "reference",
+    }
+
+
+def test_explicit_fast_that_does_not_fit_is_bad_input(tmp_path, capsys):
+    path = write_yaml(
+        tmp_path / "bad.yaml",
+        {"name": "bad", "mode": "manual",
+         "timing": {"profile": "fast", "control_period_s": 0.042}},
+    )  # fmt: skip
+    assert_bad_input(["validate", str(path)], capsys, str(path), "timing.profile", "4 ms")
+
+
+def test_explicit_step_overrides_the_profiles():
+    sc = resolve_profile(
+        manual_scenario([(0.0, 0.0, 0.0)], timing={"profile": "fast", "physics_step_s": 0.008}),
+        None,
+    )
+    sim = Simulation(sc, np.random.default_rng(0))
+    assert sim.model.opt.timestep == 0.008 and sim.steps_per_control == 5
+    assert sim.drive_steps_per_physics == 4  # the drive still runs at 2 ms
+
+
+# --- what each profile does ---------------------------------------------------------------------
+
+
+def test_reference_is_todays_physics_bit_for_bit():
+    """Sensors on the last step only and the camera refresh leave the physics as it was."""
+    sim = Simulation(_open_floor("reference"), np.random.default_rng(0))
+    m, d = sim.model, mujoco.MjData(sim.model)
+    mujoco.mj_forward(m, d)
+    drive = Simulation(_open_floor("reference"), np.random.default_rng(0)).drive
+    left, right = m.geom("track_left").id, m.geom("track_right").id
+    commands = [(0.6, 0.6), (0.3, 0.8), (-0.4, 0.4), (0.0, 0.0)]
+    for k in range(200):
+        command = commands[(k // 50) % len(commands)]
+        sim.step(*command)
+        for _ in range(20):  # as the simulator stepped before profiles: every step, sensors on
+            v_left, v_right = drive.step(*command)
+            m.geom_surfacevel[left, 0], m.geom_surfacevel[right, 0] = -v_left, -v_right
+            mujoco.mj_step(m, d)
+    assert np.array_equal(sim.data.qpos, d.qpos)
+    assert np.array_equal(sim.data.qvel, d.qvel)
+    assert np.array_equal(sim.data.sensordata, d.sensordata)
+
+
+@pytest.mark.parametrize("profile", ["reference", "fast"])
+def test_camera_pose_matches_qpos_after_a_tick(profile):
+    sim = Simulation(_open_floor(profile), np.random.default_rng(0))
+    for _ in range(30):
+        sim.step(0.5, 0.7)
+    fresh = mujoco.MjData(sim.model)
+    fresh.qpos[:], fresh.qvel[:], fresh.mocap_pos[:] = (
+        sim.data.qpos,
+        sim.data.qvel,
+        sim.data.mocap_pos,
+    )
+    mujoco.mj_forward(sim.model, fresh)
+    assert np.array_equal(sim.data.cam_xpos, fresh.cam_xpos)
+    assert np.array_equal(sim.data.cam_xmat, fresh.cam_xmat)
+    assert np.array_equal(sim.data.geom_xpos, fresh.geom_xpos)
+
+
+def test_track_speeds_are_the_exact_lag_in_both_profiles():
+    sims = [Simulation(_open_floor(p), np.random.default_rng(0)) for p in ("reference", "fast")]
+    for k in range(40):
+        command = (0.6, 0.2) if k < 20 else (-0.3, 0.5)
+        states = []
+        for sim in sims:
+            sim.step(*command)
+            states.append(sim.state())
+        assert states[0].track_left_mps == states[1].track_left_mps
+        assert states[0].track_right_mps == states[1].track_right_mps
+        assert states[0].t_s == pytest.approx(states[1].t_s, abs=1e-12)
+
+
+def test_fast_is_deterministic():
+    sc = load_scenario(SCENARIOS / "paper_corridor.yaml", ["duration_s=4"])
+    runs = [run_scenario(sc, sensor="analytic") for _ in range(2)]
+    assert runs[0].rows == runs[1].rows
+
+
+# --- fast is faithful to reference --------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", [(-0.25, 0.25), (0.6, 0.3)], ids=["spot_turn", "arc"])
+def test_fast_turns_as_fast_as_reference(command):
+    ref, fast = _yaw_rate("reference", command), _yaw_rate("fast", command)
+    assert abs(ref) > 0.1
+    assert fast == pytest.approx(ref, rel=0.05)
+
+
+def test_paper_corridor_meets_its_bar_on_fast():
+    sc = load_scenario(SCENARIOS / "paper_corridor.yaml")
+    loop_profile = Loop(sc, "analytic", np.random.default_rng(0)).scenario.timing.profile
+    assert loop_profile == "fast"
+    s = run_scenario(sc, sensor="analytic").summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    assert s["cross_track_rms_after_5s_m"] <= 0.03
+    assert s["cross_track_max_after_5s_m"] <= 0.05
+    assert s["localisation_rms_m"] <= 0.02
+    assert s["mujoco_warnings"] == {}
