@@ -48,7 +48,7 @@ class Simulation:
     """The world of one scenario, stepped at the physics rate of its profile.
 
     The drive model runs at the physics step, or a whole fraction of it no longer than
-    :data:`agvsim.timing.DRIVE_STEP_S` (2 ms: four drive steps per 8 ms physics step). MuJoCo
+    :data:`agvsim.timing.DRIVE_STEP_S` (2 ms: two drive steps per 4 ms physics step). MuJoCo
     computes the sensors on the last physics step of a tick only (they are read once a tick);
     after the tick the kinematics and the camera pose are brought up to the new state, so the
     camera and ray casts see the AGV where its ``qpos`` says. Sensor values (speed, gyro, ranges)

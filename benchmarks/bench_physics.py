@@ -1,17 +1,20 @@
-"""Physics benchmark: steps per second of the AGV corridor scene.
+"""Physics benchmark: the AGV corridor scene, raw and through ``Simulation.step``, per profile.
 
-Prints three figures measured in one run:
+Prints, measured in one run with the variants interleaved over a few rounds:
   - raw ``mj_step`` calls per second of the scene (tracks driven, no Python drive model),
-  - physics steps per second through ``Simulation.step`` (drive model + surfacevel writes),
-  - the real-time factor of the physics alone (simulated seconds per wall-clock second),
-and the ratio of the last to what real time needs (1.0 = just real time).
+  - per physics profile (agvsim.timing): the time of one control tick of ``Simulation.step``
+    (drive model, surface-velocity writes, MuJoCo's steps, the camera refresh), the
+    real-time factor of the physics alone, and the tick time over the reference's
+    (min / median over the rounds).
 
-Usage: python benchmarks/bench_physics.py [--seconds 20] [--scenario scenarios/manual_demo.yaml]
+Usage: python benchmarks/bench_physics.py [--seconds 10] [--rounds 5]
+       [--scenario scenarios/manual_demo.yaml]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 from pathlib import Path
 
@@ -22,19 +25,31 @@ from agvsim.scenario import load_scenario
 from agvsim.sim import Simulation
 
 REPO = Path(__file__).resolve().parent.parent
+PROFILES = ("reference", "fast")
+
+
+def tick_time(path: str, profile: str, seconds: float) -> float:
+    """Wall time of one ``Simulation.step`` (one control tick), s."""
+    scenario = load_scenario(path, [f"timing.profile={profile}"])
+    sim = Simulation(scenario, np.random.default_rng(0))
+    n_ticks = round(seconds / scenario.timing.control_period_s)
+    t0 = time.perf_counter()
+    for k in range(n_ticks):
+        sim.step(0.6, 0.6 if k % 100 < 50 else 0.5)
+    return (time.perf_counter() - t0) / n_ticks
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per figure")
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per figure")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
     parser.add_argument("--scenario", default=str(REPO / "scenarios" / "manual_demo.yaml"))
     args = parser.parse_args()
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, ["timing.profile=reference"])
     sim = Simulation(scenario, np.random.default_rng(0))
     m, d = sim.model, sim.data
     n_steps = round(args.seconds / m.opt.timestep)
-
     left, right = m.geom("track_left").id, m.geom("track_right").id
     m.geom_surfacevel[left, 0] = m.geom_surfacevel[right, 0] = -0.6
     t0 = time.perf_counter()
@@ -42,18 +57,21 @@ def main() -> None:
         mujoco.mj_step(m, d)
     raw = n_steps / (time.perf_counter() - t0)
 
-    sim = Simulation(scenario, np.random.default_rng(0))
-    n_ticks = round(args.seconds / scenario.timing.control_period_s)
-    t0 = time.perf_counter()
-    for k in range(n_ticks):
-        sim.step(0.6, 0.6 if k % 100 < 50 else 0.5)
-    wall = time.perf_counter() - t0
-    stepped = n_ticks * sim.steps_per_control / wall
-
-    print(f"scene: {m.nbody} bodies, {m.ngeom} geoms, timestep {m.opt.timestep * 1e3:g} ms")
-    print(f"raw mj_step:              {raw:12,.0f} steps/s")
-    print(f"Simulation.step (drive):  {stepped:12,.0f} steps/s  ({stepped / raw:.2f} of raw)")
-    print(f"physics real-time factor: {args.seconds / wall:12,.1f}x  (1.0 = real time)")
+    times: dict[str, list[float]] = {p: [] for p in PROFILES}
+    for _ in range(args.rounds):
+        for profile in PROFILES:
+            times[profile].append(tick_time(args.scenario, profile, args.seconds))
+    period = scenario.timing.control_period_s
+    print(f"scene: {m.nbody} bodies, {m.ngeom} geoms")
+    print(f"raw mj_step at 2 ms: {raw:10,.0f} steps/s")
+    for profile in PROFILES:
+        ratios = [t / r for t, r in zip(times[profile], times["reference"], strict=True)]
+        best = min(times[profile])
+        print(
+            f"{profile:9s} tick {best * 1e6:7.0f} µs  physics real-time factor "
+            f"{period / best:6.1f}x  tick / reference: min {min(ratios):.2f} "
+            f"median {statistics.median(ratios):.2f}"
+        )
 
 
 if __name__ == "__main__":
