@@ -664,7 +664,7 @@ class Scenario(Section):
         return Polyline(wp)
 
     def physics_steps_per(self, period_s: float) -> int:
-        """Number of physics steps in ``period_s`` (checked to be an integer by validation)."""
+        """Physics steps in ``period_s`` (an integer by validation; unresolved auto: reference)."""
         return round(period_s / physics_step_s(self.timing))
 
     @property

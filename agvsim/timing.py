@@ -17,15 +17,18 @@ fast      4 ms    the mean of the exact track speeds over the tick written once,
 Why 4 ms and not 8 (measured with ``benchmarks/bench_profiles.py``): the spot turn is within 1 %
 at either step, but at 8 ms the yaw rate of a gentle arc (0.55 / 0.65 m/s, the path-following
 regime) was 54 % low, and no contact setting tried (impratio 1 to 100, solref time constant 20
-or 30 ms, damping ratio 1 to 2) brought every arc within 10 %; in the closed loop, localisation
-RMS rose by a third and l_turn's cross-track left the spread across seeds. At 4 ms the spot turn
-was within 1 %, the arcs within 5 % but the gentlest (+6 %), and the closed-loop metrics within
-or at the edge of that spread, for about half the physics time of a tick. Changing the contact
-options did not help robustly at 4 ms either: the yaw rate at small track-speed differences has
-more than one regime (stick-slip of the track boxes' corners), and even the reference moves
-between them (impratio 30 instead of 10 takes half the yaw rate at 0.575 / 0.625 m/s). Pyramidal
-cones and capsule tracks changed the spot-turn rate by −73 % and +46 % in prototypes: neither
-belongs in a profile without re-identifying the tracks.
+or 30 ms, damping ratio 1 to 2) brought every arc within 10 %; in the closed loop localisation
+RMS rose by a third and l_turn's cross-track left the spread across seeds. At 4 ms: spot turn
++1.0 %, arcs +0.0 to +4.5 % and the gentlest +6.0 %; over five seeds every closed-loop metric of
+paper_corridor and obstacle_stop within the reference spread, l_turn's localisation RMS 2.4 mm
+against 2.1 to 2.2 mm (and its mean time to the goal 27.64 s against 27.68 to 27.72 s) and
+semi_automatic's heading RMS 1.219° against 1.220 to 1.248° just outside it; the Fig. 13
+verdicts kept; the physics of a tick in 0.43 to 0.49 of the reference's time. Changing the
+contact options did not help robustly at 4 ms either: the yaw rate at small track-speed
+differences has more than one regime (stick-slip of the track boxes' corners), and even the
+reference moves between them (impratio 30 instead of 10 halves its yaw rate at 0.575 / 0.625
+m/s). Pyramidal cones and capsule tracks changed the spot-turn rate by −73 % and +46 % in
+prototypes: neither belongs in a profile without re-identifying the tracks.
 
 Either way the drive model (lag and acceleration limit, :class:`agvsim.agv.TrackDrive`) runs in
 plain floats at :data:`DRIVE_STEP_S` or finer, so the track speeds in the ground truth are the

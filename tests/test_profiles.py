@@ -49,7 +49,10 @@ def test_auto_resolves_by_sensor(sensor, expected):
     assert resolved.timing.profile == expected
     assert resolved.timing.physics_step_s == {"fast": 0.004, "reference": 0.002}[expected]
     assert resolve_profile(resolved, sensor) is resolved  # concrete stays as it is
-    assert Loop(sc, sensor, np.random.default_rng(0)).scenario.timing == resolved.timing
+    if sensor != "rendered":  # (no renderer for this)
+        loop = Loop(sc, sensor, np.random.default_rng(0))
+        assert loop.scenario.timing == loop.sim.scenario.timing == resolved.timing
+        loop.close()
 
 
 def test_auto_falls_back_to_reference_where_fast_does_not_fit():
@@ -154,8 +157,7 @@ def test_fast_turns_as_fast_as_reference(command):
 
 def test_paper_corridor_meets_its_bar_on_fast():
     sc = load_scenario(SCENARIOS / "paper_corridor.yaml")
-    loop_profile = Loop(sc, "analytic", np.random.default_rng(0)).scenario.timing.profile
-    assert loop_profile == "fast"
+    assert resolve_profile(sc, "analytic").timing.profile == "fast"
     s = run_scenario(sc, sensor="analytic").summary
     assert s["completed"] and s["end_reason"] == "goal_reached"
     assert s["cross_track_rms_after_5s_m"] <= 0.03
