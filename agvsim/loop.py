@@ -27,6 +27,7 @@ from agvsim.records import FRAME_COLUMNS, End, Status
 from agvsim.scenario import Scenario
 from agvsim.sensing import SENSORS, SensedFrame, build_perception
 from agvsim.sim import AgvState
+from agvsim.timing import resolve_profile
 
 __all__ = ["FRAME_COLUMNS", "GOAL_TOLERANCE_M", "STOPPED_MPS", "Loop", "RunInfo", "Tick"]
 
@@ -118,6 +119,7 @@ class Loop:
     def __init__(self, scenario: Scenario, sensor: str | None, rng: np.random.Generator) -> None:
         if sensor is not None and sensor not in SENSORS:
             raise ValueError(f"unknown sensor {sensor!r}; expected one of {SENSORS}")
+        scenario = resolve_profile(scenario, sensor)  # the physics profile (agvsim.timing)
         self.scenario = scenario
         sim_rng, sensor_rng = rng.spawn(2)
         fault_rng, world_rng = rng.spawn(2)
