@@ -18,7 +18,8 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.camera import Camera, beacon_ground_truth, world_from_camera
+from agvsim.camera import Camera
+from agvsim.detector import TargetProjector, camera_pose
 from agvsim.faults import FrameConditions
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.localiser import PoseEstimate
@@ -123,6 +124,10 @@ class AnalyticSensor:
     loses the beacon when σ exceeds V / 3. Fault distractors on the ceiling are detected like
     beacons of their colour.
 
+    The ground truth comes from :class:`agvsim.detector.TargetProjector` (occlusion rays only
+    where something can occlude); the noise and the candidates are worked out only for the
+    beacons that can land in the valid zone.
+
     Args:
         scenario: the world's scenario (its camera is the true one).
         model, beacons: the world.
@@ -143,9 +148,10 @@ class AnalyticSensor:
         self.exposure_gain = scenario.camera.effects.exposure_gain
         self.colours = [perception.map.colour_names.index(b["colour"]) for b in beacons]
         self._cam_id = model.camera(names.CAMERA).id
-        self._beacon_geoms = np.array(
-            [model.geom(f"{names.BEACON_PREFIX}{b['id']}").id for b in beacons], int
-        )
+        c = scenario.corridor
+        box = ((0.0, -c.width_m / 2.0, 0.0), (c.length_m, c.width_m / 2.0, c.ceiling_height_m))
+        self._projector = TargetProjector(model, self.lens, beacons, box)
+        self._beacon_geoms = self._projector.geoms
         self._light = model.light(names.FISHEYE_LIGHT).id
         d = model.light_dir[self._light]
         self._cos_incidence = abs(float(d[2])) / max(float(np.linalg.norm(d)), 1e-12)
@@ -155,6 +161,15 @@ class AnalyticSensor:
             for i, f in enumerate(scenario.faults)
             if f.kind == "colour_distractor"
         ]
+        self._max_radius_px = self.lens.max_radius_px
+        # The valid zone as a radius: θ(r) ≤ zone exactly when r ≤ r(zone) (r(θ) increases);
+        # radii within a relative 1e-9 of it are settled by θ itself.
+        zone = self.perception.recogniser.valid_zone_rad
+        lens = self.lens
+        self._zone_rad = zone
+        self._zone_px = (
+            float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
+        )
         self.rng = rng
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
@@ -165,7 +180,7 @@ class AnalyticSensor:
         return 255.0 * np.clip(rgb * self.exposure_gain, 0.0, 1.0).max(axis=1)
 
     def _distractor_detections(
-        self, data: mujoco.MjData, pose: np.ndarray
+        self, data: mujoco.MjData, rot: np.ndarray, origin: np.ndarray
     ) -> list[tuple[int, np.ndarray, int]]:
         """(colour, pixel, geom id) of each distractor in force and in view."""
         out = []
@@ -174,52 +189,94 @@ class AnalyticSensor:
             if xyz[2] < 0.0:
                 continue  # parked below the floor: not in force
             xyz[2] -= BEACON_THICKNESS_M / 2.0
-            spot = [{"id": 0, "world_xyz": xyz, "geom": geom}]
-            uv = beacon_ground_truth(self.model, data, self.lens, pose, spot)[0]
+            uv = self._projector.project_extra(data, rot, origin, xyz, geom)
             if uv is not None:
-                out.append((colour, np.array(uv), geom))
+                out.append((colour, uv, geom))
         return out
 
-    def sense(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> SensedFrame:
-        """Detections at the state in ``data``, run through perception."""
-        cfg, rng, rec = self.config, self.rng, self.perception.recogniser
-        pose = world_from_camera(data, self._cam_id)
-        truth = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
-        extra = self._distractor_detections(data, pose)
-        # Draw every random number every frame, so that the streams do not depend on what is seen.
-        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
-        missed = rng.random(len(truth)) < cfg.miss_probability
+    def _in_zone(self, r: float) -> bool:
+        """Whether a detection ``r`` px from the principal point lies in the valid zone."""
+        edge = self._zone_px
+        if r < edge * (1.0 - 1e-9):
+            return True
+        if not r <= edge * (1.0 + 1e-9):
+            return False  # NaN (outside the image circle) too
+        return bool(self.lens.radius_to_theta(r) <= self._zone_rad)
+
+    def detect(
+        self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT
+    ) -> tuple[list[Candidate], list[list[float] | None]]:
+        """The beacon candidates at the state in ``data``, and the ground truth to score them.
+
+        Every random number is drawn every frame, in the same order and shapes, so that the
+        streams do not depend on what is seen (the centroid noise of a noisy image excepted: one
+        draw per beacon in view).
+
+        Returns:
+            The candidates, in the order perception gets them (beacons by id, distractors, false
+            positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
+        """
+        cfg, rng, rec, lens = self.config, self.rng, self.perception.recogniser, self.lens
+        rot, origin = camera_pose(data, self._cam_id)
+        uv, imaged = self._projector.project(data, rot, origin)
+        rows = uv.tolist()
+        truth = [row if ok else None for row, ok in zip(rows, imaged.tolist(), strict=True)]
+        extra = self._distractor_detections(data, rot, origin) if self._distractors else []
+        n = len(truth)
+        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
+        missed = rng.random(n) < cfg.miss_probability
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
-        radius = rng.random(n_false) * self.lens.max_radius_px * 0.9
+        radius = rng.random(n_false) * self._max_radius_px * 0.9
         angle = rng.random(n_false) * 2.0 * math.pi
         false_colour = rng.integers(0, 2, n_false)
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
-        geoms = np.concatenate([self._beacon_geoms, [g for _, _, g in extra]]).astype(int)
+        geoms = self._beacon_geoms
+        if extra:
+            geoms = np.concatenate([geoms, [g for _, _, g in extra]]).astype(np.int32)
         value = self._brightness(geoms)
         visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
-        points = [
-            (self.colours[i], np.asarray(uv, float) + noise[i], i)
-            for i, uv in enumerate(truth)
-            if uv is not None and not missed[i]
-        ]
-        points += [(c, uv, len(truth) + k) for k, (c, uv, _) in enumerate(extra)]
-        points = [p for p in points if visible[p[2]]]
+        # Points: the beacons imaged, not missed and bright enough, then the distractors.
+        seen = imaged & ~missed & visible[:n]
+        n_points = int(seen.sum()) + int(visible[n:].sum())
+        detected = uv + noise
+        du, dv = detected[:, 0] - lens.cx, detected[:, 1] - lens.cy
+        # Only points that can land in the zone need more: r(noisy) within the zone's radius.
+        near = seen & ~(np.hypot(du, dv) > self._zone_px * (1.0 + 1e-9))
+        points = [(self.colours[i], detected[i], i) for i in np.flatnonzero(near).tolist()]
+        rank = np.cumsum(seen) - 1  # each beacon point's place among the points
+        order = [int(rank[i]) for _, _, i in points]
+        k = int(seen.sum())
+        for j, (c, p, _) in enumerate(extra):
+            if visible[n + j]:
+                points.append((c, np.asarray(p, float), n + j))
+                order.append(k)
+                k += 1
+        points_in = []
+        for (colour, p, i), o in zip(points, order, strict=True):
+            if self._in_zone(math.hypot(p[0] - lens.cx, p[1] - lens.cy)):
+                points_in.append((colour, p, i, o))
         detections = []
-        if points:
-            p = np.array([q[1] for q in points])
-            lens = self.lens
-            theta = lens.radius_to_theta(np.hypot(p[:, 0] - lens.cx, p[:, 1] - lens.cy))
+        if points_in:
+            p = np.array([q[1] for q in points_in])
             areas = rec.expected_area_px(p)
             if image_noise > 0:
                 # Noise on the blob's rim moves its centroid (drawn only when there is noise).
-                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points]], 1.0)
-                p = p + rng.normal(0.0, 1.0, p.shape) * (sigma * np.sqrt(areas / math.pi))[:, None]
-            for (colour, _, _), uv, th, area in zip(points, p, theta, areas, strict=True):
-                if th <= rec.valid_zone_rad:  # NaN (outside the image circle) fails too
-                    detections.append(Candidate(colour, uv, float(area), float(area), 1.0))
-        for r, a, c in zip(radius, angle, false_colour, strict=True):
-            p = np.array([self.lens.cx + r * math.cos(a), self.lens.cy + r * math.sin(a)])
-            detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
+                rim = rng.normal(0.0, 1.0, (n_points, 2))
+                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points_in]], 1.0)
+                scale = sigma * np.sqrt(areas / math.pi)
+                p = p + rim[[q[3] for q in points_in]] * scale[:, None]
+            for (colour, _, _, _), q, area in zip(points_in, p, areas.tolist(), strict=True):
+                detections.append(Candidate(colour, q, area, area, 1.0))
+        elif image_noise > 0 and n_points:
+            rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
+        for r, a, c in zip(radius.tolist(), angle.tolist(), false_colour.tolist(), strict=True):
+            p = np.array([lens.cx + r * math.cos(a), lens.cy + r * math.sin(a)])
+            detections.append(Candidate(c, p, 10.0, 10.0, 0.5))
+        return detections, truth
+
+    def sense(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> SensedFrame:
+        """Detections at the state in ``data``, run through perception."""
+        detections, truth = self.detect(data, conditions)
         output = self.perception.process_detections(detections, float(data.time))
         return SensedFrame(output=output, truth_uv=truth)
 

@@ -1,0 +1,255 @@
+"""Ground-truth pixels of ceiling targets, with occlusion rays only where something can occlude.
+
+:class:`TargetProjector` gives the same answer as :func:`agvsim.camera.beacon_ground_truth` (the
+reference: one MuJoCo ray per beacon) at a fraction of its cost. Geom ids are resolved once; the
+targets are projected in one call; and a ray is cast only for a target whose line of sight can
+meet some geom:
+
+- The corridor is a box (walls, ceiling and floor bound it exactly, DESIGN §4 and
+  :mod:`agvsim.world`). A segment between two points inside an open box stays inside it, so a
+  geom that does not enter the box's interior (the walls, the ceiling, the floor) cannot block a
+  target from a camera inside it. The camera's position is checked every frame.
+- A geom can block a target only if its axis-aligned bounding box meets the box spanned by the
+  camera and the target, short of the target's height by a hair (so that the ceiling discs at
+  the targets' height, which the reference ray meets at distance 1 and counts as visible, are no
+  occluders). This leaves the interference panels, obstacles tall enough and the fault panels.
+  Static geoms are boxed once; moving ones (obstacles, fault bodies) every frame, and those
+  parked below the floor drop out.
+
+The rays still needed (an occluder fault's panel under a beacon) go out in one ``mj_multiRay``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.camera import CV_FROM_MJ
+from agvsim.perception.lens import Lens
+
+# Rays see the world's groups only (not the robot's own 2 and 3), as in beacon_ground_truth.
+WORLD_GROUPS = np.array([1, 1, 0, 0, 1, 1], np.uint8)
+# What a ray meets within this fraction of its length short of the target is met at a distance
+# the reference counts as visible (≥ 1 - 1e-6): it is no occluder.
+_TOP_SLACK = 1e-7
+# Slack on the box tests (m): boxes that only touch count as meeting.
+_BOX_TOL = 1e-9
+# A beacon displaced this far from where the map has it is taken away (a fault).
+_REMOVED_DZ_M = 0.5
+
+
+def _world_boxes(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) -> np.ndarray:
+    """(G, 2, 3) world-frame axis-aligned bounds (low, high) of the geoms at the state in data."""
+    aabb = model.geom_aabb[geoms]  # local centre (3) and half sizes (3)
+    rot = data.geom_xmat[geoms].reshape(-1, 3, 3)
+    centre = data.geom_xpos[geoms] + np.einsum("gij,gj->gi", rot, aabb[:, :3])
+    half = np.einsum("gij,gj->gi", np.abs(rot), aabb[:, 3:])
+    return np.stack([centre - half, centre + half], axis=1)
+
+
+def segments_meet_boxes(origin: np.ndarray, points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """(N, G) bool: whether the segment from ``origin`` to each point meets each box.
+
+    The segments stop short of their points by a hair (a fraction ``_TOP_SLACK``): what lies
+    there is met at a distance the reference counts as visible. Boxes grow by ``_BOX_TOL``.
+
+    Args:
+        origin: (3,) start of every segment.
+        points: (N, 3) ends.
+        boxes: (G, 2, 3) low and high corners.
+    """
+    d = (points - origin)[:, None, :]  # (N, 1, 3)
+    lo = boxes[None, :, 0] - _BOX_TOL - origin  # (1, G, 3)
+    hi = boxes[None, :, 1] + _BOX_TOL - origin
+    flat = d == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = lo / d, hi / d
+    # An axis the segment does not move along: all of it or none of it, by where it lies.
+    inside = (lo <= 0.0) & (hi >= 0.0)
+    t_in = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=2)
+    t_out = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=2)
+    return (t_in <= t_out) & (t_out >= 0.0) & (t_in <= 1.0 - _TOP_SLACK)
+
+
+class TargetProjector:
+    """Projects the beacons (and any extra targets) and decides which are hidden.
+
+    Args:
+        model: the compiled world.
+        lens: the true lens.
+        beacons: the world's beacons (``id`` and ``world_xyz``).
+        corridor_box: ((x0, y0, z0), (x1, y1, z1)), the box the walls, floor and ceiling bound.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        lens: Lens,
+        beacons: list[dict],
+        corridor_box: tuple[tuple[float, float, float], tuple[float, float, float]],
+    ) -> None:
+        self.model = model
+        self.lens = lens
+        self.points = np.array([b["world_xyz"] for b in beacons], float).reshape(-1, 3)
+        self.geoms = np.array(
+            [model.geom(f"{names.BEACON_PREFIX}{b['id']}").id for b in beacons], np.int32
+        )
+        self._agv = model.body(names.AGV_BODY).id
+        self._box_lo = np.asarray(corridor_box[0], float)
+        self._box_hi = np.asarray(corridor_box[1], float)
+        self._beacons_inside = self.inside(self.points).all()
+        # The geoms a ray can meet: world groups, not the AGV's own body.
+        group = model.geom_group
+        seen = (group < 6) & (WORLD_GROUPS[np.minimum(group, 5)] == 1)
+        seen &= model.geom_bodyid != self._agv
+        candidates = np.flatnonzero(seen)
+        body = model.geom_bodyid[candidates]
+        moving = (model.body_weldid[body] != 0) | (model.body_mocapid[body] >= 0)
+        self._moving = candidates[moving].astype(np.int32)
+        static = candidates[~moving]
+        # Static geoms, boxed once (at the model's own poses: static geoms never move).
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        boxes = _world_boxes(model, data, static)
+        planes = model.geom_type[static] == mujoco.mjtGeom.mjGEOM_PLANE
+        keep = []
+        for g, box, plane in zip(static, boxes, planes, strict=True):
+            if plane:
+                keep.append(not self._plane_outside(data, g))
+            else:
+                keep.append(self._meets_interior(box))
+        keep = np.array(keep, bool)
+        self._static = static[keep].astype(np.int32)
+        self._static_boxes = boxes[keep]
+        # Static geoms boxed as infinite (a plane that enters the box): every target needs a ray.
+        self._always_ray = bool((planes & keep).any())
+        if self.points.size:
+            self._targets_lo = self.points.min(axis=0)
+            self._targets_hi = self.points.max(axis=0)
+        self._geomid = np.zeros(max(len(beacons), 1), np.int32)
+        self._dist = np.zeros(max(len(beacons), 1))
+
+    # --- geometry -------------------------------------------------------------------------------
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point ((N, 3)) lies in the open interior of the corridor box."""
+        p = np.atleast_2d(points)
+        lo, hi = self._box_lo + _BOX_TOL, self._box_hi - _BOX_TOL
+        return ((p > lo) & (p < hi)).all(axis=1)
+
+    def _meets_interior(self, box: np.ndarray) -> bool:
+        return bool(((box[0] < self._box_hi - _BOX_TOL) & (box[1] > self._box_lo + _BOX_TOL)).all())
+
+    def _plane_outside(self, data: mujoco.MjData, g: int) -> bool:
+        """Whether the plane's solid side (behind its normal) leaves the box's interior alone."""
+        normal = data.geom_xmat[g].reshape(3, 3)[:, 2]
+        lo, hi = self._box_lo, self._box_hi
+        corners = np.array(
+            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        )
+        depth = (corners - data.geom_xpos[g]) @ normal
+        return bool(depth.min() >= -_BOX_TOL)
+
+    def occluders(
+        self, data: mujoco.MjData, origin: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> np.ndarray:
+        """(G, 2, 3) boxes of the geoms that may meet a segment from ``origin`` to the box lo-hi."""
+        seg_lo = np.minimum(lo, origin)
+        seg_hi = np.maximum(hi, origin)
+        seg_hi[2] -= _TOP_SLACK * max(hi[2] - origin[2], 0.0)
+        boxes = self._static_boxes
+        if self._moving.size:
+            boxes = np.concatenate([boxes, _world_boxes(self.model, data, self._moving)])
+        meets = ((boxes[:, 0] <= seg_hi + _BOX_TOL) & (boxes[:, 1] >= seg_lo - _BOX_TOL)).all(
+            axis=1
+        )
+        return boxes[meets]
+
+    # --- projection -----------------------------------------------------------------------------
+
+    def rays_needed(self, data: mujoco.MjData, origin: np.ndarray, points: np.ndarray,
+                    lo: np.ndarray, hi: np.ndarray, inside: bool) -> np.ndarray:  # fmt: skip
+        """(N,) bool: the targets at ``points`` whose line of sight some geom may block.
+
+        Args:
+            lo, hi: a box holding all of ``points``.
+            inside: whether all of ``points`` lie inside the corridor box.
+        """
+        n = len(points)
+        if self._always_ray or not inside or not self.inside(origin)[0]:
+            return np.ones(n, bool)
+        boxes = self.occluders(data, origin, lo, hi)
+        if not len(boxes):
+            return np.zeros(n, bool)
+        return segments_meet_boxes(origin, points, boxes).any(axis=1)
+
+    def hidden(
+        self, data: mujoco.MjData, origin: np.ndarray, points: np.ndarray, geoms: np.ndarray
+    ) -> np.ndarray:
+        """(K,) bool: whether a ray from ``origin`` meets another geom before each target.
+
+        The reference's rule: visible when the ray meets nothing, the target's own geom, or
+        anything at (or past) the target's distance less 1e-6.
+        """
+        k = len(points)
+        if len(self._geomid) < k:
+            self._geomid = np.zeros(k, np.int32)
+            self._dist = np.zeros(k)
+        vec = np.ascontiguousarray(points - origin).reshape(-1)
+        geomid, dist = self._geomid[:k], self._dist[:k]
+        mujoco.mj_multiRay(
+            self.model, data, origin, vec, WORLD_GROUPS, 1, self._agv, geomid, dist, None, k,
+            mujoco.mjMAXVAL,
+        )  # fmt: skip
+        # mj_multiRay scales by |vec| as mj_ray does: the target's face is met at distance 1.
+        return (dist >= 0) & (geomid != geoms) & (dist < 1.0 - 1e-6)
+
+    def project(
+        self, data: mujoco.MjData, rot: np.ndarray, origin: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels of the beacons and which of them are imaged.
+
+        Args:
+            data: the state (beacon geoms taken away by a fault count as not imaged).
+            rot: (3, 3) rotation of the camera frame (OpenCV style) in the world.
+            origin: (3,) lens centre in the world.
+
+        Returns:
+            (N, 2) float64 pixels (NaN outside the field of view) and (N,) bool, imaged.
+        """
+        pts = self.points
+        uv = self.lens.project((pts - origin) @ rot)  # rows: R^T (p - t)
+        ok = np.isfinite(uv[:, 0])
+        ok &= np.abs(data.geom_xpos[self.geoms, 2] - pts[:, 2]) <= _REMOVED_DZ_M
+        if ok.any():
+            ray = ok & self.rays_needed(
+                data, origin, pts, self._targets_lo, self._targets_hi, self._beacons_inside
+            )
+            if ray.any():
+                idx = np.flatnonzero(ray)
+                ok[idx[self.hidden(data, origin, pts[idx], self.geoms[idx])]] = False
+        return uv, ok
+
+    def project_extra(
+        self, data: mujoco.MjData, rot: np.ndarray, origin: np.ndarray, point: np.ndarray, geom: int
+    ) -> np.ndarray | None:
+        """Pixel ((2,)) of one more target (a fault's distractor disc at ``point``), or None."""
+        uv = self.lens.project((point - origin) @ rot)
+        if not math.isfinite(uv[0]):
+            return None
+        p = point[None]
+        if self.rays_needed(data, origin, p, point, point, bool(self.inside(p)[0]))[0]:
+            if self.hidden(data, origin, p, np.array([geom], np.int32))[0]:
+                return None
+        return uv
+
+
+def camera_pose(data: mujoco.MjData, cam_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """(3, 3) rotation and (3,) position of the camera's OpenCV-style frame in the world.
+
+    The same numbers as :func:`agvsim.camera.world_from_camera`, without the 4×4.
+    """
+    return data.cam_xmat[cam_id].reshape(3, 3) @ CV_FROM_MJ, data.cam_xpos[cam_id]

@@ -1,0 +1,192 @@
+"""The analytic detector against the straightforward one: a ray per beacon, every beacon projected.
+
+The world has all three kinds of occluder: an interference panel on the wall next to beacons
+mounted 1 cm inside its face (so the corridor is not convex for them), an obstacle hanging
+between the camera and the ceiling, and a ``beacon_occluded`` fault's panel. A removed beacon
+and a colour distractor are in force too.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from agvsim import constants as names
+from agvsim.camera import beacon_ground_truth, world_from_camera
+from agvsim.faults import FrameConditions
+from agvsim.loop import Loop
+from agvsim.perception.recogniser import Candidate
+from agvsim.scenario import BEACON_THICKNESS_M, Scenario
+
+LENSES = {
+    "equidistant": {},
+    "equidistant_offset": {"focal_px": 170.0, "center_px": [352.0, 291.0]},
+    "equisolid": {"lens_model": "equisolid"},
+    "stereographic": {"lens_model": "stereographic"},
+    "orthographic": {"lens_model": "orthographic", "fov_deg": 180.0},
+    "kannala_brandt": {"lens_model": "kannala_brandt", "kb_coeffs": [-0.02, 0.003, 0.0, 0.0]},
+}
+FAULTS = [
+    {"kind": "beacon_occluded", "onset_s": 0.0, "duration_s": 100.0, "beacon_id": 2},
+    {"kind": "beacon_missing", "onset_s": 0.0, "duration_s": 100.0, "beacon_id": 3},
+    {"kind": "colour_distractor", "onset_s": 0.0, "duration_s": 100.0, "beacon_id": 6,
+     "magnitude": -0.3},
+]  # fmt: skip
+# (x, y, yaw, roll) of the AGV: under the fault panel, beside the wall panel, under the obstacle.
+POSES = [
+    (x, y, yaw, 0.0)
+    for x, y, yaw in itertools.product(
+        (1.5, 3.0, 5.0, 7.0, 9.0, 10.0), (-0.8, 0.0, 0.8), (0.0, 2.5)
+    )
+] + [(4.0, 0.3, 0.7, 0.08), (9.2, 0.1, -1.2, -0.05)]
+
+
+def _loop(camera: dict, *, faults: bool = True, noise_std: float = 0.0, **perception) -> Loop:
+    data = {
+        "mode": "manual",
+        "duration_s": 5.0,
+        "manual": {"schedule": [{"t_s": 0.0, "left_mps": 0.0, "right_mps": 0.0}]},
+        "corridor": {"length_m": 12.0, "width_m": 2.4, "interference": [
+            {"kind": "fire_hydrant", "x_m": 5.0, "side": "left", "bottom_m": 1.9,
+             "height_m": 0.85},
+            {"kind": "window", "x_m": 8.0, "side": "right"}]},
+        "landmarks": {"lateral_offset_m": 1.13},
+        "obstacles": [{"position_m": [9.0, 0.5], "size_m": [0.4, 0.4, 0.3], "elevation_m": 1.6}],
+        "faults": FAULTS if faults else [],
+        "camera": {**camera, "effects": {"noise_std": noise_std}},
+        "perception": {"analytic": {"pixel_noise_std_px": 0.8, "miss_probability": 0.15,
+                                    "false_positives_per_frame": 1.0}, **perception},
+    }  # fmt: skip
+    loop = Loop(Scenario.model_validate(data), "analytic", np.random.default_rng(5))
+    loop.faults.update(0.0)
+    return loop
+
+
+def _place(loop: Loop, x: float, y: float, yaw: float, roll: float) -> None:
+    m, d = loop.sim.model, loop.sim.data
+    q = m.jnt_qposadr[m.joint(names.AGV_FREEJOINT).id]
+    cy, sy, cr, sr = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(roll / 2), math.sin(roll / 2)
+    d.qpos[q : q + 7] = [x, y, 0.0, cy * cr, cy * sr, sy * sr, sy * cr]  # yaw, then roll
+    mujoco.mj_forward(m, d)
+
+
+def _reference_detect(sensor, data, conditions, rng):
+    """The detector as first written: every beacon projected, a ray per beacon."""
+    cfg, rec, lens, model = sensor.config, sensor.perception.recogniser, sensor.lens, sensor.model
+    pose = world_from_camera(data, sensor._cam_id)
+    truth = beacon_ground_truth(model, data, lens, pose, sensor.beacons)
+    extra = []
+    for geom, colour in sensor._distractors:
+        xyz = data.geom_xpos[geom].copy()
+        if xyz[2] < 0.0:
+            continue
+        xyz[2] -= BEACON_THICKNESS_M / 2.0
+        uv = beacon_ground_truth(model, data, lens, pose, [{"id": 0, "world_xyz": xyz,
+                                                            "geom": geom}])[0]  # fmt: skip
+        if uv is not None:
+            extra.append((colour, np.array(uv), geom))
+    noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
+    missed = rng.random(len(truth)) < cfg.miss_probability
+    n_false = int(rng.poisson(cfg.false_positives_per_frame))
+    radius = rng.random(n_false) * lens.max_radius_px * 0.9
+    angle = rng.random(n_false) * 2.0 * math.pi
+    false_colour = rng.integers(0, 2, n_false)
+    image_noise = math.hypot(sensor.noise_std, conditions.extra_noise_std)
+    geoms = np.concatenate([sensor._beacon_geoms, [g for _, _, g in extra]]).astype(int)
+    value = sensor._brightness(geoms)
+    visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
+    points = [(sensor.colours[i], np.asarray(uv, float) + noise[i], i)
+              for i, uv in enumerate(truth) if uv is not None and not missed[i]]  # fmt: skip
+    points += [(c, uv, len(truth) + k) for k, (c, uv, _) in enumerate(extra)]
+    points = [p for p in points if visible[p[2]]]
+    detections = []
+    if points:
+        p = np.array([q[1] for q in points])
+        theta = lens.radius_to_theta(np.hypot(p[:, 0] - lens.cx, p[:, 1] - lens.cy))
+        areas = rec.expected_area_px(p)
+        if image_noise > 0:
+            sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points]], 1.0)
+            p = p + rng.normal(0.0, 1.0, p.shape) * (sigma * np.sqrt(areas / math.pi))[:, None]
+        for (colour, _, _), uv, th, area in zip(points, p, theta, areas, strict=True):
+            if th <= rec.valid_zone_rad:
+                detections.append(Candidate(colour, uv, float(area), float(area), 1.0))
+    for r, a, c in zip(radius, angle, false_colour, strict=True):
+        p = np.array([lens.cx + r * math.cos(a), lens.cy + r * math.sin(a)])
+        detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
+    return detections, truth
+
+
+def _same_truth(a, b):
+    assert [u is None for u in a] == [u is None for u in b]
+    for u, v in zip(a, b, strict=True):
+        if u is not None:
+            assert np.allclose(u, v, rtol=0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("lens", list(LENSES), ids=list(LENSES))
+def test_ground_truth_matches_a_ray_per_beacon(lens):
+    loop = _loop(LENSES[lens])
+    sensor, m, d = loop.sensor, loop.sim.model, loop.sim.data
+    occluded = set()
+    for pose in POSES:
+        _place(loop, *pose)
+        _, truth = sensor.detect(d)
+        ref = beacon_ground_truth(m, d, sensor.lens, world_from_camera(d, 0), sensor.beacons)
+        _same_truth(truth, ref)
+        cam = world_from_camera(d, sensor._cam_id)
+        pts = np.array([b["world_xyz"] for b in sensor.beacons])
+        in_view = np.isfinite(sensor.lens.project((pts - cam[:3, 3]) @ cam[:3, :3])[:, 0])
+        occluded |= {i for i, u in enumerate(ref) if u is None and in_view[i]}
+    # Every kind of occluder hid something: the fault panel (2), the wall panel (4, 5), the
+    # obstacle (7-9); 3 is taken away.
+    assert {2, 3, 4, 5} <= occluded and occluded & {7, 8, 9}
+
+
+@pytest.mark.parametrize("noise_std", [0.0, 6.0], ids=["clean", "noisy"])
+@pytest.mark.parametrize("lens", list(LENSES), ids=list(LENSES))
+def test_candidates_and_random_streams_match_the_reference(lens, noise_std):
+    # A wide zone, and a narrow one that most frames miss (but noise draws for what is in view).
+    zone = {"equisolid": 80.0, "stereographic": 15.0}.get(lens, 60.0)
+    loop = _loop(LENSES[lens], noise_std=noise_std, valid_zone_deg=zone)
+    sensor, d = loop.sensor, loop.sim.data
+    n_candidates = 0
+    for k, pose in enumerate(POSES):
+        _place(loop, *pose)
+        conditions = FrameConditions(extra_noise_std=8.0 * (k % 3 == 0))
+        rng = copy.deepcopy(sensor.rng)
+        got, truth = sensor.detect(d, conditions)
+        want, ref = _reference_detect(sensor, d, conditions, rng)
+        _same_truth(truth, ref)
+        assert sensor.rng.bit_generator.state == rng.bit_generator.state
+        assert len(got) == len(want)
+        for a, b in zip(got, want, strict=True):
+            assert isinstance(a.uv, np.ndarray) and a.uv.shape == (2,)
+            assert a.colour == b.colour and a.score == b.score
+            assert np.allclose(a.uv, b.uv, rtol=0.0, atol=1e-9)
+            assert a.area_px == pytest.approx(b.area_px, rel=1e-12)
+            assert a.expected_area_px == pytest.approx(b.expected_area_px, rel=1e-12)
+        n_candidates += sum(c.score == 1.0 for c in got)
+    # Beacons were detected, not just false positives.
+    assert n_candidates > (len(POSES) if zone > 30.0 else 0)
+
+
+def test_rays_only_where_something_can_occlude():
+    loop = _loop({}, faults=False)
+    proj, d = loop.sensor._projector, loop.sim.data
+    # The hanging obstacle parked below the floor: it no longer counts.
+    d.mocap_pos[loop.sim.model.body_mocapid[loop.sim.model.body("obstacle_0").id], 2] = -50.0
+    needed = []
+    for pose in POSES:
+        _place(loop, *pose)
+        origin = d.cam_xpos[0]
+        needed.append(proj.rays_needed(d, origin, proj.points, proj._targets_lo,
+                                       proj._targets_hi, True))  # fmt: skip
+    needed = np.array(needed)
+    # Only beacons 4 and 5, mounted 1 cm inside the hydrant's face, need rays; walls, floor,
+    # ceiling, the window and the other beacons never do.
+    assert set(np.flatnonzero(needed.any(axis=0))) == {4, 5}
