@@ -22,13 +22,16 @@ The rays still needed (an occluder fault's panel under a beacon) go out in one `
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.camera import CV_FROM_MJ
+from agvsim.camera import CV_FROM_MJ, beacon_ground_truth, world_from_camera
 from agvsim.perception.lens import Lens
+from agvsim.perception.recogniser import Candidate
+from agvsim.scenario import BEACON_THICKNESS_M
 
 # Rays see the world's groups only (not the robot's own 2 and 3), as in beacon_ground_truth.
 WORLD_GROUPS = np.array([1, 1, 0, 0, 1, 1], np.uint8)
@@ -122,11 +125,17 @@ class TargetProjector:
             else:
                 keep.append(self._meets_interior(box))
         keep = np.array(keep, bool)
-        self._static = static[keep].astype(np.int32)
-        self._static_boxes = boxes[keep]
         # Static geoms boxed as infinite (a plane that enters the box): every target needs a ray.
         self._always_ray = bool((planes & keep).any())
-        if self.points.size:
+        self._top = float(self.points[:, 2].max()) if len(self.points) else -np.inf
+        # Nor can a geom block the beacons that starts above all of them (the beacons themselves:
+        # a ray meets a disc at its target's height at distance 1).
+        keep &= boxes[:, 0, 2] <= self._top - _BOX_TOL
+        self._static_boxes = boxes[keep]
+        self._static_list = [tuple(b.ravel().tolist()) for b in boxes[keep]]
+        self._rbound = model.geom_rbound[self._moving].tolist()
+        self._box = (*self._box_lo.tolist(), *self._box_hi.tolist())
+        if len(self.points):
             self._targets_lo = self.points.min(axis=0)
             self._targets_hi = self.points.max(axis=0)
         self._geomid = np.zeros(max(len(beacons), 1), np.int32)
@@ -139,6 +148,11 @@ class TargetProjector:
         p = np.atleast_2d(points)
         lo, hi = self._box_lo + _BOX_TOL, self._box_hi - _BOX_TOL
         return ((p > lo) & (p < hi)).all(axis=1)
+
+    def _point_inside(self, x: float, y: float, z: float) -> bool:
+        x0, y0, z0, x1, y1, z1 = self._box
+        t = _BOX_TOL
+        return x0 + t < x < x1 - t and y0 + t < y < y1 - t and z0 + t < z < z1 - t
 
     def _meets_interior(self, box: np.ndarray) -> bool:
         return bool(((box[0] < self._box_hi - _BOX_TOL) & (box[1] > self._box_lo + _BOX_TOL)).all())
@@ -156,17 +170,33 @@ class TargetProjector:
     def occluders(
         self, data: mujoco.MjData, origin: np.ndarray, lo: np.ndarray, hi: np.ndarray
     ) -> np.ndarray:
-        """(G, 2, 3) boxes of the geoms that may meet a segment from ``origin`` to the box lo-hi."""
-        seg_lo = np.minimum(lo, origin)
-        seg_hi = np.maximum(hi, origin)
-        seg_hi[2] -= _TOP_SLACK * max(hi[2] - origin[2], 0.0)
-        boxes = self._static_boxes
+        """(G, 2, 3) boxes of the geoms that may meet a segment from ``origin`` into box lo-hi."""
+        ox, oy, oz = origin.tolist()
+        lx, ly, lz = lo.tolist()
+        hx, hy, hz = hi.tolist()
+        t = _BOX_TOL
+        x0, y0, z0 = min(lx, ox) - t, min(ly, oy) - t, min(lz, oz) - t
+        x1, y1 = max(hx, ox) + t, max(hy, oy) + t
+        z1 = max(hz, oz) - _TOP_SLACK * max(hz - oz, 0.0) + t
+        # Scalar tests: a handful of boxes, most of them far from the line of sight.
+        meets = [
+            k for k, (bx0, by0, bz0, bx1, by1, bz1) in enumerate(self._static_list)
+            if bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0 and bz0 <= z1 and bz1 >= z0
+        ]  # fmt: skip
+        boxes = self._static_boxes[meets]
         if self._moving.size:
-            boxes = np.concatenate([boxes, _world_boxes(self.model, data, self._moving)])
-        meets = ((boxes[:, 0] <= seg_hi + _BOX_TOL) & (boxes[:, 1] >= seg_lo - _BOX_TOL)).all(
-            axis=1
-        )
-        return boxes[meets]
+            # Moving geoms (obstacles, fault bodies): by their bounding spheres first, since most
+            # are parked below the floor or too low to reach the line of sight.
+            z = data.geom_xpos[self._moving, 2].tolist()
+            near = [
+                g for g, zg, r in zip(self._moving.tolist(), z, self._rbound, strict=True)
+                if zg + r >= z0 and zg - r <= z1
+            ]  # fmt: skip
+            if near:
+                more = _world_boxes(self.model, data, np.array(near, np.int32))
+                ok = ((more[:, 0] <= (x1, y1, z1)) & (more[:, 1] >= (x0, y0, z0))).all(axis=1)
+                boxes = np.concatenate([boxes, more[ok]])
+        return boxes
 
     # --- projection -----------------------------------------------------------------------------
 
@@ -179,7 +209,7 @@ class TargetProjector:
             inside: whether all of ``points`` lie inside the corridor box.
         """
         n = len(points)
-        if self._always_ray or not inside or not self.inside(origin)[0]:
+        if self._always_ray or not inside or not self._point_inside(*origin.tolist()):
             return np.ones(n, bool)
         boxes = self.occluders(data, origin, lo, hi)
         if not len(boxes):
@@ -241,7 +271,9 @@ class TargetProjector:
         if not math.isfinite(uv[0]):
             return None
         p = point[None]
-        if self.rays_needed(data, origin, p, point, point, bool(self.inside(p)[0]))[0]:
+        # Above the beacons, geoms left out of the static boxes could block it: a ray then.
+        clear = bool(self.inside(p)[0]) and point[2] <= self._top
+        if self.rays_needed(data, origin, p, point, point, clear)[0]:
             if self.hidden(data, origin, p, np.array([geom], np.int32))[0]:
                 return None
         return uv
@@ -253,3 +285,62 @@ def camera_pose(data: mujoco.MjData, cam_id: int) -> tuple[np.ndarray, np.ndarra
     The same numbers as :func:`agvsim.camera.world_from_camera`, without the 4×4.
     """
     return data.cam_xmat[cam_id].reshape(3, 3) @ CV_FROM_MJ, data.cam_xpos[cam_id]
+
+
+def reference_detect(
+    sensor: Any, data: mujoco.MjData, conditions: Any, rng: np.random.Generator
+) -> tuple[list[Candidate], list[list[float] | None]]:
+    """The straightforward detector, which the fast one must match (for tests and benchmarks).
+
+    What :meth:`agvsim.sensing.AnalyticSensor.detect` did first: every beacon projected, a ray
+    per beacon (:func:`agvsim.camera.beacon_ground_truth`), the noise and the valid zone worked
+    out for every beacon in view.
+
+    Args:
+        sensor: an :class:`agvsim.sensing.AnalyticSensor` (its settings and world).
+        data: the state.
+        conditions: the frame's :class:`agvsim.faults.FrameConditions`.
+        rng: the generator to draw from in place of the sensor's own.
+    """
+    cfg, rec, lens, model = sensor.config, sensor.perception.recogniser, sensor.lens, sensor.model
+    pose = world_from_camera(data, sensor._cam_id)
+    truth = beacon_ground_truth(model, data, lens, pose, sensor.beacons)
+    extra = []
+    for geom, colour in sensor._distractors:
+        xyz = data.geom_xpos[geom].copy()
+        if xyz[2] < 0.0:
+            continue
+        xyz[2] -= BEACON_THICKNESS_M / 2.0
+        uv = beacon_ground_truth(model, data, lens, pose, [{"id": 0, "world_xyz": xyz,
+                                                            "geom": geom}])[0]  # fmt: skip
+        if uv is not None:
+            extra.append((colour, np.array(uv), geom))
+    noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
+    missed = rng.random(len(truth)) < cfg.miss_probability
+    n_false = int(rng.poisson(cfg.false_positives_per_frame))
+    radius = rng.random(n_false) * lens.max_radius_px * 0.9
+    angle = rng.random(n_false) * 2.0 * math.pi
+    false_colour = rng.integers(0, 2, n_false)
+    image_noise = math.hypot(sensor.noise_std, conditions.extra_noise_std)
+    geoms = np.concatenate([sensor._beacon_geoms, [g for _, _, g in extra]]).astype(int)
+    value = sensor._brightness(geoms)
+    visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
+    points = [(sensor.colours[i], np.asarray(uv, float) + noise[i], i)
+              for i, uv in enumerate(truth) if uv is not None and not missed[i]]  # fmt: skip
+    points += [(c, uv, len(truth) + k) for k, (c, uv, _) in enumerate(extra)]
+    points = [p for p in points if visible[p[2]]]
+    detections = []
+    if points:
+        p = np.array([q[1] for q in points])
+        theta = lens.radius_to_theta(np.hypot(p[:, 0] - lens.cx, p[:, 1] - lens.cy))
+        areas = rec.expected_area_px(p)
+        if image_noise > 0:
+            sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points]], 1.0)
+            p = p + rng.normal(0.0, 1.0, p.shape) * (sigma * np.sqrt(areas / math.pi))[:, None]
+        for (colour, _, _), uv, th, area in zip(points, p, theta, areas, strict=True):
+            if th <= rec.valid_zone_rad:
+                detections.append(Candidate(colour, uv, float(area), float(area), 1.0))
+    for r, a, c in zip(radius, angle, false_colour, strict=True):
+        p = np.array([lens.cx + r * math.cos(a), lens.cy + r * math.sin(a)])
+        detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
+    return detections, truth

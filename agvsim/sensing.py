@@ -177,7 +177,8 @@ class AnalyticSensor:
         m = self.model
         light = m.light_ambient[self._light] + m.light_diffuse[self._light] * self._cos_incidence
         rgb = m.geom_rgba[geoms, :3] * light
-        return 255.0 * np.clip(rgb * self.exposure_gain, 0.0, 1.0).max(axis=1)
+        # np.minimum/maximum: np.clip's Python wrapper costs more than the clipping here.
+        return 255.0 * np.minimum(np.maximum(rgb * self.exposure_gain, 0.0), 1.0).max(axis=1)
 
     def _distractor_detections(
         self, data: mujoco.MjData, rot: np.ndarray, origin: np.ndarray

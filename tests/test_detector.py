@@ -18,10 +18,10 @@ import pytest
 
 from agvsim import constants as names
 from agvsim.camera import beacon_ground_truth, world_from_camera
+from agvsim.detector import reference_detect
 from agvsim.faults import FrameConditions
 from agvsim.loop import Loop
-from agvsim.perception.recogniser import Candidate
-from agvsim.scenario import BEACON_THICKNESS_M, Scenario
+from agvsim.scenario import Scenario
 
 LENSES = {
     "equidistant": {},
@@ -75,52 +75,6 @@ def _place(loop: Loop, x: float, y: float, yaw: float, roll: float) -> None:
     mujoco.mj_forward(m, d)
 
 
-def _reference_detect(sensor, data, conditions, rng):
-    """The detector as first written: every beacon projected, a ray per beacon."""
-    cfg, rec, lens, model = sensor.config, sensor.perception.recogniser, sensor.lens, sensor.model
-    pose = world_from_camera(data, sensor._cam_id)
-    truth = beacon_ground_truth(model, data, lens, pose, sensor.beacons)
-    extra = []
-    for geom, colour in sensor._distractors:
-        xyz = data.geom_xpos[geom].copy()
-        if xyz[2] < 0.0:
-            continue
-        xyz[2] -= BEACON_THICKNESS_M / 2.0
-        uv = beacon_ground_truth(model, data, lens, pose, [{"id": 0, "world_xyz": xyz,
-                                                            "geom": geom}])[0]  # fmt: skip
-        if uv is not None:
-            extra.append((colour, np.array(uv), geom))
-    noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
-    missed = rng.random(len(truth)) < cfg.miss_probability
-    n_false = int(rng.poisson(cfg.false_positives_per_frame))
-    radius = rng.random(n_false) * lens.max_radius_px * 0.9
-    angle = rng.random(n_false) * 2.0 * math.pi
-    false_colour = rng.integers(0, 2, n_false)
-    image_noise = math.hypot(sensor.noise_std, conditions.extra_noise_std)
-    geoms = np.concatenate([sensor._beacon_geoms, [g for _, _, g in extra]]).astype(int)
-    value = sensor._brightness(geoms)
-    visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
-    points = [(sensor.colours[i], np.asarray(uv, float) + noise[i], i)
-              for i, uv in enumerate(truth) if uv is not None and not missed[i]]  # fmt: skip
-    points += [(c, uv, len(truth) + k) for k, (c, uv, _) in enumerate(extra)]
-    points = [p for p in points if visible[p[2]]]
-    detections = []
-    if points:
-        p = np.array([q[1] for q in points])
-        theta = lens.radius_to_theta(np.hypot(p[:, 0] - lens.cx, p[:, 1] - lens.cy))
-        areas = rec.expected_area_px(p)
-        if image_noise > 0:
-            sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points]], 1.0)
-            p = p + rng.normal(0.0, 1.0, p.shape) * (sigma * np.sqrt(areas / math.pi))[:, None]
-        for (colour, _, _), uv, th, area in zip(points, p, theta, areas, strict=True):
-            if th <= rec.valid_zone_rad:
-                detections.append(Candidate(colour, uv, float(area), float(area), 1.0))
-    for r, a, c in zip(radius, angle, false_colour, strict=True):
-        p = np.array([lens.cx + r * math.cos(a), lens.cy + r * math.sin(a)])
-        detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
-    return detections, truth
-
-
 def _same_truth(a, b):
     assert [u is None for u in a] == [u is None for u in b]
     for u, v in zip(a, b, strict=True):
@@ -160,7 +114,7 @@ def test_candidates_and_random_streams_match_the_reference(lens, noise_std):
         conditions = FrameConditions(extra_noise_std=8.0 * (k % 3 == 0))
         rng = copy.deepcopy(sensor.rng)
         got, truth = sensor.detect(d, conditions)
-        want, ref = _reference_detect(sensor, d, conditions, rng)
+        want, ref = reference_detect(sensor, d, conditions, rng)
         _same_truth(truth, ref)
         assert sensor.rng.bit_generator.state == rng.bit_generator.state
         assert len(got) == len(want)
