@@ -132,9 +132,11 @@ class TargetProjector:
         # a ray meets a disc at its target's height at distance 1).
         keep &= boxes[:, 0, 2] <= self._top - _BOX_TOL
         self._static_boxes = boxes[keep]
+        self._no_boxes = boxes[:0]
         self._static_list = [tuple(b.ravel().tolist()) for b in boxes[keep]]
         self._rbound = model.geom_rbound[self._moving].tolist()
         self._box = (*self._box_lo.tolist(), *self._box_hi.tolist())
+        self._points_z = self.points[:, 2].copy()
         if len(self.points):
             self._targets_lo = self.points.min(axis=0)
             self._targets_hi = self.points.max(axis=0)
@@ -183,7 +185,7 @@ class TargetProjector:
             k for k, (bx0, by0, bz0, bx1, by1, bz1) in enumerate(self._static_list)
             if bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0 and bz0 <= z1 and bz1 >= z0
         ]  # fmt: skip
-        boxes = self._static_boxes[meets]
+        boxes = self._static_boxes[meets] if meets else self._no_boxes
         if self._moving.size:
             # Moving geoms (obstacles, fault bodies): by their bounding spheres first, since most
             # are parked below the floor or too low to reach the line of sight.
@@ -251,9 +253,18 @@ class TargetProjector:
             (N, 2) float64 pixels (NaN outside the field of view) and (N,) bool, imaged.
         """
         pts = self.points
-        uv = self.lens.project((pts - origin) @ rot)  # rows: R^T (p - t)
-        ok = np.isfinite(uv[:, 0])
-        ok &= np.abs(data.geom_xpos[self.geoms, 2] - pts[:, 2]) <= _REMOVED_DZ_M
+        b = (pts - origin) @ rot  # rows: R^T (p - t)
+        x, y = b[:, 0], b[:, 1]
+        # Lens.project's arithmetic, less its checks: no target sits at the lens centre.
+        r = self.lens.theta_to_radius(np.arctan2(np.hypot(x, y), b[:, 2]))  # NaN: outside
+        phi = np.arctan2(y, x)
+        uv = np.empty((len(pts), 2))
+        c = np.cos(phi)
+        np.add(self.lens.cx, np.multiply(r, c, out=c), out=uv[:, 0])
+        c = np.sin(phi, out=c)
+        np.add(self.lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
+        ok = np.abs(data.geom_xpos[self.geoms, 2] - self._points_z) <= _REMOVED_DZ_M
+        ok &= r == r  # not NaN
         if ok.any():
             ray = ok & self.rays_needed(
                 data, origin, pts, self._targets_lo, self._targets_hi, self._beacons_inside

@@ -170,6 +170,10 @@ class AnalyticSensor:
         self._zone_px = (
             float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
         )
+        self._centre = np.array([lens.cx, lens.cy])
+        self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
+        self._values_key = b""
+        self._values = np.zeros(0)
         self.rng = rng
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
@@ -204,6 +208,18 @@ class AnalyticSensor:
             return False  # NaN (outside the image circle) too
         return bool(self.lens.radius_to_theta(r) <= self._zone_rad)
 
+    def _beacon_values(self) -> np.ndarray:
+        """:meth:`_brightness` of the beacons, again only when the light or a colour changes."""
+        m, light = self.model, self._light
+        key = (
+            m.light_ambient[light].tobytes() + m.light_diffuse[light].tobytes()
+            + m.geom_rgba[self._beacon_geoms].tobytes()
+        )  # fmt: skip
+        if key != self._values_key:
+            self._values_key = key
+            self._values = self._brightness(self._beacon_geoms)
+        return self._values
+
     def detect(
         self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT
     ) -> tuple[list[Candidate], list[list[float] | None]]:
@@ -220,8 +236,7 @@ class AnalyticSensor:
         cfg, rng, rec, lens = self.config, self.rng, self.perception.recogniser, self.lens
         rot, origin = camera_pose(data, self._cam_id)
         uv, imaged = self._projector.project(data, rot, origin)
-        rows = uv.tolist()
-        truth = [row if ok else None for row, ok in zip(rows, imaged.tolist(), strict=True)]
+        truth = [row if ok else None for row, ok in zip(uv.tolist(), imaged.tolist(), strict=True)]
         extra = self._distractor_detections(data, rot, origin) if self._distractors else []
         n = len(truth)
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
@@ -231,47 +246,47 @@ class AnalyticSensor:
         angle = rng.random(n_false) * 2.0 * math.pi
         false_colour = rng.integers(0, 2, n_false)
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
-        geoms = self._beacon_geoms
+        value = self._beacon_values()
         if extra:
-            geoms = np.concatenate([geoms, [g for _, _, g in extra]]).astype(np.int32)
-        value = self._brightness(geoms)
+            value = np.concatenate([value, self._brightness(np.array([g for *_, g in extra]))])
         visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
         # Points: the beacons imaged, not missed and bright enough, then the distractors.
         seen = imaged & ~missed & visible[:n]
-        n_points = int(seen.sum()) + int(visible[n:].sum())
         detected = uv + noise
-        du, dv = detected[:, 0] - lens.cx, detected[:, 1] - lens.cy
-        # Only points that can land in the zone need more: r(noisy) within the zone's radius.
-        near = seen & ~(np.hypot(du, dv) > self._zone_px * (1.0 + 1e-9))
-        points = [(self.colours[i], detected[i], i) for i in np.flatnonzero(near).tolist()]
-        rank = np.cumsum(seen) - 1  # each beacon point's place among the points
-        order = [int(rank[i]) for _, _, i in points]
-        k = int(seen.sum())
-        for j, (c, p, _) in enumerate(extra):
-            if visible[n + j]:
-                points.append((c, np.asarray(p, float), n + j))
-                order.append(k)
-                k += 1
-        points_in = []
-        for (colour, p, i), o in zip(points, order, strict=True):
-            if self._in_zone(math.hypot(p[0] - lens.cx, p[1] - lens.cy)):
-                points_in.append((colour, p, i, o))
+        off = detected - self._centre
+        # Only points that can land in the zone go on: r² within the zone's, with a margin
+        # (NaN rows fail).
+        near = seen & ((off * off).sum(axis=1) <= self._near_r2)
+        idx = np.flatnonzero(near).tolist()
+        rows = detected[idx].tolist()
+        points = [(self.colours[i], row, i) for i, row in zip(idx, rows, strict=True)]
+        points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
+        cx, cy = lens.cx, lens.cy
+        inside = [q for q in points if self._in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
         detections = []
-        if points_in:
-            p = np.array([q[1] for q in points_in])
+        n_points = 0
+        if image_noise > 0:
+            n_points = int(seen.sum()) + int(visible[n:].sum())
+        if inside:
+            p = np.array([q[1] for q in inside])
             areas = rec.expected_area_px(p)
-            if image_noise > 0:
-                # Noise on the blob's rim moves its centroid (drawn only when there is noise).
+            if n_points:
+                # Noise on the blob's rim moves its centroid (drawn only when there is noise), one
+                # draw per point in view: beacons by id, then the distractors.
                 rim = rng.normal(0.0, 1.0, (n_points, 2))
-                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points_in]], 1.0)
-                scale = sigma * np.sqrt(areas / math.pi)
-                p = p + rim[[q[3] for q in points_in]] * scale[:, None]
-            for (colour, _, _, _), q, area in zip(points_in, p, areas.tolist(), strict=True):
+                rank = np.cumsum(seen) - 1
+                k0 = int(seen.sum())
+                where = [
+                    int(rank[i]) if i < n else k0 + int(visible[n:i].sum()) for _, _, i in inside
+                ]
+                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in inside]], 1.0)
+                p = p + rim[where] * (sigma * np.sqrt(areas / math.pi))[:, None]
+            for (colour, _, _), q, area in zip(inside, p, areas.tolist(), strict=True):
                 detections.append(Candidate(colour, q, area, area, 1.0))
-        elif image_noise > 0 and n_points:
+        elif n_points:
             rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
         for r, a, c in zip(radius.tolist(), angle.tolist(), false_colour.tolist(), strict=True):
-            p = np.array([lens.cx + r * math.cos(a), lens.cy + r * math.sin(a)])
+            p = np.array([cx + r * math.cos(a), cy + r * math.sin(a)])
             detections.append(Candidate(c, p, 10.0, 10.0, 0.5))
         return detections, truth
 
