@@ -174,6 +174,8 @@ class AnalyticSensor:
         self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
         self._values_key = b""
         self._values = np.zeros(0)
+        self._visible_key: tuple[bytes, float] | None = None
+        self._visible = np.zeros(0, bool)
         self.rng = rng
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
@@ -242,14 +244,23 @@ class AnalyticSensor:
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
         missed = rng.random(n) < cfg.miss_probability
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
-        radius = rng.random(n_false) * self._max_radius_px * 0.9
-        angle = rng.random(n_false) * 2.0 * math.pi
-        false_colour = rng.integers(0, 2, n_false)
+        false_positives = []
+        if n_false:  # an empty draw leaves the stream where it is
+            radius = rng.random(n_false) * self._max_radius_px * 0.9
+            angle = rng.random(n_false) * 2.0 * math.pi
+            false_colour = rng.integers(0, 2, n_false)
+            false_positives = list(
+                zip(radius.tolist(), angle.tolist(), false_colour.tolist(), strict=True)
+            )
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
         value = self._beacon_values()
         if extra:
             value = np.concatenate([value, self._brightness(np.array([g for *_, g in extra]))])
-        visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
+        if extra or (self._values_key, image_noise) != self._visible_key:
+            visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
+            self._visible_key = (self._values_key, image_noise) if not extra else None
+            self._visible = visible
+        visible = self._visible
         # Points: the beacons imaged, not missed and bright enough, then the distractors.
         seen = imaged & ~missed & visible[:n]
         detected = uv + noise
@@ -285,7 +296,7 @@ class AnalyticSensor:
                 detections.append(Candidate(colour, q, area, area, 1.0))
         elif n_points:
             rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
-        for r, a, c in zip(radius.tolist(), angle.tolist(), false_colour.tolist(), strict=True):
+        for r, a, c in false_positives:
             p = np.array([cx + r * math.cos(a), cy + r * math.sin(a)])
             detections.append(Candidate(c, p, 10.0, 10.0, 0.5))
         return detections, truth
