@@ -5,7 +5,8 @@ Prints:
               occlude) and ``agvsim.detector.reference_detect`` (every beacon, a ray each), on
               the states of one closed-loop run; min and median over the rounds, and new/old
   run       - the scenario's analytic ``run_scenario`` with each detector in the sensor: real-time
-              factor per round and the ratio new/old (min and median)
+              factor per round, the ratio new/old (min and median), and whether the two runs'
+              trajectory and frame rows are identical
 
 Usage: MUJOCO_GL=egl python benchmarks/bench_detector.py [SCENARIO] [--set K=V ...]
            [--rounds 3] [--frames 300] [--runs 3]
@@ -103,18 +104,20 @@ def main() -> None:
     print(f"  new/old {min(ratios):.3f} {statistics.median(ratios):.3f}")
 
     if args.runs:
-        rtf_new, rtf_old = [], []
+        rtf_new, rtf_old, same = [], [], True
         for _ in range(args.runs):
-            rtf_new.append(run_scenario(scenario, sensor="analytic").summary["real_time_factor"])
+            a = run_scenario(scenario, sensor="analytic")
             with reference_sensor():
-                rtf_old.append(
-                    run_scenario(scenario, sensor="analytic").summary["real_time_factor"]
-                )
+                b = run_scenario(scenario, sensor="analytic")
+            rtf_new.append(a.summary["real_time_factor"])
+            rtf_old.append(b.summary["real_time_factor"])
+            same &= a.rows == b.rows and a.frame_rows == b.frame_rows
         ratios = [b / a for a, b in zip(rtf_new, rtf_old, strict=True)]  # wall time new/old
         print(f"run {scenario.name} ({args.runs} rounds, real-time factor per round)")
         print("  new  " + " ".join(f"{r:6.1f}" for r in rtf_new))
         print("  old  " + " ".join(f"{r:6.1f}" for r in rtf_old))
         print(f"  wall time new/old {min(ratios):.3f} {statistics.median(ratios):.3f}")
+        print(f"  trajectory and frame rows identical: {same}")
 
 
 if __name__ == "__main__":
