@@ -134,12 +134,13 @@ class TargetProjector:
         self._static_boxes = boxes[keep]
         self._no_boxes = boxes[:0]
         self._static_list = [tuple(b.ravel().tolist()) for b in boxes[keep]]
-        self._rbound = model.geom_rbound[self._moving].tolist()
+        self._moving_key = b""
+        self._moving_boxes = np.zeros((0, 2, 3))
+        self._moving_list: list[tuple[float, ...]] = []
         self._box = (*self._box_lo.tolist(), *self._box_hi.tolist())
         self._points_z = self.points[:, 2].copy()
-        if len(self.points):
-            self._targets_lo = self.points.min(axis=0)
-            self._targets_hi = self.points.max(axis=0)
+        self._targets_lo = self.points.min(axis=0, initial=np.inf)
+        self._targets_hi = self.points.max(axis=0, initial=-np.inf)
         self._geomid = np.zeros(max(len(beacons), 1), np.int32)
         self._dist = np.zeros(max(len(beacons), 1))
 
@@ -187,17 +188,18 @@ class TargetProjector:
         ]  # fmt: skip
         boxes = self._static_boxes[meets] if meets else self._no_boxes
         if self._moving.size:
-            # Moving geoms (obstacles, fault bodies): by their bounding spheres first, since most
-            # are parked below the floor or too low to reach the line of sight.
-            z = data.geom_xpos[self._moving, 2].tolist()
+            # Moving geoms (obstacles, fault bodies) are boxed again only when one has moved.
+            key = data.geom_xpos[self._moving].tobytes() + data.geom_xmat[self._moving].tobytes()
+            if key != self._moving_key:
+                self._moving_key = key
+                self._moving_boxes = _world_boxes(self.model, data, self._moving)
+                self._moving_list = [tuple(b.ravel().tolist()) for b in self._moving_boxes]
             near = [
-                g for g, zg, r in zip(self._moving.tolist(), z, self._rbound, strict=True)
-                if zg + r >= z0 and zg - r <= z1
+                k for k, (bx0, by0, bz0, bx1, by1, bz1) in enumerate(self._moving_list)
+                if bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0 and bz0 <= z1 and bz1 >= z0
             ]  # fmt: skip
             if near:
-                more = _world_boxes(self.model, data, np.array(near, np.int32))
-                ok = ((more[:, 0] <= (x1, y1, z1)) & (more[:, 1] >= (x0, y0, z0))).all(axis=1)
-                boxes = np.concatenate([boxes, more[ok]])
+                boxes = np.concatenate([boxes, self._moving_boxes[near]])
         return boxes
 
     # --- projection -----------------------------------------------------------------------------
@@ -240,19 +242,33 @@ class TargetProjector:
         return (dist >= 0) & (geomid != geoms) & (dist < 1.0 - 1e-6)
 
     def project(
-        self, data: mujoco.MjData, rot: np.ndarray, origin: np.ndarray
+        self,
+        data: mujoco.MjData,
+        rot: np.ndarray,
+        origin: np.ndarray,
+        extra: np.ndarray | None = None,
+        extra_geoms: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels of the beacons and which of them are imaged.
+        """Pixels of the beacons (and of extra targets) and which of them are imaged.
 
         Args:
             data: the state (beacon geoms taken away by a fault count as not imaged).
             rot: (3, 3) rotation of the camera frame (OpenCV style) in the world.
             origin: (3,) lens centre in the world.
+            extra: (E, 3) more targets after the beacons (the faces of a fault's distractors).
+            extra_geoms: (E,) their geoms.
 
         Returns:
-            (N, 2) float64 pixels (NaN outside the field of view) and (N,) bool, imaged.
+            (N + E, 2) float64 pixels (NaN outside the field of view) and (N + E,) bool, imaged.
         """
-        pts = self.points
+        pts, geoms, n = self.points, self.geoms, len(self.points)
+        lo, hi, inside = self._targets_lo, self._targets_hi, self._beacons_inside
+        if extra is not None and len(extra):
+            pts = np.concatenate([pts, extra])
+            geoms = np.concatenate([geoms, np.asarray(extra_geoms, np.int32)])
+            lo, hi = np.minimum(lo, extra.min(axis=0)), np.maximum(hi, extra.max(axis=0))
+            # Above the beacons, geoms left out of the static boxes could block them: rays then.
+            inside = inside and bool(self.inside(extra).all()) and extra[:, 2].max() <= self._top
         b = (pts - origin) @ rot  # rows: R^T (p - t)
         x, y = b[:, 0], b[:, 1]
         # Lens.project's arithmetic, less its checks: no target sits at the lens centre.
@@ -263,31 +279,14 @@ class TargetProjector:
         np.add(self.lens.cx, np.multiply(r, c, out=c), out=uv[:, 0])
         c = np.sin(phi, out=c)
         np.add(self.lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
-        ok = np.abs(data.geom_xpos[self.geoms, 2] - self._points_z) <= _REMOVED_DZ_M
-        ok &= r == r  # not NaN
+        ok = r == r  # not NaN
+        ok[:n] &= np.abs(data.geom_xpos[self.geoms, 2] - self._points_z) <= _REMOVED_DZ_M
         if ok.any():
-            ray = ok & self.rays_needed(
-                data, origin, pts, self._targets_lo, self._targets_hi, self._beacons_inside
-            )
+            ray = ok & self.rays_needed(data, origin, pts, lo, hi, inside)
             if ray.any():
                 idx = np.flatnonzero(ray)
-                ok[idx[self.hidden(data, origin, pts[idx], self.geoms[idx])]] = False
+                ok[idx[self.hidden(data, origin, pts[idx], geoms[idx])]] = False
         return uv, ok
-
-    def project_extra(
-        self, data: mujoco.MjData, rot: np.ndarray, origin: np.ndarray, point: np.ndarray, geom: int
-    ) -> np.ndarray | None:
-        """Pixel ((2,)) of one more target (a fault's distractor disc at ``point``), or None."""
-        uv = self.lens.project((point - origin) @ rot)
-        if not math.isfinite(uv[0]):
-            return None
-        p = point[None]
-        # Above the beacons, geoms left out of the static boxes could block it: a ray then.
-        clear = bool(self.inside(p)[0]) and point[2] <= self._top
-        if self.rays_needed(data, origin, p, point, point, clear)[0]:
-            if self.hidden(data, origin, p, np.array([geom], np.int32))[0]:
-                return None
-        return uv
 
 
 def camera_pose(data: mujoco.MjData, cam_id: int) -> tuple[np.ndarray, np.ndarray]:

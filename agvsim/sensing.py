@@ -186,20 +186,17 @@ class AnalyticSensor:
         # np.minimum/maximum: np.clip's Python wrapper costs more than the clipping here.
         return 255.0 * np.minimum(np.maximum(rgb * self.exposure_gain, 0.0), 1.0).max(axis=1)
 
-    def _distractor_detections(
-        self, data: mujoco.MjData, rot: np.ndarray, origin: np.ndarray
-    ) -> list[tuple[int, np.ndarray, int]]:
-        """(colour, pixel, geom id) of each distractor in force and in view."""
-        out = []
+    def _distractors_in_force(self, data: mujoco.MjData) -> tuple[np.ndarray, list, list]:
+        """(E, 3) face centres, geom ids and colours of the distractors in force."""
+        xyz, geoms, colours = [], [], []
         for geom, colour in self._distractors:
-            xyz = data.geom_xpos[geom].copy()
-            if xyz[2] < 0.0:
+            x, y, z = data.geom_xpos[geom].tolist()
+            if z < 0.0:
                 continue  # parked below the floor: not in force
-            xyz[2] -= BEACON_THICKNESS_M / 2.0
-            uv = self._projector.project_extra(data, rot, origin, xyz, geom)
-            if uv is not None:
-                out.append((colour, uv, geom))
-        return out
+            xyz.append((x, y, z - BEACON_THICKNESS_M / 2.0))
+            geoms.append(geom)
+            colours.append(colour)
+        return np.array(xyz, float).reshape(-1, 3), geoms, colours
 
     def _in_zone(self, r: float) -> bool:
         """Whether a detection ``r`` px from the principal point lies in the valid zone."""
@@ -237,10 +234,17 @@ class AnalyticSensor:
         """
         cfg, rng, rec, lens = self.config, self.rng, self.perception.recogniser, self.lens
         rot, origin = camera_pose(data, self._cam_id)
-        uv, imaged = self._projector.project(data, rot, origin)
+        n = len(self.beacons)
+        extra = []
+        if self._distractors:
+            xyz, geoms, colours = self._distractors_in_force(data)
+            uv, imaged = self._projector.project(data, rot, origin, xyz, geoms)
+            extra = [(c, uv[n + j], g) for j, (c, g) in enumerate(zip(colours, geoms, strict=True))
+                     if imaged[n + j]]  # fmt: skip
+            uv, imaged = uv[:n], imaged[:n]
+        else:
+            uv, imaged = self._projector.project(data, rot, origin)
         truth = [row if ok else None for row, ok in zip(uv.tolist(), imaged.tolist(), strict=True)]
-        extra = self._distractor_detections(data, rot, origin) if self._distractors else []
-        n = len(truth)
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
         missed = rng.random(n) < cfg.miss_probability
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
