@@ -2,21 +2,25 @@
 
 :class:`TargetProjector` gives the same answer as :func:`agvsim.camera.beacon_ground_truth` (the
 reference: one MuJoCo ray per beacon) at a fraction of its cost. Geom ids are resolved once; the
-targets are projected in one call; and a ray is cast only for a target whose line of sight can
-meet some geom:
+beacons (and a fault's distractor discs) are projected in one call; and a ray is cast only for a
+target whose line of sight can meet some geom:
 
-- The corridor is a box (walls, ceiling and floor bound it exactly, DESIGN §4 and
-  :mod:`agvsim.world`). A segment between two points inside an open box stays inside it, so a
-  geom that does not enter the box's interior (the walls, the ceiling, the floor) cannot block a
-  target from a camera inside it. The camera's position is checked every frame.
-- A geom can block a target only if its axis-aligned bounding box meets the box spanned by the
-  camera and the target, short of the target's height by a hair (so that the ceiling discs at
-  the targets' height, which the reference ray meets at distance 1 and counts as visible, are no
-  occluders). This leaves the interference panels, obstacles tall enough and the fault panels.
-  Static geoms are boxed once; moving ones (obstacles, fault bodies) every frame, and those
-  parked below the floor drop out.
+- The corridor is a box (walls, ceiling and floor bound it exactly, :mod:`agvsim.world`). A
+  segment between two points inside an open box stays inside it, so a geom that does not enter
+  the box's interior (the walls, the ceiling, the floor) cannot block a target from a camera
+  inside it. The camera's position is checked every frame.
+- The corridor is not convex for everything else: the interference panels stand up to 8 cm
+  proud of the walls and up to the ceiling, and hide a beacon mounted above that strip
+  (tests/test_detector.py has one). So every other geom is a candidate occluder: boxed once
+  where static, again whenever one moves (obstacles, fault bodies; parked ones drop out below
+  the floor), tried first against the box holding the camera and all targets, then exactly
+  against each line of sight (a slab test).
+- Lines of sight stop short of their targets by a hair, since the reference counts anything met
+  within 1e-6 of the target's distance as visible: the ceiling discs at the targets' height are
+  no occluders.
 
-The rays still needed (an occluder fault's panel under a beacon) go out in one ``mj_multiRay``.
+The rays still needed (an occluder fault's panel under a beacon, an obstacle hanging between
+camera and ceiling) go out in one ``mj_multiRay``.
 """
 
 from __future__ import annotations
@@ -129,7 +133,8 @@ class TargetProjector:
         self._always_ray = bool((planes & keep).any())
         self._top = float(self.points[:, 2].max()) if len(self.points) else -np.inf
         # Nor can a geom block the beacons that starts above all of them (the beacons themselves:
-        # a ray meets a disc at its target's height at distance 1).
+        # a ray meets a disc at its target's height at distance 1; the lens is at least 0.1 m
+        # below them, so 1e-9 m is within the reference's 1e-6 of the distance).
         keep &= boxes[:, 0, 2] <= self._top - _BOX_TOL
         self._static_boxes = boxes[keep]
         self._no_boxes = boxes[:0]

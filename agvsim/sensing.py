@@ -124,9 +124,10 @@ class AnalyticSensor:
     loses the beacon when σ exceeds V / 3. Fault distractors on the ceiling are detected like
     beacons of their colour.
 
-    The ground truth comes from :class:`agvsim.detector.TargetProjector` (occlusion rays only
-    where something can occlude); the noise and the candidates are worked out only for the
-    beacons that can land in the valid zone.
+    The ground truth, for every beacon in view (scoring and the Rerun view use it), comes from
+    :class:`agvsim.detector.TargetProjector` (occlusion rays only where something can occlude);
+    the noise and the candidates are worked out only for the beacons that can land in the valid
+    zone. :func:`agvsim.detector.reference_detect` is the straightforward version it matches.
 
     Args:
         scenario: the world's scenario (its camera is the true one).
