@@ -20,7 +20,8 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.camera import Camera, beacon_ground_truth, world_from_camera
+from agvsim.camera import Camera
+from agvsim.detector import TargetProjector, camera_pose
 from agvsim.faults import FrameConditions
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.localiser import PoseEstimate
@@ -150,6 +151,11 @@ class AnalyticSensor:
     loses the beacon when σ exceeds V / 3. Fault distractors on the ceiling are detected like
     beacons of their colour.
 
+    The ground truth, for every beacon in view (scoring and the Rerun view use it), comes from
+    :class:`agvsim.detector.TargetProjector` (occlusion rays only where something can occlude);
+    the noise and the candidates are worked out only for the beacons that can land in the valid
+    zone. :func:`agvsim.detector.reference_detect` is the straightforward version it matches.
+
     Args:
         scenario: the world's scenario (its camera is the true one).
         model, beacons: the world.
@@ -170,9 +176,10 @@ class AnalyticSensor:
         self.exposure_gain = scenario.camera.effects.exposure_gain
         self.colours = [perception.map.colour_names.index(b["colour"]) for b in beacons]
         self._cam_id = model.camera(names.CAMERA).id
-        self._beacon_geoms = np.array(
-            [model.geom(f"{names.BEACON_PREFIX}{b['id']}").id for b in beacons], int
-        )
+        c = scenario.corridor
+        box = ((0.0, -c.width_m / 2.0, 0.0), (c.length_m, c.width_m / 2.0, c.ceiling_height_m))
+        self._projector = TargetProjector(model, self.lens, beacons, box)
+        self._beacon_geoms = self._projector.geoms
         self._light = model.light(names.FISHEYE_LIGHT).id
         d = model.light_dir[self._light]
         self._cos_incidence = abs(float(d[2])) / max(float(np.linalg.norm(d)), 1e-12)
@@ -182,6 +189,21 @@ class AnalyticSensor:
             for i, f in enumerate(scenario.faults)
             if f.kind == "colour_distractor"
         ]
+        self._max_radius_px = self.lens.max_radius_px
+        # The valid zone as a radius: θ(r) ≤ zone exactly when r ≤ r(zone) (r(θ) increases);
+        # radii within a relative 1e-9 of it are settled by θ itself.
+        zone = self.perception.recogniser.valid_zone_rad
+        lens = self.lens
+        self._zone_rad = zone
+        self._zone_px = (
+            float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
+        )
+        self._centre = np.array([lens.cx, lens.cy])
+        self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
+        self._values_key = b""
+        self._values = np.zeros(0)
+        self._visible_key: tuple[bytes, float] | None = None
+        self._visible = np.zeros(0, bool)
         self.rng = rng
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
@@ -189,66 +211,126 @@ class AnalyticSensor:
         m = self.model
         light = m.light_ambient[self._light] + m.light_diffuse[self._light] * self._cos_incidence
         rgb = m.geom_rgba[geoms, :3] * light
-        return 255.0 * np.clip(rgb * self.exposure_gain, 0.0, 1.0).max(axis=1)
+        # np.minimum/maximum: np.clip's Python wrapper costs more than the clipping here.
+        return 255.0 * np.minimum(np.maximum(rgb * self.exposure_gain, 0.0), 1.0).max(axis=1)
 
-    def _distractor_detections(
-        self, data: mujoco.MjData, pose: np.ndarray
-    ) -> list[tuple[int, np.ndarray, int]]:
-        """(colour, pixel, geom id) of each distractor in force and in view."""
-        out = []
+    def _distractors_in_force(self, data: mujoco.MjData) -> tuple[np.ndarray, list, list]:
+        """(E, 3) face centres, geom ids and colours of the distractors in force."""
+        xyz, geoms, colours = [], [], []
         for geom, colour in self._distractors:
-            xyz = data.geom_xpos[geom].copy()
-            if xyz[2] < 0.0:
+            x, y, z = data.geom_xpos[geom].tolist()
+            if z < 0.0:
                 continue  # parked below the floor: not in force
-            xyz[2] -= BEACON_THICKNESS_M / 2.0
-            spot = [{"id": 0, "world_xyz": xyz, "geom": geom}]
-            uv = beacon_ground_truth(self.model, data, self.lens, pose, spot)[0]
-            if uv is not None:
-                out.append((colour, np.array(uv), geom))
-        return out
+            xyz.append((x, y, z - BEACON_THICKNESS_M / 2.0))
+            geoms.append(geom)
+            colours.append(colour)
+        return np.array(xyz, float).reshape(-1, 3), geoms, colours
+
+    def _in_zone(self, r: float) -> bool:
+        """Whether a detection ``r`` px from the principal point lies in the valid zone."""
+        edge = self._zone_px
+        if r < edge * (1.0 - 1e-9):
+            return True
+        if not r <= edge * (1.0 + 1e-9):
+            return False  # NaN (outside the image circle) too
+        return bool(self.lens.radius_to_theta(r) <= self._zone_rad)
+
+    def _beacon_values(self) -> np.ndarray:
+        """:meth:`_brightness` of the beacons, again only when the light or a colour changes."""
+        m, light = self.model, self._light
+        key = (
+            m.light_ambient[light].tobytes() + m.light_diffuse[light].tobytes()
+            + m.geom_rgba[self._beacon_geoms].tobytes()
+        )  # fmt: skip
+        if key != self._values_key:
+            self._values_key = key
+            self._values = self._brightness(self._beacon_geoms)
+        return self._values
 
     def detect(
         self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT
     ) -> tuple[list[Candidate], list[list[float] | None]]:
-        """Detections at the state in ``data``, and the true pixel of each beacon (or None)."""
-        cfg, rng, rec = self.config, self.rng, self.perception.recogniser
-        pose = world_from_camera(data, self._cam_id)
-        truth = beacon_ground_truth(self.model, data, self.lens, pose, self.beacons)
-        extra = self._distractor_detections(data, pose)
-        # Draw every random number every frame, so that the streams do not depend on what is seen.
-        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (len(truth), 2))
-        missed = rng.random(len(truth)) < cfg.miss_probability
+        """The beacon candidates at the state in ``data``, and the ground truth to score them.
+
+        Every random number is drawn every frame, in the same order and shapes, so that the
+        streams do not depend on what is seen (the centroid noise of a noisy image excepted: one
+        draw per beacon in view).
+
+        Returns:
+            The candidates, in the order perception gets them (beacons by id, distractors, false
+            positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
+        """
+        cfg, rng, rec, lens = self.config, self.rng, self.perception.recogniser, self.lens
+        rot, origin = camera_pose(data, self._cam_id)
+        n = len(self.beacons)
+        extra = []
+        if self._distractors:
+            xyz, geoms, colours = self._distractors_in_force(data)
+            uv, imaged = self._projector.project(data, rot, origin, xyz, geoms)
+            extra = [(c, uv[n + j], g) for j, (c, g) in enumerate(zip(colours, geoms, strict=True))
+                     if imaged[n + j]]  # fmt: skip
+            uv, imaged = uv[:n], imaged[:n]
+        else:
+            uv, imaged = self._projector.project(data, rot, origin)
+        truth = [row if ok else None for row, ok in zip(uv.tolist(), imaged.tolist(), strict=True)]
+        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
+        missed = rng.random(n) < cfg.miss_probability
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
-        radius = rng.random(n_false) * self.lens.max_radius_px * 0.9
-        angle = rng.random(n_false) * 2.0 * math.pi
-        false_colour = rng.integers(0, 2, n_false)
+        false_positives = []
+        if n_false:  # an empty draw leaves the stream where it is
+            radius = rng.random(n_false) * self._max_radius_px * 0.9
+            angle = rng.random(n_false) * 2.0 * math.pi
+            false_colour = rng.integers(0, 2, n_false)
+            false_positives = list(
+                zip(radius.tolist(), angle.tolist(), false_colour.tolist(), strict=True)
+            )
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
-        geoms = np.concatenate([self._beacon_geoms, [g for _, _, g in extra]]).astype(int)
-        value = self._brightness(geoms)
-        visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
-        points = [
-            (self.colours[i], np.asarray(uv, float) + noise[i], i)
-            for i, uv in enumerate(truth)
-            if uv is not None and not missed[i]
-        ]
-        points += [(c, uv, len(truth) + k) for k, (c, uv, _) in enumerate(extra)]
-        points = [p for p in points if visible[p[2]]]
+        value = self._beacon_values()
+        if extra:
+            value = np.concatenate([value, self._brightness(np.array([g for *_, g in extra]))])
+        if extra or (self._values_key, image_noise) != self._visible_key:
+            visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
+            self._visible_key = (self._values_key, image_noise) if not extra else None
+            self._visible = visible
+        visible = self._visible
+        # Points: the beacons imaged, not missed and bright enough, then the distractors.
+        seen = imaged & ~missed & visible[:n]
+        detected = uv + noise
+        off = detected - self._centre
+        # Only points that can land in the zone go on: r² within the zone's, with a margin
+        # (NaN rows fail).
+        near = seen & ((off * off).sum(axis=1) <= self._near_r2)
+        idx = np.flatnonzero(near).tolist()
+        rows = detected[idx].tolist()
+        points = [(self.colours[i], row, i) for i, row in zip(idx, rows, strict=True)]
+        points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
+        cx, cy = lens.cx, lens.cy
+        inside = [q for q in points if self._in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
         detections = []
-        if points:
-            p = np.array([q[1] for q in points])
-            lens = self.lens
-            theta = lens.radius_to_theta(np.hypot(p[:, 0] - lens.cx, p[:, 1] - lens.cy))
+        n_points = 0
+        if image_noise > 0:
+            n_points = int(seen.sum()) + int(visible[n:].sum())
+        if inside:
+            p = np.array([q[1] for q in inside])
             areas = rec.expected_area_px(p)
-            if image_noise > 0:
-                # Noise on the blob's rim moves its centroid (drawn only when there is noise).
-                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in points]], 1.0)
-                p = p + rng.normal(0.0, 1.0, p.shape) * (sigma * np.sqrt(areas / math.pi))[:, None]
-            for (colour, _, _), uv, th, area in zip(points, p, theta, areas, strict=True):
-                if th <= rec.valid_zone_rad:  # NaN (outside the image circle) fails too
-                    detections.append(Candidate(colour, uv, float(area), float(area), 1.0))
-        for r, a, c in zip(radius, angle, false_colour, strict=True):
-            p = np.array([self.lens.cx + r * math.cos(a), self.lens.cy + r * math.sin(a)])
-            detections.append(Candidate(int(c), p, 10.0, 10.0, 0.5))
+            if n_points:
+                # Noise on the blob's rim moves its centroid (drawn only when there is noise), one
+                # draw per point in view: beacons by id, then the distractors.
+                rim = rng.normal(0.0, 1.0, (n_points, 2))
+                rank = np.cumsum(seen) - 1
+                k0 = int(seen.sum())
+                where = [
+                    int(rank[i]) if i < n else k0 + int(visible[n:i].sum()) for _, _, i in inside
+                ]
+                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in inside]], 1.0)
+                p = p + rim[where] * (sigma * np.sqrt(areas / math.pi))[:, None]
+            for (colour, _, _), q, area in zip(inside, p, areas.tolist(), strict=True):
+                detections.append(Candidate(colour, q, area, area, 1.0))
+        elif n_points:
+            rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
+        for r, a, c in false_positives:
+            p = np.array([cx + r * math.cos(a), cy + r * math.sin(a)])
+            detections.append(Candidate(c, p, 10.0, 10.0, 0.5))
         return detections, truth
 
     def capture(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> Capture:
