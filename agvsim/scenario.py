@@ -745,6 +745,21 @@ def _is_multiple(period: float, step: float) -> bool:
     return round(n) >= 1 and abs(n - round(n)) < 1e-6
 
 
+def _overlapping_discs(
+    beacons: list[dict[str, Any]], diameter: float
+) -> tuple[int, int, float] | None:
+    """The first two beacons whose discs overlap (list indices, centre distance), or None."""
+    xy = sorted((b["world_xyz"][0], b["world_xyz"][1], k) for k, b in enumerate(beacons))
+    for a, (x, y, i) in enumerate(xy):
+        for x2, y2, j in xy[a + 1 :]:
+            if x2 - x >= diameter - 1e-9:
+                break
+            gap = math.hypot(x2 - x, y2 - y)
+            if gap < diameter - 1e-9:
+                return min(i, j), max(i, j), gap
+    return None
+
+
 def check_consistency(scenario: Scenario, source: str) -> None:
     """Checks that involve several fields. Raises :class:`InputError` naming the field."""
     sc = scenario
@@ -825,6 +840,19 @@ def check_consistency(scenario: Scenario, source: str) -> None:
                 f"beacon {b['id']} (group {b['group']}) at ({x:.3g}, {y:.3g}) is outside the "
                 "corridor ceiling",
             )
+    # Two solid discs cannot share the ceiling: the camera would see one where the map has two.
+    overlap = _overlapping_discs(beacons, lm.disc_diameter_m)
+    if overlap is not None:
+        i, j, gap = overlap
+        raise InputError(
+            source,
+            "landmarks.beacon_separation_m",
+            f"beacons {beacons[i]['id']} and {beacons[j]['id']} (groups {beacons[i]['group']} and "
+            f"{beacons[j]['group']}) are "
+            f"{gap:.3g} m apart, less than the {lm.disc_diameter_m:g} m disc diameter: the discs "
+            "overlap (keep the separation a disc diameter away from every multiple of the group "
+            "spacing)",
+        )
 
     for i, obj in enumerate(c.interference):
         if obj.x_m - obj.width_m / 2 < 0 or obj.x_m + obj.width_m / 2 > c.length_m:

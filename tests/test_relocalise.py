@@ -3,7 +3,7 @@ kidnap, and a property test over the schema's start, camera and landmark geometr
 
 A full group in the valid zone must give a fix: a run may stop for lost localisation only while
 no group is fully in view (or for less than a second while one is). The property draws only
-worlds that can be built: the schema's, less those whose beacon discs overlap.
+worlds the schema accepts (it refuses layouts whose beacon discs overlap).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from agvsim.perception.localiser import PoseEstimate, PoseFilter
 from agvsim.perception.relocalise import GroupSearch
 from agvsim.runner import RunResult, run_scenario
 from agvsim.scenario import COLOUR_NAMES, Scenario, landmark_layout, scenario_from_mapping
-from agvsim.sensing import camera_mount, make_sensor
+from agvsim.sensing import camera_mount
 from agvsim.sim import Simulation
 
 # --- the search on its own ------------------------------------------------------------------------
@@ -280,27 +280,13 @@ def geometries(draw: st.DrawFn) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def discs_overlap(scenario: Scenario) -> bool:
-    """Whether two beacon discs of the layout intersect (centres closer than one diameter).
-
-    Such a world cannot be built: two solid discs in one place on the ceiling. The schema lets
-    it through (a separation equal to the spacing puts a group's second beacon exactly on the
-    next group's first), but the camera then sees only one of the two discs, so the groups the
-    map promises are not in the image and no search can find them. Not an example.
-    """
-    xy = np.array([b["world_xyz"][:2] for b in landmark_layout(scenario)])
-    d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
-    np.fill_diagonal(d, np.inf)
-    return bool((d < scenario.landmarks.disc_diameter_m - 1e-9).any())
-
-
 def _lost_in_view_s(data: dict[str, Any], sensor: str) -> tuple[float, str | None]:
     """Runs a drawn geometry: the longest time stopped with a full group in view, and why."""
     try:
         scenario = scenario_from_mapping(data, "property.yaml")  # checks consistency too
     except InputError:
         scenario = None  # outside the schema's domain: not an example
-    assume(scenario is not None and not discs_overlap(scenario))
+    assume(scenario is not None)
     result = run_scenario(scenario, sensor=sensor)
     mount = camera_mount(scenario, Simulation(scenario, np.random.default_rng(0)).model)
     in_view = full_group_in_view(result, scenario, mount)
@@ -344,32 +330,13 @@ COINCIDENT = {
 }  # fmt: skip
 
 
-@pytest.mark.slow
-def test_coincident_discs_leave_no_group_in_the_image():
-    """The map promises full groups in the zone; the image shows one disc per place, so there
-    is no group to find (the property leaves such worlds out, see :func:`discs_overlap`)."""
-    scenario = scenario_from_mapping(COINCIDENT, "coincident")
-    assert discs_overlap(scenario)
-    sim = Simulation(scenario, np.random.default_rng(0))
-    sensor = make_sensor(
-        "rendered", scenario, scenario, sim.model, sim.info.beacons, np.random.default_rng(0)
-    )
-    try:
-        frame = sensor.sense(sim.data)
-    finally:
-        sensor.close()
-    mount = sensor.perception.mount
-    # Group 0 (blue at 0.5 m, cyan at 1.5 m) is in the zone at the start...
-    _, theta = mount.project(np.array([1.0, 0.0, 0.0]), sensor.perception.map.xyz()[:2])
-    assert (theta <= math.radians(scenario.perception.valid_zone_deg)).all()
-    # ...but the cyan disc shares its place with group 1's blue one, and the image holds no pair
-    # of the two colours at the separation: not one group observation.
-    cands = frame.output.candidates
-    colours = np.array([c.colour for c in cands], dtype=int)
-    uv = np.array([c.uv for c in cands])
-    search = GroupSearch(sensor.perception.map, mount, scenario.perception.pixel_std_px)
-    assert len(cands) >= 2
-    assert search.group_observations(colours, uv) == []
+def test_coincident_discs_are_refused():
+    """Two solid discs cannot share the ceiling: the camera would see one disc where the map
+    has two, so no group at all. The schema refuses the layout, naming the separation."""
+    with pytest.raises(InputError) as e:
+        scenario_from_mapping(COINCIDENT, "coincident.yaml")
+    assert e.value.field == "landmarks.beacon_separation_m"
+    assert "beacons 1 and 2 (groups 0 and 1) are 0 m apart" in str(e.value)
 
 
 @pytest.mark.slow
@@ -380,7 +347,6 @@ def test_the_same_corridor_with_the_discs_apart_keeps_its_fix_rendered(separatio
     # so, and still one fix after another.
     landmarks = {**COINCIDENT["landmarks"], "beacon_separation_m": separation}
     scenario = scenario_from_mapping({**COINCIDENT, "landmarks": landmarks}, "apart")
-    assert not discs_overlap(scenario)
     r = run_scenario(scenario, sensor="rendered").summary
     assert r["completed"], r["terminated_reason"]
     assert r["localisation_lost_stops"] == 0
