@@ -24,6 +24,7 @@ from agvsim.metrics import SETTLE_S, CrossTrack, fault_report, longest_without_f
 from agvsim.randomisation import describe
 from agvsim.records import FRAME_COLUMNS, TRAJECTORY_COLUMNS, ColumnLog, End, RunResult
 from agvsim.scenario import Scenario, dump_scenario
+from agvsim.timing import resolve_profile
 
 __all__ = [
     "FRAME_COLUMNS", "RUN_MARKER_FILES", "SETTLE_S", "TRAJECTORY_COLUMNS", "Observer", "RunResult",
@@ -170,6 +171,9 @@ def run_scenario(
         "first_fix_s": perception.get("first_fix_s"),
         "seed": scenario.seed,
         "sensor": sensor,
+        # The physics profile the run used (agvsim.timing) and its MuJoCo step.
+        "timing_profile": loop.scenario.timing.profile,
+        "physics_step_s": float(loop.plant.model.opt.timestep),
         "localisation_max_m": perception.get("localisation_max_m"),
         "beacon_pixel_rms_px": perception.get("beacon_pixel_rms_px"),
         "frames": perception.get("frames"),
@@ -212,7 +216,9 @@ def write_run_files(result: RunResult, scenario: Scenario, tmp: Path) -> None:
     result.trajectory.to_csv(tmp / "trajectory.csv")
     if len(result.frames):
         result.frames.to_csv(tmp / "frames.csv")
-    (tmp / "scenario.resolved.yaml").write_text(dump_scenario(scenario), encoding="utf-8")
+    # The scenario as run: its timing profile resolved for the run's sensor (agvsim.timing).
+    resolved = resolve_profile(scenario, result.summary["sensor"])
+    (tmp / "scenario.resolved.yaml").write_text(dump_scenario(resolved), encoding="utf-8")
     from agvsim.plotting import plot_trajectory
 
     plot_trajectory(scenario, result, tmp / "trajectory.png")

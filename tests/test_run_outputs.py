@@ -12,6 +12,7 @@ import pytest
 from agvsim.cli import main
 from agvsim.runner import TRAJECTORY_COLUMNS
 from agvsim.scenario import load_scenario
+from agvsim.timing import resolve_profile
 
 from .conftest import REPO, SCENARIOS
 
@@ -52,6 +53,7 @@ def test_summary_has_the_contract_fields(demo_run):
     assert SUMMARY_KEYS <= set(s)
     assert s["completed"] is True and s["terminated_reason"] is None
     assert s["sensor"] == "analytic"
+    assert s["timing_profile"] == "fast" and s["physics_step_s"] == 0.004  # auto, analytic
     assert 0 < s["localisation_rms_m"] < 0.02
     assert 0 < s["localisation_heading_rms_deg"] < 0.5
     assert s["frames"] == 501 and s["frames_without_fix"] == 0
@@ -97,7 +99,9 @@ def test_physics_only_run_leaves_the_estimates_empty(tmp_path):
 
 def test_resolved_scenario_reproduces_the_run(demo_run, tmp_path):
     resolved = load_scenario(demo_run / "scenario.resolved.yaml")
-    assert resolved == load_scenario(SCENARIOS / "manual_demo.yaml")
+    # The file is the scenario as run: its timing profile resolved for the analytic sensor.
+    assert resolved == resolve_profile(load_scenario(SCENARIOS / "manual_demo.yaml"), "analytic")
+    assert resolved.timing.profile == "fast" and resolved.timing.physics_step_s == 0.004
     again = tmp_path / "again"
     args = ["run", str(demo_run / "scenario.resolved.yaml"), "--sensor", "analytic"]
     assert main([*args, "--out", str(again)]) == 0
