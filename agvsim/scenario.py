@@ -365,7 +365,7 @@ class PerceptionConfig(Section):
         0.4, gt=0.0, le=20.0, description="Assumed beacon pixel noise for the pose covariance."
     )
     fusion: Literal["ekf", "none"] = Field(
-        "ekf", description="Fuse track odometry with the vision fixes (filterpy EKF), or not."
+        "ekf", description="Fuse track odometry with the vision fixes (an EKF), or not."
     )
     effective_gauge_m: float = Field(
         1.9,
