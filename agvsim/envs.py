@@ -74,9 +74,16 @@ class _LoopEnv(gym.Env):
         self._last: Tick | None = None
 
     def _new_loop(self) -> Loop:
-        """A new run; its world (randomisation, faults' draws) comes from np_random."""
-        self._close_loop()
-        self.loop = Loop(self.scenario, self.sensor, _seed_from(self.np_random))
+        """A new run; its world (randomisation, faults' draws) comes from np_random.
+
+        The first builds the loop; later ones reset it (:meth:`Loop.reset`: the same run as a
+        new loop's, without recompiling the world).
+        """
+        rng = _seed_from(self.np_random)
+        if self.loop is None:
+            self.loop = Loop(self.scenario, self.sensor, rng)
+        else:
+            self.loop.reset(rng)
         return self.loop
 
     def _close_loop(self) -> None:

@@ -25,7 +25,7 @@ from agvsim.plant import Plant
 from agvsim.randomisation import WorldDraw
 from agvsim.records import FRAME_COLUMNS, End, Status
 from agvsim.scenario import Scenario
-from agvsim.sensing import SENSORS, SensedFrame, build_perception
+from agvsim.sensing import SENSORS, SensedFrame, build_perception, renew_perception
 from agvsim.sim import AgvState
 from agvsim.timing import resolve_profile
 
@@ -230,3 +230,36 @@ class Loop:
     def close(self) -> None:
         """Frees the sensor's and views' renderers."""
         self.plant.close()
+
+    # --- a new run without recompiling ---------------------------------------------------------
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Starts a new run of the same scenario and sensor, as a new ``Loop(scenario, sensor,
+        rng)`` would, tick for tick (tests/test_envs.py), without recompiling the world.
+
+        The plant rewrites its model in place (:meth:`agvsim.plant.Plant.reset`; it compiles
+        again only if a draw changes the geometry, which no randomisation range does); the
+        perception stack keeps its map, mount and recogniser (:func:`agvsim.sensing.
+        renew_perception`); the sensor, the on-board computer and the statistics are new.
+        """
+        sensor = self.info.sensor
+        sim_rng, sensor_rng = rng.spawn(2)
+        fault_rng, world_rng = rng.spawn(2)
+        plant = self.plant
+        rewritten = plant.reset(self.scenario, sim_rng, fault_rng, world_rng)
+        perception = None
+        if sensor is not None:
+            perception_rng, detector_rng = sensor_rng.spawn(2)
+            old = self.onboard.perception
+            if rewritten and old is not None:
+                perception = renew_perception(old, self.scenario, perception_rng)
+            else:
+                perception = build_perception(
+                    self.scenario, plant.model, plant.beacons, perception_rng
+                )
+            plant.mount_sensor(sensor, perception, detector_rng)
+        self.onboard = OnboardComputer(self.scenario, perception)
+        self.stats = PerceptionStats()
+        self.info = RunInfo(self.scenario, plant.world, plant.beacons, sensor,
+                            self.onboard.ceiling_plane())  # fmt: skip
+        self._k = 0

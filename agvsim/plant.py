@@ -153,3 +153,43 @@ class Plant:
             self._view = None
         if self.sensor is not None:
             self.sensor.close()
+
+    # --- a new run without recompiling ---------------------------------------------------------
+
+    def reset(
+        self,
+        scenario: Scenario,
+        sim_rng: np.random.Generator,
+        fault_rng: np.random.Generator,
+        world_rng: np.random.Generator,
+    ) -> bool:
+        """Starts a new run of ``scenario`` (the nominal one) in place, as a new
+        ``Plant(scenario, ...)`` with these generators would: a new draw of the world, the
+        physics reset (:meth:`Simulation.reset`: the model rewritten, not recompiled, when the
+        draw leaves the geometry as it is, which every randomisation range does), the draw's
+        light and colours written into it, the faults anew. The sensor is taken off: mount one
+        again (:meth:`mount_sensor`).
+
+        Returns:
+            True when the model was rewritten, False when it was recompiled (a new model
+            object: whatever was built on the old one must be built again).
+        """
+        self.draw = None
+        world = scenario
+        if scenario.randomisation.active:
+            # The beacons' count is the layout's (landmark_layout), which a draw leaves as is.
+            self.draw = draw_world(scenario, len(self.beacons), world_rng)
+            world = self.draw.scenario
+        self.world = world
+        rewritten = self.sim.reset(world, sim_rng)
+        if self.draw is not None:
+            apply_to_model(self.draw, self.sim.model, self.sim.info.beacons)
+        self.faults = FaultInjector(world.faults, self.sim, fault_rng)
+        if self.sensor is not None:
+            self.sensor.close()
+            self.sensor = None
+        if not rewritten and self._view is not None:
+            self._view.close()
+            self._view = None
+        self._next_frame_s = 0.0
+        return rewritten

@@ -360,3 +360,22 @@ def make_sensor(
     if name == "analytic":
         return AnalyticSensor(world, model, beacons, perception, rng)
     raise ValueError(f"unknown sensor {name!r}; expected one of {SENSORS}")
+
+
+def renew_perception(
+    perception: Perception, scenario: Scenario, rng: np.random.Generator
+) -> Perception:
+    """A new perception stack for a new run: the same map, mount, recogniser (costly to build:
+    its area tables) and settings as ``perception``, which :func:`build_perception` built for
+    ``scenario``, a fresh state at the start station and ``rng`` for the particle filters —
+    what :func:`build_perception` would return with ``rng``."""
+    p = scenario.perception
+    st = scenario.agv.start
+    start = PoseEstimate(
+        pose=np.array([st.x_m, st.y_m, math.radians(st.yaw_deg)]),
+        cov=np.diag([p.start_uncertainty_m**2] * 2 + [math.radians(p.start_uncertainty_deg) ** 2]),
+        n_beacons=0,
+    )
+    return Perception(
+        perception.map, perception.mount, perception.recogniser, perception.settings, start, rng
+    )

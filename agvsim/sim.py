@@ -8,6 +8,7 @@ control or output files. How finely it integrates is the scenario's physics prof
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -201,3 +202,73 @@ class Simulation:
             for i, w in enumerate(self.data.warning)
             if w.number > 0
         }
+
+    # --- a new run without recompiling ---------------------------------------------------------
+
+    def reset(self, scenario: Scenario, rng: np.random.Generator) -> bool:
+        """Starts a new run in place, as a new ``Simulation(scenario, rng)`` would.
+
+        Where ``scenario`` builds the same geometry as the compiled one (it may differ in the
+        start pose, the camera's lens and noise: what the randomisation draws), the model is not
+        recompiled: every model array is rewritten from a pristine copy (undoing the track
+        speeds, faults and model-level draws of the last run), the start pose is written into the
+        AGV body and ``qpos0``, and ``mj_setConst`` recomputes what depends on it; the data are
+        reset. The result equals a freshly compiled model bit for bit (tests/test_envs.py).
+        Otherwise the world is compiled again.
+
+        Returns:
+            True when the model was rewritten, False when it was recompiled.
+        """
+        scenario = resolve_profile(scenario, None)
+        if not hasattr(self, "_pristine"):
+            # The compiled world, before any run changed it (compiled once, at the first reset).
+            template, _ = build_model(self.scenario)
+            self._pristine = [
+                (getattr(self.model, n), getattr(template, n))
+                for n in dir(template)
+                if not n.startswith("_") and isinstance(getattr(template, n), np.ndarray)
+            ]
+            self._geometry = _geometry_key(self.scenario)
+        if _geometry_key(scenario) != self._geometry:
+            for attr in ("_pristine", "_geometry"):
+                delattr(self, attr)
+            self.__init__(scenario, rng)  # type: ignore[misc]
+            return False
+        self.scenario = scenario
+        self.profile = PROFILES[scenario.timing.profile]
+        m, d = self.model, self.data
+        for live, pristine in self._pristine:
+            np.copyto(live, pristine)
+        start = scenario.agv.start
+        body = m.body(names.AGV_BODY).id
+        yaw = math.radians(start.yaw_deg)
+        quat = np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
+        mujoco.mju_normalize4(quat)  # as the compiler does
+        m.body_pos[body] = (start.x_m, start.y_m, 0.0)
+        m.body_quat[body] = quat
+        m.qpos0[self._qpos : self._qpos + 3] = m.body_pos[body]
+        m.qpos0[self._qpos + 3 : self._qpos + 7] = m.body_quat[body]
+        m.qpos_spring[self._qpos : self._qpos + 7] = m.qpos0[self._qpos : self._qpos + 7]
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setConst(m, d)
+        mujoco.mj_resetData(m, d)
+        odo_rng, range_rng = rng.spawn(2)
+        self.drive = TrackDrive(
+            scenario.agv.motor,
+            m.opt.timestep / self.drive_steps_per_physics,
+            scenario.control.track_speed_limit_mps,
+        )
+        self.encoders = TrackEncoders(scenario.agv.odometry, odo_rng)
+        self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
+        self._place_obstacles()
+        mujoco.mj_forward(m, d)
+        return True
+
+
+def _geometry_key(scenario: Scenario) -> dict:
+    """What of a scenario the compiled world depends on: all but the start pose and the camera
+    (of which only its height is built into the model)."""
+    data = scenario.model_dump()
+    data["agv"]["start"] = None
+    data["camera"] = {"height_m": scenario.camera.height_m}
+    return data

@@ -220,3 +220,84 @@ def test_corridor_env_reports_faults_and_the_safety_stop():
         assert info["faults"] == "0:dropped_frames" and info["status"] == "localisation_lost"
     finally:
         env.close()
+
+
+# --- Loop.reset: a new run without recompiling ------------------------------------------------
+
+FULL_RANDOMISATION = {
+    "light_scale": [0.6, 1.2], "focal_scale": [0.98, 1.02], "center_offset_px": 2.0,
+    "beacon_rgb_tolerance": 0.05, "camera_noise_std": [0.0, 4.0], "start_offset_m": 0.05,
+    "start_yaw_deg": 2.0,
+}  # fmt: skip
+FAULTS = (
+    "faults=[{kind: beacon_missing, beacon_id: 2, onset_s: 0.5, duration_s: 3},"
+    " {kind: lighting_dim, onset_s: 1, duration_s: 2},"
+    " {kind: beacon_occluded, beacon_id: 4, onset_s: 2, duration_s: 4},"
+    " {kind: dropped_frames, onset_s: 3, duration_s: 1}]"
+)
+
+
+def _record(tick) -> tuple:
+    """A tick as plain values (arrays as lists), for exact comparison."""
+    est = None if tick.estimate is None else tick.estimate.tolist()
+    cov = None if tick.covariance is None else tick.covariance.tolist()
+    return (tick.state, tick.errors, tick.command, est, tick.n_beacons, tick.odometry,
+            tick.ranges.tolist(), tick.status, tick.fix_age_s, tick.faults, tick.relocalised,
+            tick.pid, cov, tick.frame_dropped, tick.end)  # fmt: skip
+
+
+def _run(loop, n):
+    # The navigator drives, with an external command every 40th tick.
+    return [_record(loop.tick(None if k % 40 else (0.2, 0.25))) for k in range(n)]
+
+
+def _model_arrays(model) -> dict[str, np.ndarray]:
+    return {n: getattr(model, n) for n in dir(model)
+            if not n.startswith("_") and isinstance(getattr(model, n), np.ndarray)}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    [
+        pytest.param(("paper_corridor.yaml", [], FULL_RANDOMISATION), id="randomised"),
+        pytest.param(("obstacle_stop.yaml", [FAULTS], None), id="obstacles-faults"),
+    ],
+)
+def test_loop_reset_runs_as_a_new_loop(scenario):
+    from agvsim.envs import _with_randomisation
+    from agvsim.loop import Loop
+    from agvsim.scenario import load_scenario
+    from tests.conftest import SCENARIOS
+
+    name, overrides, dr = scenario
+    sc = _with_randomisation(load_scenario(SCENARIOS / name, overrides), dr)
+    assert sc.randomisation.active == (dr is not None)
+    reused = Loop(sc, "analytic", np.random.default_rng(1))
+    try:
+        _run(reused, 150)  # a run that moved, changed the model (faults, draw) and ended midway
+        for seed in (2, 3):
+            reused.reset(np.random.default_rng(seed))
+            fresh = Loop(sc, "analytic", np.random.default_rng(seed))
+            try:
+                # The model rewritten in place equals a freshly compiled one, array for array.
+                a, b = _model_arrays(reused.plant.model), _model_arrays(fresh.plant.model)
+                assert [k for k in a if not np.array_equal(a[k], b[k], equal_nan=True)] == []
+                assert reused.world == fresh.world
+                assert _run(reused, 300) == _run(fresh, 300)
+            finally:
+                fresh.close()
+    finally:
+        reused.close()
+
+
+def test_loop_reset_recompiles_only_when_the_geometry_changes():
+    from agvsim.loop import Loop
+
+    env = gym.make("AgvSim/Corridor-v0").unwrapped
+    sim = Loop(env.scenario, None, np.random.default_rng(0)).plant.sim
+    model = sim.model
+    assert sim.reset(env.scenario, np.random.default_rng(1)) and sim.model is model
+    wider = env.scenario.model_copy(
+        update={"corridor": env.scenario.corridor.model_copy(update={"width_m": 2.5})}
+    )
+    assert not sim.reset(wider, np.random.default_rng(1)) and sim.model is not model
