@@ -8,6 +8,7 @@ renderer is created in ``reset``, inside the worker.
 
 from __future__ import annotations
 
+import bisect
 import math
 from pathlib import Path
 from typing import Any, ClassVar
@@ -25,8 +26,13 @@ DEFAULT_SCENARIO = SCENARIOS_DIR / "paper_corridor.yaml"
 IMAGE_SHAPE = (72, 90, 3)
 # The env's name for each end of the task the loop decides (``info["terminated_reason"]``).
 _REASONS = {"collision": "collision", "left_corridor": "left_corridor", "goal_reached": "goal"}
+# The ends that cost the termination term.
+_CRASHES = ("collision", "left_corridor")
 # Corridor-v0's default randomisation: the start within ±5 cm and ±2° of the start station.
 RL_RANDOMISATION: dict[str, Any] = {"start_offset_m": 0.05, "start_yaw_deg": 2.0}
+# Corridor-v0's reward weights by default (the class docstring's Rewards).
+REWARD_WEIGHTS = {"progress": 1.0, "cross_track": 1.0, "heading": 0.2, "smoothness": 0.05,
+                  "termination": 50.0}  # fmt: skip
 
 
 def _load(scenario: str | Path | Scenario | None, overrides: list[str] | None) -> Scenario:
@@ -48,6 +54,264 @@ def _with_randomisation(scenario: Scenario, fields: dict[str, Any] | None) -> Sc
 
 def _seed_from(np_random: np.random.Generator) -> np.random.Generator:
     return np.random.default_rng(int(np_random.integers(0, 2**63 - 1)))
+
+
+class PathTable:
+    """The path errors and the turn ahead of ``Corridor-v0``'s observation: one pose at a time
+    (:meth:`errors_one`, plain floats) or N at once (:meth:`errors`, NumPy).
+
+    Both do the same IEEE operations in the same order, so each row of :meth:`errors` is
+    bit-identical to :meth:`errors_one` for that pose, and both agree with
+    :meth:`agvsim.control.path.Polyline.errors` (which takes ``hypot`` where these take the
+    square root of the sum of squares; tests/test_envs.py).
+
+    Args:
+        waypoints: (S + 1, 2) float64, the path's waypoints.
+    """
+
+    def __init__(self, waypoints: np.ndarray) -> None:
+        pts = np.asarray(waypoints, dtype=np.float64)
+        seg = np.diff(pts, axis=0)
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        self._start = pts[:-1]
+        self._dir = seg / lengths[:, None]
+        self._seg_len = lengths
+        self._s0 = np.concatenate([[0.0], np.cumsum(lengths)])
+        self.length_m = float(self._s0[-1])
+        # As the polyline works the directions out: one element at a time.
+        self._yaw = np.array([float(np.arctan2(dy, dx)) for dx, dy in self._dir.tolist()])
+        self._rows = list(
+            zip(*self._start.T.tolist(), *self._dir.T.tolist(), lengths.tolist(), strict=True)
+        )
+        self._s0_list = self._s0.tolist()
+        self._yaw_list = self._yaw.tolist()
+
+    # --- one pose ---------------------------------------------------------------------------
+
+    def errors_one(self, x: float, y: float, yaw: float) -> tuple[float, float, float]:
+        """(s, cross-track, heading error) of one pose against the closest path point."""
+        best = math.inf
+        k = 0
+        t = ex = ey = 0.0
+        for j, (wx, wy, dx, dy, length) in enumerate(self._rows):
+            tj = min(max((x - wx) * dx + (y - wy) * dy, 0.0), length)
+            ejx, ejy = x - (wx + dx * tj), y - (wy + dy * tj)
+            dist = math.sqrt(ejx * ejx + ejy * ejy)
+            if dist < best or j == 0:
+                best, k, t, ex, ey = dist, j, tj, ejx, ejy
+        _, _, dx, dy, length = self._rows[k]
+        r = dx * ey - dy * ex
+        if (t <= 0.0 and k > 0) or (t >= length and k < len(self._rows) - 1):
+            # Nearest to a corner vertex: the distance to it, with the side's sign.
+            r = math.copysign(best, r if r != 0.0 else 1.0)
+        return self._s0_list[k] + t, r, _wrap(yaw - self._yaw_list[k])
+
+    def turn_ahead_one(self, s_m: float) -> float:
+        """The turn of the path over the next metre from ``s_m`` (rad, wrapped to (−π, π])."""
+        return _wrap(self._direction_one(s_m + 1.0) - self._direction_one(s_m))
+
+    def _direction_one(self, s_m: float) -> float:
+        s = min(max(s_m, 0.0), self.length_m)
+        i = min(max(bisect.bisect_right(self._s0_list, s) - 1, 0), len(self._rows) - 1)
+        return self._yaw_list[i]
+
+    # --- N poses ----------------------------------------------------------------------------
+
+    def errors(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s, cross-track, heading error), each (N,) float64, of (N, 3) poses (x, y, yaw)."""
+        x, y, yaw = poses[:, 0:1], poses[:, 1:2], poses[:, 2]
+        d, w = self._dir, self._start
+        t = np.minimum(np.maximum((x - w[:, 0]) * d[:, 0] + (y - w[:, 1]) * d[:, 1], 0.0),
+                       self._seg_len)  # fmt: skip
+        ex, ey = x - (w[:, 0] + d[:, 0] * t), y - (w[:, 1] + d[:, 1] * t)
+        dist = np.sqrt(ex * ex + ey * ey)
+        i = np.argmin(dist, axis=1)
+        rows = np.arange(len(i))
+        ti, di = t[rows, i], dist[rows, i]
+        r = d[i, 0] * ey[rows, i] - d[i, 1] * ex[rows, i]
+        n_seg = len(self._seg_len)
+        corner = ((ti <= 0.0) & (i > 0)) | ((ti >= self._seg_len[i]) & (i < n_seg - 1))
+        r = np.where(corner, np.copysign(di, np.where(r != 0.0, r, 1.0)), r)
+        return self._s0[i] + ti, r, _wrap_n(yaw - self._yaw[i])
+
+    def turn_ahead(self, s_m: np.ndarray) -> np.ndarray:
+        """:meth:`turn_ahead_one` of each of (N,) arc lengths."""
+        return _wrap_n(self._direction(s_m + 1.0) - self._direction(s_m))
+
+    def _direction(self, s_m: np.ndarray) -> np.ndarray:
+        s = np.minimum(np.maximum(s_m, 0.0), self.length_m)
+        i = np.searchsorted(self._s0, s, side="right") - 1
+        return self._yaw[np.minimum(np.maximum(i, 0), len(self._seg_len) - 1)]
+
+
+def _wrap(angle: float) -> float:
+    """Wraps to (−π, π] as :func:`agvsim.control.path.wrap_angle` does (Python's ``%`` is
+    NumPy's ``mod``)."""
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
+
+
+def _wrap_n(angle: np.ndarray) -> np.ndarray:
+    return math.pi - np.mod(math.pi - angle, 2.0 * math.pi)
+
+
+class CorridorTask:
+    """``Corridor-v0``'s task over N envs at once: commands, observations and rewards.
+
+    One implementation for :class:`CorridorEnv` (N = 1) and
+    :class:`agvsim.vector_env.CorridorVectorEnv`, so that each env of the batch gets exactly
+    what the single env would.
+
+    Args:
+        scenario: the nominal scenario.
+        control_speed: whether the action's second index sets the base speed.
+        reward_weights: weights replacing the defaults (``REWARD_WEIGHTS``).
+    """
+
+    def __init__(
+        self, scenario: Scenario, control_speed: bool, reward_weights: dict[str, float] | None
+    ) -> None:
+        self.control_speed = control_speed
+        self.weights = dict(REWARD_WEIGHTS)
+        self.weights.update(reward_weights or {})
+        self.action_space = spaces.Box(-1.0, 1.0, (2 if control_speed else 1,), np.float32)
+        high = np.array([math.pi, 50.0, 5.0, 10.0, 1.0], np.float32)
+        low = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._low, self._high = low, high
+        c = scenario.control
+        self.v_nominal = c.base_speed_mps
+        self.limit = c.track_speed_limit_mps
+        self.nominal_step = max(self.v_nominal * scenario.timing.control_period_s, 1e-9)
+        self.path = PathTable(scenario.path().waypoints)
+
+    # --- one env ----------------------------------------------------------------------------
+
+    def action_one(self, action: Any) -> np.ndarray:
+        """The action as (A,) float32, clipped to [−1, 1] (a copy)."""
+        a = np.asarray(action, np.float32).reshape(self.action_space.shape)
+        return np.minimum(np.maximum(a, -1.0), 1.0)
+
+    def command_one(self, action: np.ndarray) -> tuple[float, float]:
+        """(left, right) track speeds: left = V − u, right = V + u."""
+        a = action.tolist()
+        v = self.v_nominal
+        if self.control_speed:
+            v = v * (0.5 * (a[1] + 1.0))
+        u = a[0] * max(self.limit - v, 0.0)
+        return v - u, v + u
+
+    def observe_one(
+        self, estimate: np.ndarray | None, odometry: tuple[float, float], s_m: float
+    ) -> np.ndarray:
+        """(5,) float32 observation (:class:`CorridorEnv`'s table) of one env.
+
+        Args:
+            estimate: the on-board pose estimate, or None before the first fix.
+            odometry: encoder speeds (left, right) over the last period.
+            s_m: path distance of the ground truth (used where there is no fix).
+        """
+        if estimate is None:
+            theta = r = fix = 0.0
+            s = s_m
+        else:
+            s, r, theta = self.path.errors_one(*estimate.tolist())
+            fix = 1.0
+        speed = 0.5 * (odometry[0] + odometry[1])
+        obs = np.array([theta, r, speed, self.path.turn_ahead_one(s) / 1.0, fix], np.float32)
+        return np.minimum(np.maximum(obs, self._low), self._high)
+
+    def reward_one(
+        self,
+        progress_m: float,
+        cross_track_m: float,
+        heading_err_rad: float,
+        action: np.ndarray,
+        prev_action: np.ndarray,
+        crashed: bool,
+    ) -> tuple[float, dict[str, float]]:
+        """The reward and its terms (they sum to it), from the ground truth.
+
+        Per tick about +1 on the path at the nominal speed, down to 0 at 0.5 m off: staying on
+        the path always pays more than ending the episode, which costs the termination term.
+        """
+        w = self.weights
+        change = float(((action - prev_action) ** 2).sum())
+        terms = {
+            "progress": w["progress"] * progress_m / self.nominal_step,
+            "cross_track": -w["cross_track"] * min(abs(cross_track_m) / 0.5, 1.0),
+            "heading": -w["heading"] * min(abs(heading_err_rad) / 0.5, 1.0),
+            "smoothness": -w["smoothness"] * change,
+            "termination": -w["termination"] if crashed else 0.0,
+        }
+        return float(sum(terms.values())), terms
+
+    # --- N envs (the same operations, over arrays) ---------------------------------------------
+
+    def actions(self, actions: Any, n: int) -> np.ndarray:
+        """The actions as (n, A) float32, clipped to [−1, 1] (a copy)."""
+        a = np.asarray(actions, np.float32).reshape(n, self.action_space.shape[0])
+        return np.minimum(np.maximum(a, -1.0), 1.0)
+
+    def commands(self, actions: np.ndarray) -> list[tuple[float, float]]:
+        """:meth:`command_one` of each row of (N, A) actions."""
+        v = np.full(len(actions), self.v_nominal)
+        if self.control_speed:
+            v = v * (0.5 * (actions[:, 1].astype(np.float64) + 1.0))
+        u = actions[:, 0].astype(np.float64) * np.maximum(self.limit - v, 0.0)
+        return list(zip((v - u).tolist(), (v + u).tolist(), strict=True))
+
+    def observe(
+        self, estimates: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray, s_m: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`observe_one` of N envs: (N, 5) float32.
+
+        Args:
+            estimates: (N, 3) on-board pose estimates (rows without a fix are ignored).
+            has_fix: (N,) bool, whether an estimate has been delivered.
+            odometry: (N, 2) encoder speeds (left, right) over the last period.
+            s_m: (N,) path distance of the ground truth (used where there is no fix).
+        """
+        s, r, theta = self.path.errors(estimates)
+        s = np.where(has_fix, s, s_m)
+        r, theta = np.where(has_fix, r, 0.0), np.where(has_fix, theta, 0.0)
+        speed = 0.5 * (odometry[:, 0] + odometry[:, 1])
+        turn = self.path.turn_ahead(s) / 1.0
+        obs = np.stack([theta, r, speed, turn, has_fix.astype(np.float64)], axis=1)
+        return np.minimum(np.maximum(obs.astype(np.float32), self._low), self._high)
+
+    def rewards(
+        self,
+        progress_m: np.ndarray,
+        cross_track_m: np.ndarray,
+        heading_err_rad: np.ndarray,
+        actions: np.ndarray,
+        prev_actions: np.ndarray,
+        crashed: np.ndarray,
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`reward_one` of N envs: (N,) rewards and (N,) terms."""
+        w = self.weights
+        change = ((actions - prev_actions) ** 2).sum(axis=1).astype(np.float64)
+        terms = {
+            "progress": w["progress"] * progress_m / self.nominal_step,
+            "cross_track": -w["cross_track"] * np.minimum(np.abs(cross_track_m) / 0.5, 1.0),
+            "heading": -w["heading"] * np.minimum(np.abs(heading_err_rad) / 0.5, 1.0),
+            "smoothness": -w["smoothness"] * change,
+            "termination": np.where(crashed, -w["termination"], 0.0),
+        }
+        reward = 0.0 + terms["progress"]  # summed in the order sum() adds the terms
+        for k in ("cross_track", "heading", "smoothness", "termination"):
+            reward = reward + terms[k]
+        return reward, terms
+
+
+def start_episode(loop: Loop) -> Tick:
+    """Holds the AGV still until the first localisation fix has been delivered (at most 10
+    ticks: the perception latency); returns the last tick."""
+    for _ in range(10):
+        tick = loop.tick((0.0, 0.0))
+        if tick.estimate is not None:
+            break
+    return tick
 
 
 class _LoopEnv(gym.Env):
@@ -189,29 +453,17 @@ class CorridorEnv(_LoopEnv):
             raise ValueError("image observations need sensor='rendered'")
         self.observation_mode = observation
         self.control_speed = control_speed
-        self.weights = {"progress": 1.0, "cross_track": 1.0, "heading": 0.2, "smoothness": 0.05,
-                        "termination": 50.0}  # fmt: skip
-        self.weights.update(reward_weights or {})
-        self.action_space = spaces.Box(-1.0, 1.0, (2 if control_speed else 1,), np.float32)
+        self.task = CorridorTask(self.scenario, control_speed, reward_weights)
+        self.weights = self.task.weights
+        self.action_space = self.task.action_space
         if observation == "state":
-            high = np.array([math.pi, 50.0, 5.0, 10.0, 1.0], np.float32)
-            low = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
-            self.observation_space = spaces.Box(low, high, dtype=np.float32)
+            self.observation_space = self.task.observation_space
         else:
             self.observation_space = spaces.Box(0, 255, IMAGE_SHAPE, np.uint8)
-        c = self.scenario.control
-        self._v_nominal = c.base_speed_mps
-        self._limit = c.track_speed_limit_mps
-        self._path = self.scenario.path()
         self._prev_action = np.zeros(self.action_space.shape, np.float32)
         self._s = 0.0
 
     # --- observation --------------------------------------------------------------------------
-
-    def _curvature_ahead(self, s: float) -> float:
-        p = self._path
-        turn = float(np.angle(np.exp(1j * (p.direction_at(s + 1.0) - p.direction_at(s)))))
-        return turn / 1.0
 
     def _observe(self, tick: Tick) -> np.ndarray:
         if self.observation_mode == "image":
@@ -221,63 +473,36 @@ class CorridorEnv(_LoopEnv):
             if image is None:
                 return np.zeros(IMAGE_SHAPE, np.uint8)
             return cv2.resize(image, IMAGE_SHAPE[1::-1], interpolation=cv2.INTER_AREA)
-        speed = 0.5 * (tick.odometry[0] + tick.odometry[1])
-        if tick.estimate is None:
-            theta = r = 0.0
-            s, fix = self._s, 0.0
-        else:
-            e = self._path.errors(*tick.estimate)
-            theta, r, s, fix = e.heading_err_rad, e.cross_track_m, e.s_m, 1.0
-        obs = np.array([theta, r, speed, self._curvature_ahead(s), fix], np.float32)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        return self.task.observe_one(tick.estimate, tick.odometry, self._s)
 
     # --- the API --------------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Starts a new run of the scenario (a new world; the renderer is made here)."""
         super().reset(seed=seed)
-        loop = self._new_loop()
+        tick = start_episode(self._new_loop())
         self._prev_action = np.zeros(self.action_space.shape, np.float32)
-        # Standing still until the first fix is delivered (the perception latency).
-        for _ in range(10):
-            tick = loop.tick((0.0, 0.0))
-            if tick.estimate is not None:
-                break
         self._last = tick
         self._s = tick.errors.s_m
         return self._observe(tick), self._info(tick, {})
 
-    def _command(self, action: np.ndarray) -> tuple[float, float]:
-        v = self._v_nominal
-        if self.control_speed:
-            v *= 0.5 * (float(action[1]) + 1.0)
-        u = float(action[0]) * max(self._limit - v, 0.0)
-        return v - u, v + u
-
     def step(self, action):
         """Applies the action for one control period."""
         assert self.loop is not None, "call reset() first"
-        action = np.clip(np.asarray(action, np.float32).reshape(self.action_space.shape), -1, 1)
-        tick = self.loop.tick(self._command(action))
+        task = self.task
+        action = task.action_one(action)
+        tick = self.loop.tick(task.command_one(action))
         self._last = tick
-        w = self.weights
-        progress = tick.errors.s_m - self._s
-        self._s = tick.errors.s_m
-        nominal_step = self._v_nominal * self.scenario.timing.control_period_s
+        e = tick.errors
         # The loop decides the end; the scenario's duration is TimeLimit's (truncation).
         terminated = tick.end is not None and tick.end.terminal
         reason = _REASONS[tick.end.reason] if terminated else None
-        # Per tick about +1 on the path at the nominal speed, down to 0 at 0.5 m off: staying on
-        # the path always pays more than ending the episode, which costs the termination term.
-        terms = {
-            "progress": w["progress"] * progress / max(nominal_step, 1e-9),
-            "cross_track": -w["cross_track"] * min(abs(tick.errors.cross_track_m) / 0.5, 1.0),
-            "heading": -w["heading"] * min(abs(tick.errors.heading_err_rad) / 0.5, 1.0),
-            "smoothness": -w["smoothness"] * float(np.sum((action - self._prev_action) ** 2)),
-            "termination": -w["termination"] if reason in ("collision", "left_corridor") else 0.0,
-        }
+        reward, terms = task.reward_one(
+            e.s_m - self._s, e.cross_track_m, e.heading_err_rad, action, self._prev_action,
+            reason in _CRASHES,
+        )  # fmt: skip
+        self._s = e.s_m
         self._prev_action = action
-        reward = float(sum(terms.values()))
         return self._observe(tick), reward, terminated, False, self._info(tick, terms, reason)
 
     def _info(self, tick: Tick, terms: dict[str, float], reason: str | None = None) -> dict:

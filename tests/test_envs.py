@@ -301,3 +301,57 @@ def test_loop_reset_recompiles_only_when_the_geometry_changes():
         update={"corridor": env.scenario.corridor.model_copy(update={"width_m": 2.5})}
     )
     assert not sim.reset(wider, np.random.default_rng(1)) and sim.model is not model
+
+
+# --- Corridor-v0's task: one env and N envs the same ------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["paper_corridor.yaml", "l_turn.yaml"])
+def test_path_table_rows_equal_one_pose_and_the_polyline(name):
+    from agvsim.envs import PathTable
+    from agvsim.scenario import load_scenario
+    from tests.conftest import SCENARIOS
+
+    path = load_scenario(SCENARIOS / name).path()
+    table = PathTable(path.waypoints)
+    rng = np.random.default_rng(0)
+    lo, hi = path.waypoints.min(axis=0) - 1.0, path.waypoints.max(axis=0) + 1.0
+    poses = np.column_stack([rng.uniform(lo, hi, (500, 2)), rng.uniform(-4, 4, 500)])
+    poses[:20, :2] = path.waypoints[rng.integers(0, len(path.waypoints), 20)]  # on the corners
+    s, r, theta = table.errors(poses)
+    turn = table.turn_ahead(s)
+    for k, pose in enumerate(poses.tolist()):
+        one = table.errors_one(*pose)
+        assert one == (s[k], r[k], theta[k])  # bit for bit
+        assert table.turn_ahead_one(one[0]) == turn[k]
+        e = path.errors(*pose)
+        assert one == pytest.approx((e.s_m, e.cross_track_m, e.heading_err_rad), abs=1e-12)
+        ahead = path.direction_at(one[0] + 1.0) - path.direction_at(one[0])
+        assert turn[k] == pytest.approx(float(np.angle(np.exp(1j * ahead))), abs=1e-12)
+    assert tuple(float(x[0]) for x in table.errors(poses[:1])) == (s[0], r[0], theta[0])
+
+
+def test_task_rows_equal_one_env():
+    from agvsim.envs import CorridorTask
+
+    env = gym.make("AgvSim/Corridor-v0", control_speed=True).unwrapped
+    task = CorridorTask(env.scenario, True, {"heading": 0.3})
+    rng = np.random.default_rng(1)
+    n = 64
+    est = np.column_stack([rng.uniform(0, 20, n), rng.uniform(-1, 1, n), rng.uniform(-3, 3, n)])
+    has = rng.random(n) < 0.8
+    odo, s_true = rng.uniform(-1, 1, (n, 2)), rng.uniform(0, 20, n)
+    actions = task.actions(rng.uniform(-1.5, 1.5, (n, 2)), n)
+    prev = task.actions(rng.uniform(-1, 1, (n, 2)), n)
+    obs = task.observe(est, has, odo, s_true)
+    prog, cross, head = rng.normal(0, 0.05, n), rng.normal(0, 0.6, n), rng.normal(0, 0.6, n)
+    crashed = rng.random(n) < 0.3
+    rewards, terms = task.rewards(prog, cross, head, actions, prev, crashed)
+    commands = task.commands(actions)
+    for k in range(n):
+        one = task.observe_one(est[k] if has[k] else None, tuple(odo[k]), float(s_true[k]))
+        assert np.array_equal(one, obs[k]) and one.dtype == obs.dtype == np.float32
+        reward, t = task.reward_one(float(prog[k]), float(cross[k]), float(head[k]), actions[k],
+                                    prev[k], bool(crashed[k]))  # fmt: skip
+        assert reward == rewards[k] and t == {key: v[k] for key, v in terms.items()}
+        assert task.command_one(actions[k]) == commands[k]
