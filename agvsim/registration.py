@@ -15,11 +15,13 @@ GAIN_TUNING_MAX_STEPS = 23
 
 
 def register() -> None:
-    """Registers ``AgvSim/Corridor-v0`` and ``AgvSim/GainTuning-v0`` (idempotent)."""
+    """Registers ``AgvSim/Corridor-v0`` (with its batched ``vector_entry_point``,
+    :class:`agvsim.vector_env.CorridorVectorEnv`) and ``AgvSim/GainTuning-v0`` (idempotent)."""
     if "AgvSim/Corridor-v0" not in gym.registry:
         gym.register(
             id="AgvSim/Corridor-v0",
             entry_point="agvsim.envs:CorridorEnv",
+            vector_entry_point="agvsim.vector_env:CorridorVectorEnv",
             max_episode_steps=CORRIDOR_MAX_STEPS,
         )
     if "AgvSim/GainTuning-v0" not in gym.registry:

@@ -355,3 +355,108 @@ def test_task_rows_equal_one_env():
                                     prev[k], bool(crashed[k]))  # fmt: skip
         assert reward == rewards[k] and t == {key: v[k] for key, v in terms.items()}
         assert task.command_one(actions[k]) == commands[k]
+
+
+# --- the batched Corridor-v0 ---------------------------------------------------------------
+
+
+def test_make_vec_returns_the_batched_corridor():
+    from gymnasium.vector import AutoresetMode
+
+    from agvsim.vector_env import CorridorVectorEnv
+
+    for mode in ("vector_entry_point", None):
+        envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=4, vectorization_mode=mode)
+        try:
+            assert isinstance(envs, CorridorVectorEnv) and envs.num_envs == 4
+            assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+            single = gym.make("AgvSim/Corridor-v0")
+            assert envs.single_observation_space == single.observation_space
+            assert envs.single_action_space == single.action_space
+            assert envs.observation_space.shape == (4, 5) and envs.action_space.shape == (4, 1)
+            obs, info = envs.reset(seed=0)
+            assert envs.observation_space.contains(obs)
+            envs.action_space.seed(0)
+            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+            assert envs.observation_space.contains(obs)
+            assert reward.shape == terminated.shape == truncated.shape == (4,)
+            assert terminated.dtype == truncated.dtype == np.bool_
+            assert info["t_s"].shape == (4,) and info["_t_s"].all()
+            terms = info["reward_terms"]
+            total = sum(terms[k] for k in terms if not k.startswith("_"))
+            assert np.allclose(total, reward, atol=1e-12)
+        finally:
+            envs.close()
+        assert envs.closed
+
+
+def _steer(obs, noise):
+    return np.clip(-1.5 * obs[:, :1] - 3.0 * obs[:, 1:2] + noise, -1, 1).astype(np.float32)
+
+
+def test_vector_env_rows_equal_single_envs_through_autoresets():
+    """Env i of the batch, seeded s + i, is ``Corridor-v0`` reset with s + i and stepped with
+    the same actions: the same observations, rewards, ends (collisions, time limit) and, after
+    each end, the same next episode (next-step autoreset: reward 0, no end flags)."""
+    n, limit = 3, 70
+    kw = {"max_episode_steps": limit, "randomisation": FULL_RANDOMISATION}
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n, **kw)
+    singles = [gym.make("AgvSim/Corridor-v0", **kw) for _ in range(n)]
+    try:
+        obs, _ = envs.reset(seed=20)
+        for i, env in enumerate(singles):
+            assert np.array_equal(env.reset(seed=20 + i)[0], obs[i])
+        rng = np.random.default_rng(3)
+        pending = [False] * n
+        seen = {"terminated": 0, "truncated": 0, "autoreset": 0}
+        for _ in range(150):
+            actions = _steer(obs, rng.normal(0.0, 0.2, (n, 1)))
+            actions[0] = 1.0  # env 0 into the wall (in about 60 steps), again and again
+            obs, reward, terminated, truncated, info = envs.step(actions)
+            for i, env in enumerate(singles):
+                if pending[i]:
+                    expect, r, te, tr = env.reset()[0], 0.0, False, False
+                    seen["autoreset"] += 1
+                    assert reward[i] == 0.0 and not terminated[i] and not truncated[i]
+                else:
+                    expect, r, te, tr, single_info = env.step(actions[i])
+                    terms = {t: info["reward_terms"][t][i] for t in single_info["reward_terms"]}
+                    assert terms == single_info["reward_terms"]
+                    assert info["terminated_reason"][i] == single_info["terminated_reason"]
+                assert np.array_equal(obs[i], expect)
+                assert (reward[i], terminated[i], truncated[i]) == (r, te, tr)
+                seen["terminated"] += bool(te)
+                seen["truncated"] += bool(tr)
+                pending[i] = te or tr
+        assert all(v > 0 for v in seen.values()), seen
+    finally:
+        envs.close()
+        for env in singles:
+            env.close()
+
+
+def test_vector_env_is_deterministic_and_does_not_alias_its_buffers():
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=2, max_episode_steps=20)
+    try:
+        runs = []
+        for _ in range(2):
+            obs, _ = envs.reset(seed=[7, 8])
+            first = obs
+            out = [obs.copy()]
+            for _ in range(30):
+                obs, reward, *_ = envs.step(_steer(obs, 0.1))
+                out.append((obs.copy(), reward.copy()))
+            assert np.array_equal(first, out[0])  # later steps left the first obs alone
+            runs.append(out)
+        assert all(_same_nested(a, b) for a, b in zip(*runs, strict=True))
+        other, _ = envs.reset(seed=[9, 8])
+        assert not np.array_equal(other[0], runs[0][0][0])
+        assert np.array_equal(other[1], runs[0][0][1])
+    finally:
+        envs.close()
+
+
+def _same_nested(a, b) -> bool:
+    if isinstance(a, tuple):
+        return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    return np.array_equal(a, b)
