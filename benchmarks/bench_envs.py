@@ -1,53 +1,162 @@
-"""Env benchmark: analytic ``AgvSim/Corridor-v0`` steps/s against Gymnasium's ``Ant-v5``, one run.
+"""Env benchmark: analytic ``AgvSim/Corridor-v0``, single and batched, against ``Ant-v5``, one run.
 
-Both are stepped for the same wall time with fixed actions (Corridor: a steering law on its
-observation; Ant: random actions), resetting when an episode ends. Prints steps/s of each and
-the ratio (the issue's target: Corridor-v0 at least 3x Ant-v5).
+Each env is stepped for the same wall time with fixed actions (Corridor: a steering law on its
+observation; Ant: random actions), resetting when an episode ends (the batched env autoresets).
+Prints env-steps/s of each and the ratio to Ant-v5 measured in the same process (the targets of
+issue 13: single Corridor-v0 >= 0.5x, batched N = 128 >= 3x), then where a batched env-step's
+time goes: physics (``Plant.step``), the analytic sensor, the on-board computer's perception,
+the rest of ``Loop.tick`` and the batched task (observation, reward, ends, autoreset).
 
-Usage: python benchmarks/bench_envs.py [--seconds 10]
+Usage: python benchmarks/bench_envs.py [--seconds 5] [--sizes 1,32,128]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import time
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
 
 import agvsim  # noqa: F401  (registers AgvSim/Corridor-v0)
+from agvsim.loop import Loop
+from agvsim.onboard import OnboardComputer
+from agvsim.plant import Plant
+from agvsim.sensing import AnalyticSensor
 
 
-def steps_per_second(env: gym.Env, seconds: float, policy) -> float:
-    obs, _ = env.reset(seed=0)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        obs, _, terminated, truncated, _ = env.step(policy(obs))
-        n += 1
-        if terminated or truncated:
-            obs, _ = env.reset()
-    return n / (time.perf_counter() - t0)
+def steer(obs: np.ndarray) -> np.ndarray:
+    """The steering law of the tests, on one observation (5,) or a batch (N, 5)."""
+    o = np.atleast_2d(obs)
+    a = np.clip(-1.5 * o[:, :1] - 3.0 * o[:, 1:2], -1, 1).astype(np.float32)
+    return a if obs.ndim == 2 else a[0]
+
+
+class Runner:
+    """Steps one env (or vector env) in bursts, keeping count; ends are reset (autoreset)."""
+
+    def __init__(self, env, policy, vector: bool) -> None:
+        self.env, self.policy, self.vector = env, policy, vector
+        self.obs, _ = env.reset(seed=0)
+        self.steps, self.wall = 0, 0.0
+
+    def burst(self, seconds: float) -> None:
+        env, policy, obs = self.env, self.policy, self.obs
+        n = env.num_envs if self.vector else 1
+        steps, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            if self.vector:
+                obs, *_ = env.step(policy(obs))
+            else:
+                obs, _, terminated, truncated, _ = env.step(policy(obs))
+                if terminated or truncated:
+                    obs, _ = env.reset()
+            steps += n
+        self.wall += time.perf_counter() - t0
+        self.steps += steps
+        self.obs = obs
+
+    @property
+    def rate(self) -> float:
+        return self.steps / max(self.wall, 1e-9)
+
+
+class Timers:
+    """Wall time spent in a few methods, patched on their classes while in use."""
+
+    TIMED: ClassVar[dict[str, tuple[type, str]]] = {
+        "Loop.tick": (Loop, "tick"),
+        "physics (Plant.step)": (Plant, "step"),
+        "analytic sensor": (AnalyticSensor, "capture"),
+        "perception (on board)": (OnboardComputer, "perceive"),
+    }
+
+    def __init__(self) -> None:
+        self.total = dict.fromkeys(self.TIMED, 0.0)
+        self._saved = {}
+
+    def __enter__(self) -> Timers:
+        for name, (cls, attr) in self.TIMED.items():
+            original = getattr(cls, attr)
+            self._saved[name] = original
+            setattr(cls, attr, self._timed(name, original))
+        return self
+
+    def _timed(self, name, fn):
+        total = self.total
+
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                total[name] += time.perf_counter() - t0
+
+        return wrapper
+
+    def __exit__(self, *exc) -> None:
+        for name, (cls, attr) in self.TIMED.items():
+            setattr(cls, attr, self._saved[name])
+
+
+def breakdown(n: int, seconds: float) -> None:
+    """Where a batched env-step's time goes, µs per env-step."""
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n)
+    obs, _ = envs.reset(seed=0)
+    steps = 0
+    with Timers() as timers:
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            obs, *_ = envs.step(steer(obs))
+            steps += n
+        wall = time.perf_counter() - t0
+    envs.close()
+    t = {k: v / steps * 1e6 for k, v in timers.total.items()}
+    per = wall / steps * 1e6
+    tick = t["Loop.tick"]
+    rest = tick - t["physics (Plant.step)"] - t["analytic sensor"] - t["perception (on board)"]
+    print(f"\nN = {n}: {per:.0f} us per env-step (timers on; they add ~1 us):")
+    for name in ("physics (Plant.step)", "analytic sensor", "perception (on board)"):
+        print(f"  {name:<34}{t[name]:7.0f} us")
+    print(f"  {'rest of Loop.tick (on board, glue)':<34}{rest:7.0f} us")
+    print(f"  {'batched task, resets, gathering':<34}{per - tick:7.0f} us")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=5.0, help="per env")
+    parser.add_argument("--sizes", default="1,32,128", help="batch sizes N, comma-separated")
     args = parser.parse_args()
-    corridor = gym.make("AgvSim/Corridor-v0")
-    steer = lambda o: np.clip([-1.5 * o[0] - 3.0 * o[1]], -1, 1).astype(np.float32)  # noqa: E731
-    ours = steps_per_second(corridor, args.seconds, steer)
-    corridor.close()
-    print(f"AgvSim/Corridor-v0 (analytic): {ours:8.0f} steps/s (40 ms simulated each)")
+    sizes = [int(s) for s in args.sizes.split(",")]
+    runners = {"Corridor-v0 (single)": Runner(gym.make("AgvSim/Corridor-v0"), steer, False)}
+    for n in sizes:
+        envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n)
+        runners[f"Corridor-v0 batched N = {n}"] = Runner(envs, steer, True)
     try:
         ant = gym.make("Ant-v5")
     except Exception as e:  # gymnasium[mujoco] missing: say so, still report ours
         print(f"Ant-v5 unavailable ({type(e).__name__}: {e}); pip install 'gymnasium[mujoco]'")
-        return
-    ant.action_space.seed(0)
-    theirs = steps_per_second(ant, args.seconds, lambda _o: ant.action_space.sample())
-    ant.close()
-    print(f"Ant-v5:                        {theirs:8.0f} steps/s")
-    print(f"ratio: {ours / theirs:.2f}x (target >= 3x)")
+    else:
+        ant.action_space.seed(0)
+        runners["Ant-v5"] = Runner(ant, lambda _o: ant.action_space.sample(), False)
+    # Round robin in short bursts, so that a change of the machine's load hits all alike.
+    rounds = max(1, round(args.seconds / 0.5))
+    for _ in range(rounds):
+        for runner in runners.values():
+            runner.burst(args.seconds / rounds)
+    for runner in runners.values():
+        runner.env.close()
+    theirs = runners["Ant-v5"].rate if "Ant-v5" in runners else None
+    targets = {"Corridor-v0 (single)": 0.5, "Corridor-v0 batched N = 128": 3.0}
+    for name, runner in runners.items():
+        ratio = "" if theirs is None else f"  {runner.rate / theirs:5.2f}x Ant-v5"
+        target = f"  (target >= {targets[name]}x)" if name in targets else ""
+        print(f"{name:<30}{runner.rate:9.0f} env-steps/s{ratio}{target}")
+    print("(a Corridor-v0 step is 40 ms simulated)")
+    breakdown(max(sizes), min(args.seconds, 5.0))
 
 
 if __name__ == "__main__":
