@@ -53,11 +53,14 @@ def train(
     scenario: str = "paper_corridor",
     overrides: list[str] | None = None,
     progress: bool | None = None,
+    batched: bool = False,
 ) -> dict[str, Any]:
     """Trains PPO and saves ``ppo_corridor.zip``, ``train.json`` and ``progress.csv`` (SB3's
     training log).
 
     ``progress``: a bar of the steps trained on stderr (None: only on a terminal).
+    ``batched``: the ``envs`` envs as one batched ``Corridor-v0`` in this process
+    (:func:`batched_vec_env`) instead of one env per process.
     """
     sb3 = _sb3()
     import gymnasium as gym
@@ -72,11 +75,14 @@ def train(
     path = str(_scenario_path(scenario))
     out.mkdir(parents=True, exist_ok=True)
     kwargs = {"scenario": path, "overrides": list(overrides or [])}
-    vec = make_vec_env(
-        lambda: gym.make("agvsim:AgvSim/Corridor-v0", **kwargs), n_envs=envs, seed=seed,
-        vec_env_cls=SubprocVecEnv if envs > 1 else DummyVecEnv,
-        vec_env_kwargs={"start_method": "spawn"} if envs > 1 else None,
-    )  # fmt: skip
+    if batched:
+        vec = batched_vec_env(envs, seed, **kwargs)
+    else:
+        vec = make_vec_env(
+            lambda: gym.make("agvsim:AgvSim/Corridor-v0", **kwargs), n_envs=envs, seed=seed,
+            vec_env_cls=SubprocVecEnv if envs > 1 else DummyVecEnv,
+            vec_env_kwargs={"start_method": "spawn"} if envs > 1 else None,
+        )  # fmt: skip
     model = sb3.PPO("MlpPolicy", vec, seed=seed, n_steps=1024 // envs if envs > 1 else 1024,
                     batch_size=256, learning_rate=3e-4, gamma=0.99, verbose=0)  # fmt: skip
     # The training curve goes to out/progress.csv (left alone, SB3 makes a /tmp/SB3-* folder
@@ -90,11 +96,82 @@ def train(
     wall = time.perf_counter() - t0
     model.save(out / "ppo_corridor.zip")
     vec.close()
-    info = {"algo": "ppo", "timesteps": timesteps, "envs": envs, "seed": seed, "scenario": path,
+    info = {"algo": "ppo", "timesteps": timesteps, "envs": envs, "batched": batched, "seed": seed,
+            "scenario": path,
             "overrides": list(overrides or []), "wall_time_s": wall,
             "stable_baselines3": sb3.__version__}  # fmt: skip
     (out / "train.json").write_text(json.dumps(info, indent=2) + "\n")
     return info
+
+
+def batched_vec_env(n: int, seed: int | None = None, **kwargs: Any) -> Any:
+    """The batched ``Corridor-v0`` (:class:`agvsim.vector_env.CorridorVectorEnv`, one process)
+    as a stable-baselines3 ``VecEnv``, episode statistics kept by ``VecMonitor``.
+
+    SB3 resets an env in the step that ends it and hands the last observation over in
+    ``info["terminal_observation"]``; this adapter does so (``CorridorVectorEnv.reset_env``), so
+    it steps exactly as ``make_vec_env`` of ``Corridor-v0`` seeded alike (tests/test_rl.py).
+
+    Args:
+        n: envs in the batch.
+        seed: env i is seeded ``seed + i`` at the first reset (as ``make_vec_env``).
+        kwargs: ``CorridorVectorEnv``'s arguments (``scenario``, ``overrides``, ...).
+    """
+    _sb3()
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+
+    import agvsim  # noqa: F401  (registers the ids)
+
+    class BatchedCorridor(VecEnv):
+        def __init__(self) -> None:
+            self.batch = gym.make_vec(
+                "AgvSim/Corridor-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                **kwargs,
+            )  # fmt: skip
+            batch = self.batch
+            super().__init__(n, batch.single_observation_space, batch.single_action_space)
+            if seed is not None:
+                self.seed(seed)
+            self._actions = np.zeros(batch.action_space.shape, np.float32)
+
+        def reset(self) -> np.ndarray:
+            seeds = None if all(s is None for s in self._seeds) else self._seeds
+            obs, _ = self.batch.reset(seed=seeds)
+            self._reset_seeds()
+            self._reset_options()
+            return obs
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = actions
+
+        def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
+            obs, reward, terminated, truncated, _ = self.batch.step(self._actions)
+            done = terminated | truncated
+            infos: list[dict[str, Any]] = [{} for _ in range(n)]
+            for i, info in enumerate(infos):
+                info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                if done[i]:
+                    info["terminal_observation"] = obs[i].copy()
+                    obs[i] = self.batch.reset_env(i)
+            return obs, reward.astype(np.float32), done, infos
+
+        def close(self) -> None:
+            self.batch.close()
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+            return [getattr(self.batch, attr_name) for _ in self._get_indices(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+            setattr(self.batch, attr_name, value)
+
+        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kw: Any):
+            raise NotImplementedError("the batched Corridor-v0 has no per-env methods")
+
+        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+            return [False for _ in self._get_indices(indices)]
+
+    return VecMonitor(BatchedCorridor())
 
 
 def _progress_callback(sb3: Any, timesteps: int, show: bool) -> Any:
@@ -284,6 +361,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument(
         "--envs", type=int, default=1, help="parallel envs (more than 1: spawned processes)"
     )
+    tr.add_argument(
+        "--batched", action="store_true",
+        help="the envs as one batched Corridor-v0 in this process, not one process each",
+    )  # fmt: skip
     tr.add_argument("--seed", type=int, default=0, help="seed of the policy and the envs")
     tr.add_argument(
         "--scenario", default="paper_corridor", help="a shipped scenario's name or a YAML file"
@@ -313,7 +394,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "train":
             info = train(Path(args.out), timesteps=args.timesteps, seed=args.seed, envs=args.envs,
-                         scenario=args.scenario, overrides=args.overrides)  # fmt: skip
+                         scenario=args.scenario, overrides=args.overrides,
+                         batched=args.batched)  # fmt: skip
             print(f"trained {info['timesteps']} steps in {info['wall_time_s']:.0f} s -> {args.out}")
         else:
             rows = evaluate(Path(args.model), Path(args.out), seeds=args.seeds,

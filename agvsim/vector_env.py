@@ -200,6 +200,14 @@ class CorridorVectorEnv(VectorEnv):
         self._autoreset = terminated | truncated
         return obs, reward, terminated, truncated, self._info(ticks, terms, reasons)
 
+    def reset_env(self, i: int) -> np.ndarray:
+        """Starts env i's next episode now, not at the next step (for adapters to libraries
+        that reset in the same step, as stable-baselines3's ``VecEnv``); returns its first
+        observation, (5,) float32."""
+        tick = self._start(i)
+        self._autoreset[i] = False
+        return self.task.observe_one(tick.estimate, tick.odometry, float(self._s[i]))
+
     def _observe(self, ticks: list[Tick]) -> np.ndarray:
         est, has, odo = self._est, self._has, self._odo
         for i, tick in enumerate(ticks):

@@ -52,3 +52,40 @@ def test_training_shows_progress_and_every_option_has_help(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     assert "(default: 150000)" in capsys.readouterr().out
+
+
+def test_batched_vec_env_steps_as_make_vec_env_of_corridor_envs(tmp_path):
+    """The SB3 adapter over the batched Corridor-v0 gives what SB3's own DummyVecEnv of
+    Corridor-v0 gives for the same seeds and actions, resets in the step included."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agvsim.rl import batched_vec_env, train
+
+    n, kw = 3, {"max_episode_steps": 40}
+    ours = batched_vec_env(n, seed=5, **kw)
+    theirs = make_vec_env(lambda: gym.make("AgvSim/Corridor-v0", **kw), n_envs=n, seed=5)
+    try:
+        a, b = ours.reset(), theirs.reset()
+        assert np.array_equal(a, b)
+        rng = np.random.default_rng(0)
+        dones = 0
+        for _ in range(100):
+            actions = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+            actions[0] = 1.0  # into the wall
+            (a, ra, da, ia), (b, rb, db, ib) = ours.step(actions), theirs.step(actions)
+            assert np.array_equal(a, b) and np.array_equal(ra, rb) and np.array_equal(da, db)
+            for x, y in zip(ia, ib, strict=True):
+                assert x["TimeLimit.truncated"] == y["TimeLimit.truncated"]
+                assert ("terminal_observation" in x) == ("terminal_observation" in y)
+                if "terminal_observation" in x:
+                    assert np.array_equal(x["terminal_observation"], y["terminal_observation"])
+                    assert x["episode"]["r"] == pytest.approx(y["episode"]["r"], rel=1e-6)
+            dones += int(da.sum())
+        assert dones >= n
+    finally:
+        ours.close()
+        theirs.close()
+    info = train(tmp_path, timesteps=1024, envs=2, batched=True, progress=False)
+    assert info["batched"] and (tmp_path / "ppo_corridor.zip").stat().st_size > 0
