@@ -229,8 +229,10 @@ class Simulation:
                 if not n.startswith("_") and isinstance(getattr(template, n), np.ndarray)
             ]
             self._geometry = _geometry_key(self.scenario)
+            v = template.vis
+            self._pristine_vis = (v.global_.offwidth, v.global_.offheight, v.quality.offsamples)
         if _geometry_key(scenario) != self._geometry:
-            for attr in ("_pristine", "_geometry"):
+            for attr in ("_pristine", "_geometry", "_pristine_vis"):
                 delattr(self, attr)
             self.__init__(scenario, rng)  # type: ignore[misc]
             return False
@@ -239,6 +241,10 @@ class Simulation:
         m, d = self.model, self.data
         for live, pristine in self._pristine:
             np.copyto(live, pristine)
+        # The camera sizes the offscreen buffer for its lens (agvsim.camera): as compiled.
+        vis, compiled = m.vis, self._pristine_vis
+        vis.global_.offwidth, vis.global_.offheight = compiled[0], compiled[1]
+        vis.quality.offsamples = compiled[2]
         start = scenario.agv.start
         body = m.body(names.AGV_BODY).id
         yaw = math.radians(start.yaw_deg)

@@ -460,3 +460,30 @@ def _same_nested(a, b) -> bool:
     if isinstance(a, tuple):
         return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     return np.array_equal(a, b)
+
+
+@pytest.mark.slow
+def test_loop_reset_runs_as_a_new_loop_with_the_rendered_camera():
+    from agvsim.envs import _with_randomisation
+    from agvsim.loop import Loop
+    from agvsim.scenario import load_scenario
+    from tests.conftest import SCENARIOS
+
+    sc = _with_randomisation(load_scenario(SCENARIOS / "paper_corridor.yaml"), FULL_RANDOMISATION)
+
+    def run(loop):
+        ticks = [loop.tick() for _ in range(40)]
+        images = [t.frame.image for t in ticks if t.frame is not None]
+        return [_record(t) for t in ticks], images
+
+    reused = Loop(sc, "rendered", np.random.default_rng(1))
+    fresh = Loop(sc, "rendered", np.random.default_rng(2))
+    try:
+        run(reused)
+        reused.reset(np.random.default_rng(2))
+        (ra, ia), (rb, ib) = run(reused), run(fresh)
+        assert ra == rb and len(ia) == len(ib) > 5
+        assert all(np.array_equal(a, b) for a, b in zip(ia, ib, strict=True))
+    finally:
+        reused.close()
+        fresh.close()
