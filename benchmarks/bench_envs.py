@@ -5,7 +5,8 @@ observation; Ant: random actions), resetting when an episode ends (the batched e
 Prints env-steps/s of each and the ratio to Ant-v5 measured in the same process (the targets of
 issue 13: single Corridor-v0 >= 0.5x, batched N = 128 >= 3x), then where a batched env-step's
 time goes: physics (``Plant.step``), the analytic sensor, the on-board computer's perception,
-the rest of ``Loop.tick`` and the batched task (observation, reward, ends, autoreset).
+the rest of ``Loop.tick`` and the batched task (observation, reward, ends, autoreset); and
+what starting a run costs, a new ``Loop`` against ``Loop.reset``.
 
 Usage: python benchmarks/bench_envs.py [--seconds 5] [--sizes 1,32,128]
 """
@@ -125,6 +126,24 @@ def breakdown(n: int, seconds: float) -> None:
     print(f"  {'batched task, resets, gathering':<34}{per - tick:7.0f} us")
 
 
+def reset_cost(repeats: int = 20) -> None:
+    """ms to start a run: a new Loop (compiles the world) against Loop.reset (rewrites it)."""
+    scenario = gym.make("AgvSim/Corridor-v0").unwrapped.scenario
+    loop = Loop(scenario, "analytic", np.random.default_rng(0))
+    loop.reset(np.random.default_rng(0))  # the first reset compiles the pristine copy
+    t0 = time.perf_counter()
+    for k in range(repeats):
+        Loop(scenario, "analytic", np.random.default_rng(k)).close()
+    new = (time.perf_counter() - t0) / repeats * 1e3
+    t0 = time.perf_counter()
+    for k in range(repeats):
+        loop.reset(np.random.default_rng(k))
+    reset = (time.perf_counter() - t0) / repeats * 1e3
+    loop.close()
+    ratio = new / reset
+    print(f"\nstarting a run: new Loop {new:.1f} ms, Loop.reset {reset:.1f} ms ({ratio:.0f}x)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="per env")
@@ -157,6 +176,7 @@ def main() -> None:
         print(f"{name:<30}{runner.rate:9.0f} env-steps/s{ratio}{target}")
     print("(a Corridor-v0 step is 40 ms simulated)")
     breakdown(max(sizes), min(args.seconds, 5.0))
+    reset_cost()
 
 
 if __name__ == "__main__":
