@@ -3,7 +3,8 @@
 Both wrap :class:`agvsim.loop.Loop` — the real physics, camera (or analytic sensor), perception
 and delivery delays — and are registered on ``import agvsim``. In spawned vector-env workers make
 them as ``gym.make("agvsim:AgvSim/Corridor-v0")`` so that the worker imports the package; the
-renderer is created in ``reset``, inside the worker.
+renderer is created in ``reset``, inside the worker. ``gym.make_vec("AgvSim/Corridor-v0",
+num_envs=N)`` gives the batched env of :mod:`agvsim.vector_env`, in one process.
 """
 
 from __future__ import annotations
@@ -428,6 +429,10 @@ class CorridorEnv(_LoopEnv):
 
     Faults in the scenario are injected in every episode; the loop's protective stop on lost
     localisation overrides the policy (``info["status"]`` says ``localisation_lost``).
+
+    ``gym.make_vec("AgvSim/Corridor-v0", num_envs=N)`` gives N of them batched in one process
+    (:class:`agvsim.vector_env.CorridorVectorEnv`, the id's ``vector_entry_point``); a reset
+    rewrites the world in place (:meth:`agvsim.loop.Loop.reset`) rather than compiling it again.
 
     ## Version history
 
