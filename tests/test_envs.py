@@ -220,3 +220,270 @@ def test_corridor_env_reports_faults_and_the_safety_stop():
         assert info["faults"] == "0:dropped_frames" and info["status"] == "localisation_lost"
     finally:
         env.close()
+
+
+# --- Loop.reset: a new run without recompiling ------------------------------------------------
+
+FULL_RANDOMISATION = {
+    "light_scale": [0.6, 1.2], "focal_scale": [0.98, 1.02], "center_offset_px": 2.0,
+    "beacon_rgb_tolerance": 0.05, "camera_noise_std": [0.0, 4.0], "start_offset_m": 0.05,
+    "start_yaw_deg": 2.0,
+}  # fmt: skip
+FAULTS = (
+    "faults=[{kind: beacon_missing, beacon_id: 2, onset_s: 0.5, duration_s: 3},"
+    " {kind: lighting_dim, onset_s: 1, duration_s: 2},"
+    " {kind: beacon_occluded, beacon_id: 4, onset_s: 2, duration_s: 4},"
+    " {kind: dropped_frames, onset_s: 3, duration_s: 1}]"
+)
+
+
+def _record(tick) -> tuple:
+    """A tick as plain values (arrays as lists), for exact comparison."""
+    est = None if tick.estimate is None else tick.estimate.tolist()
+    cov = None if tick.covariance is None else tick.covariance.tolist()
+    return (tick.state, tick.errors, tick.command, est, tick.n_beacons, tick.odometry,
+            tick.ranges.tolist(), tick.status, tick.fix_age_s, tick.faults, tick.relocalised,
+            tick.pid, cov, tick.frame_dropped, tick.end)  # fmt: skip
+
+
+def _run(loop, n):
+    # The navigator drives, with an external command every 40th tick.
+    return [_record(loop.tick(None if k % 40 else (0.2, 0.25))) for k in range(n)]
+
+
+def _model_arrays(model) -> dict[str, np.ndarray]:
+    return {n: getattr(model, n) for n in dir(model)
+            if not n.startswith("_") and isinstance(getattr(model, n), np.ndarray)}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    [
+        pytest.param(("paper_corridor.yaml", [], FULL_RANDOMISATION), id="randomised"),
+        pytest.param(("obstacle_stop.yaml", [FAULTS], None), id="obstacles-faults"),
+    ],
+)
+def test_loop_reset_runs_as_a_new_loop(scenario):
+    from agvsim.envs import _with_randomisation
+    from agvsim.loop import Loop
+    from agvsim.scenario import load_scenario
+    from tests.conftest import SCENARIOS
+
+    name, overrides, dr = scenario
+    sc = _with_randomisation(load_scenario(SCENARIOS / name, overrides), dr)
+    assert sc.randomisation.active == (dr is not None)
+    reused = Loop(sc, "analytic", np.random.default_rng(1))
+    try:
+        _run(reused, 150)  # a run that moved, changed the model (faults, draw) and ended midway
+        for seed in (2, 3):
+            reused.reset(np.random.default_rng(seed))
+            fresh = Loop(sc, "analytic", np.random.default_rng(seed))
+            try:
+                # The model rewritten in place equals a freshly compiled one, array for array.
+                a, b = _model_arrays(reused.plant.model), _model_arrays(fresh.plant.model)
+                assert [k for k in a if not np.array_equal(a[k], b[k], equal_nan=True)] == []
+                assert reused.world == fresh.world
+                assert _run(reused, 300) == _run(fresh, 300)
+            finally:
+                fresh.close()
+    finally:
+        reused.close()
+
+
+def test_loop_reset_recompiles_only_when_the_geometry_changes():
+    from agvsim.loop import Loop
+
+    env = gym.make("AgvSim/Corridor-v0").unwrapped
+    sim = Loop(env.scenario, None, np.random.default_rng(0)).plant.sim
+    model = sim.model
+    assert sim.reset(env.scenario, np.random.default_rng(1)) and sim.model is model
+    wider = env.scenario.model_copy(
+        update={"corridor": env.scenario.corridor.model_copy(update={"width_m": 2.5})}
+    )
+    assert not sim.reset(wider, np.random.default_rng(1)) and sim.model is not model
+
+
+# --- Corridor-v0's task: one env and N envs the same ------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["paper_corridor.yaml", "l_turn.yaml"])
+def test_path_table_rows_equal_one_pose_and_the_polyline(name):
+    from agvsim.envs import PathTable
+    from agvsim.scenario import load_scenario
+    from tests.conftest import SCENARIOS
+
+    path = load_scenario(SCENARIOS / name).path()
+    table = PathTable(path.waypoints)
+    rng = np.random.default_rng(0)
+    lo, hi = path.waypoints.min(axis=0) - 1.0, path.waypoints.max(axis=0) + 1.0
+    poses = np.column_stack([rng.uniform(lo, hi, (500, 2)), rng.uniform(-4, 4, 500)])
+    poses[:20, :2] = path.waypoints[rng.integers(0, len(path.waypoints), 20)]  # on the corners
+    s, r, theta = table.errors(poses)
+    turn = table.turn_ahead(s)
+    for k, pose in enumerate(poses.tolist()):
+        one = table.errors_one(*pose)
+        assert one == (s[k], r[k], theta[k])  # bit for bit
+        assert table.turn_ahead_one(one[0]) == turn[k]
+        e = path.errors(*pose)
+        assert one == pytest.approx((e.s_m, e.cross_track_m, e.heading_err_rad), abs=1e-12)
+        ahead = path.direction_at(one[0] + 1.0) - path.direction_at(one[0])
+        assert turn[k] == pytest.approx(float(np.angle(np.exp(1j * ahead))), abs=1e-12)
+    assert tuple(float(x[0]) for x in table.errors(poses[:1])) == (s[0], r[0], theta[0])
+
+
+def test_task_rows_equal_one_env():
+    from agvsim.envs import CorridorTask
+
+    env = gym.make("AgvSim/Corridor-v0", control_speed=True).unwrapped
+    task = CorridorTask(env.scenario, True, {"heading": 0.3})
+    rng = np.random.default_rng(1)
+    n = 64
+    est = np.column_stack([rng.uniform(0, 20, n), rng.uniform(-1, 1, n), rng.uniform(-3, 3, n)])
+    has = rng.random(n) < 0.8
+    odo, s_true = rng.uniform(-1, 1, (n, 2)), rng.uniform(0, 20, n)
+    actions = task.actions(rng.uniform(-1.5, 1.5, (n, 2)), n)
+    prev = task.actions(rng.uniform(-1, 1, (n, 2)), n)
+    obs = task.observe(est, has, odo, s_true)
+    prog, cross, head = rng.normal(0, 0.05, n), rng.normal(0, 0.6, n), rng.normal(0, 0.6, n)
+    crashed = rng.random(n) < 0.3
+    rewards, terms = task.rewards(prog, cross, head, actions, prev, crashed)
+    commands = task.commands(actions)
+    for k in range(n):
+        one = task.observe_one(est[k] if has[k] else None, tuple(odo[k]), float(s_true[k]))
+        assert np.array_equal(one, obs[k]) and one.dtype == obs.dtype == np.float32
+        reward, t = task.reward_one(float(prog[k]), float(cross[k]), float(head[k]), actions[k],
+                                    prev[k], bool(crashed[k]))  # fmt: skip
+        assert reward == rewards[k] and t == {key: v[k] for key, v in terms.items()}
+        assert task.command_one(actions[k]) == commands[k]
+
+
+# --- the batched Corridor-v0 ---------------------------------------------------------------
+
+
+def test_make_vec_returns_the_batched_corridor():
+    from gymnasium.vector import AutoresetMode
+
+    from agvsim.vector_env import CorridorVectorEnv
+
+    for mode in ("vector_entry_point", None):
+        envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=4, vectorization_mode=mode)
+        try:
+            assert isinstance(envs, CorridorVectorEnv) and envs.num_envs == 4
+            assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+            single = gym.make("AgvSim/Corridor-v0")
+            assert envs.single_observation_space == single.observation_space
+            assert envs.single_action_space == single.action_space
+            assert envs.observation_space.shape == (4, 5) and envs.action_space.shape == (4, 1)
+            obs, info = envs.reset(seed=0)
+            assert envs.observation_space.contains(obs)
+            envs.action_space.seed(0)
+            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+            assert envs.observation_space.contains(obs)
+            assert reward.shape == terminated.shape == truncated.shape == (4,)
+            assert terminated.dtype == truncated.dtype == np.bool_
+            assert info["t_s"].shape == (4,) and info["_t_s"].all()
+            terms = info["reward_terms"]
+            total = sum(terms[k] for k in terms if not k.startswith("_"))
+            assert np.allclose(total, reward, atol=1e-12)
+        finally:
+            envs.close()
+        assert envs.closed
+
+
+def _steer(obs, noise):
+    return np.clip(-1.5 * obs[:, :1] - 3.0 * obs[:, 1:2] + noise, -1, 1).astype(np.float32)
+
+
+def test_vector_env_rows_equal_single_envs_through_autoresets():
+    """Env i of the batch, seeded s + i, is ``Corridor-v0`` reset with s + i and stepped with
+    the same actions: the same observations, rewards, ends (collisions, time limit) and, after
+    each end, the same next episode (next-step autoreset: reward 0, no end flags)."""
+    n, limit = 3, 70
+    kw = {"max_episode_steps": limit, "randomisation": FULL_RANDOMISATION}
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n, **kw)
+    singles = [gym.make("AgvSim/Corridor-v0", **kw) for _ in range(n)]
+    try:
+        obs, _ = envs.reset(seed=20)
+        for i, env in enumerate(singles):
+            assert np.array_equal(env.reset(seed=20 + i)[0], obs[i])
+        rng = np.random.default_rng(3)
+        pending = [False] * n
+        seen = {"terminated": 0, "truncated": 0, "autoreset": 0}
+        for _ in range(150):
+            actions = _steer(obs, rng.normal(0.0, 0.2, (n, 1)))
+            actions[0] = 1.0  # env 0 into the wall (in about 60 steps), again and again
+            obs, reward, terminated, truncated, info = envs.step(actions)
+            for i, env in enumerate(singles):
+                if pending[i]:
+                    expect, r, te, tr = env.reset()[0], 0.0, False, False
+                    seen["autoreset"] += 1
+                    assert reward[i] == 0.0 and not terminated[i] and not truncated[i]
+                else:
+                    expect, r, te, tr, single_info = env.step(actions[i])
+                    terms = {t: info["reward_terms"][t][i] for t in single_info["reward_terms"]}
+                    assert terms == single_info["reward_terms"]
+                    assert info["terminated_reason"][i] == single_info["terminated_reason"]
+                assert np.array_equal(obs[i], expect)
+                assert (reward[i], terminated[i], truncated[i]) == (r, te, tr)
+                seen["terminated"] += bool(te)
+                seen["truncated"] += bool(tr)
+                pending[i] = te or tr
+        assert all(v > 0 for v in seen.values()), seen
+    finally:
+        envs.close()
+        for env in singles:
+            env.close()
+
+
+def test_vector_env_is_deterministic_and_does_not_alias_its_buffers():
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=2, max_episode_steps=20)
+    try:
+        runs = []
+        for _ in range(2):
+            obs, _ = envs.reset(seed=[7, 8])
+            first = obs
+            out = [obs.copy()]
+            for _ in range(30):
+                obs, reward, *_ = envs.step(_steer(obs, 0.1))
+                out.append((obs.copy(), reward.copy()))
+            assert np.array_equal(first, out[0])  # later steps left the first obs alone
+            runs.append(out)
+        assert all(_same_nested(a, b) for a, b in zip(*runs, strict=True))
+        other, _ = envs.reset(seed=[9, 8])
+        assert not np.array_equal(other[0], runs[0][0][0])
+        assert np.array_equal(other[1], runs[0][0][1])
+    finally:
+        envs.close()
+
+
+def _same_nested(a, b) -> bool:
+    if isinstance(a, tuple):
+        return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    return np.array_equal(a, b)
+
+
+@pytest.mark.slow
+def test_loop_reset_runs_as_a_new_loop_with_the_rendered_camera():
+    from agvsim.envs import _with_randomisation
+    from agvsim.loop import Loop
+    from agvsim.scenario import load_scenario
+    from tests.conftest import SCENARIOS
+
+    sc = _with_randomisation(load_scenario(SCENARIOS / "paper_corridor.yaml"), FULL_RANDOMISATION)
+
+    def run(loop):
+        ticks = [loop.tick() for _ in range(40)]
+        images = [t.frame.image for t in ticks if t.frame is not None]
+        return [_record(t) for t in ticks], images
+
+    reused = Loop(sc, "rendered", np.random.default_rng(1))
+    fresh = Loop(sc, "rendered", np.random.default_rng(2))
+    try:
+        run(reused)
+        reused.reset(np.random.default_rng(2))
+        (ra, ia), (rb, ib) = run(reused), run(fresh)
+        assert ra == rb and len(ia) == len(ib) > 5
+        assert all(np.array_equal(a, b) for a, b in zip(ia, ib, strict=True))
+    finally:
+        reused.close()
+        fresh.close()
