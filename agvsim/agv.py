@@ -39,11 +39,6 @@ class TrackDrive:
         """Stops both tracks."""
         self.left_mps = self.right_mps = 0.0
 
-    def _follow(self, speed: float, command: float) -> float:
-        target = min(max(command, -self._limit), self._limit)
-        dv = min(max(self._alpha * (target - speed), -self._max_dv), self._max_dv)
-        return speed + dv
-
     def step(self, left_cmd_mps: float, right_cmd_mps: float) -> tuple[float, float]:
         """Advances one step (plain floats: this runs 500 times per simulated second).
 
@@ -54,8 +49,7 @@ class TrackDrive:
         Returns:
             The actual (left, right) track speeds after the step, m/s.
         """
-        self.left_mps = self._follow(self.left_mps, left_cmd_mps)
-        self.right_mps = self._follow(self.right_mps, right_cmd_mps)
+        self.advance(left_cmd_mps, right_cmd_mps, 1)
         return self.left_mps, self.right_mps
 
     def advance(self, left_cmd_mps: float, right_cmd_mps: float, n: int) -> tuple[float, float]:
@@ -65,12 +59,27 @@ class TrackDrive:
             The mean (left, right) track speeds over the ``n`` steps (each step's speed after
             it), m/s: the constant speeds that move each track as far as the exact lag did.
         """
+        alpha, max_dv, limit = self._alpha, self._max_dv, self._limit
+        left_target = min(max(left_cmd_mps, -limit), limit)
+        right_target = min(max(right_cmd_mps, -limit), limit)
+        # Each step dv = min(max(alpha (target - v), -max_dv), max_dv), the calls spelt out as
+        # comparisons (this loop runs 20 times a tick).
+        lo_dv = -max_dv
         left, right = self.left_mps, self.right_mps
         sum_left = sum_right = 0.0
-        follow = self._follow
         for _ in range(n):
-            left = follow(left, left_cmd_mps)
-            right = follow(right, right_cmd_mps)
+            dv = alpha * (left_target - left)
+            if lo_dv > dv:
+                dv = lo_dv
+            if max_dv < dv:
+                dv = max_dv
+            left = left + dv
+            dv = alpha * (right_target - right)
+            if lo_dv > dv:
+                dv = lo_dv
+            if max_dv < dv:
+                dv = max_dv
+            right = right + dv
             sum_left += left
             sum_right += right
         self.left_mps, self.right_mps = left, right
@@ -101,15 +110,19 @@ class TrackEncoders:
     """
 
     def __init__(self, config: OdometryConfig, rng: np.random.Generator) -> None:
-        self._scale = np.array([1.0 + config.scale_error_left, 1.0 + config.scale_error_right])
+        self._scale_left = 1.0 + config.scale_error_left
+        self._scale_right = 1.0 + config.scale_error_right
         self._sigma = config.noise_std_mps
         self._rng = rng
 
     def read(self, left_mps: float, right_mps: float) -> OdometryReading:
         """Reads both encoders from the actual track speeds (m/s)."""
-        noise = self._rng.normal(0.0, self._sigma, 2) if self._sigma > 0 else np.zeros(2)
-        left, right = self._scale * (left_mps, right_mps) + noise
-        return OdometryReading(float(left), float(right))
+        noise_left = noise_right = 0.0
+        if self._sigma > 0:
+            noise_left, noise_right = self._rng.normal(0.0, self._sigma, 2).tolist()
+        return OdometryReading(
+            self._scale_left * left_mps + noise_left, self._scale_right * right_mps + noise_right
+        )
 
 
 class RangeSensors:
@@ -131,6 +144,18 @@ class RangeSensors:
 
     def read(self, raw: np.ndarray) -> np.ndarray:
         """Turns raw rangefinder values ((K,) float64, -1 = no hit) into readings ((K,) float64)."""
-        noise = self._rng.normal(0.0, self._sigma, raw.shape) if self._sigma > 0 else 0.0
-        readings = np.clip(raw + noise, 0.0, self._max)
-        return np.where((raw < 0.0) | (raw >= self._max), np.inf, readings)
+        top = self._max
+        noisy = raw + self._rng.normal(0.0, self._sigma, raw.shape) if self._sigma > 0 else raw
+        # A handful of values: plain floats. The clip is np.clip's for floats, NaN kept:
+        # min(max(v, 0), top) with a NaN passing through.
+        out = []
+        for r, v in zip(raw.tolist(), noisy.tolist(), strict=True):
+            if r < 0.0 or r >= top:
+                out.append(math.inf)
+                continue
+            if not v > 0.0 and v == v:
+                v = 0.0
+            if not v < top and v == v:
+                v = top
+            out.append(v)
+        return np.array(out)

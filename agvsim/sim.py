@@ -84,14 +84,17 @@ class Simulation:
         self._qpos = m.jnt_qposadr[m.joint(names.AGV_FREEJOINT).id]
         self._vel_adr = m.sensor_adr[m.sensor("base_vel").id]
         self._gyro_adr = m.sensor_adr[m.sensor("base_gyro").id]
-        self._range_adr = np.array([m.sensor_adr[m.sensor(s).id] for s in names.RANGE_SENSORS])
-        self._agv_geoms = np.flatnonzero(m.geom_bodyid == agv_body)
-        blocking = [
+        range_adr = [int(m.sensor_adr[m.sensor(s).id]) for s in names.RANGE_SENSORS]
+        first = range_adr[0]
+        # One slice when the rangefinders sit side by side in sensordata (they do: agv.xml).
+        contiguous = range_adr == list(range(first, first + len(range_adr)))
+        self._range_adr = slice(first, first + len(range_adr)) if contiguous else range_adr
+        self._agv_geoms = frozenset(np.flatnonzero(m.geom_bodyid == agv_body).tolist())
+        self._blocking_geoms = frozenset(
             i
             for i in range(m.ngeom)
             if (m.geom(i).name.startswith((names.WALL_PREFIX, names.OBSTACLE_PREFIX)))
-        ]
-        self._blocking_geoms = np.array(blocking, dtype=int)
+        )
         self._obstacle_mocap = [
             m.body_mocapid[m.body(f"{names.OBSTACLE_PREFIX}{i}").id]
             for i in range(len(scenario.obstacles))
@@ -161,14 +164,15 @@ class Simulation:
     def state(self) -> AgvState:
         """Ground truth now."""
         d = self.data
-        q = d.qpos[self._qpos : self._qpos + 7]
+        q = d.qpos[self._qpos : self._qpos + 7].tolist()
+        sensors = d.sensordata
         return AgvState(
-            t_s=float(d.time),
-            x_m=float(q[0]),
-            y_m=float(q[1]),
+            t_s=d.time,
+            x_m=q[0],
+            y_m=q[1],
             yaw_rad=yaw_from_quat(q[3:7]),
-            speed_mps=float(d.sensordata[self._vel_adr]),
-            yaw_rate_rps=float(d.sensordata[self._gyro_adr + 2]),
+            speed_mps=float(sensors[self._vel_adr]),
+            yaw_rate_rps=float(sensors[self._gyro_adr + 2]),
             track_left_mps=self.drive.left_mps,
             track_right_mps=self.drive.right_mps,
         )
@@ -182,17 +186,24 @@ class Simulation:
         return self.ranges.read(self.data.sensordata[self._range_adr])
 
     def blocking_contact(self) -> str | None:
-        """Name of a wall or obstacle geom the AGV touches, or None."""
+        """Name of a wall or obstacle geom the AGV touches, or None.
+
+        The first such contact in MuJoCo's order. Most ticks hold only the tracks' contacts with
+        the floor: one set test on the contacts' geoms settles them.
+        """
         d = self.data
-        if d.ncon == 0:
+        ncon = d.ncon
+        if ncon == 0:
             return None
-        g1 = d.contact.geom1[: d.ncon]
-        g2 = d.contact.geom2[: d.ncon]
-        agv1 = np.isin(g1, self._agv_geoms)
-        agv2 = np.isin(g2, self._agv_geoms)
-        other = np.where(agv1, g2, np.where(agv2, g1, -1))
-        hit = other[np.isin(other, self._blocking_geoms)]
-        return self.model.geom(int(hit[0])).name if hit.size else None
+        pairs = d.contact.geom[:ncon].tolist()
+        blocking, agv = self._blocking_geoms, self._agv_geoms
+        if blocking.isdisjoint([g for pair in pairs for g in pair]):
+            return None
+        for g1, g2 in pairs:
+            other = g2 if g1 in agv else (g1 if g2 in agv else -1)
+            if other in blocking:
+                return self.model.geom(other).name
+        return None
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (empty when none)."""

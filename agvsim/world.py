@@ -8,6 +8,7 @@ obstacles, the camera height, the rangefinders' range and the track friction.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -241,7 +242,7 @@ def unnamed_elements(model: mujoco.MjModel) -> list[str]:
     return missing
 
 
-def yaw_from_quat(quat: np.ndarray) -> float:
+def yaw_from_quat(quat: Sequence[float] | np.ndarray) -> float:
     """Yaw (rad) of a (w, x, y, z) quaternion."""
     w, x, y, z = quat
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
