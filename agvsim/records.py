@@ -78,7 +78,9 @@ class ColumnLog:
     """A table kept as columns: one record appended at a time, each column read as an array.
 
     Values are kept as given (floats, ints, strings, None for an empty cell), so the CSV is
-    exactly what was logged; :meth:`array` gives a column as an ndarray.
+    exactly what was logged; :meth:`array` gives a column as an ndarray. Appending keeps the
+    record as it is (once a tick, so it must cost little); the columns are brought up to date
+    when one is read.
 
     Args:
         columns: the column names, in the CSV's order.
@@ -86,34 +88,43 @@ class ColumnLog:
 
     def __init__(self, columns: Sequence[str]) -> None:
         self.columns = tuple(columns)
-        self._data: dict[str, list[Any]] = {c: [] for c in self.columns}
-        self._lists = [self._data[c] for c in self.columns]
+        self._index = {c: i for i, c in enumerate(self.columns)}
+        self._records: list[tuple[Any, ...]] = []
+        self._columns: list[list[Any]] = [[] for _ in self.columns]
+        self._in_columns = 0  # records already in self._columns
 
     def append(self, values: Sequence[Any]) -> None:
         """Adds one record: a value per column, in column order."""
-        if len(values) != len(self._lists):
-            raise ValueError(f"{len(values)} values for {len(self._lists)} columns")
-        for column, value in zip(self._lists, values):  # noqa: B905 - checked above, and hot
-            column.append(value)
+        if len(values) != len(self.columns):
+            raise ValueError(f"{len(values)} values for {len(self.columns)} columns")
+        self._records.append(tuple(values))
+
+    def _column(self, name: str) -> list[Any]:
+        new = self._records[self._in_columns :]
+        if new:
+            for column, values in zip(self._columns, zip(*new, strict=True), strict=True):
+                column.extend(values)
+            self._in_columns = len(self._records)
+        return self._columns[self._index[name]]
 
     def __len__(self) -> int:
-        return len(self._lists[0]) if self._lists else 0
+        return len(self._records)
 
     def values(self, name: str) -> list[Any]:
         """A column's values as logged (a read-only view by convention: do not modify)."""
-        return self._data[name]
+        return self._column(name)
 
     def array(self, name: str) -> np.ndarray:
         """A numeric column as float64 (an empty cell is NaN)."""
-        return np.array([np.nan if v is None else v for v in self._data[name]], dtype=np.float64)
+        return np.array([np.nan if v is None else v for v in self._column(name)], dtype=np.float64)
 
     def last(self, name: str) -> Any:
         """The last record's value in a column."""
-        return self._data[name][-1]
+        return self._records[-1][self._index[name]]
 
     def rows(self) -> Iterator[tuple[Any, ...]]:
         """The records as tuples in column order (for checks; the log itself is columnar)."""
-        return zip(*self._lists, strict=True)
+        return iter(self._records)
 
     def to_csv(self, path: str | Path) -> None:
         """Writes the table with a header (floats as ``repr``, None as an empty cell)."""
@@ -125,7 +136,7 @@ class ColumnLog:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ColumnLog):
             return NotImplemented
-        return self.columns == other.columns and self._data == other._data
+        return self.columns == other.columns and self._records == other._records
 
     __hash__ = None  # type: ignore[assignment]
 

@@ -110,11 +110,11 @@ def run_scenario(
                 prev_xy = (s.x_m, s.y_m)
                 log.append((
                     round(k * loop.period, 9), s.x_m, s.y_m, s.yaw_rad,
-                    *((None,) * 3 if e is None else (float(e[0]), float(e[1]), float(e[2]))),
+                    *((None,) * 3 if e is None else e[:3].tolist()),
                     tick.errors.cross_track_m, tick.errors.heading_err_rad,
                     *tick.command, tick.n_beacons,
                     s.track_left_mps, s.track_right_mps, s.speed_mps, s.yaw_rate_rps,
-                    *tick.odometry, *(float(r) for r in tick.ranges), tick.status,
+                    *tick.odometry, *tick.ranges.tolist(), tick.status,
                     tick.fix_age_s, tick.faults, int(tick.relocalised),
                 ))  # fmt: skip
                 if tick.status != previous_status:
