@@ -16,8 +16,10 @@ finished run.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -52,6 +54,10 @@ def _active(fault: Fault, t: float) -> bool:
 class FaultInjector:
     """Applies a scenario's faults to one simulation.
 
+    The faults in force change only where ``t`` crosses an onset or an end: what they give
+    (labels, encoder scale, link delay, products of strengths) is worked out once per such
+    interval and kept until ``t`` leaves it.
+
     Args:
         faults: the scenario's faults (validated).
         sim: the simulation they act on (its world holds the fault bodies).
@@ -79,36 +85,73 @@ class FaultInjector:
         self._mocap = {
             i: m.body_mocapid[m.body(f"{names.FAULT_PREFIX}{i}").id] for i in sim.info.fault_poses
         }
-        self._applied = [False] * len(self.faults)
+        self._applied: tuple[int, ...] = ()  # the faults put into the world by update()
         self._jumped = [False] * len(self.faults)
+        self._jumps = [i for i, f in enumerate(self.faults) if f.kind == "estimate_jump"]
+        # A fault is in force for onset - eps <= t < end - eps (the same sums as _active).
+        self._windows = [(f.onset_s - _EPS, f.end_s - _EPS) for f in self.faults]
+        self._edges = sorted({e for w in self._windows for e in w})
+        self._span = (math.inf, -math.inf)  # [lo, hi): where self._in_force holds
+        self._in_force: tuple[int, ...] = ()
+        self._cache: dict[str, Any] = {}
+
+    def _at(self, t: float) -> tuple[int, ...]:
+        """The faults in force at ``t`` (indices); the interval's cache is reset on leaving it."""
+        lo, hi = self._span
+        if not lo <= t < hi:
+            self._in_force = tuple(i for i, (a, b) in enumerate(self._windows) if a <= t < b)
+            k = bisect.bisect_right(self._edges, t)
+            lo = self._edges[k - 1] if k else -math.inf
+            hi = self._edges[k] if k < len(self._edges) else math.inf
+            self._span = (lo, hi)
+            self._cache = {}
+        return self._in_force
 
     def active(self, t: float) -> list[int]:
         """Indices of the faults in force at ``t``."""
-        return [i for i, f in enumerate(self.faults) if _active(f, t)]
+        return list(self._at(t))
 
     def labels(self, t: float) -> str:
         """The faults in force, as ``index:kind`` separated by spaces (for ``trajectory.csv``)."""
-        return " ".join(f"{i}:{self.faults[i].kind}" for i in self.active(t))
+        if not self.faults:
+            return ""
+        self._at(t)
+        if "labels" not in self._cache:
+            self._cache["labels"] = " ".join(f"{i}:{self.faults[i].kind}" for i in self._in_force)
+        return self._cache["labels"]
 
     def _product(self, kind: str, t: float) -> float:
-        out = 1.0
-        for f in self.faults:
-            if f.kind == kind and _active(f, t):
-                out *= f.strength()
-        return out
+        self._at(t)
+        key = "product:" + kind
+        if key not in self._cache:
+            out = 1.0
+            for i in self._in_force:
+                f = self.faults[i]
+                if f.kind == kind:
+                    out *= f.strength()
+            self._cache[key] = out
+        return self._cache[key]
+
+    def _sum(self, kind: str, t: float) -> float:
+        self._at(t)
+        key = "sum:" + kind
+        if key not in self._cache:
+            self._cache[key] = sum(
+                self.faults[i].strength() for i in self._in_force if self.faults[i].kind == kind
+            )
+        return self._cache[key]
 
     def update(self, t: float) -> None:
         """Brings the world to the faults in force at ``t`` (call once per control tick)."""
         if not self.faults:
             return
+        in_force = self._at(t)
+        if in_force == self._applied:
+            return
         m, d = self.sim.model, self.sim.data
-        moved = changed = False
-        for i, fault in enumerate(self.faults):
-            on = _active(fault, t)
-            if on == self._applied[i]:
-                continue
-            self._applied[i] = on
-            changed = True
+        moved = False
+        for i in sorted(set(in_force).symmetric_difference(self._applied)):
+            on = i in in_force
             if i in self._beacon_geom:
                 z = self._beacon_z[i] + (_REMOVED_DZ_M if on else 0.0)
                 m.geom_pos[self._beacon_geom[i], 2] = z
@@ -117,9 +160,9 @@ class FaultInjector:
                 x, y, z = self.sim.info.fault_poses[i]
                 d.mocap_pos[self._mocap[i]] = (x, y, z if on else OBSTACLE_PARKING_Z_M)
                 moved = True
-        if changed:
-            slip = self._product("track_slip", t)
-            m.geom_friction[self._friction_geoms, 0] = self._friction * slip
+        self._applied = in_force
+        slip = self._product("track_slip", t)
+        m.geom_friction[self._friction_geoms, 0] = self._friction * slip
         if moved:
             mujoco.mj_forward(m, d)
 
@@ -139,9 +182,8 @@ class FaultInjector:
         scale = self._product("lighting_dim", t)
         dropped = False
         noise_var = 0.0
-        for f in self.faults:
-            if not _active(f, t):
-                continue
+        for i in self._in_force:
+            f = self.faults[i]
             if f.kind == "lighting_flicker":
                 scale *= 1.0 - f.strength() * float(self._rng.random())
             elif f.kind == "dropped_frames":
@@ -153,7 +195,9 @@ class FaultInjector:
 
     def extra_delay_s(self, t: float) -> float:
         """Extra serial-link delay of a result sent at ``t``."""
-        return sum(f.strength() for f in self.faults if f.kind == "latency_spike" and _active(f, t))
+        if not self.faults:
+            return 0
+        return self._sum("latency_spike", t)
 
     def estimate_jumps(self, t: float) -> list[tuple[float, float]]:
         """Jumps of the on-board estimate due at ``t``: (metres to the AGV's left, yaw in rad).
@@ -161,13 +205,15 @@ class FaultInjector:
         Each ``estimate_jump`` fault fires once, at the first tick of its window.
         """
         out = []
-        for i, f in enumerate(self.faults):
-            if f.kind == "estimate_jump" and not self._jumped[i] and _active(f, t):
+        for i in self._jumps:
+            if not self._jumped[i] and i in self._at(t):
                 self._jumped[i] = True
+                f = self.faults[i]
                 out.append((float(f.strength()), math.radians(f.jump_yaw_deg())))
         return out
 
     def odometry_scale(self, t: float) -> tuple[float, float]:
         """(left, right) factors on the encoder readings of the period ending at ``t``."""
-        bias = sum(f.strength() for f in self.faults if f.kind == "odometry_bias" and _active(f, t))
-        return 1.0 + bias, 1.0
+        if not self.faults:
+            return 1.0, 1.0
+        return 1.0 + self._sum("odometry_bias", t), 1.0
