@@ -144,6 +144,14 @@ class TargetProjector:
         self._moving_list: list[tuple[float, ...]] = []
         self._box = (*self._box_lo.tolist(), *self._box_hi.tolist())
         self._points_z = self.points[:, 2].copy()
+        g = self.geoms
+        # The beacons' heights, read every frame to find one a fault took away: one slice when
+        # their geoms sit side by side (they do: agvsim.world adds them in a row).
+        contiguous = len(g) and (g == np.arange(g[0], g[0] + len(g))).all()
+        self._geom_rows = slice(int(g[0]), int(g[0]) + len(g)) if contiguous else g
+        self._heights_key = b""
+        self._present = np.ones(len(g), bool)
+        self._all_present = True
         self._targets_lo = self.points.min(axis=0, initial=np.inf)
         self._targets_hi = self.points.max(axis=0, initial=-np.inf)
         self._geomid = np.zeros(max(len(beacons), 1), np.int32)
@@ -285,11 +293,20 @@ class TargetProjector:
         c = np.sin(phi, out=c)
         np.add(self.lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
         ok = r == r  # not NaN
-        ok[:n] &= np.abs(data.geom_xpos[self.geoms, 2] - self._points_z) <= _REMOVED_DZ_M
-        if ok.any():
-            ray = ok & self.rays_needed(data, origin, pts, lo, hi, inside)
-            if ray.any():
-                idx = np.flatnonzero(ray)
+        # A beacon is taken away (a fault) by moving its geom: worked out again when one moves.
+        heights = data.geom_xpos[self._geom_rows, 2]
+        key = heights.tobytes()
+        if key != self._heights_key:
+            self._heights_key = key
+            self._present = np.abs(heights - self._points_z) <= _REMOVED_DZ_M
+            self._all_present = bool(self._present.all())
+        if not self._all_present:
+            ok[:n] &= self._present
+        ray = self.rays_needed(data, origin, pts, lo, hi, inside)
+        if ray.any():
+            ray &= ok
+            idx = np.flatnonzero(ray)
+            if len(idx):
                 ok[idx[self.hidden(data, origin, pts[idx], geoms[idx])]] = False
         return uv, ok
 

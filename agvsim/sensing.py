@@ -180,6 +180,11 @@ class AnalyticSensor:
         box = ((0.0, -c.width_m / 2.0, 0.0), (c.length_m, c.width_m / 2.0, c.ceiling_height_m))
         self._projector = TargetProjector(model, self.lens, beacons, box)
         self._beacon_geoms = self._projector.geoms
+        g = self._beacon_geoms
+        # The beacons' colours, read every frame for the brightness key: one slice when their
+        # geoms sit side by side (they do: agvsim.world adds them in a row).
+        contiguous = len(g) and (g == np.arange(g[0], g[0] + len(g))).all()
+        self._beacon_rgba = slice(int(g[0]), int(g[0]) + len(g)) if contiguous else g
         self._light = model.light(names.FISHEYE_LIGHT).id
         d = model.light_dir[self._light]
         self._cos_incidence = abs(float(d[2])) / max(float(np.linalg.norm(d)), 1e-12)
@@ -204,6 +209,7 @@ class AnalyticSensor:
         self._values = np.zeros(0)
         self._visible_key: tuple[bytes, float] | None = None
         self._visible = np.zeros(0, bool)
+        self._visible_rows: list[bool] = []
         self.rng = rng
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
@@ -240,7 +246,7 @@ class AnalyticSensor:
         m, light = self.model, self._light
         key = (
             m.light_ambient[light].tobytes() + m.light_diffuse[light].tobytes()
-            + m.geom_rgba[self._beacon_geoms].tobytes()
+            + m.geom_rgba[self._beacon_rgba].tobytes()
         )  # fmt: skip
         if key != self._values_key:
             self._values_key = key
@@ -272,7 +278,8 @@ class AnalyticSensor:
             uv, imaged = uv[:n], imaged[:n]
         else:
             uv, imaged = self._projector.project(data, rot, origin)
-        truth = [row if ok else None for row, ok in zip(uv.tolist(), imaged.tolist(), strict=True)]
+        rows, imaged_rows = uv.tolist(), imaged.tolist()
+        truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
         missed = rng.random(n) < cfg.miss_probability
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
@@ -292,24 +299,30 @@ class AnalyticSensor:
             visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
             self._visible_key = (self._values_key, image_noise) if not extra else None
             self._visible = visible
-        visible = self._visible
-        # Points: the beacons imaged, not missed and bright enough, then the distractors.
-        seen = imaged & ~missed & visible[:n]
-        detected = uv + noise
-        off = detected - self._centre
-        # Only points that can land in the zone go on: r² within the zone's, with a margin
-        # (NaN rows fail).
-        near = seen & ((off * off).sum(axis=1) <= self._near_r2)
-        idx = np.flatnonzero(near).tolist()
-        rows = detected[idx].tolist()
-        points = [(self.colours[i], row, i) for i, row in zip(idx, rows, strict=True)]
+            self._visible_rows = visible.tolist()
+        visible, visible_rows = self._visible, self._visible_rows
+        # Points: the beacons imaged, not missed and bright enough, then the distractors; in
+        # plain floats (a score of beacons, a few of them near the zone), the same sums as
+        # NumPy's. Only points that can land in the zone go on: r² within the zone's, with a
+        # margin.
+        cx, cy, near_r2 = lens.cx, lens.cy, self._near_r2
+        seen = [
+            ok and not miss and bright
+            for ok, miss, bright in zip(imaged_rows, missed.tolist(), visible_rows, strict=False)
+        ]
+        points = []
+        for i, (row, row_noise) in enumerate(zip(rows, noise.tolist(), strict=True)):
+            if seen[i]:
+                u, v = row[0] + row_noise[0], row[1] + row_noise[1]
+                du, dv = u - cx, v - cy
+                if du * du + dv * dv <= near_r2:
+                    points.append((self.colours[i], [u, v], i))
         points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
-        cx, cy = lens.cx, lens.cy
         inside = [q for q in points if self._in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
         detections = []
         n_points = 0
         if image_noise > 0:
-            n_points = int(seen.sum()) + int(visible[n:].sum())
+            n_points = sum(seen) + int(visible[n:].sum())
         if inside:
             p = np.array([q[1] for q in inside])
             areas = rec.expected_area_px(p)
@@ -318,7 +331,7 @@ class AnalyticSensor:
                 # draw per point in view: beacons by id, then the distractors.
                 rim = rng.normal(0.0, 1.0, (n_points, 2))
                 rank = np.cumsum(seen) - 1
-                k0 = int(seen.sum())
+                k0 = sum(seen)
                 where = [
                     int(rank[i]) if i < n else k0 + int(visible[n:i].sum()) for _, _, i in inside
                 ]
