@@ -78,6 +78,9 @@ class Simulation:
         self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
         self.steps_per_control = scenario.physics_steps_per(scenario.timing.control_period_s)
 
+        # Views into the model, taken once (each attribute access builds a new wrapper).
+        self._opt = m.opt
+        self._surfacevel = m.geom_surfacevel
         self._track_left = m.geom(names.TRACK_LEFT_GEOM).id
         self._track_right = m.geom(names.TRACK_RIGHT_GEOM).id
         agv_body = m.body(names.AGV_BODY).id
@@ -125,27 +128,27 @@ class Simulation:
 
         Obstacles appear and disappear at control-period boundaries.
         """
-        m, d = self.model, self.data
-        surfacevel = m.geom_surfacevel
+        m, d, opt = self.model, self.data, self._opt
+        surfacevel = self._surfacevel
         left, right = self._track_left, self._track_right
         n, per_step = self.steps_per_control, self.drive_steps_per_physics
-        flags = m.opt.disableflags
+        flags = opt.disableflags
         # A surface moving -x pushes the body +x: a track speed v is a surface velocity -v.
         if self.profile.per_tick:
             v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, n * per_step)
             surfacevel[left, 0] = -v_left
             surfacevel[right, 0] = -v_right
             if n > 1:
-                m.opt.disableflags = flags | _SENSORS_OFF
+                opt.disableflags = flags | _SENSORS_OFF
                 mujoco.mj_step(m, d, n - 1)
-                m.opt.disableflags = flags
+                opt.disableflags = flags
             mujoco.mj_step(m, d)
         else:
             # The reference: the exact track speeds before every step, as MuJoCo always had them.
-            m.opt.disableflags = flags | _SENSORS_OFF
+            opt.disableflags = flags | _SENSORS_OFF
             for k in range(n):
                 if k == n - 1:
-                    m.opt.disableflags = flags
+                    opt.disableflags = flags
                 v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, per_step)
                 surfacevel[left, 0] = -v_left
                 surfacevel[right, 0] = -v_right
