@@ -59,6 +59,17 @@ class TrackDrive:
             The mean (left, right) track speeds over the ``n`` steps (each step's speed after
             it), m/s: the constant speeds that move each track as far as the exact lag did.
         """
+        return self.advance_in_blocks(left_cmd_mps, right_cmd_mps, 1, n)[0]
+
+    def advance_in_blocks(
+        self, left_cmd_mps: float, right_cmd_mps: float, blocks: int, n: int
+    ) -> list[tuple[float, float]]:
+        """Advances ``blocks`` blocks of ``n`` steps each under one command.
+
+        Returns:
+            Per block, the mean (left, right) track speeds over its ``n`` steps (each step's
+            speed after it), m/s: what :meth:`advance` returns for each block in turn.
+        """
         alpha, max_dv, limit = self._alpha, self._max_dv, self._limit
         left_target = min(max(left_cmd_mps, -limit), limit)
         right_target = min(max(right_cmd_mps, -limit), limit)
@@ -66,24 +77,27 @@ class TrackDrive:
         # comparisons (this loop runs 20 times a tick).
         lo_dv = -max_dv
         left, right = self.left_mps, self.right_mps
-        sum_left = sum_right = 0.0
-        for _ in range(n):
-            dv = alpha * (left_target - left)
-            if lo_dv > dv:
-                dv = lo_dv
-            if max_dv < dv:
-                dv = max_dv
-            left = left + dv
-            dv = alpha * (right_target - right)
-            if lo_dv > dv:
-                dv = lo_dv
-            if max_dv < dv:
-                dv = max_dv
-            right = right + dv
-            sum_left += left
-            sum_right += right
+        means = []
+        for _ in range(blocks):
+            sum_left = sum_right = 0.0
+            for _ in range(n):
+                dv = alpha * (left_target - left)
+                if lo_dv > dv:
+                    dv = lo_dv
+                if max_dv < dv:
+                    dv = max_dv
+                left = left + dv
+                dv = alpha * (right_target - right)
+                if lo_dv > dv:
+                    dv = lo_dv
+                if max_dv < dv:
+                    dv = max_dv
+                right = right + dv
+                sum_left += left
+                sum_right += right
+            means.append((sum_left / n, sum_right / n))
         self.left_mps, self.right_mps = left, right
-        return sum_left / n, sum_right / n
+        return means
 
 
 @dataclass(frozen=True)

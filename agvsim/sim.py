@@ -145,11 +145,11 @@ class Simulation:
             mujoco.mj_step(m, d)
         else:
             # The reference: the exact track speeds before every step, as MuJoCo always had them.
+            speeds = self.drive.advance_in_blocks(left_cmd_mps, right_cmd_mps, n, per_step)
             opt.disableflags = flags | _SENSORS_OFF
-            for k in range(n):
+            for k, (v_left, v_right) in enumerate(speeds):
                 if k == n - 1:
                     opt.disableflags = flags
-                v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, per_step)
                 surfacevel[left, 0] = -v_left
                 surfacevel[right, 0] = -v_right
                 mujoco.mj_step(m, d)
