@@ -156,3 +156,49 @@ def test_metrics_are_none_without_values_and_settle_after_5_s():
     assert m.rms_after_m == pytest.approx(math.sqrt((0.02**2 + 0.01**2 + 0.01**2) / 3))
     short = CrossTrack.of(times[:3], cross[:3])
     assert short.rms_after_m is None and short.max_after_m is None
+
+
+def test_column_log_reads_between_appends_see_every_record():
+    log = ColumnLog(("t", "x"))
+    log.append((0.0, 1.0))
+    assert log.values("x") == [1.0] and log.last("t") == 0.0
+    log.append([0.04, None])
+    log.append((0.08, 3.0))
+    assert log.values("t") == [0.0, 0.04, 0.08] and len(log) == 3
+    assert np.isnan(log.array("x")[1]) and log.last("x") == 3.0
+    assert list(log.rows()) == [(0.0, 1.0), (0.04, None), (0.08, 3.0)]
+    other = ColumnLog(("t", "x"))
+    for row in log.rows():
+        other.append(row)
+    assert other == log
+    with pytest.raises(ValueError):
+        log.append((1.0,))
+
+
+def test_fault_windows_answer_as_the_faults_do_at_any_time():
+    faults = (
+        "[{kind: odometry_bias, onset_s: 1, duration_s: 2, magnitude: 0.1},"
+        " {kind: latency_spike, onset_s: 2, duration_s: 1.5, magnitude: 0.3},"
+        " {kind: odometry_bias, onset_s: 2.5, duration_s: 1, magnitude: 0.05},"
+        " {kind: track_slip, onset_s: 0.04, duration_s: 0.04, magnitude: 0.5}]"
+    )
+    sc = load_scenario(SCENARIOS / "robustness.yaml", [f"faults={faults}"])
+    loop = Loop(sc, None if sc.mode == "manual" else "analytic", np.random.default_rng(0))
+    injector = loop.plant.faults
+    eps = 1e-9
+    # Out of order, on the edges and a hair either side of them.
+    times = [3.0, 0.5, 2.5 - eps, 2.5 - 2 * eps, 1.0 - eps, 0.04, 0.08 - eps, 0.0799, 2.0, 9.0]
+    times += [1.0, 3.5 - eps, 3.5, 2.7, 0.06, 1.0 - 1.5 * eps]
+    for t in times:
+        on = [i for i, f in enumerate(sc.faults) if f.onset_s - eps <= t < f.end_s - eps]
+        assert injector.active(t) == on, t
+        assert injector.labels(t) == " ".join(f"{i}:{sc.faults[i].kind}" for i in on)
+        bias = sum(sc.faults[i].strength() for i in on if sc.faults[i].kind == "odometry_bias")
+        assert injector.odometry_scale(t) == (1.0 + bias, 1.0)
+        delay = sum(sc.faults[i].strength() for i in on if sc.faults[i].kind == "latency_spike")
+        assert injector.extra_delay_s(t) == delay
+        injector.update(t)
+        friction = loop.plant.model.geom_friction[injector._friction_geoms, 0]
+        slip = 0.5 if 3 in on else 1.0
+        assert friction.tolist() == (injector._friction * slip).tolist()
+    loop.close()

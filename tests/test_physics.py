@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from agvsim import constants as names
+from agvsim.agv import RangeSensors, TrackDrive
 from agvsim.runner import run_scenario
 from agvsim.sim import Simulation
 from agvsim.world import build_model, unnamed_elements
@@ -128,3 +129,39 @@ def test_agv_mass_and_camera_height():
     assert data.cam(names.CAMERA).xpos[2] == pytest.approx(1.0)
     # looking straight up: MuJoCo cameras look along their -z
     assert data.cam(names.CAMERA).xmat.reshape(3, 3)[:, 2] == pytest.approx([0, 0, -1])
+
+
+def test_drive_blocks_match_one_step_at_a_time():
+    # The lag and the acceleration limit both bind here (a step from rest and a reversal).
+    sc = manual_scenario([(0.0, 0.6, 0.6)])
+    blocks, steps = (TrackDrive(sc.agv.motor, 0.002, 0.8) for _ in range(2))
+    for left, right in ((0.6, -0.9), (-0.3, 0.7), (0.0, 0.0)):
+        means = blocks.advance_in_blocks(left, right, 5, 2)
+        for mean in means:
+            one, two = steps.step(left, right), steps.step(left, right)
+            assert mean == ((one[0] + two[0]) / 2, (one[1] + two[1]) / 2)
+        assert (blocks.left_mps, blocks.right_mps) == (steps.left_mps, steps.right_mps)
+
+
+def test_a_wall_contact_is_named_and_track_floor_contacts_are_not():
+    sc = manual_scenario([(0.0, 0.6, 0.6)])
+    sim = Simulation(sc, np.random.default_rng(0))
+    for _ in range(10):
+        sim.step(0.0, 0.0)
+    assert sim.data.ncon > 0 and sim.blocking_contact() is None  # the tracks on the floor
+    # Put the AGV against the end wall: its body touches it.
+    wall = sim.model.geom("wall_end")
+    q = sim.model.jnt_qposadr[sim.model.joint(names.AGV_FREEJOINT).id]
+    sim.data.qpos[q] = sim.data.geom_xpos[wall.id][0] - wall.size[0] - 0.3
+    mujoco.mj_forward(sim.model, sim.data)
+    assert sim.blocking_contact() == "wall_end"
+
+
+def test_range_readings_clip_and_mark_no_return():
+    sc = manual_scenario([(0.0, 0.6, 0.6)])
+    cfg = sc.agv.range_sensors.model_copy(update={"noise_std_m": 0.0})
+    top = cfg.max_range_m
+    raw = np.array([-1.0, 0.0, 1.25, top, top + 1.0, -0.0])
+    readings = RangeSensors(cfg, np.random.default_rng(0)).read(raw)
+    assert readings.tolist() == [np.inf, 0.0, 1.25, np.inf, np.inf, 0.0]
+    assert readings.dtype == np.float64
