@@ -47,6 +47,9 @@ class FrameConditions:
     extra_noise_std: float = 0.0
 
 
+_NONE = FrameConditions()  # what no fault does to a frame
+
+
 def _active(fault: Fault, t: float) -> bool:
     return fault.onset_s - _EPS <= t < fault.end_s - _EPS
 
@@ -178,7 +181,7 @@ class FaultInjector:
         :meth:`update`.
         """
         if not self.faults:
-            return FrameConditions()
+            return _NONE
         scale = self._product("lighting_dim", t)
         dropped = False
         noise_var = 0.0

@@ -5,7 +5,10 @@ Prints, measured in one run with the variants interleaved over a few rounds:
   - per physics profile (agvsim.timing): the time of one control tick of ``Simulation.step``
     (drive model, surface-velocity writes, MuJoCo's steps, the camera refresh), the
     real-time factor of the physics alone, and the tick time over the reference's
-    (min / median over the rounds).
+    (min / median over the rounds);
+  - per profile, a whole tick of the plant and the loop's glue (``Loop.tick`` in manual mode,
+    no sensor: state, path errors, ranges, faults, encoders, contacts, the ``Tick``) against
+    the MuJoCo calls of the same tick alone, and the Python left over (tick - MuJoCo).
 
 Usage: python benchmarks/bench_physics.py [--seconds 10] [--rounds 5]
        [--scenario scenarios/manual_demo.yaml]
@@ -21,6 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from agvsim.loop import Loop
 from agvsim.scenario import load_scenario
 from agvsim.sim import Simulation
 
@@ -37,6 +41,27 @@ def tick_time(path: str, profile: str, seconds: float) -> float:
     for k in range(n_ticks):
         sim.step(0.6, 0.6 if k % 100 < 50 else 0.5)
     return (time.perf_counter() - t0) / n_ticks
+
+
+def plant_tick_split(path: str, profile: str, seconds: float) -> tuple[float, float]:
+    """(whole manual ``Loop.tick``, its MuJoCo calls alone), s per tick."""
+    scenario = load_scenario(path, [f"timing.profile={profile}", "mode=manual"])
+    loop = Loop(scenario, None, np.random.default_rng(0))
+    n_ticks = round(seconds / scenario.timing.control_period_s)
+    t0 = time.perf_counter()
+    for _ in range(n_ticks):
+        loop.tick()
+    tick = (time.perf_counter() - t0) / n_ticks
+    sim = loop.plant.sim
+    m, d, n = sim.model, sim.data, sim.steps_per_control
+    steps = (n - 1, 1) if sim.profile.per_tick else (1,) * n
+    t0 = time.perf_counter()
+    for _ in range(n_ticks):
+        for k in steps:
+            mujoco.mj_step(m, d, k)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+    return tick, (time.perf_counter() - t0) / n_ticks
 
 
 def main() -> None:
@@ -71,6 +96,19 @@ def main() -> None:
             f"{profile:9s} tick {best * 1e6:7.0f} µs  physics real-time factor "
             f"{period / best:6.1f}x  tick / reference: min {min(ratios):.2f} "
             f"median {statistics.median(ratios):.2f}"
+        )
+
+    split: dict[str, list[tuple[float, float]]] = {p: [] for p in PROFILES}
+    for _ in range(args.rounds):
+        for profile in PROFILES:
+            split[profile].append(plant_tick_split(args.scenario, profile, args.seconds))
+    for profile in PROFILES:
+        ticks, physics = zip(*split[profile], strict=True)
+        rest = [t - c for t, c in split[profile]]
+        print(
+            f"{profile:9s} plant + glue tick {min(ticks) * 1e6:6.0f} µs (median "
+            f"{statistics.median(ticks) * 1e6:.0f}): MuJoCo {min(physics) * 1e6:6.0f} µs, "
+            f"Python {min(rest) * 1e6:5.0f} µs (median {statistics.median(rest) * 1e6:.0f})"
         )
 
 
