@@ -203,7 +203,6 @@ class AnalyticSensor:
         self._zone_px = (
             float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
         )
-        self._centre = np.array([lens.cx, lens.cy])
         self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
         self._values_key = b""
         self._values = np.zeros(0)
