@@ -79,20 +79,26 @@ class Simulation:
         self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
         self.steps_per_control = scenario.physics_steps_per(scenario.timing.control_period_s)
 
+        # Views into the model, taken once (each attribute access builds a new wrapper).
+        self._opt = m.opt
+        self._surfacevel = m.geom_surfacevel
         self._track_left = m.geom(names.TRACK_LEFT_GEOM).id
         self._track_right = m.geom(names.TRACK_RIGHT_GEOM).id
         agv_body = m.body(names.AGV_BODY).id
         self._qpos = m.jnt_qposadr[m.joint(names.AGV_FREEJOINT).id]
         self._vel_adr = m.sensor_adr[m.sensor("base_vel").id]
         self._gyro_adr = m.sensor_adr[m.sensor("base_gyro").id]
-        self._range_adr = np.array([m.sensor_adr[m.sensor(s).id] for s in names.RANGE_SENSORS])
-        self._agv_geoms = np.flatnonzero(m.geom_bodyid == agv_body)
-        blocking = [
+        range_adr = [int(m.sensor_adr[m.sensor(s).id]) for s in names.RANGE_SENSORS]
+        first = range_adr[0]
+        # One slice when the rangefinders sit side by side in sensordata (they do: agv.xml).
+        contiguous = range_adr == list(range(first, first + len(range_adr)))
+        self._range_adr = slice(first, first + len(range_adr)) if contiguous else range_adr
+        self._agv_geoms = frozenset(np.flatnonzero(m.geom_bodyid == agv_body).tolist())
+        self._blocking_geoms = frozenset(
             i
             for i in range(m.ngeom)
             if (m.geom(i).name.startswith((names.WALL_PREFIX, names.OBSTACLE_PREFIX)))
-        ]
-        self._blocking_geoms = np.array(blocking, dtype=int)
+        )
         self._obstacle_mocap = [
             m.body_mocapid[m.body(f"{names.OBSTACLE_PREFIX}{i}").id]
             for i in range(len(scenario.obstacles))
@@ -123,28 +129,28 @@ class Simulation:
 
         Obstacles appear and disappear at control-period boundaries.
         """
-        m, d = self.model, self.data
-        surfacevel = m.geom_surfacevel
+        m, d, opt = self.model, self.data, self._opt
+        surfacevel = self._surfacevel
         left, right = self._track_left, self._track_right
         n, per_step = self.steps_per_control, self.drive_steps_per_physics
-        flags = m.opt.disableflags
+        flags = opt.disableflags
         # A surface moving -x pushes the body +x: a track speed v is a surface velocity -v.
         if self.profile.per_tick:
             v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, n * per_step)
             surfacevel[left, 0] = -v_left
             surfacevel[right, 0] = -v_right
             if n > 1:
-                m.opt.disableflags = flags | _SENSORS_OFF
+                opt.disableflags = flags | _SENSORS_OFF
                 mujoco.mj_step(m, d, n - 1)
-                m.opt.disableflags = flags
+                opt.disableflags = flags
             mujoco.mj_step(m, d)
         else:
             # The reference: the exact track speeds before every step, as MuJoCo always had them.
-            m.opt.disableflags = flags | _SENSORS_OFF
-            for k in range(n):
+            speeds = self.drive.advance_in_blocks(left_cmd_mps, right_cmd_mps, n, per_step)
+            opt.disableflags = flags | _SENSORS_OFF
+            for k, (v_left, v_right) in enumerate(speeds):
                 if k == n - 1:
-                    m.opt.disableflags = flags
-                v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, per_step)
+                    opt.disableflags = flags
                 surfacevel[left, 0] = -v_left
                 surfacevel[right, 0] = -v_right
                 mujoco.mj_step(m, d)
@@ -162,14 +168,15 @@ class Simulation:
     def state(self) -> AgvState:
         """Ground truth now."""
         d = self.data
-        q = d.qpos[self._qpos : self._qpos + 7]
+        q = d.qpos[self._qpos : self._qpos + 7].tolist()
+        sensors = d.sensordata
         return AgvState(
-            t_s=float(d.time),
-            x_m=float(q[0]),
-            y_m=float(q[1]),
+            t_s=d.time,
+            x_m=q[0],
+            y_m=q[1],
             yaw_rad=yaw_from_quat(q[3:7]),
-            speed_mps=float(d.sensordata[self._vel_adr]),
-            yaw_rate_rps=float(d.sensordata[self._gyro_adr + 2]),
+            speed_mps=float(sensors[self._vel_adr]),
+            yaw_rate_rps=float(sensors[self._gyro_adr + 2]),
             track_left_mps=self.drive.left_mps,
             track_right_mps=self.drive.right_mps,
         )
@@ -183,17 +190,24 @@ class Simulation:
         return self.ranges.read(self.data.sensordata[self._range_adr])
 
     def blocking_contact(self) -> str | None:
-        """Name of a wall or obstacle geom the AGV touches, or None."""
+        """Name of a wall or obstacle geom the AGV touches, or None.
+
+        The first such contact in MuJoCo's order. Most ticks hold only the tracks' contacts with
+        the floor: one set test on the contacts' geoms settles them.
+        """
         d = self.data
-        if d.ncon == 0:
+        ncon = d.ncon
+        if ncon == 0:
             return None
-        g1 = d.contact.geom1[: d.ncon]
-        g2 = d.contact.geom2[: d.ncon]
-        agv1 = np.isin(g1, self._agv_geoms)
-        agv2 = np.isin(g2, self._agv_geoms)
-        other = np.where(agv1, g2, np.where(agv2, g1, -1))
-        hit = other[np.isin(other, self._blocking_geoms)]
-        return self.model.geom(int(hit[0])).name if hit.size else None
+        pairs = d.contact.geom[:ncon].tolist()
+        blocking, agv = self._blocking_geoms, self._agv_geoms
+        if blocking.isdisjoint([g for pair in pairs for g in pair]):
+            return None
+        for g1, g2 in pairs:
+            other = g2 if g1 in agv else (g1 if g2 in agv else -1)
+            if other in blocking:
+                return self.model.geom(other).name
+        return None
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (empty when none)."""
