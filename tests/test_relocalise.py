@@ -161,22 +161,32 @@ def test_the_new_user_scenario_keeps_its_fix(seed):
     assert r["cross_track_rms_after_5s_m"] < 0.02
 
 
-def test_without_the_new_noise_the_search_ends_the_lock_out(monkeypatch):
-    """With the old EKF (no slip, no random walk) the estimate drifts in the first turn and the
-    gate rejects every fix; the search then finds the groups again and the run completes."""
-    import agvsim.sensing as sensing
+@pytest.mark.parametrize("noise", ["new", "old"])
+def test_the_search_ends_a_lock_out_the_gate_alone_keeps(noise, monkeypatch):
+    """A kidnap moves the estimate 0.3 m: the gate then rejects every correct fix, and with the
+    search held off for 250 frames the AGV stays stopped; with the search (after 5 frames) it
+    finds the groups again at once. Also with the old EKF noise (no slip, no random walk)."""
+    if noise == "old":
+        import agvsim.sensing as sensing
 
-    settings_cls = sensing.TrackerSettings
+        settings_cls = sensing.TrackerSettings
 
-    def old_noise(**kw: Any):
-        return settings_cls(**kw, slip_noise=0.0, random_walk_m=0.0, random_walk_rad=0.0)
+        def old_noise(**kw: Any):
+            return settings_cls(**kw, slip_noise=0.0, random_walk_m=0.0, random_walk_rad=0.0)
 
-    monkeypatch.setattr(sensing, "TrackerSettings", old_noise)
-    paper = _new_user(control={"base_speed_mps": 0.3, "max_turn_rate_dps": None})
-    r = run_scenario(paper, sensor="analytic").summary
-    assert r["completed"], r["terminated_reason"]
-    assert r["relocalisations"] >= 1
-    assert r["longest_without_fix_s"] < 1.0
+        monkeypatch.setattr(sensing, "TrackerSettings", old_noise)
+    kidnap = [{"kind": "estimate_jump", "onset_s": 3.0, "duration_s": 1.0, "magnitude": 0.3}]
+    runs = {}
+    for after in (250, 5):
+        perception = {**NEW_USER.get("perception", {}), "relocalise_after_frames": after}
+        scenario = _new_user(faults=kidnap, perception=perception)
+        runs[after] = run_scenario(scenario, sensor="analytic").summary
+    held_off, searching = runs[250], runs[5]
+    assert not held_off["completed"] and held_off["localisation_lost_stops"] == 1
+    assert held_off["longest_without_fix_s"] > 5.0
+    assert searching["completed"], searching["terminated_reason"]
+    assert searching["relocalisations"] >= 1
+    assert searching["longest_without_fix_s"] < 1.0
 
 
 def test_a_kidnap_is_reported_in_summary_trajectory_and_rerun(tmp_path):
