@@ -51,7 +51,12 @@ def _agvsim_import_graph() -> dict[str, set[str]]:
     graph = {}
     for name, p in files.items():
         deps = set()
-        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+        tree = ast.parse(p.read_text(encoding="utf-8"))
+        # Imports for type checkers only (``if TYPE_CHECKING:``) load nothing: no edge.
+        for node in ast.walk(tree):
+            if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+                node.body = []
+        for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 deps.update(a.name for a in node.names)
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

@@ -295,7 +295,9 @@ def test_two_processes_share_one_study_in_postgresql(tmp_path, postgres_url):
     assert set(states) == {optuna.trial.TrialState.COMPLETE}
     assert len({t.user_attrs["worker"] for t in study.trials}) == 2  # both processes ran trials
     best = [json.loads((tmp_path / n / "best.json").read_text()) for n in ("a", "b")]
-    last = max(best, key=lambda b: b["trials"])  # the process that finished last saw them all
+    # The process that finished last saw every trial complete (the other may have written its
+    # best.json while a trial of this one still ran: the same count of trials, fewer complete).
+    last = max(best, key=lambda b: (b["complete"], b["trials"]))
     assert last["trials"] == len(states)
     assert last["best_value"] == study.best_value
     assert last["best_params"] == study.best_params
