@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any, ClassVar
 
 import numpy as np
@@ -84,12 +85,13 @@ class Lens:
     def _unit_slope(self, theta: FloatArray) -> FloatArray:
         raise NotImplementedError
 
-    @property
+    # Worked out once per lens (it is frozen): the per-frame code reads them for every point.
+    @cached_property
     def half_fov_rad(self) -> float:
         """Largest imaged off-axis angle θ, in radians (fov/2)."""
         return math.radians(self.fov_deg) / 2
 
-    @property
+    @cached_property
     def max_radius_px(self) -> float:
         """Radius in pixels of the image circle, r(fov/2)."""
         return float(self.focal_px * self._unit_radius(np.float64(self.half_fov_rad)))

@@ -129,6 +129,10 @@ def rigid_fit(world: np.ndarray, cam: np.ndarray) -> tuple[float, float, float]:
     return tx, ty, wrap(theta)
 
 
+Plane = list[tuple[float, float]]
+PlaneJacobian = list[tuple[float, float, float, float]]
+
+
 def plane_with_jacobian(
     lens: Lens, uv: np.ndarray, heights_m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -151,22 +155,42 @@ def plane_with_jacobian(
     """
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     n = len(uv)
-    du = (uv[:, 0] - lens.cx).tolist()
-    dv = (uv[:, 1] - lens.cy).tolist()
+    heights = np.asarray(heights_m, dtype=np.float64).tolist()
+    if not isinstance(heights, list):  # one height for all
+        heights = [heights] * n
+    plane, jac = plane_points(lens, uv.tolist(), heights)
+    return np.array(plane).reshape(n, 2), np.array(jac).reshape(n, 2, 2)
+
+
+def plane_points(
+    lens: Lens, uv: list[list[float]], heights_m: list[float]
+) -> tuple[Plane, PlaneJacobian]:
+    """:func:`plane_with_jacobian` on plain floats (the per-frame form).
+
+    Args:
+        lens: the lens model.
+        uv: N pixels (u, v).
+        heights_m: N plane heights above the lens centre.
+
+    Returns:
+        N plane points (X, Y) and N Jacobians (∂X/∂u, ∂X/∂v, ∂Y/∂u, ∂Y/∂v), NaN where the ray
+        misses the plane or the pixel is outside the image circle.
+    """
+    cx, cy = lens.cx, lens.cy
+    du = [p[0] - cx for p in uv]
+    dv = [p[1] - cy for p in uv]
     r = [math.hypot(a, b) for a, b in zip(du, dv, strict=True)]
     # The lens' inverse and slope once for all points, the rest on plain floats.
     theta = lens.radius_to_theta(np.array(r))
     slope = lens.radius_slope(theta).tolist()
-    heights = np.asarray(heights_m, dtype=np.float64).tolist()
-    if not isinstance(heights, list):  # one height for all
-        heights = [heights] * n
     nan = math.nan
-    plane, jac = [], []
-    for k, (t, h) in enumerate(zip(theta.tolist(), heights, strict=True)):
+    plane: Plane = []
+    jac: PlaneJacobian = []
+    for k, (t, h) in enumerate(zip(theta.tolist(), heights_m, strict=True)):
         cos = math.cos(t)
         if not cos > 1e-9:  # the ray misses the plane, or the pixel is outside the circle
             plane.append((nan, nan))
-            jac.append(((nan, nan), (nan, nan)))
+            jac.append((nan, nan, nan, nan))
             continue
         x, y, rk, dtheta_dr = du[k], dv[k], r[k], 1.0 / slope[k]
         if rk == 0.0:  # on the axis: tan θ / r → θ′(0)
@@ -176,8 +200,8 @@ def plane_with_jacobian(
             g, gp_r = h * tan / rk, h * (rk * dtheta_dr / (cos * cos) - tan) / rk**3  # g, g′/r
         cross = gp_r * x * y
         plane.append((g * x, g * y))
-        jac.append(((g + gp_r * x * x, cross), (cross, g + gp_r * y * y)))
-    return np.array(plane).reshape(n, 2), np.array(jac).reshape(n, 2, 2)
+        jac.append((g + gp_r * x * x, cross, cross, g + gp_r * y * y))
+    return plane, jac
 
 
 def propagate_pose(
@@ -235,6 +259,13 @@ class Localiser:
         heights = np.asarray(world_xyz, dtype=np.float64)[:, 2] - self.mount.height_m
         return plane_with_jacobian(self.mount.lens, uv, heights)
 
+    def plane_points(
+        self, heights_m: list[float], uv: list[list[float]]
+    ) -> tuple[Plane, PlaneJacobian]:
+        """:meth:`plane` on plain floats: the beacons' map heights (m) and their pixels."""
+        h0 = self.mount.height_m
+        return plane_points(self.mount.lens, uv, [z - h0 for z in heights_m])
+
     def locate(self, world_xyz: np.ndarray, uv: np.ndarray) -> PoseEstimate | None:
         """The AGV pose from N ≥ 2 beacons.
 
@@ -248,23 +279,26 @@ class Localiser:
         world_xyz = np.asarray(world_xyz, dtype=np.float64)
         if len(world_xyz) < 2:
             return None
-        return self.locate_on_plane(world_xyz, *self.plane(world_xyz, uv))
+        world = world_xyz.tolist()
+        plane, jac = self.plane_points([w[2] for w in world], np.asarray(uv).tolist())
+        return self.locate_on_plane(world, plane, jac)
 
     def locate_on_plane(
-        self, world_xyz: np.ndarray, plane: np.ndarray, jac: np.ndarray
+        self, world_xyz: list[list[float]], plane: Plane, jac: PlaneJacobian
     ) -> PoseEstimate | None:
-        """:meth:`locate` from plane coordinates already worked out by :meth:`plane`.
+        """:meth:`locate` from plane coordinates already worked out by :meth:`plane_points`.
 
         Args:
-            world_xyz: (N, 3) map positions of the measured beacons.
-            plane: (N, 2) their plane coordinates.
-            jac: (N, 2, 2) d(plane)/d(pixel).
+            world_xyz: N map positions (x, y, z) of the measured beacons.
+            plane: their N plane coordinates.
+            jac: their N d(plane)/d(pixel) (:func:`plane_points`).
         """
         n = len(plane)
-        if n < 2 or not (np.isfinite(plane).all() and np.isfinite(jac).all()):
+        # NaN and inf fail the comparison: a ray off the plane makes no fix.
+        if n < 2 or not all(abs(a) < math.inf for p in (*plane, *jac) for a in p):
             return None
-        wx, wy = world_xyz[:, 0].tolist(), world_xyz[:, 1].tolist()
-        cx, cy = plane[:, 0].tolist(), plane[:, 1].tolist()
+        wx, wy = [w[0] for w in world_xyz], [w[1] for w in world_xyz]
+        cx, cy = [p[0] for p in plane], [p[1] for p in plane]
         if n == 2:
             x0, y0, theta = eq6_two_beacons((wx[0], wy[0]), (wx[1], wy[1]), (cx[0], cy[0]),
                                             (cx[1], cy[1]))  # fmt: skip
@@ -282,9 +316,7 @@ class Localiser:
         e0, e1 = s * ox + c * oy, -(c * ox - s * oy)  # ∂p/∂yaw
         # Σ_k J_k J_kᵀ, J_k = ∂pose/∂plane_k (3×2) · ∂plane_k/∂pixel_k (2×2).
         c00 = c01 = c02 = c11 = c12 = c22 = 0.0
-        for (gxx, gxy, gyx, gyy, hx, hy), ((pxu, pxv), (pyu, pyv)) in zip(
-            grads, jac.tolist(), strict=True
-        ):
+        for (gxx, gxy, gyx, gyy, hx, hy), (pxu, pxv, pyu, pyv) in zip(grads, jac, strict=True):
             rxx, rxy, ryx, ryy = gxx + e0 * hx, gxy + e0 * hy, gyx + e1 * hx, gyy + e1 * hy
             ju0, jv0 = rxx * pxu + rxy * pyu, rxx * pxv + rxy * pyv
             ju1, jv1 = ryx * pxu + ryy * pyu, ryx * pxv + ryy * pyv

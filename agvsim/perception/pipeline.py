@@ -29,7 +29,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agvsim.perception.geometry import CameraMount, LandmarkMap, wrap
-from agvsim.perception.localiser import Localiser, PoseEstimate, PoseFilter
+from agvsim.perception.localiser import (
+    Localiser,
+    Plane,
+    PlaneJacobian,
+    PoseEstimate,
+    PoseFilter,
+)
 from agvsim.perception.recogniser import Candidate, Recogniser
 from agvsim.perception.relocalise import GroupSearch, distance_tolerance
 from agvsim.perception.tracker import ColourParticleFilter
@@ -149,6 +155,11 @@ class Perception:
         ]
         xy = self._xyz[:, :2]
         self._d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        # The per-frame code runs on plain floats: the map, its distances and their plain
+        # tolerances as nested lists.
+        self._xyz_rows = self._xyz.tolist()
+        self._d_map_rows = self._d_map.tolist()
+        self._plain_tol = distance_tolerance(self._d_map, 0.0, 0.0).tolist()
         depth = self._xyz[:, 2].mean() if len(self._xyz) else 0.0
         self._px_per_m = mount.lens.focal_px / max(depth - mount.height_m, 0.3)
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
@@ -353,8 +364,11 @@ class Perception:
             measured, reinits = self._track(hsv, candidates, predicted, wanted, pix)
             keep, plane, jac = self._consistent(measured)
             if len(keep) >= 2:
-                ids = [measured[k].id for k in keep]
-                fix = self.localiser.locate_on_plane(self._xyz[ids], plane[keep], jac[keep])
+                xyz = self._xyz_rows
+                fix = self.localiser.locate_on_plane(
+                    [xyz[measured[k].id] for k in keep], [plane[k] for k in keep],
+                    [jac[k] for k in keep],
+                )  # fmt: skip
                 if fix is not None and not self._plausible(fix, predicted):
                     fix = None  # inconsistent with where we are: a wrong association
             if fix is not None:
@@ -390,9 +404,7 @@ class Perception:
             trusted=self._trusted,
         )  # fmt: skip
 
-    def _consistent(
-        self, measured: list[TrackedBeacon]
-    ) -> tuple[list[int], np.ndarray, np.ndarray]:
+    def _consistent(self, measured: list[TrackedBeacon]) -> tuple[list[int], Plane, PlaneJacobian]:
         """Drops beacons whose distances on the ceiling to the others disagree with the map.
 
         A wrong association (a false detection taken for a beacon) shows as pairs whose measured
@@ -400,19 +412,22 @@ class Perception:
 
         Returns:
             The indices into ``measured`` of the beacons kept, and all measured beacons' plane
-            coordinates (N, 2) and d(plane)/d(pixel) (N, 2, 2), for the localiser.
+            coordinates and d(plane)/d(pixel) (:func:`~agvsim.perception.localiser.plane_points`),
+            for the localiser.
         """
         ids = [m.id for m in measured]
         n = len(ids)
         if not n:
-            return [], np.zeros((0, 2)), np.zeros((0, 2, 2))
-        plane, jac = self.localiser.plane(self._xyz[ids], np.array([m.uv for m in measured]))
-        px, py = plane[:, 0].tolist(), plane[:, 1].tolist()
-        d_map = self._d_map[ids][:, ids]
-        dm = d_map.tolist()
-        off = [[abs(math.hypot(px[i] - px[j], py[i] - py[j]) - dm[i][j]) for j in range(n)]
-               for i in range(n)]  # fmt: skip
-        plain = distance_tolerance(d_map, 0.0, 0.0).tolist()
+            return [], [], []
+        xyz = self._xyz_rows
+        plane, jac = self.localiser.plane_points(
+            [xyz[i][2] for i in ids], [m.uv.tolist() for m in measured]
+        )
+        d_map, tol = self._d_map_rows, self._plain_tol
+        dm = [[d_map[a][b] for b in ids] for a in ids]
+        plain = [[tol[a][b] for b in ids] for a in ids]
+        off = [[abs(math.hypot(pi[0] - pj[0], pi[1] - pj[1]) - dm[i][j])
+                for j, pj in enumerate(plane)] for i, pi in enumerate(plane)]  # fmt: skip
         widened = None
         keep = list(range(n))
         while len(keep) >= 2:
@@ -423,8 +438,8 @@ class Perception:
             # The noise term only widens the tolerance: it is worked out (from the Jacobians)
             # only when the plain tolerance finds a disagreement.
             if widened is None:
-                sigma = self.settings.pixel_std_px * _spectral_norm(jac)
-                widened = distance_tolerance(d_map, sigma[:, None], sigma[None, :]).tolist()
+                sigma = self.settings.pixel_std_px * _spectral_norm(np.array(jac).reshape(n, 2, 2))
+                widened = distance_tolerance(np.array(dm), sigma[:, None], sigma[None, :]).tolist()
             bad = [sum(not off[i][j] <= widened[i][j] for j in keep) for i in keep]
             if not any(bad):
                 return keep, plane, jac
