@@ -84,10 +84,6 @@ def longest_without_fix(trajectory: ColumnLog) -> float | None:
     return float(max(ages)) if ages else None
 
 
-def _opt_float(value: float | None) -> float | None:
-    return None if value is None else float(value)
-
-
 @dataclass
 class PerceptionStats:
     """Per-frame diagnostics of perception against ground truth, accumulated over a run.
@@ -134,21 +130,23 @@ class PerceptionStats:
         for b in out.beacons:
             gt = truth_uv[b.id]
             if gt is not None:
-                errors.append(float(math.hypot(b.uv[0] - gt[0], b.uv[1] - gt[1])))
+                u, v = b.uv.tolist()
+                errors.append(math.hypot(u - gt[0], v - gt[1]))
         self.pixel_errors += errors
         pos = head = None
+        est = fix = (None, None, None)
         if out.estimate is not None:
-            e = out.estimate.pose
-            pos = math.hypot(e[0] - truth_pose[0], e[1] - truth_pose[1])
-            head = wrap(e[2] - truth_pose[2])
+            est = out.estimate.pose.tolist()
+            pos = math.hypot(est[0] - truth_pose[0], est[1] - truth_pose[1])
+            head = wrap(est[2] - truth_pose[2])
             self.position_errors.append(pos)
             self.heading_errors.append(head)
-        fix = out.fix.pose if out.fix is not None else (None, None, None)
-        est = out.estimate.pose if out.estimate is not None else (None, None, None)
+        if out.fix is not None:
+            fix = out.fix.pose.tolist()
         self.log.append((
             round(truth_t_s, 9), len(out.candidates), len(out.beacons),
-            " ".join(str(b.id) for b in out.beacons), " ".join(map(str, out.groups)),
-            int(out.fix is not None), *map(_opt_float, fix), *map(_opt_float, est), pos, head,
+            " ".join([str(b.id) for b in out.beacons]), " ".join(map(str, out.groups)),
+            int(out.fix is not None), *fix, *est, pos, head,
             max(errors) if errors else None, out.reinits, int(relocalised),
         ))  # fmt: skip
 

@@ -30,7 +30,7 @@ from agvsim.control.manual import ManualSchedule
 from agvsim.control.navigator import Navigator, NavigatorSettings, OperatorAction
 from agvsim.control.pid import IncrementalGains
 from agvsim.perception.lens import Lens
-from agvsim.perception.localiser import PoseEstimate, propagate_pose
+from agvsim.perception.localiser import PoseEstimate, propagate
 from agvsim.perception.pipeline import Perception, PerceptionOutput
 from agvsim.records import Status
 from agvsim.scenario import Scenario
@@ -210,10 +210,13 @@ class OnboardComputer:
             return None, (0 if self._perception is not None else None)
         exposed, est, n = self._delivered
         pose = est.pose
+        x, y, yaw = pose.tolist()
+        moved = False
         for t_read, left, right in self._odometry:
             if t_read > exposed + 1e-9:
-                pose = propagate_pose(pose, left, right, self.period, self._gauge)
-        return pose, n
+                x, y, yaw = propagate(x, y, yaw, left, right, self.period, self._gauge)
+                moved = True
+        return (np.array([x, y, yaw]) if moved else pose), n
 
     def decide(
         self, t: float, ranges: np.ndarray, command: tuple[float, float] | None = None

@@ -108,31 +108,39 @@ class Navigator:
         self._clear_since: float | None = None
         self._next_op = 0
         self.status = "start"
+        # Each segment's start, unit direction, length and yaw, and the turn at its end, once.
+        wp = path.waypoints
+        self._segments = []
+        for i in range(len(wp) - 1):
+            a, d = wp[i], wp[i + 1] - wp[i]
+            length = float(np.hypot(*d))
+            d = d / length
+            self._segments.append((a, d, length, math.atan2(d[1], d[0])))
+        self._corners = [
+            float(wrap_angle(self._segments[i + 1][3] - self._segments[i][3]))
+            if i + 1 < len(self._segments)
+            else 0.0
+            for i in range(len(self._segments))
+        ]
 
     # --- geometry of the current segment ------------------------------------------------------
 
     def _segment(self, i: int) -> tuple[np.ndarray, np.ndarray, float]:
-        a, b = self.path.waypoints[i], self.path.waypoints[i + 1]
-        d = b - a
-        length = float(np.hypot(*d))
-        return a, d / length, length
+        a, d, length, _ = self._segments[i]
+        return a, d, length
 
     def _errors(self, pose: np.ndarray, i: int) -> tuple[float, float, float]:
         """(along, cross-track, heading error) of the pose against segment ``i``."""
-        a, d, _ = self._segment(i)
+        a, d, _, direction = self._segments[i]
         rel = pose[:2] - a
         along = float(rel @ d)
         cross = float(d[0] * rel[1] - d[1] * rel[0])
-        heading = float(wrap_angle(pose[2] - math.atan2(d[1], d[0])))
+        heading = float(wrap_angle(float(pose[2]) - direction))
         return along, cross, heading
 
     def _corner_angle(self, i: int) -> float:
         """Turn at the end of segment ``i`` (0 at the goal)."""
-        if i + 1 >= len(self.path.waypoints) - 1:
-            return 0.0
-        _, d0, _ = self._segment(i)
-        _, d1, _ = self._segment(i + 1)
-        return float(wrap_angle(math.atan2(d1[1], d1[0]) - math.atan2(d0[1], d0[0])))
+        return self._corners[i]
 
     # --- the tick -------------------------------------------------------------------------------
 

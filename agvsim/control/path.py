@@ -29,6 +29,8 @@ class PathErrors:
 
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wraps angles to (-π, π]."""
+    if isinstance(angle, float):  # a scalar on plain floats (Python's % is NumPy's mod)
+        return math.pi - (math.pi - angle) % (2.0 * math.pi)
     return np.pi - np.mod(np.pi - np.asarray(angle), 2.0 * np.pi)
 
 
@@ -53,6 +55,13 @@ class Polyline:
         self._dir = seg / lengths[:, None]
         self._s0 = np.concatenate([[0.0], np.cumsum(lengths)])
         self.length_m = float(self._s0[-1])
+        # Per segment, on plain floats for :meth:`errors`: start, direction, length, arc length
+        # at its start and its yaw.
+        self._rows = [
+            (*pts[i].tolist(), *self._dir[i].tolist(), float(lengths[i]), float(self._s0[i]),
+             float(np.arctan2(self._dir[i, 1], self._dir[i, 0])))
+            for i in range(len(seg))
+        ]  # fmt: skip
 
     def _segment_at(self, s_m: float) -> int:
         return int(np.clip(np.searchsorted(self._s0, s_m, side="right") - 1, 0, len(self._seg) - 1))
@@ -70,22 +79,28 @@ class Polyline:
 
     def errors(self, x: float, y: float, yaw: float) -> PathErrors:
         """Cross-track and heading error of the pose (x, y, yaw) against the closest path point."""
-        p = np.array([x, y]) - self.waypoints[:-1]
-        t = np.clip(np.einsum("ij,ij->i", p, self._dir), 0.0, self._seg_len)
-        closest = self.waypoints[:-1] + self._dir * t[:, None]
-        dist = np.hypot(x - closest[:, 0], y - closest[:, 1])
-        i = int(np.argmin(dist))
-        rel = np.array([x, y]) - closest[i]
+        # A loop over the few segments; distances with NumPy's hypot (the closest of two nearly
+        # equal ones decides the segment at a corner).
+        best = None
+        best_d = math.inf
+        last = len(self._rows) - 1
+        for i, (ax, ay, dx, dy, length, s0, path_yaw) in enumerate(self._rows):
+            t = min(max((x - ax) * dx + (y - ay) * dy, 0.0), length)
+            qx, qy = ax + dx * t, ay + dy * t
+            d = _hypot(x - qx, y - qy)
+            if d < best_d or best is None:
+                best, best_d = (i, t, qx, qy, dx, dy, length, s0, path_yaw), d
+        i, t, qx, qy, dx, dy, length, s0, path_yaw = best
         # 2-D cross product dir × rel: positive when the point is to the left of the direction.
-        r = float(self._dir[i, 0] * rel[1] - self._dir[i, 1] * rel[0])
-        at_corner = (t[i] <= 0.0 and i > 0) or (t[i] >= self._seg_len[i] and i < len(t) - 1)
-        if at_corner:
+        r = dx * (y - qy) - dy * (x - qx)
+        if (t <= 0.0 and i > 0) or (t >= length and i < last):
             # Nearest to a corner vertex: the error is the distance to it (with the side's sign),
             # not the offset from the segment's extension.
-            r = math.copysign(float(dist[i]), r if r != 0.0 else 1.0)
-        path_yaw = float(np.arctan2(self._dir[i, 1], self._dir[i, 0]))
+            r = math.copysign(float(best_d), r if r != 0.0 else 1.0)
         return PathErrors(
-            s_m=float(self._s0[i] + t[i]),
-            cross_track_m=r,
-            heading_err_rad=float(wrap_angle(yaw - path_yaw)),
+            s_m=s0 + t, cross_track_m=r, heading_err_rad=wrap_angle(float(yaw) - path_yaw)
         )
+
+
+def _hypot(a: float, b: float) -> np.float64:
+    return np.hypot(a, b)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -208,12 +209,17 @@ def propagate_pose(
     pose: np.ndarray, v_left: float, v_right: float, dt: float, gauge_m: float
 ) -> np.ndarray:
     """Differential-drive dead reckoning over ``dt`` (midpoint yaw): (x, y, yaw) → (x, y, yaw)."""
+    return np.array(propagate(*pose.tolist(), v_left, v_right, dt, gauge_m))
+
+
+def propagate(
+    x: float, y: float, yaw: float, v_left: float, v_right: float, dt: float, gauge_m: float
+) -> tuple[float, float, float]:
+    """:func:`propagate_pose` on plain floats."""
     v = 0.5 * (v_left + v_right)
     w = (v_right - v_left) / gauge_m
-    mid = pose[2] + 0.5 * w * dt
-    return np.array(
-        [pose[0] + v * math.cos(mid) * dt, pose[1] + v * math.sin(mid) * dt, wrap(pose[2] + w * dt)]
-    )
+    mid = yaw + 0.5 * w * dt
+    return x + v * math.cos(mid) * dt, y + v * math.sin(mid) * dt, wrap(yaw + w * dt)
 
 
 @dataclass(frozen=True)
@@ -295,7 +301,7 @@ class Localiser:
         """
         n = len(plane)
         # NaN and inf fail the comparison: a ray off the plane makes no fix.
-        if n < 2 or not all(abs(a) < math.inf for p in (*plane, *jac) for a in p):
+        if n < 2 or not all(map(math.isfinite, chain.from_iterable((*plane, *jac)))):
             return None
         wx, wy = [w[0] for w in world_xyz], [w[1] for w in world_xyz]
         cx, cy = [p[0] for p in plane], [p[1] for p in plane]

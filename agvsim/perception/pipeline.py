@@ -202,8 +202,9 @@ class Perception:
     def _choose_groups(self, theta: np.ndarray, pose: np.ndarray) -> tuple[int, ...]:
         zone = self.settings.valid_zone_rad
         th = theta.tolist()
-        worst = [max((th[i] for i in m), default=-math.inf) for m in self._members]
-        in_zone = [g for g, m in enumerate(self._members) if all(th[i] <= zone for i in m)]
+        # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image).
+        worst = [max([th[i] for i in m], default=-math.inf) for m in self._members]
+        in_zone = [g for g, w in enumerate(worst) if w <= zone]
         if not in_zone:
             self._current_group = None
             return ()
