@@ -26,8 +26,7 @@ import numpy as np
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, wrap
 from agvsim.perception.lens import Lens
 
-_EYE3 = np.eye(3)
-_R_FLOOR = np.eye(3) * 1e-10  # keeps a perfect fix's covariance invertible
+_R_FLOOR = 1e-10  # on the diagonal: keeps a perfect fix's covariance invertible
 
 
 def eq6_two_beacons(
@@ -430,13 +429,79 @@ class PoseFilter:
         The measurement is the pose itself (H = I); the covariance update is Joseph's form,
         P ← (I − K) P (I − K)ᵀ + K R Kᵀ, as filterpy's ``ExtendedKalmanFilter.update``.
         """
-        p = self._p
-        r = fix.cov + _R_FLOOR
-        k = p @ np.linalg.inv(p + r)
-        y = fix.pose - self._x
-        y[2] = wrap(float(y[2]))
-        x = self._x + k @ y
-        x[2] = wrap(float(x[2]))
-        i_k = _EYE3 - k
-        self._x = x
-        self._p = i_k @ p @ i_k.T + k @ r @ k.T
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._p.tolist()
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = fix.cov.tolist()
+        r00, r11, r22 = r00 + _R_FLOOR, r11 + _R_FLOOR, r22 + _R_FLOOR
+        # S = P + R, K = P S⁻¹ (S⁻¹ by its adjugate).
+        s00, s01, s02, s10, s11, s12, s20, s21, s22 = (
+            p00 + r00, p01 + r01, p02 + r02, p10 + r10, p11 + r11, p12 + r12,
+            p20 + r20, p21 + r21, p22 + r22,
+        )  # fmt: skip
+        a00, a01, a02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
+        a10, a11, a12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
+        a20, a21, a22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
+        det = s00 * a00 + s01 * a10 + s02 * a20
+        if det == 0.0:
+            raise np.linalg.LinAlgError("singular innovation covariance")
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
+            a00 / det, a01 / det, a02 / det, a10 / det, a11 / det, a12 / det,
+            a20 / det, a21 / det, a22 / det,
+        )  # fmt: skip
+        k00 = p00 * a00 + p01 * a10 + p02 * a20
+        k01 = p00 * a01 + p01 * a11 + p02 * a21
+        k02 = p00 * a02 + p01 * a12 + p02 * a22
+        k10 = p10 * a00 + p11 * a10 + p12 * a20
+        k11 = p10 * a01 + p11 * a11 + p12 * a21
+        k12 = p10 * a02 + p11 * a12 + p12 * a22
+        k20 = p20 * a00 + p21 * a10 + p22 * a20
+        k21 = p20 * a01 + p21 * a11 + p22 * a21
+        k22 = p20 * a02 + p21 * a12 + p22 * a22
+        x0, x1, x2 = self._x.tolist()
+        f0, f1, f2 = fix.pose.tolist()
+        y0, y1, y2 = f0 - x0, f1 - x1, wrap(f2 - x2)
+        self._x = np.array([
+            x0 + k00 * y0 + k01 * y1 + k02 * y2,
+            x1 + k10 * y0 + k11 * y1 + k12 * y2,
+            wrap(x2 + k20 * y0 + k21 * y1 + k22 * y2),
+        ])  # fmt: skip
+        # Joseph's form with M = I − K: P ← M P Mᵀ + K R Kᵀ, written out.
+        m00, m01, m02 = 1.0 - k00, -k01, -k02
+        m10, m11, m12 = -k10, 1.0 - k11, -k12
+        m20, m21, m22 = -k20, -k21, 1.0 - k22
+        q00 = m00 * p00 + m01 * p10 + m02 * p20
+        q01 = m00 * p01 + m01 * p11 + m02 * p21
+        q02 = m00 * p02 + m01 * p12 + m02 * p22
+        q10 = m10 * p00 + m11 * p10 + m12 * p20
+        q11 = m10 * p01 + m11 * p11 + m12 * p21
+        q12 = m10 * p02 + m11 * p12 + m12 * p22
+        q20 = m20 * p00 + m21 * p10 + m22 * p20
+        q21 = m20 * p01 + m21 * p11 + m22 * p21
+        q22 = m20 * p02 + m21 * p12 + m22 * p22
+        w00 = k00 * r00 + k01 * r10 + k02 * r20
+        w01 = k00 * r01 + k01 * r11 + k02 * r21
+        w02 = k00 * r02 + k01 * r12 + k02 * r22
+        w10 = k10 * r00 + k11 * r10 + k12 * r20
+        w11 = k10 * r01 + k11 * r11 + k12 * r21
+        w12 = k10 * r02 + k11 * r12 + k12 * r22
+        w20 = k20 * r00 + k21 * r10 + k22 * r20
+        w21 = k20 * r01 + k21 * r11 + k22 * r21
+        w22 = k20 * r02 + k21 * r12 + k22 * r22
+        self._p = np.array(
+            [
+                [
+                    q00 * m00 + q01 * m01 + q02 * m02 + w00 * k00 + w01 * k01 + w02 * k02,
+                    q00 * m10 + q01 * m11 + q02 * m12 + w00 * k10 + w01 * k11 + w02 * k12,
+                    q00 * m20 + q01 * m21 + q02 * m22 + w00 * k20 + w01 * k21 + w02 * k22,
+                ],
+                [
+                    q10 * m00 + q11 * m01 + q12 * m02 + w10 * k00 + w11 * k01 + w12 * k02,
+                    q10 * m10 + q11 * m11 + q12 * m12 + w10 * k10 + w11 * k11 + w12 * k12,
+                    q10 * m20 + q11 * m21 + q12 * m22 + w10 * k20 + w11 * k21 + w12 * k22,
+                ],
+                [
+                    q20 * m00 + q21 * m01 + q22 * m02 + w20 * k00 + w21 * k01 + w22 * k02,
+                    q20 * m10 + q21 * m11 + q22 * m12 + w20 * k10 + w21 * k11 + w22 * k12,
+                    q20 * m20 + q21 * m21 + q22 * m22 + w20 * k20 + w21 * k21 + w22 * k22,
+                ],
+            ]
+        )
