@@ -109,8 +109,24 @@ class CameraMount:
 
     def to_camera(self, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
         """World points (N, 3) to camera-frame points (N, 3) for the AGV pose (x, y, yaw)."""
-        rot, origin = self.camera_pose(pose)
-        return (np.asarray(points) - origin) @ rot
+        pose = np.asarray(pose, dtype=np.float64).tolist()
+        rows = np.asarray(points, dtype=np.float64).reshape(-1, 3).tolist()
+        return np.array(self.camera_points(pose, rows)).reshape(-1, 3)
+
+    def camera_points(
+        self, pose: list[float], points: list[list[float]]
+    ) -> list[tuple[float, float, float]]:
+        """:meth:`to_camera` on plain floats: pose (x, y, yaw), N world points (x, y, z)."""
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy = self.offset_xy_m
+        x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, self.height_m
+        # The columns of camera_pose's rotation: camera x = body +y, camera y = body −x.
+        out = []
+        for px, py, pz in points:
+            dx, dy = px - x0, py - y0
+            out.append((c * dy - s * dx, -c * dx - s * dy, pz - h))
+        return out
 
     def project(self, pose: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) to pixels (N, 2) and off-axis angles θ (N,) in radians."""

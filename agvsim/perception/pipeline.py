@@ -199,9 +199,10 @@ class Perception:
 
     # --- groups --------------------------------------------------------------------------------
 
-    def _choose_groups(self, theta: np.ndarray, pose: np.ndarray) -> tuple[int, ...]:
+    def _choose_groups(self, theta: list[float], pose: np.ndarray) -> tuple[int, ...]:
+        """The groups to track, from each beacon's off-axis angle (inf: not imaged)."""
         zone = self.settings.valid_zone_rad
-        th = theta.tolist()
+        th = theta
         # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image).
         worst = [max([th[i] for i in m], default=-math.inf) for m in self._members]
         in_zone = [g for g, w in enumerate(worst) if w <= zone]
@@ -277,7 +278,7 @@ class Perception:
         candidates: list[Candidate],
         predicted: PoseEstimate,
         wanted: list,
-        pix: np.ndarray,
+        pix: dict[int, list[float]],
     ) -> tuple[list[TrackedBeacon], int]:
         """Steps 3: the wanted beacons measured (filters validated by the recogniser)."""
         measured: list[TrackedBeacon] = []
@@ -286,14 +287,14 @@ class Perception:
         cands = _candidate_rows(candidates)
         gate_a, gate_b = self._gate_terms(predicted)
         for beacon in wanted:
-            u, v = pix[beacon.id].tolist()
+            u, v = pix[beacon.id]
             gate = _gate_px(gate_a, gate_b, math.hypot(u - lens.cx, v - lens.cy))
             if hsv is None:  # analytic detections: association only
                 c = self._nearest(cands, beacon.colour, u, v, gate)
                 if c is not None:
                     measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
                 continue
-            pred_uv = pix[beacon.id]
+            pred_uv = np.array(pix[beacon.id])
             radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
             pf = self._filters.get(beacon.id)
             step_uv = None
@@ -355,10 +356,24 @@ class Perception:
         reinits = 0
         groups: tuple[int, ...] = ()
         if self._trusted:
-            pix, theta = self.mount.project(predicted.pose, self._xyz)
-            theta = np.where(np.isfinite(pix[:, 0]), theta, np.inf)
+            # Every beacon's off-axis angle (inf where not imaged) chooses the groups; only the
+            # wanted beacons are projected.
+            cam = self.mount.camera_points(predicted.pose.tolist(), self._xyz_rows)
+            edge, inf = self.mount.lens.half_fov_rad, math.inf
+            theta = [
+                t if (t := math.atan2(math.hypot(a, b), z)) <= edge else inf for a, b, z in cam
+            ]
             groups = self._choose_groups(theta, predicted.pose)
             wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
+            pix = dict(
+                zip(
+                    [b.id for b in wanted],
+                    self.mount.lens.project(np.array([cam[b.id] for b in wanted])).tolist()
+                    if wanted
+                    else [],
+                    strict=True,
+                )
+            )
             wanted_ids = {b.id for b in wanted}
             for bid in [bid for bid in self._filters if bid not in wanted_ids]:
                 del self._filters[bid]
