@@ -96,6 +96,16 @@ class Lens:
         """Radius in pixels of the image circle, r(fov/2)."""
         return float(self.focal_px * self._unit_radius(np.float64(self.half_fov_rad)))
 
+    @cached_property
+    def _theta_edge(self) -> float:
+        return self.half_fov_rad * (1 + _EDGE_TOL)
+
+    @cached_property
+    def _radius_edge(self) -> float:
+        return self.max_radius_px * (1 + _EDGE_TOL)
+
+    # The radial maps run per frame on a few points: the masking is skipped when every point is
+    # in range (the result is the same).
     def theta_to_radius(self, theta: ArrayLike) -> FloatArray:
         """Radial mapping r(θ).
 
@@ -106,7 +116,9 @@ class Lens:
             Radii in pixels, same shape as `theta`; NaN where θ lies outside [0, fov/2].
         """
         t = np.asarray(theta, dtype=np.float64)
-        ok = (t >= 0) & (t <= self.half_fov_rad * (1 + _EDGE_TOL))
+        ok = (t >= 0) & (t <= self._theta_edge)
+        if ok.all():
+            return self.focal_px * self._unit_radius(t)
         return np.where(ok, self.focal_px * self._unit_radius(np.where(ok, t, 0.0)), np.nan)
 
     def radius_slope(self, theta: ArrayLike) -> FloatArray:
@@ -119,7 +131,9 @@ class Lens:
             dr/dθ, same shape as `theta`; NaN where θ lies outside [0, fov/2].
         """
         t = np.asarray(theta, dtype=np.float64)
-        ok = (t >= 0) & (t <= self.half_fov_rad * (1 + _EDGE_TOL))
+        ok = (t >= 0) & (t <= self._theta_edge)
+        if ok.all():
+            return self.focal_px * self._unit_slope(t)
         return np.where(ok, self.focal_px * self._unit_slope(np.where(ok, t, 0.0)), np.nan)
 
     def radius_to_theta(self, r: ArrayLike) -> FloatArray:
@@ -133,10 +147,12 @@ class Lens:
             [0, max_radius_px].
         """
         r = np.asarray(r, dtype=np.float64)
-        r_max = self.max_radius_px
-        ok = (r >= 0) & (r <= r_max * (1 + _EDGE_TOL))
-        rho = np.clip(np.where(ok, r, 0.0), 0.0, r_max) / self.focal_px
-        return np.where(ok, self._unit_theta(rho), np.nan)
+        ok = (r >= 0) & (r <= self._radius_edge)
+        every = ok.all()
+        # Within the edge's slack r is clipped to the image circle.
+        rho = np.minimum(r if every else np.where(ok, r, 0.0), self.max_radius_px)
+        theta = self._unit_theta(rho / self.focal_px)
+        return theta if every else np.where(ok, theta, np.nan)
 
     def in_fov(self, bearings: ArrayLike) -> NDArray[np.bool_]:
         """Whether bearings are imaged, i.e. θ ≤ fov/2.
