@@ -178,10 +178,15 @@ class Lens:
         b, single = _as_points(bearings, 3, "bearings")
         x, y, z = b.T
         rho = np.hypot(x, y)
-        # A zero vector has no direction: NaN, rather than atan2(0, 0) = 0 (the optical axis).
-        theta = np.where((rho > 0) | (z != 0), np.arctan2(rho, z), np.nan)
+        theta = np.arctan2(rho, z)
+        some = (rho > 0) | (z != 0)
+        if not some.all():
+            # A zero vector has no direction: NaN, rather than atan2(0, 0) = 0 (the optical axis).
+            theta = np.where(some, theta, np.nan)
         r, phi = self.theta_to_radius(theta), np.arctan2(y, x)
-        px = np.stack([self.cx + r * np.cos(phi), self.cy + r * np.sin(phi)], axis=-1)
+        px = np.empty((len(b), 2))
+        px[:, 0] = self.cx + r * np.cos(phi)
+        px[:, 1] = self.cy + r * np.sin(phi)
         return px[0] if single else px
 
     def unproject(self, pixels: ArrayLike) -> FloatArray:

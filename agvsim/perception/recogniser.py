@@ -11,6 +11,7 @@ separation on the ceiling, for acquiring a group from nothing.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -109,19 +110,26 @@ class Recogniser:
         gv, gu = np.mgrid[r0 : r1 + _GRID : _GRID, c0 : c1 + _GRID : _GRID]
         grid = np.stack([gu.ravel(), gv.ravel()], axis=1).astype(np.float64)
         self._area_grid = self._expected_area_exact(grid).reshape(gu.shape)
+        self._area_rows = self._area_grid.tolist()
+        self._grid_shape = self._area_grid.shape
 
     # --- geometry -----------------------------------------------------------------------------
 
     def expected_area_px(self, uv: np.ndarray) -> np.ndarray:
         """Area (px²) of a beacon disc imaged at pixels ``uv`` ((N, 2) → (N,)), in the zone."""
         uv = np.atleast_2d(np.asarray(uv, dtype=np.float64))
-        finite = np.isfinite(uv).all(axis=1)
-        uv = np.where(finite[:, None], uv, 0.0)
+        return np.array([self.expected_area_at(u, v) for u, v in uv.tolist()]).reshape(len(uv))
+
+    def expected_area_at(self, u: float, v: float) -> float:
+        """:meth:`expected_area_px` of one pixel (u, v): a look-up on plain floats (NaN: not a
+        pixel)."""
+        if not (math.isfinite(u) and math.isfinite(v)):
+            return math.nan
         r0, _, c0, _ = self._box
-        gh, gw = self._area_grid.shape
-        i = np.clip(np.rint((uv[:, 1] - r0) / _GRID), 0, gh - 1).astype(int)
-        j = np.clip(np.rint((uv[:, 0] - c0) / _GRID), 0, gw - 1).astype(int)
-        return np.where(finite, self._area_grid[i, j], np.nan)  # NaN: not a pixel
+        gh, gw = self._grid_shape
+        i = min(max(round((v - r0) / _GRID), 0), gh - 1)
+        j = min(max(round((u - c0) / _GRID), 0), gw - 1)
+        return self._area_rows[i][j]
 
     def _expected_area_exact(self, uv: np.ndarray) -> np.ndarray:
         h = self.plane_height_m
