@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 
@@ -300,7 +299,9 @@ class Localiser:
         """
         n = len(plane)
         # NaN and inf fail the comparison: a ray off the plane makes no fix.
-        if n < 2 or not all(map(math.isfinite, chain.from_iterable((*plane, *jac)))):
+        # One sum is finite only if every term is (NaN and inf propagate; no overflow at these
+        # magnitudes).
+        if n < 2 or not math.isfinite(sum(map(sum, plane)) + sum(map(sum, jac))):
             return None
         wx, wy = [w[0] for w in world_xyz], [w[1] for w in world_xyz]
         cx, cy = [p[0] for p in plane], [p[1] for p in plane]

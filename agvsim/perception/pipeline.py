@@ -487,7 +487,7 @@ class Perception:
 
 def _candidate_rows(candidates: list[Candidate]) -> list[tuple[int, float, float, Candidate]]:
     """(colour, u, v, candidate) per candidate, plain floats for the association loops."""
-    return [(c.colour, float(c.uv[0]), float(c.uv[1]), c) for c in candidates]
+    return [(c.colour, *np.asarray(c.uv, dtype=np.float64).tolist(), c) for c in candidates]
 
 
 def _gate_px(sxy_px: float, syaw: float, radius_from_centre_px: float) -> float:
