@@ -225,6 +225,26 @@ class Perception:
 
     # --- the frame -----------------------------------------------------------------------------
 
+    def _pixels(
+        self, cam: list[tuple[float, float, float]], theta: list[float], ids: list[int]
+    ) -> dict[int, tuple[float, float]]:
+        """Predicted pixels of beacons ``ids`` from their camera-frame points and off-axis angles.
+
+        The lens' radial map r(θ) for all at once, then u = cx + r cos φ, v = cy + r sin φ
+        (DESIGN §4) on plain floats: :meth:`~agvsim.perception.lens.Lens.project` without
+        recomputing θ.
+        """
+        if not ids:
+            return {}
+        lens = self.mount.lens
+        radius = lens.theta_to_radius(np.array([theta[i] for i in ids])).tolist()
+        out = {}
+        for i, r in zip(ids, radius, strict=True):
+            a, b, _ = cam[i]
+            phi = math.atan2(b, a)
+            out[i] = (lens.cx + r * math.cos(phi), lens.cy + r * math.sin(phi))
+        return out
+
     def _gate_terms(self, predicted: PoseEstimate) -> tuple[float, float]:
         """(a, b) of a predicted beacon's pixel gate 3 (a + b r) + 4 px, r px from the centre.
 
@@ -278,7 +298,7 @@ class Perception:
         candidates: list[Candidate],
         predicted: PoseEstimate,
         wanted: list,
-        pix: dict[int, list[float]],
+        pix: dict[int, tuple[float, float]],
     ) -> tuple[list[TrackedBeacon], int]:
         """Steps 3: the wanted beacons measured (filters validated by the recogniser)."""
         measured: list[TrackedBeacon] = []
@@ -358,22 +378,15 @@ class Perception:
         if self._trusted:
             # Every beacon's off-axis angle (inf where not imaged) chooses the groups; only the
             # wanted beacons are projected.
+            lens = self.mount.lens
             cam = self.mount.camera_points(predicted.pose.tolist(), self._xyz_rows)
-            edge, inf = self.mount.lens.half_fov_rad, math.inf
+            edge, inf = lens.half_fov_rad, math.inf
             theta = [
                 t if (t := math.atan2(math.hypot(a, b), z)) <= edge else inf for a, b, z in cam
             ]
             groups = self._choose_groups(theta, predicted.pose)
             wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
-            pix = dict(
-                zip(
-                    [b.id for b in wanted],
-                    self.mount.lens.project(np.array([cam[b.id] for b in wanted])).tolist()
-                    if wanted
-                    else [],
-                    strict=True,
-                )
-            )
+            pix = self._pixels(cam, theta, [b.id for b in wanted])
             wanted_ids = {b.id for b in wanted}
             for bid in [bid for bid in self._filters if bid not in wanted_ids]:
                 del self._filters[bid]
