@@ -334,8 +334,10 @@ class Localiser:
             c12 += ju1 * ju2 + jv1 * jv2
             c22 += ju2 * ju2 + jv2 * jv2
         var = self.pixel_std_px**2
+        c00, c01, c02 = var * c00, var * c01, var * c02
+        c11, c12, c22 = var * c11, var * c12, var * c22
         cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-        return PoseEstimate(pose=pose, cov=var * cov, n_beacons=n)
+        return PoseEstimate(pose=pose, cov=cov, n_beacons=n)
 
 
 class PoseFilter:

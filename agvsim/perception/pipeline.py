@@ -455,8 +455,15 @@ class Perception:
         d_map, tol = self._d_map_rows, self._plain_tol
         dm = [[d_map[a][b] for b in ids] for a in ids]
         plain = [[tol[a][b] for b in ids] for a in ids]
-        off = [[abs(math.hypot(pi[0] - pj[0], pi[1] - pj[1]) - dm[i][j])
-                for j, pj in enumerate(plane)] for i, pi in enumerate(plane)]  # fmt: skip
+        # Distances are symmetric (negation is exact): each pair once. The diagonal too: a point
+        # off the plane (NaN) disagrees with itself.
+        off = [[0.0] * n for _ in range(n)]
+        for i in range(n):
+            pix, piy = plane[i]
+            row, dmi = off[i], dm[i]
+            for j in range(i + 1):
+                pjx, pjy = plane[j]
+                row[j] = off[j][i] = abs(math.hypot(pix - pjx, piy - pjy) - dmi[j])
         widened = None
         keep = list(range(n))
         while len(keep) >= 2:
