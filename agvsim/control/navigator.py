@@ -157,7 +157,8 @@ class Navigator:
 
     def _update_protective_stop(self, t: float, front_ranges: np.ndarray) -> None:
         s = self.settings
-        nearest = float(np.min(front_ranges)) if front_ranges.size else math.inf
+        front_ranges = np.asarray(front_ranges)
+        nearest = float(front_ranges.min()) if front_ranges.size else math.inf
         if nearest < s.stop_distance_m:
             self.protective_stop = True
             self._clear_since = None

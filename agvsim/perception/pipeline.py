@@ -251,9 +251,9 @@ class Perception:
         Its pixel uncertainty: ~f/d px per metre, plus the rotation about the lens centre, plus
         the beacon's own size. 3 σ, never under 6 px (:func:`_gate_px`).
         """
-        cov = predicted.cov
-        sxy = math.sqrt(max(float(cov[0, 0] + cov[1, 1]), 0.0))
-        syaw = math.sqrt(max(float(cov[2, 2]), 0.0))
+        (c00, _, _), (_, c11, _), (_, _, c22) = predicted.cov.tolist()
+        sxy = math.sqrt(max(c00 + c11, 0.0))
+        syaw = math.sqrt(max(c22, 0.0))
         return sxy * self._px_per_m, syaw
 
     @staticmethod
