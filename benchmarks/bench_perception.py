@@ -189,13 +189,13 @@ class _FilterpyPoseFilter:
 
 def analytic(args: argparse.Namespace) -> None:
     """The analytic part: a scenario's perception calls, recorded once and replayed."""
-    from agvsim import sensing
+    from agvsim import loop  # the loop builds the on-board perception
     from agvsim.runner import run_scenario
 
     scenario = load_scenario(args.scenario)
     calls: list[tuple[str, tuple]] = []
     made: list[tuple] = []
-    build = sensing.build_perception
+    build = loop.build_perception
 
     def recording(*a):  # the run's perception, its calls recorded on the way through
         per = build(*a)
@@ -205,11 +205,11 @@ def analytic(args: argparse.Namespace) -> None:
         per.process_detections = lambda *x: (calls.append(("d", x)), process(*x))[1]
         return per
 
-    sensing.build_perception = recording
+    loop.build_perception = recording
     try:
         run_scenario(scenario, sensor="analytic")
     finally:
-        sensing.build_perception = build
+        loop.build_perception = build
     frames = sum(kind == "d" for kind, _ in calls)
     fixes: list[tuple[np.ndarray, np.ndarray]] = []
     updates: list[tuple] = []
