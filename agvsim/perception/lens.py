@@ -110,11 +110,16 @@ class Lens:
         """Radial mapping r(θ).
 
         Args:
-            theta: Off-axis angles in radians, any shape.
+            theta: Off-axis angles in radians, any shape, or one float.
 
         Returns:
-            Radii in pixels, same shape as `theta`; NaN where θ lies outside [0, fov/2].
+            Radii in pixels, same shape as `theta` (a float for a float); NaN where θ lies
+            outside [0, fov/2].
         """
+        if type(theta) is float:  # one angle: plain floats (perception's few points a frame)
+            if not 0.0 <= theta <= self._theta_edge:
+                return math.nan
+            return self.focal_px * float(self._unit_radius(theta))
         t = np.asarray(theta, dtype=np.float64)
         ok = (t >= 0) & (t <= self._theta_edge)
         if ok.all():
@@ -125,11 +130,16 @@ class Lens:
         """The radial mapping's derivative dr/dθ (pixels per radian), for θ in [0, fov/2].
 
         Args:
-            theta: Off-axis angles in radians, any shape.
+            theta: Off-axis angles in radians, any shape, or one float.
 
         Returns:
-            dr/dθ, same shape as `theta`; NaN where θ lies outside [0, fov/2].
+            dr/dθ, same shape as `theta` (a float for a float); NaN where θ lies outside
+            [0, fov/2].
         """
+        if type(theta) is float:  # one angle, as theta_to_radius
+            if not 0.0 <= theta <= self._theta_edge:
+                return math.nan
+            return self.focal_px * float(self._unit_slope(theta))
         t = np.asarray(theta, dtype=np.float64)
         ok = (t >= 0) & (t <= self._theta_edge)
         if ok.all():
@@ -140,12 +150,16 @@ class Lens:
         """Inverse radial mapping θ(r).
 
         Args:
-            r: Radii in pixels from the principal point, any shape.
+            r: Radii in pixels from the principal point, any shape, or one float.
 
         Returns:
-            Off-axis angles in radians, same shape as `r`; NaN where r lies outside
-            [0, max_radius_px].
+            Off-axis angles in radians, same shape as `r` (a float for a float); NaN where r
+            lies outside [0, max_radius_px].
         """
+        if type(r) is float:  # one radius, as theta_to_radius
+            if not 0.0 <= r <= self._radius_edge:
+                return math.nan
+            return float(self._unit_theta(min(r, self.max_radius_px) / self.focal_px))
         r = np.asarray(r, dtype=np.float64)
         ok = (r >= 0) & (r <= self._radius_edge)
         every = ok.all()
@@ -232,7 +246,7 @@ class EquidistantLens(Lens):
         return rho
 
     def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        return np.ones_like(theta)
+        return np.ones_like(theta) if isinstance(theta, np.ndarray) else 1.0
 
 
 @dataclass(frozen=True)

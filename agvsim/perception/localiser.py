@@ -179,19 +179,17 @@ def plane_points(
     du = [p[0] - cx for p in uv]
     dv = [p[1] - cy for p in uv]
     r = [math.hypot(a, b) for a, b in zip(du, dv, strict=True)]
-    # The lens' inverse and slope once for all points, the rest on plain floats.
-    theta = lens.radius_to_theta(np.array(r))
-    slope = lens.radius_slope(theta).tolist()
     nan = math.nan
     plane: Plane = []
     jac: PlaneJacobian = []
-    for k, (t, h) in enumerate(zip(theta.tolist(), heights_m, strict=True)):
+    for k, h in enumerate(heights_m):
+        t = lens.radius_to_theta(r[k])
         cos = math.cos(t)
         if not cos > 1e-9:  # the ray misses the plane, or the pixel is outside the circle
             plane.append((nan, nan))
             jac.append((nan, nan, nan, nan))
             continue
-        x, y, rk, dtheta_dr = du[k], dv[k], r[k], 1.0 / slope[k]
+        x, y, rk, dtheta_dr = du[k], dv[k], r[k], 1.0 / lens.radius_slope(t)
         if rk == 0.0:  # on the axis: tan θ / r → θ′(0)
             g, gp_r = h * dtheta_dr, 0.0
         else:

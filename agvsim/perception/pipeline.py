@@ -230,16 +230,13 @@ class Perception:
     ) -> dict[int, tuple[float, float]]:
         """Predicted pixels of beacons ``ids`` from their camera-frame points and off-axis angles.
 
-        The lens' radial map r(θ) for all at once, then u = cx + r cos φ, v = cy + r sin φ
-        (DESIGN §4) on plain floats: :meth:`~agvsim.perception.lens.Lens.project` without
-        recomputing θ.
+        The lens' radial map r(θ), then u = cx + r cos φ, v = cy + r sin φ (DESIGN §4), on
+        plain floats: :meth:`~agvsim.perception.lens.Lens.project` without recomputing θ.
         """
-        if not ids:
-            return {}
         lens = self.mount.lens
-        radius = lens.theta_to_radius(np.array([theta[i] for i in ids])).tolist()
         out = {}
-        for i, r in zip(ids, radius, strict=True):
+        for i in ids:
+            r = lens.theta_to_radius(theta[i])
             a, b, _ = cam[i]
             phi = math.atan2(b, a)
             out[i] = (lens.cx + r * math.cos(phi), lens.cy + r * math.sin(phi))
