@@ -405,8 +405,9 @@ class PoseFilter:
         """Propagates with the measured track speeds over ``dt`` seconds."""
         v = 0.5 * (v_left + v_right)
         w = (v_right - v_left) / self.gauge
-        mid = float(self._x[2]) + 0.5 * w * dt
-        self._x = propagate_pose(self._x, v_left, v_right, dt, self.gauge)
+        x, y, yaw = self._x.tolist()
+        mid = yaw + 0.5 * w * dt
+        self._x = np.array(propagate(x, y, yaw, v_left, v_right, dt, self.gauge))
         cm, sm = math.cos(mid), math.sin(mid)
         sv = (self.speed_noise * abs(v) + self.slip_noise * abs(v_right - v_left)) * dt + 1e-4
         sw = self.yaw_rate_noise * dt + 0.5 * abs(w) * dt

@@ -202,9 +202,9 @@ class Perception:
     def _choose_groups(self, theta: list[float], pose: np.ndarray) -> tuple[int, ...]:
         """The groups to track, from each beacon's off-axis angle (inf: not imaged)."""
         zone = self.settings.valid_zone_rad
-        th = theta
         # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image).
-        worst = [max([th[i] for i in m], default=-math.inf) for m in self._members]
+        angle = theta.__getitem__
+        worst = [max(map(angle, m), default=-math.inf) for m in self._members]
         in_zone = [g for g, w in enumerate(worst) if w <= zone]
         if not in_zone:
             self._current_group = None
@@ -450,17 +450,22 @@ class Perception:
             [xyz[i][2] for i in ids], [m.uv.tolist() for m in measured]
         )
         d_map, tol = self._d_map_rows, self._plain_tol
-        dm = [[d_map[a][b] for b in ids] for a in ids]
-        plain = [[tol[a][b] for b in ids] for a in ids]
-        # Distances are symmetric (negation is exact): each pair once. The diagonal too: a point
-        # off the plane (NaN) disagrees with itself.
+        # Distances and tolerances are symmetric (negation is exact): each pair once. The
+        # diagonal too: a point off the plane (NaN) disagrees with itself.
         off = [[0.0] * n for _ in range(n)]
-        for i in range(n):
+        agree = True
+        for i, a in enumerate(ids):
             pix, piy = plane[i]
-            row, dmi = off[i], dm[i]
+            row, dma, tola = off[i], d_map[a], tol[a]
             for j in range(i + 1):
                 pjx, pjy = plane[j]
-                row[j] = off[j][i] = abs(math.hypot(pix - pjx, piy - pjy) - dmi[j])
+                b = ids[j]
+                row[j] = off[j][i] = o = abs(math.hypot(pix - pjx, piy - pjy) - dma[b])
+                agree = agree and o <= tola[b]
+        if agree:  # the usual frame: every pair agrees with the map
+            return list(range(n)), plane, jac
+        dm = [[d_map[a][b] for b in ids] for a in ids]
+        plain = [[tol[a][b] for b in ids] for a in ids]
         widened = None
         keep = list(range(n))
         while len(keep) >= 2:
