@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any, ClassVar
 
 import numpy as np
@@ -84,57 +85,88 @@ class Lens:
     def _unit_slope(self, theta: FloatArray) -> FloatArray:
         raise NotImplementedError
 
-    @property
+    # Worked out once per lens (it is frozen): the per-frame code reads them for every point.
+    @cached_property
     def half_fov_rad(self) -> float:
         """Largest imaged off-axis angle θ, in radians (fov/2)."""
         return math.radians(self.fov_deg) / 2
 
-    @property
+    @cached_property
     def max_radius_px(self) -> float:
         """Radius in pixels of the image circle, r(fov/2)."""
         return float(self.focal_px * self._unit_radius(np.float64(self.half_fov_rad)))
 
+    @cached_property
+    def _theta_edge(self) -> float:
+        return self.half_fov_rad * (1 + _EDGE_TOL)
+
+    @cached_property
+    def _radius_edge(self) -> float:
+        return self.max_radius_px * (1 + _EDGE_TOL)
+
+    # The radial maps run per frame on a few points: the masking is skipped when every point is
+    # in range (the result is the same).
     def theta_to_radius(self, theta: ArrayLike) -> FloatArray:
         """Radial mapping r(θ).
 
         Args:
-            theta: Off-axis angles in radians, any shape.
+            theta: Off-axis angles in radians, any shape, or one float.
 
         Returns:
-            Radii in pixels, same shape as `theta`; NaN where θ lies outside [0, fov/2].
+            Radii in pixels, same shape as `theta` (a float for a float); NaN where θ lies
+            outside [0, fov/2].
         """
+        if type(theta) is float:  # one angle: plain floats (perception's few points a frame)
+            if not 0.0 <= theta <= self._theta_edge:
+                return math.nan
+            return self.focal_px * float(self._unit_radius(theta))
         t = np.asarray(theta, dtype=np.float64)
-        ok = (t >= 0) & (t <= self.half_fov_rad * (1 + _EDGE_TOL))
+        ok = (t >= 0) & (t <= self._theta_edge)
+        if ok.all():
+            return self.focal_px * self._unit_radius(t)
         return np.where(ok, self.focal_px * self._unit_radius(np.where(ok, t, 0.0)), np.nan)
 
     def radius_slope(self, theta: ArrayLike) -> FloatArray:
         """The radial mapping's derivative dr/dθ (pixels per radian), for θ in [0, fov/2].
 
         Args:
-            theta: Off-axis angles in radians, any shape.
+            theta: Off-axis angles in radians, any shape, or one float.
 
         Returns:
-            dr/dθ, same shape as `theta`; NaN where θ lies outside [0, fov/2].
+            dr/dθ, same shape as `theta` (a float for a float); NaN where θ lies outside
+            [0, fov/2].
         """
+        if type(theta) is float:  # one angle, as theta_to_radius
+            if not 0.0 <= theta <= self._theta_edge:
+                return math.nan
+            return self.focal_px * float(self._unit_slope(theta))
         t = np.asarray(theta, dtype=np.float64)
-        ok = (t >= 0) & (t <= self.half_fov_rad * (1 + _EDGE_TOL))
+        ok = (t >= 0) & (t <= self._theta_edge)
+        if ok.all():
+            return self.focal_px * self._unit_slope(t)
         return np.where(ok, self.focal_px * self._unit_slope(np.where(ok, t, 0.0)), np.nan)
 
     def radius_to_theta(self, r: ArrayLike) -> FloatArray:
         """Inverse radial mapping θ(r).
 
         Args:
-            r: Radii in pixels from the principal point, any shape.
+            r: Radii in pixels from the principal point, any shape, or one float.
 
         Returns:
-            Off-axis angles in radians, same shape as `r`; NaN where r lies outside
-            [0, max_radius_px].
+            Off-axis angles in radians, same shape as `r` (a float for a float); NaN where r
+            lies outside [0, max_radius_px].
         """
+        if type(r) is float:  # one radius, as theta_to_radius
+            if not 0.0 <= r <= self._radius_edge:
+                return math.nan
+            return float(self._unit_theta(min(r, self.max_radius_px) / self.focal_px))
         r = np.asarray(r, dtype=np.float64)
-        r_max = self.max_radius_px
-        ok = (r >= 0) & (r <= r_max * (1 + _EDGE_TOL))
-        rho = np.clip(np.where(ok, r, 0.0), 0.0, r_max) / self.focal_px
-        return np.where(ok, self._unit_theta(rho), np.nan)
+        ok = (r >= 0) & (r <= self._radius_edge)
+        every = ok.all()
+        # Within the edge's slack r is clipped to the image circle.
+        rho = np.minimum(r if every else np.where(ok, r, 0.0), self.max_radius_px)
+        theta = self._unit_theta(rho / self.focal_px)
+        return theta if every else np.where(ok, theta, np.nan)
 
     def in_fov(self, bearings: ArrayLike) -> NDArray[np.bool_]:
         """Whether bearings are imaged, i.e. θ ≤ fov/2.
@@ -160,10 +192,15 @@ class Lens:
         b, single = _as_points(bearings, 3, "bearings")
         x, y, z = b.T
         rho = np.hypot(x, y)
-        # A zero vector has no direction: NaN, rather than atan2(0, 0) = 0 (the optical axis).
-        theta = np.where((rho > 0) | (z != 0), np.arctan2(rho, z), np.nan)
+        theta = np.arctan2(rho, z)
+        some = (rho > 0) | (z != 0)
+        if not some.all():
+            # A zero vector has no direction: NaN, rather than atan2(0, 0) = 0 (the optical axis).
+            theta = np.where(some, theta, np.nan)
         r, phi = self.theta_to_radius(theta), np.arctan2(y, x)
-        px = np.stack([self.cx + r * np.cos(phi), self.cy + r * np.sin(phi)], axis=-1)
+        px = np.empty((len(b), 2))
+        px[:, 0] = self.cx + r * np.cos(phi)
+        px[:, 1] = self.cy + r * np.sin(phi)
         return px[0] if single else px
 
     def unproject(self, pixels: ArrayLike) -> FloatArray:
@@ -209,7 +246,7 @@ class EquidistantLens(Lens):
         return rho
 
     def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        return np.ones_like(theta)
+        return np.ones_like(theta) if isinstance(theta, np.ndarray) else 1.0
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,7 @@ import numpy as np
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, wrap
 from agvsim.perception.lens import Lens
 
-_EYE3 = np.eye(3)
-_R_FLOOR = np.eye(3) * 1e-10  # keeps a perfect fix's covariance invertible
+_R_FLOOR = 1e-10  # on the diagonal: keeps a perfect fix's covariance invertible
 
 
 def eq6_two_beacons(
@@ -129,6 +128,10 @@ def rigid_fit(world: np.ndarray, cam: np.ndarray) -> tuple[float, float, float]:
     return tx, ty, wrap(theta)
 
 
+Plane = list[tuple[float, float]]
+PlaneJacobian = list[tuple[float, float, float, float]]
+
+
 def plane_with_jacobian(
     lens: Lens, uv: np.ndarray, heights_m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -151,24 +154,42 @@ def plane_with_jacobian(
     """
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     n = len(uv)
-    du = (uv[:, 0] - lens.cx).tolist()
-    dv = (uv[:, 1] - lens.cy).tolist()
-    r = [math.hypot(a, b) for a, b in zip(du, dv, strict=True)]
-    # The lens' inverse and slope once for all points, the rest on plain floats.
-    theta = lens.radius_to_theta(np.array(r))
-    slope = lens.radius_slope(theta).tolist()
     heights = np.asarray(heights_m, dtype=np.float64).tolist()
     if not isinstance(heights, list):  # one height for all
         heights = [heights] * n
+    plane, jac = plane_points(lens, uv.tolist(), heights)
+    return np.array(plane).reshape(n, 2), np.array(jac).reshape(n, 2, 2)
+
+
+def plane_points(
+    lens: Lens, uv: list[list[float]], heights_m: list[float]
+) -> tuple[Plane, PlaneJacobian]:
+    """:func:`plane_with_jacobian` on plain floats (the per-frame form).
+
+    Args:
+        lens: the lens model.
+        uv: N pixels (u, v).
+        heights_m: N plane heights above the lens centre.
+
+    Returns:
+        N plane points (X, Y) and N Jacobians (∂X/∂u, ∂X/∂v, ∂Y/∂u, ∂Y/∂v), NaN where the ray
+        misses the plane or the pixel is outside the image circle.
+    """
+    cx, cy = lens.cx, lens.cy
+    du = [p[0] - cx for p in uv]
+    dv = [p[1] - cy for p in uv]
+    r = [math.hypot(a, b) for a, b in zip(du, dv, strict=True)]
     nan = math.nan
-    plane, jac = [], []
-    for k, (t, h) in enumerate(zip(theta.tolist(), heights, strict=True)):
+    plane: Plane = []
+    jac: PlaneJacobian = []
+    for k, h in enumerate(heights_m):
+        t = lens.radius_to_theta(r[k])
         cos = math.cos(t)
         if not cos > 1e-9:  # the ray misses the plane, or the pixel is outside the circle
             plane.append((nan, nan))
-            jac.append(((nan, nan), (nan, nan)))
+            jac.append((nan, nan, nan, nan))
             continue
-        x, y, rk, dtheta_dr = du[k], dv[k], r[k], 1.0 / slope[k]
+        x, y, rk, dtheta_dr = du[k], dv[k], r[k], 1.0 / lens.radius_slope(t)
         if rk == 0.0:  # on the axis: tan θ / r → θ′(0)
             g, gp_r = h * dtheta_dr, 0.0
         else:
@@ -176,20 +197,25 @@ def plane_with_jacobian(
             g, gp_r = h * tan / rk, h * (rk * dtheta_dr / (cos * cos) - tan) / rk**3  # g, g′/r
         cross = gp_r * x * y
         plane.append((g * x, g * y))
-        jac.append(((g + gp_r * x * x, cross), (cross, g + gp_r * y * y)))
-    return np.array(plane).reshape(n, 2), np.array(jac).reshape(n, 2, 2)
+        jac.append((g + gp_r * x * x, cross, cross, g + gp_r * y * y))
+    return plane, jac
 
 
 def propagate_pose(
     pose: np.ndarray, v_left: float, v_right: float, dt: float, gauge_m: float
 ) -> np.ndarray:
     """Differential-drive dead reckoning over ``dt`` (midpoint yaw): (x, y, yaw) → (x, y, yaw)."""
+    return np.array(propagate(*pose.tolist(), v_left, v_right, dt, gauge_m))
+
+
+def propagate(
+    x: float, y: float, yaw: float, v_left: float, v_right: float, dt: float, gauge_m: float
+) -> tuple[float, float, float]:
+    """:func:`propagate_pose` on plain floats."""
     v = 0.5 * (v_left + v_right)
     w = (v_right - v_left) / gauge_m
-    mid = pose[2] + 0.5 * w * dt
-    return np.array(
-        [pose[0] + v * math.cos(mid) * dt, pose[1] + v * math.sin(mid) * dt, wrap(pose[2] + w * dt)]
-    )
+    mid = yaw + 0.5 * w * dt
+    return x + v * math.cos(mid) * dt, y + v * math.sin(mid) * dt, wrap(yaw + w * dt)
 
 
 @dataclass(frozen=True)
@@ -235,6 +261,13 @@ class Localiser:
         heights = np.asarray(world_xyz, dtype=np.float64)[:, 2] - self.mount.height_m
         return plane_with_jacobian(self.mount.lens, uv, heights)
 
+    def plane_points(
+        self, heights_m: list[float], uv: list[list[float]]
+    ) -> tuple[Plane, PlaneJacobian]:
+        """:meth:`plane` on plain floats: the beacons' map heights (m) and their pixels."""
+        h0 = self.mount.height_m
+        return plane_points(self.mount.lens, uv, [z - h0 for z in heights_m])
+
     def locate(self, world_xyz: np.ndarray, uv: np.ndarray) -> PoseEstimate | None:
         """The AGV pose from N ≥ 2 beacons.
 
@@ -248,23 +281,28 @@ class Localiser:
         world_xyz = np.asarray(world_xyz, dtype=np.float64)
         if len(world_xyz) < 2:
             return None
-        return self.locate_on_plane(world_xyz, *self.plane(world_xyz, uv))
+        world = world_xyz.tolist()
+        plane, jac = self.plane_points([w[2] for w in world], np.asarray(uv).tolist())
+        return self.locate_on_plane(world, plane, jac)
 
     def locate_on_plane(
-        self, world_xyz: np.ndarray, plane: np.ndarray, jac: np.ndarray
+        self, world_xyz: list[list[float]], plane: Plane, jac: PlaneJacobian
     ) -> PoseEstimate | None:
-        """:meth:`locate` from plane coordinates already worked out by :meth:`plane`.
+        """:meth:`locate` from plane coordinates already worked out by :meth:`plane_points`.
 
         Args:
-            world_xyz: (N, 3) map positions of the measured beacons.
-            plane: (N, 2) their plane coordinates.
-            jac: (N, 2, 2) d(plane)/d(pixel).
+            world_xyz: N map positions (x, y, z) of the measured beacons.
+            plane: their N plane coordinates.
+            jac: their N d(plane)/d(pixel) (:func:`plane_points`).
         """
         n = len(plane)
-        if n < 2 or not (np.isfinite(plane).all() and np.isfinite(jac).all()):
+        # NaN and inf fail the comparison: a ray off the plane makes no fix.
+        # One sum is finite only if every term is (NaN and inf propagate; no overflow at these
+        # magnitudes).
+        if n < 2 or not math.isfinite(sum(map(sum, plane)) + sum(map(sum, jac))):
             return None
-        wx, wy = world_xyz[:, 0].tolist(), world_xyz[:, 1].tolist()
-        cx, cy = plane[:, 0].tolist(), plane[:, 1].tolist()
+        wx, wy = [w[0] for w in world_xyz], [w[1] for w in world_xyz]
+        cx, cy = [p[0] for p in plane], [p[1] for p in plane]
         if n == 2:
             x0, y0, theta = eq6_two_beacons((wx[0], wy[0]), (wx[1], wy[1]), (cx[0], cy[0]),
                                             (cx[1], cy[1]))  # fmt: skip
@@ -282,9 +320,7 @@ class Localiser:
         e0, e1 = s * ox + c * oy, -(c * ox - s * oy)  # ∂p/∂yaw
         # Σ_k J_k J_kᵀ, J_k = ∂pose/∂plane_k (3×2) · ∂plane_k/∂pixel_k (2×2).
         c00 = c01 = c02 = c11 = c12 = c22 = 0.0
-        for (gxx, gxy, gyx, gyy, hx, hy), ((pxu, pxv), (pyu, pyv)) in zip(
-            grads, jac.tolist(), strict=True
-        ):
+        for (gxx, gxy, gyx, gyy, hx, hy), (pxu, pxv, pyu, pyv) in zip(grads, jac, strict=True):
             rxx, rxy, ryx, ryy = gxx + e0 * hx, gxy + e0 * hy, gyx + e1 * hx, gyy + e1 * hy
             ju0, jv0 = rxx * pxu + rxy * pyu, rxx * pxv + rxy * pyv
             ju1, jv1 = ryx * pxu + ryy * pyu, ryx * pxv + ryy * pyv
@@ -296,8 +332,10 @@ class Localiser:
             c12 += ju1 * ju2 + jv1 * jv2
             c22 += ju2 * ju2 + jv2 * jv2
         var = self.pixel_std_px**2
+        c00, c01, c02 = var * c00, var * c01, var * c02
+        c11, c12, c22 = var * c11, var * c12, var * c22
         cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-        return PoseEstimate(pose=pose, cov=var * cov, n_beacons=n)
+        return PoseEstimate(pose=pose, cov=cov, n_beacons=n)
 
 
 class PoseFilter:
@@ -367,8 +405,9 @@ class PoseFilter:
         """Propagates with the measured track speeds over ``dt`` seconds."""
         v = 0.5 * (v_left + v_right)
         w = (v_right - v_left) / self.gauge
-        mid = float(self._x[2]) + 0.5 * w * dt
-        self._x = propagate_pose(self._x, v_left, v_right, dt, self.gauge)
+        x, y, yaw = self._x.tolist()
+        mid = yaw + 0.5 * w * dt
+        self._x = np.array(propagate(x, y, yaw, v_left, v_right, dt, self.gauge))
         cm, sm = math.cos(mid), math.sin(mid)
         sv = (self.speed_noise * abs(v) + self.slip_noise * abs(v_right - v_left)) * dt + 1e-4
         sw = self.yaw_rate_noise * dt + 0.5 * abs(w) * dt
@@ -392,13 +431,79 @@ class PoseFilter:
         The measurement is the pose itself (H = I); the covariance update is Joseph's form,
         P ← (I − K) P (I − K)ᵀ + K R Kᵀ, as filterpy's ``ExtendedKalmanFilter.update``.
         """
-        p = self._p
-        r = fix.cov + _R_FLOOR
-        k = p @ np.linalg.inv(p + r)
-        y = fix.pose - self._x
-        y[2] = wrap(float(y[2]))
-        x = self._x + k @ y
-        x[2] = wrap(float(x[2]))
-        i_k = _EYE3 - k
-        self._x = x
-        self._p = i_k @ p @ i_k.T + k @ r @ k.T
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._p.tolist()
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = fix.cov.tolist()
+        r00, r11, r22 = r00 + _R_FLOOR, r11 + _R_FLOOR, r22 + _R_FLOOR
+        # S = P + R, K = P S⁻¹ (S⁻¹ by its adjugate).
+        s00, s01, s02, s10, s11, s12, s20, s21, s22 = (
+            p00 + r00, p01 + r01, p02 + r02, p10 + r10, p11 + r11, p12 + r12,
+            p20 + r20, p21 + r21, p22 + r22,
+        )  # fmt: skip
+        a00, a01, a02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
+        a10, a11, a12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
+        a20, a21, a22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
+        det = s00 * a00 + s01 * a10 + s02 * a20
+        if det == 0.0:
+            raise np.linalg.LinAlgError("singular innovation covariance")
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
+            a00 / det, a01 / det, a02 / det, a10 / det, a11 / det, a12 / det,
+            a20 / det, a21 / det, a22 / det,
+        )  # fmt: skip
+        k00 = p00 * a00 + p01 * a10 + p02 * a20
+        k01 = p00 * a01 + p01 * a11 + p02 * a21
+        k02 = p00 * a02 + p01 * a12 + p02 * a22
+        k10 = p10 * a00 + p11 * a10 + p12 * a20
+        k11 = p10 * a01 + p11 * a11 + p12 * a21
+        k12 = p10 * a02 + p11 * a12 + p12 * a22
+        k20 = p20 * a00 + p21 * a10 + p22 * a20
+        k21 = p20 * a01 + p21 * a11 + p22 * a21
+        k22 = p20 * a02 + p21 * a12 + p22 * a22
+        x0, x1, x2 = self._x.tolist()
+        f0, f1, f2 = fix.pose.tolist()
+        y0, y1, y2 = f0 - x0, f1 - x1, wrap(f2 - x2)
+        self._x = np.array([
+            x0 + k00 * y0 + k01 * y1 + k02 * y2,
+            x1 + k10 * y0 + k11 * y1 + k12 * y2,
+            wrap(x2 + k20 * y0 + k21 * y1 + k22 * y2),
+        ])  # fmt: skip
+        # Joseph's form with M = I − K: P ← M P Mᵀ + K R Kᵀ, written out.
+        m00, m01, m02 = 1.0 - k00, -k01, -k02
+        m10, m11, m12 = -k10, 1.0 - k11, -k12
+        m20, m21, m22 = -k20, -k21, 1.0 - k22
+        q00 = m00 * p00 + m01 * p10 + m02 * p20
+        q01 = m00 * p01 + m01 * p11 + m02 * p21
+        q02 = m00 * p02 + m01 * p12 + m02 * p22
+        q10 = m10 * p00 + m11 * p10 + m12 * p20
+        q11 = m10 * p01 + m11 * p11 + m12 * p21
+        q12 = m10 * p02 + m11 * p12 + m12 * p22
+        q20 = m20 * p00 + m21 * p10 + m22 * p20
+        q21 = m20 * p01 + m21 * p11 + m22 * p21
+        q22 = m20 * p02 + m21 * p12 + m22 * p22
+        w00 = k00 * r00 + k01 * r10 + k02 * r20
+        w01 = k00 * r01 + k01 * r11 + k02 * r21
+        w02 = k00 * r02 + k01 * r12 + k02 * r22
+        w10 = k10 * r00 + k11 * r10 + k12 * r20
+        w11 = k10 * r01 + k11 * r11 + k12 * r21
+        w12 = k10 * r02 + k11 * r12 + k12 * r22
+        w20 = k20 * r00 + k21 * r10 + k22 * r20
+        w21 = k20 * r01 + k21 * r11 + k22 * r21
+        w22 = k20 * r02 + k21 * r12 + k22 * r22
+        self._p = np.array(
+            [
+                [
+                    q00 * m00 + q01 * m01 + q02 * m02 + w00 * k00 + w01 * k01 + w02 * k02,
+                    q00 * m10 + q01 * m11 + q02 * m12 + w00 * k10 + w01 * k11 + w02 * k12,
+                    q00 * m20 + q01 * m21 + q02 * m22 + w00 * k20 + w01 * k21 + w02 * k22,
+                ],
+                [
+                    q10 * m00 + q11 * m01 + q12 * m02 + w10 * k00 + w11 * k01 + w12 * k02,
+                    q10 * m10 + q11 * m11 + q12 * m12 + w10 * k10 + w11 * k11 + w12 * k12,
+                    q10 * m20 + q11 * m21 + q12 * m22 + w10 * k20 + w11 * k21 + w12 * k22,
+                ],
+                [
+                    q20 * m00 + q21 * m01 + q22 * m02 + w20 * k00 + w21 * k01 + w22 * k02,
+                    q20 * m10 + q21 * m11 + q22 * m12 + w20 * k10 + w21 * k11 + w22 * k12,
+                    q20 * m20 + q21 * m21 + q22 * m22 + w20 * k20 + w21 * k21 + w22 * k22,
+                ],
+            ]
+        )

@@ -29,7 +29,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agvsim.perception.geometry import CameraMount, LandmarkMap, wrap
-from agvsim.perception.localiser import Localiser, PoseEstimate, PoseFilter
+from agvsim.perception.localiser import (
+    Localiser,
+    Plane,
+    PlaneJacobian,
+    PoseEstimate,
+    PoseFilter,
+)
 from agvsim.perception.recogniser import Candidate, Recogniser
 from agvsim.perception.relocalise import GroupSearch, distance_tolerance
 from agvsim.perception.tracker import ColourParticleFilter
@@ -149,6 +155,11 @@ class Perception:
         ]
         xy = self._xyz[:, :2]
         self._d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        # The per-frame code runs on plain floats: the map, its distances and their plain
+        # tolerances as nested lists.
+        self._xyz_rows = self._xyz.tolist()
+        self._d_map_rows = self._d_map.tolist()
+        self._plain_tol = distance_tolerance(self._d_map, 0.0, 0.0).tolist()
         depth = self._xyz[:, 2].mean() if len(self._xyz) else 0.0
         self._px_per_m = mount.lens.focal_px / max(depth - mount.height_m, 0.3)
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
@@ -188,11 +199,13 @@ class Perception:
 
     # --- groups --------------------------------------------------------------------------------
 
-    def _choose_groups(self, theta: np.ndarray, pose: np.ndarray) -> tuple[int, ...]:
+    def _choose_groups(self, theta: list[float], pose: np.ndarray) -> tuple[int, ...]:
+        """The groups to track, from each beacon's off-axis angle (inf: not imaged)."""
         zone = self.settings.valid_zone_rad
-        th = theta.tolist()
-        worst = [max((th[i] for i in m), default=-math.inf) for m in self._members]
-        in_zone = [g for g, m in enumerate(self._members) if all(th[i] <= zone for i in m)]
+        # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image).
+        angle = theta.__getitem__
+        worst = [max(map(angle, m), default=-math.inf) for m in self._members]
+        in_zone = [g for g, w in enumerate(worst) if w <= zone]
         if not in_zone:
             self._current_group = None
             return ()
@@ -212,15 +225,32 @@ class Perception:
 
     # --- the frame -----------------------------------------------------------------------------
 
+    def _pixels(
+        self, cam: list[tuple[float, float, float]], theta: list[float], ids: list[int]
+    ) -> dict[int, tuple[float, float]]:
+        """Predicted pixels of beacons ``ids`` from their camera-frame points and off-axis angles.
+
+        The lens' radial map r(θ), then u = cx + r cos φ, v = cy + r sin φ (DESIGN §4), on
+        plain floats: :meth:`~agvsim.perception.lens.Lens.project` without recomputing θ.
+        """
+        lens = self.mount.lens
+        out = {}
+        for i in ids:
+            r = lens.theta_to_radius(theta[i])
+            a, b, _ = cam[i]
+            phi = math.atan2(b, a)
+            out[i] = (lens.cx + r * math.cos(phi), lens.cy + r * math.sin(phi))
+        return out
+
     def _gate_terms(self, predicted: PoseEstimate) -> tuple[float, float]:
         """(a, b) of a predicted beacon's pixel gate 3 (a + b r) + 4 px, r px from the centre.
 
         Its pixel uncertainty: ~f/d px per metre, plus the rotation about the lens centre, plus
         the beacon's own size. 3 σ, never under 6 px (:func:`_gate_px`).
         """
-        cov = predicted.cov
-        sxy = math.sqrt(max(float(cov[0, 0] + cov[1, 1]), 0.0))
-        syaw = math.sqrt(max(float(cov[2, 2]), 0.0))
+        (c00, _, _), (_, c11, _), (_, _, c22) = predicted.cov.tolist()
+        sxy = math.sqrt(max(c00 + c11, 0.0))
+        syaw = math.sqrt(max(c22, 0.0))
         return sxy * self._px_per_m, syaw
 
     @staticmethod
@@ -265,7 +295,7 @@ class Perception:
         candidates: list[Candidate],
         predicted: PoseEstimate,
         wanted: list,
-        pix: np.ndarray,
+        pix: dict[int, tuple[float, float]],
     ) -> tuple[list[TrackedBeacon], int]:
         """Steps 3: the wanted beacons measured (filters validated by the recogniser)."""
         measured: list[TrackedBeacon] = []
@@ -274,14 +304,14 @@ class Perception:
         cands = _candidate_rows(candidates)
         gate_a, gate_b = self._gate_terms(predicted)
         for beacon in wanted:
-            u, v = pix[beacon.id].tolist()
+            u, v = pix[beacon.id]
             gate = _gate_px(gate_a, gate_b, math.hypot(u - lens.cx, v - lens.cy))
             if hsv is None:  # analytic detections: association only
                 c = self._nearest(cands, beacon.colour, u, v, gate)
                 if c is not None:
                     measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
                 continue
-            pred_uv = pix[beacon.id]
+            pred_uv = np.array(pix[beacon.id])
             radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
             pf = self._filters.get(beacon.id)
             step_uv = None
@@ -343,18 +373,28 @@ class Perception:
         reinits = 0
         groups: tuple[int, ...] = ()
         if self._trusted:
-            pix, theta = self.mount.project(predicted.pose, self._xyz)
-            theta = np.where(np.isfinite(pix[:, 0]), theta, np.inf)
+            # Every beacon's off-axis angle (inf where not imaged) chooses the groups; only the
+            # wanted beacons are projected.
+            lens = self.mount.lens
+            cam = self.mount.camera_points(predicted.pose.tolist(), self._xyz_rows)
+            edge, inf = lens.half_fov_rad, math.inf
+            theta = [
+                t if (t := math.atan2(math.hypot(a, b), z)) <= edge else inf for a, b, z in cam
+            ]
             groups = self._choose_groups(theta, predicted.pose)
             wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
+            pix = self._pixels(cam, theta, [b.id for b in wanted])
             wanted_ids = {b.id for b in wanted}
             for bid in [bid for bid in self._filters if bid not in wanted_ids]:
                 del self._filters[bid]
             measured, reinits = self._track(hsv, candidates, predicted, wanted, pix)
             keep, plane, jac = self._consistent(measured)
             if len(keep) >= 2:
-                ids = [measured[k].id for k in keep]
-                fix = self.localiser.locate_on_plane(self._xyz[ids], plane[keep], jac[keep])
+                xyz = self._xyz_rows
+                fix = self.localiser.locate_on_plane(
+                    [xyz[measured[k].id] for k in keep], [plane[k] for k in keep],
+                    [jac[k] for k in keep],
+                )  # fmt: skip
                 if fix is not None and not self._plausible(fix, predicted):
                     fix = None  # inconsistent with where we are: a wrong association
             if fix is not None:
@@ -390,9 +430,7 @@ class Perception:
             trusted=self._trusted,
         )  # fmt: skip
 
-    def _consistent(
-        self, measured: list[TrackedBeacon]
-    ) -> tuple[list[int], np.ndarray, np.ndarray]:
+    def _consistent(self, measured: list[TrackedBeacon]) -> tuple[list[int], Plane, PlaneJacobian]:
         """Drops beacons whose distances on the ceiling to the others disagree with the map.
 
         A wrong association (a false detection taken for a beacon) shows as pairs whose measured
@@ -400,19 +438,34 @@ class Perception:
 
         Returns:
             The indices into ``measured`` of the beacons kept, and all measured beacons' plane
-            coordinates (N, 2) and d(plane)/d(pixel) (N, 2, 2), for the localiser.
+            coordinates and d(plane)/d(pixel) (:func:`~agvsim.perception.localiser.plane_points`),
+            for the localiser.
         """
         ids = [m.id for m in measured]
         n = len(ids)
         if not n:
-            return [], np.zeros((0, 2)), np.zeros((0, 2, 2))
-        plane, jac = self.localiser.plane(self._xyz[ids], np.array([m.uv for m in measured]))
-        px, py = plane[:, 0].tolist(), plane[:, 1].tolist()
-        d_map = self._d_map[ids][:, ids]
-        dm = d_map.tolist()
-        off = [[abs(math.hypot(px[i] - px[j], py[i] - py[j]) - dm[i][j]) for j in range(n)]
-               for i in range(n)]  # fmt: skip
-        plain = distance_tolerance(d_map, 0.0, 0.0).tolist()
+            return [], [], []
+        xyz = self._xyz_rows
+        plane, jac = self.localiser.plane_points(
+            [xyz[i][2] for i in ids], [m.uv.tolist() for m in measured]
+        )
+        d_map, tol = self._d_map_rows, self._plain_tol
+        # Distances and tolerances are symmetric (negation is exact): each pair once. The
+        # diagonal too: a point off the plane (NaN) disagrees with itself.
+        off = [[0.0] * n for _ in range(n)]
+        agree = True
+        for i, a in enumerate(ids):
+            pix, piy = plane[i]
+            row, dma, tola = off[i], d_map[a], tol[a]
+            for j in range(i + 1):
+                pjx, pjy = plane[j]
+                b = ids[j]
+                row[j] = off[j][i] = o = abs(math.hypot(pix - pjx, piy - pjy) - dma[b])
+                agree = agree and o <= tola[b]
+        if agree:  # the usual frame: every pair agrees with the map
+            return list(range(n)), plane, jac
+        dm = [[d_map[a][b] for b in ids] for a in ids]
+        plain = [[tol[a][b] for b in ids] for a in ids]
         widened = None
         keep = list(range(n))
         while len(keep) >= 2:
@@ -423,8 +476,8 @@ class Perception:
             # The noise term only widens the tolerance: it is worked out (from the Jacobians)
             # only when the plain tolerance finds a disagreement.
             if widened is None:
-                sigma = self.settings.pixel_std_px * _spectral_norm(jac)
-                widened = distance_tolerance(d_map, sigma[:, None], sigma[None, :]).tolist()
+                sigma = self.settings.pixel_std_px * _spectral_norm(np.array(jac).reshape(n, 2, 2))
+                widened = distance_tolerance(np.array(dm), sigma[:, None], sigma[None, :]).tolist()
             bad = [sum(not off[i][j] <= widened[i][j] for j in keep) for i in keep]
             if not any(bad):
                 return keep, plane, jac
@@ -456,7 +509,7 @@ class Perception:
 
 def _candidate_rows(candidates: list[Candidate]) -> list[tuple[int, float, float, Candidate]]:
     """(colour, u, v, candidate) per candidate, plain floats for the association loops."""
-    return [(c.colour, float(c.uv[0]), float(c.uv[1]), c) for c in candidates]
+    return [(c.colour, *np.asarray(c.uv, dtype=np.float64).tolist(), c) for c in candidates]
 
 
 def _gate_px(sxy_px: float, syaw: float, radius_from_centre_px: float) -> float:
