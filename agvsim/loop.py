@@ -13,6 +13,7 @@ run's :class:`RunInfo`, never the loop's parts. Simulated time never depends on 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,7 +137,8 @@ class Loop:
                             self.onboard.ceiling_plane())  # fmt: skip
         self.path = scenario.path()
         self.period = scenario.timing.control_period_s
-        self.n_ticks = round(scenario.duration_s / self.period)
+        # The last tick at or before the duration: a run never simulates past it.
+        self.n_ticks = math.floor(scenario.duration_s / self.period + 1e-9)
         c = scenario.corridor
         self._half_width, self._length = c.width_m / 2.0, c.length_m
         self._k = 0

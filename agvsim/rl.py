@@ -217,7 +217,7 @@ def _run_policy(model: Any, path: str, seed: int, overrides: list[str]) -> dict[
     # The time limit of the scenario as run (its duration_s, overrides included), as for the PID;
     # the env's reset already takes the first tick.
     sc = load_scenario(path, overrides)
-    steps = max(1, round(sc.duration_s / sc.timing.control_period_s) - 1)
+    steps = max(1, math.floor(sc.duration_s / sc.timing.control_period_s + 1e-9) - 1)
     env = gym.make("AgvSim/Corridor-v0", scenario=path, overrides=overrides, randomisation={},
                    max_episode_steps=steps)  # fmt: skip
     try:

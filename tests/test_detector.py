@@ -133,7 +133,8 @@ def test_rays_only_where_something_can_occlude():
     loop = _loop({}, faults=False)
     proj, d = loop.plant.sensor._projector, loop.plant.sim.data
     # The hanging obstacle parked below the floor: it no longer counts.
-    d.mocap_pos[loop.plant.sim.model.body_mocapid[loop.plant.sim.model.body("obstacle_0").id], 2] = -50.0
+    m = loop.plant.sim.model
+    d.mocap_pos[m.body_mocapid[m.body("obstacle_0").id], 2] = -50.0
     needed = []
     for pose in POSES:
         _place(loop, *pose)
