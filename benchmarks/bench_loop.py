@@ -1,10 +1,12 @@
-"""Closed-loop benchmark: real-time factor of scenarios/paper_corridor.yaml for both sensors.
+"""Closed-loop benchmark: real-time factor of scenarios/paper_corridor.yaml per sensor and profile.
 
-Runs the paper scenario once with each sensor in one process and prints simulated time, wall
-time and the real-time factor (simulated ÷ wall), with its ratio to the targets on these 2-core
-machines (rendered ≥ 2.0, analytic ≥ 100), plus where the wall time of one control tick goes.
+Runs the paper scenario in one process, ``--rounds`` times in turn: the analytic sensor on the
+``fast`` and the ``reference`` physics profile (agvsim.timing), and once the rendered sensor
+(its default, ``reference``). Prints the real-time factor (simulated ÷ wall) of each, min / median
+over the rounds, with its ratio to the issue's targets on these 2-core machines (analytic fast
+≥ 100, analytic reference ≥ 40, rendered ≥ 2), plus where the wall time of one tick goes.
 
-Usage: MUJOCO_GL=egl python benchmarks/bench_loop.py [--scenario scenarios/paper_corridor.yaml]
+Usage: MUJOCO_GL=egl python benchmarks/bench_loop.py [--scenario ...] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -23,23 +25,32 @@ from agvsim.runner import run_scenario
 from agvsim.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
-TARGETS = {"rendered": 2.0, "analytic": 100.0}
+TARGETS = {("analytic", "fast"): 100.0, ("analytic", "reference"): 40.0,
+           ("rendered", "reference"): 2.0}  # fmt: skip
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default=str(REPO / "scenarios" / "paper_corridor.yaml"))
+    parser.add_argument("--rounds", type=int, default=3, help="analytic runs per profile")
     args = parser.parse_args()
-    scenario = load_scenario(args.scenario)
-    for sensor in ("analytic", "rendered"):
-        s = run_scenario(scenario, sensor=sensor).summary
-        rtf = s["real_time_factor"]
+    rtf: dict[tuple[str, str], list[float]] = {key: [] for key in TARGETS}
+    for r in range(args.rounds):
+        for sensor, profile in TARGETS:
+            if sensor == "rendered" and r > 0:
+                continue  # one rendered run is enough (and 20x longer)
+            scenario = load_scenario(args.scenario, [f"timing.profile={profile}"])
+            rtf[sensor, profile].append(run_scenario(scenario, sensor=sensor).summary[
+                "real_time_factor"])  # fmt: skip
+    for (sensor, profile), values in rtf.items():
+        target = TARGETS[sensor, profile]
         print(
-            f"{sensor:9s} sim {s['sim_time_s']:6.2f} s  wall {s['wall_time_s']:6.2f} s  "
-            f"real-time factor {rtf:7.2f}  "
-            f"(target {TARGETS[sensor]:g}: ratio {rtf / TARGETS[sensor]:.2f})"
+            f"{sensor:9s} {profile:9s} real-time factor min {min(values):7.2f}  median "
+            f"{float(np.median(values)):7.2f}  (target {target:g}: ratio "
+            f"{float(np.median(values)) / target:.2f})"
         )
-    # Where a tick goes: physics alone, then with each sensor.
+    # Where a tick goes: physics alone, then with each sensor (each on its default profile).
+    scenario = load_scenario(args.scenario)
     for sensor in (None, "analytic", "rendered"):
         loop = Loop(scenario, sensor, np.random.default_rng(0))
         for _ in range(25):
@@ -50,7 +61,8 @@ def main() -> None:
             loop.tick()
         dt = (time.perf_counter() - t0) / n
         loop.close()
-        print(f"tick with sensor {sensor!s:9s}: {dt * 1e3:6.2f} ms per 40 ms simulated")
+        profile = loop.scenario.timing.profile
+        print(f"tick with sensor {sensor!s:9s} ({profile:9s}): {dt * 1e3:6.3f} ms per 40 ms")
 
 
 if __name__ == "__main__":
