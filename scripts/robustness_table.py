@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import agvsim
-from agvsim.faults import (
+from agvsim.metrics import (
     RECOVERED_CROSS_TRACK_M,
     RECOVERED_HOLD_S,
     RECOVERED_LOCALISATION_M,

@@ -9,6 +9,8 @@ import sys
 import agvsim.control
 import agvsim.perception
 
+from .conftest import REPO
+
 
 def _modules(package) -> list[str]:
     return [m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + ".")]
@@ -101,3 +103,16 @@ def test_observers_and_envs_read_no_loop_internals():
                 owner = node.value
                 name = owner.id if isinstance(owner, ast.Name) else getattr(owner, "attr", "")
                 assert name != "loop", f"{module}:{node.lineno} reads loop.{node.attr}"
+
+
+def test_every_script_imports():
+    """The scripts in scripts/ follow the package's moves (they import it at the top)."""
+    import importlib.util
+
+    scripts = sorted((REPO / "scripts").glob("*.py"))
+    assert scripts
+    for path in scripts:
+        spec = importlib.util.spec_from_file_location(f"script_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)  # main() runs only under __main__
+        assert callable(module.main), path.name
