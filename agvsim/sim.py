@@ -68,15 +68,8 @@ class Simulation:
         self.model, self.info = build_model(scenario)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        odo_rng, range_rng = rng.spawn(2)
         self.drive_steps_per_physics = max(1, round(m.opt.timestep / DRIVE_STEP_S))
-        self.drive = TrackDrive(
-            scenario.agv.motor,
-            m.opt.timestep / self.drive_steps_per_physics,
-            scenario.control.track_speed_limit_mps,
-        )
-        self.encoders = TrackEncoders(scenario.agv.odometry, odo_rng)
-        self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
+        self._new_devices(scenario, rng)
         self.steps_per_control = scenario.physics_steps_per(scenario.timing.control_period_s)
 
         # Views into the model, taken once (each attribute access builds a new wrapper).
@@ -272,17 +265,21 @@ class Simulation:
         mujoco.mj_resetData(m, d)
         mujoco.mj_setConst(m, d)
         mujoco.mj_resetData(m, d)
+        self._new_devices(scenario, rng)
+        self._place_obstacles()
+        mujoco.mj_forward(m, d)
+        return True
+
+    def _new_devices(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        """The drive (tracks at rest), the encoders and the range sensors, drawing from ``rng``."""
         odo_rng, range_rng = rng.spawn(2)
         self.drive = TrackDrive(
             scenario.agv.motor,
-            m.opt.timestep / self.drive_steps_per_physics,
+            self.model.opt.timestep / self.drive_steps_per_physics,
             scenario.control.track_speed_limit_mps,
         )
         self.encoders = TrackEncoders(scenario.agv.odometry, odo_rng)
         self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
-        self._place_obstacles()
-        mujoco.mj_forward(m, d)
-        return True
 
 
 def _geometry_key(scenario: Scenario) -> dict:
