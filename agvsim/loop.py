@@ -169,6 +169,11 @@ class Loop:
         return self._k * self.period
 
     @property
+    def ticks(self) -> int:
+        """Ticks run so far (the next tick's time is ``ticks`` control periods)."""
+        return self._k
+
+    @property
     def world(self) -> Scenario:
         """The world's scenario (the randomisation's draw, or the scenario itself)."""
         return self.plant.world

@@ -29,7 +29,7 @@ from agvsim import constants as names
 from agvsim.perception.lens import Lens
 from agvsim.perception.pipeline import Perception
 from agvsim.perception.pose_filter import PoseEstimate, propagate
-from agvsim.perception.records import PerceptionOutput
+from agvsim.perception.records import PerceptionOutput, PerceptionState
 from agvsim.records import Measurement, Status
 from agvsim.scenario import Scenario, make_navigator, manual_schedule
 
@@ -72,6 +72,33 @@ class Decision:
     estimate: np.ndarray | None
     n_beacons: int | None
     fix_age_s: float | None
+
+
+@dataclass(frozen=True)
+class OnboardState:
+    """What the on-board computer carries from one tick to the next.
+
+    Perception's analytic path included: for the batched on-board computer
+    (:mod:`agvsim.onboard_batch`) to go on from.
+
+    Attributes:
+        in_flight: the results on the serial link, in order: (delivery time, exposure time,
+            pose (3,), whether it holds a vision fix).
+        delivered: (exposure time, pose (3,)) of the last result delivered, or None.
+        last_fix_exposed: exposure time of the last vision fix delivered.
+        odometry: the encoder readings kept for dead reckoning: (time read, left, right).
+        last_odometry: the last (left, right) reading.
+        had_fix: whether perception has made a fix in this run.
+        perception: perception's state (:class:`~agvsim.perception.records.PerceptionState`).
+    """
+
+    in_flight: tuple[tuple[float, float, np.ndarray, bool], ...]
+    delivered: tuple[float, np.ndarray] | None
+    last_fix_exposed: float
+    odometry: tuple[tuple[float, float, float], ...]
+    last_odometry: tuple[float, float]
+    had_fix: bool
+    perception: PerceptionState
 
 
 class OnboardComputer:
@@ -243,6 +270,27 @@ class OnboardComputer:
     def particles(self) -> dict[int, np.ndarray]:
         """Each active particle filter's particles: beacon id → (N, 2) pixels (copies)."""
         return {} if self._perception is None else self._perception.particles()
+
+    def export_state(self) -> OnboardState:
+        """What this computer carries to the next tick (:class:`OnboardState`).
+
+        Raises:
+            ValueError: without perception.
+        """
+        if self._perception is None:
+            raise ValueError("no perception on board: nothing to export")
+        delivered = None
+        if self._delivered is not None:
+            delivered = (self._delivered[0], self._delivered[1].pose.copy())
+        return OnboardState(
+            tuple((d, e, est.pose.copy(), fix) for d, e, est, _, fix in self._in_flight),
+            delivered,
+            self._last_fix_exposed,
+            tuple(self._odometry),
+            self.last_odometry,
+            self._had_fix,
+            self._perception.export_state(),
+        )
 
     def ceiling_plane(self) -> tuple[Lens, float] | None:
         """(lens, ceiling plane height above the lens in m) as calibrated on board, or None."""

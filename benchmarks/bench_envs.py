@@ -3,10 +3,13 @@
 Each env is stepped for the same wall time with fixed actions (Corridor: a steering law on its
 observation; Ant: random actions), resetting when an episode ends (the batched env autoresets).
 Prints env-steps/s of each and the ratio to Ant-v5 measured in the same process (the targets of
-issue 13: single Corridor-v0 >= 0.5x, batched N = 128 >= 3x), then where a batched env-step's
-time goes: physics (``Plant.step``), the analytic sensor, the on-board computer's perception,
-the rest of ``Loop.tick`` and the batched task (observation, reward, ends, autoreset); and
-what starting a run costs, a new ``Loop`` against ``Loop.reset``.
+issue 13: single Corridor-v0 >= 0.5x, batched N = 128 >= 3x). The batched env runs its default
+engine (``batched``: physics on a thread per core, the rest over N in NumPy); N = 128 is also
+run with one physics thread (the figure per core) and on the ``loops`` engine. Then where a
+batched env-step's time goes: physics (``PlantBatch.step``), the analytic sensor, the on-board
+perception, the rest of the on-board computer and of the tick, and the task (observation,
+reward, ends, autoresets); and what starting a run costs, a new ``Loop`` against
+``Loop.reset``.
 
 Usage: python benchmarks/bench_envs.py [--seconds 5] [--sizes 1,32,128]
 """
@@ -22,10 +25,10 @@ import gymnasium as gym
 import numpy as np
 
 import agvsim  # noqa: F401  (registers AgvSim/Corridor-v0)
+from agvsim.envs.batched import BatchedTicks
 from agvsim.loop import Loop
-from agvsim.onboard import OnboardComputer
-from agvsim.plant.plant import Plant
-from agvsim.plant.sensing import AnalyticSensor
+from agvsim.onboard_batch import OnboardBatch
+from agvsim.plant.batch import BatchAnalyticSensor, PlantBatch
 
 
 def steer(obs: np.ndarray) -> np.ndarray:
@@ -68,10 +71,10 @@ class Timers:
     """Wall time spent in a few methods, patched on their classes while in use."""
 
     TIMED: ClassVar[dict[str, tuple[type, str]]] = {
-        "Loop.tick": (Loop, "tick"),
-        "physics (Plant.step)": (Plant, "step"),
-        "analytic sensor": (AnalyticSensor, "capture"),
-        "perception (on board)": (OnboardComputer, "perceive"),
+        "tick": (BatchedTicks, "tick"),
+        "physics (PlantBatch.step)": (PlantBatch, "step"),
+        "analytic sensor": (BatchAnalyticSensor, "detect"),
+        "perception (on board)": (OnboardBatch, "perceive"),
     }
 
     def __init__(self) -> None:
@@ -117,13 +120,14 @@ def breakdown(n: int, seconds: float) -> None:
     envs.close()
     t = {k: v / steps * 1e6 for k, v in timers.total.items()}
     per = wall / steps * 1e6
-    tick = t["Loop.tick"]
-    rest = tick - t["physics (Plant.step)"] - t["analytic sensor"] - t["perception (on board)"]
-    print(f"\nN = {n}: {per:.0f} us per env-step (timers on; they add ~1 us):")
-    for name in ("physics (Plant.step)", "analytic sensor", "perception (on board)"):
-        print(f"  {name:<34}{t[name]:7.0f} us")
-    print(f"  {'rest of Loop.tick (on board, glue)':<34}{rest:7.0f} us")
-    print(f"  {'batched task, resets, gathering':<34}{per - tick:7.0f} us")
+    tick = t["tick"]
+    parts = ("physics (PlantBatch.step)", "analytic sensor", "perception (on board)")
+    rest = tick - sum(t[name] for name in parts)
+    print(f"\nN = {n}: {per:.1f} us per env-step (timers on):")
+    for name in parts:
+        print(f"  {name:<38}{t[name]:7.1f} us")
+    print(f"  {'rest of the tick (link, truth, ends)':<38}{rest:7.1f} us")
+    print(f"  {'task, autoresets (scalar start)':<38}{per - tick:7.1f} us")
 
 
 def reset_cost(repeats: int = 20) -> None:
@@ -154,6 +158,10 @@ def main() -> None:
     for n in sizes:
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n)
         runners[f"Corridor-v0 batched N = {n}"] = Runner(envs, steer, True)
+    big = max(sizes)
+    for name, kw in (("1 thread", {"physics_threads": 1}), ("loops", {"engine": "loops"})):
+        envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=big, **kw)
+        runners[f"  N = {big}, {name}"] = Runner(envs, steer, True)
     try:
         ant = gym.make("Ant-v5")
     except Exception as e:  # gymnasium[mujoco] missing: say so, still report ours
@@ -173,7 +181,7 @@ def main() -> None:
     for name, runner in runners.items():
         ratio = "" if theirs is None else f"  {runner.rate / theirs:5.2f}x Ant-v5"
         target = f"  (target >= {targets[name]}x)" if name in targets else ""
-        print(f"{name:<30}{runner.rate:9.0f} env-steps/s{ratio}{target}")
+        print(f"{name:<31}{runner.rate:9.0f} env-steps/s{ratio}{target}")
     print("(a Corridor-v0 step is 40 ms simulated)")
     breakdown(max(sizes), min(args.seconds, 5.0))
     reset_cost()

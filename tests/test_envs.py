@@ -393,12 +393,13 @@ def _steer(obs, noise):
 
 
 def test_vector_env_rows_equal_single_envs_through_autoresets():
-    """Env i of the batch, seeded s + i, is ``Corridor-v0`` reset with s + i and stepped with
-    the same actions: the same observations, rewards, ends (collisions, time limit) and, after
-    each end, the same next episode (next-step autoreset: reward 0, no end flags)."""
+    """On the ``loops`` engine, env i of the batch, seeded s + i, is ``Corridor-v0`` reset with
+    s + i and stepped with the same actions: the same observations, rewards, ends (collisions,
+    time limit) and, after each end, the same next episode (next-step autoreset: reward 0, no
+    end flags). The batched engine's rows match in statistics: tests/test_envs_batched.py."""
     n, limit = 3, 70
     kw = {"max_episode_steps": limit, "randomisation": FULL_RANDOMISATION}
-    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n, **kw)
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n, engine="loops", **kw)
     singles = [gym.make("AgvSim/Corridor-v0", **kw) for _ in range(n)]
     try:
         obs, _ = envs.reset(seed=20)

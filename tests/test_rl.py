@@ -66,8 +66,9 @@ def test_training_shows_progress_and_every_option_has_help(tmp_path, capsys):
 
 
 def test_batched_vec_env_steps_as_make_vec_env_of_corridor_envs(tmp_path):
-    """The SB3 adapter over the batched Corridor-v0 gives what SB3's own DummyVecEnv of
-    Corridor-v0 gives for the same seeds and actions, resets in the step included."""
+    """The SB3 adapter over the batched Corridor-v0 (its ``loops`` engine) gives what SB3's own
+    DummyVecEnv of Corridor-v0 gives for the same seeds and actions, resets in the step
+    included; on the ``batched`` engine the same episodes end at the same steps."""
     import gymnasium as gym
     import numpy as np
     from stable_baselines3.common.env_util import make_vec_env
@@ -75,11 +76,12 @@ def test_batched_vec_env_steps_as_make_vec_env_of_corridor_envs(tmp_path):
     from agvsim.tools.rl import batched_vec_env, train
 
     n, kw = 3, {"max_episode_steps": 40}
-    ours = batched_vec_env(n, seed=5, **kw)
+    ours = batched_vec_env(n, seed=5, engine="loops", **kw)
+    fast = batched_vec_env(n, seed=5, engine="batched", **kw)
     theirs = make_vec_env(lambda: gym.make("AgvSim/Corridor-v0", **kw), n_envs=n, seed=5)
     try:
         a, b = ours.reset(), theirs.reset()
-        assert np.array_equal(a, b)
+        assert np.array_equal(a, b) and np.array_equal(fast.reset(), b)
         rng = np.random.default_rng(0)
         dones = 0
         for _ in range(100):
@@ -87,6 +89,11 @@ def test_batched_vec_env_steps_as_make_vec_env_of_corridor_envs(tmp_path):
             actions[0] = 1.0  # into the wall
             (a, ra, da, ia), (b, rb, db, ib) = ours.step(actions), theirs.step(actions)
             assert np.array_equal(a, b) and np.array_equal(ra, rb) and np.array_equal(da, db)
+            _, rf, df, info_fast = fast.step(actions)
+            assert np.array_equal(df, db) and np.allclose(rf, rb, atol=0.05)
+            assert all(
+                ("terminal_observation" in x) == d for x, d in zip(info_fast, df, strict=True)
+            )
             for x, y in zip(ia, ib, strict=True):
                 assert x["TimeLimit.truncated"] == y["TimeLimit.truncated"]
                 assert ("terminal_observation" in x) == ("terminal_observation" in y)
@@ -97,6 +104,7 @@ def test_batched_vec_env_steps_as_make_vec_env_of_corridor_envs(tmp_path):
         assert dones >= n
     finally:
         ours.close()
+        fast.close()
         theirs.close()
     info = train(tmp_path, timesteps=1024, envs=2, batched=True, progress=False)
     assert info["batched"] and (tmp_path / "ppo_corridor.zip").stat().st_size > 0

@@ -132,11 +132,16 @@ class CorridorTask:
 
     def commands(self, actions: np.ndarray) -> list[tuple[float, float]]:
         """:meth:`command_one` of each row of (N, A) actions."""
+        c = self.command_array(actions)
+        return list(zip(c[:, 0].tolist(), c[:, 1].tolist(), strict=True))
+
+    def command_array(self, actions: np.ndarray) -> np.ndarray:
+        """:meth:`command_one` of each row of (N, A) actions: (N, 2) (left, right)."""
         v = np.full(len(actions), self.v_nominal)
         if self.control_speed:
             v = v * (0.5 * (actions[:, 1].astype(np.float64) + 1.0))
         u = actions[:, 0].astype(np.float64) * np.maximum(self.limit - v, 0.0)
-        return list(zip((v - u).tolist(), (v + u).tolist(), strict=True))
+        return np.stack([v - u, v + u], axis=1)
 
     def observe(
         self, estimates: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray, s_m: np.ndarray

@@ -6,8 +6,16 @@ returns a :class:`CorridorVectorEnv`, the id's ``vector_entry_point``. It holds 
 commands, observations, rewards, terminations, truncations and autoresets are worked out over the N
 envs at once in NumPy (:class:`agvsim.envs.corridor_task.CorridorTask`, the same operations as the
 single env's, so each env of the batch gets bit for bit what a ``Corridor-v0`` seeded alike gets for
-the same actions). The on-board computer (perception, localiser, EKF, navigator) stays the project's
-one implementation, run per env inside each loop's tick.
+the same actions).
+
+Two engines tick the N envs:
+
+- ``batched`` (the default where :func:`agvsim.envs.batched.batchable` admits the world, as it
+  does the default Corridor-v0's): everything after physics over the N envs at once
+  (:class:`agvsim.envs.batched.BatchedTicks`), physics on a thread per core. Each env's
+  statistics are the single env's; its random stream is the batch's, not a single env's.
+- ``loops``: each loop's own tick, one after the other (any world, any sensor): each env of the
+  batch gets bit for bit what a ``Corridor-v0`` seeded alike gets for the same actions.
 
 A reset rewrites each loop in place (:meth:`agvsim.loop.Loop.reset`), without recompiling.
 """
@@ -22,6 +30,14 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from agvsim.envs.batched import (
+    COLLISION,
+    END_NAMES,
+    GOAL_REACHED,
+    LEFT_CORRIDOR,
+    BatchedTicks,
+    batchable,
+)
 from agvsim.envs.common import (
     END_REASONS,
     load_env_scenario,
@@ -31,6 +47,7 @@ from agvsim.envs.common import (
 )
 from agvsim.envs.corridor_task import CRASHES, RL_RANDOMISATION, CorridorTask
 from agvsim.loop import Loop, Tick
+from agvsim.plant.batch import default_threads
 from agvsim.registration import CORRIDOR_MAX_STEPS
 from agvsim.scenario import Scenario
 
@@ -64,6 +81,10 @@ class CorridorVectorEnv(VectorEnv):
             :class:`~agvsim.envs.corridor.CorridorEnv` (state observations only; no rendering).
         max_episode_steps: steps after which an episode is truncated (the registration's).
         render_mode: None only.
+        engine: ``auto`` (``batched`` where the world allows it, else ``loops``), ``batched``
+            or ``loops`` (module docstring).
+        physics_threads: threads stepping the batched engine's physics (None: one per core
+            this process may use).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -83,6 +104,8 @@ class CorridorVectorEnv(VectorEnv):
         randomisation: dict[str, Any] | None = RL_RANDOMISATION,
         max_episode_steps: int = CORRIDOR_MAX_STEPS,
         render_mode: str | None = None,
+        engine: str = "auto",
+        physics_threads: int | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, not {num_envs}")
@@ -90,8 +113,19 @@ class CorridorVectorEnv(VectorEnv):
             raise ValueError("sensor must be 'analytic' or 'rendered'")
         if render_mode is not None:
             raise ValueError("the vector env does not render: render_mode must be None")
+        if engine not in ("auto", "batched", "loops"):
+            raise ValueError("engine must be 'auto', 'batched' or 'loops'")
         self.scenario = with_randomisation(load_env_scenario(scenario, overrides), randomisation)
         self.sensor = sensor
+        why = batchable(self.scenario, sensor)
+        if engine == "batched" and why is not None:
+            raise ValueError(f"the batched engine cannot run this env: {why}")
+        self.engine = (
+            "batched" if engine == "batched" or (engine == "auto" and not why) else "loops"
+        )
+        self.physics_threads = default_threads() if physics_threads is None else physics_threads
+        self._ticks: BatchedTicks | None = None
+        self._batch_rng: np.random.Generator | None = None
         self.task = CorridorTask(self.scenario, control_speed, reward_weights)
         self.num_envs = num_envs
         self.max_episode_steps = int(max_episode_steps)
@@ -149,7 +183,17 @@ class CorridorVectorEnv(VectorEnv):
         for i, s in enumerate(seeds):
             if s is not None:
                 self._rngs[i] = seeding.np_random(s)[0]
+        if seed is not None or self._batch_rng is None:
+            # The batched engine's own stream (the sensor's noise), from the same seeds.
+            entropy = None if seed is None else [0 if s is None else s for s in seeds]
+            self._batch_rng = np.random.default_rng(entropy)
         ticks = [self._start(i) for i in range(n)]
+        if self.engine == "batched":
+            if self._ticks is None:
+                self._ticks = BatchedTicks(self.loops, self._batch_rng, self.physics_threads)
+            self._ticks.sensor.rng = self._batch_rng
+            for i in range(n):
+                self._ticks.load(i)
         self._autoreset[:] = False
         obs = self._observe(ticks)
         zeros = np.zeros(n)
@@ -164,6 +208,8 @@ class CorridorVectorEnv(VectorEnv):
         The envs that ended at the previous step are autoreset instead.
         """
         assert self.loops, "call reset() first"
+        if self._ticks is not None:
+            return self._step_batched(actions)
         task, n = self.task, self.num_envs
         actions = task.actions(actions, n)
         commands = task.commands(actions)
@@ -199,6 +245,50 @@ class CorridorVectorEnv(VectorEnv):
         self._autoreset = terminated | truncated
         return obs, reward, terminated, truncated, self._info(ticks, terms, reasons)
 
+    def _step_batched(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """:meth:`step` on the batched engine (the same rules, over N)."""
+        ticks, task, n = self._ticks, self.task, self.num_envs
+        assert ticks is not None
+        actions = task.actions(actions, n)
+        resetting = self._autoreset
+        stepped = ~resetting
+        bt = ticks.tick(stepped, task.command_array(actions))
+        end = bt.end
+        terminal = stepped & ((end == COLLISION) | (end == LEFT_CORRIDOR) | (end == GOAL_REACHED))
+        crashed = stepped & ((end == COLLISION) | (end == LEFT_CORRIDOR))
+        prev = np.where(stepped[:, None], self._prev, 0.0).astype(np.float32)
+        reward, terms = task.rewards(
+            bt.s_m - self._s, bt.cross_track_m, bt.heading_err_rad, actions, prev, crashed
+        )
+        self._s[:] = np.where(stepped, bt.s_m, self._s)
+        obs = task.observe(bt.estimate, bt.has_estimate, bt.odometry, bt.s_m)
+        reward = np.where(stepped, reward, 0.0)
+        for k, v in terms.items():
+            terms[k] = np.where(stepped, v, 0.0)
+        self._prev[stepped] = actions[stepped]
+        self._steps += stepped
+        self._has[:] = bt.has_estimate
+        t_s, cross = bt.t_s.copy(), bt.cross_track_m.copy()
+        heading = bt.heading_err_rad.copy()
+        status = np.where(bt.lost, "localisation_lost", "external").astype(object)
+        reasons = np.full(n, None, dtype=object)
+        for code, name in END_NAMES.items():
+            reasons[terminal & (end == code)] = END_REASONS[name]
+        for i in np.flatnonzero(resetting).tolist():
+            tick = self._start(i)
+            ticks.load(i)
+            obs[i] = task.observe_one(tick.estimate, tick.odometry, float(self._s[i]))
+            self._has[i] = tick.estimate is not None
+            t_s[i], cross[i] = tick.state.t_s, tick.errors.cross_track_m
+            heading[i], status[i] = tick.errors.heading_err_rad, tick.status
+        terminated = terminal
+        truncated = stepped & (self._steps >= self.max_episode_steps)
+        self._autoreset = terminated | truncated
+        info = self._info_arrays(t_s, cross, heading, status, reasons, terms)
+        return obs, reward, terminated, truncated, info
+
     def reset_env(self, i: int) -> np.ndarray:
         """Starts env i's next episode now, not at the next step; returns its first observation.
 
@@ -206,6 +296,8 @@ class CorridorVectorEnv(VectorEnv):
         The observation is (5,) float32.
         """
         tick = self._start(i)
+        if self._ticks is not None:
+            self._ticks.load(i)
         self._autoreset[i] = False
         return self.task.observe_one(tick.estimate, tick.odometry, float(self._s[i]))
 
@@ -219,14 +311,32 @@ class CorridorVectorEnv(VectorEnv):
         return self.task.observe(est, has, odo, self._s)
 
     def _info(self, ticks: list[Tick], terms: dict[str, np.ndarray], reasons: list) -> dict:
+        return self._info_arrays(
+            np.array([t.state.t_s for t in ticks]),
+            np.array([t.errors.cross_track_m for t in ticks]),
+            np.array([t.errors.heading_err_rad for t in ticks]),
+            np.array([t.status for t in ticks], dtype=object),
+            np.array(reasons, dtype=object),
+            terms,
+        )
+
+    def _info_arrays(
+        self,
+        t_s: np.ndarray,
+        cross: np.ndarray,
+        heading: np.ndarray,
+        status: np.ndarray,
+        reasons: np.ndarray,
+        terms: dict[str, np.ndarray],
+    ) -> dict:
         n = self.num_envs
         info: dict[str, Any] = {
-            "t_s": np.array([t.state.t_s for t in ticks]),
-            "cross_track_m": np.array([t.errors.cross_track_m for t in ticks]),
-            "heading_err_rad": np.array([t.errors.heading_err_rad for t in ticks]),
+            "t_s": t_s,
+            "cross_track_m": cross,
+            "heading_err_rad": heading,
             "has_fix": self._has.copy(),
-            "status": np.array([t.status for t in ticks], dtype=object),
-            "terminated_reason": np.array(reasons, dtype=object),
+            "status": status,
+            "terminated_reason": reasons,
         }
         nested = dict(terms)
         for k in terms:
@@ -237,7 +347,10 @@ class CorridorVectorEnv(VectorEnv):
         return info
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Frees the loops' renderers."""
+        """Frees the loops' renderers and the batched engine's threads."""
+        if self._ticks is not None:
+            self._ticks.close()
+            self._ticks = None
         for loop in self.loops:
             loop.close()
         self.loops = []

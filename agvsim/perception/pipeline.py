@@ -37,8 +37,13 @@ from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.localiser import Localiser, Plane, PlaneJacobian
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
-from agvsim.perception.records import PerceptionOutput, PerceptionSettings, TrackedBeacon
-from agvsim.perception.relocalise import GroupSearch, distance_tolerance
+from agvsim.perception.records import (
+    PerceptionOutput,
+    PerceptionSettings,
+    PerceptionState,
+    TrackedBeacon,
+)
+from agvsim.perception.relocalise import Association, GroupSearch, distance_tolerance
 from agvsim.perception.search import (
     ImageSearch,
     candidate_rows,
@@ -303,14 +308,11 @@ class Perception:
             return None
         colours = np.array([c.colour for c in candidates], dtype=int)
         uv = np.array([c.uv for c in candidates], dtype=np.float64)
-        std = math.sqrt(max(predicted.cov[0, 0] + predicted.cov[1, 1], 0.0))
-        found = self._search.search(colours, uv, predicted.pose, std)
-        if found is None:
+        searched = self._search_fix(colours, uv, predicted)
+        if searched is None:
             return None
+        found, fix = searched
         ids = list(found.beacon_ids)
-        fix = self.localiser.locate(self._xyz[ids], uv[list(found.detections)])
-        if fix is None:
-            return None
         self._filters.clear()
         self._current_group = None
         measured = []
@@ -321,6 +323,41 @@ class Perception:
             measured.append(TrackedBeacon(bid, uv[k].copy(), None, hsv is not None))
         groups = tuple(sorted({self.map.beacons[b].group for b in ids}))
         return fix, measured, groups
+
+    def _search_fix(
+        self, colours: np.ndarray, uv: np.ndarray, predicted: PoseEstimate
+    ) -> tuple[Association, PoseEstimate] | None:
+        """The group search near the prediction and its fix (step 5), or None."""
+        std = math.sqrt(max(predicted.cov[0, 0] + predicted.cov[1, 1], 0.0))
+        found = self._search.search(colours, uv, predicted.pose, std)
+        if found is None:
+            return None
+        fix = self.localiser.locate(self._xyz[list(found.beacon_ids)], uv[list(found.detections)])
+        return None if fix is None else (found, fix)
+
+    def relocalisation_fix(
+        self, colours: np.ndarray, uv: np.ndarray, predicted: PoseEstimate
+    ) -> PoseEstimate | None:
+        """Step 5 on detections alone, changing nothing: the fix the group search finds, or None.
+
+        Args:
+            colours: (K,) colour class of each detection.
+            uv: (K, 2) their pixels.
+            predicted: the pose predicted for the exposure.
+        """
+        if len(uv) < 2:
+            return None
+        searched = self._search_fix(colours, uv, predicted)
+        return None if searched is None else searched[1]
+
+    def full_group_in_view(self, colours: np.ndarray, uv: np.ndarray) -> bool:
+        """Whether detections show a full group (a pair at a mapped group separation)."""
+        return bool(self._search.group_observations(colours, uv.reshape(-1, 2)))
+
+    def export_state(self) -> PerceptionState:
+        """What the analytic path carries to the next frame (:class:`PerceptionState`)."""
+        pose, cov = self._filter.state()
+        return PerceptionState(pose, cov, self._trusted, self._current_group, self._unconfirmed)
 
     def _search_rois(
         self,

@@ -103,6 +103,10 @@ class PoseFilter:
         x[2] = wrap_angle(float(x[2]))
         return PoseEstimate(pose=x, cov=self._p.copy(), n_beacons=0)
 
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) state (x, y, yaw; yaw as held, not wrapped) and (3, 3) covariance, copies."""
+        return self._x.copy(), self._p.copy()
+
     def reset(self, estimate: PoseEstimate) -> None:
         """Re-seeds the filter: forgets everything but ``estimate`` (a relocalisation)."""
         self._x = np.array(estimate.pose, dtype=np.float64).reshape(3)

@@ -118,6 +118,11 @@ class Plant:
         capture = self.sensor.capture(self.sim.data, conditions)
         return self.link.stamped(capture), False
 
+    @property
+    def next_frame_s(self) -> float:
+        """When the next camera frame is due (the camera runs on the control clock)."""
+        return self._next_frame_s
+
     def fault_labels(self, t: float) -> str:
         """The faults in force at ``t`` (``index:kind``, space-separated; empty: none)."""
         return self.faults.labels(t)

@@ -310,6 +310,16 @@ class AnalyticSensor:
             detections.append(Candidate(c, p, FALSE_POSITIVE_AREA_PX, FALSE_POSITIVE_AREA_PX))
         return detections, truth
 
+    @property
+    def zone_radius_px(self) -> float:
+        """The valid zone's radius in the image (px from the principal point)."""
+        return self._zone_px
+
+    def visible_beacons(self) -> np.ndarray:
+        """(B,) bool: whether each beacon is bright enough to be detected, without faults."""
+        value = self._beacon_values()
+        return (value >= self.recogniser.value_min) & (self.noise_std <= value / 3.0)
+
     def capture(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> Capture:
         """The frame at the state in ``data``: the detections, and the beacons' true pixels."""
         detections, truth = self.detect(data, conditions)
