@@ -169,7 +169,7 @@ class AnalyticSensor:
         self._values = np.zeros(0)
         self._visible_key: tuple[bytes, float] | None = None
         self._visible = np.zeros(0, bool)
-        self._visible_rows: list[bool] = []
+        self._visible_n = np.zeros(0, bool)
         self.rng = rng
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
@@ -263,45 +263,46 @@ class AnalyticSensor:
             visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
             self._visible_key = (self._values_key, image_noise) if not extra else None
             self._visible = visible
-            self._visible_rows = visible.tolist()
-        visible, visible_rows = self._visible, self._visible_rows
-        # Points: the beacons imaged, not missed and bright enough, then the distractors; in
-        # plain floats (a score of beacons, a few of them near the zone), the same sums as
-        # NumPy's. Only points that can land in the zone go on: r² within the zone's, with a
-        # margin.
-        cx, cy, near_r2 = lens.cx, lens.cy, self._near_r2
-        seen = [
-            ok and not miss and bright
-            for ok, miss, bright in zip(imaged_rows, missed.tolist(), visible_rows, strict=False)
+            self._visible_n = visible[:n]
+        visible, visible_n = self._visible, self._visible_n
+        # Points: the beacons imaged, not missed and bright enough, then the distractors. Only
+        # points that can land in the zone go on: r² within the zone's, with a margin (NaN, not
+        # imaged, never is). The same element-wise sums as on plain floats; the few points
+        # left go on in plain floats.
+        cx, cy = lens.cx, lens.cy
+        seen = imaged & ~missed & visible_n
+        moved = uv + noise
+        du = moved[:, 0] - cx
+        dv = moved[:, 1] - cy
+        near = np.flatnonzero(seen & (du * du + dv * dv <= self._near_r2)).tolist()
+        colours = self.colours
+        points = [
+            (colours[i], uv_i, i) for i, uv_i in zip(near, moved[near].tolist(), strict=True)
         ]
-        points = []
-        for i, (row, row_noise) in enumerate(zip(rows, noise.tolist(), strict=True)):
-            if seen[i]:
-                u, v = row[0] + row_noise[0], row[1] + row_noise[1]
-                du, dv = u - cx, v - cy
-                if du * du + dv * dv <= near_r2:
-                    points.append((self.colours[i], [u, v], i))
         points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
-        inside = [q for q in points if self._in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
+        in_zone = self._in_zone
+        inside = [q for q in points if in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
         detections = []
         n_points = 0
         if image_noise > 0:
-            n_points = sum(seen) + int(visible[n:].sum())
+            n_points = int(seen.sum()) + int(visible[n:].sum())
         if inside:
             p = np.array([q[1] for q in inside])
-            areas = rec.expected_area_px(p)
+            area_at = rec.expected_area_at
+            area_rows = [area_at(u, v) for _, (u, v), _ in inside]
             if n_points:
                 # Noise on the blob's rim moves its centroid (drawn only when there is noise), one
                 # draw per point in view: beacons by id, then the distractors.
+                areas = np.array(area_rows)
                 rim = rng.normal(0.0, 1.0, (n_points, 2))
                 rank = np.cumsum(seen) - 1
-                k0 = sum(seen)
+                k0 = int(seen.sum())
                 where = [
                     int(rank[i]) if i < n else k0 + int(visible[n:i].sum()) for _, _, i in inside
                 ]
                 sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in inside]], 1.0)
                 p = p + rim[where] * (sigma * np.sqrt(areas / math.pi))[:, None]
-            for (colour, _, _), q, area in zip(inside, p, areas.tolist(), strict=True):
+            for (colour, _, _), q, area in zip(inside, p, area_rows, strict=True):
                 detections.append(Candidate(colour, q, area, area))
         elif n_points:
             rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
