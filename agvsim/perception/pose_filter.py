@@ -94,49 +94,62 @@ class PoseFilter:
         self.slip_noise = slip_noise
         self.random_walk_m = random_walk_m
         self.random_walk_rad = random_walk_rad
+        # The state in plain floats: x (3), P (3 rows of 3); arrays only for the estimate.
+        self._x: tuple[float, float, float]
+        self._p: tuple[tuple[float, float, float], ...]
+        self._estimate: PoseEstimate | None = None
         self.reset(initial)
 
     @property
     def estimate(self) -> PoseEstimate:
-        """The current fused estimate (copies)."""
-        x = self._x.copy()
-        x[2] = wrap_angle(float(x[2]))
-        return PoseEstimate(pose=x, cov=self._p.copy(), n_beacons=0)
+        """The current fused estimate.
+
+        Its arrays are made for it from the filter's state (kept apart, in plain floats): the
+        same object until the next prediction, correction or reset.
+        """
+        if self._estimate is None:
+            x0, x1, x2 = self._x
+            x = np.array([x0, x1, wrap_angle(x2)])
+            self._estimate = PoseEstimate(pose=x, cov=np.array(self._p), n_beacons=0)
+        return self._estimate
 
     def reset(self, estimate: PoseEstimate) -> None:
         """Re-seeds the filter: forgets everything but ``estimate`` (a relocalisation)."""
-        self._x = np.array(estimate.pose, dtype=np.float64).reshape(3)
-        self._p = np.array(estimate.cov, dtype=np.float64).reshape(3, 3)
+        x = np.array(estimate.pose, dtype=np.float64).reshape(3)
+        p = np.array(estimate.cov, dtype=np.float64).reshape(3, 3)
+        (x0, x1, x2), ((p00, p01, p02), (p10, p11, p12), (p20, p21, p22)) = x.tolist(), p.tolist()
+        self._x = (x0, x1, x2)
+        self._p = ((p00, p01, p02), (p10, p11, p12), (p20, p21, p22))
+        self._estimate = None
 
     def displace(self, delta: np.ndarray) -> None:
         """Moves the estimate by ``delta`` (x, y, yaw) and keeps its covariance (a fault)."""
-        x = self._x + np.asarray(delta, dtype=np.float64)
-        x[2] = wrap_angle(float(x[2]))
-        self._x = x
+        x = (np.array(self._x) + np.asarray(delta, dtype=np.float64)).tolist()
+        self._x = (x[0], x[1], wrap_angle(x[2]))
+        self._estimate = None
 
     def predict(self, v_left: float, v_right: float, dt: float) -> None:
         """Propagates with the measured track speeds over ``dt`` seconds."""
         v = 0.5 * (v_left + v_right)
         w = (v_right - v_left) / self.gauge
-        x, y, yaw = self._x.tolist()
+        x, y, yaw = self._x
         mid = yaw + 0.5 * w * dt
-        self._x = np.array(propagate(x, y, yaw, v_left, v_right, dt, self.gauge))
+        self._x = propagate(x, y, yaw, v_left, v_right, dt, self.gauge)
         cm, sm = math.cos(mid), math.sin(mid)
         sv = (self.speed_noise * abs(v) + self.slip_noise * abs(v_right - v_left)) * dt + 1e-4
         sw = self.yaw_rate_noise * dt + 0.5 * abs(w) * dt
         walk_xy = self.random_walk_m**2 * dt
         # P ← F P Fᵀ + Q with F = I + (a, b, 0) in the yaw column, Q diagonal.
         a, b = -v * sm * dt, v * cm * dt
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._p.tolist()
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._p
         r00, r01, r02 = p00 + a * p20, p01 + a * p21, p02 + a * p22  # rows of F P
         r10, r11, r12 = p10 + b * p20, p11 + b * p21, p12 + b * p22
-        self._p = np.array(
-            [
-                [r00 + a * r02 + ((sv * cm) ** 2 + walk_xy + 1e-8), r01 + b * r02, r02],
-                [r10 + a * r12, r11 + b * r12 + ((sv * sm) ** 2 + walk_xy + 1e-8), r12],
-                [p20 + a * p22, p21 + b * p22, p22 + (sw**2 + self.random_walk_rad**2 * dt)],
-            ]
+        self._p = (
+            (r00 + a * r02 + ((sv * cm) ** 2 + walk_xy + 1e-8), r01 + b * r02, r02),
+            (r10 + a * r12, r11 + b * r12 + ((sv * sm) ** 2 + walk_xy + 1e-8), r12),
+            (p20 + a * p22, p21 + b * p22, p22 + (sw**2 + self.random_walk_rad**2 * dt)),
         )
+        self._estimate = None
 
     def update(self, fix: PoseEstimate) -> None:
         """Corrects with a vision fix (its covariance as the measurement noise).
@@ -144,7 +157,7 @@ class PoseFilter:
         The measurement is the pose itself (H = I); the covariance update is Joseph's form,
         P ← (I − K) P (I − K)ᵀ + K R Kᵀ, as filterpy's ``ExtendedKalmanFilter.update``.
         """
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._p.tolist()
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._p
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = fix.cov.tolist()
         r00, r11, r22 = r00 + _R_FLOOR, r11 + _R_FLOOR, r22 + _R_FLOOR
         # S = P + R, K = P S⁻¹ (S⁻¹ by its adjugate).
@@ -185,15 +198,13 @@ class PoseFilter:
         k20 = p20 * a00 + p21 * a10 + p22 * a20
         k21 = p20 * a01 + p21 * a11 + p22 * a21
         k22 = p20 * a02 + p21 * a12 + p22 * a22
-        x0, x1, x2 = self._x.tolist()
+        x0, x1, x2 = self._x
         f0, f1, f2 = fix.pose.tolist()
         y0, y1, y2 = f0 - x0, f1 - x1, wrap_angle(f2 - x2)
-        self._x = np.array(
-            [
-                x0 + k00 * y0 + k01 * y1 + k02 * y2,
-                x1 + k10 * y0 + k11 * y1 + k12 * y2,
-                wrap_angle(x2 + k20 * y0 + k21 * y1 + k22 * y2),
-            ]
+        self._x = (
+            x0 + k00 * y0 + k01 * y1 + k02 * y2,
+            x1 + k10 * y0 + k11 * y1 + k12 * y2,
+            wrap_angle(x2 + k20 * y0 + k21 * y1 + k22 * y2),
         )
         # Joseph's form with M = I − K: P ← M P Mᵀ + K R Kᵀ, written out.
         m00, m01, m02 = 1.0 - k00, -k01, -k02
@@ -217,22 +228,21 @@ class PoseFilter:
         w20 = k20 * r00 + k21 * r10 + k22 * r20
         w21 = k20 * r01 + k21 * r11 + k22 * r21
         w22 = k20 * r02 + k21 * r12 + k22 * r22
-        self._p = np.array(
-            [
-                [
-                    q00 * m00 + q01 * m01 + q02 * m02 + w00 * k00 + w01 * k01 + w02 * k02,
-                    q00 * m10 + q01 * m11 + q02 * m12 + w00 * k10 + w01 * k11 + w02 * k12,
-                    q00 * m20 + q01 * m21 + q02 * m22 + w00 * k20 + w01 * k21 + w02 * k22,
-                ],
-                [
-                    q10 * m00 + q11 * m01 + q12 * m02 + w10 * k00 + w11 * k01 + w12 * k02,
-                    q10 * m10 + q11 * m11 + q12 * m12 + w10 * k10 + w11 * k11 + w12 * k12,
-                    q10 * m20 + q11 * m21 + q12 * m22 + w10 * k20 + w11 * k21 + w12 * k22,
-                ],
-                [
-                    q20 * m00 + q21 * m01 + q22 * m02 + w20 * k00 + w21 * k01 + w22 * k02,
-                    q20 * m10 + q21 * m11 + q22 * m12 + w20 * k10 + w21 * k11 + w22 * k12,
-                    q20 * m20 + q21 * m21 + q22 * m22 + w20 * k20 + w21 * k21 + w22 * k22,
-                ],
-            ]
+        self._p = (
+            (
+                q00 * m00 + q01 * m01 + q02 * m02 + w00 * k00 + w01 * k01 + w02 * k02,
+                q00 * m10 + q01 * m11 + q02 * m12 + w00 * k10 + w01 * k11 + w02 * k12,
+                q00 * m20 + q01 * m21 + q02 * m22 + w00 * k20 + w01 * k21 + w02 * k22,
+            ),
+            (
+                q10 * m00 + q11 * m01 + q12 * m02 + w10 * k00 + w11 * k01 + w12 * k02,
+                q10 * m10 + q11 * m11 + q12 * m12 + w10 * k10 + w11 * k11 + w12 * k12,
+                q10 * m20 + q11 * m21 + q12 * m22 + w10 * k20 + w11 * k21 + w12 * k22,
+            ),
+            (
+                q20 * m00 + q21 * m01 + q22 * m02 + w20 * k00 + w21 * k01 + w22 * k02,
+                q20 * m10 + q21 * m11 + q22 * m12 + w20 * k10 + w21 * k11 + w22 * k12,
+                q20 * m20 + q21 * m21 + q22 * m22 + w20 * k20 + w21 * k21 + w22 * k22,
+            ),
         )
+        self._estimate = None
