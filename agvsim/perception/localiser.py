@@ -24,7 +24,7 @@ import numpy as np
 
 from agvsim.control.path import wrap_angle
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount
-from agvsim.perception.lens import Lens
+from agvsim.perception.lens import EquidistantLens, Lens
 from agvsim.perception.pose_filter import PoseEstimate
 
 # A 2-D point: two floats, or a (2,) array.
@@ -181,20 +181,28 @@ def plane_points(
         misses the plane or the pixel is outside the image circle.
     """
     cx, cy = lens.cx, lens.cy
-    du = [p[0] - cx for p in uv]
-    dv = [p[1] - cy for p in uv]
-    r = [math.hypot(a, b) for a, b in zip(du, dv, strict=True)]
     nan = math.nan
     plane: Plane = []
     jac: PlaneJacobian = []
-    for k, h in enumerate(heights_m):
-        t = float(lens.radius_to_theta(r[k]))
+    # The equidistant lens (the default) inline: θ(r) = min(r, r_max)/f in [0, r_edge], NaN
+    # outside, dθ/dr = 1/f: the same numbers as radius_to_theta and radius_slope give.
+    equidistant = type(lens) is EquidistantLens
+    if equidistant:
+        f, r_max, r_edge = lens.focal_px, lens.max_radius_px, lens._radius_edge
+        inv_slope = 1.0 / f
+    for (pu, pv), h in zip(uv, heights_m, strict=True):
+        x, y = pu - cx, pv - cy
+        rk = math.hypot(x, y)
+        if equidistant:
+            t = min(rk, r_max) / f if 0.0 <= rk <= r_edge else nan
+        else:
+            t = float(lens.radius_to_theta(rk))
         cos = math.cos(t)
         if not cos > 1e-9:  # the ray misses the plane, or the pixel is outside the circle
             plane.append((nan, nan))
             jac.append((nan, nan, nan, nan))
             continue
-        x, y, rk, dtheta_dr = du[k], dv[k], r[k], 1.0 / float(lens.radius_slope(t))
+        dtheta_dr = inv_slope if equidistant else 1.0 / float(lens.radius_slope(t))
         if rk == 0.0:  # on the axis: tan θ / r → θ′(0)
             g, gp_r = h * dtheta_dr, 0.0
         else:
