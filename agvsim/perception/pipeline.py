@@ -94,6 +94,11 @@ class Perception:
         # Worked out once: the groups' members and centres, the mapped distances between
         # beacons, and the gate's pixels per metre on the ceiling.
         self._members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
+        self._groups_of: list[list[int]] = [[] for _ in landmarks.beacons]
+        for g, m in enumerate(self._members):
+            for i in m:
+                self._groups_of[i].append(g)
+        self._empty_groups = [g for g, m in enumerate(self._members) if not m]
         self._centres = [
             tuple(np.mean([b.xyz[:2] for b in landmarks.group(g)], axis=0).tolist())
             if self._members[g]
@@ -105,6 +110,19 @@ class Perception:
         # The per-frame code runs on plain floats: the map, its distances and their plain
         # tolerances as nested lists.
         self._xyz_rows = self._xyz.tolist()
+        # A beacon whose horizontal distance from the lens exceeds its plane's zone radius
+        # h·tan(zone) (with a relative 1e-6 to spare) lies outside the valid zone: its off-axis
+        # angle need not be worked out (:meth:`_view`). Only for a level mount, a zone short of
+        # 90° and beacons above the lens; the others get an infinite radius.
+        zone = settings.valid_zone_rad
+        reach = []
+        for _, _, z in self._xyz_rows:
+            h = z - mount.height_m
+            if mount.tilt is None and 0.0 < zone < math.pi / 2 and h > 0.0:
+                reach.append((h * math.tan(zone) * (1.0 + 1e-6) + 1e-6) ** 2)
+            else:
+                reach.append(math.inf)
+        self._zone_reach2 = reach
         self._d_map_rows = self._d_map.tolist()
         no_noise = np.zeros(())
         self._plain_tol = distance_tolerance(self._d_map, no_noise, no_noise).tolist()
@@ -156,10 +174,21 @@ class Perception:
     def _choose_groups(self, theta: list[float], pose: np.ndarray) -> tuple[int, ...]:
         """The groups to track, from each beacon's off-axis angle (inf: not imaged)."""
         zone = self.settings.valid_zone_rad
-        # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image).
+        # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image):
+        # only the groups of beacons in the zone (and any empty group) can be, in order.
         angle = theta.__getitem__
-        worst = [max(map(angle, m), default=-math.inf) for m in self._members]
-        in_zone = [g for g, w in enumerate(worst) if w <= zone]
+        groups_of, members = self._groups_of, self._members
+        near = set(self._empty_groups)
+        for i, t in enumerate(theta):
+            if t <= zone:
+                near.update(groups_of[i])
+        worst: dict[int, float] = {}
+        in_zone = []
+        for g in sorted(near):
+            w = max(map(angle, members[g]), default=-math.inf)
+            if w <= zone:
+                worst[g] = w
+                in_zone.append(g)
         if not in_zone:
             self._current_group = None
             return ()
@@ -179,8 +208,45 @@ class Perception:
 
     # --- the frame -----------------------------------------------------------------------------
 
+    def _view(
+        self, pose: list[float]
+    ) -> tuple[list[tuple[float, float, float] | None], list[float]]:
+        """Every beacon's camera-frame point and off-axis angle θ for an AGV pose (x, y, yaw).
+
+        θ is inf where the beacon is not imaged or lies beyond its zone radius
+        (``_zone_reach2``; its point is then None): outside the valid zone either way, which is
+        all that the groups' choice asks of it. The others are
+        :meth:`~agvsim.perception.geometry.CameraMount.camera_points`' numbers.
+        """
+        mount = self.mount
+        edge, inf = mount.lens.half_fov_rad, math.inf
+        if mount.tilt is not None:
+            cam: list[tuple[float, float, float] | None] = []
+            theta = []
+            for a, b, z in mount.camera_points(pose, self._xyz_rows):
+                cam.append((a, b, z))
+                t = math.atan2(math.hypot(a, b), z)
+                theta.append(t if t <= edge else inf)
+            return cam, theta
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy = mount.offset_xy_m
+        x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, mount.height_m
+        cam, theta = [], []
+        for (px, py, pz), reach2 in zip(self._xyz_rows, self._zone_reach2, strict=True):
+            dx, dy = px - x0, py - y0
+            if dx * dx + dy * dy > reach2:
+                cam.append(None)
+                theta.append(inf)
+                continue
+            a, b, z = c * dy - s * dx, -c * dx - s * dy, pz - h
+            cam.append((a, b, z))
+            t = math.atan2(math.hypot(a, b), z)
+            theta.append(t if t <= edge else inf)
+        return cam, theta
+
     def _pixels(
-        self, cam: list[tuple[float, float, float]], theta: list[float], ids: list[int]
+        self, cam: list[tuple[float, float, float] | None], theta: list[float], ids: list[int]
     ) -> dict[int, tuple[float, float]]:
         """Predicted pixels of beacons ``ids`` from their camera-frame points and off-axis angles.
 
@@ -191,7 +257,7 @@ class Perception:
         out: dict[int, tuple[float, float]] = {}
         for i in ids:
             r = float(lens.theta_to_radius(theta[i]))
-            a, b, _ = cam[i]
+            a, b, _ = cast(tuple[float, float, float], cam[i])  # in the zone: worked out
             phi = math.atan2(b, a)
             out[i] = (lens.cx + r * math.cos(phi), lens.cy + r * math.sin(phi))
         return out
@@ -412,10 +478,7 @@ class Perception:
         """
         # Every beacon's off-axis angle (inf where not imaged) chooses the groups; only the
         # wanted beacons are projected.
-        lens = self.mount.lens
-        cam = self.mount.camera_points(predicted.pose.tolist(), self._xyz_rows)
-        edge, inf = lens.half_fov_rad, math.inf
-        theta = [t if (t := math.atan2(math.hypot(a, b), z)) <= edge else inf for a, b, z in cam]
+        cam, theta = self._view(predicted.pose.tolist())
         groups = self._choose_groups(theta, predicted.pose)
         wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
         pix = self._pixels(cam, theta, [b.id for b in wanted])
