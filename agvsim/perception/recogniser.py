@@ -116,6 +116,9 @@ class Recogniser:
         self._area_grid = self._expected_area_exact(grid).reshape(gu.shape)
         self._area_rows = self._area_grid.tolist()
         self._grid_shape = self._area_grid.shape
+        # The look-up's origin and last row and column, for expected_area_at.
+        self._grid_origin = (float(r0), float(c0))
+        self._grid_last = (self._grid_shape[0] - 1, self._grid_shape[1] - 1)
 
     # --- geometry -----------------------------------------------------------------------------
 
@@ -128,10 +131,12 @@ class Recogniser:
         """:meth:`expected_area_px` of one pixel (u, v), on plain floats (NaN: no pixel)."""
         if not (math.isfinite(u) and math.isfinite(v)):
             return math.nan
-        r0, _, c0, _ = self._box
-        gh, gw = self._grid_shape
-        i = min(max(round((v - r0) / _GRID), 0), gh - 1)
-        j = min(max(round((u - c0) / _GRID), 0), gw - 1)
+        r0, c0 = self._grid_origin
+        last_i, last_j = self._grid_last
+        i = round((v - r0) / _GRID)
+        j = round((u - c0) / _GRID)
+        i = 0 if i < 0 else last_i if i > last_i else i
+        j = 0 if j < 0 else last_j if j > last_j else j
         return self._area_rows[i][j]
 
     def _expected_area_exact(self, uv: np.ndarray) -> np.ndarray:

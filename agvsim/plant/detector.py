@@ -311,13 +311,18 @@ class TargetProjector:
         b = (pts - origin) @ rot  # rows: R^T (p - t)
         x, y = b[:, 0], b[:, 1]
         # Lens.project's arithmetic, less its checks: no target sits at the lens centre.
-        r = self.lens.theta_to_radius(np.arctan2(np.hypot(x, y), b[:, 2]))  # NaN: outside
+        lens = self.lens
+        theta = np.arctan2(np.hypot(x, y), b[:, 2])  # in [0, π]
+        if theta.max() <= lens._theta_edge:  # all in the field of view: theta_to_radius's map
+            r = lens.focal_px * lens._unit_radius(theta)
+        else:
+            r = lens.theta_to_radius(theta)  # NaN: outside
         phi = np.arctan2(y, x)
         uv = np.empty((len(pts), 2))
         c = np.cos(phi)
-        np.add(self.lens.cx, np.multiply(r, c, out=c), out=uv[:, 0])
+        np.add(lens.cx, np.multiply(r, c, out=c), out=uv[:, 0])
         c = np.sin(phi, out=c)
-        np.add(self.lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
+        np.add(lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
         ok = r == r  # not NaN
         # A beacon is taken away (a fault) by moving its geom: worked out again when one moves.
         heights = data.geom_xpos[self._geom_rows, 2]

@@ -276,7 +276,8 @@ class AnalyticSensor:
         dv = moved[:, 1] - cy
         near = np.flatnonzero(seen & (du * du + dv * dv <= self._near_r2)).tolist()
         colours = self.colours
-        points = [(colours[i], uv_i, i) for i, uv_i in zip(near, moved[near].tolist(), strict=True)]
+        moved_rows = moved.tolist()
+        points = [(colours[i], moved_rows[i], i) for i in near]
         points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
         in_zone = self._in_zone
         inside = [q for q in points if in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
