@@ -315,6 +315,21 @@ class Perception:
         reinits = 0
         lens = self.mount.lens
         gate_a, gate_b = self._gate_terms(predicted)
+        if hsv is None and not isinstance(candidates, ImageSearch):
+            # Analytic detections: association only, each beacon with the candidates of its
+            # colour (in their order: the same nearest, the last of equals).
+            by_colour: dict[int, list[tuple]] = {}
+            for row in candidate_rows(candidates):
+                by_colour.setdefault(row[0], []).append(row)
+            cx, cy = lens.cx, lens.cy
+            for beacon in wanted:
+                u, v = pix[beacon.id]
+                gate = gate_px(gate_a, gate_b, math.hypot(u - cx, v - cy))
+                rows = by_colour.get(beacon.colour)
+                c = nearest_candidate(rows, beacon.colour, u, v, gate) if rows else None
+                if c is not None:
+                    measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
+            return measured, reinits
         if isinstance(candidates, ImageSearch):
             rows_within = candidates.rows_within
         else:

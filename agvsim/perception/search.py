@@ -133,7 +133,14 @@ def merge_boxes(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, 
 
 def candidate_rows(candidates: list[Candidate]) -> list[tuple[int, float, float, Candidate]]:
     """(colour, u, v, candidate) per candidate, plain floats for the association loops."""
-    return [(c.colour, *np.asarray(c.uv, dtype=np.float64).tolist(), c) for c in candidates]
+    rows = []
+    for c in candidates:
+        uv = c.uv
+        if type(uv) is not np.ndarray or uv.dtype != np.float64:
+            uv = np.asarray(uv, dtype=np.float64)
+        u, v = uv.tolist()
+        rows.append((c.colour, u, v, c))
+    return rows
 
 
 def nearest_candidate(cands: list[tuple], colour: int, u: float, v: float, gate: float):
