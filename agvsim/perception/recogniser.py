@@ -55,6 +55,24 @@ def rgb_to_hue(rgb: tuple[float, float, float]) -> int:
     return int(cv2.cvtColor(px, cv2.COLOR_RGB2HSV)[0, 0, 0])
 
 
+def _zone_pixels(lens: Lens, valid_zone_rad: float) -> np.ndarray:
+    """(H, W) bool: the pixels whose off-axis angle θ(r) is within the valid zone.
+
+    θ(r) increases, so θ ≤ zone exactly when r ≤ r(zone); radii within a relative 1e-9 of r(zone)
+    are settled by θ itself (as the analytic sensor does), and a zone as wide as the field of
+    view by θ everywhere (NaN, outside the image circle, is out).
+    """
+    r = np.hypot(np.arange(lens.width) - lens.cx, (np.arange(lens.height) - lens.cy)[:, None])
+    if not valid_zone_rad < lens.half_fov_rad:
+        return np.nan_to_num(lens.radius_to_theta(r), nan=9.0) <= valid_zone_rad
+    edge = float(lens.theta_to_radius(valid_zone_rad))
+    zone = r < edge * (1.0 - 1e-9)
+    near = ~zone & (r <= edge * (1.0 + 1e-9))
+    if near.any():
+        zone[near] = np.nan_to_num(lens.radius_to_theta(r[near]), nan=9.0) <= valid_zone_rad
+    return zone
+
+
 class Recogniser:
     """Finds beacon candidates of each colour.
 
@@ -97,18 +115,16 @@ class Recogniser:
             )
         self._sat_min = saturation_min
         self.value_min = value_min
-        v, u = np.mgrid[0 : lens.height, 0 : lens.width]
-        theta = lens.radius_to_theta(np.hypot(u - lens.cx, v - lens.cy))
-        zone = np.nan_to_num(theta, nan=9.0) <= valid_zone_rad
-        rows, cols = np.nonzero(zone)
+        zone = _zone_pixels(lens, valid_zone_rad)
+        rows, cols = np.flatnonzero(zone.any(axis=1)), np.flatnonzero(zone.any(axis=0))
         # Masks and components are computed on the valid zone's bounding box only.
         self._box = (
-            (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
+            (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
             if rows.size
             else (0, 0, 0, 0)
         )
         r0, r1, c0, c1 = self._box
-        self.zone_mask = np.where(zone, 255, 0).astype(np.uint8)
+        self.zone_mask = np.where(zone, np.uint8(255), np.uint8(0))
         self._zone_crop = np.ascontiguousarray(self.zone_mask[r0:r1, c0:c1])
         # Expected beacon area on a coarse grid over the zone (it varies slowly): a look-up.
         gv, gu = np.mgrid[r0 : r1 + _GRID : _GRID, c0 : c1 + _GRID : _GRID]
