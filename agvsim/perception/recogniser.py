@@ -62,14 +62,24 @@ def _zone_pixels(lens: Lens, valid_zone_rad: float) -> np.ndarray:
     are settled by θ itself (as the analytic sensor does), and a zone as wide as the field of
     view by θ everywhere (NaN, outside the image circle, is out).
     """
-    r = np.hypot(np.arange(lens.width) - lens.cx, (np.arange(lens.height) - lens.cy)[:, None])
     if not valid_zone_rad < lens.half_fov_rad:
+        r = np.hypot(np.arange(lens.width) - lens.cx, (np.arange(lens.height) - lens.cy)[:, None])
         return np.nan_to_num(lens.radius_to_theta(r), nan=9.0) <= valid_zone_rad
     edge = float(lens.theta_to_radius(valid_zone_rad))
-    zone = r < edge * (1.0 - 1e-9)
-    near = ~zone & (r <= edge * (1.0 + 1e-9))
+    # Only the square around the zone's circle (a pixel further along a row or a column is
+    # further in radius too).
+    reach = edge * (1.0 + 1e-9) + 1.0
+    r0, r1 = max(math.floor(lens.cy - reach), 0), min(math.ceil(lens.cy + reach) + 1, lens.height)
+    c0, c1 = max(math.floor(lens.cx - reach), 0), min(math.ceil(lens.cx + reach) + 1, lens.width)
+    zone = np.zeros((lens.height, lens.width), bool)
+    if r0 >= r1 or c0 >= c1:
+        return zone
+    r = np.hypot(np.arange(c0, c1) - lens.cx, (np.arange(r0, r1) - lens.cy)[:, None])
+    inside = r < edge * (1.0 - 1e-9)
+    near = ~inside & (r <= edge * (1.0 + 1e-9))
     if near.any():
-        zone[near] = np.nan_to_num(lens.radius_to_theta(r[near]), nan=9.0) <= valid_zone_rad
+        inside[near] = np.nan_to_num(lens.radius_to_theta(r[near]), nan=9.0) <= valid_zone_rad
+    zone[r0:r1, c0:c1] = inside
     return zone
 
 
