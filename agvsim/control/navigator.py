@@ -132,8 +132,11 @@ class Navigator:
 
     def _update_protective_stop(self, t: float, front_ranges: np.ndarray) -> None:
         s = self.settings
-        front_ranges = np.asarray(front_ranges)
-        nearest = float(front_ranges.min()) if front_ranges.size else math.inf
+        # A handful of readings: plain floats (NaN wins, as in np.min).
+        values = np.asarray(front_ranges, dtype=np.float64).ravel().tolist()
+        nearest = min(values, default=math.inf)
+        if any(v != v for v in values):
+            nearest = math.nan
         if nearest < s.stop_distance_m:
             self.protective_stop = True
             self._clear_since = None
@@ -196,7 +199,7 @@ class Navigator:
                 return -u, u
 
         along, cross, heading = self._errors(pose, self.segment)
-        length = self.path.segment(self.segment)[2]
+        length = self.path.segment_length(self.segment)
         corner = self.path.turn_after(self.segment)
         last = self.segment + 1 >= self.path.n_segments
         remaining = length - along

@@ -86,6 +86,10 @@ class Polyline:
         """Segment ``i``: its start (2,), unit direction (2,), length (m) and yaw (rad)."""
         return self.waypoints[i], self._dir[i], float(self._seg_len[i]), self._rows[i][6]
 
+    def segment_length(self, i: int) -> float:
+        """Segment ``i``'s length (m): :meth:`segment`'s third item."""
+        return self._rows[i][4]
+
     def turn_after(self, i: int) -> float:
         """The turn (rad, wrapped to (−π, π]) from segment ``i`` to the next; 0 after the last."""
         if i + 1 >= len(self._rows):
