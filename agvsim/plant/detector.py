@@ -153,6 +153,8 @@ class TargetProjector:
         contiguous = len(g) and (g == np.arange(g[0], g[0] + len(g))).all()
         self._geom_rows = slice(int(g[0]), int(g[0]) + len(g)) if contiguous else g
         self._heights_key = b""
+        self._data: mujoco.MjData | None = None
+        self._heights_view: np.ndarray | None = None
         self._present = np.ones(len(g), bool)
         self._all_present = True
         self._targets_lo = self.points.min(axis=0, initial=np.inf)
@@ -325,7 +327,13 @@ class TargetProjector:
         np.add(lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
         ok = r == r  # not NaN
         # A beacon is taken away (a fault) by moving its geom: worked out again when one moves.
-        heights = data.geom_xpos[self._geom_rows, 2]
+        if data is not self._data:  # the beacons' heights as a view into the state (live)
+            self._data = data
+            rows = self._geom_rows
+            self._heights_view = data.geom_xpos[rows, 2] if isinstance(rows, slice) else None
+        heights = self._heights_view
+        if heights is None:
+            heights = data.geom_xpos[self._geom_rows, 2]
         key = heights.tobytes()
         if key != self._heights_key:
             self._heights_key = key

@@ -21,7 +21,7 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.perception.recogniser import Candidate
 from agvsim.perception_setup import face_height, recogniser_model
-from agvsim.plant.camera import Camera
+from agvsim.plant.camera import CV_FROM_MJ, Camera
 from agvsim.plant.detector import FALSE_POSITIVE_AREA_PX, TargetProjector, camera_pose
 from agvsim.plant.faults import FrameConditions
 from agvsim.plant.reality import image_formation_for
@@ -165,12 +165,21 @@ class AnalyticSensor:
             float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
         )
         self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
+        # What the brightness reads, as views into the model (live: a fault or a draw writes
+        # them in place); a fancy index would copy, so that one is read again each time.
+        self._value_views = (
+            model.light_ambient[self._light],
+            model.light_diffuse[self._light],
+            model.geom_rgba[self._beacon_rgba] if contiguous else None,
+        )
         self._values_key = b""
         self._values = np.zeros(0)
         self._visible_key: tuple[bytes, float] | None = None
         self._visible = np.zeros(0, bool)
         self._visible_n = np.zeros(0, bool)
         self.rng = rng
+        self._data: mujoco.MjData | None = None
+        self._cam_xmat = self._cam_xpos = np.zeros(0)
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
         """Grey level (0-255) of each geom's face under the ceiling light."""
@@ -203,12 +212,10 @@ class AnalyticSensor:
 
     def _beacon_values(self) -> np.ndarray:
         """:meth:`_brightness` of the beacons, again only when the light or a colour changes."""
-        m, light = self.model, self._light
-        key = (
-            m.light_ambient[light].tobytes()
-            + m.light_diffuse[light].tobytes()
-            + m.geom_rgba[self._beacon_rgba].tobytes()
-        )
+        ambient, diffuse, rgba = self._value_views
+        if rgba is None:
+            rgba = self.model.geom_rgba[self._beacon_rgba]
+        key = ambient.tobytes() + diffuse.tobytes() + rgba.tobytes()
         if key != self._values_key:
             self._values_key = key
             self._values = self._brightness(self._beacon_geoms)
@@ -228,7 +235,12 @@ class AnalyticSensor:
             positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
         """
         cfg, rng, rec, lens = self.config, self.rng, self.recogniser, self.lens
-        rot, origin = camera_pose(data, self._cam_id)
+        if data is not self._data:  # the camera's pose, as views into the state (live)
+            self._data = data
+            self._cam_xmat = data.cam_xmat[self._cam_id].reshape(3, 3)
+            self._cam_xpos = data.cam_xpos[self._cam_id]
+        # camera_pose's numbers
+        rot, origin = self._cam_xmat @ CV_FROM_MJ, self._cam_xpos
         n = len(self.beacons)
         extra = []
         if self._distractors:
