@@ -171,17 +171,24 @@ class Perception:
 
     # --- groups --------------------------------------------------------------------------------
 
-    def _choose_groups(self, theta: list[float], pose: np.ndarray) -> tuple[int, ...]:
-        """The groups to track, from each beacon's off-axis angle (inf: not imaged)."""
+    def _choose_groups(
+        self, theta: list[float], pose: np.ndarray, near: set[int] | None = None
+    ) -> tuple[int, ...]:
+        """The groups to track, from each beacon's off-axis angle (inf: not imaged).
+
+        ``near``: the groups of the beacons in the zone (and any empty group), if known
+        (:meth:`_view`).
+        """
         zone = self.settings.valid_zone_rad
         # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image):
         # only the groups of beacons in the zone (and any empty group) can be, in order.
         angle = theta.__getitem__
         groups_of, members = self._groups_of, self._members
-        near = set(self._empty_groups)
-        for i, t in enumerate(theta):
-            if t <= zone:
-                near.update(groups_of[i])
+        if near is None:
+            near = set(self._empty_groups)
+            for i, t in enumerate(theta):
+                if t <= zone:
+                    near.update(groups_of[i])
         worst: dict[int, float] = {}
         in_zone = []
         for g in sorted(near):
@@ -210,13 +217,15 @@ class Perception:
 
     def _view(
         self, pose: list[float]
-    ) -> tuple[list[tuple[float, float, float] | None], list[float]]:
+    ) -> tuple[list[tuple[float, float, float] | None], list[float], set[int] | None]:
         """Every beacon's camera-frame point and off-axis angle θ for an AGV pose (x, y, yaw).
 
         θ is inf where the beacon is not imaged or lies beyond its zone radius
         (``_zone_reach2``; its point is then None): outside the valid zone either way, which is
         all that the groups' choice asks of it. The others are
-        :meth:`~agvsim.perception.geometry.CameraMount.camera_points`' numbers.
+        :meth:`~agvsim.perception.geometry.CameraMount.camera_points`' numbers. Third, the
+        groups of the beacons in the zone and any empty group (None for a tilted mount: the
+        groups' choice works them out).
         """
         mount = self.mount
         edge, inf = mount.lens.half_fov_rad, math.inf
@@ -227,23 +236,32 @@ class Perception:
                 cam.append((a, b, z))
                 t = math.atan2(math.hypot(a, b), z)
                 theta.append(t if t <= edge else inf)
-            return cam, theta
+            return cam, theta, None
         x, y, yaw = pose
         c, s = math.cos(yaw), math.sin(yaw)
         ox, oy = mount.offset_xy_m
         x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, mount.height_m
         cam, theta = [], []
+        zone, groups_of = self.settings.valid_zone_rad, self._groups_of
+        near = set(self._empty_groups)
+        i = 0
         for (px, py, pz), reach2 in zip(self._xyz_rows, self._zone_reach2, strict=True):
             dx, dy = px - x0, py - y0
             if dx * dx + dy * dy > reach2:
                 cam.append(None)
                 theta.append(inf)
+                i += 1
                 continue
             a, b, z = c * dy - s * dx, -c * dx - s * dy, pz - h
             cam.append((a, b, z))
             t = math.atan2(math.hypot(a, b), z)
-            theta.append(t if t <= edge else inf)
-        return cam, theta
+            if t > edge:
+                t = inf
+            elif t <= zone:
+                near.update(groups_of[i])
+            theta.append(t)
+            i += 1
+        return cam, theta, near
 
     def _pixels(
         self, cam: list[tuple[float, float, float] | None], theta: list[float], ids: list[int]
@@ -493,8 +511,8 @@ class Perception:
         """
         # Every beacon's off-axis angle (inf where not imaged) chooses the groups; only the
         # wanted beacons are projected.
-        cam, theta = self._view(predicted.pose.tolist())
-        groups = self._choose_groups(theta, predicted.pose)
+        cam, theta, near = self._view(predicted.pose.tolist())
+        groups = self._choose_groups(theta, predicted.pose, near)
         wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
         pix = self._pixels(cam, theta, [b.id for b in wanted])
         wanted_ids = {b.id for b in wanted}
