@@ -549,9 +549,14 @@ class Perception:
         if len(keep) < 2:
             return None
         xyz = self._xyz_rows
-        fix = self.localiser.locate_on_plane(
-            [xyz[measured[k].id] for k in keep], [plane[k] for k in keep], [jac[k] for k in keep]
-        )
+        if len(keep) == len(measured):  # the usual frame: all of them
+            fix = self.localiser.locate_on_plane([xyz[m.id] for m in measured], plane, jac)
+        else:
+            fix = self.localiser.locate_on_plane(
+                [xyz[measured[k].id] for k in keep],
+                [plane[k] for k in keep],
+                [jac[k] for k in keep],
+            )
         if fix is not None and not self._plausible(fix, predicted):
             return None  # inconsistent with where we are: a wrong association
         return fix
