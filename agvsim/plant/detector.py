@@ -243,12 +243,24 @@ class TargetProjector:
             hi: (3,) its upper corner.
             inside: whether all of ``points`` lie inside the corridor box.
         """
-        n = len(points)
+        ray = self._rays(data, origin, points, lo, hi, inside)
+        return np.zeros(len(points), bool) if ray is None else ray
+
+    def _rays(
+        self,
+        data: mujoco.MjData,
+        origin: np.ndarray,
+        points: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        inside: bool,
+    ) -> np.ndarray | None:
+        """:meth:`rays_needed`, or None where no target needs a ray (the usual frame)."""
         if self._always_ray or not inside or not self._point_inside(*origin.tolist()):
-            return np.ones(n, bool)
+            return np.ones(len(points), bool)
         boxes = self.occluders(data, origin, lo, hi)
         if not len(boxes):
-            return np.zeros(n, bool)
+            return None
         return segments_meet_boxes(origin, points, boxes).any(axis=1)
 
     def hidden(
@@ -341,8 +353,8 @@ class TargetProjector:
             self._all_present = bool(self._present.all())
         if not self._all_present:
             ok[:n] &= self._present
-        ray = self.rays_needed(data, origin, pts, lo, hi, inside)
-        if ray.any():
+        ray = self._rays(data, origin, pts, lo, hi, inside)
+        if ray is not None and ray.any():
             ray &= ok
             idx = np.flatnonzero(ray)
             if len(idx):
