@@ -255,7 +255,10 @@ class AnalyticSensor:
         else:
             uv, imaged = self._projector.project(data, rot, origin)
         rows, imaged_rows = uv.tolist(), imaged.tolist()
-        truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
+        if all(imaged_rows):
+            truth: list[list[float] | None] = list(rows)
+        else:
+            truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
         missed = rng.random(n) < cfg.miss_probability
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
@@ -291,8 +294,13 @@ class AnalyticSensor:
         moved_rows = moved.tolist()
         points = [(colours[i], moved_rows[i], i) for i in near]
         points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
-        in_zone = self._in_zone
-        inside = [q for q in points if in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
+        # _in_zone, its first test inline (most points are well inside)
+        in_zone, within = self._in_zone, self._zone_px * (1.0 - 1e-9)
+        inside = []
+        for q in points:
+            r = math.hypot(q[1][0] - cx, q[1][1] - cy)
+            if r < within or in_zone(r):
+                inside.append(q)
         detections = []
         n_points = 0
         if image_noise > 0:
