@@ -55,6 +55,10 @@ def rgb_to_hue(rgb: tuple[float, float, float]) -> int:
     return int(cv2.cvtColor(px, cv2.COLOR_RGB2HSV)[0, 0, 0])
 
 
+# Recogniser._geometry_tables by (lens, zone, plane height, disc radius), a few at most.
+_GEOMETRY_TABLES: dict[tuple, tuple] = {}
+
+
 def _zone_pixels(lens: Lens, valid_zone_rad: float) -> np.ndarray:
     """(H, W) bool: the pixels whose off-axis angle θ(r) is within the valid zone.
 
@@ -125,26 +129,56 @@ class Recogniser:
             )
         self._sat_min = saturation_min
         self.value_min = value_min
-        zone = _zone_pixels(lens, valid_zone_rad)
+        # The zone's masks and the area look-up depend on the geometry alone: built once per
+        # process for each (read-only, shared by the recognisers of that geometry).
+        key = (lens, float(valid_zone_rad), float(plane_height_m), self.disc_radius_m)
+        tables = _GEOMETRY_TABLES.get(key)
+        if tables is None:
+            if len(_GEOMETRY_TABLES) >= 8:
+                _GEOMETRY_TABLES.pop(next(iter(_GEOMETRY_TABLES)))
+            tables = _GEOMETRY_TABLES[key] = self._geometry_tables()
+        (
+            self._box,
+            self.zone_mask,
+            self._zone_crop,
+            self._area_grid,
+            self._area_rows,
+            self._grid_shape,
+            self._grid_origin,
+            self._grid_last,
+        ) = tables
+
+    def _geometry_tables(self) -> tuple:
+        """The zone's box, mask and crop, and the expected-area look-up (see ``__init__``)."""
+        zone = _zone_pixels(self.lens, self.valid_zone_rad)
         rows, cols = np.flatnonzero(zone.any(axis=1)), np.flatnonzero(zone.any(axis=0))
         # Masks and components are computed on the valid zone's bounding box only.
-        self._box = (
+        box = (
             (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
             if rows.size
             else (0, 0, 0, 0)
         )
-        r0, r1, c0, c1 = self._box
-        self.zone_mask = np.where(zone, np.uint8(255), np.uint8(0))
-        self._zone_crop = np.ascontiguousarray(self.zone_mask[r0:r1, c0:c1])
+        r0, r1, c0, c1 = box
+        zone_mask = np.where(zone, np.uint8(255), np.uint8(0))
+        zone_crop = np.ascontiguousarray(zone_mask[r0:r1, c0:c1])
         # Expected beacon area on a coarse grid over the zone (it varies slowly): a look-up.
         gv, gu = np.mgrid[r0 : r1 + _GRID : _GRID, c0 : c1 + _GRID : _GRID]
         grid = np.stack([gu.ravel(), gv.ravel()], axis=1).astype(np.float64)
-        self._area_grid = self._expected_area_exact(grid).reshape(gu.shape)
-        self._area_rows = self._area_grid.tolist()
-        self._grid_shape = self._area_grid.shape
+        area_grid = self._expected_area_exact(grid).reshape(gu.shape)
+        for a in (zone_mask, zone_crop, area_grid):
+            a.setflags(write=False)
+        shape = area_grid.shape
         # The look-up's origin and last row and column, for expected_area_at.
-        self._grid_origin = (float(r0), float(c0))
-        self._grid_last = (self._grid_shape[0] - 1, self._grid_shape[1] - 1)
+        return (
+            box,
+            zone_mask,
+            zone_crop,
+            area_grid,
+            area_grid.tolist(),
+            shape,
+            (float(r0), float(c0)),
+            (shape[0] - 1, shape[1] - 1),
+        )
 
     # --- geometry -----------------------------------------------------------------------------
 
