@@ -9,6 +9,7 @@ PPO-vs-PID comparison) and the sweeps (through the summaries).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -93,6 +94,12 @@ def longest_without_fix(trajectory: ColumnLog) -> float | None:
     return float(max(ages)) if ages else None
 
 
+@functools.lru_cache(maxsize=1024)
+def _ids_label(ids: tuple[int, ...]) -> str:
+    """Ids as ``frames.csv`` writes them: space-separated (a frame's are mostly the last's)."""
+    return " ".join(map(str, ids))
+
+
 @dataclass
 class PerceptionStats:
     """Per-frame diagnostics of perception against ground truth, accumulated over a run.
@@ -157,8 +164,8 @@ class PerceptionStats:
                 round(truth_t_s, 9),
                 len(out.candidates),
                 len(out.beacons),
-                " ".join([str(b.id) for b in out.beacons]),
-                " ".join(map(str, out.groups)),
+                _ids_label(tuple([b.id for b in out.beacons])),
+                _ids_label(tuple(out.groups)),
                 int(out.fix is not None),
                 *fix,
                 *est,
