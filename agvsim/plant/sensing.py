@@ -165,6 +165,7 @@ class AnalyticSensor:
             float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
         )
         self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
+        self._centre = np.array([lens.cx, lens.cy])
         # What the brightness reads, as views into the model (live: a fault or a draw writes
         # them in place); a fancy index would copy, so that one is read again each time.
         self._value_views = (
@@ -260,7 +261,7 @@ class AnalyticSensor:
         else:
             truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
-        missed = rng.random(n) < cfg.miss_probability
+        kept = rng.random(n) >= cfg.miss_probability  # not missed (the draw is never NaN)
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
         false_positives = []
         if n_false:  # an empty draw leaves the stream where it is
@@ -285,11 +286,11 @@ class AnalyticSensor:
         # imaged, never is). The same element-wise sums as on plain floats; the few points
         # left go on in plain floats.
         cx, cy = lens.cx, lens.cy
-        seen = imaged & ~missed & visible_n
+        seen = imaged & kept & visible_n
         moved = uv + noise
-        du = moved[:, 0] - cx
-        dv = moved[:, 1] - cy
-        near = np.flatnonzero(seen & (du * du + dv * dv <= self._near_r2)).tolist()
+        d = moved - self._centre
+        d *= d
+        near = np.flatnonzero(seen & (d[:, 0] + d[:, 1] <= self._near_r2)).tolist()
         colours = self.colours
         moved_rows = moved.tolist()
         points = [(colours[i], moved_rows[i], i) for i in near]
