@@ -99,6 +99,11 @@ class Perception:
         # Worked out once: the groups' members and centres, the mapped distances between
         # beacons, and the gate's pixels per metre on the ceiling.
         self._members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
+        self._groups_of: list[list[int]] = [[] for _ in landmarks.beacons]
+        for g, m in enumerate(self._members):
+            for i in m:
+                self._groups_of[i].append(g)
+        self._empty_groups = [g for g, m in enumerate(self._members) if not m]
         self._centres = [
             tuple(np.mean([b.xyz[:2] for b in landmarks.group(g)], axis=0).tolist())
             if self._members[g]
@@ -110,6 +115,19 @@ class Perception:
         # The per-frame code runs on plain floats: the map, its distances and their plain
         # tolerances as nested lists.
         self._xyz_rows = self._xyz.tolist()
+        # A beacon whose horizontal distance from the lens exceeds its plane's zone radius
+        # h·tan(zone) (with a relative 1e-6 to spare) lies outside the valid zone: its off-axis
+        # angle need not be worked out (:meth:`_view`). Only for a level mount, a zone short of
+        # 90° and beacons above the lens; the others get an infinite radius.
+        zone = settings.valid_zone_rad
+        reach = []
+        for _, _, z in self._xyz_rows:
+            h = z - mount.height_m
+            if mount.tilt is None and 0.0 < zone < math.pi / 2 and h > 0.0:
+                reach.append((h * math.tan(zone) * (1.0 + 1e-6) + 1e-6) ** 2)
+            else:
+                reach.append(math.inf)
+        self._zone_reach2 = reach
         self._d_map_rows = self._d_map.tolist()
         no_noise = np.zeros(())
         self._plain_tol = distance_tolerance(self._d_map, no_noise, no_noise).tolist()
@@ -158,13 +176,31 @@ class Perception:
 
     # --- groups --------------------------------------------------------------------------------
 
-    def _choose_groups(self, theta: list[float], pose: np.ndarray) -> tuple[int, ...]:
-        """The groups to track, from each beacon's off-axis angle (inf: not imaged)."""
+    def _choose_groups(
+        self, theta: list[float], pose: np.ndarray, near: set[int] | None = None
+    ) -> tuple[int, ...]:
+        """The groups to track, from each beacon's off-axis angle (inf: not imaged).
+
+        ``near``: the groups of the beacons in the zone (and any empty group), if known
+        (:meth:`_view`).
+        """
         zone = self.settings.valid_zone_rad
-        # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image).
+        # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image):
+        # only the groups of beacons in the zone (and any empty group) can be, in order.
         angle = theta.__getitem__
-        worst = [max(map(angle, m), default=-math.inf) for m in self._members]
-        in_zone = [g for g, w in enumerate(worst) if w <= zone]
+        groups_of, members = self._groups_of, self._members
+        if near is None:
+            near = set(self._empty_groups)
+            for i, t in enumerate(theta):
+                if t <= zone:
+                    near.update(groups_of[i])
+        worst: dict[int, float] = {}
+        in_zone = []
+        for g in sorted(near):
+            w = max(map(angle, members[g]), default=-math.inf)
+            if w <= zone:
+                worst[g] = w
+                in_zone.append(g)
         if not in_zone:
             self._current_group = None
             return ()
@@ -184,8 +220,56 @@ class Perception:
 
     # --- the frame -----------------------------------------------------------------------------
 
+    def _view(
+        self, pose: list[float]
+    ) -> tuple[list[tuple[float, float, float] | None], list[float], set[int] | None]:
+        """Every beacon's camera-frame point and off-axis angle θ for an AGV pose (x, y, yaw).
+
+        θ is inf where the beacon is not imaged or lies beyond its zone radius
+        (``_zone_reach2``; its point is then None): outside the valid zone either way, which is
+        all that the groups' choice asks of it. The others are
+        :meth:`~agvsim.perception.geometry.CameraMount.camera_points`' numbers. Third, the
+        groups of the beacons in the zone and any empty group (None for a tilted mount: the
+        groups' choice works them out).
+        """
+        mount = self.mount
+        edge, inf = mount.lens.half_fov_rad, math.inf
+        if mount.tilt is not None:
+            cam: list[tuple[float, float, float] | None] = []
+            theta = []
+            for a, b, z in mount.camera_points(pose, self._xyz_rows):
+                cam.append((a, b, z))
+                t = math.atan2(math.hypot(a, b), z)
+                theta.append(t if t <= edge else inf)
+            return cam, theta, None
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy = mount.offset_xy_m
+        x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, mount.height_m
+        cam, theta = [], []
+        zone, groups_of = self.settings.valid_zone_rad, self._groups_of
+        near = set(self._empty_groups)
+        i = 0
+        for (px, py, pz), reach2 in zip(self._xyz_rows, self._zone_reach2, strict=True):
+            dx, dy = px - x0, py - y0
+            if dx * dx + dy * dy > reach2:
+                cam.append(None)
+                theta.append(inf)
+                i += 1
+                continue
+            a, b, z = c * dy - s * dx, -c * dx - s * dy, pz - h
+            cam.append((a, b, z))
+            t = math.atan2(math.hypot(a, b), z)
+            if t > edge:
+                t = inf
+            elif t <= zone:
+                near.update(groups_of[i])
+            theta.append(t)
+            i += 1
+        return cam, theta, near
+
     def _pixels(
-        self, cam: list[tuple[float, float, float]], theta: list[float], ids: list[int]
+        self, cam: list[tuple[float, float, float] | None], theta: list[float], ids: list[int]
     ) -> dict[int, tuple[float, float]]:
         """Predicted pixels of beacons ``ids`` from their camera-frame points and off-axis angles.
 
@@ -196,7 +280,7 @@ class Perception:
         out: dict[int, tuple[float, float]] = {}
         for i in ids:
             r = float(lens.theta_to_radius(theta[i]))
-            a, b, _ = cam[i]
+            a, b, _ = cast(tuple[float, float, float], cam[i])  # in the zone: worked out
             phi = math.atan2(b, a)
             out[i] = (lens.cx + r * math.cos(phi), lens.cy + r * math.sin(phi))
         return out
@@ -254,6 +338,21 @@ class Perception:
         reinits = 0
         lens = self.mount.lens
         gate_a, gate_b = self._gate_terms(predicted)
+        if hsv is None and not isinstance(candidates, ImageSearch):
+            # Analytic detections: association only, each beacon with the candidates of its
+            # colour (in their order: the same nearest, the last of equals).
+            by_colour: dict[int, list[tuple]] = {}
+            for row in candidate_rows(candidates):
+                by_colour.setdefault(row[0], []).append(row)
+            cx, cy = lens.cx, lens.cy
+            for beacon in wanted:
+                u, v = pix[beacon.id]
+                gate = gate_px(gate_a, gate_b, math.hypot(u - cx, v - cy))
+                rows = by_colour.get(beacon.colour)
+                c = nearest_candidate(rows, beacon.colour, u, v, gate) if rows else None
+                if c is not None:
+                    measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
+            return measured, reinits
         if isinstance(candidates, ImageSearch):
             rows_within = candidates.rows_within
         else:
@@ -449,11 +548,8 @@ class Perception:
         """
         # Every beacon's off-axis angle (inf where not imaged) chooses the groups; only the
         # wanted beacons are projected.
-        lens = self.mount.lens
-        cam = self.mount.camera_points(predicted.pose.tolist(), self._xyz_rows)
-        edge, inf = lens.half_fov_rad, math.inf
-        theta = [t if (t := math.atan2(math.hypot(a, b), z)) <= edge else inf for a, b, z in cam]
-        groups = self._choose_groups(theta, predicted.pose)
+        cam, theta, near = self._view(predicted.pose.tolist())
+        groups = self._choose_groups(theta, predicted.pose, near)
         wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
         pix = self._pixels(cam, theta, [b.id for b in wanted])
         wanted_ids = {b.id for b in wanted}
@@ -490,9 +586,14 @@ class Perception:
         if len(keep) < 2:
             return None
         xyz = self._xyz_rows
-        fix = self.localiser.locate_on_plane(
-            [xyz[measured[k].id] for k in keep], [plane[k] for k in keep], [jac[k] for k in keep]
-        )
+        if len(keep) == len(measured):  # the usual frame: all of them
+            fix = self.localiser.locate_on_plane([xyz[m.id] for m in measured], plane, jac)
+        else:
+            fix = self.localiser.locate_on_plane(
+                [xyz[measured[k].id] for k in keep],
+                [plane[k] for k in keep],
+                [jac[k] for k in keep],
+            )
         if fix is not None and not self._plausible(fix, predicted):
             return None  # inconsistent with where we are: a wrong association
         return fix

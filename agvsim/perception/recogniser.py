@@ -55,6 +55,38 @@ def rgb_to_hue(rgb: tuple[float, float, float]) -> int:
     return int(cv2.cvtColor(px, cv2.COLOR_RGB2HSV)[0, 0, 0])
 
 
+# Recogniser._geometry_tables by (lens, zone, plane height, disc radius), a few at most.
+_GEOMETRY_TABLES: dict[tuple, tuple] = {}
+
+
+def _zone_pixels(lens: Lens, valid_zone_rad: float) -> np.ndarray:
+    """(H, W) bool: the pixels whose off-axis angle θ(r) is within the valid zone.
+
+    θ(r) increases, so θ ≤ zone exactly when r ≤ r(zone); radii within a relative 1e-9 of r(zone)
+    are settled by θ itself (as the analytic sensor does), and a zone as wide as the field of
+    view by θ everywhere (NaN, outside the image circle, is out).
+    """
+    if not valid_zone_rad < lens.half_fov_rad:
+        r = np.hypot(np.arange(lens.width) - lens.cx, (np.arange(lens.height) - lens.cy)[:, None])
+        return np.nan_to_num(lens.radius_to_theta(r), nan=9.0) <= valid_zone_rad
+    edge = float(lens.theta_to_radius(valid_zone_rad))
+    # Only the square around the zone's circle (a pixel further along a row or a column is
+    # further in radius too).
+    reach = edge * (1.0 + 1e-9) + 1.0
+    r0, r1 = max(math.floor(lens.cy - reach), 0), min(math.ceil(lens.cy + reach) + 1, lens.height)
+    c0, c1 = max(math.floor(lens.cx - reach), 0), min(math.ceil(lens.cx + reach) + 1, lens.width)
+    zone = np.zeros((lens.height, lens.width), bool)
+    if r0 >= r1 or c0 >= c1:
+        return zone
+    r = np.hypot(np.arange(c0, c1) - lens.cx, (np.arange(r0, r1) - lens.cy)[:, None])
+    inside = r < edge * (1.0 - 1e-9)
+    near = ~inside & (r <= edge * (1.0 + 1e-9))
+    if near.any():
+        inside[near] = np.nan_to_num(lens.radius_to_theta(r[near]), nan=9.0) <= valid_zone_rad
+    zone[r0:r1, c0:c1] = inside
+    return zone
+
+
 class Recogniser:
     """Finds beacon candidates of each colour.
 
@@ -97,25 +129,56 @@ class Recogniser:
             )
         self._sat_min = saturation_min
         self.value_min = value_min
-        v, u = np.mgrid[0 : lens.height, 0 : lens.width]
-        theta = lens.radius_to_theta(np.hypot(u - lens.cx, v - lens.cy))
-        zone = np.nan_to_num(theta, nan=9.0) <= valid_zone_rad
-        rows, cols = np.nonzero(zone)
+        # The zone's masks and the area look-up depend on the geometry alone: built once per
+        # process for each (read-only, shared by the recognisers of that geometry).
+        key = (lens, float(valid_zone_rad), float(plane_height_m), self.disc_radius_m)
+        tables = _GEOMETRY_TABLES.get(key)
+        if tables is None:
+            if len(_GEOMETRY_TABLES) >= 8:
+                _GEOMETRY_TABLES.pop(next(iter(_GEOMETRY_TABLES)))
+            tables = _GEOMETRY_TABLES[key] = self._geometry_tables()
+        (
+            self._box,
+            self.zone_mask,
+            self._zone_crop,
+            self._area_grid,
+            self._area_rows,
+            self._grid_shape,
+            self._grid_origin,
+            self._grid_last,
+        ) = tables
+
+    def _geometry_tables(self) -> tuple:
+        """The zone's box, mask and crop, and the expected-area look-up (see ``__init__``)."""
+        zone = _zone_pixels(self.lens, self.valid_zone_rad)
+        rows, cols = np.flatnonzero(zone.any(axis=1)), np.flatnonzero(zone.any(axis=0))
         # Masks and components are computed on the valid zone's bounding box only.
-        self._box = (
-            (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
+        box = (
+            (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
             if rows.size
             else (0, 0, 0, 0)
         )
-        r0, r1, c0, c1 = self._box
-        self.zone_mask = np.where(zone, 255, 0).astype(np.uint8)
-        self._zone_crop = np.ascontiguousarray(self.zone_mask[r0:r1, c0:c1])
+        r0, r1, c0, c1 = box
+        zone_mask = np.where(zone, np.uint8(255), np.uint8(0))
+        zone_crop = np.ascontiguousarray(zone_mask[r0:r1, c0:c1])
         # Expected beacon area on a coarse grid over the zone (it varies slowly): a look-up.
         gv, gu = np.mgrid[r0 : r1 + _GRID : _GRID, c0 : c1 + _GRID : _GRID]
         grid = np.stack([gu.ravel(), gv.ravel()], axis=1).astype(np.float64)
-        self._area_grid = self._expected_area_exact(grid).reshape(gu.shape)
-        self._area_rows = self._area_grid.tolist()
-        self._grid_shape = self._area_grid.shape
+        area_grid = self._expected_area_exact(grid).reshape(gu.shape)
+        for a in (zone_mask, zone_crop, area_grid):
+            a.setflags(write=False)
+        shape = area_grid.shape
+        # The look-up's origin and last row and column, for expected_area_at.
+        return (
+            box,
+            zone_mask,
+            zone_crop,
+            area_grid,
+            area_grid.tolist(),
+            shape,
+            (float(r0), float(c0)),
+            (shape[0] - 1, shape[1] - 1),
+        )
 
     # --- geometry -----------------------------------------------------------------------------
 
@@ -128,10 +191,12 @@ class Recogniser:
         """:meth:`expected_area_px` of one pixel (u, v), on plain floats (NaN: no pixel)."""
         if not (math.isfinite(u) and math.isfinite(v)):
             return math.nan
-        r0, _, c0, _ = self._box
-        gh, gw = self._grid_shape
-        i = min(max(round((v - r0) / _GRID), 0), gh - 1)
-        j = min(max(round((u - c0) / _GRID), 0), gw - 1)
+        r0, c0 = self._grid_origin
+        last_i, last_j = self._grid_last
+        i = round((v - r0) / _GRID)
+        j = round((u - c0) / _GRID)
+        i = 0 if i < 0 else last_i if i > last_i else i
+        j = 0 if j < 0 else last_j if j > last_j else j
         return self._area_rows[i][j]
 
     def _expected_area_exact(self, uv: np.ndarray) -> np.ndarray:

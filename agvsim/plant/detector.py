@@ -153,6 +153,8 @@ class TargetProjector:
         contiguous = len(g) and (g == np.arange(g[0], g[0] + len(g))).all()
         self._geom_rows = slice(int(g[0]), int(g[0]) + len(g)) if contiguous else g
         self._heights_key = b""
+        self._data: mujoco.MjData | None = None
+        self._heights_view: np.ndarray | None = None
         self._present = np.ones(len(g), bool)
         self._all_present = True
         self._targets_lo = self.points.min(axis=0, initial=np.inf)
@@ -241,12 +243,24 @@ class TargetProjector:
             hi: (3,) its upper corner.
             inside: whether all of ``points`` lie inside the corridor box.
         """
-        n = len(points)
+        ray = self._rays(data, origin, points, lo, hi, inside)
+        return np.zeros(len(points), bool) if ray is None else ray
+
+    def _rays(
+        self,
+        data: mujoco.MjData,
+        origin: np.ndarray,
+        points: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        inside: bool,
+    ) -> np.ndarray | None:
+        """:meth:`rays_needed`, or None where no target needs a ray (the usual frame)."""
         if self._always_ray or not inside or not self._point_inside(*origin.tolist()):
-            return np.ones(n, bool)
+            return np.ones(len(points), bool)
         boxes = self.occluders(data, origin, lo, hi)
         if not len(boxes):
-            return np.zeros(n, bool)
+            return None
         return segments_meet_boxes(origin, points, boxes).any(axis=1)
 
     def hidden(
@@ -311,16 +325,27 @@ class TargetProjector:
         b = (pts - origin) @ rot  # rows: R^T (p - t)
         x, y = b[:, 0], b[:, 1]
         # Lens.project's arithmetic, less its checks: no target sits at the lens centre.
-        r = self.lens.theta_to_radius(np.arctan2(np.hypot(x, y), b[:, 2]))  # NaN: outside
+        lens = self.lens
+        theta = np.arctan2(np.hypot(x, y), b[:, 2])  # in [0, π]
+        if theta.max() <= lens._theta_edge:  # all in the field of view: theta_to_radius's map
+            r = lens.focal_px * lens._unit_radius(theta)
+        else:
+            r = lens.theta_to_radius(theta)  # NaN: outside
         phi = np.arctan2(y, x)
         uv = np.empty((len(pts), 2))
         c = np.cos(phi)
-        np.add(self.lens.cx, np.multiply(r, c, out=c), out=uv[:, 0])
+        np.add(lens.cx, np.multiply(r, c, out=c), out=uv[:, 0])
         c = np.sin(phi, out=c)
-        np.add(self.lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
+        np.add(lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
         ok = r == r  # not NaN
         # A beacon is taken away (a fault) by moving its geom: worked out again when one moves.
-        heights = data.geom_xpos[self._geom_rows, 2]
+        if data is not self._data:  # the beacons' heights as a view into the state (live)
+            self._data = data
+            rows = self._geom_rows
+            self._heights_view = data.geom_xpos[rows, 2] if isinstance(rows, slice) else None
+        heights = self._heights_view
+        if heights is None:
+            heights = data.geom_xpos[self._geom_rows, 2]
         key = heights.tobytes()
         if key != self._heights_key:
             self._heights_key = key
@@ -328,8 +353,8 @@ class TargetProjector:
             self._all_present = bool(self._present.all())
         if not self._all_present:
             ok[:n] &= self._present
-        ray = self.rays_needed(data, origin, pts, lo, hi, inside)
-        if ray.any():
+        ray = self._rays(data, origin, pts, lo, hi, inside)
+        if ray is not None and ray.any():
             ray &= ok
             idx = np.flatnonzero(ray)
             if len(idx):

@@ -21,7 +21,7 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.perception.recogniser import Candidate
 from agvsim.perception_setup import face_height, recogniser_model
-from agvsim.plant.camera import Camera
+from agvsim.plant.camera import CV_FROM_MJ, Camera
 from agvsim.plant.detector import FALSE_POSITIVE_AREA_PX, TargetProjector, camera_pose
 from agvsim.plant.faults import FrameConditions
 from agvsim.plant.reality import image_formation_for
@@ -165,12 +165,22 @@ class AnalyticSensor:
             float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
         )
         self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
+        self._centre = np.array([lens.cx, lens.cy])
+        # What the brightness reads, as views into the model (live: a fault or a draw writes
+        # them in place); a fancy index would copy, so that one is read again each time.
+        self._value_views = (
+            model.light_ambient[self._light],
+            model.light_diffuse[self._light],
+            model.geom_rgba[self._beacon_rgba] if contiguous else None,
+        )
         self._values_key = b""
         self._values = np.zeros(0)
         self._visible_key: tuple[bytes, float] | None = None
         self._visible = np.zeros(0, bool)
-        self._visible_rows: list[bool] = []
+        self._visible_n = np.zeros(0, bool)
         self.rng = rng
+        self._data: mujoco.MjData | None = None
+        self._cam_xmat = self._cam_xpos = np.zeros(0)
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
         """Grey level (0-255) of each geom's face under the ceiling light."""
@@ -203,12 +213,10 @@ class AnalyticSensor:
 
     def _beacon_values(self) -> np.ndarray:
         """:meth:`_brightness` of the beacons, again only when the light or a colour changes."""
-        m, light = self.model, self._light
-        key = (
-            m.light_ambient[light].tobytes()
-            + m.light_diffuse[light].tobytes()
-            + m.geom_rgba[self._beacon_rgba].tobytes()
-        )
+        ambient, diffuse, rgba = self._value_views
+        if rgba is None:
+            rgba = self.model.geom_rgba[self._beacon_rgba]
+        key = ambient.tobytes() + diffuse.tobytes() + rgba.tobytes()
         if key != self._values_key:
             self._values_key = key
             self._values = self._brightness(self._beacon_geoms)
@@ -228,7 +236,12 @@ class AnalyticSensor:
             positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
         """
         cfg, rng, rec, lens = self.config, self.rng, self.recogniser, self.lens
-        rot, origin = camera_pose(data, self._cam_id)
+        if data is not self._data:  # the camera's pose, as views into the state (live)
+            self._data = data
+            self._cam_xmat = data.cam_xmat[self._cam_id].reshape(3, 3)
+            self._cam_xpos = data.cam_xpos[self._cam_id]
+        # camera_pose's numbers
+        rot, origin = self._cam_xmat @ CV_FROM_MJ, self._cam_xpos
         n = len(self.beacons)
         extra = []
         if self._distractors:
@@ -243,9 +256,12 @@ class AnalyticSensor:
         else:
             uv, imaged = self._projector.project(data, rot, origin)
         rows, imaged_rows = uv.tolist(), imaged.tolist()
-        truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
+        if all(imaged_rows):
+            truth: list[list[float] | None] = list(rows)
+        else:
+            truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
         noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
-        missed = rng.random(n) < cfg.miss_probability
+        kept = rng.random(n) >= cfg.miss_probability  # not missed (the draw is never NaN)
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
         false_positives = []
         if n_false:  # an empty draw leaves the stream where it is
@@ -263,45 +279,50 @@ class AnalyticSensor:
             visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
             self._visible_key = (self._values_key, image_noise) if not extra else None
             self._visible = visible
-            self._visible_rows = visible.tolist()
-        visible, visible_rows = self._visible, self._visible_rows
-        # Points: the beacons imaged, not missed and bright enough, then the distractors; in
-        # plain floats (a score of beacons, a few of them near the zone), the same sums as
-        # NumPy's. Only points that can land in the zone go on: r² within the zone's, with a
-        # margin.
-        cx, cy, near_r2 = lens.cx, lens.cy, self._near_r2
-        seen = [
-            ok and not miss and bright
-            for ok, miss, bright in zip(imaged_rows, missed.tolist(), visible_rows, strict=False)
-        ]
-        points = []
-        for i, (row, row_noise) in enumerate(zip(rows, noise.tolist(), strict=True)):
-            if seen[i]:
-                u, v = row[0] + row_noise[0], row[1] + row_noise[1]
-                du, dv = u - cx, v - cy
-                if du * du + dv * dv <= near_r2:
-                    points.append((self.colours[i], [u, v], i))
+            self._visible_n = visible[:n]
+        visible, visible_n = self._visible, self._visible_n
+        # Points: the beacons imaged, not missed and bright enough, then the distractors. Only
+        # points that can land in the zone go on: r² within the zone's, with a margin (NaN, not
+        # imaged, never is). The same element-wise sums as on plain floats; the few points
+        # left go on in plain floats.
+        cx, cy = lens.cx, lens.cy
+        seen = imaged & kept & visible_n
+        moved = uv + noise
+        d = moved - self._centre
+        d *= d
+        near = np.flatnonzero(seen & (d[:, 0] + d[:, 1] <= self._near_r2)).tolist()
+        colours = self.colours
+        moved_rows = moved.tolist()
+        points = [(colours[i], moved_rows[i], i) for i in near]
         points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
-        inside = [q for q in points if self._in_zone(math.hypot(q[1][0] - cx, q[1][1] - cy))]
+        # _in_zone, its first test inline (most points are well inside)
+        in_zone, within = self._in_zone, self._zone_px * (1.0 - 1e-9)
+        inside = []
+        for q in points:
+            r = math.hypot(q[1][0] - cx, q[1][1] - cy)
+            if r < within or in_zone(r):
+                inside.append(q)
         detections = []
         n_points = 0
         if image_noise > 0:
-            n_points = sum(seen) + int(visible[n:].sum())
+            n_points = int(seen.sum()) + int(visible[n:].sum())
         if inside:
             p = np.array([q[1] for q in inside])
-            areas = rec.expected_area_px(p)
+            area_at = rec.expected_area_at
+            area_rows = [area_at(u, v) for _, (u, v), _ in inside]
             if n_points:
                 # Noise on the blob's rim moves its centroid (drawn only when there is noise), one
                 # draw per point in view: beacons by id, then the distractors.
+                areas = np.array(area_rows)
                 rim = rng.normal(0.0, 1.0, (n_points, 2))
                 rank = np.cumsum(seen) - 1
-                k0 = sum(seen)
+                k0 = int(seen.sum())
                 where = [
                     int(rank[i]) if i < n else k0 + int(visible[n:i].sum()) for _, _, i in inside
                 ]
                 sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in inside]], 1.0)
                 p = p + rim[where] * (sigma * np.sqrt(areas / math.pi))[:, None]
-            for (colour, _, _), q, area in zip(inside, p, areas.tolist(), strict=True):
+            for (colour, _, _), q, area in zip(inside, p, area_rows, strict=True):
                 detections.append(Candidate(colour, q, area, area))
         elif n_points:
             rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
