@@ -151,7 +151,10 @@ class BatchedTicks:
         onboard.odometry(rows, self.k * self.period, encoders)
         # The ends (Loop._end, over N): a wall touched, the corridor left, the goal, the time.
         x, y = pose[:, 0], pose[:, 1]
-        near = rows & (np.abs(y) > self.half_width - plants.reach_m)
+        # (The pose before the step: the reach has room for a period's travel.)
+        reach = plants.reach_m + 0.05
+        near = np.abs(y) > self.half_width - reach
+        near = rows & (near | (x < reach) | (x > self.length - reach))
         contact = plants.blocking(np.flatnonzero(near)) if near.any() else {}
         end = np.zeros(self.n, np.int64)
         end[self.k - 1 >= self.n_ticks] = DURATION

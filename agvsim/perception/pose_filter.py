@@ -115,7 +115,7 @@ class PoseFilter:
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(3,) state (x, y, yaw; yaw as held, not wrapped) and (3, 3) covariance, copies."""
-        return self._x.copy(), self._p.copy()
+        return np.array(self._x), np.array(self._p)
 
     def reset(self, estimate: PoseEstimate) -> None:
         """Re-seeds the filter: forgets everything but ``estimate`` (a relocalisation)."""
