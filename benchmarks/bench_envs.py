@@ -39,12 +39,24 @@ def steer(obs: np.ndarray) -> np.ndarray:
 
 
 class Runner:
-    """Steps one env (or vector env) in bursts, keeping count; ends are reset (autoreset)."""
+    """Steps one env (or vector env) in bursts, keeping count; ends are reset (autoreset).
 
-    def __init__(self, env, policy, vector: bool) -> None:
+    ``whole_episode``: the runner goes on, past its share of the time, until every env of the
+    batch has ended an episode (and been autoreset), so that its rate is an episode's average:
+    the start (the scalar warm-up, the turn onto the path, which takes the sharp turns' finer
+    physics step) and the straight run after it in their proportions.
+    """
+
+    def __init__(self, env, policy, vector: bool, whole_episode: bool = False) -> None:
         self.env, self.policy, self.vector = env, policy, vector
         self.obs, _ = env.reset(seed=0)
         self.steps, self.wall = 0, 0.0
+        self.whole_episode = whole_episode
+        self.ended = np.zeros(env.num_envs if vector else 1, bool)
+
+    def needs_more(self, seconds: float) -> bool:
+        """Whether this runner has not yet run its share (or its whole episode)."""
+        return self.wall < seconds or (self.whole_episode and not self.ended.all())
 
     def burst(self, seconds: float) -> None:
         env, policy, obs = self.env, self.policy, self.obs
@@ -52,7 +64,8 @@ class Runner:
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             if self.vector:
-                obs, *_ = env.step(policy(obs))
+                obs, _, terminated, truncated, _ = env.step(policy(obs))
+                self.ended |= terminated | truncated
             else:
                 obs, _, terminated, truncated, _ = env.step(policy(obs))
                 if terminated or truncated:
@@ -106,15 +119,17 @@ class Timers:
             setattr(cls, attr, self._saved[name])
 
 
-def breakdown(n: int, seconds: float) -> None:
-    """Where a batched env-step's time goes, µs per env-step."""
+def breakdown(n: int) -> None:
+    """Where a batched env-step's time goes over a whole episode of each env, µs per env-step."""
     envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n)
     obs, _ = envs.reset(seed=0)
     steps = 0
+    ended = np.zeros(n, bool)
     with Timers() as timers:
         t0 = time.perf_counter()
-        while time.perf_counter() - t0 < seconds:
-            obs, *_ = envs.step(steer(obs))
+        while not ended.all():
+            obs, _, terminated, truncated, _ = envs.step(steer(obs))
+            ended |= terminated | truncated
             steps += n
         wall = time.perf_counter() - t0
     envs.close()
@@ -157,7 +172,7 @@ def main() -> None:
     runners = {"Corridor-v0 (single)": Runner(gym.make("AgvSim/Corridor-v0"), steer, False)}
     for n in sizes:
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n)
-        runners[f"Corridor-v0 batched N = {n}"] = Runner(envs, steer, True)
+        runners[f"Corridor-v0 batched N = {n}"] = Runner(envs, steer, True, whole_episode=True)
     big = max(sizes)
     for name, kw in (("1 thread", {"physics_threads": 1}), ("loops", {"engine": "loops"})):
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=big, **kw)
@@ -169,11 +184,14 @@ def main() -> None:
     else:
         ant.action_space.seed(0)
         runners["Ant-v5"] = Runner(ant, lambda _o: ant.action_space.sample(), False)
-    # Round robin in short bursts, so that a change of the machine's load hits all alike.
-    rounds = max(1, round(args.seconds / 0.5))
-    for _ in range(rounds):
-        for runner in runners.values():
-            runner.burst(args.seconds / rounds)
+    # Round robin in short bursts, so that a change of the machine's load hits all alike; Ant-v5
+    # runs as long as any of ours does.
+    burst = args.seconds / max(1, round(args.seconds / 0.5))
+    ours = [r for name, r in runners.items() if name != "Ant-v5"]
+    while any(r.needs_more(args.seconds) for r in ours):
+        for name, runner in runners.items():
+            if name == "Ant-v5" or runner.needs_more(args.seconds):
+                runner.burst(burst)
     for runner in runners.values():
         runner.env.close()
     theirs = runners["Ant-v5"].rate if "Ant-v5" in runners else None
@@ -182,8 +200,15 @@ def main() -> None:
         ratio = "" if theirs is None else f"  {runner.rate / theirs:5.2f}x Ant-v5"
         target = f"  (target >= {targets[name]}x)" if name in targets else ""
         print(f"{name:<31}{runner.rate:9.0f} env-steps/s{ratio}{target}")
-    print("(a Corridor-v0 step is 40 ms simulated)")
-    breakdown(max(sizes), min(args.seconds, 5.0))
+    print(
+        "(a Corridor-v0 step is 40 ms simulated; the batched N rows average a whole episode of "
+        "each env, its autoreset included: they ran "
+        + ", ".join(
+            f"{r.wall:.0f} s" for name, r in runners.items() if name.startswith("Corridor-v0 b")
+        )
+        + ")"
+    )
+    breakdown(max(sizes))
     reset_cost()
 
 

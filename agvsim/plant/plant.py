@@ -53,6 +53,9 @@ class Plant:
         self.camera_period = scenario.camera_period_s
         self._next_frame_s = 0.0
         self._view: mujoco.Renderer | None = None
+        # The analytic sensor of the last run, kept by reset for mount_sensor: (key, model, it).
+        self._spare: tuple | None = None
+        self._sensor_key: tuple = ()
 
     @staticmethod
     def _draw(scenario: Scenario, world_rng: np.random.Generator) -> WorldDraw | None:
@@ -81,7 +84,17 @@ class Plant:
         if name not in SENSORS:
             raise ValueError(f"unknown sensor {name!r}; expected one of {SENSORS}")
         world = reality.sensed_world(self.world)  # the true lens, if it is not the camera's
-        self.sensor = make_sensor(name, world, self.sim.model, self.beacons, rng)
+        key = (name, world.camera, world.perception, world.corridor, world.faults, self.beacons)
+        spare = self._spare
+        self._spare = None
+        if spare is not None and spare[0] == key and spare[1] is self.sim.model:
+            # The analytic sensor of the last run, in the same world (a new start pose only):
+            # it holds nothing of that run but its generator, which is new.
+            self.sensor = spare[2]
+            self.sensor.rng = rng
+        else:
+            self.sensor = make_sensor(name, world, self.sim.model, self.beacons, rng)
+        self._sensor_key = key
 
     # --- per tick ---------------------------------------------------------------------------
 
@@ -197,14 +210,17 @@ class Plant:
         """
         self.draw = self._draw(scenario, world_rng)
         world = self.world = scenario if self.draw is None else self.draw.scenario
+        old_model = self.sim.model
         rewritten = self.sim.reset(world, sim_rng)
         if self.draw is not None:
             apply_to_model(self.draw, self.sim.model, self.sim.info.beacons)
         self._installed, self.link = reality.install(world, self.sim, gap_rng)
         self.faults = FaultInjector(world.faults, self.sim, fault_rng)
-        if self.sensor is not None:
+        if isinstance(self.sensor, AnalyticSensor):
+            self._spare = (self._sensor_key, old_model, self.sensor)  # mount_sensor may reuse it
+        elif self.sensor is not None:
             self.sensor.close()
-            self.sensor = None
+        self.sensor = None
         if not rewritten and self._view is not None:
             self._view.close()
             self._view = None

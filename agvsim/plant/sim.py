@@ -74,6 +74,11 @@ class Simulation:
         self._new_devices(scenario, rng)
         self.steps_per_control = scenario.physics_steps_per(scenario.timing.control_period_s)
         self._set_fine_steps(scenario)
+        # The compiled world, before any run changes it (for reset): a copy of every model array
+        # (about 1 ms; compiling the world again took 6).
+        self._pristine = [(live, live.copy()) for live in map(m.__getattribute__, _model_arrays(m))]
+        v = m.vis
+        self._pristine_vis = (v.global_.offwidth, v.global_.offheight, v.quality.offsamples)
 
         # Views into the model, taken once (each attribute access builds a new wrapper).
         self._opt = m.opt
@@ -295,20 +300,10 @@ class Simulation:
             True when the model was rewritten, False when it was recompiled.
         """
         scenario = resolve_profile(scenario, None)
-        if not hasattr(self, "_pristine"):
-            # The compiled world, before any run changed it (compiled once, at the first reset).
-            template, _ = build_model(self.scenario)
-            self._pristine = [
-                (getattr(self.model, n), getattr(template, n))
-                for n in dir(template)
-                if not n.startswith("_") and isinstance(getattr(template, n), np.ndarray)
-            ]
+        if not hasattr(self, "_geometry"):
             self._geometry = _geometry_key(self.scenario)
-            v = template.vis
-            self._pristine_vis = (v.global_.offwidth, v.global_.offheight, v.quality.offsamples)
         if _geometry_key(scenario) != self._geometry:
-            for attr in ("_pristine", "_geometry", "_pristine_vis"):
-                delattr(self, attr)
+            del self._geometry
             self.__init__(scenario, rng)  # type: ignore[misc]
             return False
         self.scenario = scenario
@@ -351,6 +346,18 @@ class Simulation:
         )
         self.encoders = TrackEncoders(scenario.agv.odometry, odo_rng)
         self.ranges = RangeSensors(scenario.agv.range_sensors, range_rng)
+
+
+_MODEL_ARRAYS: list[str] = []
+
+
+def _model_arrays(m: mujoco.MjModel) -> list[str]:
+    """The names of the model's array fields (the same for every model; looked up once)."""
+    if not _MODEL_ARRAYS:
+        _MODEL_ARRAYS.extend(
+            n for n in dir(m) if not n.startswith("_") and isinstance(getattr(m, n), np.ndarray)
+        )
+    return _MODEL_ARRAYS
 
 
 def _id_slice(m: mujoco.MjModel, geoms: tuple[str, ...]) -> slice:
