@@ -132,3 +132,26 @@ def test_batched_engine_ends_and_autoresets_as_the_loops():
         # The step after an end: the next episode's first observation, from the env's generator.
         assert np.array_equal(bo[restart], lo[restart])
         assert np.allclose(br, lr, atol=0.05)
+
+
+def test_batched_engine_finds_a_wrong_estimate_out_and_relocalises():
+    """An estimate 0.5 m off (as a kidnap would leave it): no frame confirms it, so after
+    ``relocalise_after_frames`` frames with a full group in view the env stops trusting it and
+    the group search (the scalar one) relocalises it; the other env is left alone."""
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=2)
+    try:
+        envs.reset(seed=3)
+        ticks = envs.unwrapped._ticks
+        onboard = ticks.onboard
+        onboard.filter.x[0, 0] += 0.5
+        before = onboard.relocalisations
+        still = np.zeros((2, 1), np.float32)
+        for _ in range(onboard.relocalise_after + 3):
+            envs.step(still)
+        assert onboard.relocalisations == before + 1
+        assert onboard.trusted.all()
+        pose, _ = onboard.filter.estimate()
+        truth, _ = ticks.plants.poses()
+        assert np.abs(pose[:, :2] - truth[:, :2]).max() < 0.01
+    finally:
+        envs.close()
