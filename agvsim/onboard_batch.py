@@ -173,7 +173,7 @@ class OnboardBatch:
         fix_pose, fix_cov, fixed = self._track(
             due & self.trusted, pred_pose, pred_cov, uv, colours, ok
         )
-        f.update(fixed, fix_pose, fix_cov)
+        fixed &= f.update(fixed, fix_pose, fix_cov)  # (a singular innovation: no update)
         self.unconfirmed[fixed] = 0
         for i in np.flatnonzero(due & self.trusted & ~fixed).tolist():
             # A full group in view and still no fix: the prediction may be what is wrong.
