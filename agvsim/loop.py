@@ -33,7 +33,16 @@ from agvsim.records import FRAME_COLUMNS, End, InstalledBeacon, SensedFrame, Sta
 from agvsim.scenario import Scenario, planned_path
 from agvsim.timing import resolve_profile
 
-__all__ = ["FRAME_COLUMNS", "GOAL_TOLERANCE_M", "STOPPED_MPS", "Loop", "RunInfo", "Tick"]
+__all__ = [
+    "FRAME_COLUMNS",
+    "GOAL_TOLERANCE_M",
+    "STOPPED_MPS",
+    "Loop",
+    "RunBounds",
+    "RunInfo",
+    "Tick",
+    "end_of_run",
+]
 
 # The navigator's goal counts as reached once the AGV has stopped there (below this speed).
 STOPPED_MPS = 0.005
@@ -110,6 +119,61 @@ class RunInfo:
     ceiling_plane: tuple[Lens, float] | None
 
 
+@dataclass(frozen=True)
+class RunBounds:
+    """What a run may not pass (:func:`end_of_run`).
+
+    Attributes:
+        half_width_m: the corridor's half width.
+        length_m: the corridor's length.
+        path_length_m: the planned path's length.
+        n_ticks: the last tick at or before the scenario's duration.
+    """
+
+    half_width_m: float
+    length_m: float
+    path_length_m: float
+    n_ticks: int
+
+
+def end_of_run(
+    bounds: RunBounds,
+    contact: str | None,
+    x_m: float,
+    y_m: float,
+    s_m: float,
+    status: str,
+    speed_mps: float,
+    external: bool,
+    ticks: int,
+) -> End | None:
+    """Why a run ends at a tick, or None: the one rule (the loop's and the batched envs').
+
+    Args:
+        bounds: the run's corridor, path and duration.
+        contact: the wall or obstacle touched after the tick's step, or None.
+        x_m: the ground-truth position at the tick, along the corridor.
+        y_m: across it.
+        s_m: its distance along the path.
+        status: what the on-board computer did at the tick.
+        speed_mps: the ground-truth forward speed at the tick.
+        external: whether the tick was commanded from outside (an env's policy).
+        ticks: ticks run, this one included.
+    """
+    if contact is not None:
+        return End("collision", contact)
+    if abs(y_m) > bounds.half_width_m or not 0.0 <= x_m <= bounds.length_m:
+        return End("left_corridor")
+    if external:
+        if bounds.path_length_m - s_m < GOAL_TOLERANCE_M:
+            return End("goal_reached")
+    elif status == "goal" and abs(speed_mps) < STOPPED_MPS:
+        return End("goal_reached")
+    if ticks - 1 >= bounds.n_ticks:
+        return End("duration")
+    return None
+
+
 class Loop:
     """The simulated AGV: the plant and the on-board computer, ticked together.
 
@@ -160,7 +224,7 @@ class Loop:
         # The last tick at or before the duration: a run never simulates past it.
         self.n_ticks = math.floor(scenario.duration_s / self.period + 1e-9)
         c = scenario.corridor
-        self._half_width, self._length = c.width_m / 2.0, c.length_m
+        self.bounds = RunBounds(c.width_m / 2.0, c.length_m, self.path.length_m, self.n_ticks)
         self._k = 0
 
     @property
@@ -240,21 +304,18 @@ class Loop:
     def _end(
         self, state: AgvState, errors: PathErrors, status: Status, external: bool
     ) -> End | None:
-        """Why the run ends at this tick (after its step), or None: the one rule for all."""
-        contact = self.plant.blocking_contact()
-        if contact is not None:
-            return End("collision", contact)
-        outside = abs(state.y_m) > self._half_width or not 0.0 <= state.x_m <= self._length
-        if outside:
-            return End("left_corridor")
-        if external:
-            if self.path.length_m - errors.s_m < GOAL_TOLERANCE_M:
-                return End("goal_reached")
-        elif status == "goal" and abs(state.speed_mps) < STOPPED_MPS:
-            return End("goal_reached")
-        if self._k - 1 >= self.n_ticks:
-            return End("duration")
-        return None
+        """Why the run ends at this tick (after its step), or None (:func:`end_of_run`)."""
+        return end_of_run(
+            self.bounds,
+            self.plant.blocking_contact(),
+            state.x_m,
+            state.y_m,
+            errors.s_m,
+            status,
+            state.speed_mps,
+            external,
+            self._k,
+        )
 
     def third_person_view(self) -> np.ndarray:
         """An RGB image of the AGV from behind and above (for an env's ``render``)."""

@@ -3,8 +3,9 @@
 :class:`BatchedTicks` ticks N envs of one world together: the N plants' physics on a thread pool
 (:class:`agvsim.plant.batch.PlantBatch`: each plant's own step), the analytic sensor over the N
 camera poses (:class:`agvsim.plant.batch.BatchAnalyticSensor`), the on-board computer over N
-(:class:`agvsim.onboard_batch.OnboardBatch`), the ground truth's path errors and the ends of the
-runs, all in NumPy over N. An episode starts on its env's scalar :class:`agvsim.loop.Loop` (reset
+(:class:`agvsim.onboard_batch.OnboardBatch`) and the ground truth's path errors, all in NumPy
+over N; the ends are :func:`agvsim.loop.end_of_run`'s, the loop's one rule, asked of the envs
+near one of its bounds. An episode starts on its env's scalar :class:`agvsim.loop.Loop` (reset
 without recompiling, held still until the first fix is delivered) and goes on here from the
 state the loop's on-board computer exports.
 
@@ -21,17 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agvsim.loop import GOAL_TOLERANCE_M, Loop
+from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run
 from agvsim.onboard_batch import OnboardBatch
 from agvsim.plant.batch import BatchAnalyticSensor, PlantBatch
 from agvsim.plant.sensing import AnalyticSensor
+from agvsim.records import End
 from agvsim.scenario import Scenario
 
 __all__ = ["BatchTick", "BatchedTicks", "batchable"]
-
-# End codes of a batched tick (0: the run goes on).
-GOES_ON, COLLISION, LEFT_CORRIDOR, GOAL_REACHED, DURATION = range(5)
-END_NAMES = {COLLISION: "collision", LEFT_CORRIDOR: "left_corridor", GOAL_REACHED: "goal_reached"}
 
 
 def batchable(scenario: Scenario, sensor: str) -> str | None:
@@ -73,8 +71,8 @@ class BatchTick:
         has_estimate: (N,) bool.
         odometry: (N, 2) the encoders' readings of the previous period.
         lost: (N,) bool, the localisation timeout held the AGV (status ``localisation_lost``).
-        end: (N,) end codes (:data:`END_NAMES`; 0 goes on, 4 the duration).
-        contact: env → what it touched, for the collisions.
+        ends: env → why its run ends at this tick (:func:`agvsim.loop.end_of_run`), for the envs
+            whose run does.
     """
 
     t_s: np.ndarray
@@ -85,8 +83,7 @@ class BatchTick:
     has_estimate: np.ndarray
     odometry: np.ndarray
     lost: np.ndarray
-    end: np.ndarray
-    contact: dict[int, str]
+    ends: dict[int, End]
 
 
 class BatchedTicks:
@@ -113,9 +110,7 @@ class BatchedTicks:
         self.onboard = OnboardBatch(n, first.scenario, perception)
         self.path = first.path
         self.period = first.period
-        self.n_ticks = first.n_ticks
-        c = first.scenario.corridor
-        self.half_width, self.length = c.width_m / 2.0, c.length_m
+        self.bounds = first.bounds
         self.k = np.zeros(n, np.int64)
 
     def load(self, i: int) -> None:
@@ -149,20 +144,30 @@ class BatchedTicks:
         encoders = plants.step(np.flatnonzero(rows), t, command)
         self.k += rows
         onboard.odometry(rows, self.k * self.period, encoders)
-        # The ends (Loop._end, over N): a wall touched, the corridor left, the goal, the time.
+        return BatchTick(
+            t, s, cross, heading, estimate, has, odometry, lost, self._ends(rows, pose, s)
+        )
+
+    def _ends(self, rows: np.ndarray, pose: np.ndarray, s: np.ndarray) -> dict[int, End]:
+        """The runs that end at this tick: :func:`agvsim.loop.end_of_run` of each env that may.
+
+        Which may: a wide margin around each of the rule's bounds picks them (a handful of
+        rows, or none), and the rule decides.
+        """
+        b, plants = self.bounds, self.plants
         x, y = pose[:, 0], pose[:, 1]
-        # (The pose before the step: the reach has room for a period's travel.)
+        # Near a wall (the pose before the step: the reach has room for a period's travel), at
+        # the corridor's ends, at the goal, at the last tick.
         reach = plants.reach_m + 0.05
-        near = np.abs(y) > self.half_width - reach
-        near = rows & (near | (x < reach) | (x > self.length - reach))
-        contact = plants.blocking(np.flatnonzero(near)) if near.any() else {}
-        end = np.zeros(self.n, np.int64)
-        end[self.k - 1 >= self.n_ticks] = DURATION
-        end[self.path.length_m - s < GOAL_TOLERANCE_M] = GOAL_REACHED
-        end[(np.abs(y) > self.half_width) | (x < 0.0) | (x > self.length)] = LEFT_CORRIDOR
-        end[list(contact)] = COLLISION
-        end[~rows] = GOES_ON
-        return BatchTick(t, s, cross, heading, estimate, has, odometry, lost, end, contact)
+        near = (np.abs(y) > b.half_width_m - reach) | (x < reach) | (x > b.length_m - reach)
+        may = near | (b.path_length_m - s < GOAL_TOLERANCE_M + 0.05) | (self.k - 1 >= b.n_ticks)
+        ends = {}
+        for i in np.flatnonzero(rows & may).tolist():
+            contact = plants.plants[i].blocking_contact() if near[i] else None
+            end = end_of_run(b, contact, x[i], y[i], s[i], "external", 0.0, True, int(self.k[i]))
+            if end is not None:
+                ends[i] = end
+        return ends
 
     def close(self) -> None:
         """Stops the physics threads."""

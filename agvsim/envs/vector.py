@@ -30,14 +30,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from agvsim.envs.batched import (
-    COLLISION,
-    END_NAMES,
-    GOAL_REACHED,
-    LEFT_CORRIDOR,
-    BatchedTicks,
-    batchable,
-)
+from agvsim.envs.batched import BatchedTicks, batchable
 from agvsim.envs.common import (
     END_REASONS,
     load_env_scenario,
@@ -255,9 +248,13 @@ class CorridorVectorEnv(VectorEnv):
         resetting = self._autoreset
         stepped = ~resetting
         bt = ticks.tick(stepped, task.command_array(actions))
-        end = bt.end
-        terminal = stepped & ((end == COLLISION) | (end == LEFT_CORRIDOR) | (end == GOAL_REACHED))
-        crashed = stepped & ((end == COLLISION) | (end == LEFT_CORRIDOR))
+        terminal, crashed = np.zeros(n, bool), np.zeros(n, bool)
+        reasons = np.full(n, None, dtype=object)
+        for i, end in bt.ends.items():
+            if end.terminal:
+                terminal[i] = True
+                reasons[i] = END_REASONS[end.reason]
+                crashed[i] = reasons[i] in CRASHES
         prev = np.where(stepped[:, None], self._prev, 0.0).astype(np.float32)
         reward, terms = task.rewards(
             bt.s_m - self._s, bt.cross_track_m, bt.heading_err_rad, actions, prev, crashed
@@ -273,9 +270,6 @@ class CorridorVectorEnv(VectorEnv):
         t_s, cross = bt.t_s.copy(), bt.cross_track_m.copy()
         heading = bt.heading_err_rad.copy()
         status = np.where(bt.lost, "localisation_lost", "external").astype(object)
-        reasons = np.full(n, None, dtype=object)
-        for code, name in END_NAMES.items():
-            reasons[terminal & (end == code)] = END_REASONS[name]
         for i in np.flatnonzero(resetting).tolist():
             tick = self._start(i)
             ticks.load(i)

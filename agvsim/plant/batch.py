@@ -6,7 +6,7 @@ profile, encoders, reality gap: the one implementation), the envs split into as 
 there are threads. MuJoCo releases Python's lock while it integrates, so on two cores two
 chunks integrate at once; each env's model and data are touched by one thread only, so the result
 does not depend on the threads' timing. It then gathers what the batched on-board side needs as
-arrays: the ground-truth pose, the camera pose, and the contacts that end a run.
+arrays: the ground-truth pose and the camera pose.
 
 :class:`BatchAnalyticSensor` is the analytic sensor over the N camera poses at once: every beacon
 projected through the true lens, pixel noise, misses and false positives, the valid zone
@@ -127,15 +127,6 @@ class PlantBatch:
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3, 3) rotations of the cameras' OpenCV-style frames and (N, 3) lens centres."""
         return self._cam_mat.reshape(-1, 3, 3) @ CV_FROM_MJ, self._cam_pos.copy()
-
-    def blocking(self, rows: np.ndarray) -> dict[int, str]:
-        """The wall or obstacle each of ``rows`` touches (env → geom name), those that do."""
-        out = {}
-        for i in rows.tolist():
-            contact = self.plants[i].blocking_contact()
-            if contact is not None:
-                out[i] = contact
-        return out
 
     def close(self) -> None:
         """Stops the threads."""
