@@ -32,7 +32,6 @@ from agvsim.perception.batched import (
 )
 from agvsim.perception.pipeline import Perception
 from agvsim.perception.pose_filter import PoseEstimate
-from agvsim.perception.relocalise import distance_tolerance
 from agvsim.scenario import Scenario
 
 __all__ = ["OnboardBatch"]
@@ -61,18 +60,12 @@ class OnboardBatch:
         self.track_groups = s.track_groups
         self.pixel_std = s.pixel_std_px
         self.relocalise_after = s.relocalise_after_frames
-        landmarks = perception.map
-        self.xyz = landmarks.xyz()
-        members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
-        self.members = np.array(members, int)  # (G, M): batchable() checks the groups' sizes
-        self.colours = np.array([b.colour for b in landmarks.beacons], int)
-        self.centres = self.xyz[self.members, :2].mean(axis=1)
-        xy = self.xyz[:, :2]
-        self.d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
-        no_noise = np.zeros(())
-        self.plain_tol = distance_tolerance(self.d_map, no_noise, no_noise)
-        depth = self.xyz[:, 2].mean() if len(self.xyz) else 0.0
-        self.px_per_m = self.lens.focal_px / max(depth - mount.height_m, 0.3)
+        tables = perception.tables  # the map's, as the scalar perception reads them
+        self.xyz = tables.xyz
+        self.members = np.array(tables.members, int)  # (G, M): batchable() checks the sizes
+        self.colours = np.array([b.colour for b in perception.map.beacons], int)
+        self.centres = np.array(tables.centres)
+        self.d_map, self.plain_tol, self.px_per_m = tables.d_map, tables.plain_tol, tables.px_per_m
         self.filter = BatchPoseFilter(
             n,
             effective_gauge_m=s.effective_gauge_m,

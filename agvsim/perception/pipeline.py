@@ -34,6 +34,7 @@ import numpy as np
 from agvsim.control.path import wrap_angle
 from agvsim.perception.consistency import consistent_subset
 from agvsim.perception.geometry import CameraMount, LandmarkMap
+from agvsim.perception.landmark_tables import landmark_tables
 from agvsim.perception.localiser import Localiser, Plane, PlaneJacobian
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
@@ -43,7 +44,7 @@ from agvsim.perception.records import (
     PerceptionState,
     TrackedBeacon,
 )
-from agvsim.perception.relocalise import Association, GroupSearch, distance_tolerance
+from agvsim.perception.relocalise import Association, GroupSearch
 from agvsim.perception.search import (
     ImageSearch,
     candidate_rows,
@@ -95,44 +96,13 @@ class Perception:
         self._last_t = 0.0
         self._filters: dict[int, ColourParticleFilter] = {}
         self._current_group: int | None = None
-        self._xyz = landmarks.xyz()
-        # Worked out once: the groups' members and centres, the mapped distances between
-        # beacons, and the gate's pixels per metre on the ceiling.
-        self._members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
-        self._groups_of: list[list[int]] = [[] for _ in landmarks.beacons]
-        for g, m in enumerate(self._members):
-            for i in m:
-                self._groups_of[i].append(g)
-        self._empty_groups = [g for g, m in enumerate(self._members) if not m]
-        self._centres = [
-            tuple(np.mean([b.xyz[:2] for b in landmarks.group(g)], axis=0).tolist())
-            if self._members[g]
-            else (math.nan, math.nan)
-            for g in range(landmarks.n_groups)
-        ]
-        xy = self._xyz[:, :2]
-        self._d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
-        # The per-frame code runs on plain floats: the map, its distances and their plain
-        # tolerances as nested lists.
-        self._xyz_rows = self._xyz.tolist()
-        # A beacon whose horizontal distance from the lens exceeds its plane's zone radius
-        # h·tan(zone) (with a relative 1e-6 to spare) lies outside the valid zone: its off-axis
-        # angle need not be worked out (:meth:`_view`). Only for a level mount, a zone short of
-        # 90° and beacons above the lens; the others get an infinite radius.
-        zone = settings.valid_zone_rad
-        reach = []
-        for _, _, z in self._xyz_rows:
-            h = z - mount.height_m
-            if mount.tilt is None and 0.0 < zone < math.pi / 2 and h > 0.0:
-                reach.append((h * math.tan(zone) * (1.0 + 1e-6) + 1e-6) ** 2)
-            else:
-                reach.append(math.inf)
-        self._zone_reach2 = reach
-        self._d_map_rows = self._d_map.tolist()
-        no_noise = np.zeros(())
-        self._plain_tol = distance_tolerance(self._d_map, no_noise, no_noise).tolist()
-        depth = self._xyz[:, 2].mean() if len(self._xyz) else 0.0
-        self._px_per_m = mount.lens.focal_px / max(depth - mount.height_m, 0.3)
+        # Worked out once (agvsim.perception.landmark_tables); the per-frame code runs on plain
+        # floats: the map, its distances and their plain tolerances as nested lists.
+        self.tables = t = landmark_tables(landmarks, mount, settings.valid_zone_rad)
+        self._xyz, self._xyz_rows = t.xyz, t.xyz.tolist()
+        self._members, self._groups_of, self._empty_groups = t.members, t.groups_of, t.empty_groups
+        self._centres, self._zone_reach2, self._px_per_m = t.centres, t.zone_reach2, t.px_per_m
+        self._d_map_rows, self._plain_tol = t.d_map.tolist(), t.plain_tol.tolist()
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search.
         self._trusted = False
