@@ -88,7 +88,6 @@ class OnboardState:
         last_fix_exposed: exposure time of the last vision fix delivered.
         odometry: the encoder readings kept for dead reckoning: (time read, left, right).
         last_odometry: the last (left, right) reading.
-        had_fix: whether perception has made a fix in this run.
         perception: perception's state (:class:`~agvsim.perception.records.PerceptionState`).
     """
 
@@ -97,7 +96,6 @@ class OnboardState:
     last_fix_exposed: float
     odometry: tuple[tuple[float, float, float], ...]
     last_odometry: tuple[float, float]
-    had_fix: bool
     perception: PerceptionState
 
 
@@ -288,7 +286,6 @@ class OnboardComputer:
             self._last_fix_exposed,
             tuple(self._odometry),
             self.last_odometry,
-            self._had_fix,
             self._perception.export_state(),
         )
 

@@ -97,16 +97,14 @@ class OnboardBatch:
         self.trusted = np.zeros(n, bool)
         self.current = np.full(n, -1)
         self.unconfirmed = np.zeros(n, int)
-        self.had_fix = np.zeros(n, bool)
         self.next_frame = np.zeros(n)
-        self.perceptions: list[Perception] = [perception] * n
+        # The scalar steps' perception: its map, mount and group search are every env's.
+        self.perception = perception
         self.relocalisations = 0
 
     # --- an env's episode, from the scalar computer ----------------------------------------------
 
-    def load(
-        self, i: int, state: OnboardState, perception: Perception, next_frame_s: float
-    ) -> None:
+    def load(self, i: int, state: OnboardState, next_frame_s: float) -> None:
         """Env ``i`` goes on from a scalar computer's exported state."""
         p = state.perception
         self.filter.reset(np.array([i]), p.pose[None], p.cov[None])
@@ -129,9 +127,7 @@ class OnboardBatch:
             self.odo_t[i, k] = t_read
             self.odo[i, k] = (left, right)
         self.last_odometry[i] = state.last_odometry
-        self.had_fix[i] = state.had_fix
         self.next_frame[i] = next_frame_s
-        self.perceptions[i] = perception
 
     # --- per tick -------------------------------------------------------------------------------
 
@@ -171,21 +167,20 @@ class OnboardBatch:
         for i in np.flatnonzero(due & self.trusted & ~fixed).tolist():
             # A full group in view and still no fix: the prediction may be what is wrong.
             sel = ok[i]
-            if self.perceptions[i].full_group_in_view(colours[i][sel], uv[i][sel]):
+            if self.perception.full_group_in_view(colours[i][sel], uv[i][sel]):
                 self.unconfirmed[i] += 1
                 if self.unconfirmed[i] >= self.relocalise_after:
                     self.trusted[i] = False
         for i in np.flatnonzero(due & ~self.trusted).tolist():
             sel = ok[i]
             predicted = PoseEstimate(pred_pose[i], pred_cov[i], 0)
-            fix = self.perceptions[i].relocalisation_fix(colours[i][sel], uv[i][sel], predicted)
+            fix = self.perception.relocalisation_fix(colours[i][sel], uv[i][sel], predicted)
             if fix is None:
                 continue
             f.reset(np.array([i]), fix.pose[None], fix.cov[None])
             self.trusted[i], self.unconfirmed[i], self.current[i] = True, 0, -1
             fixed[i] = True
             self.relocalisations += 1
-        self.had_fix |= fixed
         # Onto the serial link (in order; a constant delay keeps it so): the EKF's estimate.
         pose, _ = f.estimate()
         slot = np.argmax(self.flight_at == _INF, axis=1)

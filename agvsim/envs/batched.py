@@ -116,9 +116,7 @@ class BatchedTicks:
     def load(self, i: int) -> None:
         """Env ``i`` goes on from its loop, just started (``envs.common.start_episode``)."""
         loop = self.loops[i]
-        perception = loop.onboard.perception
-        assert perception is not None
-        self.onboard.load(i, loop.onboard.export_state(), perception, loop.plant.next_frame_s)
+        self.onboard.load(i, loop.onboard.export_state(), loop.plant.next_frame_s)
         self.plants.refresh(i)
         self.k[i] = loop.ticks
 
