@@ -50,7 +50,7 @@ STOPPED_MPS = 0.005
 GOAL_TOLERANCE_M = 0.05
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Tick:
     """One control tick.
 
@@ -282,23 +282,23 @@ class Loop:
         if frame is not None:
             cov, particles = onboard.covariance(), onboard.particles()
         return Tick(
-            state,
-            errors,
-            decision.command,
-            decision.estimate,
-            decision.n_beacons,
-            odometry,
-            ranges,
-            decision.status,
-            frame,
-            decision.fix_age_s,
-            plant.fault_labels(t),
-            relocalised,
-            pid,
-            cov,
-            particles,
-            dropped,
-            self._end(state, errors, decision.status, command is not None),
+            state=state,
+            errors=errors,
+            command=decision.command,
+            estimate=decision.estimate,
+            n_beacons=decision.n_beacons,
+            odometry=odometry,
+            ranges=ranges,
+            status=decision.status,
+            frame=frame,
+            fix_age_s=decision.fix_age_s,
+            faults=plant.fault_labels(t),
+            relocalised=relocalised,
+            pid=pid,
+            covariance=cov,
+            particles=particles,
+            frame_dropped=dropped,
+            end=self._end(state, errors, decision.status, command is not None),
         )
 
     def _end(

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-# The paper corridor (the default scenario) runs 45 s: 1125 control ticks at 25 Hz, or 23
-# segments of 2 s. With another scenario pass max_episode_steps to gym.make.
-CORRIDOR_MAX_STEPS = 1125
-GAIN_TUNING_MAX_STEPS = 23
+# No max_episode_steps: an episode is truncated where the loop's end rule says the scenario's
+# duration is up (agvsim.loop.end_of_run), whatever the scenario. Pass max_episode_steps to
+# gym.make for a shorter limit of your own (a TimeLimit around the env).
 
 
 def register() -> None:
@@ -27,11 +26,9 @@ def register() -> None:
             id="AgvSim/Corridor-v0",
             entry_point="agvsim.envs.corridor:CorridorEnv",
             vector_entry_point="agvsim.envs.vector:CorridorVectorEnv",
-            max_episode_steps=CORRIDOR_MAX_STEPS,
         )
     if "AgvSim/GainTuning-v0" not in gym.registry:
         gym.register(
             id="AgvSim/GainTuning-v0",
             entry_point="agvsim.envs.gain_tuning:GainTuningEnv",
-            max_episode_steps=GAIN_TUNING_MAX_STEPS,
         )

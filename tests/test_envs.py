@@ -112,6 +112,39 @@ def test_steering_into_the_wall_terminates():
         env.close()
 
 
+@pytest.mark.parametrize("engine", ["single", "batched", "loops"])
+def test_the_scenarios_duration_truncates(engine):
+    # No TimeLimit at registration: a scenario of 1.2 s ends at the loop's end rule, whatever
+    # its length (30 ticks, the warm-up of reset included).
+    over = ["duration_s=1.2"]
+    if engine == "single":
+        env = gym.make("AgvSim/Corridor-v0", overrides=over)
+        action = np.zeros(1, np.float32)
+    else:
+        env = gym.make_vec("AgvSim/Corridor-v0", num_envs=2, overrides=over, engine=engine)
+        action = np.zeros((2, 1), np.float32)
+    try:
+        env.reset(seed=0)
+        ends = [tuple(np.atleast_1d(x) for x in env.step(action)[2:4]) for _ in range(40)]
+        first = next(k for k, (t, u) in enumerate(ends) if t.any() or u.any())
+        assert not ends[first][0].any() and ends[first][1].all()
+        # The warm-up holds the AGV until the first fix is delivered: the rest of the 30 ticks.
+        assert 20 <= first + 1 <= 30
+    finally:
+        env.close()
+
+
+def test_gain_tuning_truncates_at_the_scenarios_duration():
+    env = gym.make("AgvSim/GainTuning-v0", overrides=["duration_s=5"], segment_s=2.0)
+    try:
+        env.reset(seed=0)
+        ends = [env.step(np.array([6.0, 12.0], np.float32))[2:5] for _ in range(2)]
+        assert [e[:2] for e in ends] == [(False, False), (False, True)]
+        assert ends[-1][2]["t_s"] == pytest.approx(5.0)  # the segment stops at the duration
+    finally:
+        env.close()
+
+
 def test_time_limit_truncates():
     env = gym.make("AgvSim/Corridor-v0", max_episode_steps=30)
     try:

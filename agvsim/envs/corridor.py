@@ -81,9 +81,10 @@ class CorridorEnv(LoopEnv):
     ## Episode end
 
     ``terminated`` when the AGV touches a wall or an obstacle, leaves the corridor, or comes
-    within 5 cm of the end of the path (the loop's end rule, :attr:`agvsim.loop.Tick.end`);
-    ``truncated`` by ``TimeLimit`` (``max_episode_steps``, the scenario's duration at the
-    control rate, set at registration).
+    within 5 cm of the end of the path; ``truncated`` at the tick the scenario's duration is
+    up. Both are the loop's end rule (:attr:`agvsim.loop.Tick.end`), so any scenario truncates
+    at its own duration; ``max_episode_steps`` given to ``gym.make`` adds a shorter
+    ``TimeLimit`` of your own.
 
     ## Arguments
 
@@ -172,8 +173,9 @@ class CorridorEnv(LoopEnv):
         tick = self.loop.tick(task.command_one(action))
         self._last = tick
         e = tick.errors
-        # The loop decides the end; the scenario's duration is TimeLimit's (truncation).
+        # The loop decides the end: the task's (terminated) or the scenario's duration (truncated).
         terminated = tick.end is not None and tick.end.terminal
+        truncated = tick.end is not None and not tick.end.terminal
         reason = END_REASONS[tick.end.reason] if terminated else None
         reward, terms = task.reward_one(
             e.s_m - self._s,
@@ -185,7 +187,8 @@ class CorridorEnv(LoopEnv):
         )
         self._s = e.s_m
         self._prev_action = action
-        return self._observe(tick), reward, terminated, False, self._info(tick, terms, reason)
+        info = self._info(tick, terms, reason)
+        return self._observe(tick), reward, terminated, truncated, info
 
     def _info(self, tick: Tick, terms: dict[str, float], reason: str | None = None) -> dict:
         s = tick.state

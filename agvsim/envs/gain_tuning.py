@@ -53,8 +53,9 @@ class GainTuningEnv(LoopEnv):
     ## Episode end
 
     ``terminated`` on a collision, on leaving the corridor, or once the AGV has stopped at the
-    goal (the loop's end rule, :attr:`agvsim.loop.Tick.end`, as in ``agvsim run``);
-    ``truncated`` by ``TimeLimit`` (the scenario's duration in segments, set at registration).
+    goal; ``truncated`` in the segment in which the scenario's duration is up (that segment
+    ends there). Both are the loop's end rule (:attr:`agvsim.loop.Tick.end`, as in ``agvsim
+    run``); ``max_episode_steps`` given to ``gym.make`` adds a shorter ``TimeLimit``.
 
     ## Arguments
 
@@ -118,15 +119,18 @@ class GainTuningEnv(LoopEnv):
         )
         self.loop.set_gains(float(k1), float(k2))
         ticks, du = [], []
-        terminated, reason = False, None
+        terminated, truncated, reason = False, False, None
         u0 = self._last.pid.u
         for _ in range(self.ticks_per_step):
             tick = self.loop.tick()
             ticks.append(tick)
             du.append(abs(tick.pid.u - u0))
             u0 = tick.pid.u
-            if tick.end is not None and tick.end.terminal:
-                terminated, reason = True, END_REASONS[tick.end.reason]
+            if tick.end is not None:
+                if tick.end.terminal:
+                    terminated, reason = True, END_REASONS[tick.end.reason]
+                else:
+                    truncated = True
                 break
         self._last = ticks[-1]
         obs = self._segment(ticks)
@@ -137,4 +141,4 @@ class GainTuningEnv(LoopEnv):
             "terminated_reason": reason,
             "gains": (float(k1), float(k2)),
         }
-        return obs, float(sum(terms.values())), terminated, False, info
+        return obs, float(sum(terms.values())), terminated, truncated, info

@@ -41,7 +41,6 @@ from agvsim.envs.common import (
 from agvsim.envs.corridor_task import CRASHES, RL_RANDOMISATION, CorridorTask
 from agvsim.loop import Loop, Tick
 from agvsim.plant.batch import default_threads
-from agvsim.registration import CORRIDOR_MAX_STEPS
 from agvsim.scenario import Scenario
 
 __all__ = ["CorridorVectorEnv"]
@@ -52,8 +51,9 @@ class CorridorVectorEnv(VectorEnv):
 
     Spaces, actions, observations, rewards and episode ends are those of
     :class:`agvsim.envs.corridor.CorridorEnv` (its docstring has the tables), batched: observations
-    (N, 5) float32, actions (N, A) float32, rewards (N,) float64. Truncation after
-    ``max_episode_steps`` steps is the env's own (no ``TimeLimit`` around a vector env).
+    (N, 5) float32, actions (N, A) float32, rewards (N,) float64. An env is truncated where the
+    loop's end rule says its scenario's duration is up, or after ``max_episode_steps`` steps
+    when that is given (no ``TimeLimit`` around a vector env).
 
     Seeds: ``reset(seed=s)`` seeds env i with ``s + i`` (a list gives each its own), as
     ``SyncVectorEnv`` does; env i then runs as ``gym.make("AgvSim/Corridor-v0")`` reset with
@@ -72,7 +72,8 @@ class CorridorVectorEnv(VectorEnv):
         num_envs: N.
         scenario, overrides, sensor, control_speed, reward_weights, randomisation: as for
             :class:`~agvsim.envs.corridor.CorridorEnv` (state observations only; no rendering).
-        max_episode_steps: steps after which an episode is truncated (the registration's).
+        max_episode_steps: steps after which an episode is truncated as well (None: only at
+            the scenario's duration).
         render_mode: None only.
         engine: ``auto`` (``batched`` where the world allows it, else ``loops``), ``batched``
             or ``loops`` (module docstring).
@@ -95,7 +96,7 @@ class CorridorVectorEnv(VectorEnv):
         control_speed: bool = False,
         reward_weights: dict[str, float] | None = None,
         randomisation: dict[str, Any] | None = RL_RANDOMISATION,
-        max_episode_steps: int = CORRIDOR_MAX_STEPS,
+        max_episode_steps: int | None = None,
         render_mode: str | None = None,
         engine: str = "auto",
         physics_threads: int | None = None,
@@ -121,7 +122,7 @@ class CorridorVectorEnv(VectorEnv):
         self._batch_rng: np.random.Generator | None = None
         self.task = CorridorTask(self.scenario, control_speed, reward_weights)
         self.num_envs = num_envs
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.render_mode = None
         self.single_action_space = self.task.action_space
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -210,6 +211,7 @@ class CorridorVectorEnv(VectorEnv):
         stepped = ~resetting
         s_prev = self._s.copy()
         ticks, terminal, reasons = [], np.zeros(n, bool), [None] * n
+        timed_out = np.zeros(n, bool)
         for i, (loop, command) in enumerate(zip(self.loops, commands, strict=True)):
             if resetting[i]:
                 ticks.append(self._start(i))
@@ -220,6 +222,8 @@ class CorridorVectorEnv(VectorEnv):
             if end is not None and end.terminal:
                 terminal[i] = True
                 reasons[i] = END_REASONS[end.reason]
+            elif end is not None:
+                timed_out[i] = True
         s_now = np.array([t.errors.s_m for t in ticks])
         cross = np.array([t.errors.cross_track_m for t in ticks])
         heading = np.array([t.errors.heading_err_rad for t in ticks])
@@ -234,7 +238,7 @@ class CorridorVectorEnv(VectorEnv):
         self._prev[stepped] = actions[stepped]
         self._steps += stepped
         terminated = terminal & stepped
-        truncated = stepped & (self._steps >= self.max_episode_steps)
+        truncated = stepped & ~terminated & (timed_out | self._limit_reached())
         self._autoreset = terminated | truncated
         return obs, reward, terminated, truncated, self._info(ticks, terms, reasons)
 
@@ -249,12 +253,15 @@ class CorridorVectorEnv(VectorEnv):
         stepped = ~resetting
         bt = ticks.tick(stepped, task.command_array(actions))
         terminal, crashed = np.zeros(n, bool), np.zeros(n, bool)
+        timed_out = np.zeros(n, bool)
         reasons = np.full(n, None, dtype=object)
         for i, end in bt.ends.items():
             if end.terminal:
                 terminal[i] = True
                 reasons[i] = END_REASONS[end.reason]
                 crashed[i] = reasons[i] in CRASHES
+            else:
+                timed_out[i] = True
         prev = np.where(stepped[:, None], self._prev, 0.0).astype(np.float32)
         reward, terms = task.rewards(
             bt.s_m - self._s, bt.cross_track_m, bt.heading_err_rad, actions, prev, crashed
@@ -278,10 +285,16 @@ class CorridorVectorEnv(VectorEnv):
             t_s[i], cross[i] = tick.state.t_s, tick.errors.cross_track_m
             heading[i], status[i] = tick.errors.heading_err_rad, tick.status
         terminated = terminal
-        truncated = stepped & (self._steps >= self.max_episode_steps)
+        truncated = stepped & ~terminated & (timed_out | self._limit_reached())
         self._autoreset = terminated | truncated
         info = self._info_arrays(t_s, cross, heading, status, reasons, terms)
         return obs, reward, terminated, truncated, info
+
+    def _limit_reached(self) -> np.ndarray:
+        """(N,) bool: the envs at ``max_episode_steps`` (none when it is None)."""
+        if self.max_episode_steps is None:
+            return np.zeros(self.num_envs, bool)
+        return self._steps >= self.max_episode_steps
 
     def reset_env(self, i: int) -> np.ndarray:
         """Starts env i's next episode now, not at the next step; returns its first observation.
