@@ -13,7 +13,6 @@ run's :class:`RunInfo`, never the loop's parts. Simulated time never depends on 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,14 +23,13 @@ from agvsim.onboard import OnboardComputer, PidTerms
 from agvsim.perception.lens import Lens
 from agvsim.perception_setup import build_perception, renew_perception
 from agvsim.plant import reality
-from agvsim.plant.identify import resolve_gauge
 from agvsim.plant.plant import Plant
 from agvsim.plant.randomisation import WorldDraw
 from agvsim.plant.sensing import SENSORS
 from agvsim.plant.sim import AgvState
 from agvsim.records import FRAME_COLUMNS, End, InstalledBeacon, SensedFrame, Status
+from agvsim.run_plan import RunBounds, RunPlan, plan_run
 from agvsim.scenario import Scenario, planned_path
-from agvsim.timing import resolve_profile
 
 __all__ = [
     "FRAME_COLUMNS",
@@ -40,6 +38,7 @@ __all__ = [
     "Loop",
     "RunBounds",
     "RunInfo",
+    "RunPlan",
     "Tick",
     "end_of_run",
 ]
@@ -119,23 +118,6 @@ class RunInfo:
     ceiling_plane: tuple[Lens, float] | None
 
 
-@dataclass(frozen=True)
-class RunBounds:
-    """What a run may not pass (:func:`end_of_run`).
-
-    Attributes:
-        half_width_m: the corridor's half width.
-        length_m: the corridor's length.
-        path_length_m: the planned path's length.
-        n_ticks: the last tick at or before the scenario's duration.
-    """
-
-    half_width_m: float
-    length_m: float
-    path_length_m: float
-    n_ticks: int
-
-
 def end_of_run(
     bounds: RunBounds,
     contact: str | None,
@@ -178,8 +160,9 @@ class Loop:
     """The simulated AGV: the plant and the on-board computer, ticked together.
 
     Args:
-        scenario: a validated scenario.
-        sensor: ``"rendered"``, ``"analytic"`` or None (no perception at all).
+        run: the run's plan (:func:`agvsim.run_plan.plan_run`), or a validated scenario, which
+            is planned here for ``sensor``.
+        sensor: ``"rendered"``, ``"analytic"`` or None (no perception at all); a plan's own.
         rng: the run's generator (split between physics noise, sensor and perception, faults
             and the randomisation draw).
         score: score every frame's perception against the ground truth (:attr:`stats`, for
@@ -188,7 +171,7 @@ class Loop:
 
     def __init__(
         self,
-        scenario: Scenario,
+        run: Scenario | RunPlan,
         sensor: str | None,
         rng: np.random.Generator,
         *,
@@ -196,10 +179,9 @@ class Loop:
     ) -> None:
         if sensor is not None and sensor not in SENSORS:
             raise ValueError(f"unknown sensor {sensor!r}; expected one of {SENSORS}")
-        scenario = resolve_profile(scenario, sensor)  # the physics profile (agvsim.timing)
-        # the odometry's identified gauge (agvsim.plant.identify)
-        scenario = resolve_gauge(scenario)
-        self.scenario = scenario
+        # The profile, the step, the gauge, the ticks and the bounds, settled once.
+        self.plan = plan = plan_run(run, sensor)
+        self.scenario = scenario = plan.scenario
         sim_rng, sensor_rng = rng.spawn(2)
         fault_rng, world_rng = rng.spawn(2)
         gap_rng = reality.gap_rng(scenario, rng)
@@ -209,22 +191,18 @@ class Loop:
             perception_rng, detector_rng = sensor_rng.spawn(2)
             plant = self.plant
             # The on-board map is the layout, whatever the survey error did to the beacons.
-            perception = build_perception(
-                scenario, plant.model, plant.nominal_beacons, perception_rng
-            )
+            perception = build_perception(plan, plant.model, plant.nominal_beacons, perception_rng)
             plant.mount_sensor(sensor, detector_rng)
-        self.onboard = OnboardComputer(scenario, perception)
+        self.onboard = OnboardComputer(plan, perception)
         self.score = score
         self.stats = PerceptionStats()
         self.info = RunInfo(
             scenario, self.plant.world, self.plant.beacons, sensor, self.onboard.ceiling_plane()
         )
         self.path = planned_path(scenario)
-        self.period = scenario.timing.control_period_s
-        # The last tick at or before the duration: a run never simulates past it.
-        self.n_ticks = math.floor(scenario.duration_s / self.period + 1e-9)
-        c = scenario.corridor
-        self.bounds = RunBounds(c.width_m / 2.0, c.length_m, self.path.length_m, self.n_ticks)
+        self.period = plan.control_period_s
+        self.n_ticks = plan.n_ticks  # the last tick at or before the duration
+        self.bounds: RunBounds = plan.bounds
         self._k = 0
 
     @property
@@ -359,10 +337,10 @@ class Loop:
                 perception = renew_perception(old, self.scenario, perception_rng)
             else:
                 perception = build_perception(
-                    self.scenario, plant.model, plant.nominal_beacons, perception_rng
+                    self.plan, plant.model, plant.nominal_beacons, perception_rng
                 )
             plant.mount_sensor(sensor, detector_rng)
-        self.onboard = OnboardComputer(self.scenario, perception)
+        self.onboard = OnboardComputer(self.plan, perception)
         self.stats = PerceptionStats()
         self.info = RunInfo(
             self.scenario, plant.world, plant.beacons, sensor, self.onboard.ceiling_plane()

@@ -21,7 +21,7 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -31,7 +31,10 @@ from agvsim.perception.pipeline import Perception
 from agvsim.perception.pose_filter import PoseEstimate, propagate
 from agvsim.perception.records import PerceptionOutput, PerceptionState
 from agvsim.records import Measurement, Status
-from agvsim.scenario import Scenario, make_navigator, manual_schedule
+from agvsim.scenario import make_navigator, manual_schedule
+
+if TYPE_CHECKING:
+    from agvsim.run_plan import RunPlan
 
 
 @dataclass(frozen=True)
@@ -103,21 +106,21 @@ class OnboardComputer:
     """Perception, the serial link, dead reckoning, the supervisor and the navigator.
 
     Args:
-        scenario: the nominal scenario (what the AGV believes), its odometry gauge resolved
-            (:func:`agvsim.plant.identify.resolve_gauge`; the loop does it).
+        plan: the run (:func:`agvsim.run_plan.plan_run`): its scenario is the nominal one (what
+            the AGV believes), its periods, delays and odometry gauge concrete.
         perception: the perception stack, or None (no camera: manual runs).
     """
 
-    def __init__(self, scenario: Scenario, perception: Perception | None) -> None:
+    def __init__(self, plan: RunPlan, perception: Perception | None) -> None:
+        scenario = plan.scenario
         self._perception = perception
         self._schedule = manual_schedule(scenario)
         self._navigator = make_navigator(scenario) if scenario.mode != "manual" else None
-        t = scenario.timing
-        self.period = t.control_period_s
-        self._camera_period = scenario.camera_period_s
-        self.delivery_delay = t.perception_latency_frames * self._camera_period + t.serial_delay_s
+        self.period = plan.control_period_s
+        self._camera_period = plan.camera_period_s
+        self.delivery_delay = plan.delivery_delay_s
         self.localisation_timeout = scenario.control.localisation_timeout_s
-        self._gauge = scenario.perception.effective_gauge_m
+        self._gauge = plan.effective_gauge_m
         # (delivery time, exposure time, estimate, beacons measured, whether it holds a fix)
         self._in_flight: collections.deque[tuple[float, float, PoseEstimate, int, bool]] = (
             collections.deque()

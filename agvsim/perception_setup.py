@@ -21,9 +21,9 @@ from agvsim.perception.pipeline import Perception
 from agvsim.perception.pose_filter import PoseEstimate
 from agvsim.perception.recogniser import Recogniser
 from agvsim.perception.records import PerceptionSettings
-from agvsim.plant.identify import resolve_gauge
 from agvsim.plant.reality import nominal_lens_xy
 from agvsim.records import InstalledBeacon
+from agvsim.run_plan import RunPlan
 from agvsim.scenario import Scenario, camera_lens
 
 
@@ -72,17 +72,20 @@ def face_height(beacons: list[InstalledBeacon]) -> float:
 
 
 def build_perception(
-    scenario: Scenario,
+    plan: RunPlan,
     model: mujoco.MjModel,
     beacons: list[InstalledBeacon],
     rng: np.random.Generator,
 ) -> Perception:
-    """The perception stack the scenario describes (the AGV knows its map and start station).
+    """The perception stack the run's scenario describes (the AGV knows its map and start).
 
-    ``perception.effective_gauge_m: auto`` is resolved here if it has not been
-    (:func:`agvsim.plant.identify.resolve_gauge`; :class:`agvsim.loop.Loop` resolves it first).
+    Args:
+        plan: the run (:func:`agvsim.run_plan.plan_run`: the odometry's gauge concrete).
+        model: the compiled world (the lens's place on the AGV).
+        beacons: the map: the beacons as the layout has them.
+        rng: the particle filters' generator.
     """
-    scenario = resolve_gauge(scenario)
+    scenario = plan.scenario
     p = scenario.perception
     colours = tuple(c.name for c in scenario.landmarks.colours)
     landmarks = LandmarkMap.from_layout(beacons, colours)
@@ -97,7 +100,7 @@ def build_perception(
         velocity_noise_px=p.velocity_noise_px,
         pixel_std_px=p.pixel_std_px,
         fusion=p.fusion == "ekf",
-        effective_gauge_m=p.effective_gauge_m,
+        effective_gauge_m=plan.effective_gauge_m,
         relocalise_after_frames=p.relocalise_after_frames,
     )
     st = scenario.agv.start

@@ -27,6 +27,7 @@ from agvsim import constants as names
 if TYPE_CHECKING:
     from agvsim.perception.recogniser import Candidate
     from agvsim.perception.records import PerceptionOutput
+    from agvsim.scenario import Scenario
 
 Status = Literal[
     "start",
@@ -220,12 +221,15 @@ class RunResult:
         trajectory: one record per control tick (:data:`TRAJECTORY_COLUMNS`, ``trajectory.csv``).
         beacons: the world's beacons (for plots).
         frames: one record per camera frame (:data:`FRAME_COLUMNS`, ``frames.csv``).
+        scenario: the scenario as run (:attr:`agvsim.run_plan.RunPlan.scenario`:
+            ``scenario.resolved.yaml``), or None where the run was not made here.
     """
 
     summary: dict[str, Any]
     trajectory: ColumnLog = field(default_factory=lambda: ColumnLog(TRAJECTORY_COLUMNS))
     beacons: list[InstalledBeacon] = field(default_factory=list)
     frames: ColumnLog = field(default_factory=lambda: ColumnLog(FRAME_COLUMNS))
+    scenario: Scenario | None = None
 
 
 @dataclass(frozen=True)

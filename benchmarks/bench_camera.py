@@ -36,6 +36,7 @@ from agvsim.plant.camera import Camera
 from agvsim.plant.ground_truth import beacon_ground_truth
 from agvsim.plant.image_effects import ImageEffects
 from agvsim.plant.sim import Simulation
+from agvsim.run_plan import plan_run
 from agvsim.scenario import CameraEffects, Scenario, load_scenario
 
 STAGES = ("render", "remap", "hsv", "detect", "effects", "truth", "frame")
@@ -92,7 +93,7 @@ def bench_looks(frames: int) -> None:
     for look, sc in looks.items():
         sim = sims[look] = Simulation(sc, np.random.default_rng(0))
         recs[look] = build_perception(
-            sc, sim.model, sim.info.beacons, np.random.default_rng(3)
+            plan_run(sc, "rendered"), sim.model, sim.info.beacons, np.random.default_rng(3)
         ).recogniser
         cams[look] = Camera(
             sim.model,
@@ -134,7 +135,8 @@ def main() -> None:
         },
     )
     sim = Simulation(scenario, np.random.default_rng(0))
-    rec = build_perception(scenario, sim.model, sim.info.beacons, np.random.default_rng(3))
+    plan = plan_run(scenario, "rendered")
+    rec = build_perception(plan, sim.model, sim.info.beacons, np.random.default_rng(3))
     rec = rec.recogniser
     zone = math.radians(scenario.perception.valid_zone_deg)
     cams = {

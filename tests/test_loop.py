@@ -203,3 +203,37 @@ def test_fault_windows_answer_as_the_faults_do_at_any_time():
         slip = 0.5 if 3 in on else 1.0
         assert friction.tolist() == (injector._friction * slip).tolist()
     loop.close()
+
+
+# --- the run, resolved once ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("sensor", "profile"), [("analytic", "fast"), ("rendered", "reference")])
+def test_a_run_is_resolved_once_into_a_concrete_plan(sensor, profile):
+    from agvsim.run_plan import plan_run
+
+    sc = load_scenario(SCENARIOS / "paper_corridor.yaml", ["duration_s=2"])
+    assert sc.timing.profile == "auto" and sc.perception.effective_gauge_m == "auto"
+    plan = plan_run(sc, sensor)
+    assert plan.profile.name == profile == plan.scenario.timing.profile
+    assert isinstance(plan.effective_gauge_m, float)
+    assert plan.scenario.perception.effective_gauge_m == plan.effective_gauge_m
+    assert plan.physics_step_s == plan.scenario.timing.physics_step_s
+    assert plan.n_ticks == 50 and plan.bounds.path_length_m > 0
+    # Latency of one frame plus the serial delay.
+    t = sc.timing
+    assert plan.delivery_delay_s == pytest.approx(
+        t.perception_latency_frames * sc.camera_period_s + t.serial_delay_s
+    )
+    assert plan_run(plan, sensor) is plan
+    with pytest.raises(ValueError, match="plan for sensor"):
+        plan_run(plan, None)
+    # The loop and the on-board computer take it as it is.
+    loop = Loop(plan, sensor, np.random.default_rng(0)) if sensor == "analytic" else None
+    if loop is not None:
+        try:
+            assert loop.plan is plan and loop.scenario is plan.scenario
+            assert loop.onboard._gauge == plan.effective_gauge_m
+            assert loop.n_ticks == plan.n_ticks and loop.bounds == plan.bounds
+        finally:
+            loop.close()

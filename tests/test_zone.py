@@ -26,6 +26,7 @@ from agvsim.plant.camera import Camera
 from agvsim.plant.cubemap import layout_for
 from agvsim.plant.sensing import RenderedSensor, with_full_render
 from agvsim.plant.sim import Simulation
+from agvsim.run_plan import plan_run
 from agvsim.scenario import Scenario
 
 DATA = Path(__file__).parent / "data"
@@ -178,7 +179,9 @@ def test_zone_is_the_default_and_follows_the_valid_zone(world):
 
 def test_detect_in_finds_whole_blobs_and_reports_cut_ones(world):
     sc, sim, _, zone = world
-    perception = build_perception(sc, sim.model, sim.info.beacons, np.random.default_rng(0))
+    perception = build_perception(
+        plan_run(sc, "rendered"), sim.model, sim.info.beacons, np.random.default_rng(0)
+    )
     rec = perception.recogniser
     _place(sim, 6.0, 0.1, 0.1)
     frame = zone.capture(sim.data)
@@ -210,8 +213,12 @@ def test_regions_of_interest_give_the_whole_zone_answers():
     )
     sim = Simulation(sc, np.random.default_rng(0))
     sensor = RenderedSensor(sc, sim.model, sim.info.beacons, np.random.default_rng(1))
-    roi = build_perception(sc, sim.model, sim.info.beacons, np.random.default_rng(2))
-    every = build_perception(sc, sim.model, sim.info.beacons, np.random.default_rng(2))
+    roi = build_perception(
+        plan_run(sc, "rendered"), sim.model, sim.info.beacons, np.random.default_rng(2)
+    )
+    every = build_perception(
+        plan_run(sc, "rendered"), sim.model, sim.info.beacons, np.random.default_rng(2)
+    )
     every = Perception(
         every.map,
         every.mount,

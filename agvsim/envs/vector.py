@@ -41,6 +41,7 @@ from agvsim.envs.common import (
 from agvsim.envs.corridor_task import CRASHES, RL_RANDOMISATION, CorridorTask
 from agvsim.loop import Loop, Tick
 from agvsim.plant.batch import default_threads
+from agvsim.run_plan import RunPlan, plan_run
 from agvsim.scenario import Scenario
 
 __all__ = ["CorridorVectorEnv"]
@@ -119,6 +120,7 @@ class CorridorVectorEnv(VectorEnv):
         )
         self.physics_threads = default_threads() if physics_threads is None else physics_threads
         self._ticks: BatchedTicks | None = None
+        self._plan: RunPlan | None = None
         self._batch_rng: np.random.Generator | None = None
         self.task = CorridorTask(self.scenario, control_speed, reward_weights)
         self.num_envs = num_envs
@@ -151,7 +153,9 @@ class CorridorVectorEnv(VectorEnv):
         if i < len(self.loops):
             self.loops[i].reset(loop_rng)
         else:
-            self.loops.append(Loop(self.scenario, self.sensor, loop_rng, score=False))
+            if self._plan is None:  # the run resolved once for every env
+                self._plan = plan_run(self.scenario, self.sensor)
+            self.loops.append(Loop(self._plan, self.sensor, loop_rng, score=False))
         tick = start_episode(self.loops[i])
         self._s[i] = tick.errors.s_m
         self._prev[i] = 0.0

@@ -24,11 +24,10 @@ def lateral_model(scenario: Scenario, *, compensated: bool = True) -> LateralMod
             (what :class:`agvsim.loop.Loop` does), so no measurement delay is left; False
             models the perception latency and the serial delay as a pure delay instead.
     """
-    from agvsim.plant.identify import resolve_gauge
-    from agvsim.timing import resolve_profile
+    from agvsim.run_plan import plan_run
 
     # The gauge an analytic run would use (``auto``: identified on its profile's physics).
-    gauge = resolve_gauge(resolve_profile(scenario, "analytic")).perception.effective_gauge_m
+    gauge = plan_run(scenario, "analytic").effective_gauge_m
     t = scenario.timing
     period = t.control_period_s
     delay = 0

@@ -21,11 +21,10 @@ import numpy as np
 from agvsim.errors import InputError
 from agvsim.loop import Loop, RunInfo, Tick
 from agvsim.metrics import SETTLE_S, CrossTrack, fault_report, longest_without_fix, rms
-from agvsim.plant.identify import resolve_gauge
 from agvsim.plant.randomisation import describe
 from agvsim.records import FRAME_COLUMNS, TRAJECTORY_COLUMNS, ColumnLog, End, RunResult
+from agvsim.run_plan import plan_run
 from agvsim.scenario import Scenario, dump_scenario
-from agvsim.timing import resolve_profile
 
 __all__ = [
     "FRAME_COLUMNS",
@@ -101,9 +100,9 @@ def run_scenario(
     from tqdm import tqdm
 
     wall_start = time.perf_counter()
-    # An 'auto' gauge that cannot be identified is bad input (the loop reuses the identification).
-    resolve_gauge(resolve_profile(scenario, sensor), source)
-    loop = Loop(scenario, sensor, np.random.default_rng(scenario.seed))
+    # The run resolved once (an 'auto' gauge that cannot be identified is bad input).
+    plan = plan_run(scenario, sensor, source)
+    loop = Loop(plan, sensor, np.random.default_rng(scenario.seed))
     watchers: list[Observer] = []
     log = ColumnLog(TRAJECTORY_COLUMNS)
     end: End | None = None
@@ -202,8 +201,8 @@ def run_scenario(
         "sensor": sensor,
         # The physics profile the run used (agvsim.timing) and its MuJoCo step (the fast
         # profile's sharp turns take its finer step, fine_step_s).
-        "timing_profile": loop.scenario.timing.profile,
-        "physics_step_s": float(loop.scenario.timing.physics_step_s),
+        "timing_profile": plan.profile.name,
+        "physics_step_s": plan.physics_step_s,
         "localisation_max_m": perception.get("localisation_max_m"),
         "beacon_pixel_rms_px": perception.get("beacon_pixel_rms_px"),
         "frames": perception.get("frames"),
@@ -218,7 +217,11 @@ def run_scenario(
         "versions": versions(),
     }
     return RunResult(
-        summary=summary, trajectory=log, beacons=loop.info.beacons, frames=loop.stats.log
+        summary=summary,
+        trajectory=log,
+        beacons=loop.info.beacons,
+        frames=loop.stats.log,
+        scenario=plan.scenario,
     )
 
 
@@ -247,8 +250,8 @@ def write_run_files(result: RunResult, scenario: Scenario, tmp: Path) -> None:
     if len(result.frames):
         result.frames.to_csv(tmp / "frames.csv")
     # The scenario as run: its timing profile resolved for the run's sensor (agvsim.timing), and
-    # the odometry's gauge as identified for it (agvsim.plant.identify).
-    resolved = resolve_gauge(resolve_profile(scenario, result.summary["sensor"]))
+    # the odometry's gauge as identified for it (agvsim.plant.identify): the run's plan's.
+    resolved = result.scenario or plan_run(scenario, result.summary["sensor"]).scenario
     (tmp / "scenario.resolved.yaml").write_text(dump_scenario(resolved), encoding="utf-8")
     from agvsim.viz.plotting import plot_trajectory
 
