@@ -63,7 +63,7 @@ TORCH ?= torch==2.13.0
 
 $(VENV)/.installed-dev: pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install --quiet '$(TORCH)'
-	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl,postgres]'
+	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl,postgres,ros]'
 	touch $@ $(VENV)/.installed
 
 # Headless rendering needs Mesa's EGL (llvmpipe on CPU machines). Install it when missing and we are

@@ -34,6 +34,18 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_bag_options(p: argparse.ArgumentParser, text: str) -> None:
+    p.add_argument("--bag", action="store_true", help=text)
+    p.add_argument(
+        "--bag-images",
+        choices=("raw", "png", "jpeg", "none"),
+        default="jpeg",
+        help="the bag's camera images: sensor_msgs/Image rgb8, CompressedImage png (lossless) "
+        "or jpeg (quality 90; the default: cheap enough to keep a rendered run near its speed), "
+        "or none",
+    )
+
+
 def _add_backend_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output directory (re-running resumes)")
     p.add_argument("--seeds", type=int, default=1, help="runs per point: seed, seed+1, ...")
@@ -103,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(if none listens there, the run still writes its files and exits 1)",
     )
     run.add_argument("--video", action="store_true", help="write fisheye.mp4 (rendered sensor)")
+    _add_bag_options(run, "write bag/: the run as a ROS 2 bag (MCAP; extra 'ros'; docs/ros2.md)")
     _add_scenario_options(run)
     run.set_defaults(func=commands.cmd_run)
 

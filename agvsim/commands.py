@@ -40,6 +40,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from agvsim.viz.rerun import viewer_address
 
         viewer_address(args.rerun_connect)
+    if args.bag:
+        from agvsim.viz.rosbag import ros_available
+
+        ros_available()  # a missing extra is said before the run, not after it
     replaced = check_output_dir(out, RUN_MARKER_FILES, "run")
     recorders = []
     with atomic_output_dir(out, RUN_MARKER_FILES, "run") as tmp:
@@ -61,6 +65,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             from agvsim.viz.video import FisheyeVideo
 
             observers.append(lambda info: FisheyeVideo(tmp / "fisheye.mp4", info))
+        if args.bag:
+            from agvsim.viz.rosbag import BagWriter
+
+            observers.append(lambda info: BagWriter(tmp / "bag", info, args.bag_images))
         result = run_scenario(
             scenario,
             sensor=sensor,

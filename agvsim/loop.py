@@ -24,6 +24,7 @@ from agvsim.onboard import OnboardComputer, PidTerms
 from agvsim.perception.lens import Lens
 from agvsim.perception_setup import build_perception, renew_perception
 from agvsim.plant import reality
+from agvsim.plant.camera import body_from_camera
 from agvsim.plant.identify import resolve_gauge
 from agvsim.plant.plant import Plant
 from agvsim.plant.randomisation import WorldDraw
@@ -110,6 +111,8 @@ class RunInfo:
         sensor: ``rendered``, ``analytic`` or None.
         ceiling_plane: (lens, ceiling plane height above the lens in m) as calibrated on
             board, or None without perception.
+        body_from_camera: (4, 4) the camera's true mount: its OpenCV-style frame in the body
+            frame (:func:`agvsim.plant.camera.body_from_camera`), or None.
     """
 
     scenario: Scenario
@@ -117,6 +120,7 @@ class RunInfo:
     beacons: list[InstalledBeacon]
     sensor: str | None
     ceiling_plane: tuple[Lens, float] | None
+    body_from_camera: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -217,7 +221,12 @@ class Loop:
         self.score = score
         self.stats = PerceptionStats()
         self.info = RunInfo(
-            scenario, self.plant.world, self.plant.beacons, sensor, self.onboard.ceiling_plane()
+            scenario,
+            self.plant.world,
+            self.plant.beacons,
+            sensor,
+            self.onboard.ceiling_plane(),
+            body_from_camera=body_from_camera(self.plant.model),
         )
         self.path = planned_path(scenario)
         self.period = scenario.timing.control_period_s
@@ -365,6 +374,11 @@ class Loop:
         self.onboard = OnboardComputer(self.scenario, perception)
         self.stats = PerceptionStats()
         self.info = RunInfo(
-            self.scenario, plant.world, plant.beacons, sensor, self.onboard.ceiling_plane()
+            self.scenario,
+            plant.world,
+            plant.beacons,
+            sensor,
+            self.onboard.ceiling_plane(),
+            body_from_camera=body_from_camera(plant.model),
         )
         self._k = 0

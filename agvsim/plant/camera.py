@@ -49,6 +49,22 @@ def world_from_camera(data: mujoco.MjData, cam_id: int) -> np.ndarray:
     return t
 
 
+def body_from_camera(model: mujoco.MjModel) -> np.ndarray:
+    """(4, 4) pose of the camera's OpenCV-style frame in the AGV's body frame, as built.
+
+    The true mount (the reality gap's tilt and offset included; a compliant mast at rest), from
+    the model's kinematics at its reference configuration.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    body = model.body(names.AGV_BODY).id
+    world_from_body = np.eye(4)
+    world_from_body[:3, :3] = data.xmat[body].reshape(3, 3)
+    world_from_body[:3, 3] = data.xpos[body]
+    return np.linalg.inv(world_from_body) @ world_from_camera(data, model.camera(names.CAMERA).id)
+
+
 class FisheyeRenderer:
     """Renders the fish-eye image (and an id mask) from the AGV's upward camera.
 

@@ -1,0 +1,644 @@
+"""ROS 2 bags: a run written as a rosbag2, and a bag's camera and odometry read back.
+
+The one module that imports ``rosbags`` (extra ``ros``), lazily: :class:`BagWriter` is an
+observer of ticks (like the Rerun recorder and the video) that writes a rosbag2 directory with
+MCAP storage and CDR-serialised standard messages; :func:`read_bag` reads the images, camera
+info, track encoders and ground truth that ``agvsim replay`` feeds the on-board computer.
+
+Stamps are simulated time (the bag starts at 0 s); units and axes follow REP-103 (m, rad, s;
+x forward, y left, z up; the camera's optical frame z along the axis, x right, y down) and the
+frames REP-105: ``map → odom → base_link`` from the on-board estimate, ``map →
+base_link_truth`` the ground truth, ``base_link → camera_link → camera_optical_frame`` the
+camera's true mount. ``docs/ros2.md`` has the topics' table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.errors import InputError
+from agvsim.perception.pose_filter import propagate
+from agvsim.scenario import planned_path
+
+if TYPE_CHECKING:
+    from agvsim.loop import RunInfo, Tick
+    from agvsim.perception.lens import Lens
+
+IMAGE_MODES = ("raw", "png", "jpeg", "none")
+"""``--bag-images``: ``sensor_msgs/Image`` rgb8, ``CompressedImage`` PNG or JPEG, or none."""
+DEFAULT_IMAGES = "jpeg"
+JPEG_QUALITY = 90
+PNG_COMPRESSION = 1  # zlib level: the fastest; the zone render's black around the cone packs well
+
+# agvsim's topic names (agvsim replay takes these as its defaults).
+TOPIC_IMAGE = "/camera/image_raw"
+TOPIC_COMPRESSED = "/camera/image_raw/compressed"
+TOPIC_CAMERA_INFO = "/camera/camera_info"
+TOPIC_JOINTS = "/joint_states"
+TOPIC_TRUTH = "/ground_truth/odom"
+TOPIC_ODOM = "/odom"
+
+MAP, ODOM, BASE, TRUTH = "map", "odom", "base_link", "base_link_truth"
+CAMERA_LINK, OPTICAL = "camera_link", "camera_optical_frame"
+TRACK_JOINTS = ("left_track", "right_track")
+# camera_link (x along the optical axis, REP-103) from the optical frame (z along it): the
+# optical frame's x is camera_link's −y, its y camera_link's −z, its z camera_link's x.
+_LINK_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+_DIAGNOSTICS_EVERY_S = 1.0
+_RANGE_FOV_RAD = 0.05  # the rangefinders are single rays; a narrow cone for viewers
+_RANGE_MAX_M = 4.0  # their cutoff (models/agv/agv.xml)
+
+
+def _rosbags() -> tuple[Any, Any, Any]:
+    """(rosbag2 module, typestore, interfaces module), or the extra's one-line message."""
+    try:
+        from rosbags import interfaces, rosbag2
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise InputError(
+            "--bag", "rosbags", "ROS 2 bags need the extra 'ros': pip install 'agvsim[ros]'"
+        ) from None
+    return rosbag2, get_typestore(Stores.ROS2_JAZZY), interfaces
+
+
+def ros_available() -> None:
+    """Checks the ``ros`` extra is installed (before a run starts).
+
+    Raises:
+        InputError: naming the extra when it is not.
+    """
+    _rosbags()
+
+
+def stamp_ns(t_s: float) -> int:
+    """Simulated seconds as integer nanoseconds (the bag's clock)."""
+    return round(t_s * 1e9)
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)  # x, y, z, w
+
+
+def _matrix_quat(r: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    m = r
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x, y, z = (
+            0.25 * s,
+            (m[2, 1] - m[1, 2]) / s,
+            (m[0, 2] - m[2, 0]) / s,
+            (m[1, 0] - m[0, 1]) / s,
+        )
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        w, x, y, z = (
+            (m[2, 1] - m[1, 2]) / s,
+            0.25 * s,
+            (m[0, 1] + m[1, 0]) / s,
+            (m[0, 2] + m[2, 0]) / s,
+        )
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        w, x, y, z = (
+            (m[0, 2] - m[2, 0]) / s,
+            (m[0, 1] + m[1, 0]) / s,
+            0.25 * s,
+            (m[1, 2] + m[2, 1]) / s,
+        )
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        w, x, y, z = (
+            (m[1, 0] - m[0, 1]) / s,
+            (m[0, 2] + m[2, 0]) / s,
+            (m[1, 2] + m[2, 1]) / s,
+            0.25 * s,
+        )
+    return float(x), float(y), float(z), float(w)
+
+
+def lens_camera_info(lens: Lens) -> tuple[str, list[float]]:
+    """(``distortion_model``, D) of a lens for ``sensor_msgs/CameraInfo``.
+
+    Equidistant and Kannala-Brandt lenses are ROS's ``equidistant`` model (OpenCV's fish-eye:
+    θd = θ(1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸), D = k1..k4); the other radial models keep
+    agvsim's name with no coefficients.
+    """
+    if lens.model == "equidistant":
+        return "equidistant", [0.0, 0.0, 0.0, 0.0]
+    if lens.model == "kannala_brandt":
+        return "equidistant", [float(k) for k in lens.k]  # type: ignore[attr-defined]
+    return lens.model, []
+
+
+@dataclass
+class _Conn:
+    """A topic's connection and its message type."""
+
+    conn: Any
+    msgtype: str
+    count: int = 0
+
+
+@dataclass
+class _Odom:
+    """Dead reckoning of the encoders in the odom frame (REP-105: continuous, drifting)."""
+
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    distance: list[float] = field(default_factory=lambda: [0.0, 0.0])
+
+
+class BagWriter:
+    """Writes a run as a rosbag2 (MCAP, CDR), tick by tick (an observer of the loop).
+
+    Reads only the run's :class:`~agvsim.loop.RunInfo` and each :class:`~agvsim.loop.Tick`.
+
+    Args:
+        path: the bag's directory (created; must not exist).
+        info: the run.
+        images: one of :data:`IMAGE_MODES`.
+
+    Raises:
+        InputError: without the ``ros`` extra.
+    """
+
+    def __init__(self, path: Path, info: RunInfo, images: str = DEFAULT_IMAGES) -> None:
+        if images not in IMAGE_MODES:
+            raise ValueError(f"unknown image mode {images!r}; expected one of {IMAGE_MODES}")
+        rosbag2, self.ts, interfaces = _rosbags()
+        self.info = info
+        self.images = images
+        sc = info.scenario
+        self.period = sc.timing.control_period_s
+        self.gauge = float(sc.perception.effective_gauge_m)
+        self._k = 0
+        self._odom = _Odom()
+        self._truth_distance = [0.0, 0.0]  # the tracks' true travel, m
+        self._cov: np.ndarray | None = None
+        self._next_diag_s = 0.0
+        self._status = ""
+        self._faults = ""
+        self._relocalisations = 0
+        self._protective_stops = 0
+        self.writer = rosbag2.Writer(path, version=9, storage_plugin=rosbag2.StoragePlugin.MCAP)
+        self.writer.set_custom_data("agvsim.scenario", sc.name)
+        self.writer.set_custom_data("agvsim.seed", str(sc.seed))
+        self.writer.set_custom_data("agvsim.sensor", str(info.sensor))
+        self.writer.open()
+        self._types = self.ts.types
+        latched = interfaces.Qos(
+            interfaces.QosHistory.KEEP_LAST,
+            1,
+            interfaces.QosReliability.RELIABLE,
+            interfaces.QosDurability.TRANSIENT_LOCAL,
+            interfaces.QosTime(0, 0),
+            interfaces.QosTime(0, 0),
+            interfaces.QosLiveliness.AUTOMATIC,
+            interfaces.QosTime(0, 0),
+            False,  # avoid_ros_namespace_conventions
+        )
+        self.conns: dict[str, _Conn] = {}
+        topics = [
+            ("/clock", "rosgraph_msgs/msg/Clock", False),
+            ("/tf", "tf2_msgs/msg/TFMessage", False),
+            ("/tf_static", "tf2_msgs/msg/TFMessage", True),
+            (TOPIC_ODOM, "nav_msgs/msg/Odometry", False),
+            (TOPIC_TRUTH, "nav_msgs/msg/Odometry", False),
+            ("/cmd_vel", "geometry_msgs/msg/TwistStamped", False),
+            (TOPIC_JOINTS, "sensor_msgs/msg/JointState", False),
+            ("/ground_truth/joint_states", "sensor_msgs/msg/JointState", False),
+            *(
+                (f"/range/{n.removeprefix('range_')}", "sensor_msgs/msg/Range", False)
+                for n in names.RANGE_SENSORS
+            ),
+            ("/landmarks/map", "visualization_msgs/msg/MarkerArray", True),
+            ("/plan", "nav_msgs/msg/Path", True),
+            ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", False),
+        ]
+        if info.sensor is not None:
+            topics += [
+                (TOPIC_CAMERA_INFO, "sensor_msgs/msg/CameraInfo", False),
+                ("/landmarks/detections", "visualization_msgs/msg/MarkerArray", False),
+            ]
+            if info.sensor == "rendered" and images == "raw":
+                topics.append((TOPIC_IMAGE, "sensor_msgs/msg/Image", False))
+            elif info.sensor == "rendered" and images in ("png", "jpeg"):
+                topics.append((TOPIC_COMPRESSED, "sensor_msgs/msg/CompressedImage", False))
+        for topic, msgtype, latch in topics:
+            conn = self.writer.add_connection(
+                topic, msgtype, typestore=self.ts, offered_qos_profiles=[latched] if latch else []
+            )
+            self.conns[topic] = _Conn(conn, msgtype)
+        self._write_static()
+
+    # --- message helpers -------------------------------------------------------------------------
+
+    def _t(self, name: str) -> Any:
+        return self._types[name]
+
+    def _write(self, topic: str, t_ns: int, msg: Any) -> None:
+        c = self.conns[topic]
+        self.writer.write(c.conn, t_ns, self.ts.serialize_cdr(msg, c.msgtype))
+        c.count += 1
+
+    def _header(self, t_ns: int, frame: str) -> Any:
+        time = self._t("builtin_interfaces/msg/Time")(
+            sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
+        )
+        return self._t("std_msgs/msg/Header")(stamp=time, frame_id=frame)
+
+    def _transform(
+        self, t_ns: int, parent: str, child: str, xyz: tuple[float, float, float], q: tuple
+    ) -> Any:
+        g = self._t
+        return g("geometry_msgs/msg/TransformStamped")(
+            header=self._header(t_ns, parent),
+            child_frame_id=child,
+            transform=g("geometry_msgs/msg/Transform")(
+                translation=g("geometry_msgs/msg/Vector3")(x=xyz[0], y=xyz[1], z=xyz[2]),
+                rotation=g("geometry_msgs/msg/Quaternion")(x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+        )
+
+    def _pose(self, x: float, y: float, z: float, q: tuple) -> Any:
+        g = self._t
+        return g("geometry_msgs/msg/Pose")(
+            position=g("geometry_msgs/msg/Point")(x=x, y=y, z=z),
+            orientation=g("geometry_msgs/msg/Quaternion")(x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+
+    def _odometry(
+        self,
+        t_ns: int,
+        frame: str,
+        child: str,
+        pose: tuple,
+        cov: np.ndarray | None,
+        v: float,
+        w: float,
+    ) -> Any:
+        g = self._t
+        pc = np.zeros(36)
+        if cov is not None:
+            # (x, y, yaw) into ROS's (x, y, z, roll, pitch, yaw) row-major 6 × 6.
+            for i, a in enumerate((0, 1, 5)):
+                for j, b in enumerate((0, 1, 5)):
+                    pc[6 * a + b] = cov[i, j]
+        vec3 = g("geometry_msgs/msg/Vector3")
+        return g("nav_msgs/msg/Odometry")(
+            header=self._header(t_ns, frame),
+            child_frame_id=child,
+            pose=g("geometry_msgs/msg/PoseWithCovariance")(
+                pose=self._pose(pose[0], pose[1], 0.0, _yaw_quat(pose[2])), covariance=pc
+            ),
+            twist=g("geometry_msgs/msg/TwistWithCovariance")(
+                twist=g("geometry_msgs/msg/Twist")(
+                    linear=vec3(x=v, y=0.0, z=0.0), angular=vec3(x=0.0, y=0.0, z=w)
+                ),
+                covariance=np.zeros(36),
+            ),
+        )
+
+    def _colour(self, rgb: tuple[float, float, float], a: float = 1.0) -> Any:
+        return self._t("std_msgs/msg/ColorRGBA")(r=rgb[0], g=rgb[1], b=rgb[2], a=a)
+
+    def _marker(self, t_ns: int, frame: str, ns: str, mid: int, kind: int, **kw: Any) -> Any:
+        g = self._t
+        m = g("visualization_msgs/msg/Marker")
+        vec3 = g("geometry_msgs/msg/Vector3")
+        return m(
+            header=self._header(t_ns, frame),
+            ns=ns,
+            id=mid,
+            type=kind,
+            action=m.ADD,
+            pose=kw.get("pose", self._pose(0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 1.0))),
+            scale=vec3(*kw.get("scale", (0.05, 0.05, 0.05))),
+            color=kw.get("color", self._colour((1.0, 1.0, 1.0))),
+            lifetime=g("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
+            frame_locked=False,
+            points=kw.get("points", []),
+            colors=kw.get("colors", []),
+            texture_resource="",
+            texture=g("sensor_msgs/msg/CompressedImage")(
+                header=self._header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)
+            ),
+            uv_coordinates=[],
+            text=kw.get("text", ""),
+            mesh_resource="",
+            mesh_file=g("visualization_msgs/msg/MeshFile")(
+                filename="", data=np.zeros(0, dtype=np.uint8)
+            ),
+            mesh_use_embedded_materials=False,
+        )
+
+    # --- static topics ---------------------------------------------------------------------------
+
+    def _write_static(self) -> None:
+        g = self._t
+        info = self.info
+        transforms = []
+        mount = info.body_from_camera
+        if mount is not None:
+            # camera_link at the lens, x along the optical axis; the optical frame under it.
+            r_link = mount[:3, :3] @ _LINK_FROM_OPTICAL.T
+            xyz = tuple(float(v) for v in mount[:3, 3])
+            transforms.append(self._transform(0, BASE, CAMERA_LINK, xyz, _matrix_quat(r_link)))
+            transforms.append(
+                self._transform(
+                    0, CAMERA_LINK, OPTICAL, (0.0, 0.0, 0.0), _matrix_quat(_LINK_FROM_OPTICAL)
+                )
+            )
+        self._write("/tf_static", 0, g("tf2_msgs/msg/TFMessage")(transforms=transforms))
+        m = g("visualization_msgs/msg/Marker")
+        diameter = info.world.landmarks.disc_diameter_m
+        markers = [
+            self._marker(
+                0,
+                MAP,
+                "beacons",
+                b.id,
+                m.CYLINDER,
+                pose=self._pose(
+                    b.world_xyz[0], b.world_xyz[1], b.world_xyz[2] - 0.005, (0, 0, 0, 1.0)
+                ),
+                scale=(diameter, diameter, 0.01),
+                color=self._colour(b.rgb),
+                text=f"{b.id} ({b.colour}, group {b.group})",
+            )
+            for b in info.beacons
+        ]
+        self._write("/landmarks/map", 0, g("visualization_msgs/msg/MarkerArray")(markers=markers))
+        poses = [
+            g("geometry_msgs/msg/PoseStamped")(
+                header=self._header(0, MAP),
+                pose=self._pose(float(x), float(y), 0.0, (0, 0, 0, 1.0)),
+            )
+            for x, y in planned_path(info.scenario).waypoints
+        ]
+        self._write("/plan", 0, g("nav_msgs/msg/Path")(header=self._header(0, MAP), poses=poses))
+
+    def camera_info(self, t_ns: int) -> Any:
+        """``sensor_msgs/CameraInfo`` of the on-board lens (the valid zone as its ROI)."""
+        g = self._t
+        assert self.info.ceiling_plane is not None
+        lens = self.info.ceiling_plane[0]
+        model, d = lens_camera_info(lens)
+        f, cx, cy = lens.focal_px, lens.cx, lens.cy
+        zone = math.radians(self.info.scenario.perception.valid_zone_deg)
+        r = float(lens.theta_to_radius(zone))
+        u0, v0 = max(0, math.floor(cx - r)), max(0, math.floor(cy - r))
+        u1, v1 = min(lens.width, math.ceil(cx + r) + 1), min(lens.height, math.ceil(cy + r) + 1)
+        return g("sensor_msgs/msg/CameraInfo")(
+            header=self._header(t_ns, OPTICAL),
+            height=lens.height,
+            width=lens.width,
+            distortion_model=model,
+            d=np.array(d, dtype=np.float64),
+            k=np.array([f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0]),
+            r=np.eye(3).reshape(-1),
+            p=np.array([f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0]),
+            binning_x=0,
+            binning_y=0,
+            roi=g("sensor_msgs/msg/RegionOfInterest")(
+                x_offset=u0, y_offset=v0, height=v1 - v0, width=u1 - u0, do_rectify=False
+            ),
+        )
+
+    # --- per tick --------------------------------------------------------------------------------
+
+    def __call__(self, tick: Tick) -> None:
+        """Writes one control tick (and its frame, if one was sensed)."""
+        g = self._t
+        k = self._k
+        self._k += 1
+        t = round(k * self.period, 9)
+        t_ns = stamp_ns(t)
+        s = tick.state
+        self._write(
+            "/clock", t_ns, g("rosgraph_msgs/msg/Clock")(clock=self._header(t_ns, "").stamp)
+        )
+        # Odometry: tick k carries the encoders' reading of the period ending at t_k (none at 0).
+        left, right = tick.odometry
+        v_odo, w_odo = 0.5 * (left + right), (right - left) / self.gauge
+        if k > 0:
+            o = self._odom
+            o.pose = propagate(*o.pose, left, right, self.period, self.gauge)
+            o.distance[0] += left * self.period
+            o.distance[1] += right * self.period
+            self._write(TOPIC_JOINTS, t_ns, self._joints(t_ns, o.distance, (left, right)))
+        self._write(
+            "/ground_truth/joint_states",
+            t_ns,
+            self._joints(t_ns, self._truth_distance, (s.track_left_mps, s.track_right_mps)),
+        )
+        self._truth_distance[0] += s.track_left_mps * self.period
+        self._truth_distance[1] += s.track_right_mps * self.period
+        transforms = []
+        e = tick.estimate
+        if e is not None:
+            x, y, yaw = (float(v) for v in e[:3])
+            # map → odom = estimate ∘ odom pose⁻¹ (so that map → odom → base_link is the estimate).
+            ox, oy, oyaw = self._odom.pose
+            myaw = yaw - oyaw
+            c, sn = math.cos(myaw), math.sin(myaw)
+            mx, my = x - (c * ox - sn * oy), y - (sn * ox + c * oy)
+            transforms.append(self._transform(t_ns, MAP, ODOM, (mx, my, 0.0), _yaw_quat(myaw)))
+        ox, oy, oyaw = self._odom.pose
+        transforms.append(self._transform(t_ns, ODOM, BASE, (ox, oy, 0.0), _yaw_quat(oyaw)))
+        transforms.append(
+            self._transform(t_ns, MAP, TRUTH, (s.x_m, s.y_m, 0.0), _yaw_quat(s.yaw_rad))
+        )
+        self._write("/tf", t_ns, g("tf2_msgs/msg/TFMessage")(transforms=transforms))
+        if tick.covariance is not None:
+            self._cov = tick.covariance
+        if e is not None:
+            pose = (float(e[0]), float(e[1]), float(e[2]))
+            self._write(
+                TOPIC_ODOM, t_ns, self._odometry(t_ns, MAP, BASE, pose, self._cov, v_odo, w_odo)
+            )
+        truth = (s.x_m, s.y_m, s.yaw_rad)
+        self._write(
+            TOPIC_TRUTH,
+            t_ns,
+            self._odometry(t_ns, MAP, TRUTH, truth, None, s.speed_mps, s.yaw_rate_rps),
+        )
+        lc, rc = tick.command
+        vec3 = g("geometry_msgs/msg/Vector3")
+        twist = g("geometry_msgs/msg/Twist")(
+            linear=vec3(x=0.5 * (lc + rc), y=0.0, z=0.0),
+            angular=vec3(x=0.0, y=0.0, z=(rc - lc) / self.gauge),
+        )
+        self._write(
+            "/cmd_vel",
+            t_ns,
+            g("geometry_msgs/msg/TwistStamped")(header=self._header(t_ns, BASE), twist=twist),
+        )
+        rng = g("sensor_msgs/msg/Range")
+        for name, value in zip(names.RANGE_SENSORS, tick.ranges.tolist(), strict=True):
+            self._write(
+                f"/range/{name.removeprefix('range_')}",
+                t_ns,
+                rng(
+                    header=self._header(t_ns, BASE),
+                    radiation_type=rng.INFRARED,
+                    field_of_view=_RANGE_FOV_RAD,
+                    min_range=0.0,
+                    max_range=_RANGE_MAX_M,
+                    range=float(value),  # +inf: no return (REP-117)
+                    variance=0.0,
+                ),
+            )
+        if tick.frame is not None and self.info.sensor is not None:
+            self._write_frame(tick)
+        if tick.relocalised:
+            self._relocalisations += 1
+        if tick.status != self._status and tick.status == "protective_stop":
+            self._protective_stops += 1
+        changed = tick.status != self._status or tick.faults != self._faults or tick.relocalised
+        if changed or t + 1e-9 >= self._next_diag_s:
+            self._write("/diagnostics", t_ns, self._diagnostics(t_ns, tick))
+            self._status, self._faults = tick.status, tick.faults
+            while self._next_diag_s <= t + 1e-9:
+                self._next_diag_s += _DIAGNOSTICS_EVERY_S
+
+    def _joints(self, t_ns: int, position: list[float], velocity: tuple[float, float]) -> Any:
+        return self._t("sensor_msgs/msg/JointState")(
+            header=self._header(t_ns, BASE),
+            name=list(TRACK_JOINTS),
+            position=np.array(position, dtype=np.float64),
+            velocity=np.array(velocity, dtype=np.float64),
+            effort=np.zeros(0),
+        )
+
+    def _write_frame(self, tick: Tick) -> None:
+        g = self._t
+        frame = tick.frame
+        assert frame is not None
+        t_ns = stamp_ns(frame.output.t_s)  # the exposure
+        self._write(TOPIC_CAMERA_INFO, t_ns, self.camera_info(t_ns))
+        image = frame.image
+        if image is not None and self.images == "raw":
+            h, w = image.shape[:2]
+            self._write(
+                TOPIC_IMAGE,
+                t_ns,
+                g("sensor_msgs/msg/Image")(
+                    header=self._header(t_ns, OPTICAL),
+                    height=h,
+                    width=w,
+                    encoding="rgb8",
+                    is_bigendian=0,
+                    step=3 * w,
+                    data=np.ascontiguousarray(image).reshape(-1),
+                ),
+            )
+        elif image is not None and self.images in ("png", "jpeg"):
+            self._write(TOPIC_COMPRESSED, t_ns, self._compressed(t_ns, image))
+        self._write("/landmarks/detections", t_ns, self._detections(t_ns, tick))
+
+    def _compressed(self, t_ns: int, image: np.ndarray) -> Any:
+        bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+        if self.images == "png":
+            ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
+        else:
+            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if not ok:
+            raise RuntimeError(f"{self.images} encoding failed")
+        return self._t("sensor_msgs/msg/CompressedImage")(
+            header=self._header(t_ns, OPTICAL),
+            # image_transport's convention: the decoded image's encoding, then the codec's.
+            format=f"bgr8; {self.images} compressed bgr8",
+            data=buf.reshape(-1),
+        )
+
+    def _detections(self, t_ns: int, tick: Tick) -> Any:
+        """The frame's candidates and tracked beacons on the ceiling plane, camera frame."""
+        g = self._t
+        m = g("visualization_msgs/msg/Marker")
+        point = g("geometry_msgs/msg/Point")
+        assert tick.frame is not None and self.info.ceiling_plane is not None
+        lens, plane = self.info.ceiling_plane
+        out = tick.frame.output
+        markers = []
+        for ns, uvs, rgb, size in (
+            ("candidates", [c.uv for c in out.candidates], (1.0, 1.0, 0.0), 0.06),
+            ("tracked", [b.uv for b in out.beacons], (0.0, 1.0, 0.0), 0.12),
+        ):
+            pts = []
+            if uvs:
+                rays = lens.unproject(np.asarray(uvs, dtype=np.float64))
+                for x, y, z in rays.tolist():
+                    if z > 1e-6:  # a ray that meets the ceiling plane
+                        pts.append(point(x=x * plane / z, y=y * plane / z, z=plane))
+            markers.append(
+                self._marker(
+                    t_ns,
+                    OPTICAL,
+                    ns,
+                    0,
+                    m.SPHERE_LIST,
+                    points=pts,
+                    scale=(size, size, size),
+                    color=self._colour(rgb),
+                    text=" ".join(str(b.id) for b in out.beacons) if ns == "tracked" else "",
+                )
+            )
+        return g("visualization_msgs/msg/MarkerArray")(markers=markers)
+
+    def _diagnostics(self, t_ns: int, tick: Tick) -> Any:
+        g = self._t
+        st = g("diagnostic_msgs/msg/DiagnosticStatus")
+        kv = g("diagnostic_msgs/msg/KeyValue")
+        lost = tick.status == "localisation_lost"
+        fix_age = "" if tick.fix_age_s is None else f"{tick.fix_age_s:.3f}"
+        statuses = [
+            st(
+                level=st.ERROR if lost else st.OK,
+                name="agvsim: localisation",
+                message="lost: stopped" if lost else "ok",
+                hardware_id="agvsim",
+                values=[
+                    kv(key="status", value=tick.status),
+                    kv(key="fix_age_s", value=fix_age),
+                    kv(key="beacons", value=str(tick.n_beacons)),
+                    kv(key="relocalisations", value=str(self._relocalisations)),
+                ],
+            ),
+            st(
+                level=st.WARN if tick.faults else st.OK,
+                name="agvsim: faults",
+                message=tick.faults or "none",
+                hardware_id="agvsim",
+                values=[kv(key="faults", value=tick.faults)],
+            ),
+            st(
+                level=st.WARN if tick.status == "protective_stop" else st.OK,
+                name="agvsim: protective stop",
+                message="stopped" if tick.status == "protective_stop" else "clear",
+                hardware_id="agvsim",
+                values=[kv(key="stops", value=str(self._protective_stops))],
+            ),
+        ]
+        return g("diagnostic_msgs/msg/DiagnosticArray")(
+            header=self._header(t_ns, ""), status=statuses
+        )
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        return {topic: c.count for topic, c in self.conns.items()}
+
+    def close(self) -> None:
+        """Finishes the bag (its MCAP summary and ``metadata.yaml``)."""
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
