@@ -263,6 +263,51 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_options(bud)
     bud.set_defaults(func=commands.cmd_budget)
 
+    rep = sub.add_parser(
+        "replay",
+        help="run the on-board computer open loop on a ROS 2 bag's images and odometry "
+        "(extra 'ros'; docs/ros2.md)",
+    )
+    rep.add_argument("bag", help="a rosbag2 directory or an .mcap file")
+    rep.add_argument(
+        "--scenario", required=True, help="scenario YAML file: the landmark map and the camera"
+    )
+    rep.add_argument("--out", required=True, help="output directory")
+    rep.add_argument(
+        "--image-topic",
+        default="/camera/image_raw",
+        help="sensor_msgs/Image (rgb8, bgr8) or CompressedImage (png, jpeg); <topic>/compressed "
+        "when only that is there",
+    )
+    rep.add_argument(
+        "--camera-info-topic",
+        default="/camera/camera_info",
+        help="sensor_msgs/CameraInfo; when the bag has it, it replaces the scenario's camera",
+    )
+    rep.add_argument(
+        "--odom-topic",
+        default="/joint_states",
+        help="the track odometry: sensor_msgs/JointState (track speeds, m/s) or nav_msgs/Odometry",
+    )
+    rep.add_argument(
+        "--joints",
+        default="left_track,right_track",
+        metavar="LEFT,RIGHT",
+        help="the track joints' names in the JointState",
+    )
+    rep.add_argument(
+        "--truth-topic",
+        default="/ground_truth/odom",
+        help="nav_msgs/Odometry of the ground truth, if the bag has one (errors against it)",
+    )
+    rep.add_argument(
+        "--seed",
+        type=int,
+        help="perception's seed (default: the bag's agvsim seed, else the scenario's)",
+    )
+    _add_scenario_options(rep)
+    rep.set_defaults(func=commands.cmd_replay)
+
     schema = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     schema.add_argument("--out", help="write to this file instead of standard output")
     schema.set_defaults(func=commands.cmd_schema)

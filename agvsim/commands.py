@@ -96,6 +96,48 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``agvsim replay``: the on-board computer on a ROS 2 bag, its files in ``--out``."""
+    from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
+    from agvsim.scenario import load_scenario
+    from agvsim.viz.rosbag import BagTopics, ros_available
+
+    ros_available()
+    scenario = load_scenario(args.scenario, args.overrides)
+    if not Path(args.bag).exists():
+        raise InputError(args.bag, "", "no such bag (a rosbag2 directory or an .mcap file)")
+    joints = [j.strip() for j in args.joints.split(",")]
+    if len(joints) != 2 or not all(joints):
+        raise InputError(args.joints, "--joints", "expected two names: LEFT,RIGHT")
+    from agvsim.tools.replay import REPLAY_MARKER_FILES, replay_bag, write_replay_files
+
+    out = Path(args.out)
+    replaced = check_output_dir(out, REPLAY_MARKER_FILES, "replay")
+    topics = BagTopics(
+        image=args.image_topic,
+        camera_info=args.camera_info_topic,
+        odometry=args.odom_topic,
+        truth=args.truth_topic,
+        joints=(joints[0], joints[1]),
+    )
+    result = replay_bag(
+        Path(args.bag), scenario, topics=topics, seed=args.seed, progress=sys.stderr.isatty()
+    )
+    with atomic_output_dir(out, REPLAY_MARKER_FILES, "replay") as tmp:
+        write_replay_files(result, tmp)
+    s = result.summary
+    errors = ""
+    if s["localisation_rms_m"] is not None:
+        errors = (
+            f", localisation RMS {s['localisation_rms_m'] * 1000:.1f} mm against the ground truth"
+        )
+    print(
+        f"{out}{replaced_note(replaced)}: {s['frames']} frames at {s['frame_rate_hz']:.2f} Hz, "
+        f"{s['frames'] - s['frames_without_fix']} with a fix{errors}; {s['camera']}"
+    )
+    return 0
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     """``agvsim render``: a snapshot of the scenario's world and camera."""
     from agvsim.outputs import check_output_dir, replaced_note
