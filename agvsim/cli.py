@@ -203,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="off",
         help="save one Rerun recording per run (own recording id)",
     )
+    _add_bag_options(sweep, "write one ROS 2 bag per run under bags/ (extra 'ros'; docs/ros2.md)")
     _add_scenario_options(sweep)
     sweep.set_defaults(func=commands.cmd_sweep)
 

@@ -277,6 +277,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from agvsim.tools.sweep import RESULTS, SPEC, parse_grids, run_sweep
 
     parse_grids(args.grid)  # bad or repeated grids are refused before anything else
+    if args.bag:
+        from agvsim.viz.rosbag import ros_available
+
+        ros_available()
     out = Path(args.out)
     check_output_dir(out, (SPEC, RESULTS), "sweep")  # its own earlier output is resumed
     rows = run_sweep(
@@ -290,6 +294,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         backend_name=args.backend,
         address=args.address,
         rerun=args.rerun == "save",
+        bag=args.bag_images if args.bag else None,
     )
     failed = sum(r.get("status") != "ok" for r in rows)
     print(f"{out / RESULTS}: {len(rows)} runs, {failed} failed")

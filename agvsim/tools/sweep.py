@@ -70,10 +70,13 @@ def run_task(
     task: Task,
     sensor: str | None,
     rerun_dir: str | None = None,
+    bag: tuple[str, str] | None = None,
 ) -> dict[str, Any]:
     """Runs one task and returns its results row (this is what a worker executes).
 
-    A failing run returns a row with ``status`` ``error`` and the error's message.
+    ``bag``: (directory, image mode) to write the run's ROS 2 bag under
+    (:class:`agvsim.viz.rosbag.BagWriter`), or None. A failing run returns a row with ``status``
+    ``error`` and the error's message.
     """
     from agvsim.scenario import load_scenario
     from agvsim.tools.runner import run_scenario
@@ -93,6 +96,14 @@ def run_task(
             observers.append(
                 lambda info: RerunRecorder(scenario, info, mode="save", path=path, recording_id=rid)
             )
+        if bag is not None:
+            import shutil
+
+            from agvsim.viz.rosbag import BagWriter
+
+            bag_path = Path(bag[0]) / f"point{task.point:04d}_seed{task.seed}"
+            shutil.rmtree(bag_path, ignore_errors=True)  # an interrupted run's partial bag
+            observers.append(lambda info: BagWriter(bag_path, info, bag[1]))
         summary = run_scenario(
             scenario, sensor=sensor, source=scenario_path, observers=observers
         ).summary
@@ -135,8 +146,12 @@ def run_sweep(
     address: str | None = None,
     rerun: bool = False,
     progress: bool | None = None,
+    bag: str | None = None,
 ) -> list[dict[str, Any]]:
     """Runs (or resumes) a sweep; returns all its rows in grid order.
+
+    ``bag``: write each run's ROS 2 bag under ``bags/`` with these images (``--bag-images``), or
+    None.
 
     Raises:
         InputError: on a bad grid, a grid point whose scenario does not validate, or an output
@@ -177,9 +192,15 @@ def run_sweep(
     if rerun:
         (out / "recordings").mkdir(exist_ok=True)
         rerun_dir = str(out / "recordings")
+    bag_arg = None
+    if bag is not None:
+        (out / "bags").mkdir(exist_ok=True)
+        bag_arg = (str(out / "bags"), bag)
     run = backend(backend_name, workers, address)
     show = sys.stderr.isatty() if progress is None else progress
-    argsets = [(str(scenario_path), list(overrides or []), t, sensor, rerun_dir) for t in todo]
+    argsets = [
+        (str(scenario_path), list(overrides or []), t, sensor, rerun_dir, bag_arg) for t in todo
+    ]
     finished = run(run_task, argsets)
     try:
         with tqdm(
