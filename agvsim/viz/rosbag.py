@@ -14,7 +14,10 @@ camera's true mount. ``docs/ros2.md`` has the topics' table.
 
 from __future__ import annotations
 
+import functools
 import math
+import queue
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -56,16 +59,30 @@ _RANGE_FOV_RAD = 0.05  # the rangefinders are single rays; a narrow cone for vie
 _RANGE_MAX_M = 4.0  # their cutoff (models/agv/agv.xml)
 
 
-def _rosbags() -> tuple[Any, Any, Any]:
-    """(rosbag2 module, typestore, interfaces module), or the extra's one-line message."""
+def _modules() -> tuple[Any, Any]:
+    """(rosbag2 module, interfaces module), or the extra's one-line message."""
     try:
         from rosbags import interfaces, rosbag2
-        from rosbags.typesys import Stores, get_typestore
     except ImportError:
         raise InputError(
             "--bag", "rosbags", "ROS 2 bags need the extra 'ros': pip install 'agvsim[ros]'"
         ) from None
-    return rosbag2, get_typestore(Stores.ROS2_JAZZY), interfaces
+    return rosbag2, interfaces
+
+
+@functools.cache
+def _typestore() -> Any:
+    """ROS 2 Jazzy's message types (loading them takes ~0.5 s: once per process)."""
+    _modules()
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _rosbags() -> tuple[Any, Any, Any]:
+    """(rosbag2 module, typestore, interfaces module), or the extra's one-line message."""
+    rosbag2, interfaces = _modules()
+    return rosbag2, _typestore(), interfaces
 
 
 def ros_available() -> None:
@@ -74,7 +91,7 @@ def ros_available() -> None:
     Raises:
         InputError: naming the extra when it is not.
     """
-    _rosbags()
+    _modules()
 
 
 def stamp_ns(t_s: float) -> int:
@@ -181,6 +198,7 @@ class BagWriter:
         self.gauge = float(sc.perception.effective_gauge_m)
         self._k = 0
         self._odom = _Odom()
+        self._headers: dict[tuple[int, str], Any] = {}
         self._truth_distance = [0.0, 0.0]  # the tracks' true travel, m
         self._cov: np.ndarray | None = None
         self._next_diag_s = 0.0
@@ -238,6 +256,13 @@ class BagWriter:
             )
             self.conns[topic] = _Conn(conn, msgtype)
         self._write_static()
+        # Ticks are written on a thread of their own, so that encoding an image (OpenCV lets go
+        # of Python's lock) and writing overlap the next tick's rendering; a bounded queue keeps
+        # the run from getting ahead by more than a second or so.
+        self._error: BaseException | None = None
+        self._queue: queue.Queue = queue.Queue(maxsize=32)
+        self._thread = threading.Thread(target=self._drain, name="agvsim-bag", daemon=True)
+        self._thread.start()
 
     # --- message helpers -------------------------------------------------------------------------
 
@@ -250,10 +275,17 @@ class BagWriter:
         c.count += 1
 
     def _header(self, t_ns: int, frame: str) -> Any:
-        time = self._t("builtin_interfaces/msg/Time")(
-            sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
-        )
-        return self._t("std_msgs/msg/Header")(stamp=time, frame_id=frame)
+        # Headers are read-only once built: the messages of one stamp share them.
+        key = (t_ns, frame)
+        header = self._headers.get(key)
+        if header is None:
+            if len(self._headers) > 64:
+                self._headers.clear()
+            time = self._t("builtin_interfaces/msg/Time")(
+                sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
+            )
+            header = self._headers[key] = self._t("std_msgs/msg/Header")(stamp=time, frame_id=frame)
+        return header
 
     def _transform(
         self, t_ns: int, parent: str, child: str, xyz: tuple[float, float, float], q: tuple
@@ -310,33 +342,45 @@ class BagWriter:
     def _colour(self, rgb: tuple[float, float, float], a: float = 1.0) -> Any:
         return self._t("std_msgs/msg/ColorRGBA")(r=rgb[0], g=rgb[1], b=rgb[2], a=a)
 
+    @functools.cached_property
+    def _marker_parts(self) -> dict[str, Any]:
+        """The parts every marker has alike (read-only: shared by all of them)."""
+        g = self._t
+        return {
+            "pose": self._pose(0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 1.0)),
+            "lifetime": g("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
+            "texture": g("sensor_msgs/msg/CompressedImage")(
+                header=self._header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)
+            ),
+            "mesh_file": g("visualization_msgs/msg/MeshFile")(
+                filename="", data=np.zeros(0, dtype=np.uint8)
+            ),
+        }
+
     def _marker(self, t_ns: int, frame: str, ns: str, mid: int, kind: int, **kw: Any) -> Any:
         g = self._t
         m = g("visualization_msgs/msg/Marker")
         vec3 = g("geometry_msgs/msg/Vector3")
+        parts = self._marker_parts
         return m(
             header=self._header(t_ns, frame),
             ns=ns,
             id=mid,
             type=kind,
             action=m.ADD,
-            pose=kw.get("pose", self._pose(0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 1.0))),
+            pose=kw.get("pose", parts["pose"]),
             scale=vec3(*kw.get("scale", (0.05, 0.05, 0.05))),
             color=kw.get("color", self._colour((1.0, 1.0, 1.0))),
-            lifetime=g("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
+            lifetime=parts["lifetime"],
             frame_locked=False,
             points=kw.get("points", []),
             colors=kw.get("colors", []),
             texture_resource="",
-            texture=g("sensor_msgs/msg/CompressedImage")(
-                header=self._header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)
-            ),
+            texture=parts["texture"],
             uv_coordinates=[],
             text=kw.get("text", ""),
             mesh_resource="",
-            mesh_file=g("visualization_msgs/msg/MeshFile")(
-                filename="", data=np.zeros(0, dtype=np.uint8)
-            ),
+            mesh_file=parts["mesh_file"],
             mesh_use_embedded_materials=False,
         )
 
@@ -416,7 +460,33 @@ class BagWriter:
     # --- per tick --------------------------------------------------------------------------------
 
     def __call__(self, tick: Tick) -> None:
-        """Writes one control tick (and its frame, if one was sensed)."""
+        """Hands one control tick (and its frame, if one was sensed) to the writing thread.
+
+        Raises:
+            Exception: what writing an earlier tick raised (a full disk, say).
+        """
+        if self._error is not None:
+            raise self._error
+        frame = tick.frame
+        image = None
+        if frame is not None and frame.image is not None and self.images != "none":
+            image = frame.image.copy()  # the bag's own copy: the thread encodes it later
+        self._queue.put((tick, image))
+
+    def _drain(self) -> None:
+        """The writing thread: builds, encodes, serialises and writes each tick, in order."""
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is None:
+                try:
+                    self._handle(*item)
+                except BaseException as e:  # raised again in the run's thread
+                    self._error = e
+
+    def _handle(self, tick: Tick, image: np.ndarray | None) -> None:
+        """Writes one control tick (and its frame)."""
         g = self._t
         k = self._k
         self._k += 1
@@ -498,7 +568,7 @@ class BagWriter:
                 ),
             )
         if tick.frame is not None and self.info.sensor is not None:
-            self._write_frame(tick)
+            self._write_frame(tick, image)
         if tick.relocalised:
             self._relocalisations += 1
         if tick.status != self._status and tick.status == "protective_stop":
@@ -519,13 +589,12 @@ class BagWriter:
             effort=np.zeros(0),
         )
 
-    def _write_frame(self, tick: Tick) -> None:
+    def _write_frame(self, tick: Tick, image: np.ndarray | None) -> None:
         g = self._t
         frame = tick.frame
         assert frame is not None
         t_ns = stamp_ns(frame.output.t_s)  # the exposure
         self._write(TOPIC_CAMERA_INFO, t_ns, self.camera_info(t_ns))
-        image = frame.image
         if image is not None and self.images == "raw":
             h, w = image.shape[:2]
             self._write(
@@ -569,16 +638,18 @@ class BagWriter:
         lens, plane = self.info.ceiling_plane
         out = tick.frame.output
         markers = []
-        for ns, uvs, rgb, size in (
-            ("candidates", [c.uv for c in out.candidates], (1.0, 1.0, 0.0), 0.06),
-            ("tracked", [b.uv for b in out.beacons], (0.0, 1.0, 0.0), 0.12),
+        uvs = [c.uv for c in out.candidates] + [b.uv for b in out.beacons]
+        pts = []
+        if uvs:
+            # One ray per detection, met with the ceiling plane (camera frame, m).
+            for x, y, z in lens.unproject(np.asarray(uvs, dtype=np.float64)).tolist():
+                ok = z > 1e-6
+                pts.append(point(x=x * plane / z, y=y * plane / z, z=plane) if ok else None)
+        n = len(out.candidates)
+        for ns, group, rgb, size in (
+            ("candidates", pts[:n], (1.0, 1.0, 0.0), 0.06),
+            ("tracked", pts[n:], (0.0, 1.0, 0.0), 0.12),
         ):
-            pts = []
-            if uvs:
-                rays = lens.unproject(np.asarray(uvs, dtype=np.float64))
-                for x, y, z in rays.tolist():
-                    if z > 1e-6:  # a ray that meets the ceiling plane
-                        pts.append(point(x=x * plane / z, y=y * plane / z, z=plane))
             markers.append(
                 self._marker(
                     t_ns,
@@ -586,7 +657,7 @@ class BagWriter:
                     ns,
                     0,
                     m.SPHERE_LIST,
-                    points=pts,
+                    points=[p for p in group if p is not None],
                     scale=(size, size, size),
                     color=self._colour(rgb),
                     text=" ".join(str(b.id) for b in out.beacons) if ns == "tracked" else "",
@@ -638,10 +709,19 @@ class BagWriter:
         return {topic: c.count for topic, c in self.conns.items()}
 
     def close(self) -> None:
-        """Finishes the bag (its MCAP summary and ``metadata.yaml``)."""
-        if self.writer is not None:
-            self.writer.close()
-            self.writer = None
+        """Writes what is queued and finishes the bag (its MCAP summary, ``metadata.yaml``).
+
+        Raises:
+            Exception: what writing a tick raised.
+        """
+        if self.writer is None:
+            return
+        self._queue.put(None)
+        self._thread.join()
+        self.writer.close()
+        self.writer = None
+        if self._error is not None:
+            raise self._error
 
 
 # --- reading a bag (agvsim replay) -------------------------------------------------------------
