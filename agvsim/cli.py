@@ -306,6 +306,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         help="perception's seed (default: the bag's agvsim seed, else the scenario's)",
     )
+    rep.add_argument(
+        "--rerun",
+        choices=("off", "save"),
+        default="off",
+        help="save replay.rrd: the frames, what perception saw and the estimate, for Rerun",
+    )
     _add_scenario_options(rep)
     rep.set_defaults(func=commands.cmd_replay)
 

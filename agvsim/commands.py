@@ -120,10 +120,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
         truth=args.truth_topic,
         joints=(joints[0], joints[1]),
     )
-    result = replay_bag(
-        Path(args.bag), scenario, topics=topics, seed=args.seed, progress=sys.stderr.isatty()
-    )
     with atomic_output_dir(out, REPLAY_MARKER_FILES, "replay") as tmp:
+        result = replay_bag(
+            Path(args.bag),
+            scenario,
+            topics=topics,
+            seed=args.seed,
+            progress=sys.stderr.isatty(),
+            rerun=tmp / "replay.rrd" if args.rerun == "save" else None,
+        )
         write_replay_files(result, tmp)
     s = result.summary
     errors = ""

@@ -412,6 +412,8 @@ def test_a_foreign_bag_with_bgr8_images_at_12_5_hz_replays(rendered, tmp_path, c
             "/robot/wheels",
             "--joints",
             "wl,wr",
+            "--rerun",
+            "save",
         ]
     )
     line = capsys.readouterr().out
@@ -421,7 +423,13 @@ def test_a_foreign_bag_with_bgr8_images_at_12_5_hz_replays(rendered, tmp_path, c
     assert summary["frame_rate_hz"] == 12.5 and summary["frames"] == (len(r.ticks) + 1) // 2
     assert summary["ground_truth"] is False and summary["localisation_rms_m"] is None
     assert summary["frames"] - summary["frames_without_fix"] > 0
-    for name in ("frames.csv", "estimates.csv", "trajectory.png", "scenario.resolved.yaml"):
+    for name in (
+        "frames.csv",
+        "estimates.csv",
+        "trajectory.png",
+        "scenario.resolved.yaml",
+        "replay.rrd",
+    ):
         assert (out / name).exists(), name
     rows = _rows(out / "frames.csv")
     assert rows[-1]["position_err_m"] == ""  # no ground truth: no errors

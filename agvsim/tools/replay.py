@@ -173,7 +173,7 @@ def replay_bag(
     topics: BagTopics | None = None,
     seed: int | None = None,
     progress: bool = False,
-    observer: Any = None,
+    rerun: Path | None = None,
 ) -> ReplayResult:
     """Runs the on-board computer on a bag's frames and odometry, open loop.
 
@@ -184,8 +184,7 @@ def replay_bag(
         seed: perception's seed; None: the bag's (an agvsim bag records it), else the
             scenario's.
         progress: show a progress bar (on a terminal).
-        observer: called as ``observer(t_s, output, image, onboard)`` after each frame (the
-            Rerun recording), or None.
+        rerun: write the replay as a Rerun recording to this ``.rrd`` file, or None.
 
     Raises:
         InputError: one line for a bag that cannot be replayed (see :func:`read_bag`).
@@ -215,6 +214,7 @@ def replay_bag(
     period = replayed.timing.control_period_s
     truth = _Truth(contents.truth, round(period * _NS / 2))
     stats = PerceptionStats()
+    observer = None if rerun is None else ReplayRecording(rerun, replayed, world.beacons, truth)
     estimates = ColumnLog(ESTIMATE_COLUMNS)
     ranges = np.full(len(names.RANGE_SENSORS), np.inf)
     odometry = contents.odometry
@@ -256,23 +256,27 @@ def replay_bag(
             next_reading += 1
 
     relocalisations = 0
-    with tqdm(total=len(contents.image_stamps), disable=not progress, unit="frame") as bar:
-        for t_ns, image in bag_images(contents):
-            if image.shape[:2] != (height, width):
-                raise InputError(
-                    src,
-                    contents.image_topic[0],
-                    f"a {image.shape[1]}x{image.shape[0]} image for a {width}x{height} camera",
-                )
-            readings_until(t_ns)
-            t = t_ns / _NS
-            out, relocalised = onboard.perceive(Measurement(t, image=image))
-            relocalisations += relocalised
-            gt = truth.at(t_ns)
-            stats.add(out, [None] * n_beacons, t, gt or (math.nan,) * 3, relocalised)
-            if observer is not None:
-                observer(t, out, image, onboard)
-            bar.update(1)
+    try:
+        with tqdm(total=len(contents.image_stamps), disable=not progress, unit="frame") as bar:
+            for t_ns, image in bag_images(contents):
+                if image.shape[:2] != (height, width):
+                    raise InputError(
+                        src,
+                        contents.image_topic[0],
+                        f"a {image.shape[1]}x{image.shape[0]} image for a {width}x{height} camera",
+                    )
+                readings_until(t_ns)
+                t = t_ns / _NS
+                out, relocalised = onboard.perceive(Measurement(t, image=image))
+                relocalisations += relocalised
+                gt = truth.at(t_ns)
+                stats.add(out, [None] * n_beacons, t, gt or (math.nan,) * 3, relocalised)
+                if observer is not None:
+                    observer(t, out, image, onboard)
+                bar.update(1)
+    finally:
+        if observer is not None:
+            observer.close()
     readings_until(None)
     if odometry:
         tick(odometry[-1][0])
@@ -314,6 +318,66 @@ def replay_bag(
         "wall_time_s": wall,
     }
     return ReplayResult(summary, frames, estimates, replayed)
+
+
+class ReplayRecording:
+    """``--rerun save``: the replay as a Rerun recording (``replay.rrd``), frame by frame.
+
+    Each frame becomes a :class:`agvsim.loop.Tick` for :class:`agvsim.viz.rerun.RerunRecorder`
+    (the one module that imports Rerun): the image, what perception saw, its particles and
+    covariance, the estimate; the AGV's pose is the bag's ground truth, or, without one, the
+    estimate itself (then the errors shown are the estimate's against the path).
+
+    Args:
+        path: the ``.rrd`` file.
+        scenario: the scenario as replayed.
+        beacons: the map's beacons.
+        truth: the bag's ground truth by stamp.
+    """
+
+    def __init__(self, path: Path, scenario: Scenario, beacons: list, truth: _Truth) -> None:
+        self.path, self.scenario, self.beacons, self.truth = path, scenario, beacons, truth
+        self.recorder: Any = None
+        self._path = planned_path(scenario)
+
+    def __call__(self, t: float, out: Any, image: np.ndarray, onboard: OnboardComputer) -> None:
+        """Logs one frame (its exposure ``t``, perception's output, the image)."""
+        from agvsim.loop import RunInfo, Tick
+        from agvsim.plant.sim import AgvState
+        from agvsim.records import SensedFrame
+        from agvsim.viz.rerun import RerunRecorder
+
+        if self.recorder is None:
+            info = RunInfo(
+                self.scenario, self.scenario, self.beacons, "rendered", onboard.ceiling_plane()
+            )
+            self.recorder = RerunRecorder(self.scenario, info, mode="save", path=self.path)
+        est = None if out.estimate is None else out.estimate.pose
+        pose = self.truth.at(round(t * _NS)) or (None if est is None else tuple(est.tolist()))
+        if pose is None:
+            return
+        left, right = onboard.last_odometry
+        state = AgvState(t, *pose, 0.5 * (left + right), 0.0, left, right)
+        self.recorder(
+            Tick(
+                state=state,
+                errors=self._path.errors(*pose),
+                command=(left, right),
+                estimate=est,
+                n_beacons=len(out.beacons),
+                odometry=(left, right),
+                ranges=np.full(len(names.RANGE_SENSORS), np.inf),
+                status="external",
+                frame=SensedFrame(out, [None] * len(self.beacons), image),
+                covariance=onboard.covariance(),
+                particles=onboard.particles(),
+            )
+        )
+
+    def close(self) -> None:
+        """Finishes the recording."""
+        if self.recorder is not None:
+            self.recorder.close()
 
 
 def write_replay_files(result: ReplayResult, tmp: Path) -> None:
