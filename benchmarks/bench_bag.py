@@ -32,7 +32,7 @@ from agvsim.tools.runner import run_scenario
 from agvsim.viz.rosbag import DEFAULT_IMAGES, IMAGE_MODES, BagWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_loop import ant_steps_per_s  # noqa: E402
+from bench_loop import ant_steps_per_s
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -52,12 +52,52 @@ def _size(path: Path) -> int:
     return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
 
+def _jpeg_difference(scenario_path: str, seconds: float, root: Path) -> None:
+    """3. One rendered run written as a PNG and a JPEG bag, both replayed against the run."""
+    import numpy as np
+
+    from agvsim.tools.replay import replay_bag
+
+    scenario = load_scenario(scenario_path, [f"duration_s={seconds:g}"])
+    result = run_scenario(
+        scenario,
+        sensor="rendered",
+        observers=[
+            lambda info: BagWriter(root / "j_png", info, "png"),
+            lambda info: BagWriter(root / "j_jpeg", info, "jpeg"),
+        ],
+    )
+
+    def xy(rows) -> np.ndarray:
+        return np.array([[r[9], r[10], r[11]] for r in rows], dtype=float)
+
+    live = xy(result.frames.rows())
+    print(f"replayed against the live run ({seconds:g} s rendered, {len(live)} frames):")
+    for mode in ("png", "jpeg"):
+        replay = replay_bag(root / f"j_{mode}", scenario)
+        again = xy(replay.frames.rows())
+        gap = np.hypot(*(again[:, :2] - live[:, :2]).T)
+        yaw = np.abs(np.angle(np.exp(1j * (again[:, 2] - live[:, 2]))))
+        s = replay.summary
+        print(
+            f"  {mode:4s}: estimate off the live one by RMS {np.sqrt(np.nanmean(gap**2)) * 1e3:.3f}"
+            f" mm, max {np.nanmax(gap) * 1e3:.3f} mm, yaw max {np.degrees(np.nanmax(yaw)):.4f} deg;"
+            f" bit for bit: {bool(np.array_equal(again, live, equal_nan=True))}; localisation RMS"
+            f" {s['localisation_rms_m'] * 1e3:.2f} mm (live"
+            f" {result.summary['localisation_rms_m'] * 1e3:.2f}), frames without a fix"
+            f" {s['frames_without_fix']} (live {result.summary['frames_without_fix']})"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default=str(REPO / "scenarios" / "paper_corridor.yaml"))
     parser.add_argument("--frames", type=int, default=100, help="ticks kept for part 1")
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated, part 2")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument(
+        "--jpeg-seconds", type=float, default=20.0, help="simulated, part 3 (0: leave it out)"
+    )
     args = parser.parse_args()
     root = Path(tempfile.mkdtemp(prefix="bench_bag_"))
     try:
@@ -118,6 +158,8 @@ def main() -> None:
             + "; with "
             + ", ".join(f"{v:.2f}" for v in rtf["with"])
         )
+        if args.jpeg_seconds > 0:
+            _jpeg_difference(args.scenario, args.jpeg_seconds, root)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     print(f"machine gauge: Ant-v5 {ant_steps_per_s():.0f} env-steps/s (random actions)")

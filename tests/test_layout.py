@@ -104,7 +104,7 @@ def test_agvsim_modules_import_each_other_without_a_circle():
 
 
 def test_observers_and_envs_read_no_loop_internals():
-    """Rerun, the video and the envs see the run through Tick and RunInfo only."""
+    """Rerun, the video, the bag and the envs see the run through Tick and RunInfo only."""
     import ast
     from pathlib import Path
 
@@ -115,7 +115,7 @@ def test_observers_and_envs_read_no_loop_internals():
     envs = tuple(
         f"envs/{m}.py" for m in ("corridor", "common", "corridor_task", "gain_tuning", "vector")
     )
-    for module in ("viz/rerun.py", "viz/video.py", *envs):
+    for module in ("viz/rerun.py", "viz/video.py", "viz/rosbag.py", *envs):
         tree = ast.parse((root / module).read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             if isinstance(node, ast.Attribute) and node.attr in internals:
