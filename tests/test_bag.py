@@ -107,8 +107,7 @@ def test_analytic_bag_has_every_topic_once_per_tick_or_frame(analytic_run):
     ticks = summary["control_ticks"]
     with_estimate = sum(r["x_est"] != "" for r in trajectory)
     counts = Counter(m.channel.topic for m in _messages(analytic_run / "bag"))
-    per_tick = ["/clock", "/tf", "/ground_truth/odom", "/cmd_vel", "/ground_truth/joint_states"]
-    per_tick += [f"/range/{n}" for n in ("front", "front_left", "front_right", "left", "right")]
+    per_tick = ["/clock", "/tf", "/ground_truth/odom", "/cmd_vel", "/range/front"]
     for topic in per_tick:
         assert counts[topic] == ticks, topic
     assert counts["/joint_states"] == ticks - 1  # tick 0 has no encoder reading yet

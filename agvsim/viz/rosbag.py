@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import queue
 import threading
 from dataclasses import dataclass, field
@@ -38,7 +39,8 @@ IMAGE_MODES = ("raw", "png", "jpeg", "none")
 """``--bag-images``: ``sensor_msgs/Image`` rgb8, ``CompressedImage`` PNG or JPEG, or none."""
 DEFAULT_IMAGES = "jpeg"
 JPEG_QUALITY = 90
-PNG_COMPRESSION = 1  # zlib level: the fastest; the zone render's black around the cone packs well
+# zlib's fastest level and no row filter: 3x faster than OpenCV's default filters, 40 % larger.
+_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
 
 # agvsim's topic names (agvsim replay takes these as its defaults).
 TOPIC_IMAGE = "/camera/image_raw"
@@ -47,6 +49,7 @@ TOPIC_CAMERA_INFO = "/camera/camera_info"
 TOPIC_JOINTS = "/joint_states"
 TOPIC_TRUTH = "/ground_truth/odom"
 TOPIC_ODOM = "/odom"
+TOPIC_RANGE = "/range/front"
 
 MAP, ODOM, BASE, TRUTH = "map", "odom", "base_link", "base_link_truth"
 CAMERA_LINK, OPTICAL = "camera_link", "camera_optical_frame"
@@ -199,7 +202,7 @@ class BagWriter:
         self._k = 0
         self._odom = _Odom()
         self._headers: dict[tuple[int, str], Any] = {}
-        self._truth_distance = [0.0, 0.0]  # the tracks' true travel, m
+        self._front = names.RANGE_SENSORS.index("range_front")
         self._cov: np.ndarray | None = None
         self._next_diag_s = 0.0
         self._status = ""
@@ -207,6 +210,10 @@ class BagWriter:
         self._relocalisations = 0
         self._protective_stops = 0
         self.writer = rosbag2.Writer(path, version=9, storage_plugin=rosbag2.StoragePlugin.MCAP)
+        # MCAP's own chunk compression (zstd): standard, read by ros2 bag, Foxglove and the mcap
+        # libraries; it packs the raw images' black around the zone ~100x for about a
+        # millisecond a frame.
+        self.writer.set_compression(rosbag2.CompressionMode.STORAGE, rosbag2.CompressionFormat.ZSTD)
         self.writer.set_custom_data("agvsim.scenario", sc.name)
         self.writer.set_custom_data("agvsim.seed", str(sc.seed))
         self.writer.set_custom_data("agvsim.sensor", str(info.sensor))
@@ -232,11 +239,7 @@ class BagWriter:
             (TOPIC_TRUTH, "nav_msgs/msg/Odometry", False),
             ("/cmd_vel", "geometry_msgs/msg/TwistStamped", False),
             (TOPIC_JOINTS, "sensor_msgs/msg/JointState", False),
-            ("/ground_truth/joint_states", "sensor_msgs/msg/JointState", False),
-            *(
-                (f"/range/{n.removeprefix('range_')}", "sensor_msgs/msg/Range", False)
-                for n in names.RANGE_SENSORS
-            ),
+            (TOPIC_RANGE, "sensor_msgs/msg/Range", False),
             ("/landmarks/map", "visualization_msgs/msg/MarkerArray", True),
             ("/plan", "nav_msgs/msg/Path", True),
             ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", False),
@@ -261,8 +264,10 @@ class BagWriter:
         # the run from getting ahead by more than a second or so.
         self._error: BaseException | None = None
         self._queue: queue.Queue = queue.Queue(maxsize=32)
-        self._thread = threading.Thread(target=self._drain, name="agvsim-bag", daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if os.environ.get("AGVSIM_BAG_SYNC") != "1":
+            self._thread = threading.Thread(target=self._drain, name="agvsim-bag", daemon=True)
+            self._thread.start()
 
     # --- message helpers -------------------------------------------------------------------------
 
@@ -471,7 +476,10 @@ class BagWriter:
         image = None
         if frame is not None and frame.image is not None and self.images != "none":
             image = frame.image.copy()  # the bag's own copy: the thread encodes it later
-        self._queue.put((tick, image))
+        if self._thread is None:
+            self._handle(tick, image)
+        else:
+            self._queue.put((tick, image))
 
     def _drain(self) -> None:
         """The writing thread: builds, encodes, serialises and writes each tick, in order."""
@@ -505,13 +513,6 @@ class BagWriter:
             o.distance[0] += left * self.period
             o.distance[1] += right * self.period
             self._write(TOPIC_JOINTS, t_ns, self._joints(t_ns, o.distance, (left, right)))
-        self._write(
-            "/ground_truth/joint_states",
-            t_ns,
-            self._joints(t_ns, self._truth_distance, (s.track_left_mps, s.track_right_mps)),
-        )
-        self._truth_distance[0] += s.track_left_mps * self.period
-        self._truth_distance[1] += s.track_right_mps * self.period
         transforms = []
         e = tick.estimate
         if e is not None:
@@ -552,21 +553,21 @@ class BagWriter:
             t_ns,
             g("geometry_msgs/msg/TwistStamped")(header=self._header(t_ns, BASE), twist=twist),
         )
+        # The front rangefinder (the protective stop's); all five are in trajectory.csv.
         rng = g("sensor_msgs/msg/Range")
-        for name, value in zip(names.RANGE_SENSORS, tick.ranges.tolist(), strict=True):
-            self._write(
-                f"/range/{name.removeprefix('range_')}",
-                t_ns,
-                rng(
-                    header=self._header(t_ns, BASE),
-                    radiation_type=rng.INFRARED,
-                    field_of_view=_RANGE_FOV_RAD,
-                    min_range=0.0,
-                    max_range=_RANGE_MAX_M,
-                    range=float(value),  # +inf: no return (REP-117)
-                    variance=0.0,
-                ),
-            )
+        self._write(
+            TOPIC_RANGE,
+            t_ns,
+            rng(
+                header=self._header(t_ns, BASE),
+                radiation_type=rng.INFRARED,
+                field_of_view=_RANGE_FOV_RAD,
+                min_range=0.0,
+                max_range=_RANGE_MAX_M,
+                range=float(tick.ranges[self._front]),  # +inf: no return (REP-117)
+                variance=0.0,
+            ),
+        )
         if tick.frame is not None and self.info.sensor is not None:
             self._write_frame(tick, image)
         if tick.relocalised:
@@ -617,7 +618,7 @@ class BagWriter:
     def _compressed(self, t_ns: int, image: np.ndarray) -> Any:
         bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
         if self.images == "png":
-            ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
+            ok, buf = cv2.imencode(".png", bgr, _PNG_PARAMS)
         else:
             ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
         if not ok:
@@ -716,8 +717,9 @@ class BagWriter:
         """
         if self.writer is None:
             return
-        self._queue.put(None)
-        self._thread.join()
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
         self.writer.close()
         self.writer = None
         if self._error is not None:
