@@ -444,6 +444,101 @@ def test_a_mono_bag_is_refused_in_one_line(rendered, tmp_path, capsys):
     assert_bad_input(args, capsys, "mono.mcap", "/robot/cam/image", "mono")
 
 
+def test_fast_cdr_is_rosbags_cdr_byte_for_byte():
+    """The messages written every tick: agvsim's own CDR against rosbags' serialiser."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from agvsim.viz import rosbag as rb
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    t_ns = 12_345_678_901
+
+    def header(frame):
+        stamp = T["builtin_interfaces/msg/Time"](sec=12, nanosec=345_678_901)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    def vec(x, y, z):
+        return T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
+
+    def quat(q):
+        return T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])
+
+    def same(ours, msg, msgtype):
+        assert bytes(ours) == bytes(ts.serialize_cdr(msg, msgtype)), msgtype
+
+    same(
+        rb.cdr_clock(t_ns),
+        T["rosgraph_msgs/msg/Clock"](clock=header("").stamp),
+        "rosgraph_msgs/msg/Clock",
+    )
+    q = rb._yaw_quat(0.3)
+    tf = [
+        (t_ns, "map", "odom", (1.0, -2.0, 0.0), q),
+        (t_ns, "odom", "base_link_x", (3.0, 4.0, 0.0), q),
+    ]
+    msg = T["tf2_msgs/msg/TFMessage"](
+        transforms=[
+            T["geometry_msgs/msg/TransformStamped"](
+                header=header(p),
+                child_frame_id=c,
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=vec(*xyz), rotation=quat(qq)
+                ),
+            )
+            for _, p, c, xyz, qq in tf
+        ]
+    )
+    same(rb.cdr_tf(tf), msg, "tf2_msgs/msg/TFMessage")
+    cov = rb._pose_covariance(np.array([[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]]))
+    pose = T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=1.5, y=-0.25, z=0.0),
+        orientation=quat(rb._yaw_quat(0.7)),
+    )
+    twist = T["geometry_msgs/msg/Twist"](linear=vec(0.6, 0.0, 0.0), angular=vec(0.0, 0.0, -0.1))
+    msg = T["nav_msgs/msg/Odometry"](
+        header=header("map"),
+        child_frame_id="base_link",
+        pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.array(cov)),
+        twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
+    )
+    same(
+        rb.cdr_odometry(t_ns, "map", "base_link", (1.5, -0.25, 0.7), cov, 0.6, -0.1),
+        msg,
+        "nav_msgs/msg/Odometry",
+    )
+    msg = T["geometry_msgs/msg/TwistStamped"](header=header("base_link"), twist=twist)
+    same(rb.cdr_twist_stamped(t_ns, "base_link", 0.6, -0.1), msg, "geometry_msgs/msg/TwistStamped")
+    for names_, pos, vel in (
+        (("left_track", "right_track"), [1.0, 2.0], [0.5, 0.6]),
+        (("a",), [], []),
+    ):
+        msg = T["sensor_msgs/msg/JointState"](
+            header=header("base"),
+            name=list(names_),
+            position=np.array(pos, dtype=float),
+            velocity=np.array(vel, dtype=float),
+            effort=np.zeros(0),
+        )
+        same(rb.cdr_joint_state(t_ns, "base", names_, pos, vel), msg, "sensor_msgs/msg/JointState")
+    rng = T["sensor_msgs/msg/Range"]
+    for value in (1.25, math.inf):
+        msg = rng(
+            header=header("b"),
+            radiation_type=rng.INFRARED,
+            field_of_view=0.05,
+            min_range=0.0,
+            max_range=4.0,
+            range=value,
+            variance=0.0,
+        )
+        same(
+            rb.cdr_range(t_ns, "b", rng.INFRARED, 0.05, 0.0, 4.0, value),
+            msg,
+            "sensor_msgs/msg/Range",
+        )
+
+
 def test_topic_defaults_are_agvsims():
     t = BagTopics()
     assert (t.image, t.camera_info, t.odometry) == (

@@ -18,6 +18,7 @@ import functools
 import math
 import os
 import queue
+import struct
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -159,6 +160,146 @@ def lens_camera_info(lens: Lens) -> tuple[str, list[float]]:
     return lens.model, []
 
 
+# --- CDR of the messages written every tick ------------------------------------------------------
+#
+# rosbags builds a message object per field and serialises it (~50 µs a message); these write the
+# same bytes straight away (tests/test_bag.py compares them with rosbags' byte for byte). CDR
+# (little-endian): a 4-byte encapsulation header, then each primitive aligned to its size from
+# the header's end; a string is its length with the NUL, its bytes and the NUL; a sequence its
+# count, then its items (an empty one of numbers is not aligned).
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little-endian
+_I32U32 = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+
+
+class _Cdr:
+    """A CDR payload being written."""
+
+    __slots__ = ("b",)
+
+    def __init__(self) -> None:
+        self.b = bytearray(_ENCAPSULATION)
+
+    def _align(self, n: int) -> None:
+        pad = -(len(self.b) - 4) % n
+        if pad:
+            self.b += bytes(pad)
+
+    def u32(self, v: int) -> None:
+        self._align(4)
+        self.b += _U32.pack(v)
+
+    def u8(self, v: int) -> None:
+        self.b.append(v)
+
+    def f64(self, *values: float) -> None:
+        self._align(8)
+        self.b += struct.pack(f"<{len(values)}d", *values)
+
+    def f32(self, *values: float) -> None:
+        self._align(4)
+        self.b += struct.pack(f"<{len(values)}f", *values)
+
+    def string(self, text: str) -> None:
+        data = text.encode()
+        self.u32(len(data) + 1)
+        self.b += data
+        self.b.append(0)
+
+    def f64_seq(self, values: list[float]) -> None:
+        self.u32(len(values))
+        if values:
+            self.f64(*values)
+
+    def header(self, t_ns: int, frame: str) -> None:
+        self._align(4)
+        self.b += _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+        self.string(frame)
+
+
+_ZEROS36 = (0.0,) * 36
+_INFRARED = 1  # sensor_msgs/Range.INFRARED
+
+
+def _pose_covariance(cov: np.ndarray) -> tuple[float, ...]:
+    """(3, 3) covariance of (x, y, yaw) as ROS's row-major 6 × 6 of (x, y, z, roll, pitch, yaw)."""
+    out = np.zeros((6, 6))
+    idx = np.array([0, 1, 5])
+    out[np.ix_(idx, idx)] = cov
+    return tuple(out.reshape(-1).tolist())
+
+
+def cdr_clock(t_ns: int) -> bytes:
+    """``rosgraph_msgs/Clock``."""
+    return _ENCAPSULATION + _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+
+
+def cdr_tf(transforms: list[tuple[int, str, str, tuple, tuple]]) -> bytes:
+    """``tf2_msgs/TFMessage`` of (stamp, parent, child, (x, y, z), (qx, qy, qz, qw))."""
+    c = _Cdr()
+    c.u32(len(transforms))
+    for t_ns, parent, child, xyz, q in transforms:
+        c.header(t_ns, parent)
+        c.string(child)
+        c.f64(*xyz, *q)
+    return bytes(c.b)
+
+
+def cdr_odometry(
+    t_ns: int,
+    frame: str,
+    child: str,
+    pose: tuple[float, float, float],
+    cov: tuple[float, ...],
+    v: float,
+    w: float,
+) -> bytes:
+    """``nav_msgs/Odometry`` of a planar pose (x, y, yaw), its 6 × 6 covariance, v and ω."""
+    c = _Cdr()
+    c.header(t_ns, frame)
+    c.string(child)
+    c.f64(pose[0], pose[1], 0.0, *_yaw_quat(pose[2]))
+    c.f64(*cov)
+    c.f64(v, 0.0, 0.0, 0.0, 0.0, w)
+    c.f64(*_ZEROS36)
+    return bytes(c.b)
+
+
+def cdr_twist_stamped(t_ns: int, frame: str, v: float, w: float) -> bytes:
+    """``geometry_msgs/TwistStamped`` of v (along x) and ω (about z)."""
+    c = _Cdr()
+    c.header(t_ns, frame)
+    c.f64(v, 0.0, 0.0, 0.0, 0.0, w)
+    return bytes(c.b)
+
+
+def cdr_joint_state(
+    t_ns: int, frame: str, joints: tuple[str, ...], position: list[float], velocity: list[float]
+) -> bytes:
+    """``sensor_msgs/JointState`` with positions and velocities (no efforts)."""
+    c = _Cdr()
+    c.header(t_ns, frame)
+    c.u32(len(joints))
+    for name in joints:
+        c.string(name)
+    c.f64_seq(position)
+    c.f64_seq(velocity)
+    c.f64_seq([])
+    return bytes(c.b)
+
+
+def cdr_range(
+    t_ns: int, frame: str, radiation: int, fov: float, lo: float, hi: float, value: float
+) -> bytes:
+    """``sensor_msgs/Range`` (variance 0)."""
+    c = _Cdr()
+    c.header(t_ns, frame)
+    c.u8(radiation)
+    c.f32(fov, lo, hi, value, 0.0)
+    return bytes(c.b)
+
+
 @dataclass
 class _Conn:
     """A topic's connection and its message type."""
@@ -203,7 +344,8 @@ class BagWriter:
         self._odom = _Odom()
         self._headers: dict[tuple[int, str], Any] = {}
         self._front = names.RANGE_SENSORS.index("range_front")
-        self._cov: np.ndarray | None = None
+        self._camera_info: bytearray | None = None
+        self._cov: tuple[float, ...] = _ZEROS36
         self._next_diag_s = 0.0
         self._status = ""
         self._faults = ""
@@ -274,6 +416,11 @@ class BagWriter:
     def _t(self, name: str) -> Any:
         return self._types[name]
 
+    def _raw(self, topic: str, t_ns: int, data: bytes) -> None:
+        c = self.conns[topic]
+        self.writer.write(c.conn, t_ns, data)
+        c.count += 1
+
     def _write(self, topic: str, t_ns: int, msg: Any) -> None:
         c = self.conns[topic]
         self.writer.write(c.conn, t_ns, self.ts.serialize_cdr(msg, c.msgtype))
@@ -310,38 +457,6 @@ class BagWriter:
         return g("geometry_msgs/msg/Pose")(
             position=g("geometry_msgs/msg/Point")(x=x, y=y, z=z),
             orientation=g("geometry_msgs/msg/Quaternion")(x=q[0], y=q[1], z=q[2], w=q[3]),
-        )
-
-    def _odometry(
-        self,
-        t_ns: int,
-        frame: str,
-        child: str,
-        pose: tuple,
-        cov: np.ndarray | None,
-        v: float,
-        w: float,
-    ) -> Any:
-        g = self._t
-        pc = np.zeros(36)
-        if cov is not None:
-            # (x, y, yaw) into ROS's (x, y, z, roll, pitch, yaw) row-major 6 × 6.
-            for i, a in enumerate((0, 1, 5)):
-                for j, b in enumerate((0, 1, 5)):
-                    pc[6 * a + b] = cov[i, j]
-        vec3 = g("geometry_msgs/msg/Vector3")
-        return g("nav_msgs/msg/Odometry")(
-            header=self._header(t_ns, frame),
-            child_frame_id=child,
-            pose=g("geometry_msgs/msg/PoseWithCovariance")(
-                pose=self._pose(pose[0], pose[1], 0.0, _yaw_quat(pose[2])), covariance=pc
-            ),
-            twist=g("geometry_msgs/msg/TwistWithCovariance")(
-                twist=g("geometry_msgs/msg/Twist")(
-                    linear=vec3(x=v, y=0.0, z=0.0), angular=vec3(x=0.0, y=0.0, z=w)
-                ),
-                covariance=np.zeros(36),
-            ),
         )
 
     def _colour(self, rgb: tuple[float, float, float], a: float = 1.0) -> Any:
@@ -495,79 +610,56 @@ class BagWriter:
 
     def _handle(self, tick: Tick, image: np.ndarray | None) -> None:
         """Writes one control tick (and its frame)."""
-        g = self._t
         k = self._k
         self._k += 1
         t = round(k * self.period, 9)
         t_ns = stamp_ns(t)
         s = tick.state
-        self._write(
-            "/clock", t_ns, g("rosgraph_msgs/msg/Clock")(clock=self._header(t_ns, "").stamp)
-        )
+        self._raw("/clock", t_ns, cdr_clock(t_ns))
         # Odometry: tick k carries the encoders' reading of the period ending at t_k (none at 0).
         left, right = tick.odometry
         v_odo, w_odo = 0.5 * (left + right), (right - left) / self.gauge
+        o = self._odom
         if k > 0:
-            o = self._odom
             o.pose = propagate(*o.pose, left, right, self.period, self.gauge)
             o.distance[0] += left * self.period
             o.distance[1] += right * self.period
-            self._write(TOPIC_JOINTS, t_ns, self._joints(t_ns, o.distance, (left, right)))
+            joints = cdr_joint_state(t_ns, BASE, TRACK_JOINTS, o.distance, [left, right])
+            self._raw(TOPIC_JOINTS, t_ns, joints)
+        ox, oy, oyaw = o.pose
         transforms = []
         e = tick.estimate
         if e is not None:
             x, y, yaw = (float(v) for v in e[:3])
             # map → odom = estimate ∘ odom pose⁻¹ (so that map → odom → base_link is the estimate).
-            ox, oy, oyaw = self._odom.pose
             myaw = yaw - oyaw
             c, sn = math.cos(myaw), math.sin(myaw)
             mx, my = x - (c * ox - sn * oy), y - (sn * ox + c * oy)
-            transforms.append(self._transform(t_ns, MAP, ODOM, (mx, my, 0.0), _yaw_quat(myaw)))
-        ox, oy, oyaw = self._odom.pose
-        transforms.append(self._transform(t_ns, ODOM, BASE, (ox, oy, 0.0), _yaw_quat(oyaw)))
-        transforms.append(
-            self._transform(t_ns, MAP, TRUTH, (s.x_m, s.y_m, 0.0), _yaw_quat(s.yaw_rad))
-        )
-        self._write("/tf", t_ns, g("tf2_msgs/msg/TFMessage")(transforms=transforms))
+            transforms.append((t_ns, MAP, ODOM, (mx, my, 0.0), _yaw_quat(myaw)))
+        transforms.append((t_ns, ODOM, BASE, (ox, oy, 0.0), _yaw_quat(oyaw)))
+        transforms.append((t_ns, MAP, TRUTH, (s.x_m, s.y_m, 0.0), _yaw_quat(s.yaw_rad)))
+        self._raw("/tf", t_ns, cdr_tf(transforms))
         if tick.covariance is not None:
-            self._cov = tick.covariance
+            self._cov = _pose_covariance(tick.covariance)
         if e is not None:
             pose = (float(e[0]), float(e[1]), float(e[2]))
-            self._write(
-                TOPIC_ODOM, t_ns, self._odometry(t_ns, MAP, BASE, pose, self._cov, v_odo, w_odo)
+            self._raw(
+                TOPIC_ODOM, t_ns, cdr_odometry(t_ns, MAP, BASE, pose, self._cov, v_odo, w_odo)
             )
         truth = (s.x_m, s.y_m, s.yaw_rad)
-        self._write(
+        self._raw(
             TOPIC_TRUTH,
             t_ns,
-            self._odometry(t_ns, MAP, TRUTH, truth, None, s.speed_mps, s.yaw_rate_rps),
+            cdr_odometry(t_ns, MAP, TRUTH, truth, _ZEROS36, s.speed_mps, s.yaw_rate_rps),
         )
         lc, rc = tick.command
-        vec3 = g("geometry_msgs/msg/Vector3")
-        twist = g("geometry_msgs/msg/Twist")(
-            linear=vec3(x=0.5 * (lc + rc), y=0.0, z=0.0),
-            angular=vec3(x=0.0, y=0.0, z=(rc - lc) / self.gauge),
-        )
-        self._write(
-            "/cmd_vel",
-            t_ns,
-            g("geometry_msgs/msg/TwistStamped")(header=self._header(t_ns, BASE), twist=twist),
-        )
-        # The front rangefinder (the protective stop's); all five are in trajectory.csv.
-        rng = g("sensor_msgs/msg/Range")
-        self._write(
-            TOPIC_RANGE,
-            t_ns,
-            rng(
-                header=self._header(t_ns, BASE),
-                radiation_type=rng.INFRARED,
-                field_of_view=_RANGE_FOV_RAD,
-                min_range=0.0,
-                max_range=_RANGE_MAX_M,
-                range=float(tick.ranges[self._front]),  # +inf: no return (REP-117)
-                variance=0.0,
-            ),
-        )
+        v_cmd, w_cmd = 0.5 * (lc + rc), (rc - lc) / self.gauge
+        self._raw("/cmd_vel", t_ns, cdr_twist_stamped(t_ns, BASE, v_cmd, w_cmd))
+        # The front rangefinder (the protective stop's); all five are in trajectory.csv. +inf:
+        # no return (REP-117).
+        value = float(tick.ranges[self._front])
+        rng = cdr_range(t_ns, BASE, _INFRARED, _RANGE_FOV_RAD, 0.0, _RANGE_MAX_M, value)
+        self._raw(TOPIC_RANGE, t_ns, rng)
         if tick.frame is not None and self.info.sensor is not None:
             self._write_frame(tick, image)
         if tick.relocalised:
@@ -581,21 +673,18 @@ class BagWriter:
             while self._next_diag_s <= t + 1e-9:
                 self._next_diag_s += _DIAGNOSTICS_EVERY_S
 
-    def _joints(self, t_ns: int, position: list[float], velocity: tuple[float, float]) -> Any:
-        return self._t("sensor_msgs/msg/JointState")(
-            header=self._header(t_ns, BASE),
-            name=list(TRACK_JOINTS),
-            position=np.array(position, dtype=np.float64),
-            velocity=np.array(velocity, dtype=np.float64),
-            effort=np.zeros(0),
-        )
-
     def _write_frame(self, tick: Tick, image: np.ndarray | None) -> None:
         g = self._t
         frame = tick.frame
         assert frame is not None
         t_ns = stamp_ns(frame.output.t_s)  # the exposure
-        self._write(TOPIC_CAMERA_INFO, t_ns, self.camera_info(t_ns))
+        if self._camera_info is None:
+            self._camera_info = bytearray(
+                self.ts.serialize_cdr(self.camera_info(0), "sensor_msgs/msg/CameraInfo")
+            )
+        # The same message every frame but for its stamp, the header's first field.
+        self._camera_info[4:12] = _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+        self._raw(TOPIC_CAMERA_INFO, t_ns, bytes(self._camera_info))
         if image is not None and self.images == "raw":
             h, w = image.shape[:2]
             self._write(
