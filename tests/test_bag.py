@@ -539,6 +539,62 @@ def test_fast_cdr_is_rosbags_cdr_byte_for_byte():
         )
 
 
+def test_fast_marker_cdr_is_rosbags_cdr_byte_for_byte():
+    from rosbags.typesys import Stores, get_typestore
+
+    from agvsim.viz import rosbag as rb
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    t_ns = 3_040_000_000
+    lists = [
+        ("candidates", [(0.1, -0.2, 2.0), (1.0, 2.0, 2.0)], 0.06, (1.0, 1.0, 0.0, 1.0), ""),
+        ("tracked", [], 0.12, (0.0, 1.0, 0.0, 1.0), "3 4"),
+    ]
+
+    def header(t, frame):
+        stamp = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    m = T["visualization_msgs/msg/Marker"]
+    markers = [
+        m(
+            header=header(t_ns, "cam"),
+            ns=ns,
+            id=0,
+            type=m.SPHERE_LIST,
+            action=m.ADD,
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+            scale=T["geometry_msgs/msg/Vector3"](x=size, y=size, z=size),
+            color=T["std_msgs/msg/ColorRGBA"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+            lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+            frame_locked=False,
+            points=[T["geometry_msgs/msg/Point"](x=x, y=y, z=z) for x, y, z in pts],
+            colors=[],
+            texture_resource="",
+            texture=T["sensor_msgs/msg/CompressedImage"](
+                header=header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)
+            ),
+            uv_coordinates=[],
+            text=text,
+            mesh_resource="",
+            mesh_file=T["visualization_msgs/msg/MeshFile"](
+                filename="", data=np.zeros(0, dtype=np.uint8)
+            ),
+            mesh_use_embedded_materials=False,
+        )
+        for ns, pts, size, rgba, text in lists
+    ]
+    expected = ts.serialize_cdr(
+        T["visualization_msgs/msg/MarkerArray"](markers=markers),
+        "visualization_msgs/msg/MarkerArray",
+    )
+    assert rb.cdr_sphere_lists(t_ns, "cam", lists) == bytes(expected)
+
+
 def test_topic_defaults_are_agvsims():
     t = BagTopics()
     assert (t.image, t.camera_info, t.odometry) == (

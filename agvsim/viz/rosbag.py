@@ -289,6 +289,51 @@ def cdr_joint_state(
     return bytes(c.b)
 
 
+_SPHERE_LIST = 7  # visualization_msgs/Marker.SPHERE_LIST
+
+
+def cdr_sphere_lists(
+    t_ns: int,
+    frame: str,
+    lists: list[tuple[str, list[tuple[float, float, float]], float, tuple, str]],
+) -> bytes:
+    """``visualization_msgs/MarkerArray`` of SPHERE_LIST markers (id 0, action ADD).
+
+    Args:
+        t_ns: the stamp.
+        frame: the markers' frame.
+        lists: per marker (namespace, points, sphere diameter, (r, g, b, a), text).
+    """
+    c = _Cdr()
+    c.u32(len(lists))
+    for ns, points, size, rgba, text in lists:
+        c.header(t_ns, frame)
+        c.string(ns)
+        c.u32(0)  # id
+        c.b += struct.pack("<ii", _SPHERE_LIST, 0)  # type, action ADD (aligned: after an int)
+        c.f64(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # pose
+        c.f64(size, size, size)  # scale
+        c.f32(*rgba)
+        c.u32(0)  # lifetime.sec
+        c.u32(0)  # lifetime.nanosec
+        c.u8(0)  # frame_locked
+        c.u32(len(points))
+        for p in points:
+            c.f64(*p)
+        c.u32(0)  # colors
+        c.string("")  # texture_resource
+        c.header(0, "")  # texture: an empty CompressedImage
+        c.string("")
+        c.u32(0)
+        c.u32(0)  # uv_coordinates
+        c.string(text)
+        c.string("")  # mesh_resource
+        c.string("")  # mesh_file.filename
+        c.u32(0)  # mesh_file.data
+        c.u8(0)  # mesh_use_embedded_materials
+    return bytes(c.b)
+
+
 def cdr_range(
     t_ns: int, frame: str, radiation: int, fov: float, lo: float, hi: float, value: float
 ) -> bytes:
@@ -702,7 +747,7 @@ class BagWriter:
             )
         elif image is not None and self.images in ("png", "jpeg"):
             self._write(TOPIC_COMPRESSED, t_ns, self._compressed(t_ns, image))
-        self._write("/landmarks/detections", t_ns, self._detections(t_ns, tick))
+        self._raw("/landmarks/detections", t_ns, self._detections(t_ns, tick))
 
     def _compressed(self, t_ns: int, image: np.ndarray) -> Any:
         bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
@@ -719,41 +764,27 @@ class BagWriter:
             data=buf.reshape(-1),
         )
 
-    def _detections(self, t_ns: int, tick: Tick) -> Any:
+    def _detections(self, t_ns: int, tick: Tick) -> bytes:
         """The frame's candidates and tracked beacons on the ceiling plane, camera frame."""
-        g = self._t
-        m = g("visualization_msgs/msg/Marker")
-        point = g("geometry_msgs/msg/Point")
         assert tick.frame is not None and self.info.ceiling_plane is not None
         lens, plane = self.info.ceiling_plane
         out = tick.frame.output
-        markers = []
         uvs = [c.uv for c in out.candidates] + [b.uv for b in out.beacons]
-        pts = []
+        pts: list[tuple[float, float, float] | None] = []
         if uvs:
             # One ray per detection, met with the ceiling plane (camera frame, m).
             for x, y, z in lens.unproject(np.asarray(uvs, dtype=np.float64)).tolist():
-                ok = z > 1e-6
-                pts.append(point(x=x * plane / z, y=y * plane / z, z=plane) if ok else None)
+                pts.append((x * plane / z, y * plane / z, plane) if z > 1e-6 else None)
         n = len(out.candidates)
-        for ns, group, rgb, size in (
-            ("candidates", pts[:n], (1.0, 1.0, 0.0), 0.06),
-            ("tracked", pts[n:], (0.0, 1.0, 0.0), 0.12),
-        ):
-            markers.append(
-                self._marker(
-                    t_ns,
-                    OPTICAL,
-                    ns,
-                    0,
-                    m.SPHERE_LIST,
-                    points=[p for p in group if p is not None],
-                    scale=(size, size, size),
-                    color=self._colour(rgb),
-                    text=" ".join(str(b.id) for b in out.beacons) if ns == "tracked" else "",
-                )
-            )
-        return g("visualization_msgs/msg/MarkerArray")(markers=markers)
+        ids = " ".join(str(b.id) for b in out.beacons)
+        return cdr_sphere_lists(
+            t_ns,
+            OPTICAL,
+            [
+                ("candidates", [p for p in pts[:n] if p], 0.06, (1.0, 1.0, 0.0, 1.0), ""),
+                ("tracked", [p for p in pts[n:] if p], 0.12, (0.0, 1.0, 0.0, 1.0), ids),
+            ],
+        )
 
     def _diagnostics(self, t_ns: int, tick: Tick) -> Any:
         g = self._t
