@@ -3,10 +3,12 @@
 1. A rendered run of ``--frames`` ticks of scenarios/paper_corridor.yaml is kept in memory
    (its ticks, the frames the camera rendered included); the same ticks are then written as a
    bag in each mode (``none``, ``jpeg``, ``png``, ``raw``), ``--rounds`` times in turn, and the
-   median wall time per tick (one frame a tick at 25 Hz) is printed with the bag's size.
+   median wall time per tick from the first tick to the bag's end (one frame a tick at 25 Hz;
+   opening the bag, ~0.1 s once a run, apart) is printed with the bag's size.
 2. The rendered run (``--seconds`` simulated) without and with ``--bag`` (the default images,
    JPEG), alternating, ``--rounds`` times each: the median real-time factors and their ratio
-   (the issue's target: with ≥ 80 % of without).
+   (the issue's target: with ≥ 80 % of without), and the process's CPU time per tick (all
+   threads), which depends less on what else the machine runs.
 
 Both in one process; the last line is Ant-v5's env-steps/s as a gauge of the machine
 (benchmarks/bench_loop.py).
@@ -117,8 +119,8 @@ def main() -> None:
         for r in range(args.rounds):
             for mode in IMAGE_MODES:
                 path = root / f"{mode}_{r}"
-                t0 = time.perf_counter()
                 writer = BagWriter(path, infos[0], mode)
+                t0 = time.perf_counter()  # opening it (~0.1 s, once a run) apart
                 for tick in ticks:
                     writer(tick)
                 writer.close()
@@ -138,13 +140,16 @@ def main() -> None:
         # 2. A rendered run with and without the bag.
         run = load_scenario(args.scenario, [f"duration_s={args.seconds:g}"])
         rtf: dict[str, list[float]] = {"without": [], "with": []}
+        cpu: dict[str, list[float]] = {"without": [], "with": []}
         for r in range(args.rounds):
             for case in ("without", "with"):
                 observers = []
                 if case == "with":
                     path = root / f"run_{r}"
                     observers.append(lambda info, p=path: BagWriter(p, info, DEFAULT_IMAGES))
+                c0 = time.process_time()
                 summary = run_scenario(run, sensor="rendered", observers=observers).summary
+                cpu[case].append((time.process_time() - c0) / summary["control_ticks"])
                 rtf[case].append(summary["real_time_factor"])
         without, with_bag = statistics.median(rtf["without"]), statistics.median(rtf["with"])
         print(
@@ -157,6 +162,13 @@ def main() -> None:
             + ", ".join(f"{v:.2f}" for v in rtf["without"])
             + "; with "
             + ", ".join(f"{v:.2f}" for v in rtf["with"])
+        )
+        # CPU time (all threads) is less at the mercy of the machine's other load than wall time.
+        c_without, c_with = statistics.median(cpu["without"]), statistics.median(cpu["with"])
+        print(
+            f"  CPU time per tick (process, all threads): {c_without * 1e3:.2f} ms without, "
+            f"{c_with * 1e3:.2f} ms with: {c_without / c_with:.1%} (the bag's share "
+            f"{(c_with - c_without) * 1e3:.2f} ms)"
         )
         if args.jpeg_seconds > 0:
             _jpeg_difference(args.scenario, args.jpeg_seconds, root)
