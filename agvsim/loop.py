@@ -373,12 +373,14 @@ class Loop:
             plant.mount_sensor(sensor, detector_rng)
         self.onboard = OnboardComputer(self.scenario, perception)
         self.stats = PerceptionStats()
+        # The mount is the model's: a world rewritten in place keeps it (and a reset its speed).
+        mount = self.info.body_from_camera if rewritten else body_from_camera(plant.model)
         self.info = RunInfo(
             self.scenario,
             plant.world,
             plant.beacons,
             sensor,
             self.onboard.ceiling_plane(),
-            body_from_camera=body_from_camera(plant.model),
+            body_from_camera=mount,
         )
         self._k = 0
