@@ -325,8 +325,13 @@ def _header(t_ns: int, frame: str) -> dict:
     return {"stamp": {"sec": t_ns // 10**9, "nanosec": t_ns % 10**9}, "frame_id": frame}
 
 
-def _foreign_bag(path: Path, ticks, info, *, every: int = 1, encoding: str = "bgr8") -> Path:
-    """A bag from another writer: its own topic names, bgr8 images, JointState of its own."""
+def _foreign_bag(
+    path: Path, ticks, info, *, every: int = 1, encoding: str = "bgr8", gauge: float | None = None
+) -> Path:
+    """A bag from another writer: its own topic names, bgr8 images, JointState of its own.
+
+    With ``gauge``, the odometry is a ``nav_msgs/Odometry`` twist (v, ω) instead.
+    """
     lens = info.ceiling_plane[0]
     period_ns = round(info.scenario.timing.control_period_s * 1e9)
     with open(path, "wb") as f:
@@ -338,9 +343,20 @@ def _foreign_bag(path: Path, ticks, info, *, every: int = 1, encoding: str = "bg
         joint_s = w.register_msgdef(
             "sensor_msgs/msg/JointState", _ros2_msgdef("sensor_msgs/msg/JointState")
         )
+        odom_s = w.register_msgdef("nav_msgs/msg/Odometry", _ros2_msgdef("nav_msgs/msg/Odometry"))
         for k, tick in enumerate(ticks):
             t_ns = k * period_ns
-            if k > 0:
+            if k > 0 and gauge is not None:
+                left, right = tick.odometry
+                twist = {"linear": {"x": 0.5 * (left + right), "y": 0.0, "z": 0.0}}
+                twist["angular"] = {"x": 0.0, "y": 0.0, "z": (right - left) / gauge}
+                pose = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}}
+                pose["orientation"] = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+                odom = {"header": _header(t_ns, "odom"), "child_frame_id": "base"}
+                odom["pose"] = {"pose": pose, "covariance": [0.0] * 36}
+                odom["twist"] = {"twist": twist, "covariance": [0.0] * 36}
+                w.write_message("/robot/wheels", odom_s, odom, log_time=t_ns)
+            elif k > 0:
                 left, right = tick.odometry
                 joints = {"header": _header(t_ns, "base"), "name": ["wl", "wr"]}
                 joints |= {"position": [0.0, 0.0], "velocity": [left, right], "effort": []}
@@ -432,6 +448,20 @@ def test_a_foreign_bag_with_bgr8_images_at_12_5_hz_replays(rendered, tmp_path, c
         assert (out / name).exists(), name
     rows = _rows(out / "frames.csv")
     assert rows[-1]["position_err_m"] == ""  # no ground truth: no errors
+
+
+@pytest.mark.slow
+def test_odometry_as_a_twist_and_no_camera_info_replay_as_the_run(rendered, tmp_path):
+    """nav_msgs/Odometry split over the tracks by the gauge; the scenario's camera."""
+    r = rendered
+    gauge = float(r.info.scenario.perception.effective_gauge_m)
+    bag = _foreign_bag(tmp_path / "odom.mcap", r.ticks, r.info, gauge=gauge)
+    topics = BagTopics(image="/robot/cam/image", camera_info="/none", odometry="/robot/wheels")
+    replay = replay_bag(bag, r.scenario, topics=topics)
+    assert not replay.summary["camera_from_bag"] and "scenario's camera" in replay.summary["camera"]
+    live = np.array([row[9:12] for row in r.result.frames.rows()], dtype=float)
+    again = np.array([row[9:12] for row in replay.frames.rows()], dtype=float)
+    assert np.abs(again - live).max() < 1e-9  # v, ω and back: the same speeds to rounding
 
 
 @pytest.mark.slow

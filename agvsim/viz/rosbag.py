@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import queue
 import struct
 import threading
@@ -451,10 +450,8 @@ class BagWriter:
         # the run from getting ahead by more than a second or so.
         self._error: BaseException | None = None
         self._queue: queue.Queue = queue.Queue(maxsize=32)
-        self._thread: threading.Thread | None = None
-        if os.environ.get("AGVSIM_BAG_SYNC") != "1":
-            self._thread = threading.Thread(target=self._drain, name="agvsim-bag", daemon=True)
-            self._thread.start()
+        self._thread = threading.Thread(target=self._drain, name="agvsim-bag", daemon=True)
+        self._thread.start()
 
     # --- message helpers -------------------------------------------------------------------------
 
@@ -636,10 +633,7 @@ class BagWriter:
         image = None
         if frame is not None and frame.image is not None and self.images != "none":
             image = frame.image.copy()  # the bag's own copy: the thread encodes it later
-        if self._thread is None:
-            self._handle(tick, image)
-        else:
-            self._queue.put((tick, image))
+        self._queue.put((tick, image))
 
     def _drain(self) -> None:
         """The writing thread: builds, encodes, serialises and writes each tick, in order."""
@@ -837,9 +831,8 @@ class BagWriter:
         """
         if self.writer is None:
             return
-        if self._thread is not None:
-            self._queue.put(None)
-            self._thread.join()
+        self._queue.put(None)
+        self._thread.join()
         self.writer.close()
         self.writer = None
         if self._error is not None:
