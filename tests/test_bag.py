@@ -192,6 +192,37 @@ def test_replay_refuses_a_corrupt_file(tmp_path, capsys):
     )
 
 
+def test_replay_refuses_a_bag_cut_short(analytic_run, tmp_path, capsys):
+    (mcap,) = (analytic_run / "bag").glob("*.mcap")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    assert_bad_input(
+        ["replay", str(cut), "--scenario", CORRIDOR, "--out", str(tmp_path / "r")],
+        capsys,
+        "cut.mcap",
+    )
+
+
+def test_sweep_writes_one_bag_per_run(tmp_path):
+    out = tmp_path / "sweep"
+    args = ["sweep", CORRIDOR, "--grid", "control.K1=2,4", "--set", "duration_s=0.5"]
+    assert main([*args, "--workers", "1", "--bag", "--bag-images", "none", "--out", str(out)]) == 0
+    bags = sorted(p.name for p in (out / "bags").iterdir())
+    assert bags == ["point0000_seed7", "point0001_seed7"]
+    for name in bags:
+        counts = Counter(m.channel.topic for m in _messages(out / "bags" / name))
+        assert counts["/clock"] == 13  # 0.5 s at 25 Hz, both ends
+
+
+def test_a_physics_only_run_writes_a_bag_without_camera_topics(tmp_path):
+    out = tmp_path / "manual"
+    args = ["run", str(SCENARIOS / "manual_demo.yaml"), "--sensor", "none"]
+    assert main([*args, "--set", "duration_s=0.4", "--bag", "--out", str(out)]) == 0
+    counts = Counter(m.channel.topic for m in _messages(out / "bag"))
+    assert counts["/clock"] == 11 and counts["/ground_truth/odom"] == 11
+    assert not any(t.startswith("/camera") for t in counts) and "/odom" not in counts
+
+
 def test_missing_ros_extra_names_it(tmp_path, capsys, monkeypatch):
     real_import = builtins.__import__
 

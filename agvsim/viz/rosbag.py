@@ -1066,11 +1066,15 @@ def bag_images(contents: BagContents) -> Any:
     reader = _open(contents.path)
     try:
         conns = [c for c in reader.connections if c.topic == topic]
-        for _, _, raw in reader.messages(connections=conns):
+        messages = reader.messages(connections=conns)
+        while True:
             try:
-                msg = ts.deserialize_cdr(raw, msgtype)
-            except Exception as e:  # a message that cannot be read
+                item = next(messages, None)
+                msg = None if item is None else ts.deserialize_cdr(item[2], msgtype)
+            except Exception as e:  # the file or a message that cannot be read
                 raise InputError(src, topic, f"cannot read an image ({_first_line(e)})") from None
+            if msg is None:
+                return
             yield _stamp(msg), _decode(msg, msgtype, src, topic)
     finally:
         reader.close()
