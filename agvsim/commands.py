@@ -100,7 +100,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     """``agvsim replay``: the on-board computer on a ROS 2 bag, its files in ``--out``."""
     from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
     from agvsim.scenario import load_scenario
-    from agvsim.viz.rosbag import BagTopics, ros_available
+    from agvsim.viz.bag_reader import BagTopics
+    from agvsim.viz.rosbag import ros_available
 
     ros_available()
     scenario = load_scenario(args.scenario, args.overrides)

@@ -1,8 +1,9 @@
 """ROS 2 bags: `run --bag` read back by another reader (mcap + mcap-ros2-support), and `replay`.
 
-The bags are written by ``rosbags`` (agvsim/viz/rosbag.py) and read here with ``mcap_ros2``;
-the bag of other topic names, bgr8 images and another frame rate is written here with
-``mcap_ros2``'s writer and replayed by agvsim (which reads with ``rosbags``).
+The bags are written by ``rosbags`` and agvsim's own CDR (agvsim/viz/rosbag.py, cdr.py) and
+read here with ``mcap_ros2``; the bags of other topic names, bgr8 images and another frame rate
+are written here with ``mcap_ros2``'s writer and replayed by agvsim (which reads with
+``rosbags``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from agvsim.records import FRAME_COLUMNS
 from agvsim.scenario import load_scenario
 from agvsim.tools.replay import replay_bag
 from agvsim.tools.runner import run_scenario
-from agvsim.viz.rosbag import BagTopics, BagWriter
+from agvsim.viz.bag_reader import BagTopics
+from agvsim.viz.rosbag import BagWriter
 
 from .conftest import SCENARIOS, assert_bad_input
 
@@ -509,7 +511,7 @@ def test_fast_cdr_is_rosbags_cdr_byte_for_byte():
     """The messages written every tick: agvsim's own CDR against rosbags' serialiser."""
     from rosbags.typesys import Stores, get_typestore
 
-    from agvsim.viz import rosbag as rb
+    from agvsim.viz import cdr as rb
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types
@@ -533,7 +535,7 @@ def test_fast_cdr_is_rosbags_cdr_byte_for_byte():
         T["rosgraph_msgs/msg/Clock"](clock=header("").stamp),
         "rosgraph_msgs/msg/Clock",
     )
-    q = rb._yaw_quat(0.3)
+    q = rb.yaw_quat(0.3)
     tf = [
         (t_ns, "map", "odom", (1.0, -2.0, 0.0), q),
         (t_ns, "odom", "base_link_x", (3.0, 4.0, 0.0), q),
@@ -551,10 +553,10 @@ def test_fast_cdr_is_rosbags_cdr_byte_for_byte():
         ]
     )
     same(rb.cdr_tf(tf), msg, "tf2_msgs/msg/TFMessage")
-    cov = rb._pose_covariance(np.array([[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]]))
+    cov = rb.pose_covariance(np.array([[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]]))
     pose = T["geometry_msgs/msg/Pose"](
         position=T["geometry_msgs/msg/Point"](x=1.5, y=-0.25, z=0.0),
-        orientation=quat(rb._yaw_quat(0.7)),
+        orientation=quat(rb.yaw_quat(0.7)),
     )
     twist = T["geometry_msgs/msg/Twist"](linear=vec(0.6, 0.0, 0.0), angular=vec(0.0, 0.0, -0.1))
     msg = T["nav_msgs/msg/Odometry"](
@@ -603,7 +605,7 @@ def test_fast_cdr_is_rosbags_cdr_byte_for_byte():
 def test_fast_marker_cdr_is_rosbags_cdr_byte_for_byte():
     from rosbags.typesys import Stores, get_typestore
 
-    from agvsim.viz import rosbag as rb
+    from agvsim.viz import cdr as rb
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types

@@ -38,7 +38,7 @@ from agvsim.plant.identify import resolve_gauge
 from agvsim.records import FRAME_COLUMNS, ColumnLog, Measurement
 from agvsim.scenario import Scenario, dump_scenario, planned_path
 from agvsim.timing import resolve_profile
-from agvsim.viz.rosbag import BagContents, BagTopics, bag_images, read_bag
+from agvsim.viz.bag_reader import BagContents, BagTopics, bag_images, read_bag
 
 REPLAY_MARKER_FILES = ("summary.json", "estimates.csv")
 ESTIMATE_COLUMNS = (

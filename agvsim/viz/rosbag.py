@@ -1,9 +1,10 @@
 """ROS 2 bags: a run written as a rosbag2, and a bag's camera and odometry read back.
 
-The one module that imports ``rosbags`` (extra ``ros``), lazily: :class:`BagWriter` is an
-observer of ticks (like the Rerun recorder and the video) that writes a rosbag2 directory with
-MCAP storage and CDR-serialised standard messages; :func:`read_bag` reads the images, camera
-info, track encoders and ground truth that ``agvsim replay`` feeds the on-board computer.
+The one module that imports ``rosbags`` (extra ``ros``), lazily (:func:`rosbags_modules`):
+:class:`BagWriter` is an observer of ticks (like the Rerun recorder and the video) that writes
+a rosbag2 directory with MCAP storage and CDR-serialised standard messages (those of every tick
+through :mod:`agvsim.viz.cdr`); :mod:`agvsim.viz.bag_reader` reads the images, camera info,
+track encoders and ground truth that ``agvsim replay`` feeds the on-board computer.
 
 Stamps are simulated time (the bag starts at 0 s); units and axes follow REP-103 (m, rad, s;
 x forward, y left, z up; the camera's optical frame z along the axis, x right, y down) and the
@@ -17,7 +18,6 @@ from __future__ import annotations
 import functools
 import math
 import queue
-import struct
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +30,20 @@ from agvsim import constants as names
 from agvsim.errors import InputError
 from agvsim.perception.pose_filter import propagate
 from agvsim.scenario import planned_path
+from agvsim.viz.cdr import (
+    I32U32,
+    INFRARED,
+    ZEROS36,
+    cdr_clock,
+    cdr_joint_state,
+    cdr_odometry,
+    cdr_range,
+    cdr_sphere_lists,
+    cdr_tf,
+    cdr_twist_stamped,
+    pose_covariance,
+    yaw_quat,
+)
 
 if TYPE_CHECKING:
     from agvsim.loop import RunInfo, Tick
@@ -82,7 +96,7 @@ def _typestore() -> Any:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def _rosbags() -> tuple[Any, Any, Any]:
+def rosbags_modules() -> tuple[Any, Any, Any]:
     """(rosbag2 module, typestore, interfaces module), or the extra's one-line message."""
     rosbag2, interfaces = _modules()
     return rosbag2, _typestore(), interfaces
@@ -100,10 +114,6 @@ def ros_available() -> None:
 def stamp_ns(t_s: float) -> int:
     """Simulated seconds as integer nanoseconds (the bag's clock)."""
     return round(t_s * 1e9)
-
-
-def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
-    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)  # x, y, z, w
 
 
 def _matrix_quat(r: np.ndarray) -> tuple[float, float, float, float]:
@@ -159,191 +169,6 @@ def lens_camera_info(lens: Lens) -> tuple[str, list[float]]:
     return lens.model, []
 
 
-# --- CDR of the messages written every tick ------------------------------------------------------
-#
-# rosbags builds a message object per field and serialises it (~50 µs a message); these write the
-# same bytes straight away (tests/test_bag.py compares them with rosbags' byte for byte). CDR
-# (little-endian): a 4-byte encapsulation header, then each primitive aligned to its size from
-# the header's end; a string is its length with the NUL, its bytes and the NUL; a sequence its
-# count, then its items (an empty one of numbers is not aligned).
-
-_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little-endian
-_I32U32 = struct.Struct("<iI")
-_U32 = struct.Struct("<I")
-
-
-class _Cdr:
-    """A CDR payload being written."""
-
-    __slots__ = ("b",)
-
-    def __init__(self) -> None:
-        self.b = bytearray(_ENCAPSULATION)
-
-    def _align(self, n: int) -> None:
-        pad = -(len(self.b) - 4) % n
-        if pad:
-            self.b += bytes(pad)
-
-    def u32(self, v: int) -> None:
-        self._align(4)
-        self.b += _U32.pack(v)
-
-    def u8(self, v: int) -> None:
-        self.b.append(v)
-
-    def f64(self, *values: float) -> None:
-        self._align(8)
-        self.b += struct.pack(f"<{len(values)}d", *values)
-
-    def f32(self, *values: float) -> None:
-        self._align(4)
-        self.b += struct.pack(f"<{len(values)}f", *values)
-
-    def string(self, text: str) -> None:
-        data = text.encode()
-        self.u32(len(data) + 1)
-        self.b += data
-        self.b.append(0)
-
-    def f64_seq(self, values: list[float]) -> None:
-        self.u32(len(values))
-        if values:
-            self.f64(*values)
-
-    def header(self, t_ns: int, frame: str) -> None:
-        self._align(4)
-        self.b += _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
-        self.string(frame)
-
-
-_ZEROS36 = (0.0,) * 36
-_INFRARED = 1  # sensor_msgs/Range.INFRARED
-
-
-def _pose_covariance(cov: np.ndarray) -> tuple[float, ...]:
-    """(3, 3) covariance of (x, y, yaw) as ROS's row-major 6 × 6 of (x, y, z, roll, pitch, yaw)."""
-    out = np.zeros((6, 6))
-    idx = np.array([0, 1, 5])
-    out[np.ix_(idx, idx)] = cov
-    return tuple(out.reshape(-1).tolist())
-
-
-def cdr_clock(t_ns: int) -> bytes:
-    """``rosgraph_msgs/Clock``."""
-    return _ENCAPSULATION + _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
-
-
-def cdr_tf(transforms: list[tuple[int, str, str, tuple, tuple]]) -> bytes:
-    """``tf2_msgs/TFMessage`` of (stamp, parent, child, (x, y, z), (qx, qy, qz, qw))."""
-    c = _Cdr()
-    c.u32(len(transforms))
-    for t_ns, parent, child, xyz, q in transforms:
-        c.header(t_ns, parent)
-        c.string(child)
-        c.f64(*xyz, *q)
-    return bytes(c.b)
-
-
-def cdr_odometry(
-    t_ns: int,
-    frame: str,
-    child: str,
-    pose: tuple[float, float, float],
-    cov: tuple[float, ...],
-    v: float,
-    w: float,
-) -> bytes:
-    """``nav_msgs/Odometry`` of a planar pose (x, y, yaw), its 6 × 6 covariance, v and ω."""
-    c = _Cdr()
-    c.header(t_ns, frame)
-    c.string(child)
-    c.f64(pose[0], pose[1], 0.0, *_yaw_quat(pose[2]))
-    c.f64(*cov)
-    c.f64(v, 0.0, 0.0, 0.0, 0.0, w)
-    c.f64(*_ZEROS36)
-    return bytes(c.b)
-
-
-def cdr_twist_stamped(t_ns: int, frame: str, v: float, w: float) -> bytes:
-    """``geometry_msgs/TwistStamped`` of v (along x) and ω (about z)."""
-    c = _Cdr()
-    c.header(t_ns, frame)
-    c.f64(v, 0.0, 0.0, 0.0, 0.0, w)
-    return bytes(c.b)
-
-
-def cdr_joint_state(
-    t_ns: int, frame: str, joints: tuple[str, ...], position: list[float], velocity: list[float]
-) -> bytes:
-    """``sensor_msgs/JointState`` with positions and velocities (no efforts)."""
-    c = _Cdr()
-    c.header(t_ns, frame)
-    c.u32(len(joints))
-    for name in joints:
-        c.string(name)
-    c.f64_seq(position)
-    c.f64_seq(velocity)
-    c.f64_seq([])
-    return bytes(c.b)
-
-
-_SPHERE_LIST = 7  # visualization_msgs/Marker.SPHERE_LIST
-
-
-def cdr_sphere_lists(
-    t_ns: int,
-    frame: str,
-    lists: list[tuple[str, list[tuple[float, float, float]], float, tuple, str]],
-) -> bytes:
-    """``visualization_msgs/MarkerArray`` of SPHERE_LIST markers (id 0, action ADD).
-
-    Args:
-        t_ns: the stamp.
-        frame: the markers' frame.
-        lists: per marker (namespace, points, sphere diameter, (r, g, b, a), text).
-    """
-    c = _Cdr()
-    c.u32(len(lists))
-    for ns, points, size, rgba, text in lists:
-        c.header(t_ns, frame)
-        c.string(ns)
-        c.u32(0)  # id
-        c.b += struct.pack("<ii", _SPHERE_LIST, 0)  # type, action ADD (aligned: after an int)
-        c.f64(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # pose
-        c.f64(size, size, size)  # scale
-        c.f32(*rgba)
-        c.u32(0)  # lifetime.sec
-        c.u32(0)  # lifetime.nanosec
-        c.u8(0)  # frame_locked
-        c.u32(len(points))
-        for p in points:
-            c.f64(*p)
-        c.u32(0)  # colors
-        c.string("")  # texture_resource
-        c.header(0, "")  # texture: an empty CompressedImage
-        c.string("")
-        c.u32(0)
-        c.u32(0)  # uv_coordinates
-        c.string(text)
-        c.string("")  # mesh_resource
-        c.string("")  # mesh_file.filename
-        c.u32(0)  # mesh_file.data
-        c.u8(0)  # mesh_use_embedded_materials
-    return bytes(c.b)
-
-
-def cdr_range(
-    t_ns: int, frame: str, radiation: int, fov: float, lo: float, hi: float, value: float
-) -> bytes:
-    """``sensor_msgs/Range`` (variance 0)."""
-    c = _Cdr()
-    c.header(t_ns, frame)
-    c.u8(radiation)
-    c.f32(fov, lo, hi, value, 0.0)
-    return bytes(c.b)
-
-
 @dataclass
 class _Conn:
     """A topic's connection and its message type."""
@@ -378,7 +203,7 @@ class BagWriter:
     def __init__(self, path: Path, info: RunInfo, images: str = DEFAULT_IMAGES) -> None:
         if images not in IMAGE_MODES:
             raise ValueError(f"unknown image mode {images!r}; expected one of {IMAGE_MODES}")
-        rosbag2, self.ts, interfaces = _rosbags()
+        rosbag2, self.ts, interfaces = rosbags_modules()
         self.info = info
         self.images = images
         sc = info.scenario
@@ -389,7 +214,7 @@ class BagWriter:
         self._headers: dict[tuple[int, str], Any] = {}
         self._front = names.RANGE_SENSORS.index("range_front")
         self._camera_info: bytearray | None = None
-        self._cov: tuple[float, ...] = _ZEROS36
+        self._cov: tuple[float, ...] = ZEROS36
         self._next_diag_s = 0.0
         self._status = ""
         self._faults = ""
@@ -674,12 +499,12 @@ class BagWriter:
             myaw = yaw - oyaw
             c, sn = math.cos(myaw), math.sin(myaw)
             mx, my = x - (c * ox - sn * oy), y - (sn * ox + c * oy)
-            transforms.append((t_ns, MAP, ODOM, (mx, my, 0.0), _yaw_quat(myaw)))
-        transforms.append((t_ns, ODOM, BASE, (ox, oy, 0.0), _yaw_quat(oyaw)))
-        transforms.append((t_ns, MAP, TRUTH, (s.x_m, s.y_m, 0.0), _yaw_quat(s.yaw_rad)))
+            transforms.append((t_ns, MAP, ODOM, (mx, my, 0.0), yaw_quat(myaw)))
+        transforms.append((t_ns, ODOM, BASE, (ox, oy, 0.0), yaw_quat(oyaw)))
+        transforms.append((t_ns, MAP, TRUTH, (s.x_m, s.y_m, 0.0), yaw_quat(s.yaw_rad)))
         self._raw("/tf", t_ns, cdr_tf(transforms))
         if tick.covariance is not None:
-            self._cov = _pose_covariance(tick.covariance)
+            self._cov = pose_covariance(tick.covariance)
         if e is not None:
             pose = (float(e[0]), float(e[1]), float(e[2]))
             self._raw(
@@ -689,7 +514,7 @@ class BagWriter:
         self._raw(
             TOPIC_TRUTH,
             t_ns,
-            cdr_odometry(t_ns, MAP, TRUTH, truth, _ZEROS36, s.speed_mps, s.yaw_rate_rps),
+            cdr_odometry(t_ns, MAP, TRUTH, truth, ZEROS36, s.speed_mps, s.yaw_rate_rps),
         )
         lc, rc = tick.command
         v_cmd, w_cmd = 0.5 * (lc + rc), (rc - lc) / self.gauge
@@ -697,7 +522,7 @@ class BagWriter:
         # The front rangefinder (the protective stop's); all five are in trajectory.csv. +inf:
         # no return (REP-117).
         value = float(tick.ranges[self._front])
-        rng = cdr_range(t_ns, BASE, _INFRARED, _RANGE_FOV_RAD, 0.0, _RANGE_MAX_M, value)
+        rng = cdr_range(t_ns, BASE, INFRARED, _RANGE_FOV_RAD, 0.0, _RANGE_MAX_M, value)
         self._raw(TOPIC_RANGE, t_ns, rng)
         if tick.frame is not None and self.info.sensor is not None:
             self._write_frame(tick, image)
@@ -722,7 +547,7 @@ class BagWriter:
                 self.ts.serialize_cdr(self.camera_info(0), "sensor_msgs/msg/CameraInfo")
             )
         # The same message every frame but for its stamp, the header's first field.
-        self._camera_info[4:12] = _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+        self._camera_info[4:12] = I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
         self._raw(TOPIC_CAMERA_INFO, t_ns, bytes(self._camera_info))
         if image is not None and self.images == "raw":
             h, w = image.shape[:2]
@@ -837,287 +662,3 @@ class BagWriter:
         self.writer = None
         if self._error is not None:
             raise self._error
-
-
-# --- reading a bag (agvsim replay) -------------------------------------------------------------
-
-IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
-ODOMETRY_TYPES = ("sensor_msgs/msg/JointState", "nav_msgs/msg/Odometry")
-_COLOUR_ENCODINGS = {"rgb8": cv2.COLOR_RGB2BGR, "bgr8": None}  # → BGR (None: as it is)
-
-
-@dataclass(frozen=True)
-class BagTopics:
-    """The topics ``agvsim replay`` reads (agvsim's names by default).
-
-    Attributes:
-        image: ``sensor_msgs/Image`` (rgb8, bgr8) or ``CompressedImage`` (PNG, JPEG); when it is
-            absent and ``<image>/compressed`` is there, that (image_transport's name).
-        camera_info: ``sensor_msgs/CameraInfo`` (optional: without it the scenario's camera).
-        odometry: ``sensor_msgs/JointState`` with the two tracks' speeds (m/s) or
-            ``nav_msgs/Odometry`` (its twist's v and ω, split over the tracks by the gauge).
-        truth: ``nav_msgs/Odometry`` of the ground truth (optional).
-        joints: the (left, right) track joints' names in the JointState.
-    """
-
-    image: str = TOPIC_IMAGE
-    camera_info: str = TOPIC_CAMERA_INFO
-    odometry: str = TOPIC_JOINTS
-    truth: str = TOPIC_TRUTH
-    joints: tuple[str, str] = TRACK_JOINTS
-
-
-@dataclass
-class CameraInfoSeen:
-    """The first ``CameraInfo`` of a bag: what replaces the scenario's camera.
-
-    Attributes:
-        width, height: the image size.
-        distortion_model: ``equidistant`` (or one of agvsim's lens models).
-        k: (9,) the camera matrix, row-major.
-        d: the distortion coefficients.
-    """
-
-    width: int
-    height: int
-    distortion_model: str
-    k: list[float]
-    d: list[float]
-
-
-@dataclass
-class BagContents:
-    """What :func:`read_bag` found: everything but the images, which :func:`bag_images` streams.
-
-    Attributes:
-        path: the bag (a rosbag2 directory or an ``.mcap`` file).
-        topics: every topic's message type.
-        image_topic: the image topic used and its type.
-        image_stamps: the images' header stamps (ns), in the bag's order.
-        camera_info: the first CameraInfo, or None.
-        odometry: (stamp ns, left m/s, right m/s) per reading, by stamp.
-        truth: (stamp ns, x, y, yaw) of the ground truth, by stamp (empty: none).
-        custom: the bag's ``custom_data`` (an agvsim bag's scenario, seed and sensor).
-    """
-
-    path: Path
-    topics: dict[str, str]
-    image_topic: tuple[str, str]
-    image_stamps: list[int]
-    camera_info: CameraInfoSeen | None
-    odometry: list[tuple[int, float, float]]
-    truth: list[tuple[int, float, float, float]]
-    custom: dict[str, str]
-
-
-def _stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
-def _open(path: Path) -> Any:
-    """An open rosbags reader, or one line naming the file."""
-    rosbag2, _, _ = _rosbags()
-    try:
-        reader = rosbag2.Reader(path)
-        reader.open()
-    except Exception as e:  # whatever the library raises on a bad file
-        why = f"not a readable rosbag2 or MCAP file ({_first_line(e)})"
-        raise InputError(str(path), "", why) from None
-    return reader
-
-
-def _custom(reader: Any) -> dict[str, str]:
-    """A rosbag2 directory's ``custom_data`` (a bare MCAP file has none)."""
-    metadata = getattr(reader.storage, "metadata", None)
-    custom = getattr(metadata, "custom", None)
-    return {str(k): str(v) for k, v in (custom or {}).items()}
-
-
-def _image_topic(found: dict[str, str], topics: BagTopics, src: str) -> str:
-    """The image topic to read (``<image>/compressed`` when only that is there), checked."""
-    image = topics.image
-    if image not in found and f"{image}/compressed" in found:
-        image = f"{image}/compressed"
-    if image not in found:
-        there = ", ".join(sorted(found))
-        raise InputError(src, image, f"no such topic in the bag (topics: {there})")
-    if found[image] not in IMAGE_TYPES:
-        raise InputError(src, image, f"is {found[image]}, not an image topic")
-    odo = topics.odometry
-    if odo not in found:
-        raise InputError(src, odo, "no such topic in the bag: the EKF needs the odometry")
-    if found[odo] not in ODOMETRY_TYPES:
-        raise InputError(src, odo, f"is {found[odo]}, expected {' or '.join(ODOMETRY_TYPES)}")
-    return image
-
-
-def _first_line(e: BaseException) -> str:
-    text = str(e).strip().splitlines()
-    return f"{type(e).__name__}: {text[0]}" if text else type(e).__name__
-
-
-def _yaw(q: Any) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def read_bag(path: Path, topics: BagTopics, gauge_m: float) -> BagContents:
-    """Reads a bag's camera info, odometry and ground truth, and finds its images.
-
-    Args:
-        path: a rosbag2 directory or an ``.mcap`` file.
-        topics: the topic names.
-        gauge_m: the odometry's effective gauge (to split an Odometry twist over the tracks).
-
-    Raises:
-        InputError: one line naming the bag and the topic or what is wrong: an unreadable file,
-            a missing image or odometry topic, no images, a topic of the wrong type.
-    """
-    _, ts, _ = _rosbags()
-    src = str(path)
-    reader = _open(path)
-    try:
-        found = {c.topic: c.msgtype for c in reader.connections}
-        image = _image_topic(found, topics, src)
-        wanted = {topics.camera_info, topics.odometry, topics.truth, image}
-        conns = [c for c in reader.connections if c.topic in wanted]
-        info: CameraInfoSeen | None = None
-        odometry: list[tuple[int, float, float]] = []
-        truth: list[tuple[int, float, float, float]] = []
-        stamps: list[int] = []
-        left_name, right_name = topics.joints
-        try:
-            for conn, _, raw in reader.messages(connections=conns):
-                if conn.topic == image:
-                    stamps.append(_image_stamp(raw, conn.msgtype, ts))
-                    continue
-                msg = ts.deserialize_cdr(raw, conn.msgtype)
-                if conn.topic == topics.camera_info and conn.msgtype.endswith("CameraInfo"):
-                    if info is None:
-                        info = CameraInfoSeen(
-                            int(msg.width),
-                            int(msg.height),
-                            str(msg.distortion_model),
-                            [float(v) for v in msg.k],
-                            [float(v) for v in msg.d],
-                        )
-                elif conn.topic == topics.odometry:
-                    odometry.append(
-                        _reading(
-                            msg, conn.msgtype, left_name, right_name, gauge_m, src, topics.odometry
-                        )
-                    )
-                elif conn.topic == topics.truth and conn.msgtype.endswith("Odometry"):
-                    p = msg.pose.pose
-                    truth.append(
-                        (_stamp(msg), float(p.position.x), float(p.position.y), _yaw(p.orientation))
-                    )
-        except InputError:
-            raise
-        except Exception as e:  # a message that cannot be read
-            raise InputError(
-                src, "", f"cannot read the bag's messages ({_first_line(e)})"
-            ) from None
-        custom = _custom(reader)
-    finally:
-        reader.close()
-    if not stamps:
-        raise InputError(src, image, "the bag has no images on this topic")
-    if not odometry:
-        raise InputError(src, topics.odometry, "the bag has no odometry on this topic")
-    odometry.sort(key=lambda r: r[0])
-    truth.sort(key=lambda r: r[0])
-    return BagContents(path, found, (image, found[image]), stamps, info, odometry, truth, custom)
-
-
-def _image_stamp(raw: bytes, msgtype: str, ts: Any) -> int:
-    # Only the header is needed here: the images themselves are decoded once, in bag_images.
-    return _stamp(ts.deserialize_cdr(raw, msgtype))
-
-
-def _reading(
-    msg: Any, msgtype: str, left: str, right: str, gauge_m: float, src: str, topic: str
-) -> tuple[int, float, float]:
-    if msgtype.endswith("JointState"):
-        joint_names = list(msg.name)
-        if left not in joint_names or right not in joint_names:
-            raise InputError(
-                src,
-                topic,
-                f"no joints {left!r} and {right!r} (it has {', '.join(joint_names) or 'none'})",
-            )
-        v = msg.velocity
-        if len(v) != len(joint_names):
-            raise InputError(src, topic, "its velocities do not match its joints")
-        return _stamp(msg), float(v[joint_names.index(left)]), float(v[joint_names.index(right)])
-    v, w = float(msg.twist.twist.linear.x), float(msg.twist.twist.angular.z)
-    return _stamp(msg), v - 0.5 * w * gauge_m, v + 0.5 * w * gauge_m
-
-
-def bag_images(contents: BagContents) -> Any:
-    """Yields (stamp ns, (H, W, 3) uint8 RGB image) of the bag's image topic, in bag order.
-
-    Raises:
-        InputError: an image that is not in colour (mono: the colour recogniser cannot work),
-            an encoding or format it cannot decode, a message that cannot be read.
-    """
-    _, ts, _ = _rosbags()
-    src = str(contents.path)
-    topic, msgtype = contents.image_topic
-    reader = _open(contents.path)
-    try:
-        conns = [c for c in reader.connections if c.topic == topic]
-        messages = reader.messages(connections=conns)
-        while True:
-            try:
-                item = next(messages, None)
-                msg = None if item is None else ts.deserialize_cdr(item[2], msgtype)
-            except Exception as e:  # the file or a message that cannot be read
-                raise InputError(src, topic, f"cannot read an image ({_first_line(e)})") from None
-            if msg is None:
-                return
-            yield _stamp(msg), _decode(msg, msgtype, src, topic)
-    finally:
-        reader.close()
-
-
-def _decode(msg: Any, msgtype: str, src: str, topic: str) -> np.ndarray:
-    if msgtype.endswith("CompressedImage"):
-        fmt = str(msg.format).lower()
-        if "mono" in fmt or "8uc1" in fmt or "16uc1" in fmt:
-            raise InputError(
-                src,
-                topic,
-                f"format {msg.format!r}: a mono image (the colour recogniser needs colour)",
-            )
-        bgr = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-        if bgr is None:
-            raise InputError(
-                src, topic, f"cannot decode a compressed image (format {msg.format!r})"
-            )
-        if bgr.ndim == 2 or bgr.shape[2] == 1:
-            raise InputError(src, topic, "a mono image (the colour recogniser needs colour)")
-        if bgr.dtype != np.uint8:
-            raise InputError(src, topic, f"{bgr.dtype} pixels: expected 8 bits per channel")
-        if bgr.shape[2] == 4:
-            bgr = cv2.cvtColor(bgr, cv2.COLOR_BGRA2BGR)
-        # image_transport's "rgb8; png compressed rgb8": the codec's channels are RGB already.
-        if fmt.startswith("rgb8") and "compressed rgb8" in fmt:
-            return bgr
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-    enc = str(msg.encoding).lower()
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    if enc in ("mono8", "mono16", "8uc1", "16uc1"):
-        raise InputError(
-            src,
-            topic,
-            f"encoding {msg.encoding!r}: a mono image (the colour recogniser needs colour)",
-        )
-    if enc not in ("rgb8", "bgr8"):
-        raise InputError(
-            src, topic, f"encoding {msg.encoding!r}: expected rgb8 or bgr8 (or a compressed image)"
-        )
-    data = np.asarray(msg.data, dtype=np.uint8)
-    if step < 3 * w or data.size < step * h:
-        raise InputError(src, topic, f"an image of {data.size} bytes for {w}x{h} at step {step}")
-    img = data[: step * h].reshape(h, step)[:, : 3 * w].reshape(h, w, 3)
-    return np.ascontiguousarray(img) if enc == "rgb8" else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
