@@ -35,6 +35,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_envs.py
 	$(PY) benchmarks/bench_soak.py
+	$(PY) benchmarks/bench_bag.py
 
 # ruff over all the Python; mypy over the packages that are typed so far (add a folder here, e.g.
 # agvsim/perception, once `mypy` passes on it). Either fails the target on any error.

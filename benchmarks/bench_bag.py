@@ -92,6 +92,11 @@ def _jpeg_difference(scenario_path: str, seconds: float, root: Path) -> None:
 
 
 def main() -> None:
+    try:
+        import rosbags  # noqa: F401 - only whether the extra is there
+    except ImportError:
+        print("bench_bag: needs the extra 'ros' (pip install 'agvsim[ros]'): skipped")
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default=str(REPO / "scenarios" / "paper_corridor.yaml"))
     parser.add_argument("--frames", type=int, default=100, help="ticks kept for part 1")
