@@ -324,7 +324,7 @@ def test_rendered_bag_images_and_camera_info_read_by_mcap(rendered, tmp_path):
     k = len(r.ticks) // 2
     bgr = cv2.imdecode(np.frombuffer(bytes(images[k].data), np.uint8), cv2.IMREAD_COLOR)
     assert np.array_equal(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), r.ticks[k].frame.image)
-    assert images[k].format == "bgr8; png compressed bgr8"
+    assert images[k].format == "png"
     # The camera info is the lens `agvsim render` reports in frame.json.
     assert main(["render", CORRIDOR, "--out", str(tmp_path / "frame")]) == 0
     lens = json.loads((tmp_path / "frame" / "frame.json").read_text())["lens"]

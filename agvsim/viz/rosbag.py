@@ -578,8 +578,9 @@ class BagWriter:
             raise RuntimeError(f"{self.images} encoding failed")
         return self._t("sensor_msgs/msg/CompressedImage")(
             header=self._header(t_ns, OPTICAL),
-            # image_transport's convention: the decoded image's encoding, then the codec's.
-            format=f"bgr8; {self.images} compressed bgr8",
+            # The plain codec name, which Foxglove reads; image_transport takes a format of no
+            # pattern of its own as a bgr8 image, which this is.
+            format=self.images,
             data=buf.reshape(-1),
         )
 
