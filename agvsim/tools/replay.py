@@ -283,7 +283,9 @@ def replay_bag(
     frames = ColumnLog(FRAME_COLUMNS)
     for row in stats.log.rows():  # no ground truth: empty cells, not NaN
         frames.append([None if isinstance(v, float) and math.isnan(v) else v for v in row])
-    perception_summary = stats.summary() if truth else {}
+    # Errors over the frames the ground truth covers (a bag's truth may have gaps).
+    err = [v for v in frames.values("position_err_m") if v is not None]
+    head = [v for v in frames.values("heading_err_rad") if v is not None]
     info = contents.camera_info
     camera_note = (
         f"the bag's CameraInfo on {topics.camera_info} ({info.distortion_model}, "
@@ -312,9 +314,12 @@ def replay_bag(
         "relocalisations": relocalisations,
         "localisation_lost_ticks": lost_ticks,
         "ground_truth": bool(truth),
-        "localisation_rms_m": perception_summary.get("localisation_rms_m"),
-        "localisation_max_m": perception_summary.get("localisation_max_m"),
-        "localisation_heading_rms_deg": perception_summary.get("localisation_heading_rms_deg"),
+        "frames_with_ground_truth": len(err),
+        "localisation_rms_m": math.sqrt(sum(e * e for e in err) / len(err)) if err else None,
+        "localisation_max_m": max(err) if err else None,
+        "localisation_heading_rms_deg": (
+            math.degrees(math.sqrt(sum(h * h for h in head) / len(head))) if head else None
+        ),
         "wall_time_s": wall,
     }
     return ReplayResult(summary, frames, estimates, replayed)
