@@ -35,6 +35,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_envs.py
 	$(PY) benchmarks/bench_soak.py
+	$(PY) benchmarks/bench_bag.py
 
 # ruff over all the Python; mypy over the packages that are typed so far (add a folder here, e.g.
 # agvsim/perception, once `mypy` passes on it). Either fails the target on any error.
@@ -63,7 +64,7 @@ TORCH ?= torch==2.13.0
 
 $(VENV)/.installed-dev: pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install --quiet '$(TORCH)'
-	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl,postgres]'
+	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl,postgres,ros]'
 	touch $@ $(VENV)/.installed
 
 # Headless rendering needs Mesa's EGL (llvmpipe on CPU machines). Install it when missing and we are

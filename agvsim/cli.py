@@ -34,6 +34,18 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_bag_options(p: argparse.ArgumentParser, text: str) -> None:
+    p.add_argument("--bag", action="store_true", help=text)
+    p.add_argument(
+        "--bag-images",
+        choices=("raw", "png", "jpeg", "none"),
+        default="jpeg",
+        help="the bag's camera images: sensor_msgs/Image rgb8, CompressedImage png (lossless) "
+        "or jpeg (quality 90; the default: cheap enough to keep a rendered run near its speed), "
+        "or none",
+    )
+
+
 def _add_backend_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output directory (re-running resumes)")
     p.add_argument("--seeds", type=int, default=1, help="runs per point: seed, seed+1, ...")
@@ -103,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(if none listens there, the run still writes its files and exits 1)",
     )
     run.add_argument("--video", action="store_true", help="write fisheye.mp4 (rendered sensor)")
+    _add_bag_options(run, "write bag/: the run as a ROS 2 bag (MCAP; extra 'ros'; docs/ros2.md)")
     _add_scenario_options(run)
     run.set_defaults(func=commands.cmd_run)
 
@@ -190,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="off",
         help="save one Rerun recording per run (own recording id)",
     )
+    _add_bag_options(sweep, "write one ROS 2 bag per run under bags/ (extra 'ros'; docs/ros2.md)")
     _add_scenario_options(sweep)
     sweep.set_defaults(func=commands.cmd_sweep)
 
@@ -249,6 +263,57 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario_options(bud)
     bud.set_defaults(func=commands.cmd_budget)
+
+    rep = sub.add_parser(
+        "replay",
+        help="run the on-board computer open loop on a ROS 2 bag's images and odometry "
+        "(extra 'ros'; docs/ros2.md)",
+    )
+    rep.add_argument("bag", help="a rosbag2 directory or an .mcap file")
+    rep.add_argument(
+        "--scenario", required=True, help="scenario YAML file: the landmark map and the camera"
+    )
+    rep.add_argument("--out", required=True, help="output directory")
+    rep.add_argument(
+        "--image-topic",
+        default="/camera/image_raw",
+        help="sensor_msgs/Image (rgb8, bgr8) or CompressedImage (png, jpeg); <topic>/compressed "
+        "when only that is there",
+    )
+    rep.add_argument(
+        "--camera-info-topic",
+        default="/camera/camera_info",
+        help="sensor_msgs/CameraInfo; when the bag has it, it replaces the scenario's camera",
+    )
+    rep.add_argument(
+        "--odom-topic",
+        default="/joint_states",
+        help="the track odometry: sensor_msgs/JointState (track speeds, m/s) or nav_msgs/Odometry",
+    )
+    rep.add_argument(
+        "--joints",
+        default="left_track,right_track",
+        metavar="LEFT,RIGHT",
+        help="the track joints' names in the JointState",
+    )
+    rep.add_argument(
+        "--truth-topic",
+        default="/ground_truth/odom",
+        help="nav_msgs/Odometry of the ground truth, if the bag has one (errors against it)",
+    )
+    rep.add_argument(
+        "--seed",
+        type=int,
+        help="perception's seed (default: the bag's agvsim seed, else the scenario's)",
+    )
+    rep.add_argument(
+        "--rerun",
+        choices=("off", "save"),
+        default="off",
+        help="save replay.rrd: the frames, what perception saw and the estimate, for Rerun",
+    )
+    _add_scenario_options(rep)
+    rep.set_defaults(func=commands.cmd_replay)
 
     schema = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     schema.add_argument("--out", help="write to this file instead of standard output")

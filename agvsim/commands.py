@@ -40,6 +40,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from agvsim.viz.rerun import viewer_address
 
         viewer_address(args.rerun_connect)
+    if args.bag:
+        from agvsim.viz.rosbag import ros_available
+
+        ros_available()  # a missing extra is said before the run, not after it
     replaced = check_output_dir(out, RUN_MARKER_FILES, "run")
     recorders = []
     with atomic_output_dir(out, RUN_MARKER_FILES, "run") as tmp:
@@ -61,6 +65,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             from agvsim.viz.video import FisheyeVideo
 
             observers.append(lambda info: FisheyeVideo(tmp / "fisheye.mp4", info))
+        if args.bag:
+            from agvsim.viz.rosbag import BagWriter
+
+            observers.append(lambda info: BagWriter(tmp / "bag", info, args.bag_images))
         result = run_scenario(
             scenario,
             sensor=sensor,
@@ -85,6 +93,54 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``agvsim replay``: the on-board computer on a ROS 2 bag, its files in ``--out``."""
+    from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
+    from agvsim.scenario import load_scenario
+    from agvsim.viz.bag_reader import BagTopics
+    from agvsim.viz.rosbag import ros_available
+
+    ros_available()
+    scenario = load_scenario(args.scenario, args.overrides)
+    if not Path(args.bag).exists():
+        raise InputError(args.bag, "", "no such bag (a rosbag2 directory or an .mcap file)")
+    joints = [j.strip() for j in args.joints.split(",")]
+    if len(joints) != 2 or not all(joints):
+        raise InputError(args.joints, "--joints", "expected two names: LEFT,RIGHT")
+    from agvsim.tools.replay import REPLAY_MARKER_FILES, replay_bag, write_replay_files
+
+    out = Path(args.out)
+    replaced = check_output_dir(out, REPLAY_MARKER_FILES, "replay")
+    topics = BagTopics(
+        image=args.image_topic,
+        camera_info=args.camera_info_topic,
+        odometry=args.odom_topic,
+        truth=args.truth_topic,
+        joints=(joints[0], joints[1]),
+    )
+    with atomic_output_dir(out, REPLAY_MARKER_FILES, "replay") as tmp:
+        result = replay_bag(
+            Path(args.bag),
+            scenario,
+            topics=topics,
+            seed=args.seed,
+            progress=sys.stderr.isatty(),
+            rerun=tmp / "replay.rrd" if args.rerun == "save" else None,
+        )
+        write_replay_files(result, tmp)
+    s = result.summary
+    errors = ""
+    if s["localisation_rms_m"] is not None:
+        errors = (
+            f", localisation RMS {s['localisation_rms_m'] * 1000:.1f} mm against the ground truth"
+        )
+    print(
+        f"{out}{replaced_note(replaced)}: {s['frames']} frames at {s['frame_rate_hz']:.2f} Hz, "
+        f"{s['frames'] - s['frames_without_fix']} with a fix{errors}; {s['camera']}"
+    )
     return 0
 
 
@@ -227,6 +283,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from agvsim.tools.sweep import RESULTS, SPEC, parse_grids, run_sweep
 
     parse_grids(args.grid)  # bad or repeated grids are refused before anything else
+    if args.bag:
+        from agvsim.viz.rosbag import ros_available
+
+        ros_available()
     out = Path(args.out)
     check_output_dir(out, (SPEC, RESULTS), "sweep")  # its own earlier output is resumed
     rows = run_sweep(
@@ -240,6 +300,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         backend_name=args.backend,
         address=args.address,
         rerun=args.rerun == "save",
+        bag=args.bag_images if args.bag else None,
     )
     failed = sum(r.get("status") != "ok" for r in rows)
     print(f"{out / RESULTS}: {len(rows)} runs, {failed} failed")

@@ -23,6 +23,7 @@ from agvsim.onboard import OnboardComputer, PidTerms
 from agvsim.perception.lens import Lens
 from agvsim.perception_setup import build_perception, renew_perception
 from agvsim.plant import reality
+from agvsim.plant.camera import body_from_camera
 from agvsim.plant.plant import Plant
 from agvsim.plant.randomisation import WorldDraw
 from agvsim.plant.sensing import SENSORS
@@ -109,6 +110,8 @@ class RunInfo:
         sensor: ``rendered``, ``analytic`` or None.
         ceiling_plane: (lens, ceiling plane height above the lens in m) as calibrated on
             board, or None without perception.
+        body_from_camera: (4, 4) the camera's true mount: its OpenCV-style frame in the body
+            frame (:func:`agvsim.plant.camera.body_from_camera`), or None.
     """
 
     scenario: Scenario
@@ -116,6 +119,7 @@ class RunInfo:
     beacons: list[InstalledBeacon]
     sensor: str | None
     ceiling_plane: tuple[Lens, float] | None
+    body_from_camera: np.ndarray | None = None
 
 
 def end_of_run(
@@ -197,7 +201,12 @@ class Loop:
         self.score = score
         self.stats = PerceptionStats()
         self.info = RunInfo(
-            scenario, self.plant.world, self.plant.beacons, sensor, self.onboard.ceiling_plane()
+            scenario,
+            self.plant.world,
+            self.plant.beacons,
+            sensor,
+            self.onboard.ceiling_plane(),
+            body_from_camera=body_from_camera(self.plant.model),
         )
         self.path = planned_path(scenario)
         self.period = plan.control_period_s
@@ -342,7 +351,14 @@ class Loop:
             plant.mount_sensor(sensor, detector_rng)
         self.onboard = OnboardComputer(self.plan, perception)
         self.stats = PerceptionStats()
+        # The mount is the model's: a world rewritten in place keeps it (and a reset its speed).
+        mount = self.info.body_from_camera if rewritten else body_from_camera(plant.model)
         self.info = RunInfo(
-            self.scenario, plant.world, plant.beacons, sensor, self.onboard.ceiling_plane()
+            self.scenario,
+            plant.world,
+            plant.beacons,
+            sensor,
+            self.onboard.ceiling_plane(),
+            body_from_camera=mount,
         )
         self._k = 0

@@ -205,7 +205,7 @@ def test_fault_windows_answer_as_the_faults_do_at_any_time():
     loop.close()
 
 
-# --- the run, resolved once ------------------------------------------------------------------------
+# --- the run, resolved once ---------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(("sensor", "profile"), [("analytic", "fast"), ("rendered", "reference")])
