@@ -13,8 +13,9 @@ reference 2 ms    today's physics exactly: the track speeds written into the tra
 fast      8 ms    the mean of the exact track speeds over the tick written once, then
                   ``mj_step(m, d, n)``; ``impratio`` 2 instead of the scene's 10; a tick in
                   which the track speeds differ by more than 0.3 m/s (a spot turn, a sharp
-                  arc) takes 4 ms steps. The default of the analytic sensor and of physics
-                  alone (sweeps, tuning, the Gym envs).
+                  arc) takes 4 ms steps; the pipeline stages no world uses are skipped
+                  (:data:`UNUSED_STAGES`: no result changes). The default of the analytic
+                  sensor and of physics alone (sweeps, tuning, the Gym envs).
 ========= ======= ====================================================================
 
 Why these settings (measured with ``benchmarks/bench_profiles.py`` and the commands of
@@ -101,6 +102,13 @@ class PhysicsProfile:
             no step of its own.
         fine_above_mps: the track-speed difference (m/s, the tick's mean speeds) above which a
             tick takes ``fine_step_s``.
+        options: further MuJoCo options, (name, value) pairs set on the world's ``mjOption``
+            by name (``cone``, ``iterations``, ``tolerance``, ...; enum values as their ints);
+            empty keeps the scene's. (``benchmarks/bench_contact_settings.py`` tries them.)
+        fine_options: MuJoCo options as ``options`` that the ticks at ``fine_step_s`` take
+            instead (the other ticks take back the world's).
+        disable: ``mujoco.mjtDisableBit`` names of pipeline stages to switch off, for stages
+            the world never uses (they then change no result, bit for bit).
     """
 
     name: str
@@ -109,11 +117,31 @@ class PhysicsProfile:
     impratio: float | None = None
     fine_step_s: float | None = None
     fine_above_mps: float = math.inf
+    options: tuple[tuple[str, float], ...] = ()
+    fine_options: tuple[tuple[str, float], ...] = ()
+    disable: tuple[str, ...] = ()
 
 
 REFERENCE = PhysicsProfile("reference", 0.002, per_tick=False)
+# Stages no world of agvsim uses: equality constraints, joint limits, friction loss, actuators
+# (the tracks are surface velocities), islands (one tree: the AGV) and the midphase (its pruning
+# finds the same pairs here). Skipping them changes no result (tests/test_profiles.py).
+UNUSED_STAGES = (
+    "mjDSBL_EQUALITY",
+    "mjDSBL_LIMIT",
+    "mjDSBL_FRICTIONLOSS",
+    "mjDSBL_ACTUATION",
+    "mjDSBL_ISLAND",
+    "mjDSBL_MIDPHASE",
+)
 FAST = PhysicsProfile(
-    "fast", 0.008, per_tick=True, impratio=2.0, fine_step_s=0.004, fine_above_mps=0.3
+    "fast",
+    0.008,
+    per_tick=True,
+    impratio=2.0,
+    fine_step_s=0.004,
+    fine_above_mps=0.3,
+    disable=UNUSED_STAGES,
 )
 PROFILES = {p.name: p for p in (REFERENCE, FAST)}
 

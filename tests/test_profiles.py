@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
 
 from agvsim import constants as names
+from agvsim import timing
 from agvsim.loop import Loop
 from agvsim.plant.sim import Simulation
 from agvsim.scenario import load_scenario
@@ -208,3 +211,63 @@ def test_paper_corridor_meets_its_bar_on_fast():
     assert s["cross_track_max_after_5s_m"] <= 0.05
     assert s["localisation_rms_m"] <= 0.02
     assert s["mujoco_warnings"] == {}
+
+
+# --- the fast profile's skipped stages ----------------------------------------------------------
+
+
+def _contact_cases() -> dict[str, object]:
+    """Worlds that exercise every contact: the hull against an obstacle and a wall, the mast."""
+    box = {"position_m": [2.5, 0.1], "size_m": [0.4, 0.4, 0.5]}
+    return {
+        "obstacle": manual_scenario([(0.0, 0.6, 0.6)], timing={"profile": "fast"}, obstacles=[box]),
+        "wall": manual_scenario(
+            [(0.0, 0.6, 0.6)], timing={"profile": "fast"}, corridor={"length_m": 4.0}
+        ),
+        "realistic": load_scenario(SCENARIOS / "paper_realistic.yaml", ["timing.profile=fast"]),
+    }
+
+
+@pytest.mark.parametrize("case", ["obstacle", "wall", "realistic"])
+def test_the_skipped_stages_change_no_result(case, monkeypatch):
+    """FAST's ``disable`` (stages no world uses) leaves every step as it was, bit for bit."""
+    assert FAST.disable
+    commands = [(0.6, 0.6)] * 100 + [(-0.4, 0.4)] * 30 + [(0.3, 0.8)] * 30 + [(0.6, 0.6)] * 40
+    runs = []
+    for profile in (FAST, dataclasses.replace(FAST, disable=())):
+        monkeypatch.setitem(timing.PROFILES, "fast", profile)
+        sim = Simulation(_contact_cases()[case], np.random.default_rng(0))
+        run = []
+        for command in commands:
+            sim.step(*command)
+            run.append(
+                (sim.data.qpos.copy(), sim.data.qvel.copy(), sim.data.sensordata.copy())
+                + (sim.data.ncon, sim.blocking_contact())
+            )
+        runs.append((run, sim.model.opt.disableflags, sim.warnings()))
+    (with_flags, flags, warnings), (without, plain, _) = runs
+    assert flags != plain and warnings == {}
+    assert case == "realistic" or any(tick[4] for tick in with_flags)  # the hull touched
+    for a, b in zip(with_flags, without, strict=True):
+        assert all(np.array_equal(x, y) for x, y in zip(a[:3], b[:3], strict=True))
+        assert a[3:] == b[3:]
+
+
+def test_fine_options_hold_in_fine_ticks_only(monkeypatch):
+    """A profile's ``fine_options`` (benchmarks/bench_contact_settings.py tries them)."""
+    pyramidal = int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
+    profile = dataclasses.replace(FAST, fine_options=(("cone", pyramidal), ("impratio", 3.0)))
+    monkeypatch.setitem(timing.PROFILES, "fast", profile)
+    sc = _open_floor("fast")
+    sim = Simulation(sc, np.random.default_rng(0))
+    elliptic = int(mujoco.mjtCone.mjCONE_ELLIPTIC)
+    seen = set()
+    for command in [(0.6, 0.6)] * 5 + [(-0.4, 0.4)] * 10:
+        sim.step(*command)
+        fine = sim.model.opt.timestep == FAST.fine_step_s
+        expected = (pyramidal, 3.0) if fine else (elliptic, FAST.impratio)
+        assert (sim.model.opt.cone, sim.model.opt.impratio) == expected
+        seen.add(fine)
+    assert seen == {True, False}
+    assert sim.reset(sc, np.random.default_rng(0))  # starts on the coarse step's options
+    assert (sim.model.opt.cone, sim.model.opt.impratio) == (elliptic, FAST.impratio)

@@ -154,6 +154,8 @@ class Simulation:
                 fine = abs(v_left - v_right) > self.profile.fine_above_mps
                 n = self._fine_steps if fine else self.steps_per_control
                 opt.timestep = self._fine_step_s if fine else self._step_s
+                for option, coarse_value, fine_value in self._fine_options:
+                    setattr(opt, option, fine_value if fine else coarse_value)
             if n > 1:
                 opt.disableflags = flags | _SENSORS_OFF
                 mujoco.mj_step(m, d, n - 1)
@@ -185,15 +187,20 @@ class Simulation:
         """The finer step of sharp turns (:class:`agvsim.timing.PhysicsProfile`), if any.
 
         The profile's, when the scenario's step is the profile's own and the fine step divides
-        it.
+        the control period.
         """
         profile, step = self.profile, self.model.opt.timestep
         fine = profile.fine_step_s
         own = scenario.timing.physics_step_s in (None, profile.step_s)
-        usable = profile.per_tick and fine is not None and own and divides(step, fine)
+        period = scenario.timing.control_period_s
+        usable = profile.per_tick and fine is not None and own and divides(period, fine)
         self._step_s = step
         self._fine_step_s = fine if usable else step
-        self._fine_steps = round(self.steps_per_control * step / fine) if usable else 0
+        self._fine_steps = round(period / fine) if usable else 0
+        opt = self.model.opt
+        self._fine_options = [
+            (name, getattr(opt, name), value) for name, value in profile.fine_options if usable
+        ]
 
     def set_friction_patches(self, patches: np.ndarray) -> None:
         """Sets the floor's friction patches for this run.
@@ -310,6 +317,8 @@ class Simulation:
         self.profile = PROFILES[scenario.timing.profile]
         m, d = self.model, self.data
         m.opt.timestep = self._step_s  # a sharp turn of the last run may have left the fine one
+        for option, coarse_value, _ in self._fine_options:
+            setattr(m.opt, option, coarse_value)
         for live, pristine in self._pristine:
             np.copyto(live, pristine)
         # The camera sizes the offscreen buffer for its lens (agvsim.plant.camera): as compiled.

@@ -70,9 +70,13 @@ def build_spec(scenario: Scenario) -> tuple[mujoco.MjSpec, WorldInfo]:
     """Builds the MjSpec of the scenario's world (not compiled)."""
     spec = mujoco.MjSpec.from_file(str(names.SCENE_XML))
     spec.option.timestep = physics_step_s(scenario.timing)
-    impratio = profile_of(scenario.timing).impratio
-    if impratio is not None:
-        spec.option.impratio = impratio
+    profile = profile_of(scenario.timing)
+    if profile.impratio is not None:
+        spec.option.impratio = profile.impratio
+    for option, value in profile.options:
+        setattr(spec.option, option, value)
+    for stage in profile.disable:
+        spec.option.disableflags |= int(getattr(mujoco.mjtDisableBit, stage))
     c = scenario.corridor
     half_w = c.width_m / 2.0
     world = spec.worldbody
