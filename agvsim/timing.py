@@ -28,13 +28,41 @@ the identified gauge of the fast physics is 0.9136 m against the reference's 0.9
 turns alone the 8 ms step rocks the body (tilt up to 0.25 degrees, the pads hopping off the
 floor, against 0.05 in the reference), which the camera on its mast turns into localisation
 error (l_turn: 2.9 mm RMS against 2.45): ticks that turn that sharply take 4 ms steps, which
-brings the tilt back to the reference's. Over 8 seeds of paper_corridor, l_turn, obstacle_stop
+bring the tilt most of the way back to the reference's (the largest tilt at the ends of the
+ticks of the two spot turns, ``bench_contact_settings.py``: 0.18 degrees, against 0.33 at 8 ms
+throughout and 0.06 in the reference). Over 8 seeds of paper_corridor, l_turn, obstacle_stop
 and semi_automatic every closed-loop metric of ``fast`` lies within the reference's spread across
 seeds but one: l_turn's maximum cross-track after 5 s, 38.1 mm against 38.8 to 41.6 mm (2 %
 lower). The Fig. 13 pair keeps its verdicts. The physics of a tick takes about a quarter of the
-reference's time (0.47 to 0.49 at the 4 ms this profile used before). Pyramidal cones changed the
-spot-turn rate by -73 % and capsule tracks by +46 % in the prototypes (box tracks): not used.
-The closed-loop figures are in README.md (Physics profiles).
+reference's time (0.47 to 0.49 at the 4 ms this profile used before). The closed-loop figures
+are in README.md (Physics profiles).
+
+Cheaper settings were measured against these bars (``benchmarks/bench_contact_settings.py``, on
+the paper corridor's model; cost as CPU time of a tick over the setting above, interleaved):
+none that changes the physics passes them all, so ``fast`` keeps the physics above and only
+skips the pipeline stages no world uses (:data:`UNUSED_STAGES`): the same runs bit for bit, a
+straight tick 0.88 to 0.92 of the cost, a turning one 0.94 to 0.98. What the others did:
+
+- the pyramidal cone: a turning tick 0.65 to 0.72, but the spot turn +5.6 % and the gauge
+  -3.5 % (``impratio`` 1: +11 %, -8 %; 3: the gentle arc -4.4 %, 0.45 / 0.6 m/s -7.3 %);
+- the pyramidal cone in the 4 ms ticks only, ``impratio`` 2.9 there: every manoeuvre within
+  3.5 % and the gauge +0.09 %, a turning tick 0.65 to 0.75; but only at that value (2.8: the
+  spot turn +4.7 %; 3: the gauge +0.25 %), and off the benchmark it is worse than the above (a
+  0.7 / 0.2 m/s arc +4.5 % against +2.1 %, the gauge on a floor of friction 0.6 +6.2 % against
+  +3.0 %), and in the closed loop over 8 seeds (its own identified gauge) paper_corridor's
+  heading RMS, 3.374 degrees on average, leaves the reference's 3.311 to 3.364;
+- no fine step, or one only above 0.6 m/s: a turning tick 0.47 to 0.52, but the spot turns'
+  tilt 0.33 degrees against 0.18 (the reference: 0.06; the largest at the ends of the ticks)
+  and the gauge -0.22 % (-0.13 %); fine steps above 0.4 m/s, or of 5 ms: the gauge -0.41 %;
+- a 10 ms step (5 ms fine): 0.73 to 0.83 a straight tick, but a manoeuvre off by 9.3 %;
+- the solver: ``tolerance`` 1e-6 or 1e-7, 4 iterations, the Euler integrator: the gauge off by
+  0.19 to 0.65 % (Euler: the gentle arc -5.2 %) for no clear gain; Newton takes about one
+  iteration a step straight and 3 to 4 turning (7 at most), so caps above that (10) change
+  nothing;
+- collision filtering: already as tight as it goes (only pads and floor on bit 1, the hull
+  against walls and obstacles on bit 2; beacons, ceiling, wall objects and visual geoms in
+  neither: :mod:`agvsim.plant.world`, models/agv/agv.xml): deleting every geom that collides
+  with nothing makes a step at most 0.92 (median 1.01) of its cost.
 
 Either way the drive model (lag and acceleration limit, :class:`agvsim.plant.agv.TrackDrive`) runs
 in plain floats at :data:`DRIVE_STEP_S` or finer, so the track speeds in the ground truth are the

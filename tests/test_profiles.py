@@ -271,3 +271,15 @@ def test_fine_options_hold_in_fine_ticks_only(monkeypatch):
     assert seen == {True, False}
     assert sim.reset(sc, np.random.default_rng(0))  # starts on the coarse step's options
     assert (sim.model.opt.cone, sim.model.opt.impratio) == (elliptic, FAST.impratio)
+
+
+def test_a_world_that_uses_a_skipped_stage_is_refused():
+    from agvsim.plant.world import _check_skipped_stages
+
+    limited = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><joint type="hinge" range="-1 1"/><geom size="0.1"/></body>'
+        "</worldbody></mujoco>"
+    )
+    _check_skipped_stages(limited, ("mjDSBL_EQUALITY", "mjDSBL_ISLAND"))  # not used: fine
+    with pytest.raises(RuntimeError, match="mjDSBL_LIMIT"):
+        _check_skipped_stages(limited, FAST.disable)

@@ -241,8 +241,23 @@ def build_model(scenario: Scenario) -> tuple[mujoco.MjModel, WorldInfo]:
     """Compiles the scenario's world; its beacons know their geom ids."""
     spec, info = build_spec(scenario)
     model = spec.compile()
+    _check_skipped_stages(model, profile_of(scenario.timing).disable)
     beacons = [dataclasses.replace(b, geom=model.geom(names.beacon(b.id)).id) for b in info.beacons]
     return model, dataclasses.replace(info, beacons=beacons)
+
+
+def _check_skipped_stages(model: mujoco.MjModel, disabled: tuple[str, ...]) -> None:
+    """Raises if the profile skips a stage the world uses (agvsim.timing.UNUSED_STAGES)."""
+    used = {
+        "mjDSBL_EQUALITY": model.neq > 0,
+        "mjDSBL_LIMIT": bool(model.jnt_limited.any()),
+        "mjDSBL_FRICTIONLOSS": bool(model.dof_frictionloss.any()),
+        "mjDSBL_ACTUATION": model.nu > 0,
+        "mjDSBL_ISLAND": model.ntree > 1,  # more than one kinematic tree (the AGV)
+    }
+    clash = [stage for stage in disabled if used.get(stage, False)]
+    if clash:
+        raise RuntimeError(f"the physics profile skips {clash}, which this world uses")
 
 
 def unnamed_elements(model: mujoco.MjModel) -> list[str]:
