@@ -41,7 +41,10 @@ Cheaper settings were measured against these bars (``benchmarks/bench_contact_se
 the paper corridor's model; cost as CPU time of a tick over the setting above, interleaved):
 none that changes the physics passes them all, so ``fast`` keeps the physics above and only
 skips the pipeline stages no world uses (:data:`UNUSED_STAGES`): the same runs bit for bit, a
-straight tick 0.88 to 0.92 of the cost, a turning one 0.94 to 0.98. What the others did:
+straight tick 0.81 to 0.92 of the cost (71 against 80 µs at best), a turning one 0.90 to 0.98
+(the smallest and the median ratio over two runs of 6 and 15 rounds); no change to be seen in
+a whole analytic run of paper_corridor (its tick is mostly sensor and on-board computer). What
+the others did:
 
 - the pyramidal cone: a turning tick 0.65 to 0.72, but the spot turn +5.6 % and the gauge
   -3.5 % (``impratio`` 1: +11 %, -8 %; 3: the gentle arc -4.4 %, 0.45 / 0.6 m/s -7.3 %);
@@ -59,6 +62,9 @@ straight tick 0.88 to 0.92 of the cost, a turning one 0.94 to 0.98. What the oth
   0.19 to 0.65 % (Euler: the gentle arc -5.2 %) for no clear gain; Newton takes about one
   iteration a step straight and 3 to 4 turning (7 at most), so caps above that (10) change
   nothing;
+- three pads a track instead of five (in the fast world only, at the midpoints of three equal
+  lengths): a tick 0.79 to 0.84, but the yaw rates up to +11 % and the gauge -8.5 %: the pads
+  are the vehicle's contact model, which the two profiles must share;
 - collision filtering: already as tight as it goes (only pads and floor on bit 1, the hull
   against walls and obstacles on bit 2; beacons, ceiling, wall objects and visual geoms in
   neither: :mod:`agvsim.plant.world`, models/agv/agv.xml): deleting every geom that collides

@@ -2,8 +2,8 @@
 
 Each candidate is the fast profile (agvsim.timing.FAST) with a few fields changed: MuJoCo options
 (the cone, ``impratio``, the solver's iterations and tolerance, ``ls_iterations``, disable
-flags), the step, and the fine-step rule of sharp turns. For each it prints, measured in one
-process:
+flags), the step, the fine-step rule of sharp turns, or three pads a track instead of five. For
+each it prints, measured in one process:
   - the open-loop yaw rates of ``bench_profiles.py``'s eleven manoeuvres against the
     reference profile's (the largest relative error, the spot turn's and the gentle arc's);
   - the spot turn's ICR expansion factor χ = ((v_r - v_l) / 0.48 m) / ω;
@@ -53,6 +53,7 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim import timing
+from agvsim.plant import world
 from agvsim.plant.identify import identify
 from agvsim.plant.sim import Simulation
 from agvsim.plant.world import build_spec
@@ -119,6 +120,7 @@ CANDIDATES = [
     variant("fine step above 0.6 m/s", fine_above_mps=0.6),
     variant("no fine step", fine_step_s=None),
     variant("10 ms, 5 ms fine", step_s=0.01, fine_step_s=0.005),
+    ("3 pads a track (fast only)", TODAY),
     variant("pyramidal, tolerance 1e-6", options={"cone": PYRAMIDAL, "tolerance": 1e-6}),
     variant(
         "pyramidal, no fine step, tolerance 1e-6",
@@ -128,9 +130,36 @@ CANDIDATES = [
 ]
 
 
-def with_fast(profile: timing.PhysicsProfile):
-    """Installs ``profile`` as the fast profile (what Simulation and the world builder read)."""
+def with_fast(profile: timing.PhysicsProfile, name: str = "") -> None:
+    """Installs ``profile`` as the fast profile (what Simulation and the world builder read).
+
+    And the pad count of the candidate ``name`` (:data:`PADS`; agv.xml's five otherwise).
+    """
     timing.PROFILES["fast"] = profile
+    count = PADS.get(name, names.TRACK_PADS_PER_SIDE)
+    world.build_spec = _BUILD_SPEC if count == names.TRACK_PADS_PER_SIDE else _three_pads
+    kept = _PAD_NAMES if count == names.TRACK_PADS_PER_SIDE else _KEPT_PADS
+    names.TRACK_LEFT_PADS, names.TRACK_RIGHT_PADS = kept
+
+
+# Fewer pads, in the fast world only (the reference keeps agv.xml's five): pads 0, 2 and 4 kept,
+# moved to the midpoints of three equal lengths of the 0.70 m track.
+PADS = {"3 pads a track (fast only)": 3}
+_BUILD_SPEC = world.build_spec
+_PAD_NAMES = (names.TRACK_LEFT_PADS, names.TRACK_RIGHT_PADS)
+_KEPT_PADS = tuple(tuple(side[i] for i in (0, 2, 4)) for side in _PAD_NAMES)
+
+
+def _three_pads(scenario):
+    spec, info = _BUILD_SPEC(scenario)
+    if scenario.timing.profile == "fast":
+        for side, kept in zip(_PAD_NAMES, _KEPT_PADS, strict=True):
+            for pad in set(side) - set(kept):
+                spec.delete(spec.geom(pad))
+            for pad, x in zip(kept, (-0.7 / 3.0, 0.0, 0.7 / 3.0), strict=True):
+                g = spec.geom(pad)
+                g.pos = [x, g.pos[1], g.pos[2]]
+    return spec, info
 
 
 def open_floor(overrides: list[str]):
@@ -203,7 +232,7 @@ def costs(candidates, rounds: int, ticks: int) -> dict[str, dict[str, list[float
     out = {name: {"straight": [], "turning": []} for name, _ in candidates}
     for _ in range(rounds):
         for name, profile in candidates:
-            with_fast(profile)
+            with_fast(profile, name)
             out[name]["straight"].append(tick_us(STRAIGHT, ticks))
             out[name]["turning"].append(tick_us(TURNING, ticks))
     with_fast(TODAY)
@@ -303,7 +332,7 @@ def main() -> None:
     )
     results = {}
     for name, profile in candidates:
-        with_fast(profile)
+        with_fast(profile, name)
         results[name] = fidelity(fast)
     with_fast(TODAY)
     cost = costs(candidates, args.rounds, args.ticks)
