@@ -41,12 +41,12 @@ Cheaper settings were measured against these bars (``benchmarks/bench_contact_se
 the paper corridor's model; cost as CPU time of a tick over the setting above, interleaved):
 none that changes the physics passes them all, so ``fast`` keeps the physics above and only
 skips the pipeline stages no world uses (:data:`UNUSED_STAGES`): the same runs bit for bit, a
-straight tick 0.81 to 0.92 of the cost (71 against 80 µs at best), a turning one 0.90 to 0.98
-(the smallest and the median ratio over two runs of 6 and 15 rounds); no change to be seen in
+straight tick 0.81 to 0.92 of the cost (68 against 75 µs at best), a turning one 0.90 to 0.98
+(the smallest and the median ratios of three runs of 6 to 15 rounds); no change to be seen in
 a whole analytic run of paper_corridor (its tick is mostly sensor and on-board computer). What
 the others did:
 
-- the pyramidal cone: a turning tick 0.65 to 0.72, but the spot turn +5.6 % and the gauge
+- the pyramidal cone: a turning tick 0.65 to 0.74, but the spot turn +5.6 % and the gauge
   -3.5 % (``impratio`` 1: +11 %, -8 %; 3: the gentle arc -4.4 %, 0.45 / 0.6 m/s -7.3 %);
 - the pyramidal cone in the 4 ms ticks only, ``impratio`` 2.9 there: every manoeuvre within
   3.5 % and the gauge +0.09 %, a turning tick 0.65 to 0.75; but only at that value (2.8: the
@@ -68,7 +68,7 @@ the others did:
 - collision filtering: already as tight as it goes (only pads and floor on bit 1, the hull
   against walls and obstacles on bit 2; beacons, ceiling, wall objects and visual geoms in
   neither: :mod:`agvsim.plant.world`, models/agv/agv.xml): deleting every geom that collides
-  with nothing makes a step at most 0.92 (median 1.01) of its cost.
+  with nothing saves 3 to 8 % of a step at best (0 to 4 % by the median).
 
 Either way the drive model (lag and acceleration limit, :class:`agvsim.plant.agv.TrackDrive`) runs
 in plain floats at :data:`DRIVE_STEP_S` or finer, so the track speeds in the ground truth are the
