@@ -13,8 +13,9 @@ reference 2 ms    today's physics exactly: the track speeds written into the tra
 fast      8 ms    the mean of the exact track speeds over the tick written once, then
                   ``mj_step(m, d, n)``; ``impratio`` 2 instead of the scene's 10; a tick in
                   which the track speeds differ by more than 0.3 m/s (a spot turn, a sharp
-                  arc) takes 4 ms steps. The default of the analytic sensor and of physics
-                  alone (sweeps, tuning, the Gym envs).
+                  arc) takes 4 ms steps; the pipeline stages no world uses are skipped
+                  (:data:`UNUSED_STAGES`: no result changes). The default of the analytic
+                  sensor and of physics alone (sweeps, tuning, the Gym envs).
 ========= ======= ====================================================================
 
 Why these settings (measured with ``benchmarks/bench_profiles.py`` and the commands of
@@ -27,13 +28,47 @@ the identified gauge of the fast physics is 0.9136 m against the reference's 0.9
 turns alone the 8 ms step rocks the body (tilt up to 0.25 degrees, the pads hopping off the
 floor, against 0.05 in the reference), which the camera on its mast turns into localisation
 error (l_turn: 2.9 mm RMS against 2.45): ticks that turn that sharply take 4 ms steps, which
-brings the tilt back to the reference's. Over 8 seeds of paper_corridor, l_turn, obstacle_stop
+bring the tilt most of the way back to the reference's (the largest tilt at the ends of the
+ticks of the two spot turns, ``bench_contact_settings.py``: 0.18 degrees, against 0.33 at 8 ms
+throughout and 0.06 in the reference). Over 8 seeds of paper_corridor, l_turn, obstacle_stop
 and semi_automatic every closed-loop metric of ``fast`` lies within the reference's spread across
 seeds but one: l_turn's maximum cross-track after 5 s, 38.1 mm against 38.8 to 41.6 mm (2 %
 lower). The Fig. 13 pair keeps its verdicts. The physics of a tick takes about a quarter of the
-reference's time (0.47 to 0.49 at the 4 ms this profile used before). Pyramidal cones changed the
-spot-turn rate by -73 % and capsule tracks by +46 % in the prototypes (box tracks): not used.
-The closed-loop figures are in README.md (Physics profiles).
+reference's time (0.47 to 0.49 at the 4 ms this profile used before). The closed-loop figures
+are in README.md (Physics profiles).
+
+Cheaper settings were measured against these bars (``benchmarks/bench_contact_settings.py``, on
+the paper corridor's model; cost as CPU time of a tick over the setting above, interleaved):
+none that changes the physics passes them all, so ``fast`` keeps the physics above and only
+skips the pipeline stages no world uses (:data:`UNUSED_STAGES`): the same runs bit for bit, a
+straight tick 0.81 to 0.92 of the cost (68 against 75 µs at best), a turning one 0.90 to 0.98
+(the smallest and the median ratios of three runs of 6 to 15 rounds); no change to be seen in
+a whole analytic run of paper_corridor (its tick is mostly sensor and on-board computer). What
+the others did:
+
+- the pyramidal cone: a turning tick 0.65 to 0.74, but the spot turn +5.6 % and the gauge
+  -3.5 % (``impratio`` 1: +11 %, -8 %; 3: the gentle arc -4.4 %, 0.45 / 0.6 m/s -7.3 %);
+- the pyramidal cone in the 4 ms ticks only, ``impratio`` 2.9 there: every manoeuvre within
+  3.5 % and the gauge +0.09 %, a turning tick 0.65 to 0.75; but only at that value (2.8: the
+  spot turn +4.7 %; 3: the gauge +0.25 %), and off the benchmark it is worse than the above (a
+  0.7 / 0.2 m/s arc +4.5 % against +2.1 %, the gauge on a floor of friction 0.6 +6.2 % against
+  +3.0 %), and in the closed loop over 8 seeds (its own identified gauge) paper_corridor's
+  heading RMS, 3.374 degrees on average, leaves the reference's 3.311 to 3.364;
+- no fine step, or one only above 0.6 m/s: a turning tick 0.47 to 0.52, but the spot turns'
+  tilt 0.33 degrees against 0.18 (the reference: 0.06; the largest at the ends of the ticks)
+  and the gauge -0.22 % (-0.13 %); fine steps above 0.4 m/s, or of 5 ms: the gauge -0.41 %;
+- a 10 ms step (5 ms fine): 0.73 to 0.83 a straight tick, but a manoeuvre off by 9.3 %;
+- the solver: ``tolerance`` 1e-6 or 1e-7, 4 iterations, the Euler integrator: the gauge off by
+  0.19 to 0.65 % (Euler: the gentle arc -5.2 %) for no clear gain; Newton takes about one
+  iteration a step straight and 3 to 4 turning (7 at most), so caps above that (10) change
+  nothing;
+- three pads a track instead of five (in the fast world only, at the midpoints of three equal
+  lengths): a tick 0.79 to 0.84, but the yaw rates up to +11 % and the gauge -8.5 %: the pads
+  are the vehicle's contact model, which the two profiles must share;
+- collision filtering: already as tight as it goes (only pads and floor on bit 1, the hull
+  against walls and obstacles on bit 2; beacons, ceiling, wall objects and visual geoms in
+  neither: :mod:`agvsim.plant.world`, models/agv/agv.xml): deleting every geom that collides
+  with nothing saves 3 to 8 % of a step at best (0 to 4 % by the median).
 
 Either way the drive model (lag and acceleration limit, :class:`agvsim.plant.agv.TrackDrive`) runs
 in plain floats at :data:`DRIVE_STEP_S` or finer, so the track speeds in the ground truth are the
@@ -101,6 +136,13 @@ class PhysicsProfile:
             no step of its own.
         fine_above_mps: the track-speed difference (m/s, the tick's mean speeds) above which a
             tick takes ``fine_step_s``.
+        options: further MuJoCo options, (name, value) pairs set on the world's ``mjOption``
+            by name (``cone``, ``iterations``, ``tolerance``, ...; enum values as their ints);
+            empty keeps the scene's. (``benchmarks/bench_contact_settings.py`` tries them.)
+        fine_options: MuJoCo options as ``options`` that the ticks at ``fine_step_s`` take
+            instead (the other ticks take back the world's).
+        disable: ``mujoco.mjtDisableBit`` names of pipeline stages to switch off, for stages
+            the world never uses (they then change no result, bit for bit).
     """
 
     name: str
@@ -109,11 +151,31 @@ class PhysicsProfile:
     impratio: float | None = None
     fine_step_s: float | None = None
     fine_above_mps: float = math.inf
+    options: tuple[tuple[str, float], ...] = ()
+    fine_options: tuple[tuple[str, float], ...] = ()
+    disable: tuple[str, ...] = ()
 
 
 REFERENCE = PhysicsProfile("reference", 0.002, per_tick=False)
+# Stages no world of agvsim uses: equality constraints, joint limits, friction loss, actuators
+# (the tracks are surface velocities), islands (one tree: the AGV) and the midphase (its pruning
+# finds the same pairs here). Skipping them changes no result (tests/test_profiles.py).
+UNUSED_STAGES = (
+    "mjDSBL_EQUALITY",
+    "mjDSBL_LIMIT",
+    "mjDSBL_FRICTIONLOSS",
+    "mjDSBL_ACTUATION",
+    "mjDSBL_ISLAND",
+    "mjDSBL_MIDPHASE",
+)
 FAST = PhysicsProfile(
-    "fast", 0.008, per_tick=True, impratio=2.0, fine_step_s=0.004, fine_above_mps=0.3
+    "fast",
+    0.008,
+    per_tick=True,
+    impratio=2.0,
+    fine_step_s=0.004,
+    fine_above_mps=0.3,
+    disable=UNUSED_STAGES,
 )
 PROFILES = {p.name: p for p in (REFERENCE, FAST)}
 
