@@ -8,7 +8,8 @@ profile   step    what MuJoCo is given
 reference 2 ms    today's physics exactly: the track speeds written into the tracks'
                   surface velocity before every step, the scene's contact options
                   (elliptic cones, impratio 10; the pads' solref and solimp,
-                  models/agv/agv.xml). The ground truth the
+                  models/agv/agv.xml); the pipeline stages no world uses skipped
+                  (:data:`UNUSED_STAGES`: no result changes). The ground truth the
                   fast profile is proven against; the default of rendered runs.
 fast      8 ms    the mean of the exact track speeds over the tick written once, then
                   ``mj_step(m, d, n)``; ``impratio`` 2 instead of the scene's 10; a tick in
@@ -156,7 +157,6 @@ class PhysicsProfile:
     disable: tuple[str, ...] = ()
 
 
-REFERENCE = PhysicsProfile("reference", 0.002, per_tick=False)
 # Stages no world of agvsim uses: equality constraints, joint limits, friction loss, actuators
 # (the tracks are surface velocities), islands (one tree: the AGV) and the midphase (its pruning
 # finds the same pairs here). Skipping them changes no result (tests/test_profiles.py).
@@ -168,6 +168,7 @@ UNUSED_STAGES = (
     "mjDSBL_ISLAND",
     "mjDSBL_MIDPHASE",
 )
+REFERENCE = PhysicsProfile("reference", 0.002, per_tick=False, disable=UNUSED_STAGES)
 FAST = PhysicsProfile(
     "fast",
     0.008,

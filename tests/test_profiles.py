@@ -13,7 +13,7 @@ from agvsim import timing
 from agvsim.loop import Loop
 from agvsim.plant.sim import Simulation
 from agvsim.scenario import load_scenario
-from agvsim.timing import FAST, resolve_profile
+from agvsim.timing import FAST, REFERENCE, resolve_profile
 from agvsim.tools.runner import run_scenario
 
 from .conftest import SCENARIOS, assert_bad_input, manual_scenario, write_yaml
@@ -216,27 +216,29 @@ def test_paper_corridor_meets_its_bar_on_fast():
 # --- the fast profile's skipped stages ----------------------------------------------------------
 
 
-def _contact_cases() -> dict[str, object]:
+def _contact_cases(profile: str = "fast") -> dict[str, object]:
     """Worlds that exercise every contact: the hull against an obstacle and a wall, the mast."""
     box = {"position_m": [2.5, 0.1], "size_m": [0.4, 0.4, 0.5]}
+    timing = {"profile": profile}
     return {
-        "obstacle": manual_scenario([(0.0, 0.6, 0.6)], timing={"profile": "fast"}, obstacles=[box]),
-        "wall": manual_scenario(
-            [(0.0, 0.6, 0.6)], timing={"profile": "fast"}, corridor={"length_m": 4.0}
+        "obstacle": manual_scenario([(0.0, 0.6, 0.6)], timing=timing, obstacles=[box]),
+        "wall": manual_scenario([(0.0, 0.6, 0.6)], timing=timing, corridor={"length_m": 4.0}),
+        "realistic": load_scenario(
+            SCENARIOS / "paper_realistic.yaml", [f"timing.profile={profile}"]
         ),
-        "realistic": load_scenario(SCENARIOS / "paper_realistic.yaml", ["timing.profile=fast"]),
     }
 
 
 @pytest.mark.parametrize("case", ["obstacle", "wall", "realistic"])
-def test_the_skipped_stages_change_no_result(case, monkeypatch):
-    """FAST's ``disable`` (stages no world uses) leaves every step as it was, bit for bit."""
-    assert FAST.disable
+@pytest.mark.parametrize("base", [FAST, REFERENCE], ids=["fast", "reference"])
+def test_the_skipped_stages_change_no_result(base, case, monkeypatch):
+    """A profile's ``disable`` (stages no world uses) leaves every step as it was, bit for bit."""
+    assert base.disable
     commands = [(0.6, 0.6)] * 100 + [(-0.4, 0.4)] * 30 + [(0.3, 0.8)] * 30 + [(0.6, 0.6)] * 40
     runs = []
-    for profile in (FAST, dataclasses.replace(FAST, disable=())):
-        monkeypatch.setitem(timing.PROFILES, "fast", profile)
-        sim = Simulation(_contact_cases()[case], np.random.default_rng(0))
+    for profile in (base, dataclasses.replace(base, disable=())):
+        monkeypatch.setitem(timing.PROFILES, base.name, profile)
+        sim = Simulation(_contact_cases(base.name)[case], np.random.default_rng(0))
         run = []
         for command in commands:
             sim.step(*command)
