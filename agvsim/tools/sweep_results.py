@@ -8,23 +8,28 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agvsim.tools.integrity import append_line, csv_line, read_results_checked
+
 RESULTS = "results.csv"
 BASE_COLUMNS = ("point", "seed", "status", "error")
+STATUSES = ("ok", "error")  # a row's status: its run finished, or raised (error says what)
 # Metrics that depend on the machine, not on the simulation: left out when comparing runs.
 TIMING_METRICS = ("wall_time_s", "real_time_factor")
 
 
 def read_results(path: Path) -> list[dict[str, str]]:
-    """Rows of an existing results.csv (empty when there is none)."""
-    if not path.exists():
-        return []
-    with open(path, newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
+    """Rows of an existing results.csv (empty when there is none).
+
+    A torn last row (a crash while it was written) is dropped, so that its run is done again;
+    any other damage is bad input naming the file and the row (:mod:`agvsim.tools.integrity`).
+    """
+    return read_results_checked(path, BASE_COLUMNS[:2], STATUSES)
 
 
 def _columns(keys: list[str], rows: list[dict[str, Any]]) -> list[str]:
@@ -52,6 +57,8 @@ def write_results(path: Path, keys: list[str], rows: list[dict[str, Any]]) -> No
         writer.writerow(columns)
         for r in rows:
             writer.writerow([_cell(r.get(c)) for c in columns])
+        f.flush()
+        os.fsync(f.fileno())
     tmp.replace(path)
 
 
@@ -184,7 +191,7 @@ def append_result(
         with open(path, newline="", encoding="utf-8") as f:
             header = next(csv.reader(f), [])
         if header == columns:
-            with open(path, "a", newline="", encoding="utf-8") as f:
-                csv.writer(f, lineterminator="\n").writerow([_cell(row.get(c)) for c in columns])
+            # One write of the whole line: a crash leaves it whole or torn, never half of it.
+            append_line(path, csv_line([_cell(row.get(c)) for c in columns]))
             return
     write_results(path, keys, rows)

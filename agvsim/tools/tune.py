@@ -28,7 +28,19 @@ from typing import Any
 import numpy as np
 
 from agvsim.errors import InputError
+from agvsim.tools.integrity import check_journal
 from agvsim.tools.sweep import Task, backend, run_task
+from agvsim.tools.tune_recovery import (
+    GRACE_S,
+    HEARTBEAT_S,
+    FlockLock,
+    counted,
+    heartbeats,
+    quiet_experimental,
+    recover_stale_trials,
+    requeue,
+    retry_callback,
+)
 
 DEFAULT_PARAMS = ("control.K1=0:20", "control.K2=0:40")
 # summary.json numbers that make sense to minimise.
@@ -129,22 +141,19 @@ def open_storage(optuna: Any, storage: str | None, out: Path) -> Any:
             installed (with the extra to install), or its server cannot be reached.
     """
     if storage is None:
-        from optuna.storages import JournalStorage
-        from optuna.storages.journal import JournalFileBackend
-
-        return JournalStorage(JournalFileBackend(str(out / "study.journal")))
+        return _open_journal(optuna, out / "study.journal")
     from sqlalchemy.exc import ArgumentError, IntegrityError, OperationalError, ProgrammingError
 
     shown = shown_url(storage)
     try:
         for attempt in range(4):
             try:
-                return optuna.storages.RDBStorage(storage)
+                return _rdb_storage(optuna, storage)
             except (IntegrityError, ProgrammingError):
                 # Two processes creating the tables of an empty database at once: one of them
                 # finds a table or type the other has just made. Again, it finds them all.
                 time.sleep(0.2 * (attempt + 1))
-        return optuna.storages.RDBStorage(storage)
+        return _rdb_storage(optuna, storage)
     except ImportError as e:  # optuna re-raises the driver's ImportError as its cause
         cause = e.__cause__ if isinstance(e.__cause__, ImportError) else e
         driver = f"the database driver '{cause.name}'" if cause.name else "its database driver"
@@ -159,6 +168,35 @@ def open_storage(optuna: Any, storage: str | None, out: Path) -> Any:
     except OperationalError as e:
         reason = str(e.orig).strip().splitlines()[0] if e.orig is not None else str(e)
         raise InputError("--storage", shown, f"cannot open the database: {reason}") from None
+
+
+def _rdb_storage(optuna: Any, url: str) -> Any:
+    """An RDB storage with Optuna's heartbeat: trials of a stopped process are queued again."""
+    with quiet_experimental():
+        return optuna.storages.RDBStorage(
+            url,
+            heartbeat_interval=HEARTBEAT_S,
+            grace_period=GRACE_S,
+            heartbeat_stale_trial_callback=retry_callback(optuna),
+        )
+
+
+def _open_journal(optuna: Any, path: Path) -> Any:
+    """The journal storage of ``path``, checked first (a torn last record is dropped).
+
+    Raises:
+        InputError: naming the file (and the line) when it is damaged; it is not written to.
+    """
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    check_journal(path)
+    try:
+        return JournalStorage(JournalFileBackend(str(path), lock_obj=FlockLock(str(path))))
+    except Exception as e:  # a record that is JSON but not a valid operation: bad input
+        raise InputError(
+            str(path), "", f"damaged: cannot replay the study ({type(e).__name__}: {e})"
+        ) from None
 
 
 def _grid_sampler(optuna: Any, search: dict[str, list[float]], seed: int) -> Any:
@@ -275,8 +313,10 @@ def run_tune(
     for key, low, high in space:  # the bounds must be valid scenario values
         load_scenario(scenario_path, [*(overrides or []), f"{key}={low}"])
         load_scenario(scenario_path, [*(overrides or []), f"{key}={high}"])
+    if storage is None:
+        out.mkdir(parents=True, exist_ok=True)
+    storage_obj = open_storage(optuna, storage, out)  # a server that is down leaves no --out
     out.mkdir(parents=True, exist_ok=True)
-    storage_obj = open_storage(optuna, storage, out)
     smp, target = _sampler(optuna, sampler, space, grid_points, base.seed, trials)
     study = optuna.create_study(
         study_name=f"agvsim-{Path(scenario_path).stem}",
@@ -302,11 +342,14 @@ def run_tune(
     state = optuna.trial.TrialState
     worker = f"{socket.gethostname()}:{os.getpid()}"
 
+    _say_recovered(recover_stale_trials(optuna, study))
+    distributions = {k: optuna.distributions.FloatDistribution(lo, hi) for k, lo, hi in space}
+
     def taken() -> int:  # trials finished or running, by any process sharing the study
-        return len(study.get_trials(deepcopy=False, states=(*_finished(state), state.RUNNING)))
+        return counted(optuna, study, (*_finished(state), state.RUNNING))
 
     def finished() -> int:
-        return len(study.get_trials(deepcopy=False, states=_finished(state)))
+        return counted(optuna, study, _finished(state))
 
     show = sys.stderr.isatty() if progress is None else progress
     with tqdm(
@@ -318,35 +361,23 @@ def run_tune(
             # stop together at --trials.
             batch = []
             while len(batch) < workers and taken() < target:
-                trial = study.ask()
+                with quiet_experimental():  # "heartbeat ... with Study.optimize": we beat (below)
+                    trial = study.ask(distributions)  # its parameters are drawn and stored here
                 trial.set_user_attr("worker", worker)
                 batch.append(trial)
             if not batch:
                 break
-            told: set[int] = set()
-            try:
-                tasks = []
-                for trial in batch:
-                    values = tuple((k, trial.suggest_float(k, lo, hi)) for k, lo, hi in space)
-                    tasks += [Task(trial.number, values, base.seed + i) for i in range(seeds)]
-                argsets = [
-                    (str(scenario_path), list(overrides or []), t, sensor, None) for t in tasks
-                ]
-                by_number = {trial.number: trial for trial in batch}
-                results: dict[int, list[dict[str, Any]]] = {}
-                for row in run(run_task, argsets):
-                    number = int(row["point"])
-                    rows = results.setdefault(number, [])
-                    rows.append(row)
-                    if len(rows) == seeds:  # every seed of this trial is in: tell it now
-                        _tell(optuna, study, by_number[number], rows, metric)
-                        told.add(number)
-                        bar.n = min(finished(), target)
-                        _show_best(bar, study, metric)
-            finally:  # a trial left running (an error, Ctrl-C) would count forever: fail it
-                for trial in batch:
-                    if trial.number not in told:
-                        study.tell(trial, state=state.FAIL)
+            tasks = []
+            for trial in batch:
+                values = tuple((k, trial.suggest_float(k, lo, hi)) for k, lo, hi in space)
+                tasks += [Task(trial.number, values, base.seed + i) for i in range(seeds)]
+            argsets = [(str(scenario_path), list(overrides or []), t, sensor, None) for t in tasks]
+
+            def progressed() -> None:
+                bar.n = min(finished(), target)
+                _show_best(bar, study, metric)
+
+            _run_batch(optuna, study, batch, run, argsets, seeds, metric, progressed)
     complete = study.get_trials(deepcopy=False, states=(state.COMPLETE,))
     if not complete:
         raise InputError(str(scenario_path), "tune", "no trial completed; see the runs' errors")
@@ -356,6 +387,56 @@ def run_tune(
     (out / "best.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     _history_plot(optuna, study, out / "history.png")
     return result
+
+
+def _say_recovered(numbers: list[int]) -> None:
+    """One line on stderr naming the trials recovered from a stopped process (if any)."""
+    if numbers:
+        print(
+            f"agvsim tune: recovered trial{'s' if len(numbers) > 1 else ''} "
+            f"{', '.join(f'#{n}' for n in numbers)}, left running by a process that stopped: "
+            "failed, and their parameters run again",
+            file=sys.stderr,
+        )
+
+
+def _run_batch(
+    optuna: Any,
+    study: Any,
+    batch: list[Any],
+    run: Any,
+    argsets: list[tuple[Any, ...]],
+    seeds: int,
+    metric: str,
+    progressed: Any,
+) -> None:
+    """Runs a batch of asked trials and tells each as soon as its seeds are in.
+
+    An interrupt (SIGINT, SIGTERM) queues the untold trials again, so that a resume runs their
+    parameters; any other error fails them.
+    """
+    state = optuna.trial.TrialState
+    by_number = {trial.number: trial for trial in batch}
+    results: dict[int, list[dict[str, Any]]] = {}
+    told: set[int] = set()
+    try:
+        with heartbeats(study, batch):
+            for row in run(run_task, argsets):
+                number = int(row["point"])
+                rows = results.setdefault(number, [])
+                rows.append(row)
+                if len(rows) == seeds:  # every seed of this trial is in: tell it now
+                    _tell(optuna, study, by_number[number], rows, metric)
+                    told.add(number)
+                    progressed()
+    except KeyboardInterrupt:
+        requeue(optuna, study, [t for t in batch if t.number not in told])
+        raise
+    except BaseException:  # a trial left running would count for ever: fail it
+        for trial in batch:
+            if trial.number not in told:
+                study.tell(trial, state=state.FAIL)
+        raise
 
 
 def _sampler(

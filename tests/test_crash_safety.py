@@ -1,0 +1,208 @@
+"""What a crash leaves: kill -9 of tune, torn journals and results.csv files, SIGTERM, partials.
+
+The kill -9 tests kill real process groups once they have written progress; the torn-file tests
+cut real files at real byte offsets.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from agvsim.cli import main
+from agvsim.tools.sweep import read_results
+
+from .conftest import REPO, SCENARIOS
+
+SCENARIO = str(SCENARIOS / "paper_corridor.yaml")
+STUDY = "agvsim-paper_corridor"
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def _agvsim(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "agvsim", *args],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, workers included
+        **kw,
+    )
+
+
+def _trials(out: Path):
+    optuna = pytest.importorskip("optuna")
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    storage = JournalStorage(JournalFileBackend(str(out / "study.journal")))
+    return optuna.load_study(study_name=STUDY, storage=storage).trials
+
+
+def _states(out: Path) -> list[str]:
+    """The trials' states; a running trial counts once it has recorded its worker and params."""
+    try:
+        trials = _trials(out)
+    except Exception:  # not created yet
+        return []
+    return [
+        "ASKING" if t.state.name == "RUNNING" and not (t.params and t.user_attrs) else t.state.name
+        for t in trials
+    ]
+
+
+# --- item 1: tune after kill -9 -------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_tune_resumed_after_kill_9_finishes_every_trial_and_leaves_none_running(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    out = tmp_path / "tune"
+    args = ["tune", SCENARIO, "--trials", "6", "--workers", "2", "--set", "duration_s=4"]
+    proc = _agvsim(*args, "--out", str(out))
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline:
+            states = _states(out)
+            if states.count("COMPLETE") >= 2 and "RUNNING" in states and "ASKING" not in states:
+                break
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        else:
+            pytest.fail("the study never had a trial running after two completed")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+    running = [t.number for t in _trials(out) if t.state.name == "RUNNING"]
+    assert running, "kill -9 left no trial running: nothing to recover"
+    assert main([*args, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    recovered = [line for line in captured.err.splitlines() if "recovered trial" in line]
+    assert len(recovered) == 1, captured.err
+    assert all(f"#{n}" in recovered[0] for n in running), recovered[0]
+    trials = _trials(out)
+    assert [t for t in trials if t.state.name == "RUNNING"] == []
+    assert sum(t.state.name == "COMPLETE" for t in trials) == 6
+    assert json.loads((out / "best.json").read_text())["complete"] == 6
+    assert "best of 6 completed trials" in captured.out
+    # The stale trials' parameters were run again.
+    params = {n: trials[n].params for n in running}
+    retries = [t for t in trials if t.system_attrs.get("failed_trial") in params]
+    assert sorted(t.system_attrs["failed_trial"] for t in retries) == sorted(running)
+    assert all(t.params == params[t.system_attrs["failed_trial"]] for t in retries)
+
+
+# --- item 2: a torn or damaged journal ------------------------------------------------------------
+
+
+def _tuned(out: Path, trials: int) -> None:
+    proc = _agvsim(
+        "tune", SCENARIO, "--trials", str(trials), "--set", "duration_s=1", "--out", str(out)
+    )
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+
+
+def test_a_torn_last_journal_record_is_dropped_and_the_study_goes_on(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    out = tmp_path / "tune"
+    _tuned(out, 2)
+    journal = out / "study.journal"
+    data = journal.read_bytes()
+    last = data.rstrip(b"\n").rfind(b"\n") + 1
+    cut = last + (len(data) - last) // 2  # half-way through the last record
+    os.truncate(journal, cut)
+    args = ["tune", SCENARIO, "--trials", "3", "--set", "duration_s=1", "--out", str(out)]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    notice = [line for line in err.splitlines() if "torn" in line]
+    lineno = data[:last].count(b"\n") + 1
+    assert len(notice) == 1 and f"{journal}: line {lineno}: dropped a torn" in notice[0], err
+    assert "Traceback" not in err
+    # The file is whole again: every line a record, and the study reads back with 3 trials done.
+    assert all(json.loads(line) for line in journal.read_bytes().splitlines())
+    assert sum(t.state.name == "COMPLETE" for t in _trials(out)) == 3
+
+
+@pytest.mark.parametrize("damage", ["garbage", "cut_mid_file", "binary"])
+def test_a_journal_damaged_elsewhere_is_bad_input_naming_the_line_and_is_not_written(
+    tmp_path, capsys, damage
+):
+    pytest.importorskip("optuna")
+    out = tmp_path / "tune"
+    _tuned(out, 1)
+    journal = out / "study.journal"
+    lines = journal.read_bytes().splitlines(keepends=True)
+    assert len(lines) > 3
+    if damage == "garbage":
+        lines[2] = b"this is not json\n"
+    elif damage == "cut_mid_file":
+        lines[2] = lines[2][: len(lines[2]) // 2] + b"\n"
+    else:
+        lines[2] = b"\x00\xff\xfe\x9c binary\n"
+    journal.write_bytes(b"".join(lines))
+    before = journal.read_bytes()
+    args = ["tune", SCENARIO, "--trials", "2", "--set", "duration_s=1", "--out", str(out)]
+    assert main(args) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"agvsim: {journal}: line 3: damaged"), line
+    assert journal.read_bytes() == before
+
+
+# --- item 3: a torn or damaged results.csv --------------------------------------------------------
+
+SWEEP = ["sweep", SCENARIO, "--grid", "control.K1=2,4,6", "--set", "duration_s=1", "--workers", "1"]
+
+
+def test_a_torn_last_results_row_is_run_again(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert main([*SWEEP, "--out", str(out)]) == 0
+    capsys.readouterr()
+    results = out / "results.csv"
+    whole = read_results(results)
+    data = results.read_bytes()
+    last = data.rstrip(b"\n").rfind(b"\n") + 1
+    os.truncate(results, last + (len(data) - last) // 3)  # a third of the last row written
+    assert main([*SWEEP, "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert sum("torn" in line for line in err.splitlines()) == 1, err
+    assert f"{results}: line 4: dropped a torn last row" in err
+    rows = read_results(results)
+    assert [r["point"] for r in rows] == ["0", "1", "2"]
+    assert all(r["status"] == "ok" and r["cross_track_rms_m"] for r in rows)
+    assert rows[2]["cross_track_rms_m"] == whole[2]["cross_track_rms_m"]  # the run again
+
+
+@pytest.mark.parametrize("damage", ["garbage", "no_header", "binary"])
+def test_a_results_csv_damaged_elsewhere_is_bad_input_naming_the_row(tmp_path, capsys, damage):
+    out = tmp_path / "sweep"
+    assert main([*SWEEP, "--out", str(out)]) == 0
+    capsys.readouterr()
+    results = out / "results.csv"
+    lines = results.read_bytes().splitlines(keepends=True)
+    if damage == "garbage":
+        lines[2], row = b"garbage\n", 3
+    elif damage == "no_header":
+        lines, row = lines[1:], 1
+    else:
+        lines[1], row = b"0,0,\x00\x00\xff,ok\n", 2
+    results.write_bytes(b"".join(lines))
+    before = results.read_bytes()
+    assert main([*SWEEP, "--out", str(out)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"agvsim: {results}: row {row}: damaged"), line
+    assert results.read_bytes() == before
