@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import functools
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from agvsim import commands
@@ -223,8 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument(
         "--metric",
-        default="cross_track_rms_m",
-        help="summary.json metric to minimise (default cross_track_rms_m; an unknown name is "
+        default=None,
+        help="summary.json metric to minimise (default tracking_cost_m: the cross-track RMS "
+        "after 5 s plus 0.1 mm per second of settling to within 1 cm; an unknown name is "
         "refused with the list)",
     )
     _add_backend_options(tune)
@@ -256,9 +259,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM as SIGINT: the command stops the same way, cleaning up what it had started."""
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``agvsim`` and ``python -m agvsim``."""
     args = build_parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args))
     except InputError as e:

@@ -41,10 +41,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         viewer_address(args.rerun_connect)
     replaced = check_output_dir(out, RUN_MARKER_FILES, "run")
+    no_viewer = _viewer_unavailable(args, out)
     recorders = []
     with atomic_output_dir(out, RUN_MARKER_FILES, "run") as tmp:
         observers = []
-        if args.rerun != "off" or args.rerun_connect:
+        if (args.rerun != "off" or args.rerun_connect) and not no_viewer:
             from agvsim.viz.rerun import RerunRecorder
 
             mode = "connect" if args.rerun_connect else args.rerun
@@ -71,11 +72,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_run_files(result, scenario, tmp)
     s = result.summary
     status = "completed" if s["completed"] else f"terminated: {s['terminated_reason']}"
+    after = s["cross_track_rms_after_5s_m"]
     print(
         f"{out}{replaced_note(replaced)}: {status}; {s['sim_time_s']:.2f} s simulated, "
-        f"{s['distance_m']:.2f} m, cross-track RMS {s['cross_track_rms_m']:.4f} m, "
+        f"{s['distance_m']:.2f} m, cross-track RMS {s['cross_track_rms_m']:.4f} m "
+        f"(whole run; after 5 s {'-' if after is None else f'{after:.4f} m'}), "
         f"real-time factor {s['real_time_factor']:.1f}"
     )
+    if no_viewer:
+        return 1  # said before the run: the viewer asked for was not there
     lost = [r.unreachable for r in recorders if r.unreachable]
     if lost:
         # The run and its files are complete; what was asked of the viewer was not done.
@@ -86,6 +91,24 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _viewer_unavailable(args: argparse.Namespace, out: Path) -> bool:
+    """``--rerun spawn`` where no viewer can open: said at once, before the run goes ahead."""
+    if args.rerun != "spawn":
+        return False
+    from agvsim.viz.rerun import spawn_unavailable
+
+    reason = spawn_unavailable()
+    if reason is None:
+        return False
+    print(
+        f"agvsim: {reason}; the run goes ahead without a viewer, writes its files in {out} "
+        "and exits 1 (--rerun save writes a recording to view later)",
+        file=sys.stderr,
+        flush=True,
+    )
+    return True
 
 
 def cmd_render(args: argparse.Namespace) -> int:

@@ -33,6 +33,13 @@ RECOVERED_CROSS_TRACK_M = 0.10
 RECOVERED_HOLD_S = 1.0
 STOP_STATUSES = ("localisation_lost",)
 _EPS = 1e-9
+# The tuning metric (`tracking_cost`): a run has settled once its cross-track error stays within
+# SETTLED_BAND_M to its end, and each second it takes to settle costs as much as
+# SETTLING_COST_M_PER_S of settled cross-track RMS (0.1 mm per second).
+SETTLED_BAND_M = 0.01
+SETTLING_COST_M_PER_S = 1e-4
+# What `agvsim tune` minimises and `agvsim sweep`'s heatmap shows unless told otherwise.
+DEFAULT_METRIC = "tracking_cost_m"
 
 
 def rms(values: np.ndarray | Sequence[float]) -> float | None:
@@ -74,6 +81,43 @@ class CrossTrack:
             max_abs(settled),
             float(cross[-1]) if cross.size else None,
         )
+
+
+def settling_time(times: np.ndarray, cross: np.ndarray, band_m: float = SETTLED_BAND_M) -> float:
+    """Seconds until the cross-track error stays within ``band_m`` to the end of the run.
+
+    A run that never settles (its last tick outside the band) counts its whole length; an empty
+    run 0.
+
+    Args:
+        times: per-tick times (s), from the start of the run.
+        cross: per-tick cross-track errors (m).
+        band_m: the band (m), :data:`SETTLED_BAND_M` by default.
+    """
+    if times.size == 0:
+        return 0.0
+    outside = np.flatnonzero(np.abs(cross) > band_m)
+    if outside.size == 0:
+        return float(times[0])
+    last = int(outside[-1])
+    return float(times[last + 1] if last + 1 < times.size else times[-1])
+
+
+def tracking_cost(rms_after_m: float | None, settling_s: float) -> float | None:
+    """The default tuning metric (m): settled tracking plus how long the start offset took.
+
+    ``cross_track_rms_after_5s_m + SETTLING_COST_M_PER_S * settling_time_s``. The whole-run RMS
+    cannot rank gains on a start offset: its recovery, paced by the turn-rate bound, dominates it
+    and is nearly the same for every sensible pair of gains (docs/tuning.md has the figures and
+    the K1 x K2 landscapes of both).
+
+    Args:
+        rms_after_m: the cross-track RMS after :data:`SETTLE_S` (None: the run ended before).
+        settling_s: :func:`settling_time`.
+    """
+    if rms_after_m is None:
+        return None
+    return rms_after_m + SETTLING_COST_M_PER_S * settling_s
 
 
 def localisation_errors(trajectory: ColumnLog) -> np.ndarray:

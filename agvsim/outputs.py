@@ -10,6 +10,7 @@ temporary directory that replaces ``--out`` only once complete.
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import shutil
 from collections.abc import Iterator
@@ -78,6 +79,37 @@ def replaced_note(replaced: bool) -> str:
     return " (replaced the earlier output)" if replaced else ""
 
 
+def _pid_gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def remove_stale_partials(path: Path) -> None:
+    """Removes ``.<name>.partial-PID`` (and ``.probe-PID``) beside ``path`` whose process is gone.
+
+    A command writes through them and removes them when it ends, even on Ctrl-C or SIGTERM; only
+    kill -9 or a lost machine leaves them behind.
+    """
+    try:
+        siblings = list(path.parent.glob(f".{glob.escape(path.name)}.*-*"))
+    except OSError:
+        return
+    for p in siblings:
+        kind, _, pid = p.name[len(path.name) + 2 :].rpartition("-")
+        if kind not in ("partial", "probe") or not pid.isdigit() or not _pid_gone(int(pid)):
+            continue
+        with contextlib.suppress(OSError):
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+
+
 @contextlib.contextmanager
 def atomic_output_dir(
     out: str | Path, marker_files: tuple[str, ...], command: str = "run"
@@ -89,6 +121,7 @@ def atomic_output_dir(
     """
     out = Path(out)
     check_output_dir(out, marker_files, command)
+    remove_stale_partials(out)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     try:
         if tmp.exists():
@@ -116,6 +149,7 @@ def write_text_file(path: str | Path, text: str) -> None:
     if path.is_dir():
         raise InputError(str(path), "--out", "is a directory; give a file name")
     _refuse_a_file_above(path)
+    remove_stale_partials(path)
     tmp = path.parent / f".{path.name}.partial-{os.getpid()}"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

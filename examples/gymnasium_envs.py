@@ -1,4 +1,4 @@
-"""The Gymnasium environments: the state env, the rendered image env, gain tuning, a vector env.
+"""The Gymnasium environments: the state env, the image env, gain tuning, two vector envs.
 
 Run it as a script: ``python examples/gymnasium_envs.py``. The vector env's workers are spawned
 processes, which re-import this file: the ``if __name__ == "__main__":`` guard keeps them from
@@ -15,7 +15,8 @@ def main() -> None:
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     done = terminated or truncated
-    print("Corridor-v0 state:", obs.shape, f"reward {reward:.3f} =", *info["reward_terms"], done)
+    terms = " + ".join(f"{k} {v:.3f}" for k, v in info["reward_terms"].items())
+    print(f"Corridor-v0 state: {obs.shape}, reward {reward:.3f} = {terms}, done {done}")
     env.close()
 
     env = gym.make(
@@ -42,6 +43,19 @@ def main() -> None:
     obs, reward, *_ = vec.step(vec.action_space.sample())
     print("AsyncVectorEnv:", obs.shape, reward.shape)
     vec.close()
+
+    # One process, next-step autoreset; engine="batched" (the default where it applies: the
+    # analytic sensor in a world without faults or obstacles) or engine="loops" (any world).
+    batch = gym.make_vec("AgvSim/Corridor-v0", num_envs=32)
+    obs, info = batch.reset(seed=0)
+    obs, reward, *_ = batch.step(batch.action_space.sample())
+    print("make_vec:", obs.shape, reward.shape)
+    batch.close()
+
+    # GainTuning-v0 has no batched engine yet: make_vec gives Gymnasium's SyncVectorEnv of it.
+    tunes = gym.make_vec("AgvSim/GainTuning-v0", num_envs=2, segment_s=2.0)
+    print("make_vec GainTuning-v0:", type(tunes).__name__)
+    tunes.close()
 
 
 if __name__ == "__main__":

@@ -2,7 +2,8 @@
 # Tuning the gains: sweep, tune, run (README, "Tuning the gains"). Runs from any directory: a bare
 # scenario name finds the shipped scenarios/paper_corridor.yaml; results go to ./runs/.
 # The defaults are the README's; a quick try:
-#   K1=2:10:2 K2=4,12 SEEDS=1 TRIALS=3 DURATION=2 bash examples/tuning.sh
+#   K1=2:10:2 K2=4,12 SEEDS=1 TRIALS=3 DURATION=6 bash examples/tuning.sh
+# (tune's default metric scores each run after its first 5 s: DURATION must exceed 5)
 set -euo pipefail
 K1=${K1:-2:10:5} K2=${K2:-4,8,12,16} SEEDS=${SEEDS:-2} TRIALS=${TRIALS:-40}
 SHORT=()

@@ -72,7 +72,7 @@ def _states(out: Path) -> list[str]:
 def test_tune_resumed_after_kill_9_finishes_every_trial_and_leaves_none_running(tmp_path, capsys):
     pytest.importorskip("optuna")
     out = tmp_path / "tune"
-    args = ["tune", SCENARIO, "--trials", "6", "--workers", "2", "--set", "duration_s=4"]
+    args = ["tune", SCENARIO, "--trials", "6", "--workers", "2", "--set", "duration_s=6"]
     proc = _agvsim(*args, "--out", str(out))
     deadline = time.monotonic() + 240
     try:
@@ -111,7 +111,7 @@ def test_tune_resumed_after_kill_9_finishes_every_trial_and_leaves_none_running(
 
 def _tuned(out: Path, trials: int) -> None:
     proc = _agvsim(
-        "tune", SCENARIO, "--trials", str(trials), "--set", "duration_s=1", "--out", str(out)
+        "tune", SCENARIO, "--trials", str(trials), "--set", "duration_s=6", "--out", str(out)
     )
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err
@@ -126,7 +126,7 @@ def test_a_torn_last_journal_record_is_dropped_and_the_study_goes_on(tmp_path, c
     last = data.rstrip(b"\n").rfind(b"\n") + 1
     cut = last + (len(data) - last) // 2  # half-way through the last record
     os.truncate(journal, cut)
-    args = ["tune", SCENARIO, "--trials", "3", "--set", "duration_s=1", "--out", str(out)]
+    args = ["tune", SCENARIO, "--trials", "3", "--set", "duration_s=6", "--out", str(out)]
     assert main(args) == 0
     err = capsys.readouterr().err
     notice = [line for line in err.splitlines() if "torn" in line]
@@ -156,7 +156,7 @@ def test_a_journal_damaged_elsewhere_is_bad_input_naming_the_line_and_is_not_wri
         lines[2] = b"\x00\xff\xfe\x9c binary\n"
     journal.write_bytes(b"".join(lines))
     before = journal.read_bytes()
-    args = ["tune", SCENARIO, "--trials", "2", "--set", "duration_s=1", "--out", str(out)]
+    args = ["tune", SCENARIO, "--trials", "2", "--set", "duration_s=6", "--out", str(out)]
     assert main(args) == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith(f"agvsim: {journal}: line 3: damaged"), line
@@ -206,3 +206,51 @@ def test_a_results_csv_damaged_elsewhere_is_bad_input_naming_the_row(tmp_path, c
     line = _one_line(capsys.readouterr().err)
     assert line.startswith(f"agvsim: {results}: row {row}: damaged"), line
     assert results.read_bytes() == before
+
+
+# --- item 4: SIGTERM, partial folders left by a dead process, a storage that is down ----------
+
+DEMO = str(SCENARIOS / "manual_demo.yaml")
+
+
+def test_sigterm_stops_a_run_and_cleans_up_like_ctrl_c(tmp_path):
+    out = tmp_path / "run"
+    proc = _agvsim(
+        "run", DEMO, "--sensor", "analytic", "--set", "duration_s=900", "--out", str(out)
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(tmp_path.glob(".run.partial-*")):
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    assert list(tmp_path.glob(".run.partial-*")), "the run never started writing"
+    time.sleep(1.0)  # well into the run
+    os.killpg(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # neither the partial folder nor an --out
+
+
+def test_partial_folders_whose_process_is_gone_are_removed_on_start(tmp_path, capsys):
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / f".run.partial-{dead.pid}"
+    (stale / "sub").mkdir(parents=True)
+    (stale / "sub" / "summary.json").write_text("{}")
+    live = tmp_path / ".run.partial-1"  # pid 1 is always there: not ours to remove
+    live.mkdir()
+    out = tmp_path / "run"
+    assert main(["run", DEMO, "--sensor", "none", "--set", "duration_s=1", "--out", str(out)]) == 0
+    assert not stale.exists() and live.exists() and (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize(
+    "url", ["postgresql://agvsim@127.0.0.1:1/agvsim", "mysql://agvsim@127.0.0.1:1/agvsim"]
+)
+def test_a_storage_that_cannot_be_reached_leaves_no_out_behind(tmp_path, capsys, url):
+    pytest.importorskip("optuna")
+    out = tmp_path / "tune"
+    args = ["tune", SCENARIO, "--trials", "1", "--set", "duration_s=6", "--storage", url]
+    assert main([*args, "--out", str(out)]) == 2
+    assert "--storage" in _one_line(capsys.readouterr().err)
+    assert list(tmp_path.iterdir()) == []

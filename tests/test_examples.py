@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -40,10 +41,21 @@ def test_gymnasium_example_runs_as_a_script(tmp_path: Path):
     # The vector env spawns its workers: without the __main__ guard each re-runs the script.
     proc = _run([sys.executable, str(EXAMPLES / "gymnasium_envs.py")], tmp_path)
     lines = proc.stdout.splitlines()
-    assert any(line.startswith("Corridor-v0 state: (5,)") for line in lines), proc.stdout
+    (state,) = [line for line in lines if line.startswith("Corridor-v0 state: (5,)")]
+    # Each reward term by name with its value, all five of them (termination included).
+    terms = re.findall(r"(\w+) (-?\d+\.\d+)", state.split(" = ", 1)[1])
+    assert [name for name, _ in terms] == [
+        "progress",
+        "cross_track",
+        "heading",
+        "smoothness",
+        "termination",
+    ], state
     assert "Corridor-v0 image: (72, 90, 3) render: (576, 720, 3)" in lines
     assert any(line.startswith("GainTuning-v0 reward: -") for line in lines), proc.stdout
     assert "AsyncVectorEnv: (2, 5) (2,)" in lines
+    assert "make_vec: (32, 5) (32,)" in lines
+    assert "make_vec GainTuning-v0: SyncVectorEnv" in lines
 
 
 def test_faults_example_validates_and_scores_each_fault(tmp_path: Path):
@@ -64,7 +76,7 @@ def test_faults_example_validates_and_scores_each_fault(tmp_path: Path):
 @pytest.mark.slow
 def test_tuning_example_sweeps_tunes_and_runs(tmp_path: Path):
     # Scaled down through the script's knobs; its defaults are the README's numbers.
-    knobs = {"K1": "2:10:2", "K2": "4,12", "SEEDS": "1", "TRIALS": "3", "DURATION": "2"}
+    knobs = {"K1": "2:10:2", "K2": "4,12", "SEEDS": "1", "TRIALS": "3", "DURATION": "6"}
     proc = _run(["bash", str(EXAMPLES / "tuning.sh")], tmp_path, **knobs)
     with (tmp_path / "runs/sweep/results.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
@@ -78,7 +90,7 @@ def test_tuning_example_sweeps_tunes_and_runs(tmp_path: Path):
     assert best["complete"] == 3 and set(best["best_params"]) == {"control.K1", "control.K2"}
     assert (tmp_path / "runs/best/run.rrd").stat().st_size > 0
     summary = json.loads((tmp_path / "runs/best/summary.json").read_text())
-    assert summary["sensor"] == "rendered" and summary["sim_time_s"] == pytest.approx(2.0)
+    assert summary["sensor"] == "rendered" and summary["sim_time_s"] == pytest.approx(6.0)
     assert "runs/best: completed" in proc.stdout
 
 

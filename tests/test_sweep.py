@@ -200,7 +200,7 @@ def test_tune_writes_its_study_and_the_best_gains(tmp_path, capsys):
         "--out",
         str(tmp_path),
         "--set",
-        "duration_s=4",
+        "duration_s=6",
     ]
     assert main(args) == 0
     best = json.loads((tmp_path / "best.json").read_text())
@@ -248,7 +248,7 @@ def test_tune_takes_an_rdb_storage_url(tmp_path):
         "--out",
         str(tmp_path),
         "--set",
-        "duration_s=2",
+        "duration_s=6",
         "--sampler",
         "grid",
         "--grid-points",
@@ -423,7 +423,9 @@ HEAT_ROWS = [
 def heat_figure():
     import matplotlib.pyplot as plt
 
-    fig = heatmap_figure(HEAT_GRIDS, HEAT_ROWS, "paper_corridor (paper_corridor.yaml)")
+    fig = heatmap_figure(
+        HEAT_GRIDS, HEAT_ROWS, "paper_corridor (paper_corridor.yaml)", "cross_track_rms_m"
+    )
     yield fig
     plt.close(fig)
 

@@ -27,7 +27,7 @@ optuna = pytest.importorskip("optuna")
 
 SCENARIO = str(SCENARIOS / "paper_corridor.yaml")
 STUDY = "agvsim-paper_corridor"
-SHORT = ["--set", "duration_s=1"]
+SHORT = ["--set", "duration_s=6"]  # the default metric scores the run after its first 5 s
 
 
 def _tune(out: Path, *extra: str) -> list[str]:
@@ -77,7 +77,7 @@ def test_a_study_of_another_metric_or_range_is_refused_in_the_same_out(tmp_path,
     assert main(_tune(tmp_path, "--trials", "3", "--metric", "localisation_rms_m")) == 2
     line = _one_line(capsys.readouterr().err)
     assert f"{tmp_path}: --out: holds a different study" in line
-    assert "--metric cross_track_rms_m, not --metric localisation_rms_m" in line
+    assert "--metric tracking_cost_m, not --metric localisation_rms_m" in line
     # A narrower range of K1.
     assert (
         main(
@@ -162,9 +162,9 @@ def test_a_storage_that_cannot_be_reached_or_parsed_is_bad_input(tmp_path, capsy
 
 
 def test_progress_shows_trials_and_the_best_value_and_is_quiet_off_a_terminal(tmp_path, capsys):
-    run_tune(SCENARIO, tmp_path / "a", trials=2, overrides=["duration_s=1"], progress=True)
+    run_tune(SCENARIO, tmp_path / "a", trials=2, overrides=["duration_s=6"], progress=True)
     err = capsys.readouterr().err
-    assert re.search(r"tune: 100%.*\| 2/2 .*best cross_track_rms_m = \d", err), err
+    assert re.search(r"tune: 100%.*\| 2/2 .*best tracking_cost_m = \d", err), err
     # On a pipe (as here), the command shows nothing.
     assert main(_tune(tmp_path / "b", "--trials", "2")) == 0
     assert capsys.readouterr().err == ""
@@ -192,7 +192,7 @@ def test_the_command_shows_its_progress_on_a_terminal(tmp_path):
     os.close(master)
     assert proc.wait(timeout=120) == 0
     text = seen.decode(errors="replace")
-    assert "2/2" in text and "best cross_track_rms_m = " in text, text
+    assert "2/2" in text and "best tracking_cost_m = " in text, text
 
 
 # --- item 13: a study shared through a real PostgreSQL server -------------------------------------
@@ -323,7 +323,7 @@ def test_two_processes_share_one_study_in_postgresql(tmp_path, postgres_url):
         "--storage",
         postgres_url,
         "--set",
-        "duration_s=2",
+        "duration_s=6",
     ]
     procs = [
         subprocess.Popen(

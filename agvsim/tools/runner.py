@@ -20,7 +20,15 @@ import numpy as np
 
 from agvsim.errors import InputError
 from agvsim.loop import Loop, RunInfo, Tick
-from agvsim.metrics import SETTLE_S, CrossTrack, fault_report, longest_without_fix, rms
+from agvsim.metrics import (
+    SETTLE_S,
+    CrossTrack,
+    fault_report,
+    longest_without_fix,
+    rms,
+    settling_time,
+    tracking_cost,
+)
 from agvsim.plant.identify import resolve_gauge
 from agvsim.plant.randomisation import describe
 from agvsim.records import FRAME_COLUMNS, TRAJECTORY_COLUMNS, ColumnLog, End, RunResult
@@ -168,6 +176,7 @@ def run_scenario(
     times = log.array("t")
     cross = log.array("cross_track_m")
     tracking = CrossTrack.of(times, cross)
+    settling = settling_time(times, cross)
     front = log.array("range_front_m")
     perception = loop.stats.summary() if sensor is not None else {}
     summary: dict[str, Any] = {
@@ -182,6 +191,9 @@ def run_scenario(
         "cross_track_rms_after_5s_m": tracking.rms_after_m,
         "cross_track_max_after_5s_m": tracking.max_after_m,
         "final_cross_track_m": tracking.final_m,
+        # Until the cross-track error stays within SETTLED_BAND_M, and the tuning metric.
+        "settling_time_s": settling,
+        "tracking_cost_m": tracking_cost(tracking.rms_after_m, settling),
         "heading_rms_deg": math.degrees(rms(log.array("heading_err_rad")) or 0.0),
         # Without perception the estimate metrics are present and null.
         "localisation_rms_m": perception.get("localisation_rms_m"),

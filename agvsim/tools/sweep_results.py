@@ -100,10 +100,34 @@ def label_colour(rgba: tuple[float, ...]) -> str:
     return "black" if luminance > 0.179 else "white"
 
 
-def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]], scenario: str):
+# How the heatmap shows a metric: its name, the unit of the cells and their scale from SI.
+METRIC_LABELS = {
+    "tracking_cost_m": ("Tracking cost (RMS after 5 s + 0.1 mm per s of settling)", "mm", 1000.0),
+    "cross_track_rms_m": ("Cross-track RMS", "cm", 100.0),
+    "cross_track_rms_after_5s_m": ("Cross-track RMS after 5 s", "mm", 1000.0),
+}
+
+
+def _has(rows: list[dict[str, Any]], metric: str) -> bool:
+    return any(r.get("status") == "ok" and r.get(metric) not in ("", None) for r in rows)
+
+
+def heatmap_metric(rows: list[dict[str, Any]]) -> str:
+    """The metric a heatmap shows: ``tune``'s default, where the runs have it (longer than 5 s)."""
+    from agvsim.metrics import DEFAULT_METRIC
+
+    return DEFAULT_METRIC if _has(rows, DEFAULT_METRIC) else "cross_track_rms_m"
+
+
+def heatmap_figure(
+    grids: list[tuple[str, list[Any]]],
+    rows: list[dict[str, Any]],
+    scenario: str,
+    metric: str | None = None,
+):
     """The figure of ``heatmap.png`` (a matplotlib Figure), or None if the grid is not 2-D numbers.
 
-    Each cell is the mean cross-track RMS over its seeds, labelled with its value in a colour that
+    Each cell is the metric's mean over its seeds, labelled with its value in a colour that
     contrasts with the cell; cells beyond the colour scale (see `colour_limits`) are labelled
     with ▲ or ▼, failed points are grey.
 
@@ -111,7 +135,11 @@ def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]
         grids: the two grids, (key, values): x then y.
         rows: results rows (``point`` in ``itertools.product`` order, ``status``, the metric).
         scenario: how the title names the scenario.
+        metric: the column to show; None: :func:`heatmap_metric` (what ``agvsim tune``
+            minimises by default, ``tracking_cost_m``, where the runs have it).
     """
+    metric = metric or heatmap_metric(rows)
+    name, unit, scale = METRIC_LABELS.get(metric, (metric, "", 1.0))
     if len(grids) != 2:
         return None
     (kx, vx), (ky, vy) = grids
@@ -127,13 +155,13 @@ def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]
     grid = np.full((len(ys), len(xs)), np.nan)
     by_point: dict[int, list[float]] = {}
     for r in rows:
-        if r.get("status") == "ok" and r.get("cross_track_rms_m") not in ("", None):
-            by_point.setdefault(int(r["point"]), []).append(float(r["cross_track_rms_m"]))
+        if r.get("status") == "ok" and r.get(metric) not in ("", None):
+            by_point.setdefault(int(r["point"]), []).append(float(r[metric]))
     for i in range(len(xs)):
         for j in range(len(ys)):
             vals = by_point.get(i * len(ys) + j)  # points run in itertools.product order
             if vals:
-                grid[j, i] = np.mean(vals) * 100
+                grid[j, i] = np.mean(vals) * scale
     lo, hi = colour_limits(grid)
     finite = grid[np.isfinite(grid)]
     below, above = bool((finite < lo).any()), bool((finite > hi).any())
@@ -154,22 +182,31 @@ def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]
             colour = label_colour(cmap(im.norm(value)))
             ax.text(i, j, text, ha="center", va="center", color=colour, fontsize=8)
     seeds = max((len(v) for v in by_point.values()), default=1)
+    shown = f"{name} ({unit})" if unit else name
     ax.set_title(
-        f"Cross-track RMS (cm), mean over {seeds} seed{'s' if seeds > 1 else ''}\n{scenario}",
+        f"{shown}, mean over {seeds} seed{'s' if seeds > 1 else ''}\n{scenario}",
         fontsize=10,
     )
     extend = {(False, False): "neither", (True, False): "min", (False, True): "max"}
-    label = "cross-track RMS (cm)" + (": ▲▼ beyond the scale" if below or above else "")
+    label = (
+        metric
+        + (f" ({unit})" if unit else "")
+        + (": ▲▼ beyond the scale" if below or above else "")
+    )
     fig.colorbar(im, ax=ax, label=label, extend=extend.get((below, above), "both"))
     fig.tight_layout()
     return fig
 
 
 def heatmap(
-    path: Path, grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]], scenario: str = ""
+    path: Path,
+    grids: list[tuple[str, list[Any]]],
+    rows: list[dict[str, Any]],
+    scenario: str = "",
+    metric: str | None = None,
 ) -> bool:
     """Writes ``heatmap.png`` (see `heatmap_figure`); False if the grid is not 2-D numbers."""
-    fig = heatmap_figure(grids, rows, scenario)
+    fig = heatmap_figure(grids, rows, scenario, metric)
     if fig is None:
         return False
     import matplotlib.pyplot as plt

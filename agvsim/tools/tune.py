@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from agvsim.errors import InputError
+from agvsim.metrics import DEFAULT_METRIC
 from agvsim.tools.integrity import check_journal
 from agvsim.tools.sweep import Task, backend, run_task
 from agvsim.tools.tune_recovery import (
@@ -45,10 +46,12 @@ from agvsim.tools.tune_recovery import (
 DEFAULT_PARAMS = ("control.K1=0:20", "control.K2=0:40")
 # summary.json numbers that make sense to minimise.
 METRICS = (
+    DEFAULT_METRIC,  # tracking_cost_m: settled tracking plus settling (agvsim.metrics)
     "cross_track_rms_m",
     "cross_track_max_m",
     "cross_track_rms_after_5s_m",
     "cross_track_max_after_5s_m",
+    "settling_time_s",
     "heading_rms_deg",
     "localisation_rms_m",
     "localisation_max_m",
@@ -264,7 +267,7 @@ def run_tune(
     backend_name: str = "local",
     address: str | None = None,
     storage: str | None = None,
-    metric: str = "cross_track_rms_m",
+    metric: str | None = None,
     progress: bool | None = None,
 ) -> dict[str, Any]:
     """Runs (or continues) a study; returns the best trial as ``best.json`` has it.
@@ -293,7 +296,8 @@ def run_tune(
         storage: the URL of an RDB server shared by several machines (``postgresql://`` needs
             the extra ``postgres``); None keeps the study in ``out``'s journal.
         metric: the ``summary.json`` metric to minimise, one of :data:`METRICS` (a metric that
-            perception reports is refused without a sensor).
+            perception reports is refused without a sensor); None: ``tracking_cost_m``
+            (:func:`agvsim.metrics.tracking_cost`), which needs runs longer than 5 s.
         progress: show a progress bar on stderr (trials done, best value so far); by default
             only when stderr is a terminal.
 
@@ -302,6 +306,7 @@ def run_tune(
             that holds a study of something else.
     """
     _check_arguments(trials, seeds, workers, sampler, grid_points)
+    metric = metric or DEFAULT_METRIC
     check_metric(metric, sensor)
     optuna = _optuna()
     from tqdm import tqdm
@@ -310,6 +315,7 @@ def run_tune(
 
     space = [parse_param(p) for p in (params or DEFAULT_PARAMS)]
     base = load_scenario(scenario_path, overrides or [])
+    _check_duration(metric, base.duration_s, scenario_path, overrides)
     for key, low, high in space:  # the bounds must be valid scenario values
         load_scenario(scenario_path, [*(overrides or []), f"{key}={low}"])
         load_scenario(scenario_path, [*(overrides or []), f"{key}={high}"])
@@ -453,6 +459,23 @@ def _sampler(
     search = {k: [float(v) for v in np.linspace(lo, hi, grid_points)] for k, lo, hi in space}
     # Optuna gives trial n < grid size the grid's point n: the first trials cover the grid.
     return _grid_sampler(optuna, search, seed), min(trials, grid_points ** len(space))
+
+
+def _check_duration(
+    metric: str, duration_s: float, scenario_path: str, overrides: list[str] | None
+) -> None:
+    """Refuses a metric of the settled run (after 5 s) on runs that end before it settles."""
+    from agvsim.metrics import SETTLE_S
+
+    if "after_5s" in metric or metric == DEFAULT_METRIC:
+        if duration_s <= SETTLE_S:
+            source = f"{scenario_path} (with --set)" if overrides else str(scenario_path)
+            raise InputError(
+                source,
+                "duration_s",
+                f"{duration_s:g} s: --metric {metric} scores the run after its first "
+                f"{SETTLE_S:g} s; give a longer duration or another --metric",
+            )
 
 
 def _check_arguments(trials: int, seeds: int, workers: int, sampler: str, grid_points: int) -> None:

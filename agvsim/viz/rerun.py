@@ -94,6 +94,13 @@ def _no_display() -> bool:
     return not any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
 
 
+def spawn_unavailable() -> str | None:
+    """Why ``--rerun spawn`` cannot open a viewer here (checked before a run), or None."""
+    if _no_display():
+        return "cannot start the Rerun viewer: no display (DISPLAY and WAYLAND_DISPLAY unset)"
+    return None
+
+
 def _rerun():
     try:
         import rerun as rr
@@ -216,8 +223,9 @@ class RerunRecorder:
 
     def _spawn(self) -> str | None:
         """Starts a viewer and connects to it; returns why it could not, or None."""
-        if _no_display():
-            return "cannot start the Rerun viewer: no display (DISPLAY and WAYLAND_DISPLAY unset)"
+        reason = spawn_unavailable()
+        if reason is not None:
+            return reason
         try:
             self.rec.spawn(port=SPAWN_PORT, connect=False)
         except RuntimeError as e:  # no viewer executable on PATH
