@@ -23,12 +23,12 @@ def _default_out(scenario: str, suffix: str = "") -> Path:
 def cmd_run(args: argparse.Namespace) -> int:
     """``agvsim run``: one scenario to its end, its files in ``--out``."""
     from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
-    from agvsim.scenario import load_scenario
+    from agvsim.scenario import Override, load_scenario
     from agvsim.tools.runner import RUN_MARKER_FILES, run_scenario, write_run_files
 
     overrides = list(args.overrides)
     if args.seed is not None:
-        overrides.append(f"seed={args.seed}")
+        overrides.append(Override(f"seed={args.seed}", f"--seed {args.seed}"))
     if args.video or args.rerun != "off" or args.rerun_connect:
         overrides.append("camera.render=full")  # they show the whole 185° image
     scenario = load_scenario(args.scenario, overrides)
@@ -114,12 +114,12 @@ def _viewer_unavailable(args: argparse.Namespace, out: Path) -> bool:
 def cmd_render(args: argparse.Namespace) -> int:
     """``agvsim render``: a snapshot of the scenario's world and camera."""
     from agvsim.outputs import check_output_dir, replaced_note
-    from agvsim.scenario import load_scenario
+    from agvsim.scenario import Override, load_scenario
     from agvsim.tools.snapshot import SNAPSHOT_MARKER_FILES, render_snapshot
 
     overrides = list(args.overrides)
     if args.seed is not None:
-        overrides.append(f"seed={args.seed}")
+        overrides.append(Override(f"seed={args.seed}", f"--seed {args.seed}"))
     scenario = load_scenario(args.scenario, overrides)
     replaced = check_output_dir(args.out, SNAPSHOT_MARKER_FILES, "render")
     info = render_snapshot(
@@ -311,8 +311,22 @@ def cmd_budget(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario, args.overrides)
     out = Path(args.out) if args.out else _default_out(args.scenario, "_budget")
-    if args.sensor == "analytic" and budget.RENDERED_ONLY:
-        print(f"agvsim budget: {', '.join(budget.RENDERED_ONLY)} need --sensor rendered: left out")
+    on = budget.sources_on(scenario)
+    usable = [s for s in on if args.sensor == "rendered" or s not in budget.RENDERED_ONLY]
+    if not usable:
+        source = f"{args.scenario} (with --set)" if args.overrides else args.scenario
+        why = (
+            f"turns on only {', '.join(on)}, which needs --sensor rendered"
+            if on
+            else "turns on no source of the reality gap (camera mount or reality.*)"
+        )
+        raise InputError(
+            source, "reality", f"{why}: the budget would compare the ideal world with itself"
+        )
+    left_out = [s for s in on if s not in usable]
+    if left_out:
+        fields = ", ".join(f"{s} (reality.{budget.SOURCES[s][1][0]})" for s in left_out)
+        print(f"agvsim budget: left out, as it needs --sensor rendered: {fields}")
     rows, labels = budget.run_budget(scenario, args.seeds, args.sensor, args.workers)
     with atomic_output_dir(out, budget.BUDGET_MARKER_FILES, "budget") as tmp:
         budget.write_csv(tmp / "budget.csv", rows)
@@ -334,7 +348,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
         try:
             load_scenario(name, args.overrides)
         except InputError as e:
-            print(e, file=sys.stderr)
+            print(f"agvsim: {e}", file=sys.stderr)
             failed += 1
         else:
             print(f"{name}: ok")

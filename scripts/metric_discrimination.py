@@ -5,7 +5,8 @@ Runs the README's tune command (``agvsim tune paper_corridor.yaml --trials 40 --
 (``cross_track_rms_m``) and once with the new one (``tracking_cost_m``), re-runs each study's
 best and median trial on 5 fresh seeds, and sweeps K1 x K2 for the landscape of both metrics
 (``docs/tuning/landscape_*.png``). Prints the figures (docs/tuning.md quotes them) and writes
-them to ``docs/tuning/metric_discrimination.json``.
+them to ``docs/tuning/metric_discrimination.json``. Running it again resumes the studies and the
+sweep in ``--out`` (delete it to start over).
 
     python scripts/metric_discrimination.py [--trials 40] [--workers 2] [--out runs/metric]
 """
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -71,8 +71,6 @@ def main() -> None:
     parser.add_argument("--grid", type=int, default=9, help="values per gain in the landscape")
     parser.add_argument("--out", type=Path, default=Path("runs/metric_discrimination"))
     args = parser.parse_args()
-    if args.out.exists():
-        shutil.rmtree(args.out)
     report: dict = {
         "command": "agvsim tune paper_corridor.yaml --trials "
         f"{args.trials} --workers {args.workers} --param control.K1=0:20 "
@@ -119,7 +117,9 @@ def main() -> None:
     name = load_scenario(SCENARIO).name
     for metric in METRICS:
         short = metric.removesuffix("_m")
-        heatmap(DOCS / f"landscape_{short}.png", parsed, rows, f"{name} ({SCENARIO})", metric)
+        heatmap(
+            DOCS / f"landscape_{short}.png", parsed, rows, f"{name} ({SCENARIO})", metric, log=True
+        )
     report["landscape"] = {
         m: {"min_m": min(_vals(rows, m)), "max_m": max(_vals(rows, m))} for m in METRICS
     }

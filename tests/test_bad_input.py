@@ -24,11 +24,11 @@ CASES = {
     "unknown key": ({**MANUAL, "control": {"K3": 1.0}}, "control.K3", "unknown key"),
     "unknown top-level key": ({**MANUAL, "colour": 1}, "colour", "unknown key"),
     "wrong type": ({**MANUAL, "control": {"K1": "fast"}}, "control.K1", "number"),
-    "out of range": ({**MANUAL, "camera": {"height_m": -1}}, "camera.height_m", "greater"),
+    "out of range": ({**MANUAL, "camera": {"height_m": -1}}, "camera.height_m", "got -1; expected a number ≥"),
     "out of range nested list": (
         {"mode": "manual", "manual": {"schedule": [{"t_s": -1, "left_mps": 0, "right_mps": 0}]}},
         "manual.schedule[0].t_s",
-        "greater",
+        "expected a number ",
     ),
     "bad enum": (
         {**MANUAL, "camera": {"lens_model": "pinhole"}},
@@ -39,7 +39,7 @@ CASES = {
     "zone margin out of range": (
         {**MANUAL, "camera": {"zone_margin_deg": -1}},
         "camera.zone_margin_deg",
-        "greater",
+        "expected a number ",
     ),
     "camera period not a multiple of the physics step": (
         {**MANUAL, "camera": {"frame_rate_hz": 30}},
@@ -90,7 +90,7 @@ CASES = {
     "field of a wall object, without the union tag": (
         {**MANUAL, "corridor": {"interference": [{"kind": "window", "x_m": 3, "width_m": -1}]}},
         "corridor.interference[0].width_m",
-        "greater",
+        "expected a number ",
     ),
     "unknown kind of wall object": (
         {**MANUAL, "corridor": {"interference": [{"kind": "door", "x_m": 3}]}},
@@ -128,12 +128,12 @@ CASES = {
     "lens coefficient that overflows": (
         {**MANUAL, "camera": {"lens_model": "kannala_brandt", "kb_coeffs": [1e308, 0, 0, 0]}},
         "camera.kb_coeffs[0]",
-        "less than or equal to 10",
+        "got 1e+308; expected a number ≤ 10",
     ),
     "PID coefficients that overflow": (
         {**MANUAL, "control": {"pid": {"abc": [1.7976931348623157e308, 1.9, -1e308]}}},
         "control.pid.abc[0]",
-        "less than or equal to 1000",
+        "expected a number ≤ 1000",
     ),
     "principal point outside the image": (
         {**MANUAL, "camera": {"center_px": [1e6, 300]}},

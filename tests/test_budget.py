@@ -70,7 +70,7 @@ def test_budget_writes_its_table_and_plot(tmp_path, capsys):
     )
     assert code == 0
     text = capsys.readouterr().out
-    assert "image need --sensor rendered" in text
+    assert "left out, as it needs --sensor rendered: image (reality.image)" in text
     rows = list(csv.DictReader(open(out / "budget.csv", encoding="utf-8")))
     assert [r["source"] for r in rows] == ["none", "mount", "survey", "drive", "intrinsics", "all"]
     assert all(float(r["cross_track_rms_after_5s_m"]) >= 0 for r in rows)
@@ -92,4 +92,22 @@ def test_bad_budget_input_is_one_line_and_no_output(tmp_path, capsys):
     )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "reality.survey.height_std_m" in err
+    assert not out.exists()
+
+
+def test_a_budget_of_a_scenario_without_a_reality_source_is_refused_naming_reality(
+    tmp_path, capsys
+):
+    # "none" against an identical "all" says nothing: refused before any run.
+    out = tmp_path / "budget"
+    plain = str(REALISTIC.parent / "paper_corridor.yaml")
+    assert main(["budget", plain, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"agvsim: {plain}: reality: turns on no source of the reality gap")
+    # Only the image's source, on the analytic sensor, is the same: nothing to compare.
+    image_only = ["--set", "reality.image.exposure_ms=10"]
+    assert main(["budget", plain, "--out", str(out), *image_only]) == 2
+    err = capsys.readouterr().err.strip()
+    assert ": reality: turns on only image, which needs --sensor rendered" in err, err
     assert not out.exists()

@@ -268,7 +268,8 @@ def _one_line(code: int, err: str, path: Path, caught: list[str]) -> str:
 
 def _field_of(line: str, path: Path) -> str:
     """The field in ``agvsim: FILE[ (with --set)]: FIELD: reason``."""
-    rest = line[line.index(str(path)) + len(str(path)) :].removeprefix(" (with --set)")
+    rest = line[line.index(str(path)) + len(str(path)) :]
+    rest = re.sub(r"^ \(with [^)]*\)", "", rest)
     assert rest.startswith(": "), line
     return rest[2:].split(": ", 1)[0]
 

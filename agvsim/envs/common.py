@@ -19,7 +19,7 @@ import numpy as np
 from agvsim.constants import SCENARIOS_DIR
 from agvsim.loop import Loop, Tick
 from agvsim.plant.sensing import with_full_render
-from agvsim.scenario import Scenario, load_scenario, scenario_from_mapping
+from agvsim.scenario import Override, Scenario, load_scenario, scenario_from_mapping
 
 DEFAULT_SCENARIO = SCENARIOS_DIR / "paper_corridor.yaml"
 # The env's name for each end of the task the loop decides (``info["terminated_reason"]``).
@@ -37,7 +37,8 @@ def load_env_scenario(
         if overrides:
             raise ValueError("give overrides with a scenario file, not with a Scenario object")
         return scenario
-    return load_scenario(scenario or DEFAULT_SCENARIO, list(overrides or []))
+    given = [Override(o, f"overrides=[{o!r}]") for o in overrides or []]
+    return load_scenario(scenario or DEFAULT_SCENARIO, given)
 
 
 def with_randomisation(scenario: Scenario, fields: dict[str, Any] | None) -> Scenario:

@@ -33,6 +33,7 @@ from agvsim.scenario.checks import (
 )
 from agvsim.scenario.loading import (
     MAX_BASE_DEPTH,
+    Override,
     apply_overrides,
     dump_scenario,
     load_scenario,
@@ -141,6 +142,7 @@ __all__ = [
     "Obstacle",
     "OdometryConfig",
     "OperatorCommand",
+    "Override",
     "PathConfig",
     "PerceptionConfig",
     "PidGains",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -212,7 +213,11 @@ def read_yaml(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise InputError(source, "", "file not found") from None
+        shipped = ""
+        if path.parent == Path("."):
+            names = sorted(p.stem for p in SCENARIOS_DIR.glob("*.yaml"))
+            shipped = f" (nor a shipped scenario: {', '.join(names)})"
+        raise InputError(source, "", f"file not found{shipped}") from None
     except IsADirectoryError:
         raise InputError(source, "", "is a directory, not a scenario file") from None
     except UnicodeDecodeError:
@@ -236,6 +241,61 @@ def read_yaml(path: Path) -> dict[str, Any]:
     return data
 
 
+# Pydantic's bound errors and how a message writes the bound.
+_BOUNDS = {"greater_than_equal": "≥", "less_than_equal": "≤", "greater_than": ">", "less_than": "<"}
+
+
+def _bound_message(err: dict[str, Any]) -> str:
+    """A bound error as ``got <value>; expected a number ≤ 100`` (NaN named as not a number)."""
+    op = _BOUNDS[err["type"]]
+    bound = next(iter((err.get("ctx") or {}).values()), None)
+    value = err.get("input")
+    if isinstance(bound, int | float):
+        bound = f"{bound:g}"
+    expected = f"a number {op} {bound}" if bound is not None else err["msg"]
+    if isinstance(value, float) and math.isnan(value):
+        return f"got NaN, which is not a number; expected {expected}"
+    return f"got {value!r}; expected {expected}"
+
+
+class Override(str):
+    """A ``key.path=value`` override that remembers where it was given (for messages).
+
+    A plain ``str`` override came from ``--set``; others say so: ``Override("seed=3", "--seed 3")``,
+    ``Override("control.K1=2", "--grid control.K1=2")``, an env's ``overrides=``.
+    """
+
+    origin: str
+
+    def __new__(cls, text: str, origin: str) -> Override:
+        """The override ``text``, given as ``origin``."""
+        obj = super().__new__(cls, text)
+        obj.origin = origin
+        return obj
+
+
+def _origin(override: str) -> str:
+    return getattr(override, "origin", None) or f"--set {override}"
+
+
+def _given(overrides: list[str], field: str) -> str:
+    """What was given that the error about ``field`` comes from: ``with --seed -1``, ...
+
+    The override that set the field (or a mapping around it, or a field inside it) when there is
+    one; otherwise every override given.
+    """
+
+    def norm(path: str) -> str:
+        return path.replace("[", ".").replace("]", "").strip()
+
+    target = norm(field)
+    for o in reversed(overrides):
+        key = norm(o.partition("=")[0])
+        if key and (target == key or target.startswith(key + ".") or key.startswith(target + ".")):
+            return f"with {_origin(o)}"
+    return "with " + ", ".join(dict.fromkeys(_origin(o) for o in overrides))
+
+
 def scenario_from_mapping(data: dict[str, Any], source: str) -> Scenario:
     """Validates a raw mapping into a :class:`Scenario` and checks its consistency."""
     try:
@@ -244,7 +304,9 @@ def scenario_from_mapping(data: dict[str, Any], source: str) -> Scenario:
         err = e.errors()[0]
         field, node = _walk(tuple(err["loc"]), _schema())
         msg = err["msg"]
-        if err["type"] == "extra_forbidden":
+        if err["type"] in _BOUNDS:
+            msg = _bound_message(err)
+        elif err["type"] == "extra_forbidden":
             msg = "unknown key"
         elif err["type"] in ("union_tag_invalid", "union_tag_not_found"):
             # Name the tag field itself (``interference[0].kind``) and what it may be.
@@ -261,12 +323,14 @@ def scenario_from_mapping(data: dict[str, Any], source: str) -> Scenario:
 def resolve_scenario_path(path: str | Path) -> Path:
     """``path``, or the shipped scenario of that name when ``path`` is a bare file name not found.
 
-    So ``agvsim run paper_corridor.yaml`` works from any directory; a file of that name in the
-    working directory comes first.
+    So ``agvsim run paper_corridor.yaml`` (or ``paper_corridor``) works from any directory; a
+    file of that name in the working directory comes first.
     """
     path = Path(path)
-    if path.parent == Path(".") and not path.exists() and (SCENARIOS_DIR / path.name).is_file():
-        return SCENARIOS_DIR / path.name
+    if path.parent == Path(".") and not path.exists():
+        for name in (path.name, f"{path.name}.yaml"):
+            if (SCENARIOS_DIR / name).is_file():
+                return SCENARIOS_DIR / name
     return path
 
 
@@ -355,9 +419,15 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     """
     path = resolve_scenario_path(path)
     data = read_scenario_file(path)
+    overrides = list(overrides or [])
     source = str(path) if not overrides else f"{path} (with --set)"
-    data = apply_overrides(data, list(overrides or []), source)
-    return scenario_from_mapping(data, source)
+    try:
+        data = apply_overrides(data, overrides, source)
+        return scenario_from_mapping(data, source)
+    except InputError as e:
+        if overrides and e.source == source:  # name what was given, and where
+            e.source = f"{path} ({_given(overrides, e.field)})"
+        raise
 
 
 def dump_scenario(scenario: Scenario) -> str:

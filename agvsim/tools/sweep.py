@@ -144,7 +144,7 @@ def run_sweep(
     """
     from tqdm import tqdm
 
-    from agvsim.scenario import load_scenario
+    from agvsim.scenario import Override, load_scenario
 
     if not grid_specs:
         raise InputError("--grid", "", "give at least one --grid key.path=values")
@@ -156,7 +156,8 @@ def run_sweep(
     tasks = make_tasks(grids, base.seed, seeds)
     # Every point must validate before anything runs (bad input is exit 2, not a failed row).
     for task in tasks[::seeds]:
-        load_scenario(scenario_path, [*(overrides or []), *overrides_for(task)[:-1]])
+        point = [Override(o, f"--grid {o}") for o in overrides_for(task)[:-1]]
+        load_scenario(scenario_path, [*(overrides or []), *point])
     out.mkdir(parents=True, exist_ok=True)
     spec = {
         "scenario": str(scenario_path),

@@ -124,6 +124,7 @@ def heatmap_figure(
     rows: list[dict[str, Any]],
     scenario: str,
     metric: str | None = None,
+    log: bool = False,
 ):
     """The figure of ``heatmap.png`` (a matplotlib Figure), or None if the grid is not 2-D numbers.
 
@@ -137,6 +138,7 @@ def heatmap_figure(
         scenario: how the title names the scenario.
         metric: the column to show; None: :func:`heatmap_metric` (what ``agvsim tune``
             minimises by default, ``tracking_cost_m``, where the runs have it).
+        log: a logarithmic colour scale over the whole range (values spanning decades).
     """
     metric = metric or heatmap_metric(rows)
     name, unit, scale = METRIC_LABELS.get(metric, (metric, "", 1.0))
@@ -162,12 +164,20 @@ def heatmap_figure(
             vals = by_point.get(i * len(ys) + j)  # points run in itertools.product order
             if vals:
                 grid[j, i] = np.mean(vals) * scale
-    lo, hi = colour_limits(grid)
     finite = grid[np.isfinite(grid)]
+    if log and finite.size and finite.min() > 0:
+        lo, hi = float(finite.min()), float(finite.max())
+    else:
+        log = False
+        lo, hi = colour_limits(grid)
     below, above = bool((finite < lo).any()), bool((finite > hi).any())
     cmap = matplotlib.colormaps["viridis_r"].with_extremes(bad="0.85")
     fig, ax = plt.subplots(figsize=(1.2 * len(xs) + 3, 0.9 * len(ys) + 2.5))
-    im = ax.imshow(grid, origin="lower", cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
+    scale: dict[str, Any] = {"vmin": lo, "vmax": hi}
+    if log:
+        scale = {"norm": matplotlib.colors.LogNorm(lo, hi)}
+    im = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", **scale)
+    ax.grid(False)  # a style left by another plot (Optuna's) would draw lines over the cells
     ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
     ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
     ax.set_xlabel(kx)
@@ -204,9 +214,10 @@ def heatmap(
     rows: list[dict[str, Any]],
     scenario: str = "",
     metric: str | None = None,
+    log: bool = False,
 ) -> bool:
     """Writes ``heatmap.png`` (see `heatmap_figure`); False if the grid is not 2-D numbers."""
-    fig = heatmap_figure(grids, rows, scenario, metric)
+    fig = heatmap_figure(grids, rows, scenario, metric, log)
     if fig is None:
         return False
     import matplotlib.pyplot as plt

@@ -243,7 +243,8 @@ def _check_spec(study: Any, spec: dict[str, Any], source: str, field: str) -> No
         if k == "scenario"
         else f"{text(k, held.get(k))}, not {text(k, spec[k])}"
         for k in spec
-        if held.get(k) != spec[k]
+        # A tpe study has no --grid-points: the sampler's difference says it all.
+        if held.get(k) != spec[k] and not (k == "grid_points" and None in (held.get(k), spec[k]))
     ]
     raise InputError(
         source,
@@ -311,14 +312,15 @@ def run_tune(
     optuna = _optuna()
     from tqdm import tqdm
 
-    from agvsim.scenario import load_scenario
+    from agvsim.scenario import Override, load_scenario
 
     space = [parse_param(p) for p in (params or DEFAULT_PARAMS)]
     base = load_scenario(scenario_path, overrides or [])
     _check_duration(metric, base.duration_s, scenario_path, overrides)
     for key, low, high in space:  # the bounds must be valid scenario values
-        load_scenario(scenario_path, [*(overrides or []), f"{key}={low}"])
-        load_scenario(scenario_path, [*(overrides or []), f"{key}={high}"])
+        given = f"--param {key}={low:g}:{high:g}"
+        load_scenario(scenario_path, [*(overrides or []), Override(f"{key}={low}", given)])
+        load_scenario(scenario_path, [*(overrides or []), Override(f"{key}={high}", given)])
     if storage is None:
         out.mkdir(parents=True, exist_ok=True)
     storage_obj = open_storage(optuna, storage, out)  # a server that is down leaves no --out
