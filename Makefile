@@ -53,8 +53,12 @@ $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 
+# setuptools says "Editable installation" (an InformationOnly note, shown as a warning) on every
+# editable install: that note alone is silenced; a packaging warning still shows.
+EDITABLE := PYTHONWARNINGS="ignore:Editable installation" $(PY) -m pip install --quiet -e
+
 $(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install --quiet -e .
+	$(EDITABLE) .
 	touch $@
 
 # torch first, pinned: on these machines torch 2.13.0 is a local CPU wheel, while an unpinned
@@ -63,7 +67,7 @@ TORCH ?= torch==2.13.0
 
 $(VENV)/.installed-dev: pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install --quiet '$(TORCH)'
-	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl,postgres]'
+	$(EDITABLE) '.[dev,tune,distributed,rl,postgres]'
 	touch $@ $(VENV)/.installed
 
 # Headless rendering needs Mesa's EGL (llvmpipe on CPU machines). Install it when missing and we are

@@ -43,11 +43,22 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
         else:
             shutil.copy2(path, src / name)
     out = tmp_path_factory.mktemp("dist")
-    cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)]
+    # -v: the build backend's output, warnings included (test_the_build_prints_no_warnings).
+    cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-v", "-w", str(out), str(src)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (whl,) = out.glob("agvsim-*.whl")
+    (out / "build.log").write_text(proc.stdout + proc.stderr, encoding="utf-8")
     return whl
+
+
+def test_the_wheel_build_prints_no_setuptools_warnings(wheel: Path):
+    # A folder of package data (scenarios/calibration) that `packages` does not list is a
+    # page of BuildBackendWarning; every shipped folder is listed, with its data.
+    log = (wheel.parent / "build.log").read_text(encoding="utf-8")
+    warnings = [line for line in log.splitlines() if "Warning" in line]
+    assert warnings == [], "\n".join(warnings)
+    assert "agvsim/scenarios/calibration/paper_lens.json" in zipfile.ZipFile(wheel).namelist()
 
 
 def test_editable_install_reads_the_source_tree():
