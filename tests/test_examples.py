@@ -102,3 +102,33 @@ def test_rl_example_trains_and_compares_with_the_pid(tmp_path: Path):
         rows = list(csv.DictReader(f))
     assert {r["controller"] for r in rows} == {"pid", "ppo"}
     assert len(rows) == 2 * len({r["scenario"] for r in rows})
+
+
+def _readme_commands(text: str) -> list[str]:
+    """The shell commands in the README's code blocks, continuation lines joined."""
+    blocks = re.findall(r"```sh\n(.*?)```", text, flags=re.S)
+    joined = "\n".join(blocks).replace("\\\n", " ")
+    return [line.split("#")[0].strip() for line in joined.splitlines() if line.strip()]
+
+
+def test_the_readme_s_runs_have_their_own_out_and_leave_make_run_s_alone():
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    runs = [
+        c for c in _readme_commands(readme) if c.startswith("agvsim run ") and "--help" not in c
+    ]
+    assert len(runs) >= 5, runs
+    assert [c for c in runs if "--out" not in c] == []
+    assert [c for c in runs if "--out runs/paper_corridor" in c] == []
+
+
+def test_the_readme_names_every_reward_term_and_how_to_pick_an_engine():
+    from agvsim.envs.corridor_task import REWARD_WEIGHTS
+
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    sentence = readme[readme.index('info["reward_terms"]') :].split(") and sum", 1)[0]
+    names = [k.replace("_", "-") for k in REWARD_WEIGHTS]
+    assert len(names) == 5 and [n for n in names if n not in sentence] == [], sentence
+    assert 'engine="loops"' in readme and "GainTuning-v0` has no batched engine yet" in readme
+    assert 'gym.make_vec("AgvSim/Corridor-v0", num_envs=32)' in (
+        EXAMPLES / "gymnasium_envs.py"
+    ).read_text(encoding="utf-8")

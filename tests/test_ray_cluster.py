@@ -263,3 +263,149 @@ def test_ctrl_c_on_a_cluster_sweep_cancels_its_tasks_and_keeps_what_finished(ray
     assert f"{len(kept)} of 4 runs kept" in err
     # The cluster is free again: no task of the interrupted sweep holds a CPU.
     assert _cluster_state(ray_cluster)["free"] == 2
+
+
+def _raylet_of(proc: subprocess.Popen) -> int:
+    """The pid of the raylet that a node process (``SECOND_NODE``) started."""
+    import psutil
+
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        for child in psutil.Process(proc.pid).children(recursive=True):
+            try:
+                if child.name() == "raylet" or "raylet" in " ".join(child.cmdline()[:1]):
+                    return child.pid
+            except psutil.NoSuchProcess:
+                continue
+        time.sleep(0.2)
+    pytest.fail("the node started no raylet")
+
+
+def _busy(proc: subprocess.Popen) -> bool:
+    """Whether a worker of the node runs one of the sweep's tasks (its process title says so)."""
+    import psutil
+
+    for child in psutil.Process(proc.pid).children(recursive=True):
+        try:
+            if "_with_kept_renderers" in " ".join(child.cmdline()):
+                return True
+        except psutil.NoSuchProcess:
+            continue
+    return False
+
+
+def _kill_a_third_node_mid_run(address: str, cmd: list[str], progress) -> str:
+    """Runs ``cmd`` on the cluster plus a third node and kills that node's raylet mid-run.
+
+    The raylet dies (kill -9) once ``progress()`` is true and the node runs one of the tasks;
+    returns the command's stderr after checking that it succeeded.
+    """
+    root = Path(tempfile.mkdtemp(prefix="agvn3", dir="/tmp"))
+    log = root / "node3.log"
+    with open(log, "w") as f:
+        node = subprocess.Popen(
+            [sys.executable, "-c", SECOND_NODE, address, str(root / "n")],
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            env=RAY_ENV,
+            start_new_session=True,
+        )
+    try:
+        _wait_started(node, log)
+        assert len(_cluster_state(address, want=3)["alive"]) == 3
+        raylet = _raylet_of(node)
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=RAY_ENV
+        )
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and not (progress() and _busy(node)):
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.1)
+        assert _busy(node), "the third node never ran a run"
+        os.kill(raylet, signal.SIGKILL)  # the node is lost with the run it was doing
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err
+        return err
+    finally:
+        try:
+            os.killpg(node.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        node.wait()
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_a_node_killed_mid_sweep_loses_nothing_and_counts_nothing_twice(ray_cluster, tmp_path):
+    # A third node joins the cluster; once the sweep's runs are going on all three, kill -9 of
+    # its raylet loses that node. Ray retries its task on the two that remain (max_retries).
+    grid = ["control.K1=2:8:6"]
+    long = "duration_s=40"
+    out = tmp_path / "lost_node"
+    cmd = [
+        sys.executable,
+        "-m",
+        "agvsim",
+        "sweep",
+        SCENARIO,
+        "--grid",
+        grid[0],
+        "--set",
+        long,
+        "--backend",
+        "ray",
+        "--address",
+        ray_cluster,
+        "--out",
+        str(out),
+    ]
+    _kill_a_third_node_mid_run(ray_cluster, cmd, lambda: bool(read_results(out / "results.csv")))
+    rows = read_results(out / "results.csv")
+    assert [(r["point"], r["seed"]) for r in rows] == [(str(p), "7") for p in range(6)]
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    run_sweep(SCENARIO, grid, tmp_path / "local", overrides=[long], workers=2, progress=False)
+    assert _comparable(rows) == _comparable(read_results(tmp_path / "local" / "results.csv"))
+
+
+def test_a_node_killed_mid_tune_fails_no_trial_and_runs_every_one(ray_cluster, tmp_path):
+    optuna = pytest.importorskip("optuna")
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    from agvsim.tools.tune_recovery import FlockLock
+
+    out = tmp_path / "tune"
+    journal = str(out / "study.journal")
+    cmd = [
+        sys.executable,
+        "-m",
+        "agvsim",
+        "tune",
+        SCENARIO,
+        "--trials",
+        "6",
+        "--workers",
+        "3",
+        "--set",
+        "duration_s=40",
+        "--backend",
+        "ray",
+        "--address",
+        ray_cluster,
+        "--out",
+        str(out),
+    ]
+
+    def trials():
+        storage = JournalStorage(JournalFileBackend(journal, lock_obj=FlockLock(journal)))
+        return optuna.load_study(study_name="agvsim-paper_corridor", storage=storage).trials
+
+    def running() -> bool:
+        try:
+            return any(t.state.name == "RUNNING" for t in trials())
+        except Exception:  # not created yet
+            return False
+
+    _kill_a_third_node_mid_run(ray_cluster, cmd, running)
+    states = [t.state.name for t in trials()]
+    assert states == ["COMPLETE"] * 6, states
+    assert json.loads((out / "best.json").read_text())["complete"] == 6

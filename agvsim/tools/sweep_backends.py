@@ -2,7 +2,9 @@
 
 :func:`backend` gives a function ``run(fn, argsets)`` that yields each result as it completes.
 Ctrl-C (SIGINT) stops the workers (or cancels the Ray tasks) at once and yields the runs that
-had finished before it re-raises. Each worker keeps its renderers from run to run
+had finished before it re-raises. On Ray a task lost with its worker or node (a node killed
+mid-sweep) is retried on the nodes that remain (:data:`RAY_MAX_RETRIES`); each task yields one
+result, so nothing is lost or counted twice. Each worker keeps its renderers from run to run
 (:func:`agvsim.plant.camera.keep_renderers`).
 """
 
@@ -17,6 +19,9 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
 from agvsim.errors import InputError
+
+# Ray runs a task again up to this many times when its worker process or its node dies.
+RAY_MAX_RETRIES = 3
 
 
 def default_workers() -> int:
@@ -116,7 +121,12 @@ def _ray_backend(workers: int, address: str | None) -> Callable[[Callable, list]
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         pending: list = []
         try:
-            remote = ray.remote(num_cpus=1)(_with_kept_renderers)
+            # A task whose worker or node dies (kill -9, a lost machine) runs again elsewhere:
+            # max_retries counts those system failures only (retry_exceptions=False: a run that
+            # raises is a result, and run_task turns it into an error row anyway).
+            remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False)(
+                _with_kept_renderers
+            )
             pending = [remote.remote(fn, *args) for args in argsets]
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
