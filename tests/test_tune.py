@@ -353,3 +353,49 @@ def test_two_processes_share_one_study_in_postgresql(tmp_path, postgres_url):
     assert last["best_value"] == study.best_value
     assert last["best_params"] == study.best_params
     assert all(b["storage"] == postgres_url for b in best)
+
+
+# --- issue 31, item 6: a default metric that ranks gains -----------------------------------------
+
+
+def test_settling_time_is_when_the_error_stays_within_the_band():
+    import numpy as np
+
+    from agvsim.metrics import settling_time, tracking_cost
+
+    t = np.arange(1, 11) * 1.0
+    e = np.array([0.3, 0.2, 0.1, -0.02, 0.005, 0.011, 0.004, 0.0, 0.001, 0.0])
+    assert settling_time(t, e) == 7.0  # the last tick outside 1 cm is at 6 s
+    assert settling_time(t, np.full(10, 0.05)) == 10.0  # never settles: the whole run
+    assert settling_time(t, np.zeros(10)) == 1.0
+    assert tracking_cost(0.002, 7.0) == pytest.approx(0.002 + 7 * 1e-4)
+    assert tracking_cost(None, 3.0) is None
+
+
+def test_the_default_metric_ranks_gains_the_whole_run_rms_cannot(tmp_path):
+    # The best and the median trial of the README's tune command (docs/tuning.md): the whole-run
+    # RMS, dominated by the start offset, barely tells them apart; tracking_cost_m does.
+    from agvsim.scenario import load_scenario
+    from agvsim.tools.runner import run_scenario
+
+    def summary(k1: float, k2: float) -> dict:
+        scenario = load_scenario(SCENARIO, [f"control.K1={k1}", f"control.K2={k2}", "seed=1000"])
+        return run_scenario(scenario, sensor="analytic").summary
+
+    best, median = summary(14.2, 26.55), summary(10.36, 11.0)
+    assert median["cross_track_rms_m"] / best["cross_track_rms_m"] < 1.1
+    assert median["tracking_cost_m"] / best["tracking_cost_m"] > 2.5
+    assert best["tracking_cost_m"] == pytest.approx(
+        best["cross_track_rms_after_5s_m"] + 1e-4 * best["settling_time_s"]
+    )
+    # And it is what tune minimises unless told otherwise.
+    assert main(_tune(tmp_path, "--trials", "1")) == 0
+    assert json.loads((tmp_path / "best.json").read_text())["metric"] == "tracking_cost_m"
+
+
+def test_a_settled_metric_on_runs_too_short_to_settle_is_refused(tmp_path, capsys):
+    args = ["tune", SCENARIO, "--out", str(tmp_path / "t"), "--trials", "1"]
+    assert main([*args, "--set", "duration_s=4"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "duration_s: 4 s: --metric tracking_cost_m scores the run after its first 5 s" in line
+    assert not (tmp_path / "t").exists()
