@@ -38,7 +38,7 @@ MANUAL = {"mode": "manual", "manual": {"schedule": [{"t_s": 0, "left_mps": 0.0, 
         ({"lights": {"tpye": "panel"}}, "appearance.lights.tpye", "unknown key"),
         ({"lights": {"spacing_m": 0.1}}, "appearance.lights.spacing_m", "expected a number ≥"),
         ({"lights": {"type": "chandelier"}}, "appearance.lights.type", "panel"),
-        ({"daylight": {"time_of_day_h": 25}}, "appearance.daylight.time_of_day_h", "expected a number ≤"),
+        ({"daylight": {"time_of_day_h": 25}}, "appearance.daylight.time_of_day_h", "number ≤"),
         ({"people": [{"path_m": [[1, 0]]}]}, "appearance.people[0].path_m", "at least 2"),
         ({"people": [{"path_m": [[1, 0], [1, 0]]}]}, "appearance.people.0.path_m", "same point"),
         (

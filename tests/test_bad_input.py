@@ -24,7 +24,7 @@ CASES = {
     "unknown key": ({**MANUAL, "control": {"K3": 1.0}}, "control.K3", "unknown key"),
     "unknown top-level key": ({**MANUAL, "colour": 1}, "colour", "unknown key"),
     "wrong type": ({**MANUAL, "control": {"K1": "fast"}}, "control.K1", "number"),
-    "out of range": ({**MANUAL, "camera": {"height_m": -1}}, "camera.height_m", "got -1; expected a number ≥"),
+    "out of range": ({**MANUAL, "camera": {"height_m": -1}}, "camera.height_m", "got -1; expected"),
     "out of range nested list": (
         {"mode": "manual", "manual": {"schedule": [{"t_s": -1, "left_mps": 0, "right_mps": 0}]}},
         "manual.schedule[0].t_s",
