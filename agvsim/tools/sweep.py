@@ -5,8 +5,11 @@ Every finished run appends one row to ``results.csv`` (the parameters, the seed,
 every ``summary.json`` metric), so re-running the same command resumes: runs already recorded
 are skipped. A run that fails is recorded with its error and does not stop the sweep. At the end
 the file is rewritten in grid order, and a two-parameter grid gets ``heatmap.png`` of the mean
-cross-track RMS. Ctrl-C (SIGINT) stops the workers (or cancels the Ray tasks) at once, keeps every
-run that had finished and says how to resume; a terminal shows a progress bar.
+``tracking_cost_m``, the metric ``agvsim tune`` minimises (``cross_track_rms_m`` for runs of 5 s
+or less). A crash leaves at most a torn last row, which a resume drops and runs again
+(:mod:`agvsim.tools.integrity`). Ctrl-C (SIGINT) or SIGTERM stops the workers (or cancels the
+Ray tasks) at once, keeps every run that had finished and says how to resume; a terminal shows a
+progress bar.
 
 Workers are separate processes (``spawn``: an EGL renderer does not survive a ``fork``), each
 building its own world; each keeps its renderer from run to run (making one costs ~0.3-0.5 s:

@@ -10,7 +10,12 @@ when every point of its grid is evaluated. The best gains go to ``best.json`` an
 optimisation history to ``history.png``.
 
 A study records what it optimises (the resolved scenario, the parameters and their ranges, the
-metric, the sampler, seeds and sensor); continuing it with a different one is refused.
+metric, the sampler, seeds and sensor); continuing it with a different one is refused. The
+default metric is ``tracking_cost_m`` (:func:`agvsim.metrics.tracking_cost`).
+
+A crash does not cost trials: a resumed study fails the trials that a stopped process left
+running and runs their parameters again (:mod:`agvsim.tools.tune_recovery`), and a journal with a
+torn last record is cut back to its last whole one (:mod:`agvsim.tools.integrity`).
 """
 
 from __future__ import annotations
