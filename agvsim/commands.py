@@ -314,7 +314,8 @@ def cmd_budget(args: argparse.Namespace) -> int:
     on = budget.sources_on(scenario)
     usable = [s for s in on if args.sensor == "rendered" or s not in budget.RENDERED_ONLY]
     if not usable:
-        source = f"{args.scenario} (with --set)" if args.overrides else args.scenario
+        given = ", ".join(f"--set {o}" for o in args.overrides)
+        source = f"{args.scenario} (with {given})" if args.overrides else args.scenario
         why = (
             f"turns on only {', '.join(on)}, which needs --sensor rendered"
             if on
@@ -325,7 +326,9 @@ def cmd_budget(args: argparse.Namespace) -> int:
         )
     left_out = [s for s in on if s not in usable]
     if left_out:
-        fields = ", ".join(f"{s} (reality.{budget.SOURCES[s][1][0]})" for s in left_out)
+        fields = ", ".join(
+            f"{s} ({budget.SOURCES[s][0]}.{budget.SOURCES[s][1][0]})" for s in left_out
+        )
         print(f"agvsim budget: left out, as it needs --sensor rendered: {fields}")
     rows, labels = budget.run_budget(scenario, args.seeds, args.sensor, args.workers)
     with atomic_output_dir(out, budget.BUDGET_MARKER_FILES, "budget") as tmp:

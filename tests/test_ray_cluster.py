@@ -312,7 +312,8 @@ def _kill_a_third_node_mid_run(address: str, cmd: list[str], progress) -> str:
         )
     try:
         _wait_started(node, log)
-        assert len(_cluster_state(address, want=3)["alive"]) == 3
+        # Three or more: a node killed by an earlier test may not be declared dead yet.
+        assert len(_cluster_state(address, want=3)["alive"]) >= 3
         raylet = _raylet_of(node)
         proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=RAY_ENV

@@ -397,5 +397,5 @@ def test_a_settled_metric_on_runs_too_short_to_settle_is_refused(tmp_path, capsy
     args = ["tune", SCENARIO, "--out", str(tmp_path / "t"), "--trials", "1"]
     assert main([*args, "--set", "duration_s=4"]) == 2
     line = _one_line(capsys.readouterr().err)
-    assert "duration_s: 4 s: --metric tracking_cost_m scores the run after its first 5 s" in line
+    assert "(with --set duration_s=4): duration_s: 4 s: --metric tracking_cost_m scores" in line
     assert not (tmp_path / "t").exists()

@@ -476,7 +476,8 @@ def _check_duration(
 
     if "after_5s" in metric or metric == DEFAULT_METRIC:
         if duration_s <= SETTLE_S:
-            source = f"{scenario_path} (with --set)" if overrides else str(scenario_path)
+            given = ", ".join(f"--set {o}" for o in overrides or [])
+            source = f"{scenario_path} (with {given})" if overrides else str(scenario_path)
             raise InputError(
                 source,
                 "duration_s",
