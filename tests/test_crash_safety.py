@@ -254,3 +254,38 @@ def test_a_storage_that_cannot_be_reached_leaves_no_out_behind(tmp_path, capsys,
     assert main([*args, "--out", str(out)]) == 2
     assert "--storage" in _one_line(capsys.readouterr().err)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_rdb_study_recovers_a_stale_trial_of_another_machine_by_its_heartbeat(
+    tmp_path, capsys, monkeypatch
+):
+    # Optuna's own mechanism: a trial whose heartbeat stopped (a process on another machine that
+    # died) is failed after the grace period and queued again by RetryHeartbeatStaleTrialCallback.
+    optuna = pytest.importorskip("optuna")
+    import agvsim.tools.tune as tune
+
+    monkeypatch.setattr(tune, "HEARTBEAT_S", 1)
+    monkeypatch.setattr(tune, "GRACE_S", 1)
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    args = ["tune", SCENARIO, "--set", "duration_s=6", "--storage", url, "--out", str(tmp_path)]
+    assert main([*args, "--trials", "1"]) == 0
+    storage = tune.open_storage(optuna, url, tmp_path)
+    study = optuna.load_study(study_name=STUDY, storage=storage)
+    dists = {
+        "control.K1": optuna.distributions.FloatDistribution(0, 20),
+        "control.K2": optuna.distributions.FloatDistribution(0, 40),
+    }
+    with tune.quiet_experimental():
+        lost = study.ask(dists)
+    lost.set_user_attr("worker", "another-machine:4242")  # not this host: no pid to check
+    storage.record_heartbeat(lost._trial_id)
+    time.sleep(2.5)  # past the grace period
+    capsys.readouterr()
+    assert main([*args, "--trials", "3"]) == 0
+    err = capsys.readouterr().err
+    assert f"recovered trial #{lost.number}," in err, err
+    trials = optuna.load_study(study_name=STUDY, storage=storage).trials
+    assert sum(t.state.name == "COMPLETE" for t in trials) == 3
+    assert [t.state.name for t in trials if t.number == lost.number] == ["FAIL"]
+    (retry,) = [t for t in trials if t.system_attrs.get("failed_trial") == lost.number]
+    assert retry.params == lost.params and retry.state.name == "COMPLETE"
