@@ -144,7 +144,9 @@ def test_a_journal_damaged_elsewhere_is_bad_input_naming_the_line_and_is_not_wri
 ):
     pytest.importorskip("optuna")
     out = tmp_path / "tune"
-    _tuned(out, 1)
+    assert (
+        main(["tune", SCENARIO, "--trials", "1", "--set", "duration_s=6", "--out", str(out)]) == 0
+    )
     journal = out / "study.journal"
     lines = journal.read_bytes().splitlines(keepends=True)
     assert len(lines) > 3
@@ -256,6 +258,7 @@ def test_a_storage_that_cannot_be_reached_leaves_no_out_behind(tmp_path, capsys,
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_an_rdb_study_recovers_a_stale_trial_of_another_machine_by_its_heartbeat(
     tmp_path, capsys, monkeypatch
 ):
