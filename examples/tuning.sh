@@ -18,5 +18,5 @@ agvsim tune paper_corridor.yaml --trials "$TRIALS" --workers 2 \
     --param control.K1=0:20 --param control.K2=0:40 --out runs/tune "${SHORT[@]}"
 
 # 3. Run the best gains with the rendered camera.
-agvsim run paper_corridor.yaml --set control.K1=6.2 --set control.K2=11.5 --rerun save \
+agvsim run paper_corridor.yaml --set control.K1=14.2 --set control.K2=26.55 --rerun save \
     --out runs/best "${SHORT[@]}"

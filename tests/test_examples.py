@@ -132,3 +132,14 @@ def test_the_readme_names_every_reward_term_and_how_to_pick_an_engine():
     assert 'gym.make_vec("AgvSim/Corridor-v0", num_envs=32)' in (
         EXAMPLES / "gymnasium_envs.py"
     ).read_text(encoding="utf-8")
+
+
+def test_the_tuning_example_runs_the_readme_s_recommended_gains():
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    script = (EXAMPLES / "tuning.sh").read_text(encoding="utf-8")
+    gains = re.search(r"--set control\.K1=(\S+) --set control\.K2=(\S+) --rerun save", readme)
+    assert gains and f"--set control.K1={gains[1]} --set control.K2={gains[2]}" in script
+    # They are the best trial of the README's tune command (docs/tuning.md).
+    figures = json.loads((REPO / "docs/tuning/metric_discrimination.json").read_text())
+    best = figures["tracking_cost_m"]["best"]["gains"]
+    assert (float(gains[1]), float(gains[2])) == pytest.approx((best["K1"], best["K2"]), abs=0.01)
