@@ -23,12 +23,12 @@ def _default_out(scenario: str, suffix: str = "") -> Path:
 def cmd_run(args: argparse.Namespace) -> int:
     """``agvsim run``: one scenario to its end, its files in ``--out``."""
     from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
-    from agvsim.scenario import load_scenario
+    from agvsim.scenario import Override, load_scenario
     from agvsim.tools.runner import RUN_MARKER_FILES, run_scenario, write_run_files
 
     overrides = list(args.overrides)
     if args.seed is not None:
-        overrides.append(f"seed={args.seed}")
+        overrides.append(Override(f"seed={args.seed}", f"--seed {args.seed}"))
     if args.video or args.rerun != "off" or args.rerun_connect:
         overrides.append("camera.render=full")  # they show the whole 185° image
     scenario = load_scenario(args.scenario, overrides)
@@ -45,10 +45,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         ros_available()  # a missing extra is said before the run, not after it
     replaced = check_output_dir(out, RUN_MARKER_FILES, "run")
+    no_viewer = _viewer_unavailable(args, out)
     recorders = []
     with atomic_output_dir(out, RUN_MARKER_FILES, "run") as tmp:
         observers = []
-        if args.rerun != "off" or args.rerun_connect:
+        if (args.rerun != "off" or args.rerun_connect) and not no_viewer:
             from agvsim.viz.rerun import RerunRecorder
 
             mode = "connect" if args.rerun_connect else args.rerun
@@ -79,11 +80,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_run_files(result, scenario, tmp)
     s = result.summary
     status = "completed" if s["completed"] else f"terminated: {s['terminated_reason']}"
+    after = s["cross_track_rms_after_5s_m"]
     print(
         f"{out}{replaced_note(replaced)}: {status}; {s['sim_time_s']:.2f} s simulated, "
-        f"{s['distance_m']:.2f} m, cross-track RMS {s['cross_track_rms_m']:.4f} m, "
+        f"{s['distance_m']:.2f} m, cross-track RMS {s['cross_track_rms_m']:.4f} m "
+        f"(whole run; after 5 s {'-' if after is None else f'{after:.4f} m'}), "
         f"real-time factor {s['real_time_factor']:.1f}"
     )
+    if no_viewer:
+        return 1  # said before the run: the viewer asked for was not there
     lost = [r.unreachable for r in recorders if r.unreachable]
     if lost:
         # The run and its files are complete; what was asked of the viewer was not done.
@@ -144,15 +149,33 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _viewer_unavailable(args: argparse.Namespace, out: Path) -> bool:
+    """``--rerun spawn`` where no viewer can open: said at once, before the run goes ahead."""
+    if args.rerun != "spawn":
+        return False
+    from agvsim.viz.rerun import spawn_unavailable
+
+    reason = spawn_unavailable()
+    if reason is None:
+        return False
+    print(
+        f"agvsim: {reason}; the run goes ahead without a viewer, writes its files in {out} "
+        "and exits 1 (--rerun save writes a recording to view later)",
+        file=sys.stderr,
+        flush=True,
+    )
+    return True
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     """``agvsim render``: a snapshot of the scenario's world and camera."""
     from agvsim.outputs import check_output_dir, replaced_note
-    from agvsim.scenario import load_scenario
+    from agvsim.scenario import Override, load_scenario
     from agvsim.tools.snapshot import SNAPSHOT_MARKER_FILES, render_snapshot
 
     overrides = list(args.overrides)
     if args.seed is not None:
-        overrides.append(f"seed={args.seed}")
+        overrides.append(Override(f"seed={args.seed}", f"--seed {args.seed}"))
     scenario = load_scenario(args.scenario, overrides)
     replaced = check_output_dir(args.out, SNAPSHOT_MARKER_FILES, "render")
     info = render_snapshot(
@@ -349,8 +372,25 @@ def cmd_budget(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario, args.overrides)
     out = Path(args.out) if args.out else _default_out(args.scenario, "_budget")
-    if args.sensor == "analytic" and budget.RENDERED_ONLY:
-        print(f"agvsim budget: {', '.join(budget.RENDERED_ONLY)} need --sensor rendered: left out")
+    on = budget.sources_on(scenario)
+    usable = [s for s in on if args.sensor == "rendered" or s not in budget.RENDERED_ONLY]
+    if not usable:
+        given = ", ".join(f"--set {o}" for o in args.overrides)
+        source = f"{args.scenario} (with {given})" if args.overrides else args.scenario
+        why = (
+            f"turns on only {', '.join(on)}, which needs --sensor rendered"
+            if on
+            else "turns on no source of the reality gap (camera mount or reality.*)"
+        )
+        raise InputError(
+            source, "reality", f"{why}: the budget would compare the ideal world with itself"
+        )
+    left_out = [s for s in on if s not in usable]
+    if left_out:
+        fields = ", ".join(
+            f"{s} ({budget.SOURCES[s][0]}.{budget.SOURCES[s][1][0]})" for s in left_out
+        )
+        print(f"agvsim budget: left out, as it needs --sensor rendered: {fields}")
     rows, labels = budget.run_budget(scenario, args.seeds, args.sensor, args.workers)
     with atomic_output_dir(out, budget.BUDGET_MARKER_FILES, "budget") as tmp:
         budget.write_csv(tmp / "budget.csv", rows)
@@ -372,7 +412,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
         try:
             load_scenario(name, args.overrides)
         except InputError as e:
-            print(e, file=sys.stderr)
+            print(f"agvsim: {e}", file=sys.stderr)
             failed += 1
         else:
             print(f"{name}: ok")

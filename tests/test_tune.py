@@ -27,7 +27,7 @@ optuna = pytest.importorskip("optuna")
 
 SCENARIO = str(SCENARIOS / "paper_corridor.yaml")
 STUDY = "agvsim-paper_corridor"
-SHORT = ["--set", "duration_s=1"]
+SHORT = ["--set", "duration_s=6"]  # the default metric scores the run after its first 5 s
 
 
 def _tune(out: Path, *extra: str) -> list[str]:
@@ -77,7 +77,7 @@ def test_a_study_of_another_metric_or_range_is_refused_in_the_same_out(tmp_path,
     assert main(_tune(tmp_path, "--trials", "3", "--metric", "localisation_rms_m")) == 2
     line = _one_line(capsys.readouterr().err)
     assert f"{tmp_path}: --out: holds a different study" in line
-    assert "--metric cross_track_rms_m, not --metric localisation_rms_m" in line
+    assert "--metric tracking_cost_m, not --metric localisation_rms_m" in line
     # A narrower range of K1.
     assert (
         main(
@@ -162,9 +162,9 @@ def test_a_storage_that_cannot_be_reached_or_parsed_is_bad_input(tmp_path, capsy
 
 
 def test_progress_shows_trials_and_the_best_value_and_is_quiet_off_a_terminal(tmp_path, capsys):
-    run_tune(SCENARIO, tmp_path / "a", trials=2, overrides=["duration_s=1"], progress=True)
+    run_tune(SCENARIO, tmp_path / "a", trials=2, overrides=["duration_s=6"], progress=True)
     err = capsys.readouterr().err
-    assert re.search(r"tune: 100%.*\| 2/2 .*best cross_track_rms_m = \d", err), err
+    assert re.search(r"tune: 100%.*\| 2/2 .*best tracking_cost_m = \d", err), err
     # On a pipe (as here), the command shows nothing.
     assert main(_tune(tmp_path / "b", "--trials", "2")) == 0
     assert capsys.readouterr().err == ""
@@ -192,7 +192,7 @@ def test_the_command_shows_its_progress_on_a_terminal(tmp_path):
     os.close(master)
     assert proc.wait(timeout=120) == 0
     text = seen.decode(errors="replace")
-    assert "2/2" in text and "best cross_track_rms_m = " in text, text
+    assert "2/2" in text and "best tracking_cost_m = " in text, text
 
 
 # --- item 13: a study shared through a real PostgreSQL server -------------------------------------
@@ -323,7 +323,7 @@ def test_two_processes_share_one_study_in_postgresql(tmp_path, postgres_url):
         "--storage",
         postgres_url,
         "--set",
-        "duration_s=2",
+        "duration_s=6",
     ]
     procs = [
         subprocess.Popen(
@@ -353,3 +353,49 @@ def test_two_processes_share_one_study_in_postgresql(tmp_path, postgres_url):
     assert last["best_value"] == study.best_value
     assert last["best_params"] == study.best_params
     assert all(b["storage"] == postgres_url for b in best)
+
+
+# --- issue 31, item 6: a default metric that ranks gains -----------------------------------------
+
+
+def test_settling_time_is_when_the_error_stays_within_the_band():
+    import numpy as np
+
+    from agvsim.metrics import settling_time, tracking_cost
+
+    t = np.arange(1, 11) * 1.0
+    e = np.array([0.3, 0.2, 0.1, -0.02, 0.005, 0.011, 0.004, 0.0, 0.001, 0.0])
+    assert settling_time(t, e) == 7.0  # the last tick outside 1 cm is at 6 s
+    assert settling_time(t, np.full(10, 0.05)) == 10.0  # never settles: the whole run
+    assert settling_time(t, np.zeros(10)) == 1.0
+    assert tracking_cost(0.002, 7.0) == pytest.approx(0.002 + 7 * 1e-4)
+    assert tracking_cost(None, 3.0) is None
+
+
+def test_the_default_metric_ranks_gains_the_whole_run_rms_cannot(tmp_path):
+    # The best and the median trial of the README's tune command (docs/tuning.md): the whole-run
+    # RMS, dominated by the start offset, barely tells them apart; tracking_cost_m does.
+    from agvsim.scenario import load_scenario
+    from agvsim.tools.runner import run_scenario
+
+    def summary(k1: float, k2: float) -> dict:
+        scenario = load_scenario(SCENARIO, [f"control.K1={k1}", f"control.K2={k2}", "seed=1000"])
+        return run_scenario(scenario, sensor="analytic").summary
+
+    best, median = summary(14.2, 26.55), summary(10.36, 11.0)
+    assert median["cross_track_rms_m"] / best["cross_track_rms_m"] < 1.1
+    assert median["tracking_cost_m"] / best["tracking_cost_m"] > 2.5
+    assert best["tracking_cost_m"] == pytest.approx(
+        best["cross_track_rms_after_5s_m"] + 1e-4 * best["settling_time_s"]
+    )
+    # And it is what tune minimises unless told otherwise.
+    assert main(_tune(tmp_path, "--trials", "1")) == 0
+    assert json.loads((tmp_path / "best.json").read_text())["metric"] == "tracking_cost_m"
+
+
+def test_a_settled_metric_on_runs_too_short_to_settle_is_refused(tmp_path, capsys):
+    args = ["tune", SCENARIO, "--out", str(tmp_path / "t"), "--trials", "1"]
+    assert main([*args, "--set", "duration_s=4"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "(with --set duration_s=4): duration_s: 4 s: --metric tracking_cost_m scores" in line
+    assert not (tmp_path / "t").exists()

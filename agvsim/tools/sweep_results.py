@@ -8,23 +8,28 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agvsim.tools.integrity import append_line, csv_line, read_results_checked
+
 RESULTS = "results.csv"
 BASE_COLUMNS = ("point", "seed", "status", "error")
+STATUSES = ("ok", "error")  # a row's status: its run finished, or raised (error says what)
 # Metrics that depend on the machine, not on the simulation: left out when comparing runs.
 TIMING_METRICS = ("wall_time_s", "real_time_factor")
 
 
 def read_results(path: Path) -> list[dict[str, str]]:
-    """Rows of an existing results.csv (empty when there is none)."""
-    if not path.exists():
-        return []
-    with open(path, newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
+    """Rows of an existing results.csv (empty when there is none).
+
+    A torn last row (a crash while it was written) is dropped, so that its run is done again;
+    any other damage is bad input naming the file and the row (:mod:`agvsim.tools.integrity`).
+    """
+    return read_results_checked(path, BASE_COLUMNS[:2], STATUSES)
 
 
 def _columns(keys: list[str], rows: list[dict[str, Any]]) -> list[str]:
@@ -52,6 +57,8 @@ def write_results(path: Path, keys: list[str], rows: list[dict[str, Any]]) -> No
         writer.writerow(columns)
         for r in rows:
             writer.writerow([_cell(r.get(c)) for c in columns])
+        f.flush()
+        os.fsync(f.fileno())
     tmp.replace(path)
 
 
@@ -93,10 +100,35 @@ def label_colour(rgba: tuple[float, ...]) -> str:
     return "black" if luminance > 0.179 else "white"
 
 
-def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]], scenario: str):
+# How the heatmap shows a metric: its name, the unit of the cells and their scale from SI.
+METRIC_LABELS = {
+    "tracking_cost_m": ("Tracking cost (RMS after 5 s + 0.1 mm per s of settling)", "mm", 1000.0),
+    "cross_track_rms_m": ("Cross-track RMS", "cm", 100.0),
+    "cross_track_rms_after_5s_m": ("Cross-track RMS after 5 s", "mm", 1000.0),
+}
+
+
+def _has(rows: list[dict[str, Any]], metric: str) -> bool:
+    return any(r.get("status") == "ok" and r.get(metric) not in ("", None) for r in rows)
+
+
+def heatmap_metric(rows: list[dict[str, Any]]) -> str:
+    """The metric a heatmap shows: ``tune``'s default, where the runs have it (longer than 5 s)."""
+    from agvsim.metrics import DEFAULT_METRIC
+
+    return DEFAULT_METRIC if _has(rows, DEFAULT_METRIC) else "cross_track_rms_m"
+
+
+def heatmap_figure(
+    grids: list[tuple[str, list[Any]]],
+    rows: list[dict[str, Any]],
+    scenario: str,
+    metric: str | None = None,
+    log: bool = False,
+):
     """The figure of ``heatmap.png`` (a matplotlib Figure), or None if the grid is not 2-D numbers.
 
-    Each cell is the mean cross-track RMS over its seeds, labelled with its value in a colour that
+    Each cell is the metric's mean over its seeds, labelled with its value in a colour that
     contrasts with the cell; cells beyond the colour scale (see `colour_limits`) are labelled
     with ▲ or ▼, failed points are grey.
 
@@ -104,7 +136,12 @@ def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]
         grids: the two grids, (key, values): x then y.
         rows: results rows (``point`` in ``itertools.product`` order, ``status``, the metric).
         scenario: how the title names the scenario.
+        metric: the column to show; None: :func:`heatmap_metric` (what ``agvsim tune``
+            minimises by default, ``tracking_cost_m``, where the runs have it).
+        log: a logarithmic colour scale over the whole range (values spanning decades).
     """
+    metric = metric or heatmap_metric(rows)
+    name, unit, scale = METRIC_LABELS.get(metric, (metric, "", 1.0))
     if len(grids) != 2:
         return None
     (kx, vx), (ky, vy) = grids
@@ -120,19 +157,27 @@ def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]
     grid = np.full((len(ys), len(xs)), np.nan)
     by_point: dict[int, list[float]] = {}
     for r in rows:
-        if r.get("status") == "ok" and r.get("cross_track_rms_m") not in ("", None):
-            by_point.setdefault(int(r["point"]), []).append(float(r["cross_track_rms_m"]))
+        if r.get("status") == "ok" and r.get(metric) not in ("", None):
+            by_point.setdefault(int(r["point"]), []).append(float(r[metric]))
     for i in range(len(xs)):
         for j in range(len(ys)):
             vals = by_point.get(i * len(ys) + j)  # points run in itertools.product order
             if vals:
-                grid[j, i] = np.mean(vals) * 100
-    lo, hi = colour_limits(grid)
+                grid[j, i] = np.mean(vals) * scale
     finite = grid[np.isfinite(grid)]
+    if log and finite.size and finite.min() > 0:
+        lo, hi = float(finite.min()), float(finite.max())
+    else:
+        log = False
+        lo, hi = colour_limits(grid)
     below, above = bool((finite < lo).any()), bool((finite > hi).any())
     cmap = matplotlib.colormaps["viridis_r"].with_extremes(bad="0.85")
     fig, ax = plt.subplots(figsize=(1.2 * len(xs) + 3, 0.9 * len(ys) + 2.5))
-    im = ax.imshow(grid, origin="lower", cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
+    scale: dict[str, Any] = {"vmin": lo, "vmax": hi}
+    if log:
+        scale = {"norm": matplotlib.colors.LogNorm(lo, hi)}
+    im = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", **scale)
+    ax.grid(False)  # a style left by another plot (Optuna's) would draw lines over the cells
     ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
     ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
     ax.set_xlabel(kx)
@@ -147,22 +192,32 @@ def heatmap_figure(grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]
             colour = label_colour(cmap(im.norm(value)))
             ax.text(i, j, text, ha="center", va="center", color=colour, fontsize=8)
     seeds = max((len(v) for v in by_point.values()), default=1)
+    shown = f"{name} ({unit})" if unit else name
     ax.set_title(
-        f"Cross-track RMS (cm), mean over {seeds} seed{'s' if seeds > 1 else ''}\n{scenario}",
+        f"{shown}, mean over {seeds} seed{'s' if seeds > 1 else ''}\n{scenario}",
         fontsize=10,
     )
     extend = {(False, False): "neither", (True, False): "min", (False, True): "max"}
-    label = "cross-track RMS (cm)" + (": ▲▼ beyond the scale" if below or above else "")
+    label = (
+        metric
+        + (f" ({unit})" if unit else "")
+        + (": ▲▼ beyond the scale" if below or above else "")
+    )
     fig.colorbar(im, ax=ax, label=label, extend=extend.get((below, above), "both"))
     fig.tight_layout()
     return fig
 
 
 def heatmap(
-    path: Path, grids: list[tuple[str, list[Any]]], rows: list[dict[str, Any]], scenario: str = ""
+    path: Path,
+    grids: list[tuple[str, list[Any]]],
+    rows: list[dict[str, Any]],
+    scenario: str = "",
+    metric: str | None = None,
+    log: bool = False,
 ) -> bool:
     """Writes ``heatmap.png`` (see `heatmap_figure`); False if the grid is not 2-D numbers."""
-    fig = heatmap_figure(grids, rows, scenario)
+    fig = heatmap_figure(grids, rows, scenario, metric, log)
     if fig is None:
         return False
     import matplotlib.pyplot as plt
@@ -184,7 +239,7 @@ def append_result(
         with open(path, newline="", encoding="utf-8") as f:
             header = next(csv.reader(f), [])
         if header == columns:
-            with open(path, "a", newline="", encoding="utf-8") as f:
-                csv.writer(f, lineterminator="\n").writerow([_cell(row.get(c)) for c in columns])
+            # One write of the whole line: a crash leaves it whole or torn, never half of it.
+            append_line(path, csv_line([_cell(row.get(c)) for c in columns]))
             return
     write_results(path, keys, rows)
