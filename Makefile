@@ -11,21 +11,30 @@ PG_PACKAGES := postgresql
 RUN_SCENARIO ?= scenarios/paper_corridor.yaml
 RUN_OUT ?= runs/$(basename $(notdir $(RUN_SCENARIO)))
 
-.PHONY: run test test-fast test-unit bench lint egl postgres setup setup-dev clean
+.PHONY: run test test-fast test-unit bench lint docs egl postgres setup setup-dev setup-docs clean
 
 run: setup egl
 	$(PY) -m agvsim run $(RUN_SCENARIO) --out $(RUN_OUT)
 
-# pytest exits 5 when it collects no test: make fails on it like on any other non-zero status.
+# The tiers (docs/contributing.md has their times): `test` everything, `test-fast` all but the
+# tests marked slow, `test-unit` tests/unit alone. pytest-xdist spreads the files over the cores
+# (PYTEST_WORKERS; `--dist loadfile` keeps each file in one process, so the tests that compare two
+# runs bit for bit compare them within one process). pytest exits 5 when it collects no test: make
+# fails on it like on any other non-zero status.
+PYTEST_WORKERS ?= auto
+PYTEST_PARALLEL := -n $(PYTEST_WORKERS) --dist loadfile
+
 test: setup-dev egl postgres
-	@$(PY) -m pytest -q; rc=$$?; [ $$rc -ne 5 ] || echo "pytest collected no tests" >&2; exit $$rc
+	@$(PY) -m pytest -q $(PYTEST_PARALLEL); rc=$$?; [ $$rc -ne 5 ] || echo "pytest collected no tests" >&2; exit $$rc
 
 test-fast: setup-dev egl postgres
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q $(PYTEST_PARALLEL) -m "not slow"
 
 test-unit: setup-dev
 	$(PY) -m pytest -q tests/unit
 
+# Each benchmark rewrites its row of docs/performance.md's table (benchmarks/record.py).
+bench: export AGVSIM_BENCH_DOCS = docs/performance.md
 bench: setup egl
 	$(PY) benchmarks/bench_physics.py
 	$(PY) benchmarks/bench_camera.py
@@ -35,10 +44,12 @@ bench: setup egl
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_envs.py
 	$(PY) benchmarks/bench_soak.py
+	$(PY) benchmarks/bench_detector.py
+	$(PY) benchmarks/bench_profiles.py
 
 # ruff over all the Python; mypy over the packages that are typed so far (add a folder here, e.g.
 # agvsim/perception, once `mypy` passes on it). Either fails the target on any error.
-LINT_PATHS ?= agvsim tests benchmarks scripts examples
+LINT_PATHS ?= agvsim tests benchmarks scripts examples docs/hooks.py
 MYPY_PATHS ?= agvsim/control agvsim/perception
 
 lint: setup-dev
@@ -46,8 +57,13 @@ lint: setup-dev
 	$(VENV)/bin/ruff format --check $(LINT_PATHS)
 	$(VENV)/bin/mypy $(MYPY_PATHS)
 
+# The documentation site (mkdocs.yml): built into site/ with warnings as errors.
+docs: setup-docs
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
+
 setup: $(VENV)/.installed
 setup-dev: $(VENV)/.installed-dev
+setup-docs: $(VENV)/.installed-docs
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -65,6 +81,10 @@ $(VENV)/.installed-dev: pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install --quiet '$(TORCH)'
 	$(PY) -m pip install --quiet -e '.[dev,tune,distributed,rl,postgres]'
 	touch $@ $(VENV)/.installed
+
+$(VENV)/.installed-docs: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install --quiet -e '.[docs]'
+	touch $@
 
 # Headless rendering needs Mesa's EGL (llvmpipe on CPU machines). Install it when missing and we are
 # root; otherwise say how.
@@ -92,4 +112,4 @@ postgres:
 	fi
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache *.egg-info
+	rm -rf $(VENV) runs site .pytest_cache .hypothesis .ruff_cache *.egg-info

@@ -1,4 +1,8 @@
-"""The ``agvsim`` command line (DESIGN §6). Exit codes: 0 success, 2 bad input, 1 anything else."""
+"""The ``agvsim`` command line.
+
+Exit codes (docs/architecture.md#exit-codes): 0 success, 2 bad input, 1 anything else, 130
+interrupted.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Physics profiles: how finely MuJoCo integrates the world (DESIGN §5).
+"""Physics profiles: how finely MuJoCo integrates the world (docs/architecture.md#timing).
 
 Two profiles, chosen by ``timing.profile`` in the scenario:
 

@@ -213,4 +213,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import record  # its figures into docs/performance.md (make bench)
+
+    record.run("envs", main, ("Corridor-v0", "Ant-v5"))

@@ -102,4 +102,6 @@ def ant_steps_per_s(seconds: float = 3.0) -> float:
 
 
 if __name__ == "__main__":
-    main()
+    import record  # its figures into docs/performance.md (make bench)
+
+    record.run("loop", main, ("analytic", "rendered", "machine gauge"))

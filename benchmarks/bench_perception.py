@@ -290,4 +290,6 @@ def analytic(args: argparse.Namespace) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import record  # its figures into docs/performance.md (make bench)
+
+    record.run("perception", main, ("tracker ", "recogniser", "perception ", "EKF"))

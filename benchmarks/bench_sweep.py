@@ -37,4 +37,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import record  # its figures into docs/performance.md (make bench)
+
+    record.run("sweep", main, ("1 worker", "2 worker", "speed-up"))

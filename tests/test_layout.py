@@ -1,4 +1,4 @@
-"""Package layout rules (DESIGN §3)."""
+"""Package layout rules (docs/architecture.md#packages)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`agvsim run` writes the output directory of DESIGN §6, deterministically."""
+"""`agvsim run` writes the output directory (docs/architecture.md#outputs), deterministically."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The planned path: a 2-D polyline in the world frame, and errors against it.
 
-Signs (DESIGN §4): the cross-track error r > 0 when the AGV is left of the path; the heading error
-θ > 0 when the AGV points left of the path direction.
+Signs (docs/architecture.md#frames): the cross-track error r > 0 when the AGV is left of the path;
+the heading error θ > 0 when the AGV points left of the path direction.
 """
 
 from __future__ import annotations

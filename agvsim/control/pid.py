@@ -15,8 +15,9 @@ are V ∓ u(k) with u(k) the sum of the increments. That is also what the increm
 
 Signs. θ(k) and r(k) in eq. 9 are the deviations *of the path from the AGV*: positive when the
 path lies to the AGV's left (so that a positive e steers left, right track faster). Our path
-errors (DESIGN §4) are those of the AGV from the path, positive when the AGV is left of the
-path: the paper's θ, r are their negatives, and :meth:`IncrementalPid.update` takes ours.
+errors (docs/architecture.md#frames) are those of the AGV from the path, positive when the AGV is
+left of the path: the paper's θ, r are their negatives, and :meth:`IncrementalPid.update` takes
+ours.
 
 Saturation and anti-windup: the commanded u is clamped so that both track speeds stay within the
 limit, and within an optional steering limit (a bounded turn rate, see the navigator). Clamping
@@ -96,7 +97,8 @@ class IncrementalPid:
         """One control tick.
 
         Args:
-            heading_err_rad: θ > 0 when the AGV points left of the path (DESIGN §4).
+            heading_err_rad: θ > 0 when the AGV points left of the path
+                (docs/architecture.md#frames).
             cross_track_m: r > 0 when the AGV is left of the path.
             speed_mps: V, the base speed this tick.
 

@@ -1,9 +1,9 @@
 """The landmark map and the camera's mounting on the AGV: world points to pixels and back.
 
-Frames (DESIGN §4): world x along the corridor, y left, z up; body x forward, y left. The camera
-frame (OpenCV style, z up out of the lens) has x along body +y and y along body −x, so its xy
-axes are the body's turned by +90° about z: a proper rotation, with no mirror, even though the
-image seen from below looks like a mirrored map.
+Frames (docs/architecture.md#frames): world x along the corridor, y left, z up; body x forward,
+y left. The camera frame (OpenCV style, z up out of the lens) has x along body +y and y along
+body −x, so its xy axes are the body's turned by +90° about z: a proper rotation, with no
+mirror, even though the image seen from below looks like a mirrored map.
 """
 
 from __future__ import annotations

@@ -243,8 +243,9 @@ class Perception:
     ) -> dict[int, tuple[float, float]]:
         """Predicted pixels of beacons ``ids`` from their camera-frame points and off-axis angles.
 
-        The lens' radial map r(θ), then u = cx + r cos φ, v = cy + r sin φ (DESIGN §4), on
-        plain floats: :meth:`~agvsim.perception.lens.Lens.project` without recomputing θ.
+        The lens' radial map r(θ), then u = cx + r cos φ, v = cy + r sin φ
+        (docs/architecture.md#frames), on plain floats:
+        :meth:`~agvsim.perception.lens.Lens.project` without recomputing θ.
         """
         lens = self.mount.lens
         out: dict[int, tuple[float, float]] = {}

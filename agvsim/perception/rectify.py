@@ -7,9 +7,9 @@ Two views through look-up tables built once (``cv2.remap`` per frame), and point
   at a given height above the lens (the ceiling, where the beacons are);
 - :func:`pixels_to_plane`: fish-eye pixels to metres on that plane, for the localiser.
 
-Coordinates on the plane are in the camera frame (DESIGN §4): X along the image's u axis, Y along
-its v axis, Z up out of the lens. Seen from below, the ceiling view is the mirror image of a map.
-Pure NumPy/OpenCV, never MuJoCo.
+Coordinates on the plane are in the camera frame (docs/architecture.md#frames): X along the
+image's u axis, Y along its v axis, Z up out of the lens. Seen from below, the ceiling view is the
+mirror image of a map. Pure NumPy/OpenCV, never MuJoCo.
 """
 
 from __future__ import annotations

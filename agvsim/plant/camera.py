@@ -12,7 +12,8 @@ valid zone plus a margin (θ ≤ ``max_theta``), with the fewest faces that cove
 face up to ~70°) at a lower face density, and remaps only the cone's bounding box: the image
 stays 720×576, black outside the cone.
 
-Frames: the camera frame is OpenCV's (DESIGN §4): x along u, y along v, z up out of the lens.
+Frames: the camera frame is OpenCV's (docs/architecture.md#frames): x along u, y along v, z up out
+of the lens.
 A face is drawn with an OpenGL camera (x right, y up, looking along -z).
 """
 
@@ -42,7 +43,10 @@ CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 
 
 def world_from_camera(data: mujoco.MjData, cam_id: int) -> np.ndarray:
-    """(4, 4) pose in the world of MuJoCo camera ``cam_id``'s OpenCV-style frame (DESIGN §4)."""
+    """(4, 4) pose in the world of MuJoCo camera ``cam_id``'s OpenCV-style frame.
+
+    The frame: docs/architecture.md#frames.
+    """
     t = np.eye(4)
     t[:3, :3] = data.cam_xmat[cam_id].reshape(3, 3) @ CV_FROM_MJ
     t[:3, 3] = data.cam_xpos[cam_id]

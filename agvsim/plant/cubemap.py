@@ -6,7 +6,8 @@ pinhole faces around the lens centre (the zenith face and four side faces), each
 lens, a face density and the largest off-axis angle rendered, and lays them out in one atlas;
 :class:`agvsim.plant.camera.FisheyeRenderer` draws and remaps them.
 
-Frames: the camera frame is OpenCV's (DESIGN §4): x along u, y along v, z up out of the lens.
+Frames: the camera frame is OpenCV's (docs/architecture.md#frames): x along u, y along v, z up out
+of the lens.
 A face is drawn with an OpenGL camera (x right, y up, looking along -z).
 """
 
@@ -98,7 +99,7 @@ class CubemapLayout:
 
 
 # Per face drawn, llvmpipe pays a fixed cost (a pass over the scene's geoms) that, in pixels, is
-# about this many (FisheyeRenderer, DESIGN §7: ~12 µs a geom a view).
+# about this many (FisheyeRenderer; docs/architecture.md#field-notes: ~12 µs a geom a view).
 _FACE_COST_PX = 40_000
 
 

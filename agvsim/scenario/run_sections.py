@@ -22,7 +22,10 @@ from agvsim.scenario.base import (
 
 
 class TimingConfig(Section):
-    """Rates and delays (DESIGN §5). The camera period is 1 / camera.frame_rate_hz."""
+    """Rates and delays (docs/architecture.md#timing).
+
+    The camera period is 1 / camera.frame_rate_hz.
+    """
 
     profile: Literal["auto", "reference", "fast"] = Field(
         "auto",

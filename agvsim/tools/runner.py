@@ -1,4 +1,4 @@
-"""Running a scenario and writing its output directory (DESIGN §6).
+"""Running a scenario and writing its output directory (docs/architecture.md#outputs).
 
 :func:`run_scenario` steps the loop and logs each control tick (a columnar log);
 :func:`write_run_files` writes ``summary.json``, ``trajectory.csv``, ``frames.csv``,

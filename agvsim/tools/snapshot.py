@@ -1,4 +1,7 @@
-"""``agvsim render``: one camera frame of a scenario with its ground truth (DESIGN §6)."""
+"""``agvsim render``: one camera frame of a scenario with its ground truth.
+
+Its output contract: docs/architecture.md#outputs.
+"""
 
 from __future__ import annotations
 

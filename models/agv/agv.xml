@@ -82,8 +82,8 @@
 
       <!-- lens centre 0.88 m above the floor, optical axis straight up (paper §2.2). MuJoCo looks
            along the camera's -z: xyaxes puts camera x on body +y and camera y on body +x, so -z is
-           body +z (up). In the OpenCV-style camera frame (DESIGN §4: y and z negated) the image's v
-           axis points backwards and u to the AGV's left. -->
+           body +z (up). In the OpenCV-style camera frame (docs/architecture.md#frames: y and z
+           negated) the image's v axis points backwards and u to the AGV's left. -->
       <camera name="fisheye_up" pos="-0.20 0 0.88" xyaxes="0 1 0 1 0 0" fovy="90"/>
 
       <site name="base" pos="0 0 0" size="0.01"/>
