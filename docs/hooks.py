@@ -118,9 +118,10 @@ def _lengths(meta: list[Any]) -> str:
     return ", ".join(parts)
 
 
-def describe_type(tp: Any) -> tuple[str, str]:
-    """A field's annotation in words, and the bounds that come with it (e.g. a list's items)."""
+def describe_type(tp: Any, field_meta: list[Any] | None = None) -> tuple[str, str]:
+    """A field's annotation in words, and its bounds (its own ``field_meta``, a list's items)."""
     tp, meta = _strip(tp)
+    meta = [*(field_meta or []), *meta]
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
         kinds = [describe_type(a) for a in args if a is not type(None)]
@@ -200,7 +201,7 @@ def field_rows(model: type[BaseModel] | None = None) -> list[dict[str, str]]:
     rows = []
     for path, _, fields in _sections(model, ""):
         for name, field in fields:
-            kind, bounds = describe_type(field.annotation)
+            kind, bounds = describe_type(field.annotation, list(field.metadata))
             rows.append(
                 {
                     "path": path + name,

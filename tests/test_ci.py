@@ -22,10 +22,10 @@ BROKEN = {
 }
 
 
-def test_ci_runs_the_lint_gates_before_the_tests():
+def test_ci_runs_the_lint_gates_and_builds_the_docs_before_the_tests():
     lines = [ln.strip() for ln in (REPO / ".ci" / "run").read_text().splitlines()]
-    assert "set -euo pipefail" in lines  # a failing `make lint` stops the script
-    assert lines.index("make lint") < lines.index("make test")
+    assert "set -euo pipefail" in lines  # a failing `make lint` or `make docs` stops the script
+    assert lines.index("make lint") < lines.index("make docs") < lines.index("make test")
 
 
 def _lint(path: Path, tmp: Path) -> subprocess.CompletedProcess:

@@ -34,7 +34,7 @@ class _Interference(Section):
 class Window(_Interference):
     """A bright window in a side wall (light source interference)."""
 
-    kind: Literal["window"] = "window"
+    kind: Literal["window"] = Field("window", description="What the wall object is.")
     width_m: float = Field(1.2, ge=MIN_SIZE_M, le=10.0, description="Extent along the wall.")
     height_m: float = Field(1.2, ge=MIN_SIZE_M, le=5.0, description="Vertical extent.")
     bottom_m: float = Field(0.9, ge=0.0, le=5.0, description="Height of the lower edge.")
@@ -43,7 +43,7 @@ class Window(_Interference):
 class Radiator(_Interference):
     """A radiator panel on a side wall."""
 
-    kind: Literal["radiator"] = "radiator"
+    kind: Literal["radiator"] = Field("radiator", description="What the wall object is.")
     width_m: float = Field(1.0, ge=MIN_SIZE_M, le=5.0, description="Extent along the wall.")
     height_m: float = Field(0.6, ge=MIN_SIZE_M, le=2.0, description="Vertical extent.")
     bottom_m: float = Field(0.15, ge=0.0, le=3.0, description="Height of the lower edge.")
@@ -52,7 +52,7 @@ class Radiator(_Interference):
 class FireHydrant(_Interference):
     """A red fire-hydrant cabinet on a side wall (a colour distractor for red beacons)."""
 
-    kind: Literal["fire_hydrant"] = "fire_hydrant"
+    kind: Literal["fire_hydrant"] = Field("fire_hydrant", description="What the wall object is.")
     width_m: float = Field(0.7, ge=MIN_SIZE_M, le=3.0, description="Extent along the wall.")
     height_m: float = Field(0.8, ge=MIN_SIZE_M, le=3.0, description="Vertical extent.")
     bottom_m: float = Field(0.8, ge=0.0, le=3.0, description="Height of the lower edge.")
