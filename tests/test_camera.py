@@ -283,6 +283,7 @@ def test_render_rejects_a_time_outside_the_run(tmp_path, capsys):
     assert "--time" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # renders the dot target from many poses
 def test_calibration_recovers_the_lens(tmp_path, capsys):
     assert (
         main(["calibrate", str(SCENARIOS / "calibration.yaml"), "--out", str(tmp_path / "c")]) == 0

@@ -292,6 +292,7 @@ def test_sweep_still_resumes_into_its_own_output(tmp_path, capsys):
     assert "2 runs, 0 failed" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # the K1 x K2 map
 def test_analyze_writes_its_directory_whole(tmp_path, capsys):
     out = tmp_path / "analysis"
     scenario = str(SCENARIOS / "paper_corridor.yaml")
@@ -305,6 +306,7 @@ def test_analyze_writes_its_directory_whole(tmp_path, capsys):
 # --- item 9: progress ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # the K1 x K2 map
 def test_analyze_shows_progress_over_the_map(tmp_path, capsys):
     scenario = load_scenario(SCENARIOS / "paper_corridor.yaml")
     write_map(scenario, lateral_model(scenario), tmp_path / "map.png", progress=True)

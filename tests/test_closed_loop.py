@@ -9,7 +9,6 @@ import pytest
 
 from agvsim.cli import main
 from agvsim.control.analysis import analyse
-from agvsim.control.pid import IncrementalGains, IncrementalPid
 from agvsim.scenario import incremental_gains, load_scenario
 from agvsim.tools.analyze import lateral_model
 from agvsim.tools.runner import run_scenario
@@ -31,37 +30,7 @@ def _col(result, name: str) -> np.ndarray:
     return result.trajectory.array(name)
 
 
-# --- the controller alone -----------------------------------------------------------------------
-
-
-def test_incremental_gains_follow_eq_8():
-    g = IncrementalGains.from_pid(kp=0.5, ki=0.01, kd=0.2)
-    assert (g.a, g.b, g.c) == pytest.approx((0.71, -0.9, 0.2))
-
-
-def test_pid_steers_back_towards_the_path():
-    pid = IncrementalPid(
-        IncrementalGains.from_pid(0.5, 0.0, 0.0), k1=6.0, k2=10.0, track_speed_limit_mps=1.0
-    )
-    left, right = pid.update(heading_err_rad=0.0, cross_track_m=0.01, speed_mps=0.6)
-    assert left > 0.6 > right  # left of the path: turn right
-    pid.reset()
-    left, right = pid.update(heading_err_rad=-0.02, cross_track_m=0.0, speed_mps=0.6)
-    assert right > 0.6 > left  # pointing right of the path: turn left
-
-
-def test_pid_saturates_without_winding_up():
-    pid = IncrementalPid(
-        IncrementalGains.from_pid(0.5, 0.05, 0.0), k1=6.0, k2=10.0, track_speed_limit_mps=1.0
-    )
-    for _ in range(500):  # a large error held for 20 s
-        left, right = pid.update(0.0, 1.0, 0.6)
-        assert -1.0 <= left <= 1.0 and -1.0 <= right <= 1.0
-    assert (left, right) == pytest.approx((1.0, 0.2))
-    assert abs(pid.u) < 10.0  # P part only: the integral did not run away
-    # Once the error is gone the command leaves saturation at once.
-    left, right = pid.update(0.0, 0.0, 0.6)
-    assert left == pytest.approx(right, abs=0.05)
+# The controller alone (eq. 7-9, signs, saturation) is the unit tier's: tests/unit/test_pid.py.
 
 
 # --- scenarios ----------------------------------------------------------------------------------
@@ -147,8 +116,10 @@ def test_rendered_closed_loop_is_byte_identical(tmp_path):
     "k1, k2", [(6.0, 10.0), (3.0, 4.0), (0.0, 10.0), (1.0, 40.0)], ids=lambda v: f"{v:g}"
 )
 def test_stability_map_agrees_with_closed_loop_runs(k1, k2):
+    # 25 s: what is checked is 15-25 s after the start (and that the run got there).
     scenario = load_scenario(
-        SCENARIOS / "paper_corridor.yaml", [f"control.K1={k1}", f"control.K2={k2}"]
+        SCENARIOS / "paper_corridor.yaml",
+        [f"control.K1={k1}", f"control.K2={k2}", "duration_s=25"],
     )
     g = incremental_gains(scenario.control.pid)
     predicted = analyse(lateral_model(scenario), k1, k2, (g.a, g.b, g.c)).stable
@@ -162,6 +133,7 @@ def test_stability_map_agrees_with_closed_loop_runs(k1, k2):
         assert not result.summary["completed"] or late.max() > 0.10 or cross.max() > 0.6
 
 
+@pytest.mark.slow  # the K1 x K2 map, ~20 s
 def test_analyze_command_prints_margins_and_writes_the_map(tmp_path, capsys):
     assert main(["analyze", str(SCENARIOS / "paper_corridor.yaml"), "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

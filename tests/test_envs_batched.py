@@ -71,6 +71,7 @@ def test_the_default_corridor_is_batched_and_other_worlds_say_why_not():
     auto.close()
 
 
+@pytest.mark.slow  # 32 seeds on both engines
 def test_batched_rows_start_as_the_loops_and_match_them_in_statistics(runs):
     batched, loops = runs["batched"], runs["loops"]
     # The same start (each env's own generator draws it), the same physics: the first ticks

@@ -36,6 +36,7 @@ def test_every_example_is_named_in_the_readme():
     assert [name for name in examples if f"examples/{name}" not in readme] == []
 
 
+@pytest.mark.slow  # a subprocess with spawned workers
 def test_gymnasium_example_runs_as_a_script(tmp_path: Path):
     # The vector env spawns its workers: without the __main__ guard each re-runs the script.
     proc = _run([sys.executable, str(EXAMPLES / "gymnasium_envs.py")], tmp_path)
@@ -46,6 +47,7 @@ def test_gymnasium_example_runs_as_a_script(tmp_path: Path):
     assert "AsyncVectorEnv: (2, 5) (2,)" in lines
 
 
+@pytest.mark.slow  # two subprocess runs
 def test_faults_example_validates_and_scores_each_fault(tmp_path: Path):
     scenario = str(EXAMPLES / "faults.yaml")
     proc = _run(["agvsim", "validate", scenario], tmp_path)

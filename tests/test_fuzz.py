@@ -358,9 +358,23 @@ def _check_scenario(data: dict[str, Any], tmp_path: Path, capfd: pytest.CaptureF
     return code
 
 
+@pytest.fixture
+def no_trajectory_plot(monkeypatch):
+    """``trajectory.png`` as an empty file: drawing it is ~80 % of a fuzzed one-second run.
+
+    The fast tier's fuzz checks the run and its data files; the slow tier's draws every plot,
+    and tests/test_plots.py checks what the plot shows.
+    """
+    import agvsim.viz.plotting
+
+    monkeypatch.setattr(
+        agvsim.viz.plotting, "plot_trajectory", lambda scenario, result, path: path.write_bytes(b"")
+    )
+
+
 @settings(FUZZ, max_examples=300)
 @given(data=scenario_mappings)
-def test_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd):
+def test_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd, no_trajectory_plot):
     assert _check_scenario(data, tmp_path, capfd) in (0, 2)
 
 

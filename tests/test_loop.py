@@ -38,7 +38,7 @@ def test_tick_carries_what_observers_need_on_frame_ticks_only():
         cov = t.covariance
         assert cov.shape == (3, 3) and np.allclose(cov, cov.T)
         assert np.all(np.linalg.eigvalsh(cov) >= -1e-12)
-        assert isinstance(t.particles, dict)
+        assert t.particles == {}  # the analytic sensor's detections need no particle filter
     # The PID's terms are the controller's own: the command is V ∓ u (within its limits).
     following = [t for t in ticks if t.status == "following"]
     assert following
@@ -46,6 +46,22 @@ def test_tick_carries_what_observers_need_on_frame_ticks_only():
         left, right = t.command
         assert t.pid is not None and (t.pid.k1, t.pid.k2) == (sc.control.K1, sc.control.K2)
         assert right - left == pytest.approx(2 * t.pid.u, abs=1e-9) or t.pid.saturated
+
+
+def test_a_rendered_tick_carries_each_tracked_beacons_particles_around_it():
+    sc = load_scenario(SCENARIOS / "paper_corridor.yaml", ["duration_s=1"])
+    ticks = _ticks(Loop(sc, "rendered", np.random.default_rng(0)), 5)
+    last = ticks[-1]
+    tracked = {b.id: np.asarray(b.uv) for b in last.frame.output.beacons}
+    assert len(tracked) >= 2
+    assert set(last.particles) == set(tracked)
+    for beacon_id, uv in tracked.items():
+        particles = last.particles[beacon_id]
+        assert particles.shape == (sc.perception.particles, 2)
+        assert np.all(np.isfinite(particles))
+        # The cloud sits on the beacon it tracks (the disc is ~10 px across), not elsewhere.
+        assert np.linalg.norm(particles.mean(axis=0) - uv) < 2.0
+        assert np.max(np.linalg.norm(particles - uv, axis=1)) < 20.0
 
 
 def test_a_manual_run_has_no_pid_and_no_frames_without_a_sensor():

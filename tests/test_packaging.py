@@ -60,6 +60,7 @@ def test_editable_install_reads_the_source_tree():
     }
 
 
+@pytest.mark.slow  # builds the wheel (module fixture)
 def test_wheel_holds_every_model_scenario_and_module(wheel: Path):
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {f"agvsim/models/{f}" for f in _source_files("models")}
@@ -70,6 +71,7 @@ def test_wheel_holds_every_model_scenario_and_module(wheel: Path):
     assert sorted(expected - names) == []
 
 
+@pytest.mark.slow  # the wheel
 def test_wheel_metadata_declares_licence_and_dependencies(wheel: Path):
     with zipfile.ZipFile(wheel) as zf:
         (meta_name,) = [n for n in zf.namelist() if n.endswith(".dist-info/METADATA")]
@@ -105,6 +107,7 @@ def _site_packages(prefix: Path) -> Path:
     return Path(purelib)
 
 
+@pytest.mark.slow  # the wheel in a fresh venv
 def test_wheel_installed_in_a_fresh_venv_runs_from_another_directory(wheel: Path, tmp_path: Path):
     """The wheel alone provides agvsim, its models and scenarios (no path leads to the checkout).
 

@@ -61,13 +61,18 @@ def test_trajectory_separates_truth_and_estimate_in_an_error_panel(paper_run):
         plt.close(fig)
 
 
-def test_fig13_legend_leaves_the_curves_clear():
+def _paper_reproduction():
     spec = importlib.util.spec_from_file_location(
         "paper_reproduction", REPO / "scripts" / "paper_reproduction.py"
     )
     module = importlib.util.module_from_spec(spec)
     os.environ.setdefault("MUJOCO_GL", "egl")
     spec.loader.exec_module(module)
+    return module
+
+
+def test_fig13_legend_leaves_the_curves_clear():
+    module = _paper_reproduction()
     x = np.linspace(1.0, 23.0, 100)
     curves = [("angle only (K2 = 0)", x, np.full_like(x, 0.28)), ("angle + position", x, 0 * x)]
     fig = module.fig13_figure(curves, "analytic")
@@ -80,7 +85,21 @@ def test_fig13_legend_leaves_the_curves_clear():
         plt.close(fig)
 
 
-def test_the_paper_reproduction_says_what_its_runs_leave_out():
-    text = (REPO / "docs" / "paper_reproduction.md").read_text(encoding="utf-8")
-    assert "yet to come" not in text
-    assert "max_turn_rate_dps: null" in text and "docs/robustness.md" in text
+def test_the_paper_reproduction_runs_the_world_as_built_and_the_controller_as_printed():
+    """What its page says the Fig. 13 runs leave out, they leave out: no faults, no
+    randomisation, no reality-gap source, and no turn-rate bound (the paper's PID as printed)."""
+    module = _paper_reproduction()
+    assert [name for name, _ in module.RUNS] == [
+        "paper_fig13_angle_only",
+        "paper_fig13_angle_position",
+    ]
+    gains = []
+    for name, _ in module.RUNS:
+        scenario = load_scenario(SCENARIOS / f"{name}.yaml")
+        assert scenario.control.max_turn_rate_dps is None
+        assert scenario.faults == [] and not scenario.randomisation.active
+        assert not scenario.reality.active
+        assert (scenario.agv.start.y_m, scenario.agv.start.yaw_deg) == (0.3, 5.0)
+        gains.append((scenario.control.K1, scenario.control.K2))
+    (k1_angle, k2_angle), (k1_both, k2_both) = gains
+    assert k2_angle == 0 and k2_both > 0 and k1_angle == k1_both > 0

@@ -9,6 +9,7 @@ pytest.importorskip("stable_baselines3")
 from agvsim.tools.rl import main
 
 
+@pytest.mark.slow  # PPO training
 def test_ppo_trains_and_is_compared_with_the_pid(tmp_path, capsys):
     import tempfile
     from pathlib import Path
@@ -47,6 +48,7 @@ def test_ppo_trains_and_is_compared_with_the_pid(tmp_path, capsys):
     assert "cross-track RMS" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # PPO training
 def test_training_shows_progress_and_every_option_has_help(tmp_path, capsys):
     import argparse
 
@@ -65,6 +67,7 @@ def test_training_shows_progress_and_every_option_has_help(tmp_path, capsys):
     assert "(default: 150000)" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # PPO rollouts
 def test_batched_vec_env_steps_as_make_vec_env_of_corridor_envs(tmp_path):
     """The SB3 adapter over the batched Corridor-v0 (its ``loops`` engine) gives what SB3's own
     DummyVecEnv of Corridor-v0 gives for the same seeds and actions, resets in the step

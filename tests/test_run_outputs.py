@@ -241,6 +241,7 @@ def test_rerun_replaces_a_previous_run(demo_run, tmp_path):
     assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(2.0)
 
 
+@pytest.mark.slow  # two runs in fresh interpreters, ~15 s
 def test_console_script_and_module_both_run(tmp_path):
     agvsim = REPO / ".venv" / "bin" / "agvsim"
     exe = [str(agvsim)] if agvsim.exists() else [sys.executable, "-m", "agvsim"]

@@ -82,6 +82,7 @@ def test_same_seeds_same_metrics_whatever_the_worker_count(local_sweep, tmp_path
     assert len(rows) == 4
 
 
+@pytest.mark.slow  # starts Ray
 def test_ray_backend_gives_the_same_results(local_sweep, tmp_path, monkeypatch):
     pytest.importorskip("ray")
     monkeypatch.setenv("HOME", str(ray_home(tmp_path / "home")))
@@ -188,6 +189,7 @@ def test_bad_grid_is_bad_input(tmp_path, capsys):
     assert not (tmp_path / "results.csv").exists()
 
 
+@pytest.mark.slow  # a study on 2 spawned workers, ~15 s
 def test_tune_writes_its_study_and_the_best_gains(tmp_path, capsys):
     pytest.importorskip("optuna")
     args = [
@@ -235,6 +237,7 @@ def test_sweep_saves_one_recording_per_run_with_its_own_id(tmp_path):
     assert ids == {"sweep-paper_corridor-0-7", "sweep-paper_corridor-1-7"}
 
 
+@pytest.mark.slow  # a study in an RDB, ~10 s
 def test_tune_takes_an_rdb_storage_url(tmp_path):
     pytest.importorskip("optuna")
     url = f"sqlite:///{tmp_path / 'study.db'}"

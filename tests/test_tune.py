@@ -161,6 +161,7 @@ def test_a_storage_that_cannot_be_reached_or_parsed_is_bad_input(tmp_path, capsy
 # --- item 9: a progress bar on a terminal, quiet otherwise ----------------------------------------
 
 
+@pytest.mark.slow  # a study, ~8 s
 def test_progress_shows_trials_and_the_best_value_and_is_quiet_off_a_terminal(tmp_path, capsys):
     run_tune(SCENARIO, tmp_path / "a", trials=2, overrides=["duration_s=1"], progress=True)
     err = capsys.readouterr().err
@@ -170,6 +171,7 @@ def test_progress_shows_trials_and_the_best_value_and_is_quiet_off_a_terminal(tm
     assert capsys.readouterr().err == ""
 
 
+@pytest.mark.slow  # a study in a pseudo-terminal, ~10 s
 def test_the_command_shows_its_progress_on_a_terminal(tmp_path):
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 120 columns
@@ -308,6 +310,7 @@ def postgres_url(postgres_server, request):
     return f"postgresql://agvsim@/{name}?host={postgres_server}"
 
 
+@pytest.mark.slow  # a PostgreSQL server, two processes
 def test_two_processes_share_one_study_in_postgresql(tmp_path, postgres_url):
     trials = 6
     cmd = [

@@ -1,4 +1,4 @@
-"""The incremental PID (eq. 7-9) through the one eq. 8."""
+"""The incremental PID (eq. 7-9) through the one eq. 8: weights, sums, signs, saturation."""
 
 from __future__ import annotations
 
@@ -41,3 +41,15 @@ def test_saturation_keeps_both_tracks_within_the_limit_and_skips_the_integral():
     left, right = pid.update(0.0, 0.0, 0.6)
     assert abs(pid.u) < abs(u_saturated)
     assert not pid.saturated
+
+
+def test_pid_steers_back_towards_the_path():
+    # Signs (docs/architecture.md#frames): r > 0 left of the path, θ > 0 pointing left of it.
+    pid = IncrementalPid(
+        IncrementalGains.from_pid(0.5, 0.0, 0.0), k1=6.0, k2=10.0, track_speed_limit_mps=1.0
+    )
+    left, right = pid.update(heading_err_rad=0.0, cross_track_m=0.01, speed_mps=0.6)
+    assert left > 0.6 > right  # left of the path: turn right
+    pid.reset()
+    left, right = pid.update(heading_err_rad=-0.02, cross_track_m=0.0, speed_mps=0.6)
+    assert right > 0.6 > left  # pointing right of the path: turn left
