@@ -33,7 +33,7 @@ seeds but one: l_turn's maximum cross-track after 5 s, 38.1 mm against 38.8 to 4
 lower). The Fig. 13 pair keeps its verdicts. The physics of a tick takes about a quarter of the
 reference's time (0.47 to 0.49 at the 4 ms this profile used before). Pyramidal cones changed the
 spot-turn rate by -73 % and capsule tracks by +46 % in the prototypes (box tracks): not used.
-The closed-loop figures are in README.md (Physics profiles).
+The closed-loop figures are on docs/performance.md (Accuracy of the fast paths).
 
 Either way the drive model (lag and acceleration limit, :class:`agvsim.plant.agv.TrackDrive`) runs
 in plain floats at :data:`DRIVE_STEP_S` or finer, so the track speeds in the ground truth are the

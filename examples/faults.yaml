@@ -1,5 +1,5 @@
-# Faults (README, "Faults, randomisation and safe failure"): the paper corridor for 12 s with the
-# README's two faults. Each fault acts from onset_s for duration_s; summary.json scores each one.
+# Faults (docs/faults.md, "Faults, randomisation and safe failure"): the paper corridor for 12 s
+# with its two faults. Each fault acts from onset_s for duration_s; summary.json scores each one.
 #   agvsim run examples/faults.yaml --sensor analytic --out runs/faults
 name: faults_demo
 description: The paper's corridor with a beacon hidden under a dark panel, then the light dimmed.

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The RL baseline (README, "Gymnasium environments"; extra `rl`): train PPO on Corridor-v0, then
+# The RL baseline (docs/rl.md; extra `rl`): train PPO on Corridor-v0, then
 # compare the policy with the PID on the same scenarios and seeds. Results go to ./runs/rl/.
-# The defaults are the README's; a quick try: TIMESTEPS=256 SEEDS=1 bash examples/rl_baseline.sh
+# The defaults are the docs'; a quick try: TIMESTEPS=256 SEEDS=1 bash examples/rl_baseline.sh
 set -euo pipefail
 TIMESTEPS=${TIMESTEPS:-200000} SEEDS=${SEEDS:-3}
 

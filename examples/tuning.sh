@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Tuning the gains: sweep, tune, run (README, "Tuning the gains"). Runs from any directory: a bare
+# Tuning the gains: sweep, tune, run (docs/sweeps.md). Runs from any directory: a bare
 # scenario name finds the shipped scenarios/paper_corridor.yaml; results go to ./runs/.
-# The defaults are the README's; a quick try:
+# The defaults are the docs' (and the README's); a quick try:
 #   K1=2:10:2 K2=4,12 SEEDS=1 TRIALS=3 DURATION=2 bash examples/tuning.sh
 set -euo pipefail
 K1=${K1:-2:10:5} K2=${K2:-4,8,12,16} SEEDS=${SEEDS:-2} TRIALS=${TRIALS:-40}

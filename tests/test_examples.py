@@ -1,4 +1,4 @@
-"""The README's snippets live in examples/ and run as they are, from any directory."""
+"""The snippets of the README and the docs live in examples/ and run as they are, from anywhere."""
 
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def test_faults_example_validates_and_scores_each_fault(tmp_path: Path):
 
 @pytest.mark.slow
 def test_tuning_example_sweeps_tunes_and_runs(tmp_path: Path):
-    # Scaled down through the script's knobs; its defaults are the README's numbers.
+    # Scaled down through the script's knobs; its defaults are the docs' numbers.
     knobs = {"K1": "2:10:2", "K2": "4,12", "SEEDS": "1", "TRIALS": "3", "DURATION": "2"}
     proc = _run(["bash", str(EXAMPLES / "tuning.sh")], tmp_path, **knobs)
     with (tmp_path / "runs/sweep/results.csv").open(newline="") as f:
