@@ -17,12 +17,13 @@ run: setup egl
 	$(PY) -m agvsim run $(RUN_SCENARIO) --out $(RUN_OUT)
 
 # The tiers (docs/contributing.md has their times): `test` everything, `test-fast` all but the
-# tests marked slow, `test-unit` tests/unit alone. pytest-xdist spreads the files over the cores
-# (PYTEST_WORKERS; `--dist loadfile` keeps each file in one process, so the tests that compare two
-# runs bit for bit compare them within one process). pytest exits 5 when it collects no test: make
+# tests marked slow, `test-unit` tests/unit alone. pytest-xdist spreads the tests over the cores
+# (PYTEST_WORKERS); `--dist loadgroup` with tests/conftest.py's groups keeps each test file in one
+# process (its module fixtures made once; tests that compare runs bit for bit compare them within
+# one process), except the long tests marked `spread`, which start first. pytest exits 5 when it collects no test: make
 # fails on it like on any other non-zero status.
 PYTEST_WORKERS ?= auto
-PYTEST_PARALLEL := -n $(PYTEST_WORKERS) --dist loadfile
+PYTEST_PARALLEL := -n $(PYTEST_WORKERS) --dist loadgroup
 
 test: setup-dev egl postgres
 	@$(PY) -m pytest -q $(PYTEST_PARALLEL); rc=$$?; [ $$rc -ne 5 ] || echo "pytest collected no tests" >&2; exit $$rc

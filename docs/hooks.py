@@ -192,27 +192,29 @@ def _alternatives(tp: Any) -> list[Any]:
     return [tp]
 
 
+def _row(path: str, name: str, field: FieldInfo) -> dict[str, str]:
+    kind, bounds = describe_type(field.annotation, list(field.metadata))
+    return {
+        "path": path + name,
+        "type": kind,
+        "unit": unit_of(name),
+        "default": _default(field),
+        "bounds": bounds,
+        "description": _md(field.description or ""),
+    }
+
+
 def field_rows(model: type[BaseModel] | None = None) -> list[dict[str, str]]:
-    """One row per field of the scenario schema (or of ``model``), in the order of the page."""
+    """One row per field of the scenario schema (or of ``model``), in the order of the page.
+
+    A list whose items are one of several sections (``corridor.interference``) has a row per
+    field of each: the same path may come more than once.
+    """
     if model is None:
         from agvsim.scenario import Scenario
 
         model = Scenario
-    rows = []
-    for path, _, fields in _sections(model, ""):
-        for name, field in fields:
-            kind, bounds = describe_type(field.annotation, list(field.metadata))
-            rows.append(
-                {
-                    "path": path + name,
-                    "type": kind,
-                    "unit": unit_of(name),
-                    "default": _default(field),
-                    "bounds": bounds,
-                    "description": _md(field.description or ""),
-                }
-            )
-    return rows
+    return [_row(path, n, f) for path, _, fields in _sections(model, "") for n, f in fields]
 
 
 @_marker("scenario-fields")
@@ -220,19 +222,18 @@ def scenario_reference() -> str:
     """Markdown: one table per section of the scenario schema."""
     from agvsim.scenario import Scenario
 
-    rows = {r["path"]: r for r in field_rows(Scenario)}
     out = []
     for path, model, fields in _sections(Scenario, ""):
-        title = f"`{path.rstrip('.')}`" if path else "top level"
+        title = f"`{path.rstrip('.')}` ({model.__name__})" if path else "top level"
         doc = _md((model.__doc__ or "").strip().split("\n\n")[0])
         out += [f"### {title} {{#{_anchor_of(model)}}}" if path else f"### {title}", ""]
-        out += [f"`{model.__name__}`: {doc}", ""]
+        out += [doc, ""]
         out += [
             "| field | type | unit | default | bounds | description |",
             "|---|---|---|---|---|---|",
         ]
-        for name, _ in fields:
-            r = rows[path + name]
+        for name, field in fields:
+            r = _row(path, name, field)
             cells = [f"`{name}`", _md(r["type"]), r["unit"], _md(r["default"]), r["bounds"]]
             out.append("| " + " | ".join([*cells, r["description"]]) + " |")
         out.append("")

@@ -43,6 +43,19 @@ def write_yaml(path: Path, data: dict[str, Any]) -> Path:
     return path
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Under ``--dist loadgroup`` (``make test``), every test file runs in one worker process.
+
+    Its module fixtures are made once, and tests that compare runs bit for bit compare them
+    within one process. A long test marked ``spread`` is handed out on its own instead, and
+    first, so that the rest of the suite runs beside it rather than after it.
+    """
+    for item in items:
+        if item.get_closest_marker("spread") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+    items.sort(key=lambda item: item.get_closest_marker("spread") is None)  # stable
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)

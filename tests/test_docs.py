@@ -145,8 +145,11 @@ def test_a_field_row_has_its_unit_default_bounds_and_description():
         rows["camera.center_px"]["bounds"] == "2 items"
         and "null" in rows["camera.center_px"]["type"]
     )
-    # A union inside a list: every alternative's fields are there.
-    assert "corridor.interference[].x_m" in rows
+    # A union inside a list: every alternative's fields are there, each with its own values.
+    kinds = [
+        r["default"] for r in hooks.field_rows() if r["path"] == "corridor.interference[].kind"
+    ]
+    assert kinds == ["`'window'`", "`'radiator'`", "`'fire_hydrant'`"]
 
 
 def test_a_new_field_appears_in_the_reference_without_an_edit():

@@ -378,7 +378,11 @@ def test_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd, no_
     assert _check_scenario(data, tmp_path, capfd) in (0, 2)
 
 
+# Marked `spread`: `make test` starts it first, in a worker of its own (tests/conftest.py), so
+# that the rest of the suite runs beside it. (Hypothesis derandomises from the function's name
+# and body, not its decorators: the same 2000 scenarios every run.)
 @pytest.mark.slow
+@pytest.mark.spread
 @settings(FUZZ, max_examples=2000)
 @given(data=scenario_mappings)
 def test_many_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd):
