@@ -372,6 +372,7 @@ def no_trajectory_plot(monkeypatch):
     )
 
 
+@pytest.mark.spread  # started first, beside the rest (tests/conftest.py)
 @settings(FUZZ, max_examples=300)
 @given(data=scenario_mappings)
 def test_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd, no_trajectory_plot):

@@ -328,6 +328,7 @@ PROPERTY = settings(
 )
 
 
+@pytest.mark.spread  # the fast tier's longest test: started first, beside the rest
 @settings(PROPERTY, max_examples=60)
 @given(data=geometries())
 def test_no_lock_out_with_a_full_group_in_view_analytic(data):
