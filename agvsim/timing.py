@@ -1,4 +1,4 @@
-"""Physics profiles: how finely MuJoCo integrates the world (DESIGN §5).
+"""Physics profiles: how finely MuJoCo integrates the world (docs/architecture.md#timing).
 
 Two profiles, chosen by ``timing.profile`` in the scenario:
 
@@ -36,7 +36,7 @@ and semi_automatic every closed-loop metric of ``fast`` lies within the referenc
 seeds but one: l_turn's maximum cross-track after 5 s, 38.1 mm against 38.8 to 41.6 mm (2 %
 lower). The Fig. 13 pair keeps its verdicts. The physics of a tick takes about a quarter of the
 reference's time (0.47 to 0.49 at the 4 ms this profile used before). The closed-loop figures
-are in README.md (Physics profiles).
+are on docs/performance.md (Accuracy of the fast paths).
 
 Cheaper settings were measured against these bars (``benchmarks/bench_contact_settings.py``, on
 the paper corridor's model; cost as CPU time of a tick over the setting above, interleaved):

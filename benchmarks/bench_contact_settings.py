@@ -385,4 +385,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import record  # its figures into docs/performance.md (make bench)
+
+    record.run("contact_settings", main, ("today ", "unused stages", "pyramidal ", "machine gauge"))

@@ -1,4 +1,4 @@
-"""The README's snippets live in examples/ and run as they are, from any directory."""
+"""The snippets of the README and the docs live in examples/ and run as they are, from anywhere."""
 
 from __future__ import annotations
 
@@ -37,6 +37,7 @@ def test_every_example_is_named_in_the_readme():
     assert [name for name in examples if f"examples/{name}" not in readme] == []
 
 
+@pytest.mark.slow  # a subprocess with spawned workers
 def test_gymnasium_example_runs_as_a_script(tmp_path: Path):
     # The vector env spawns its workers: without the __main__ guard each re-runs the script.
     proc = _run([sys.executable, str(EXAMPLES / "gymnasium_envs.py")], tmp_path)
@@ -58,6 +59,7 @@ def test_gymnasium_example_runs_as_a_script(tmp_path: Path):
     assert "make_vec GainTuning-v0: SyncVectorEnv" in lines
 
 
+@pytest.mark.slow  # two subprocess runs
 def test_faults_example_validates_and_scores_each_fault(tmp_path: Path):
     scenario = str(EXAMPLES / "faults.yaml")
     proc = _run(["agvsim", "validate", scenario], tmp_path)
@@ -75,7 +77,7 @@ def test_faults_example_validates_and_scores_each_fault(tmp_path: Path):
 
 @pytest.mark.slow
 def test_tuning_example_sweeps_tunes_and_runs(tmp_path: Path):
-    # Scaled down through the script's knobs; its defaults are the README's numbers.
+    # Scaled down through the script's knobs; its defaults are the docs' numbers.
     knobs = {"K1": "2:10:2", "K2": "4,12", "SEEDS": "1", "TRIALS": "3", "DURATION": "6"}
     proc = _run(["bash", str(EXAMPLES / "tuning.sh")], tmp_path, **knobs)
     with (tmp_path / "runs/sweep/results.csv").open(newline="") as f:
@@ -111,8 +113,14 @@ def _readme_commands(text: str) -> list[str]:
     return [line.split("#")[0].strip() for line in joined.splitlines() if line.strip()]
 
 
+def _guide(*pages: str) -> str:
+    """The README and the documentation pages that took over its guide sections."""
+    files = [REPO / "README.md", *(REPO / "docs" / p for p in pages)]
+    return "\n".join(f.read_text(encoding="utf-8") for f in files)
+
+
 def test_the_readme_s_runs_have_their_own_out_and_leave_make_run_s_alone():
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    readme = _guide("getting-started.md", "sweeps.md", "watching.md")
     runs = [
         c for c in _readme_commands(readme) if c.startswith("agvsim run ") and "--help" not in c
     ]
@@ -124,7 +132,7 @@ def test_the_readme_s_runs_have_their_own_out_and_leave_make_run_s_alone():
 def test_the_readme_names_every_reward_term_and_how_to_pick_an_engine():
     from agvsim.envs.corridor_task import REWARD_WEIGHTS
 
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    readme = _guide("envs.md")
     sentence = readme[readme.index('info["reward_terms"]') :].split(") and sum", 1)[0]
     names = [k.replace("_", "-") for k in REWARD_WEIGHTS]
     assert len(names) == 5 and [n for n in names if n not in sentence] == [], sentence
@@ -135,7 +143,7 @@ def test_the_readme_names_every_reward_term_and_how_to_pick_an_engine():
 
 
 def test_the_tuning_example_runs_the_readme_s_recommended_gains():
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    readme = _guide("sweeps.md")
     script = (EXAMPLES / "tuning.sh").read_text(encoding="utf-8")
     gains = re.search(r"--set control\.K1=(\S+) --set control\.K2=(\S+) --rerun save", readme)
     assert gains and f"--set control.K1={gains[1]} --set control.K2={gains[2]}" in script
