@@ -30,6 +30,17 @@ _FAULTS = (
     " {kind: beacon_missing, beacon_id: 8, onset_s: 8, duration_s: 3}]"
 )
 
+# Image noise, a noise burst, a distractor, dimmed light, misses and false positives.
+_NOISY = [
+    "camera.effects.noise_std=3",
+    "perception.analytic.miss_probability=0.05",
+    "perception.analytic.false_positives_per_frame=0.5",
+    "faults=[{kind: camera_noise_burst, magnitude: 25, onset_s: 3, duration_s: 2},"
+    " {kind: colour_distractor, beacon_id: 5, magnitude: 0.3, onset_s: 5, duration_s: 4},"
+    " {kind: lighting_dim, magnitude: 0.3, onset_s: 9, duration_s: 2},"
+    " {kind: estimate_jump, magnitude: 0.3, yaw_deg: 10, onset_s: 11, duration_s: 1}]",
+]
+
 # name: (scenario file, --set overrides)
 CASES: dict[str, tuple[str, list[str]]] = {
     "paper_corridor": ("paper_corridor.yaml", []),
@@ -38,6 +49,7 @@ CASES: dict[str, tuple[str, list[str]]] = {
         ["timing.profile=reference", "duration_s=12"],
     ),
     "robustness_faults": ("robustness.yaml", [_FAULTS]),
+    "robustness_noisy": ("robustness.yaml", _NOISY),
     "obstacle_stop": ("obstacle_stop.yaml", ["duration_s=20"]),
     "paper_realistic": ("paper_realistic.yaml", ["duration_s=12"]),
 }

@@ -165,7 +165,6 @@ class AnalyticSensor:
             float(lens.theta_to_radius(zone)) if zone < lens.half_fov_rad else lens.max_radius_px
         )
         self._near_r2 = (self._zone_px * (1.0 + 1e-9)) ** 2 * (1.0 + 1e-9)
-        self._centre = np.array([lens.cx, lens.cy])
         # What the brightness reads, as views into the model (live: a fault or a draw writes
         # them in place); a fancy index would copy, so that one is read again each time.
         self._value_views = (
@@ -177,7 +176,7 @@ class AnalyticSensor:
         self._values = np.zeros(0)
         self._visible_key: tuple[bytes, float] | None = None
         self._visible = np.zeros(0, bool)
-        self._visible_n = np.zeros(0, bool)
+        self._visible_n: list[bool] = []
         self.rng = rng
         self._data: mujoco.MjData | None = None
         self._cam_xmat = self._cam_xpos = np.zeros(0)
@@ -222,6 +221,91 @@ class AnalyticSensor:
             self._values = self._brightness(self._beacon_geoms)
         return self._values
 
+    def _points_in_zone(
+        self,
+        rows: list[list[float]],
+        imaged: list[bool],
+        noise: list[list[float]],
+        kept: list[float],
+        extra: list[tuple],
+        visible: np.ndarray,
+        visible_n: list[bool],
+    ) -> tuple[list[tuple[int, list[float], int]], list[bool]]:
+        """The points detected in the valid zone, and per beacon whether it is seen.
+
+        Points: the beacons imaged, not missed (``kept``: the miss draws) and bright enough
+        (``visible_n``; ``visible``: the beacons' then the distractors'): ``seen``, moved by their
+        noise, then the distractors; (colour, [u, v], index), index n + j for distractor j. Only
+        points that can land in the zone go on to the zone test: r² within the zone's, with a
+        margin. Plain floats: the same element-wise sums as on the arrays.
+        """
+        n, (cx, cy) = len(rows), (self.lens.cx, self.lens.cy)
+        miss, near_r2, colours = self.config.miss_probability, self._near_r2, self.colours
+        seen = [False] * n
+        points = []
+        for i, ((u, v), (du, dv)) in enumerate(zip(rows, noise, strict=True)):
+            if imaged[i] and kept[i] >= miss and visible_n[i]:
+                seen[i] = True
+                u += du
+                v += dv
+                x, y = u - cx, v - cy
+                if x * x + y * y <= near_r2:
+                    points.append((colours[i], [u, v], i))
+        if extra:
+            points += [
+                (c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]
+            ]
+        # _in_zone, its first test inline (most points are well inside)
+        in_zone, within = self._in_zone, self._zone_px * (1.0 - 1e-9)
+        inside = []
+        for q in points:
+            r = math.hypot(q[1][0] - cx, q[1][1] - cy)
+            if r < within or in_zone(r):
+                inside.append(q)
+        return inside, seen
+
+    def _beacon_candidates(
+        self,
+        inside: list[tuple[int, list[float], int]],
+        seen: list[bool],
+        visible: np.ndarray,
+        value: np.ndarray,
+        image_noise: float,
+    ) -> list[Candidate]:
+        """The candidates of the points in the zone (:meth:`_points_in_zone`).
+
+        Noise on the blob's rim moves its centroid (drawn only when there is noise), one draw
+        per point in view: the beacons seen by id, then the visible distractors. Plain floats
+        past σ: the same products and sums as on the arrays (sqrt is exact either way).
+        """
+        n = len(seen)
+        n_points = k0 = 0
+        if image_noise > 0:
+            k0 = seen.count(True)
+            visible_extra = visible[n:].tolist()
+            n_points = k0 + visible_extra.count(True)
+        if not inside:
+            if n_points:
+                self.rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
+            return []
+        area_at = self.recogniser.expected_area_at
+        area_rows = [area_at(u, v) for _, (u, v), _ in inside]
+        if not n_points:
+            return [
+                Candidate(colour, np.array(uv), area, area)
+                for (colour, uv, _), area in zip(inside, area_rows, strict=True)
+            ]
+        rim = self.rng.normal(0.0, 1.0, (n_points, 2)).tolist()
+        # σ as an array: the brightness is float32 (the model's colours), and so is σ.
+        sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in inside]], 1.0)
+        detections = []
+        for (colour, (u, v), i), area, s in zip(inside, area_rows, sigma.tolist(), strict=True):
+            w = seen[:i].count(True) if i < n else k0 + visible_extra[: i - n].count(True)
+            f = s * math.sqrt(area / math.pi)
+            ru, rv = rim[w]
+            detections.append(Candidate(colour, np.array([u + ru * f, v + rv * f]), area, area))
+        return detections
+
     def detect(
         self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT
     ) -> tuple[list[Candidate], list[list[float] | None]]:
@@ -260,8 +344,8 @@ class AnalyticSensor:
             truth: list[list[float] | None] = list(rows)
         else:
             truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
-        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2))
-        kept = rng.random(n) >= cfg.miss_probability  # not missed (the draw is never NaN)
+        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2)).tolist()
+        kept = rng.random(n).tolist()  # not missed: >= miss_probability (never NaN)
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
         false_positives = []
         if n_false:  # an empty draw leaves the stream where it is
@@ -279,53 +363,13 @@ class AnalyticSensor:
             visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
             self._visible_key = (self._values_key, image_noise) if not extra else None
             self._visible = visible
-            self._visible_n = visible[:n]
+            self._visible_n = visible[:n].tolist()
         visible, visible_n = self._visible, self._visible_n
-        # Points: the beacons imaged, not missed and bright enough, then the distractors. Only
-        # points that can land in the zone go on: r² within the zone's, with a margin (NaN, not
-        # imaged, never is). The same element-wise sums as on plain floats; the few points
-        # left go on in plain floats.
+        inside, seen = self._points_in_zone(
+            rows, imaged_rows, noise, kept, extra, visible, visible_n
+        )
+        detections = self._beacon_candidates(inside, seen, visible, value, image_noise)
         cx, cy = lens.cx, lens.cy
-        seen = imaged & kept & visible_n
-        moved = uv + noise
-        d = moved - self._centre
-        d *= d
-        near = np.flatnonzero(seen & (d[:, 0] + d[:, 1] <= self._near_r2)).tolist()
-        colours = self.colours
-        moved_rows = moved.tolist()
-        points = [(colours[i], moved_rows[i], i) for i in near]
-        points += [(c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]]
-        # _in_zone, its first test inline (most points are well inside)
-        in_zone, within = self._in_zone, self._zone_px * (1.0 - 1e-9)
-        inside = []
-        for q in points:
-            r = math.hypot(q[1][0] - cx, q[1][1] - cy)
-            if r < within or in_zone(r):
-                inside.append(q)
-        detections = []
-        n_points = 0
-        if image_noise > 0:
-            n_points = int(seen.sum()) + int(visible[n:].sum())
-        if inside:
-            p = np.array([q[1] for q in inside])
-            area_at = rec.expected_area_at
-            area_rows = [area_at(u, v) for _, (u, v), _ in inside]
-            if n_points:
-                # Noise on the blob's rim moves its centroid (drawn only when there is noise), one
-                # draw per point in view: beacons by id, then the distractors.
-                areas = np.array(area_rows)
-                rim = rng.normal(0.0, 1.0, (n_points, 2))
-                rank = np.cumsum(seen) - 1
-                k0 = int(seen.sum())
-                where = [
-                    int(rank[i]) if i < n else k0 + int(visible[n:i].sum()) for _, _, i in inside
-                ]
-                sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in inside]], 1.0)
-                p = p + rim[where] * (sigma * np.sqrt(areas / math.pi))[:, None]
-            for (colour, _, _), q, area in zip(inside, p, area_rows, strict=True):
-                detections.append(Candidate(colour, q, area, area))
-        elif n_points:
-            rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
         for r, a, c in false_positives:
             p = np.array([cx + r * math.cos(a), cy + r * math.sin(a)])
             detections.append(Candidate(c, p, FALSE_POSITIVE_AREA_PX, FALSE_POSITIVE_AREA_PX))
