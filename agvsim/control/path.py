@@ -13,7 +13,10 @@ from typing import overload
 
 import numpy as np
 
+from agvsim.frozen import quick_init
 
+
+@quick_init
 @dataclass(frozen=True)
 class PathErrors:
     """Errors of a pose against the path.

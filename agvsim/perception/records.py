@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agvsim.frozen import quick_init
 from agvsim.perception.pose_filter import PoseEstimate
 from agvsim.perception.recogniser import Candidate
 
@@ -36,6 +37,7 @@ class PerceptionSettings:
     roi_max_fraction: float = 0.5
 
 
+@quick_init
 @dataclass(frozen=True)
 class TrackedBeacon:
     """A beacon measured in this frame.
@@ -53,6 +55,7 @@ class TrackedBeacon:
     reinitialised: bool
 
 
+@quick_init
 @dataclass(frozen=True)
 class PerceptionOutput:
     """What perception reports for one frame.

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agvsim.frozen import quick_init
 from agvsim.scenario import MotorConfig, OdometryConfig, RangeSensorConfig
 
 
@@ -100,6 +101,7 @@ class TrackDrive:
         return means
 
 
+@quick_init
 @dataclass(frozen=True)
 class OdometryReading:
     """One reading of the track encoders (what the on-board computer sees).
