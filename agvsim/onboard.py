@@ -269,7 +269,10 @@ class OnboardComputer:
         """(3, 3) covariance of perception's current estimate (x, y, yaw), a copy, or None."""
         if self._perception is None:
             return None
-        return np.array(self._perception.estimate.cov, dtype=np.float64)
+        cov = self._perception.estimate.cov
+        if type(cov) is np.ndarray and cov.dtype == np.float64:
+            return cov.copy()
+        return np.array(cov, dtype=np.float64)
 
     def particles(self) -> dict[int, np.ndarray]:
         """Each active particle filter's particles: beacon id → (N, 2) pixels (copies)."""

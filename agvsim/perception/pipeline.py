@@ -594,10 +594,12 @@ class Perception:
 
     def _plausible(self, fix: PoseEstimate, predicted: PoseEstimate) -> bool:
         """A fix within 5 cm / 2° of the prediction, or within its 99.9 % ellipsoid."""
-        r = fix.pose - predicted.pose
-        r[2] = wrap_angle(r[2])
-        if math.hypot(r[0], r[1]) < 0.05 and abs(r[2]) < math.radians(2.0):
+        # Plain floats: the same differences, and wrap_angle's % is NumPy's mod.
+        (f0, f1, f2), (p0, p1, p2) = fix.pose.tolist(), predicted.pose.tolist()
+        r0, r1, r2 = f0 - p0, f1 - p1, wrap_angle(f2 - p2)
+        if math.hypot(r0, r1) < 0.05 and abs(r2) < math.radians(2.0):
             return True
+        r = np.array([r0, r1, r2])
         s = predicted.cov + fix.cov
         try:
             d2 = float(r @ np.linalg.solve(s, r))

@@ -47,6 +47,8 @@ WORLD_GROUPS = np.array([1, 1, 0, 0, 1, 1], np.uint8)
 # What a ray meets within this fraction of its length short of the target is met at a distance
 # the reference counts as visible (≥ 1 - 1e-6): it is no occluder.
 _TOP_SLACK = 1e-7
+# ndarray.max without its Python wrapper (the same reduction).
+_max = np.maximum.reduce
 # Slack on the box tests (m): boxes that only touch count as meeting.
 _BOX_TOL = 1e-9
 # A beacon displaced this far from where the map has it is taken away (a fault).
@@ -327,7 +329,7 @@ class TargetProjector:
         # Lens.project's arithmetic, less its checks: no target sits at the lens centre.
         lens = self.lens
         theta = np.arctan2(np.hypot(x, y), b[:, 2])  # in [0, π]
-        if theta.max() <= lens._theta_edge:  # all in the field of view: theta_to_radius's map
+        if _max(theta) <= lens._theta_edge:  # all in the field of view: theta_to_radius's map
             r = lens.focal_px * lens._unit_radius(theta)
         else:
             r = lens.theta_to_radius(theta)  # NaN: outside

@@ -274,11 +274,11 @@ class Simulation:
         ncon = d.ncon
         if ncon == 0:
             return None
-        pairs = d.contact.geom[:ncon].tolist()
+        geoms = d.contact.geom[:ncon]
         blocking, agv = self._blocking_geoms, self._agv_geoms
-        if blocking.isdisjoint([g for pair in pairs for g in pair]):
+        if blocking.isdisjoint(geoms.ravel().tolist()):
             return None
-        for g1, g2 in pairs:
+        for g1, g2 in geoms.tolist():
             other = g2 if g1 in agv else (g1 if g2 in agv else -1)
             if other in blocking:
                 return self.model.geom(other).name
