@@ -27,6 +27,7 @@ would give: :mod:`agvsim.perception.search`.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from typing import cast
 
 import numpy as np
@@ -103,6 +104,11 @@ class Perception:
         self._members, self._groups_of, self._empty_groups = t.members, t.groups_of, t.empty_groups
         self._centres, self._zone_reach2, self._px_per_m = t.centres, t.zone_reach2, t.px_per_m
         self._d_map_rows, self._plain_tol = t.d_map.tolist(), t.plain_tol.tolist()
+        # _view's window: the beacons by x, and a reach along x past which dx² alone exceeds
+        # every beacon's zone reach² (a margin for the rounding of x ± reach; inf: all).
+        self._x_order = sorted(range(len(self._xyz_rows)), key=lambda i: self._xyz_rows[i][0])
+        self._x_sorted = [self._xyz_rows[i][0] for i in self._x_order]
+        self._x_reach = math.sqrt(max(t.zone_reach2, default=0.0)) * (1.0 + 1e-6) + 1e-6
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search.
         self._trusted = False
@@ -216,26 +222,31 @@ class Perception:
         c, s = math.cos(yaw), math.sin(yaw)
         ox, oy = mount.offset_xy_m
         x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, mount.height_m
-        cam, theta = [], []
+        n = len(self._xyz_rows)
+        cam = [None] * n
+        theta = [inf] * n
         zone, groups_of = self.settings.valid_zone_rad, self._groups_of
         near = set(self._empty_groups)
-        i = 0
-        for (px, py, pz), reach2 in zip(self._xyz_rows, self._zone_reach2, strict=True):
+        # Only the beacons within the reach along x can be within their zone radius (the rest
+        # keep None and inf, as the test below would give them).
+        x_sorted, reach = self._x_sorted, self._x_reach
+        window = self._x_order[
+            bisect_left(x_sorted, x0 - reach) : bisect_right(x_sorted, x0 + reach)
+        ]
+        xyz, zone_reach2 = self._xyz_rows, self._zone_reach2
+        for i in window:
+            px, py, pz = xyz[i]
             dx, dy = px - x0, py - y0
-            if dx * dx + dy * dy > reach2:
-                cam.append(None)
-                theta.append(inf)
-                i += 1
+            if dx * dx + dy * dy > zone_reach2[i]:
                 continue
             a, b, z = c * dy - s * dx, -c * dx - s * dy, pz - h
-            cam.append((a, b, z))
+            cam[i] = (a, b, z)
             t = math.atan2(math.hypot(a, b), z)
             if t > edge:
                 t = inf
             elif t <= zone:
                 near.update(groups_of[i])
-            theta.append(t)
-            i += 1
+            theta[i] = t
         return cam, theta, near
 
     def _pixels(
