@@ -178,6 +178,8 @@ class AnalyticSensor:
         self._visible = np.zeros(0, bool)
         self._visible_n: list[bool] = []
         self.rng = rng
+        self._z = np.empty((len(beacons), 2))  # the draws of each frame
+        self._u = np.empty(len(beacons))
         self._data: mujoco.MjData | None = None
         self._cam_xmat = self._cam_xpos = np.zeros(0)
 
@@ -235,19 +237,21 @@ class AnalyticSensor:
 
         Points: the beacons imaged, not missed (``kept``: the miss draws) and bright enough
         (``visible_n``; ``visible``: the beacons' then the distractors'): ``seen``, moved by their
-        noise, then the distractors; (colour, [u, v], index), index n + j for distractor j. Only
-        points that can land in the zone go on to the zone test: r² within the zone's, with a
-        margin. Plain floats: the same element-wise sums as on the arrays.
+        pixel noise (``noise``: its standard normal draws, 0 + σ z as ``normal`` makes them), then
+        the distractors; (colour, [u, v], index), index n + j for distractor j. Only points that
+        can land in the zone go on to the zone test: r² within the zone's, with a margin. Plain
+        floats: the same element-wise sums as on the arrays.
         """
         n, (cx, cy) = len(rows), (self.lens.cx, self.lens.cy)
         miss, near_r2, colours = self.config.miss_probability, self._near_r2, self.colours
         seen = [False] * n
         points = []
-        for i, ((u, v), (du, dv)) in enumerate(zip(rows, noise, strict=True)):
+        sd = self.config.pixel_noise_std_px
+        for i, ((u, v), (zu, zv)) in enumerate(zip(rows, noise, strict=True)):
             if imaged[i] and kept[i] >= miss and visible_n[i]:
                 seen[i] = True
-                u += du
-                v += dv
+                u += 0.0 + sd * zu
+                v += 0.0 + sd * zv
                 x, y = u - cx, v - cy
                 if x * x + y * y <= near_r2:
                     points.append((colours[i], [u, v], i))
@@ -344,8 +348,10 @@ class AnalyticSensor:
             truth: list[list[float] | None] = list(rows)
         else:
             truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
-        noise = rng.normal(0.0, cfg.pixel_noise_std_px, (n, 2)).tolist()
-        kept = rng.random(n).tolist()  # not missed: >= miss_probability (never NaN)
+        # normal(0, σ, (n, 2)) as the generator draws it, 0 + σ z (on plain floats, for the
+        # beacons that need it), and random(n), each into its buffer: the same draws.
+        noise = rng.standard_normal(out=self._z).tolist()
+        kept = rng.random(out=self._u).tolist()  # not missed: >= miss_probability (never NaN)
         n_false = int(rng.poisson(cfg.false_positives_per_frame))
         false_positives = []
         if n_false:  # an empty draw leaves the stream where it is
