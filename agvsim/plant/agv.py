@@ -130,12 +130,15 @@ class TrackEncoders:
         self._scale_right = 1.0 + config.scale_error_right
         self._sigma = config.noise_std_mps
         self._rng = rng
+        self._z = np.empty(2)  # the draws of a reading
 
     def read(self, left_mps: float, right_mps: float) -> OdometryReading:
         """Reads both encoders from the actual track speeds (m/s)."""
         noise_left = noise_right = 0.0
         if self._sigma > 0:
-            noise_left, noise_right = self._rng.normal(0.0, self._sigma, 2).tolist()
+            # normal(0, σ, 2) as the generator makes it: 0 + σ z (the same draws and values).
+            z_left, z_right = self._rng.standard_normal(out=self._z).tolist()
+            noise_left, noise_right = 0.0 + self._sigma * z_left, 0.0 + self._sigma * z_right
         return OdometryReading(
             self._scale_left * left_mps + noise_left, self._scale_right * right_mps + noise_right
         )
@@ -157,15 +160,23 @@ class RangeSensors:
         self._max = config.max_range_m
         self._sigma = config.noise_std_m
         self._rng = rng
+        self._z = np.empty(0)  # the draws of a reading
 
     def read(self, raw: np.ndarray) -> np.ndarray:
         """Turns raw rangefinder values ((K,) float64, -1 = no hit) into readings ((K,) float64)."""
-        top = self._max
-        noisy = raw + self._rng.normal(0.0, self._sigma, raw.shape) if self._sigma > 0 else raw
-        # A handful of values: plain floats. The clip is np.clip's for floats, NaN kept:
+        top, sigma = self._max, self._sigma
+        # A handful of values: plain floats. The noise is normal(0, σ) as the generator makes
+        # it, 0 + σ z (the same draws and values). The clip is np.clip's for floats, NaN kept:
         # min(max(v, 0), top) with a NaN passing through.
+        raw_values = raw.tolist()
+        noisy = raw_values
+        if sigma > 0:
+            if self._z.shape != raw.shape:
+                self._z = np.empty(raw.shape)
+            z = self._rng.standard_normal(out=self._z).tolist()
+            noisy = [r + (0.0 + sigma * w) for r, w in zip(raw_values, z, strict=True)]
         out = []
-        for r, v in zip(raw.tolist(), noisy.tolist(), strict=True):
+        for r, v in zip(raw_values, noisy, strict=True):
             if r < 0.0 or r >= top:
                 out.append(math.inf)
                 continue
