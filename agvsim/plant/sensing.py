@@ -352,7 +352,8 @@ class AnalyticSensor:
         # beacons that need it), and random(n), each into its buffer: the same draws.
         noise = rng.standard_normal(out=self._z).tolist()
         kept = rng.random(out=self._u).tolist()  # not missed: >= miss_probability (never NaN)
-        n_false = int(rng.poisson(cfg.false_positives_per_frame))
+        rate = cfg.false_positives_per_frame
+        n_false = int(rng.poisson(rate)) if rate else 0  # poisson(0) draws nothing: 0
         false_positives = []
         if n_false:  # an empty draw leaves the stream where it is
             radius = rng.random(n_false) * self._max_radius_px * 0.9
