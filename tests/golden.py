@@ -3,7 +3,8 @@
 Each case runs a scenario with the analytic sensor and reduces it to the SHA-256 of its
 ``trajectory.csv`` and ``frames.csv`` rows (the CSV cells exactly as written) and of its
 ``summary.json`` less the wall-clock fields. ``tests/data/golden_runs.json`` holds the digests of
-the code they were generated from; ``tests/test_golden_runs.py`` compares. Regenerate (only when
+the code they were generated from (08adfb9, before the speed-ups of issue 27's single run);
+``tests/test_golden_runs.py`` compares. Regenerate (only when
 a change is meant to change results) with ``python -m tests.golden``.
 """
 
