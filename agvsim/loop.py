@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.control.path import PathErrors
-from agvsim.frozen import quick_init
 from agvsim.metrics import PerceptionStats
 from agvsim.onboard import OnboardComputer, PidTerms
 from agvsim.perception.lens import Lens
@@ -51,7 +50,6 @@ STOPPED_MPS = 0.005
 GOAL_TOLERANCE_M = 0.05
 
 
-@quick_init
 @dataclass(frozen=True, kw_only=True)
 class Tick:
     """One control tick.

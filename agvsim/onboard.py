@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.frozen import quick_init
 from agvsim.perception.lens import Lens
 from agvsim.perception.pipeline import Perception
 from agvsim.perception.pose_filter import PoseEstimate, propagate
@@ -38,7 +37,6 @@ if TYPE_CHECKING:
     from agvsim.run_plan import RunPlan
 
 
-@quick_init
 @dataclass(frozen=True)
 class PidTerms:
     """A read-only view of the incremental PID after a tick (for observers and envs).
@@ -59,7 +57,6 @@ class PidTerms:
     saturated: bool
 
 
-@quick_init
 @dataclass(frozen=True)
 class Decision:
     """What the on-board computer decided at a tick.

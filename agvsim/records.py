@@ -23,7 +23,6 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.frozen import quick_init
 
 if TYPE_CHECKING:
     from agvsim.perception.recogniser import Candidate
@@ -50,7 +49,6 @@ of its path (or, driven from outside, came within :data:`agvsim.loop.GOAL_TOLERA
 or the scenario's duration ran out."""
 
 
-@quick_init
 @dataclass(frozen=True)
 class End:
     """The end of a run, decided at the tick it happens.
@@ -234,7 +232,6 @@ class RunResult:
     scenario: Scenario | None = None
 
 
-@quick_init
 @dataclass(frozen=True)
 class Measurement:
     """What the camera hands the on-board computer for one frame.
@@ -253,7 +250,6 @@ class Measurement:
     box: tuple[int, int, int, int] | None = None
 
 
-@quick_init
 @dataclass(frozen=True)
 class Capture:
     """One frame from the plant: the measurement, and the ground truth kept apart.
@@ -267,7 +263,6 @@ class Capture:
     truth_uv: list[list[float] | None]
 
 
-@quick_init
 @dataclass(frozen=True)
 class SensedFrame:
     """One frame through the sensor and perception, with the ground truth to score it.

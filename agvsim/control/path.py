@@ -13,10 +13,7 @@ from typing import overload
 
 import numpy as np
 
-from agvsim.frozen import quick_init
 
-
-@quick_init
 @dataclass(frozen=True)
 class PathErrors:
     """Errors of a pose against the path.

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.control.path import wrap_angle
-from agvsim.frozen import quick_init
 
 _R_FLOOR = 1e-10  # on the diagonal: keeps a perfect fix's covariance invertible
 
@@ -37,7 +36,6 @@ def propagate(
     return x + v * math.cos(mid) * dt, y + v * math.sin(mid) * dt, wrap_angle(yaw + w * dt)
 
 
-@quick_init
 @dataclass(frozen=True)
 class PoseEstimate:
     """An AGV pose with its covariance.

@@ -25,7 +25,6 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from agvsim.frozen import quick_init
 from agvsim.perception.lens import Lens
 from agvsim.perception.rectify import pixels_to_plane, plane_to_pixels
 
@@ -33,7 +32,6 @@ _GRID = 4  # px, step of the expected-area look-up grid
 _U8 = NDArray[np.uint8]
 
 
-@quick_init
 @dataclass(frozen=True)
 class Candidate:
     """A blob that may be a beacon.

@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agvsim.frozen import quick_init
 from agvsim.perception.pose_filter import PoseEstimate
 from agvsim.perception.recogniser import Candidate
 
@@ -37,7 +36,6 @@ class PerceptionSettings:
     roi_max_fraction: float = 0.5
 
 
-@quick_init
 @dataclass(frozen=True)
 class TrackedBeacon:
     """A beacon measured in this frame.
@@ -55,7 +53,6 @@ class TrackedBeacon:
     reinitialised: bool
 
 
-@quick_init
 @dataclass(frozen=True)
 class PerceptionOutput:
     """What perception reports for one frame.

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agvsim.frozen import quick_init
 from agvsim.scenario import MotorConfig, OdometryConfig, RangeSensorConfig
 
 
@@ -101,7 +100,6 @@ class TrackDrive:
         return means
 
 
-@quick_init
 @dataclass(frozen=True)
 class OdometryReading:
     """One reading of the track encoders (what the on-board computer sees).

@@ -25,7 +25,6 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.frozen import quick_init
 from agvsim.plant.sim import Simulation
 from agvsim.plant.world import OBSTACLE_PARKING_Z_M
 from agvsim.scenario import Fault
@@ -35,7 +34,6 @@ _EPS = 1e-9
 _REMOVED_DZ_M = -100.0
 
 
-@quick_init
 @dataclass(frozen=True)
 class FrameConditions:
     """What the faults do to one camera frame.

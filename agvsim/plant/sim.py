@@ -15,7 +15,6 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.frozen import quick_init
 from agvsim.plant.agv import OdometryReading, RangeSensors, TrackDrive, TrackEncoders
 from agvsim.plant.appearance import People
 from agvsim.plant.reality import MOUNT_FIELDS
@@ -26,7 +25,6 @@ from agvsim.timing import DRIVE_STEP_S, PROFILES, divides, resolve_profile
 _SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
 
-@quick_init
 @dataclass(frozen=True)
 class AgvState:
     """Ground truth of the AGV at one instant.
