@@ -79,14 +79,19 @@ def replaced_note(replaced: bool) -> str:
     return " (replaced the earlier output)" if replaced else ""
 
 
-def _pid_gone(pid: int) -> bool:
+def process_gone(pid: int) -> bool:
+    """True when no live process has ``pid`` (a zombie counts as gone)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return True
     except PermissionError:
         return False
-    return False
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except (OSError, IndexError):
+        return False
 
 
 def remove_stale_partials(path: Path) -> None:
@@ -101,7 +106,7 @@ def remove_stale_partials(path: Path) -> None:
         return
     for p in siblings:
         kind, _, pid = p.name[len(path.name) + 2 :].rpartition("-")
-        if kind not in ("partial", "probe") or not pid.isdigit() or not _pid_gone(int(pid)):
+        if kind not in ("partial", "probe") or not pid.isdigit() or not process_gone(int(pid)):
             continue
         with contextlib.suppress(OSError):
             if p.is_dir() and not p.is_symlink():

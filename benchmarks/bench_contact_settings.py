@@ -60,7 +60,7 @@ from agvsim.plant.world import build_spec
 from agvsim.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_profiles import SCENARIOS, TURNS, yaw_rate
+from bench_profiles import SCENARIOS, TURNS, open_floor, yaw_rate
 
 PYRAMIDAL = int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
 ELLIPTIC = int(mujoco.mjtCone.mjCONE_ELLIPTIC)
@@ -160,22 +160,6 @@ def _three_pads(scenario):
                 g = spec.geom(pad)
                 g.pos = [x, g.pos[1], g.pos[2]]
     return spec, info
-
-
-def open_floor(overrides: list[str]):
-    return load_scenario(
-        SCENARIOS / "manual_demo.yaml",
-        [
-            *overrides,
-            "corridor.length_m=100",
-            "corridor.width_m=40",
-            "agv.start.x_m=50",
-            "agv.start.y_m=0",
-            "corridor.interference=[]",
-            "obstacles=[]",
-            "faults=[]",
-        ],
-    )
 
 
 def tilt_deg(overrides: list[str], command: tuple[float, float], seconds: float = 10.0) -> float:

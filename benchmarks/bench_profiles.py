@@ -67,9 +67,9 @@ def profile_overrides(profile: str, fast_step_s: float | None) -> list[str]:
     return out
 
 
-def yaw_rate(overrides: list[str], command: tuple[float, float], seconds: float = 26.0) -> float:
-    """Mean yaw rate (rad/s) from 2 s to ``seconds`` on an open floor under a fixed command."""
-    scenario = load_scenario(
+def open_floor(overrides: list[str]):
+    """The manual demo's AGV on a 100 m x 40 m floor with nothing on it (and ``overrides``)."""
+    return load_scenario(
         SCENARIOS / "manual_demo.yaml",
         [
             *overrides,
@@ -82,6 +82,11 @@ def yaw_rate(overrides: list[str], command: tuple[float, float], seconds: float 
             "faults=[]",
         ],
     )
+
+
+def yaw_rate(overrides: list[str], command: tuple[float, float], seconds: float = 26.0) -> float:
+    """Mean yaw rate (rad/s) from 2 s to ``seconds`` on an open floor under a fixed command."""
+    scenario = open_floor(overrides)
     sim = Simulation(scenario, np.random.default_rng(0))
     period = scenario.timing.control_period_s
     yaws = []

@@ -35,6 +35,8 @@ import warnings
 from collections.abc import Iterator
 from typing import Any
 
+from agvsim.outputs import process_gone
+
 HEARTBEAT_S = 10  # how often a running trial's heartbeat is recorded (RDB storages)
 GRACE_S = 60  # a trial without a heartbeat for this long is stale
 
@@ -55,21 +57,6 @@ def retry_callback(optuna: Any) -> Any:
         cls = storages.RetryFailedTrialCallback
     with quiet_experimental():
         return cls()
-
-
-def _process_gone(pid: int) -> bool:
-    """True when no live process has ``pid`` (a zombie counts as gone)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
-    except (OSError, IndexError):
-        return False
 
 
 def retried(study: Any, optuna: Any) -> set[int]:
@@ -112,7 +99,7 @@ def recover_stale_trials(optuna: Any, study: Any) -> list[int]:
                 continue
         elif who != host or not pid.isdigit() or int(pid) == os.getpid():
             continue
-        elif not _process_gone(int(pid)):
+        elif not process_gone(int(pid)):
             continue
         try:
             failed = storage.set_trial_state_values(trial._trial_id, state=state.FAIL)
