@@ -442,3 +442,29 @@ def test_summary_names_the_drawn_look():
     drawn = run_scenario(sc, sensor="analytic").summary["randomisation"]
     assert drawn["appearance_texture_seed"] != sc.appearance.materials.texture_seed
     assert "appearance_clutter_seed" in drawn
+
+
+def test_a_person_setting_out_from_the_agvs_start_is_refused(tmp_path, capsys):
+    # Found by the fuzz: they collided before the first tick (a run of 0 s).
+    data = {"appearance": {"people": [{"path_m": [[0.45, 0.0], [0.0, 0.0]], "radius_m": 0.38}]}}
+    path = write_yaml(tmp_path / "bad.yaml", data)
+    assert_bad_input(["validate", str(path)], capsys, "bad.yaml", "appearance.people.0.path_m")
+    # The same walk setting out later, once the AGV has left, is fine.
+    from agvsim.cli import main
+
+    data["appearance"]["people"][0]["start_s"] = 5.0
+    assert main(["validate", str(write_yaml(tmp_path / "later.yaml", data))]) == 0
+
+
+def test_a_short_wide_person_builds():
+    # Found by the fuzz: at 0.5 m tall the body's capsule had no length ("fromto points too
+    # close" from MuJoCo's compiler, a traceback).
+    sc = Scenario.model_validate(
+        {
+            "mode": "manual",
+            "appearance": {"people": [{"path_m": [[5.0, 0.0], [5.0, 1.0]], "height_m": 0.5}]},
+        }
+    )
+    model, _ = build_model(sc)
+    body = model.geom(names.person(0, "body")).id
+    assert model.geom_size[body, 1] > 0.0  # a capsule of some length

@@ -380,14 +380,23 @@ def test_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd, no_
     assert _check_scenario(data, tmp_path, capfd) in (0, 2)
 
 
-# Marked `spread`: `make test` starts it first, in a worker of its own (tests/conftest.py), so
-# that the rest of the suite runs beside it. (Hypothesis derandomises from the function's name
-# and body, not its decorators: the same 2000 scenarios every run.)
+# The full tier's 2000 scenarios, in two shards of 1000 marked `spread`: `make test` starts them
+# first, each in a worker of its own (tests/conftest.py), so that the rest of the suite runs
+# beside them (one shard of 2000 was the suite's critical path, ~11 minutes). Hypothesis
+# derandomises from each function's name and body: the same 1000 scenarios a shard every run.
 @pytest.mark.slow
 @pytest.mark.spread
-@settings(FUZZ, max_examples=2000)
+@settings(FUZZ, max_examples=1000)
 @given(data=scenario_mappings)
 def test_many_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd):
+    assert _check_scenario(data, tmp_path, capfd) in (0, 2)
+
+
+@pytest.mark.slow
+@pytest.mark.spread
+@settings(FUZZ, max_examples=1000)
+@given(data=scenario_mappings)
+def test_many_more_schema_scenarios_run_or_are_refused_by_field(data, tmp_path, capfd):
     assert _check_scenario(data, tmp_path, capfd) in (0, 2)
 
 

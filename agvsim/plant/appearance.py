@@ -249,7 +249,15 @@ def _people(spec: mujoco.MjSpec, people: list[Person]) -> None:
         body.add_geom(
             name=names.person(i, "body"),
             type=_CAPSULE,
-            fromto=[0.0, 0.0, p.radius_m, 0.0, 0.0, max(top - p.radius_m * 0.5, p.radius_m)],
+            # A short, wide person keeps a capsule of some length (MuJoCo refuses a zero one).
+            fromto=[
+                0.0,
+                0.0,
+                p.radius_m,
+                0.0,
+                0.0,
+                max(top - p.radius_m * 0.5, p.radius_m + 0.01),
+            ],
             size=[p.radius_m, 0.0, 0.0],
             rgba=[*p.rgb, 1.0],
             **_ENVIRONMENT,

@@ -77,6 +77,7 @@ def check_consistency(scenario: Scenario, source: str) -> None:
     _check_interference(sc, source)
     _check_start(sc, source)
     _check_obstacles(sc, source)
+    _check_people(sc, source)
     _check_schedules(sc, source)
     _check_faults(sc, source, beacons)
     _check_randomisation(sc, source)
@@ -280,6 +281,33 @@ def _check_obstacles(sc: Scenario, source: str) -> None:
                 source,
                 f"obstacles[{i}].position_m",
                 "the obstacle is where the AGV starts (agv.start)",
+            )
+
+
+def _check_people(sc: Scenario, source: str) -> None:
+    """No pedestrian walks from where the AGV starts (a collision before its first tick)."""
+    st, period = sc.agv.start, sc.timing.control_period_s
+    dr = sc.randomisation
+    reach = math.sqrt(2.0) * dr.start_offset_m + math.hypot(
+        AGV_HALF_LENGTH_M, AGV_HALF_WIDTH_M
+    ) * math.radians(dr.start_yaw_deg)
+    agv = (
+        st.x_m,
+        st.y_m,
+        math.radians(st.yaw_deg),
+        AGV_HALF_LENGTH_M + reach,
+        AGV_HALF_WIDTH_M + reach,
+    )
+    for i, person in enumerate(sc.appearance.people):
+        if person.start_s > period + 1e-9:
+            continue  # the AGV has moved off before they set out
+        x, y = person.path_m[0]
+        half = person.radius_m + person.speed_mps * period  # where they are by the first tick
+        if _rectangles_overlap((x, y, 0.0, half, half), agv):
+            raise InputError(
+                source,
+                f"appearance.people.{i}.path_m",
+                "the person sets out from where the AGV starts (agv.start)",
             )
 
 
