@@ -20,10 +20,12 @@ run: setup egl
 # tests marked slow, `test-unit` tests/unit alone. pytest-xdist spreads the tests over the cores
 # (PYTEST_WORKERS); `--dist loadgroup` with tests/conftest.py's groups keeps each test file in one
 # process (its module fixtures made once; tests that compare runs bit for bit compare them within
-# one process), except the long tests marked `spread`, which start first. pytest exits 5 when it collects no test: make
-# fails on it like on any other non-zero status.
+# one process), except the long tests marked `spread`, which start first, one a worker:
+# --no-loadscope-reorder keeps the collection's order (xdist's default puts the biggest groups
+# first, and so the one-test `spread` units last, on one worker: the suite's critical path).
+# pytest exits 5 when it collects no test: make fails on it like on any other non-zero status.
 PYTEST_WORKERS ?= auto
-PYTEST_PARALLEL := -n $(PYTEST_WORKERS) --dist loadgroup
+PYTEST_PARALLEL := -n $(PYTEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 
 test: setup-dev egl postgres
 	@$(PY) -m pytest -q $(PYTEST_PARALLEL); rc=$$?; [ $$rc -ne 5 ] || echo "pytest collected no tests" >&2; exit $$rc

@@ -299,8 +299,9 @@ def _check_people(sc: Scenario, source: str) -> None:
         AGV_HALF_WIDTH_M + reach,
     )
     for i, person in enumerate(sc.appearance.people):
-        if person.start_s > period + 1e-9:
-            continue  # the AGV has moved off before they set out
+        path = person.path_m
+        if person.start_s > period + 1e-9 or all(p == path[0] for p in path):
+            continue  # the AGV has moved off before they set out; no walk (the section's check)
         x, y = person.path_m[0]
         half = person.radius_m + person.speed_mps * period  # where they are by the first tick
         if _rectangles_overlap((x, y, 0.0, half, half), agv):
