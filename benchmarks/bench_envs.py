@@ -11,6 +11,9 @@ perception, the rest of the on-board computer and of the tick, and the task (obs
 reward, ends, autoresets); and what starting a run costs, a new ``Loop`` against
 ``Loop.reset``.
 
+The ``physics only`` rows are the batch of N plants alone, replaying the commands the batched
+env gave them (:class:`PhysicsFloor`): the ceiling of anything on board on this machine.
+
 Usage: python benchmarks/bench_envs.py [--seconds 5] [--sizes 1,32,128]
 """
 
@@ -119,6 +122,81 @@ class Timers:
             setattr(cls, attr, self._saved[name])
 
 
+class PhysicsFloor:
+    """The physics alone: the batch of N plants replaying the commands the batched env gave it.
+
+    ``record`` runs the batched env (one physics thread per core) through a whole episode of
+    each env and keeps, per tick, the rows stepped and their track-speed commands; the runner
+    then steps a fresh batch of the same seed (the same start states) through them with
+    :meth:`PlantBatch.step` and nothing else, each env until its first episode ended, and
+    starts over. Its rate is the ceiling of anything on board on this machine.
+    """
+
+    def __init__(self, n: int, threads: int | None = None) -> None:
+        self.n, self.threads = n, threads
+        self.ticks = self._record()
+        self.env = None
+        self.steps, self.wall, self.k = 0, 0.0, len(self.ticks)
+        self.vector = True
+
+    def _record(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=self.n)
+        obs, _ = envs.reset(seed=0)
+        ticks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        ended = np.zeros(self.n, bool)
+        original = PlantBatch.step
+
+        def record(batch, rows, t_s, commands):
+            keep = rows[~ended[rows]]
+            ticks.append((keep, t_s.copy(), commands.copy()))
+            return original(batch, rows, t_s, commands)
+
+        PlantBatch.step = record
+        try:
+            while not ended.all():
+                obs, _, terminated, truncated, _ = envs.step(steer(obs))
+                ended |= terminated | truncated
+        finally:
+            PlantBatch.step = original
+            envs.close()
+        return [t for t in ticks if len(t[0])]
+
+    def _restart(self) -> None:
+        if self.env is not None:
+            self.env.close()
+        kw = {} if self.threads is None else {"physics_threads": self.threads}
+        self.env = gym.make_vec("AgvSim/Corridor-v0", num_envs=self.n, **kw)
+        self.env.reset(seed=0)
+        self.plants = self.env.unwrapped._ticks.plants
+        self.k = 0
+
+    def needs_more(self, seconds: float) -> bool:
+        return self.wall < seconds
+
+    def burst(self, seconds: float) -> None:
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            if self.k >= len(self.ticks):
+                pause = time.perf_counter()
+                self._restart()
+                t0 += time.perf_counter() - pause  # the restart is not physics
+            rows, t_s, commands = self.ticks[self.k]
+            self.plants.step(rows, t_s, commands)
+            self.steps += len(rows)
+            self.k += 1
+        self.wall += time.perf_counter() - t0
+
+    @property
+    def rate(self) -> float:
+        return self.steps / max(self.wall, 1e-9)
+
+    def share(self) -> str:
+        """The straight and the fine-step ticks of the replayed commands."""
+        counts = self.plants.physics.ticks_by_steps
+        total = max(sum(counts.values()), 1)
+        return ", ".join(f"{100 * c / total:.1f} % of {k} steps" for k, c in sorted(counts.items()))
+
+
 def breakdown(n: int) -> None:
     """Where a batched env-step's time goes over a whole episode of each env, µs per env-step."""
     envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n)
@@ -177,6 +255,10 @@ def main() -> None:
     for name, kw in (("1 thread", {"physics_threads": 1}), ("loops", {"engine": "loops"})):
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=big, **kw)
         runners[f"  N = {big}, {name}"] = Runner(envs, steer, True)
+    floor = PhysicsFloor(big)
+    floor_one = PhysicsFloor(big, threads=1)
+    runners[f"  N = {big}, physics only"] = floor
+    runners[f"  N = {big}, physics only, 1 thread"] = floor_one
     try:
         ant = gym.make("Ant-v5")
     except Exception as e:  # gymnasium[mujoco] missing: say so, still report ours
@@ -193,9 +275,14 @@ def main() -> None:
             if name == "Ant-v5" or runner.needs_more(args.seconds):
                 runner.burst(burst)
     for runner in runners.values():
-        runner.env.close()
+        if runner.env is not None:
+            runner.env.close()
     theirs = runners["Ant-v5"].rate if "Ant-v5" in runners else None
-    targets = {"Corridor-v0 (single)": 0.5, "Corridor-v0 batched N = 128": 3.0}
+    targets = {
+        "Corridor-v0 (single)": 0.5,
+        "Corridor-v0 batched N = 128": 6.0,
+        "  N = 128, 1 thread": 3.5,
+    }
     for name, runner in runners.items():
         ratio = "" if theirs is None else f"  {runner.rate / theirs:5.2f}x Ant-v5"
         target = f"  (target >= {targets[name]}x)" if name in targets else ""
@@ -207,6 +294,10 @@ def main() -> None:
             f"{r.wall:.0f} s" for name, r in runners.items() if name.startswith("Corridor-v0 b")
         )
         + ")"
+    )
+    print(
+        f"(physics only: the plants of N = {big} replaying the batched env's commands, "
+        f"{len(floor.ticks)} ticks, each env until its first end; ticks: {floor.share()})"
     )
     breakdown(max(sizes))
     reset_cost()

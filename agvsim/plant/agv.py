@@ -7,11 +7,61 @@ writes into the track geoms' surface velocity); the sensors turn true quantities
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from agvsim.scenario import MotorConfig, OdometryConfig, RangeSensorConfig
+
+
+def _clip_float(x: float, lo: float, hi: float) -> float:
+    """min(max(x, lo), hi) for floats, NaN passing through (as np.minimum/np.maximum)."""
+    if lo > x:
+        return lo
+    if hi < x:
+        return hi
+    return x
+
+
+def _clip_array(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The same clip over arrays (np.clip's Python wrapper costs more than the clipping)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def lag_blocks(
+    v: Any, target: Any, alpha: Any, max_dv: Any, blocks: int, n: int
+) -> tuple[Any, list[Any]]:
+    """The drive law: ``blocks`` blocks of ``n`` steps of the lag with its acceleration limit.
+
+    Each step dv = clip(alpha (target - v), -max_dv, max_dv), v += dv (the exact discretisation
+    of the first-order lag, :class:`TrackDrive`). The one implementation of the law: on floats
+    (one track of one run) or on arrays (the tracks of N runs, :class:`agvsim.plant.physics.
+    PhysicsBatch`), the same operations in the same order, so the values agree bit for bit.
+
+    Args:
+        v: the track speeds now, m/s: a float, or an array.
+        target: the clipped commands, as ``v``.
+        alpha: the lag's step gain, 1 - e^(-dt/τ) (broadcast against ``v``).
+        max_dv: the most a step may change the speed, m/s.
+        blocks: how many blocks.
+        n: the steps of a block.
+
+    Returns:
+        The speeds after the last step, and per block the mean speed over its ``n`` steps (each
+        step's speed after it).
+    """
+    clip: Callable[[Any, Any, Any], Any] = _clip_float if isinstance(v, float) else _clip_array
+    lo = -max_dv
+    means = []
+    for _ in range(blocks):
+        total = 0.0
+        for _ in range(n):
+            v = v + clip(alpha * (target - v), lo, max_dv)
+            total = total + v
+        means.append(total / n)
+    return v, means
 
 
 class TrackDrive:
@@ -19,7 +69,11 @@ class TrackDrive:
 
     Each track follows its command through a first-order lag with time constant τ, and its
     acceleration is limited to ``max_accel_mps2``; the command is first clipped to the track-speed
-    limit. Exact discretisation of the lag over one step ``dt``: v += (1 - e^(-dt/τ)) (v_cmd - v).
+    limit. Exact discretisation of the lag over one step ``dt``: v += (1 - e^(-dt/τ)) (v_cmd - v)
+    (:func:`lag_blocks`, the law's one implementation).
+
+    The speeds live in :attr:`speeds`, a (2,) array that a physics batch may point at its row of
+    an (N, 2) array (:class:`agvsim.plant.physics.PhysicsBatch` advances N drives at once).
 
     Args:
         config: the motor section of the scenario.
@@ -29,18 +83,27 @@ class TrackDrive:
 
     def __init__(self, config: MotorConfig, dt: float, speed_limit_mps: float) -> None:
         tau = config.time_constant_s
-        self._alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
-        self._max_dv = config.max_accel_mps2 * dt
-        self._limit = speed_limit_mps
-        self.left_mps = 0.0
-        self.right_mps = 0.0
+        self.alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
+        self.max_dv = config.max_accel_mps2 * dt
+        self.limit = speed_limit_mps
+        self.speeds = np.zeros(2)
+
+    @property
+    def left_mps(self) -> float:
+        """The left track's actual speed, m/s."""
+        return float(self.speeds[0])
+
+    @property
+    def right_mps(self) -> float:
+        """The right track's actual speed, m/s."""
+        return float(self.speeds[1])
 
     def reset(self) -> None:
         """Stops both tracks."""
-        self.left_mps = self.right_mps = 0.0
+        self.speeds[:] = 0.0
 
     def step(self, left_cmd_mps: float, right_cmd_mps: float) -> tuple[float, float]:
-        """Advances one step (plain floats: this runs 500 times per simulated second).
+        """Advances one step.
 
         Args:
             left_cmd_mps: commanded left track speed.
@@ -70,34 +133,16 @@ class TrackDrive:
             Per block, the mean (left, right) track speeds over its ``n`` steps (each step's
             speed after it), m/s: what :meth:`advance` returns for each block in turn.
         """
-        alpha, max_dv, limit = self._alpha, self._max_dv, self._limit
-        left_target = min(max(left_cmd_mps, -limit), limit)
-        right_target = min(max(right_cmd_mps, -limit), limit)
-        # Each step dv = min(max(alpha (target - v), -max_dv), max_dv), the calls spelt out as
-        # comparisons (this loop runs 20 times a tick).
-        lo_dv = -max_dv
-        left, right = self.left_mps, self.right_mps
-        means = []
-        for _ in range(blocks):
-            sum_left = sum_right = 0.0
-            for _ in range(n):
-                dv = alpha * (left_target - left)
-                if lo_dv > dv:
-                    dv = lo_dv
-                if max_dv < dv:
-                    dv = max_dv
-                left = left + dv
-                dv = alpha * (right_target - right)
-                if lo_dv > dv:
-                    dv = lo_dv
-                if max_dv < dv:
-                    dv = max_dv
-                right = right + dv
-                sum_left += left
-                sum_right += right
-            means.append((sum_left / n, sum_right / n))
-        self.left_mps, self.right_mps = left, right
-        return means
+        alpha, max_dv, limit = self.alpha, self.max_dv, self.limit
+        left, right = self.speeds.tolist()
+        left, means_left = lag_blocks(
+            left, _clip_float(float(left_cmd_mps), -limit, limit), alpha, max_dv, blocks, n
+        )
+        right, means_right = lag_blocks(
+            right, _clip_float(float(right_cmd_mps), -limit, limit), alpha, max_dv, blocks, n
+        )
+        self.speeds[0], self.speeds[1] = left, right
+        return list(zip(means_left, means_right, strict=True))
 
 
 @dataclass(frozen=True)
@@ -113,10 +158,19 @@ class OdometryReading:
     right_mps: float
 
 
+def encoder_reading(scale: Any, speed: Any, sigma: Any, z: Any) -> Any:
+    """An encoder reading: (1 + scale_error) · actual track speed + σ z (z standard normal).
+
+    The one formula, on floats (:class:`TrackEncoders`) or arrays (N runs'); the noise is
+    normal(0, σ) as the generator makes it, 0 + σ z (the same draws and values).
+    """
+    return scale * speed + (0.0 + sigma * z)
+
+
 class TrackEncoders:
     """Track encoders: they measure the track's own motion, so ground slip is invisible to them.
 
-    reading = (1 + scale_error) · actual track speed + N(0, σ²).
+    reading = (1 + scale_error) · actual track speed + N(0, σ²) (:func:`encoder_reading`).
 
     Args:
         config: the odometry section of the scenario.
@@ -124,21 +178,26 @@ class TrackEncoders:
     """
 
     def __init__(self, config: OdometryConfig, rng: np.random.Generator) -> None:
-        self._scale_left = 1.0 + config.scale_error_left
-        self._scale_right = 1.0 + config.scale_error_right
-        self._sigma = config.noise_std_mps
+        self.scale = (1.0 + config.scale_error_left, 1.0 + config.scale_error_right)
+        self.sigma = config.noise_std_mps
         self._rng = rng
         self._z = np.empty(2)  # the draws of a reading
 
+    def draw(self, out: np.ndarray) -> None:
+        """The standard normal draws of one reading into ``out`` ((2,); zeros when σ is 0)."""
+        if self.sigma > 0:
+            self._rng.standard_normal(out=out)
+        else:
+            out[:] = 0.0
+
     def read(self, left_mps: float, right_mps: float) -> OdometryReading:
         """Reads both encoders from the actual track speeds (m/s)."""
-        noise_left = noise_right = 0.0
-        if self._sigma > 0:
-            # normal(0, σ, 2) as the generator makes it: 0 + σ z (the same draws and values).
+        z_left = z_right = 0.0
+        if self.sigma > 0:
             z_left, z_right = self._rng.standard_normal(out=self._z).tolist()
-            noise_left, noise_right = 0.0 + self._sigma * z_left, 0.0 + self._sigma * z_right
         return OdometryReading(
-            self._scale_left * left_mps + noise_left, self._scale_right * right_mps + noise_right
+            encoder_reading(self.scale[0], left_mps, self.sigma, z_left),
+            encoder_reading(self.scale[1], right_mps, self.sigma, z_right),
         )
 
 

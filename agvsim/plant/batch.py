@@ -1,12 +1,11 @@
-"""N plants at once, for the batched ``Corridor-v0``: physics on a thread pool, the state gathered.
+"""N plants at once, for the batched ``Corridor-v0``: the physics batched, the state as arrays.
 
-:class:`PlantBatch` steps N :class:`~agvsim.plant.plant.Plant` s (one MuJoCo model and data each)
-for one control period: each plant's own :meth:`~agvsim.plant.plant.Plant.step` (drive, physics
-profile, encoders, reality gap: the one implementation), the envs split into as many chunks as
-there are threads. MuJoCo releases Python's lock while it integrates, so on two cores two
-chunks integrate at once; each env's model and data are touched by one thread only, so the result
-does not depend on the threads' timing. It then gathers what the batched on-board side needs as
-arrays: the ground-truth pose and the camera pose.
+:class:`PlantBatch` steps N :class:`~agvsim.plant.plant.Plant` s for one control period: their
+simulations as one :class:`~agvsim.plant.physics.PhysicsBatch` (the drives over N, the
+integration on MuJoCo's native threads, the encoders over N: :meth:`Simulation.step`'s sequence,
+bit for bit), each plant's drive link and odometry faults around it where it has them (the same
+calls as :meth:`~agvsim.plant.plant.Plant.step`). It gives what the batched on-board side needs
+as arrays: the ground-truth pose and the camera pose.
 
 :class:`BatchAnalyticSensor` is the analytic sensor over the N camera poses at once: every beacon
 projected through the true lens, pixel noise, misses and false positives, the valid zone
@@ -18,13 +17,13 @@ from __future__ import annotations
 
 import math
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from agvsim import constants as names
 from agvsim.perception.lens import Lens
 from agvsim.plant.detector import CV_FROM_MJ
+from agvsim.plant.physics import PhysicsBatch
 from agvsim.plant.plant import Plant
 from agvsim.plant.sensing import AnalyticSensor
 
@@ -42,6 +41,10 @@ def default_threads() -> int:
 class PlantBatch:
     """N plants stepped together, their state gathered into arrays.
 
+    The physics is a :class:`~agvsim.plant.physics.PhysicsBatch` of the plants' simulations;
+    around it each plant's drive link (command quantisation and dead band, encoder counts) and
+    odometry faults, for the plants that have them.
+
     Args:
         plants: the N plants (their models compiled alike: the same scenario).
         threads: physics threads (1: all in the calling thread).
@@ -51,10 +54,8 @@ class PlantBatch:
         self.plants = list(plants)
         self.n = len(self.plants)
         self.threads = max(1, min(int(threads), self.n))
-        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self.physics = PhysicsBatch([p.sim for p in self.plants], self.threads)
         m = self.plants[0].model
-        self._qpos = int(m.jnt_qposadr[m.joint(names.AGV_FREEJOINT).id])
-        self._cam = m.camera(names.CAMERA).id
         # How far an AGV geom reaches from the body origin in xy: a run can end on a wall only
         # when the body is nearer than this to it (the contacts are then looked at).
         agv = m.body(names.AGV_BODY).id
@@ -62,19 +63,13 @@ class PlantBatch:
         reach = np.hypot(m.geom_pos[geoms, 0], m.geom_pos[geoms, 1]) + m.geom_rbound[geoms]
         self.reach_m = float(reach.max()) + 0.05
         self._encoders = np.zeros((self.n, 2))
-        # The state after each env's last step, gathered in the threads as each env finishes.
-        self._q = np.zeros((self.n, 7))
-        self._cam_pos = np.zeros((self.n, 3))
-        self._cam_mat = np.zeros((self.n, 9))
-        for i in range(self.n):
-            self.refresh(i)
 
     def refresh(self, i: int) -> None:
-        """Gathers env ``i``'s state again (after something outside :meth:`step` moved it)."""
-        d, a, c = self.plants[i].sim.data, self._qpos, self._cam
-        self._q[i] = d.qpos[a : a + 7]
-        self._cam_pos[i] = d.cam_xpos[c]
-        self._cam_mat[i] = d.cam_xmat[c]
+        """Env ``i`` was moved outside :meth:`step` (its loop ticked it): nothing to gather.
+
+        Its simulation holds the newer state, which the physics batch takes at the env's next
+        tick (:class:`~agvsim.plant.physics.PhysicsBatch`).
+        """
 
     def step(self, rows: np.ndarray, t_s: np.ndarray, commands: np.ndarray) -> np.ndarray:
         """Applies each row's (left, right) command for one control period.
@@ -91,48 +86,37 @@ class PlantBatch:
         idx = rows.tolist()
         if not idx:
             return out
-        cmd, t = commands.tolist(), t_s.tolist()
-        plants, q, cam_pos, cam_mat, a, c = (
-            self.plants,
-            self._q,
-            self._cam_pos,
-            self._cam_mat,
-            self._qpos,
-            self._cam,
-        )
-
-        def run(chunk: list[int]) -> None:
-            for i in chunk:
-                plant = plants[i]
-                out[i] = plant.step(t[i], (cmd[i][0], cmd[i][1]))
-                d = plant.sim.data
-                q[i] = d.qpos[a : a + 7]
-                cam_pos[i] = d.cam_xpos[c]
-                cam_mat[i] = d.cam_xmat[c]
-
-        if self._pool is None or len(idx) < 2 * self.threads:
-            run(idx)
-        else:
-            k = -(-len(idx) // self.threads)
-            list(self._pool.map(run, [idx[j : j + k] for j in range(0, len(idx), k)]))
+        plants = [self.plants[i] for i in idx]
+        command = commands[rows]
+        for k, plant in enumerate(plants):
+            if not plant.link.passes_commands:
+                command[k] = plant.link.command(*command[k].tolist())
+        self.physics.step(rows, command)
+        odometry = self.physics.odometry(rows)
+        out[rows] = odometry
+        t = t_s.tolist()
+        for k, plant in enumerate(plants):
+            if plant.faults.faults or not plant.link.passes_encoders:
+                left, right = odometry[k].tolist()
+                scale_left, scale_right = plant.faults.odometry_scale(t[idx[k]])
+                out[idx[k]] = plant.link.encoders(left * scale_left, right * scale_right)
         return out
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) ground-truth (x, y, yaw) of the body and (N, 7) its free joint's qpos."""
-        q = self._q.copy()
+        q = self.physics.free_qpos()
         w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
         yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))  # yaw_from_quat
         return np.stack([q[:, 0], q[:, 1], yaw], axis=1), q
 
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3, 3) rotations of the cameras' OpenCV-style frames and (N, 3) lens centres."""
-        return self._cam_mat.reshape(-1, 3, 3) @ CV_FROM_MJ, self._cam_pos.copy()
+        pos, mat = self.physics.camera_poses(list(range(self.n)))
+        return mat.reshape(-1, 3, 3) @ CV_FROM_MJ, pos
 
     def close(self) -> None:
-        """Stops the threads."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        """Hands each plant its state back and stops the threads."""
+        self.physics.close()
 
 
 class BatchAnalyticSensor:

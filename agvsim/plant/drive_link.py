@@ -43,6 +43,9 @@ class DriveLink:
         self._rng = rng
         self._travel = [0.0, 0.0]  # each track's true travel as read, m
         self._counts = [0, 0]
+        # Whether command() and encoders() give back what they are given (the link is off).
+        self.passes_commands = config.link_speed_step_mps <= 0.0 and config.dead_band_mps <= 0.0
+        self.passes_encoders = config.encoder_counts_per_m is None
 
     def command(self, left_mps: float, right_mps: float) -> tuple[float, float]:
         """The track speeds the motor controller acts on for an on-board command."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -21,6 +22,9 @@ from agvsim.plant.reality import MOUNT_FIELDS
 from agvsim.plant.world import OBSTACLE_PARKING_Z_M, build_model, yaw_from_quat
 from agvsim.scenario import Scenario
 from agvsim.timing import DRIVE_STEP_S, PROFILES, divides, resolve_profile
+
+if TYPE_CHECKING:
+    from agvsim.plant.physics import PhysicsBatch
 
 _SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
@@ -68,7 +72,12 @@ class Simulation:
         self.scenario = scenario
         self.profile = PROFILES[scenario.timing.profile]
         self.model, self.info = build_model(scenario)
-        self.data = mujoco.MjData(self.model)
+        self._data = mujoco.MjData(self.model)
+        # The physics batch this simulation is an env of, if any (agvsim.plant.physics): its row
+        # there, and whether the batch's state is newer than ``_data`` (``data`` fetches it).
+        self.batch: PhysicsBatch | None = None
+        self.row = 0
+        self.stale = False
         m = self.model
         self.drive_steps_per_physics = max(1, round(m.opt.timestep / DRIVE_STEP_S))
         self._new_devices(scenario, rng)
@@ -87,6 +96,11 @@ class Simulation:
         # lists them side by side).
         self._track_left = _id_slice(m, names.TRACK_LEFT_PADS)
         self._track_right = _id_slice(m, names.TRACK_RIGHT_PADS)
+        # Each track's pads' surface velocity along x: views into the model (set_speeds).
+        self._pad_speeds = (
+            self._surfacevel[self._track_left, 0],
+            self._surfacevel[self._track_right, 0],
+        )
         agv_body = m.body(names.AGV_BODY).id
         self._qpos = m.jnt_qposadr[m.joint(names.AGV_FREEJOINT).id]
         self._vel_adr = m.sensor_adr[m.sensor("base_vel").id]
@@ -117,7 +131,10 @@ class Simulation:
     @property
     def time_s(self) -> float:
         """Simulated time."""
-        return float(self.data.time)
+        if self.stale:
+            assert self.batch is not None
+            return float(self.batch.backend.time[self.row])
+        return float(self._data.time)
 
     def _place_obstacles(self) -> bool:
         """Puts each obstacle where it is now (present or parked); True if any moved."""
@@ -135,27 +152,19 @@ class Simulation:
     def step(self, left_cmd_mps: float, right_cmd_mps: float) -> None:
         """Advances one control period with the given track-speed commands.
 
-        Obstacles appear and disappear at control-period boundaries.
+        Obstacles appear and disappear at control-period boundaries. The tick's sequence is
+        :meth:`before_tick`, the drive, :meth:`set_tick` (or :meth:`set_speeds` before each
+        step of the reference), the integration and :meth:`after_tick`: the same methods a
+        :class:`~agvsim.plant.physics.PhysicsBatch` runs for each of its envs, with the drives
+        advanced at once and the integration on its threads.
         """
-        if self._patches is not None:
-            self._pad_friction()
-        m, d, opt = self.model, self.data, self._opt
-        surfacevel = self._surfacevel
-        left, right = self._track_left, self._track_right
+        d = self.data  # an env of a physics batch: its state fetched (the batch takes it back)
+        self.before_tick()
+        m, opt = self.model, self._opt
         n, per_step = self.steps_per_control, self.drive_steps_per_physics
         flags = opt.disableflags
-        # A surface moving -x pushes the body +x: a track speed v is a surface velocity -v.
         if self.profile.per_tick:
-            v_left, v_right = self.drive.advance(left_cmd_mps, right_cmd_mps, n * per_step)
-            surfacevel[left, 0] = -v_left
-            surfacevel[right, 0] = -v_right
-            if self._fine_steps:
-                # A sharp turn takes the finer step (timing.PhysicsProfile.fine_step_s).
-                fine = abs(v_left - v_right) > self.profile.fine_above_mps
-                n = self._fine_steps if fine else self.steps_per_control
-                opt.timestep = self._fine_step_s if fine else self._step_s
-                for option, coarse_value, fine_value in self._fine_options:
-                    setattr(opt, option, fine_value if fine else coarse_value)
+            n = self.set_tick(*self.drive.advance(left_cmd_mps, right_cmd_mps, n * per_step))
             if n > 1:
                 opt.disableflags = flags | _SENSORS_OFF
                 mujoco.mj_step(m, d, n - 1)
@@ -168,9 +177,52 @@ class Simulation:
             for k, (v_left, v_right) in enumerate(speeds):
                 if k == n - 1:
                     opt.disableflags = flags
-                surfacevel[left, 0] = -v_left
-                surfacevel[right, 0] = -v_right
+                self.set_speeds(v_left, v_right)
                 mujoco.mj_step(m, d)
+        self.after_tick()
+
+    # --- the parts of a tick (shared with agvsim.plant.physics.PhysicsBatch) ------------------
+
+    def before_tick(self) -> None:
+        """What the world needs before a tick's integration: the pads' friction patches."""
+        if self._patches is not None:
+            self._pad_friction()
+
+    def set_speeds(self, v_left: float, v_right: float) -> None:
+        """Writes the track speeds into the pads' surface velocity.
+
+        A surface moving -x pushes the body +x: a track speed v is a surface velocity -v.
+        """
+        left, right = self._pad_speeds
+        left.fill(-v_left)
+        right.fill(-v_right)
+
+    def set_tick(self, v_left: float, v_right: float) -> int:
+        """Sets a per-tick profile's tick: the mean track speeds and the step; its step count.
+
+        A sharp turn takes the finer step (timing.PhysicsProfile.fine_step_s).
+        """
+        self.set_speeds(v_left, v_right)
+        if not self._fine_steps:
+            return self.steps_per_control
+        opt = self._opt
+        fine = abs(v_left - v_right) > self.profile.fine_above_mps
+        opt.timestep = self._fine_step_s if fine else self._step_s
+        for option, coarse_value, fine_value in self._fine_options:
+            setattr(opt, option, fine_value if fine else coarse_value)
+        return self._fine_steps if fine else self.steps_per_control
+
+    @property
+    def moves_things(self) -> bool:
+        """Whether :meth:`after_tick` places obstacles or pedestrians.
+
+        (Otherwise it only brings the kinematics up to the new state.)
+        """
+        return bool(self._obstacle_mocap) or bool(self._people.people)
+
+    def after_tick(self) -> None:
+        """Places the obstacles and pedestrians; brings the kinematics to the new state."""
+        m, d = self.model, self._data
         moved = bool(self._obstacle_mocap) and self._place_obstacles()
         moved = self._people.place(d) or moved
         if moved or (self._obstacle_mocap and not self.profile.per_tick):
@@ -182,6 +234,21 @@ class Simulation:
             # bodies, geoms (moved obstacles too) and the camera up to the new qpos.
             mujoco.mj_kinematics(m, d)
             mujoco.mj_camlight(m, d)
+
+    # --- in a physics batch ---------------------------------------------------------------
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The MuJoCo data, current.
+
+        In a physics batch the batch holds the state between ticks: the first read after a tick
+        fetches it (:meth:`agvsim.plant.physics.PhysicsBatch.fetch`), and the batch takes it
+        back, with whatever was written into it, before the env's next tick.
+        """
+        if self.stale:
+            assert self.batch is not None
+            self.batch.fetch(self.row)
+        return self._data
 
     def _set_fine_steps(self, scenario: Scenario) -> None:
         """The finer step of sharp turns (:class:`agvsim.timing.PhysicsProfile`), if any.
@@ -240,11 +307,16 @@ class Simulation:
 
     def state(self) -> AgvState:
         """Ground truth now."""
-        d = self.data
-        q = d.qpos[self._qpos : self._qpos + 7].tolist()
-        sensors = d.sensordata
+        if self.stale:  # the batch's arrays (the fields a step leaves as a serial one does)
+            assert self.batch is not None
+            backend, i = self.batch.backend, self.row
+            t, qpos, sensors = float(backend.time[i]), backend.qpos[i], backend.sensordata[i]
+        else:
+            d = self._data
+            t, qpos, sensors = d.time, d.qpos, d.sensordata
+        q = qpos[self._qpos : self._qpos + 7].tolist()
         return AgvState(
-            t_s=d.time,
+            t_s=t,
             x_m=q[0],
             y_m=q[1],
             yaw_rad=yaw_from_quat(q[3:7]),
@@ -260,7 +332,10 @@ class Simulation:
 
     def range_readings(self) -> np.ndarray:
         """Range sensors in :data:`agvsim.constants.RANGE_SENSORS` order: (5,) float64, m."""
-        return self.ranges.read(self.data.sensordata[self._range_adr])
+        if self.stale:
+            assert self.batch is not None
+            return self.ranges.read(self.batch.backend.sensordata[self.row, self._range_adr])
+        return self.ranges.read(self._data.sensordata[self._range_adr])
 
     def blocking_contact(self) -> str | None:
         """Name of a wall or obstacle geom the AGV touches, or None.
@@ -311,7 +386,10 @@ class Simulation:
             self._geometry = _geometry_key(self.scenario)
         if _geometry_key(scenario) != self._geometry:
             del self._geometry
+            batch, row = self.batch, self.row
             self.__init__(scenario, rng)  # type: ignore[misc]
+            # Still the batch's env: it takes the new model and state at the env's next tick.
+            self.batch, self.row = batch, row
             return False
         self.scenario = scenario
         self.profile = PROFILES[scenario.timing.profile]

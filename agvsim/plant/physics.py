@@ -1,0 +1,274 @@
+"""N simulations of one world stepped together: the physics of a batch of envs.
+
+:class:`PhysicsBatch` advances N :class:`~agvsim.plant.sim.Simulation` s for one control period
+from (N, 2) track-speed commands: the N drives at once (:func:`agvsim.plant.agv.lag_blocks` over
+an (N, 2) array, the law's one implementation), each env's tick set by its own simulation
+(:meth:`~agvsim.plant.sim.Simulation.set_tick`: the pads' surface velocity, the fine step of a
+sharp turn), the integration on native threads, then the encoders over N
+(:func:`agvsim.plant.agv.encoder_reading`). The sequence is :meth:`Simulation.step`'s, part for
+part, and so are the values, bit for bit (tests/test_physics_batch.py).
+
+**The backend** (:class:`MujocoBackend`: ``mujoco.batch.Batch``, persistent, on the envs' own
+models, which it reads live, so whatever a run writes into its model, its faults and patches
+included, is the physics' at the next step). What a backend must provide, so that another (MuJoCo
+Warp on a GPU) can take its place:
+
+- ``step(ids, nstep)``: ``nstep`` physics steps of the sims ``ids`` on their models as they are
+  now, the sensors of the last step computed (MuJoCo's sensors change nothing else, so a backend
+  may compute them on every step);
+- ``time`` (N,), ``qpos`` (N, nq), ``sensordata`` (N, nsensordata): the state and the last
+  step's sensor values as arrays;
+- ``get(i, data)``: sim ``i`` into an MjData, derived fields those of its last step (contacts,
+  sensors); ``put(i, data)``: sim ``i``'s state from one;
+- ``set_models(models)`` after an env's model was replaced, and ``close()``.
+
+**Each env's MjData** stays its simulation's (the sensors, faults, obstacles, pedestrians and
+friction patches read and write it): after a tick the batch holds the newer state, and the first
+read of :attr:`Simulation.data` fetches it (:meth:`PhysicsBatch.fetch`: ``get`` and the
+kinematics at the new state, as :meth:`Simulation.after_tick` leaves them); before the env's next
+tick the batch takes the state back (:meth:`PhysicsBatch._take`). The envs whose tick places
+obstacles or pedestrians are fetched every tick; the others only when something reads them.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from agvsim import constants as names
+from agvsim.plant.agv import encoder_reading, lag_blocks
+from agvsim.plant.sim import Simulation
+
+__all__ = ["MujocoBackend", "PhysicsBatch"]
+
+_INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class MujocoBackend:
+    """N simulations on ``mujoco.batch.Batch``: native threads, Python's lock released.
+
+    Bit-identical to a loop over one MjData per simulation at any thread count (MuJoCo's
+    guarantee). Persistent: each simulation keeps its MjData, so :meth:`get` gives its contacts
+    and sensors as its last step left them.
+
+    Args:
+        models: the N models (one world: the same sizes), read live.
+        threads: native threads (1: the calling thread only).
+    """
+
+    def __init__(self, models: list[mujoco.MjModel], threads: int) -> None:
+        self.n = len(models)
+        self._batch = mujoco.batch.Batch(models[0], self.n, max(1, threads), persistent=True)
+        self.set_models(models)
+        self.time = self._batch.bind("time")
+        self.qpos = self._batch.bind("qpos")
+        self.sensordata = self._batch.bind("sensordata")
+        self._state = self._batch.state
+        self._row = np.empty(self._state.shape[1])
+
+    def set_models(self, models: list[mujoco.MjModel]) -> None:
+        """Runs simulation i on ``models[i]`` (again, after one was replaced)."""
+        self._models = list(models)
+        self._batch.set_models(self._models)
+
+    def step(self, ids: np.ndarray, nstep: int) -> None:
+        """``nstep`` physics steps of the simulations ``ids``, with their sensors."""
+        self._batch.step(ids, nstep)
+
+    def get(self, i: int, data: mujoco.MjData) -> None:
+        """Simulation ``i``'s whole MjData into ``data``, as its last step left it."""
+        self._batch.get_data(i, data)
+
+    def put(self, i: int, data: mujoco.MjData) -> None:
+        """Simulation ``i``'s state from ``data`` (what the next step integrates from)."""
+        mujoco.mj_getState(self._models[i], data, self._row, _INTEGRATION)
+        self._state[i] = self._row
+
+    def close(self) -> None:
+        """Lets the threads go."""
+        del self._batch
+
+
+class PhysicsBatch:
+    """The physics of N envs of one world, stepped together.
+
+    Args:
+        sims: the N simulations (one compiled world: the same scenario, drawn start poses and
+            model-level draws allowed).
+        threads: physics threads.
+    """
+
+    def __init__(self, sims: list[Simulation], threads: int) -> None:
+        self.sims = list(sims)
+        self.n = n = len(self.sims)
+        first = self.sims[0]
+        self.per_tick = first.profile.per_tick
+        self.drive_steps = first.steps_per_control * first.drive_steps_per_physics
+        for s in self.sims:
+            if (s.profile.per_tick, s.steps_per_control, s.drive_steps_per_physics) != (
+                self.per_tick,
+                first.steps_per_control,
+                first.drive_steps_per_physics,
+            ):
+                raise ValueError("the simulations of a physics batch need one timing")
+        self.backend = MujocoBackend([s.model for s in self.sims], threads)
+        # The drives' speeds: each env's TrackDrive points at its row (agvsim.plant.agv).
+        self.speeds = np.zeros((n, 2))
+        self._rows = [self.speeds[i] for i in range(n)]
+        self._alpha = np.zeros((n, 1))
+        self._max_dv = np.zeros((n, 1))
+        self._limit = np.zeros((n, 1))
+        self._scale = np.ones((n, 2))
+        self._sigma = np.zeros((n, 1))
+        self._z = np.zeros((n, 2))
+        self._z_rows = [self._z[i] for i in range(n)]
+        self._moves = [s.moves_things for s in self.sims]
+        # Env-ticks by physics steps taken (a per-tick profile: the straight and the fine ticks).
+        self.ticks_by_steps: dict[int, int] = {}
+        m = first.model
+        self._cam = m.camera(names.CAMERA).id
+        free = m.joint(names.AGV_FREEJOINT)
+        self._qpos = int(m.jnt_qposadr[free.id])
+        # The camera's pose follows from the free body's qpos alone when it sits on that body.
+        self._cam_on_free_body = int(m.cam_bodyid[self._cam]) == int(free.bodyid[0])
+        for i in range(n):
+            self._take(i)
+
+    # --- each env's MjData ------------------------------------------------------------------
+
+    def _take(self, i: int) -> None:
+        """The batch takes env ``i`` (state, drive, devices) from its simulation."""
+        s = self.sims[i]
+        if s.model is not self.backend._models[i]:  # recompiled by a reset
+            self.backend.set_models([sim.model for sim in self.sims])
+            self._moves[i] = s.moves_things
+        s.batch, s.row = self, i
+        self.backend.put(i, s._data)
+        drive, row = s.drive, self._rows[i]
+        if drive.speeds is not row:
+            row[:] = drive.speeds
+            drive.speeds = row
+        self._alpha[i, 0], self._max_dv[i, 0], self._limit[i, 0] = (
+            drive.alpha,
+            drive.max_dv,
+            drive.limit,
+        )
+        self._scale[i] = s.encoders.scale
+        self._sigma[i, 0] = s.encoders.sigma
+
+    def fetch(self, i: int) -> None:
+        """Brings env ``i``'s MjData up to the batch's state (its first read after a tick).
+
+        Contacts and sensors as the last step left them, the kinematics and the camera at the
+        new state: what :meth:`Simulation.after_tick` leaves.
+        """
+        s = self.sims[i]
+        d = s._data
+        self.backend.get(i, d)
+        mujoco.mj_kinematics(s.model, d)
+        mujoco.mj_camlight(s.model, d)
+        s.stale = False
+
+    # --- a tick ----------------------------------------------------------------------------
+
+    def step(self, rows: np.ndarray, commands: np.ndarray) -> None:
+        """Applies each row's (left, right) track-speed command for one control period.
+
+        Args:
+            rows: (M,) int, the envs to step.
+            commands: (M, 2) their commanded track speeds, m/s (after the drive link).
+        """
+        ids = rows.tolist()
+        if not ids:
+            return
+        sims = self.sims
+        for i in ids:
+            s = sims[i]
+            s.before_tick()
+            if not s.stale:
+                self._take(i)
+        alpha, max_dv, limit = self._alpha[rows], self._max_dv[rows], self._limit[rows]
+        target = np.minimum(np.maximum(commands, -limit), limit)
+        backend = self.backend
+        if self.per_tick:
+            v, (mean,) = lag_blocks(self.speeds[rows], target, alpha, max_dv, 1, self.drive_steps)
+            self.speeds[rows] = v
+            groups: dict[int, list[int]] = {}
+            for i, (v_left, v_right) in zip(ids, mean.tolist(), strict=True):
+                groups.setdefault(sims[i].set_tick(v_left, v_right), []).append(i)
+            for nstep, group in groups.items():
+                backend.step(np.array(group), nstep)
+                self.ticks_by_steps[nstep] = self.ticks_by_steps.get(nstep, 0) + len(group)
+        else:
+            first = sims[ids[0]]
+            blocks = first.steps_per_control
+            v, means = lag_blocks(
+                self.speeds[rows], target, alpha, max_dv, blocks, first.drive_steps_per_physics
+            )
+            self.speeds[rows] = v
+            for mean in means:
+                for i, (v_left, v_right) in zip(ids, mean.tolist(), strict=True):
+                    sims[i].set_speeds(v_left, v_right)
+                backend.step(rows, 1)
+        moves = self._moves
+        for i in ids:
+            sims[i].stale = True
+            if moves[i]:
+                self.fetch(i)
+                sims[i].after_tick()
+
+    def odometry(self, rows: np.ndarray) -> np.ndarray:
+        """(M, 2) the track encoders' readings of the envs ``rows`` (one noise draw each)."""
+        z, sims = self._z_rows, self.sims
+        for i in rows.tolist():
+            sims[i].encoders.draw(z[i])
+        return encoder_reading(
+            self._scale[rows], self.speeds[rows], self._sigma[rows], self._z[rows]
+        )
+
+    # --- the state as arrays -----------------------------------------------------------------
+
+    def free_qpos(self) -> np.ndarray:
+        """(N, 7) the AGV free joint's qpos (position, quaternion) of every env."""
+        a = self._qpos
+        q = self.backend.qpos[:, a : a + 7].copy()
+        for i, s in enumerate(self.sims):
+            if not s.stale:
+                q[i] = s._data.qpos[a : a + 7]
+        return q
+
+    def camera_poses(self, rows: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 3) lens centres and (M, 9) rotations (MuJoCo's camera frame) of the envs ``rows``.
+
+        As :func:`mujoco.mj_kinematics` and :func:`mujoco.mj_camlight` give them at the state
+        now, with MuJoCo's own functions (its compiled arithmetic: NumPy's differs in the last
+        bit), from the free body's qpos when the camera sits on it.
+        """
+        pos, mat = np.zeros((len(rows), 3)), np.zeros((len(rows), 9))
+        c, a = self._cam, self._qpos
+        quat, xmat, cam_quat = np.empty(4), np.empty(9), np.empty(4)
+        for k, i in enumerate(rows):
+            s = self.sims[i]
+            if not s.stale or not self._cam_on_free_body:
+                d = s.data
+                pos[k], mat[k] = d.cam_xpos[c], d.cam_xmat[c]
+                continue
+            m, q = s.model, self.backend.qpos[i]
+            quat[:] = q[a + 3 : a + 7]
+            mujoco.mju_normalize4(quat)
+            mujoco.mju_quat2Mat(xmat, quat)
+            mujoco.mju_mulMatVec3(pos[k], xmat, m.cam_pos[c])
+            pos[k] += q[a : a + 3]
+            mujoco.mju_mulQuat(cam_quat, quat, m.cam_quat[c])
+            mujoco.mju_quat2Mat(mat[k], cam_quat)
+        return pos, mat
+
+    def close(self) -> None:
+        """Hands each env's state back to its simulation and lets the threads go."""
+        for i, s in enumerate(self.sims):
+            if s.stale:
+                self.fetch(i)
+            s.batch = None
+            s.drive.speeds = s.drive.speeds.copy()
+        self.backend.close()
