@@ -101,11 +101,13 @@ def test_each_env_of_a_batch_is_its_single_run(name):
             got = batch.step(rows, np.full(N, t), commands[k])
             assert np.array_equal(got, expected), k
             pose, _ = batch.poses()
-            _, origin = batch.camera_poses()
+            origin, rotation = batch.physics.camera_poses()
             for i, (a, b) in enumerate(zip(single, batched, strict=True)):
                 s = a.truth()
                 assert pose[i, :2].tolist() == [s.x_m, s.y_m]
-                assert np.array_equal(origin[i], a.sim.data.cam_xpos[batch.physics._cam])
+                cam = batch.physics._cam
+                assert origin[i].tolist() == a.sim.data.cam_xpos[cam].tolist()
+                assert rotation[i].tolist() == a.sim.data.cam_xmat[cam].tolist()
                 if k % 7 == 0:  # the whole MjData fetched (it goes back at the next tick)
                     assert _observe(a) == _observe(b), (k, i)
                 else:

@@ -111,7 +111,7 @@ class PlantBatch:
 
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3, 3) rotations of the cameras' OpenCV-style frames and (N, 3) lens centres."""
-        pos, mat = self.physics.camera_poses(list(range(self.n)))
+        pos, mat = self.physics.camera_poses()
         return mat.reshape(-1, 3, 3) @ CV_FROM_MJ, pos
 
     def close(self) -> None:

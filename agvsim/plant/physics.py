@@ -43,6 +43,9 @@ from agvsim.plant.sim import Simulation
 __all__ = ["MujocoBackend", "PhysicsBatch"]
 
 _INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
+_ALL_STAGES_OFF = sum(
+    int(bit) for name, bit in mujoco.mjtDisableBit.__members__.items() if name != "mjNDISABLE"
+)
 
 
 class MujocoBackend:
@@ -127,11 +130,14 @@ class PhysicsBatch:
         # Env-ticks by physics steps taken (a per-tick profile: the straight and the fine ticks).
         self.ticks_by_steps: dict[int, int] = {}
         m = first.model
-        self._cam = m.camera(names.CAMERA).id
+        self._cam = c = m.camera(names.CAMERA).id
         free = m.joint(names.AGV_FREEJOINT)
         self._qpos = int(m.jnt_qposadr[free.id])
-        # The camera's pose follows from the free body's qpos alone when it sits on that body.
-        self._cam_on_free_body = int(m.cam_bodyid[self._cam]) == int(free.bodyid[0])
+        # The camera's pose follows from the free body's qpos alone when it sits on that body,
+        # fixed: MuJoCo's kinematics of a free body carrying the camera give it (_CameraRig).
+        on_free_body = int(m.cam_bodyid[c]) == int(free.bodyid[0])
+        fixed = int(m.cam_mode[c]) == int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
+        self._rig = _CameraRig(n) if on_free_body and fixed else None
         for i in range(n):
             self._take(i)
 
@@ -156,6 +162,8 @@ class PhysicsBatch:
         )
         self._scale[i] = s.encoders.scale
         self._sigma[i, 0] = s.encoders.sigma
+        if self._rig is not None:
+            self._rig.mount(i, s.model.cam_pos[self._cam], s.model.cam_quat[self._cam])
 
     def fetch(self, i: int) -> None:
         """Brings env ``i``'s MjData up to the batch's state (its first read after a tick).
@@ -238,30 +246,19 @@ class PhysicsBatch:
                 q[i] = s._data.qpos[a : a + 7]
         return q
 
-    def camera_poses(self, rows: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """(M, 3) lens centres and (M, 9) rotations (MuJoCo's camera frame) of the envs ``rows``.
+    def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) lens centres and (N, 9) rotations (MuJoCo's camera frame) of every env.
 
         As :func:`mujoco.mj_kinematics` and :func:`mujoco.mj_camlight` give them at the state
-        now, with MuJoCo's own functions (its compiled arithmetic: NumPy's differs in the last
-        bit), from the free body's qpos when the camera sits on it.
+        now (MuJoCo's own arithmetic, bit for bit: NumPy's differs in the last bit).
         """
-        pos, mat = np.zeros((len(rows), 3)), np.zeros((len(rows), 9))
-        c, a = self._cam, self._qpos
-        quat, xmat, cam_quat = np.empty(4), np.empty(9), np.empty(4)
-        for k, i in enumerate(rows):
-            s = self.sims[i]
-            if not s.stale or not self._cam_on_free_body:
-                d = s.data
-                pos[k], mat[k] = d.cam_xpos[c], d.cam_xmat[c]
-                continue
-            m, q = s.model, self.backend.qpos[i]
-            quat[:] = q[a + 3 : a + 7]
-            mujoco.mju_normalize4(quat)
-            mujoco.mju_quat2Mat(xmat, quat)
-            mujoco.mju_mulMatVec3(pos[k], xmat, m.cam_pos[c])
-            pos[k] += q[a : a + 3]
-            mujoco.mju_mulQuat(cam_quat, quat, m.cam_quat[c])
-            mujoco.mju_quat2Mat(mat[k], cam_quat)
+        if self._rig is not None:
+            return self._rig.poses(self.free_qpos())
+        c = self._cam
+        pos, mat = np.zeros((self.n, 3)), np.zeros((self.n, 9))
+        for i, s in enumerate(self.sims):  # the camera on a moving mast (the reality gap)
+            d = s.data
+            pos[i], mat[i] = d.cam_xpos[c], d.cam_xmat[c]
         return pos, mat
 
     def close(self) -> None:
@@ -272,3 +269,41 @@ class PhysicsBatch:
             s.batch = None
             s.drive.speeds = s.drive.speeds.copy()
         self.backend.close()
+
+
+class _CameraRig:
+    """The AGV's camera on a bare free body, N of them: the cameras' poses from the AGV's qpos.
+
+    MuJoCo's position stage of a model of one free body and the camera, mounted as on the AGV
+    (``cam_pos``, ``cam_quat`` per env): the same functions as the AGV model's kinematics and
+    camera update, on the same numbers, so the same poses bit for bit, for a microsecond an env
+    and no Python per env.
+    """
+
+    def __init__(self, n: int) -> None:
+        spec = mujoco.MjSpec()
+        body = spec.worldbody.add_body(name=names.AGV_BODY)
+        body.add_freejoint()
+        body.add_geom(size=[0.1, 0.0, 0.0], mass=1.0)
+        body.add_camera(name=names.CAMERA)
+        model = spec.compile()
+        # Every stage but the kinematics off (they have nothing to do here, and cost).
+        model.opt.disableflags = _ALL_STAGES_OFF
+        # One thread: the work is too small to share (a second thread costs more than it saves).
+        self._batch = mujoco.batch.Batch(model, n, 1)
+        self._qpos = self._batch.bind("qpos")
+        self._pos = self._batch.bind("cam_xpos")
+        self._mat = self._batch.bind("cam_xmat")
+        self._cam_pos = self._batch.expand("cam_pos")
+        self._cam_quat = self._batch.expand("cam_quat")
+
+    def mount(self, i: int, pos: np.ndarray, quat: np.ndarray) -> None:
+        """Env ``i``'s camera mount on the body (its model's ``cam_pos``, ``cam_quat``)."""
+        self._cam_pos[i, 0] = pos
+        self._cam_quat[i, 0] = quat
+
+    def poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) lens centres and (N, 9) rotations for the bodies at ``qpos`` ((N, 7))."""
+        self._qpos[:] = qpos
+        self._batch.forward(None, mujoco.mjtStage.mjSTAGE_POS)
+        return self._pos[:, 0].copy(), self._mat[:, 0].copy()
