@@ -71,10 +71,12 @@ the others did:
   neither: :mod:`agvsim.plant.world`, models/agv/agv.xml): deleting every geom that collides
   with nothing saves 3 to 8 % of a step at best (0 to 4 % by the median).
 
-Either way the drive model (lag and acceleration limit, :class:`agvsim.plant.agv.TrackDrive`) runs
-in plain floats at :data:`DRIVE_STEP_S` or finer, so the track speeds in the ground truth are the
-exact lag values and the same in both profiles, and MuJoCo computes the sensors only on the last
-physics step of a tick.
+Either way the drive model (lag and acceleration limit, :func:`agvsim.plant.agv.lag_blocks`: on
+floats for one run, over N for a :class:`agvsim.plant.physics.PhysicsBatch`) runs at
+:data:`DRIVE_STEP_S` or finer, so the track speeds in the ground truth are the exact lag values
+and the same in both profiles, and MuJoCo computes the sensors only on the last physics step of a
+tick (a batch computes them on every step of its one call: they change nothing else, and one call
+costs less than two).
 
 ``timing.profile: auto`` (the default) becomes ``fast`` for the analytic sensor and for physics
 alone, ``reference`` for the rendered sensor, and ``reference`` whenever the fast step does not

@@ -9,6 +9,9 @@ Prints, measured in one run with the variants interleaved over a few rounds:
   - per profile, a whole tick of the plant and the loop's glue (``Loop.tick`` in manual mode,
     no sensor: state, path errors, ranges, faults, encoders, contacts, the ``Tick``) against
     the MuJoCo calls of the same tick alone, and the Python left over (tick - MuJoCo);
+  - a control tick per env, straight and turning (fast profile): a single run's
+    ``Simulation.step`` on its own MjData against ``PhysicsBatch`` (``mujoco.batch``) of 1 and
+    of 128 envs on one thread and on all (min / median over the rounds);
   - the tracks' construction against the one it replaced (one box per track on the floor, its
     four corners the contacts, MuJoCo's default contact softness; rebuilt here with MjSpec):
     contacts per step and the time of a tick's MuJoCo steps at each step size, pads over
@@ -30,6 +33,8 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim.loop import Loop
+from agvsim.plant.batch import default_threads
+from agvsim.plant.physics import PhysicsBatch
 from agvsim.plant.sim import Simulation
 from agvsim.plant.world import build_spec
 from agvsim.scenario import load_scenario
@@ -68,6 +73,53 @@ def plant_tick_split(path: str, profile: str, seconds: float) -> tuple[float, fl
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
     return tick, (time.perf_counter() - t0) / n_ticks
+
+
+def batch_tick(path: str, n: int, threads: int | None, command: tuple[float, float]) -> float:
+    """Wall time of one control tick per env, s: ``PhysicsBatch`` of ``n`` envs (fast profile).
+
+    ``threads`` None: ``Simulation.step`` of one env on its own MjData (the single run's way).
+    """
+    scenario = load_scenario(path, ["timing.profile=fast"])
+    sims = [Simulation(scenario, np.random.default_rng(i)) for i in range(n)]
+    ticks = max(10, 2560 // n)
+    if threads is None:
+        sim = sims[0]
+        for _ in range(10):
+            sim.step(*command)
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            sim.step(*command)
+        return (time.perf_counter() - t0) / ticks
+    batch = PhysicsBatch(sims, threads)
+    rows, commands = np.arange(n), np.tile(command, (n, 1))
+    for _ in range(10):
+        batch.step(rows, commands)
+    t0 = time.perf_counter()
+    for _ in range(ticks):
+        batch.step(rows, commands)
+        batch.odometry(rows)
+    wall = (time.perf_counter() - t0) / ticks / n
+    batch.close()
+    return wall
+
+
+def compare_batches(path: str, rounds: int) -> None:
+    """µs per env-tick: a single run's ``Simulation.step`` against the physics batch."""
+    variants = {
+        "Simulation.step (own MjData)": (1, None),
+        "PhysicsBatch N = 1": (1, 1),
+        "PhysicsBatch N = 128, 1 thread": (128, 1),
+        f"PhysicsBatch N = 128, {default_threads()} threads": (128, default_threads()),
+    }
+    for label, command in (("straight", (0.6, 0.6)), ("turning (fine step)", (0.3, -0.3))):
+        times: dict[str, list[float]] = {v: [] for v in variants}
+        for _ in range(rounds):
+            for v, (n, threads) in variants.items():
+                times[v].append(batch_tick(path, n, threads, command))
+        print(f"{label} tick, µs per env (min / median of {rounds}):")
+        for v, t in times.items():
+            print(f"  {v:<36}{min(t) * 1e6:7.1f} {statistics.median(t) * 1e6:7.1f}")
 
 
 def box_tracks_model(scenario) -> mujoco.MjModel:
@@ -169,6 +221,7 @@ def main() -> None:
             f"{statistics.median(ticks) * 1e6:.0f}): MuJoCo {min(physics) * 1e6:6.0f} µs, "
             f"Python {min(rest) * 1e6:5.0f} µs (median {statistics.median(rest) * 1e6:.0f})"
         )
+    compare_batches(args.scenario, args.rounds)
     compare_constructions(args.scenario, args.seconds, args.rounds)
 
 
