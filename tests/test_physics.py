@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from agvsim import constants as names
-from agvsim.plant.agv import RangeSensors, TrackDrive
+from agvsim.plant.agv import RangeSensors, TrackDrive, lag_blocks
 from agvsim.plant.sim import Simulation
 from agvsim.plant.world import build_model, unnamed_elements
 from agvsim.tools.runner import run_scenario
@@ -141,6 +141,35 @@ def test_drive_blocks_match_one_step_at_a_time():
             one, two = steps.step(left, right), steps.step(left, right)
             assert mean == ((one[0] + two[0]) / 2, (one[1] + two[1]) / 2)
         assert (blocks.left_mps, blocks.right_mps) == (steps.left_mps, steps.right_mps)
+
+
+def test_the_drive_law_over_n_envs_is_each_envs_own_bit_for_bit():
+    # lag_blocks on an (N, 2) array (a physics batch) against each drive on its floats, with
+    # envs of their own motor, the limit and the acceleration limit binding in some.
+    rng = np.random.default_rng(3)
+    drives = [
+        TrackDrive(
+            manual_scenario(
+                [(0.0, 0.6, 0.6)],
+                agv={"motor": {"time_constant_s": tau, "max_accel_mps2": accel}},
+            ).agv.motor,
+            0.002,
+            limit,
+        )
+        for tau, accel, limit in ((0.12, 1.5, 0.8), (0.05, 0.5, 0.6), (0.3, 3.0, 1.0))
+    ]
+    v = np.zeros((3, 2))
+    alpha = np.array([[d.alpha] for d in drives])
+    max_dv = np.array([[d.max_dv] for d in drives])
+    limit = np.array([[d.limit] for d in drives])
+    for _ in range(30):
+        commands = rng.uniform(-1.2, 1.2, (3, 2))
+        target = np.minimum(np.maximum(commands, -limit), limit)
+        v, means = lag_blocks(v, target, alpha, max_dv, 2, 4)
+        for i, drive in enumerate(drives):
+            expected = drive.advance_in_blocks(*commands[i].tolist(), 2, 4)
+            assert [tuple(m[i].tolist()) for m in means] == expected
+            assert v[i].tolist() == [drive.left_mps, drive.right_mps]
 
 
 def test_a_wall_contact_is_named_and_track_floor_contacts_are_not():

@@ -138,3 +138,28 @@ def test_an_env_ticked_alone_between_batch_ticks_stays_its_single_run():
         batch.close()
     for a, b in zip(single, batched, strict=True):
         assert _observe(a) == _observe(b)
+
+
+def test_an_env_reset_between_batch_ticks_is_the_single_runs_reset():
+    # A reset rewrites the model in place (the drawn start pose, mj_setConst, the faults anew):
+    # the batch steps the rewritten model (it reads each env's model live).
+    scenario = _scenario("randomised")
+    commands = _commands(np.random.default_rng(2), 40)
+    single, batched = _plants(scenario, 9), _plants(scenario, 9)
+    batch = PlantBatch(batched, threads=2)
+    rows = np.arange(N)
+    try:
+        for k in range(40):
+            t = (k % 20) * scenario.timing.control_period_s
+            if k == 20:
+                for i, (a, b) in enumerate(zip(single, batched, strict=True)):
+                    for plant in (a, b):
+                        rngs = np.random.default_rng([99, i]).spawn(3)
+                        assert plant.reset(scenario, *rngs)  # rewritten, not recompiled
+            expected = np.array([p.step(t, tuple(commands[k, i])) for i, p in enumerate(single)])
+            got = batch.step(rows, np.full(N, t), commands[k])
+            assert np.array_equal(got, expected), k
+    finally:
+        batch.close()
+    for a, b in zip(single, batched, strict=True):
+        assert _observe(a) == _observe(b)
