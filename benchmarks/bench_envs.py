@@ -25,6 +25,7 @@ import time
 from typing import ClassVar
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 import agvsim  # noqa: F401  (registers AgvSim/Corridor-v0)
@@ -32,6 +33,8 @@ from agvsim.envs.batched import BatchedTicks
 from agvsim.loop import Loop
 from agvsim.onboard_batch import OnboardBatch
 from agvsim.plant.batch import BatchAnalyticSensor, PlantBatch
+
+_INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def steer(obs: np.ndarray) -> np.ndarray:
@@ -122,47 +125,75 @@ class Timers:
             setattr(cls, attr, self._saved[name])
 
 
-class PhysicsFloor:
-    """The physics alone: the batch of N plants replaying the commands the batched env gave it.
+def _small_arrays(model: mujoco.MjModel) -> list[str]:
+    """The model's array fields but its assets' (textures, meshes: large, and never changed)."""
+    return [
+        name
+        for name in dir(model)
+        if not name.startswith("_")
+        and isinstance(getattr(model, name), np.ndarray)
+        and getattr(model, name).size < 50_000
+    ]
 
-    ``record`` runs the batched env (one physics thread per core) through a whole episode of
-    each env and keeps, per tick, the rows stepped and their track-speed commands; the runner
-    then steps a fresh batch of the same seed (the same start states) through them with
-    :meth:`PlantBatch.step` and nothing else, each env until its first episode ended, and
-    starts over. Its rate is the ceiling of anything on board on this machine.
+
+class PhysicsFloor:
+    """The physics alone: a batch of N plants replaying what the batched env's physics did.
+
+    ``_record`` runs the batched env through a whole episode of each env (the early finishers
+    autoreset and go on, as in the batched rows) and keeps, per tick, the rows stepped and their
+    track-speed commands, and each env's state where an episode (re)started on the batch
+    (``BatchedTicks.load``). The runner steps a fresh batch of the same seed through the same
+    ticks with :meth:`PlantBatch.step` and nothing else, putting each (re)started env's state
+    back where the recording took it (outside the timing; the replay is the recording bit for
+    bit but for the ticks around an autoreset), through the whole recording at least (its start,
+    the turn onto the path, takes more fine steps than its straight run), and starts over when
+    done. Its rate is the ceiling of anything on board on this machine.
     """
 
     def __init__(self, n: int, threads: int | None = None) -> None:
         self.n, self.threads = n, threads
-        self.ticks = self._record()
         self.env = None
+        self.ticks, self.loads = self._record()
         self.steps, self.wall, self.k = 0, 0.0, len(self.ticks)
+        self.replayed = False
+        self.counts: dict[int, int] = {}  # env-ticks by physics steps, of the plants replaced
         self.vector = True
 
-    def _record(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    def _record(self) -> tuple[list, dict[int, list]]:
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=self.n)
         obs, _ = envs.reset(seed=0)
         ticks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        loads: dict[int, list[tuple[int, np.ndarray, np.ndarray]]] = {}
+        step, load = PlantBatch.step, BatchedTicks.load
+
+        def record_step(batch, rows, t_s, commands):
+            ticks.append((rows.copy(), t_s.copy(), commands.copy()))
+            return step(batch, rows, t_s, commands)
+
+        def record_load(ticker, i):
+            load(ticker, i)
+            sim = ticker.loops[i].plant.sim
+            state = np.empty(mujoco.mj_stateSize(sim.model, _INTEGRATION))
+            mujoco.mj_getState(sim.model, sim.data, state, _INTEGRATION)
+            # The episode's model too (its drawn start pose and what mj_setConst made of it).
+            model = [(name, getattr(sim.model, name).copy()) for name in _small_arrays(sim.model)]
+            loads.setdefault(len(ticks), []).append((i, state, sim.drive.speeds.copy(), model))
+
+        PlantBatch.step, BatchedTicks.load = record_step, record_load
         ended = np.zeros(self.n, bool)
-        original = PlantBatch.step
-
-        def record(batch, rows, t_s, commands):
-            keep = rows[~ended[rows]]
-            ticks.append((keep, t_s.copy(), commands.copy()))
-            return original(batch, rows, t_s, commands)
-
-        PlantBatch.step = record
         try:
             while not ended.all():
                 obs, _, terminated, truncated, _ = envs.step(steer(obs))
                 ended |= terminated | truncated
         finally:
-            PlantBatch.step = original
+            PlantBatch.step, BatchedTicks.load = step, load
             envs.close()
-        return [t for t in ticks if len(t[0])]
+        return ticks, loads
 
     def _restart(self) -> None:
         if self.env is not None:
+            for k, c in self.plants.physics.ticks_by_steps.items():
+                self.counts[k] = self.counts.get(k, 0) + c
             self.env.close()
         kw = {} if self.threads is None else {"physics_threads": self.threads}
         self.env = gym.make_vec("AgvSim/Corridor-v0", num_envs=self.n, **kw)
@@ -170,16 +201,28 @@ class PhysicsFloor:
         self.plants = self.env.unwrapped._ticks.plants
         self.k = 0
 
+    def _put_back(self) -> None:
+        """The states of the envs whose episode (re)started on the batch before tick k."""
+        for i, state, speeds, model in self.loads.get(self.k, ()):
+            sim = self.plants.plants[i].sim
+            for name, values in model:
+                np.copyto(getattr(sim.model, name), values)
+            mujoco.mj_setState(sim.model, sim.data, state, _INTEGRATION)
+            sim.drive.speeds[:] = speeds
+
     def needs_more(self, seconds: float) -> bool:
-        return self.wall < seconds
+        """Until its share of the time is up and it has replayed the whole recording once."""
+        return self.wall < seconds or not self.replayed
 
     def burst(self, seconds: float) -> None:
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < seconds:
+            pause = time.perf_counter()
             if self.k >= len(self.ticks):
-                pause = time.perf_counter()
+                self.replayed = self.env is not None
                 self._restart()
-                t0 += time.perf_counter() - pause  # the restart is not physics
+            self._put_back()
+            t0 += time.perf_counter() - pause  # not physics
             rows, t_s, commands = self.ticks[self.k]
             self.plants.step(rows, t_s, commands)
             self.steps += len(rows)
@@ -192,7 +235,9 @@ class PhysicsFloor:
 
     def share(self) -> str:
         """The straight and the fine-step ticks of the replayed commands."""
-        counts = self.plants.physics.ticks_by_steps
+        counts = dict(self.counts)
+        for k, c in self.plants.physics.ticks_by_steps.items():
+            counts[k] = counts.get(k, 0) + c
         total = max(sum(counts.values()), 1)
         return ", ".join(f"{100 * c / total:.1f} % of {k} steps" for k, c in sorted(counts.items()))
 
@@ -296,8 +341,8 @@ def main() -> None:
         + ")"
     )
     print(
-        f"(physics only: the plants of N = {big} replaying the batched env's commands, "
-        f"{len(floor.ticks)} ticks, each env until its first end; ticks: {floor.share()})"
+        f"(physics only: the plants of N = {big} replaying the batched env's physics, "
+        f"{len(floor.ticks)} ticks, a whole episode of each env; ticks: {floor.share()})"
     )
     breakdown(max(sizes))
     reset_cost()
