@@ -19,7 +19,7 @@ import numpy as np
 
 from agvsim.control.path import PathErrors
 from agvsim.metrics import PerceptionStats
-from agvsim.onboard import OnboardComputer, PidTerms
+from agvsim.onboard import Decision, OnboardComputer, PidTerms
 from agvsim.perception.lens import Lens
 from agvsim.perception_setup import build_perception, renew_perception
 from agvsim.plant import reality
@@ -37,6 +37,7 @@ __all__ = [
     "GOAL_TOLERANCE_M",
     "STOPPED_MPS",
     "Loop",
+    "Pending",
     "RunBounds",
     "RunInfo",
     "RunPlan",
@@ -97,6 +98,33 @@ class Tick:
     particles: dict[int, np.ndarray] | None = None
     frame_dropped: bool = False
     end: End | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pending:
+    """A tick between :meth:`Loop.begin` and :meth:`Loop.finish`: decided, not yet stepped.
+
+    Attributes:
+        t_s: the tick's time (the period to step starts here).
+        command: (left, right) track-speed command to apply for the period.
+        state, errors, frame, relocalised, ranges, odometry, pid: the :class:`Tick`'s.
+        dropped: the :class:`Tick`'s ``frame_dropped``.
+        decision: the on-board computer's decision.
+        external: the command came from outside (an env's policy).
+    """
+
+    t_s: float
+    command: tuple[float, float]
+    state: AgvState
+    errors: PathErrors
+    frame: SensedFrame | None
+    relocalised: bool
+    dropped: bool
+    ranges: np.ndarray
+    decision: Decision
+    odometry: tuple[float, float]
+    pid: PidTerms | None
+    external: bool
 
 
 @dataclass(frozen=True)
@@ -237,9 +265,22 @@ class Loop:
     def tick(self, command: tuple[float, float] | None = None) -> Tick:
         """Observes at the current time, applies a command for one control period.
 
+        :meth:`begin`, the plant's step, then :meth:`finish` (a :class:`agvsim.run_batch.
+        RunBatch` steps the physics of many loops at once between the two).
+
         Args:
             command: (left, right) track speeds; None lets the scenario's mode decide (manual
                 mode: the schedule). Either way the localisation timeout stops the AGV.
+        """
+        pending = self.begin(command)
+        return self.finish(pending, self.plant.step(pending.t_s, pending.command))
+
+    def begin(self, command: tuple[float, float] | None = None) -> Pending:
+        """The tick up to the plant's step: observe, perceive, decide (:meth:`tick`'s first half).
+
+        The caller applies :attr:`Pending.command` for one control period from
+        :attr:`Pending.t_s` (:meth:`agvsim.plant.plant.Plant.step`, alone or in a batch) and
+        hands the encoders' readings to :meth:`finish`.
         """
         t = self.time_s
         plant, onboard = self.plant, self.onboard
@@ -260,32 +301,53 @@ class Loop:
             frame = SensedFrame(output, capture.truth_uv, capture.measurement.image)
         ranges = plant.ranges()
         decision = onboard.decide(t, ranges, command)
-        odometry = onboard.last_odometry
-        pid = onboard.pid_terms
-        encoders = plant.step(t, decision.command)
+        return Pending(
+            t_s=t,
+            command=decision.command,
+            state=state,
+            errors=errors,
+            frame=frame,
+            relocalised=relocalised,
+            dropped=dropped,
+            ranges=ranges,
+            decision=decision,
+            odometry=onboard.last_odometry,
+            pid=onboard.pid_terms,
+            external=command is not None,
+        )
+
+    def finish(self, pending: Pending, encoders: tuple[float, float]) -> Tick:
+        """The tick after the plant's step (:meth:`tick`'s second half): odometry, the end.
+
+        Args:
+            pending: what :meth:`begin` returned for this tick.
+            encoders: the (left, right) track encoders' readings over the period (what
+                :meth:`agvsim.plant.plant.Plant.step` returned for :attr:`Pending.command`).
+        """
+        onboard, decision, state = self.onboard, pending.decision, pending.state
         self._k += 1
         onboard.odometry(self.time_s, *encoders)
         cov = particles = None
-        if frame is not None:
+        if pending.frame is not None:
             cov, particles = onboard.covariance(), onboard.particles()
         return Tick(
             state=state,
-            errors=errors,
+            errors=pending.errors,
             command=decision.command,
             estimate=decision.estimate,
             n_beacons=decision.n_beacons,
-            odometry=odometry,
-            ranges=ranges,
+            odometry=pending.odometry,
+            ranges=pending.ranges,
             status=decision.status,
-            frame=frame,
+            frame=pending.frame,
             fix_age_s=decision.fix_age_s,
-            faults=plant.fault_labels(t),
-            relocalised=relocalised,
-            pid=pid,
+            faults=self.plant.fault_labels(pending.t_s),
+            relocalised=pending.relocalised,
+            pid=pending.pid,
             covariance=cov,
             particles=particles,
-            frame_dropped=dropped,
-            end=self._end(state, errors, decision.status, command is not None),
+            frame_dropped=pending.dropped,
+            end=self._end(state, pending.errors, decision.status, pending.external),
         )
 
     def _end(
