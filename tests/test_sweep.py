@@ -113,22 +113,23 @@ class _Killed(BaseException):
 
 @pytest.mark.parametrize("stop", ["ctrl_c", "kill"])
 def test_interrupted_sweep_resumes_and_skips_what_is_done(tmp_path, monkeypatch, stop):
-    # The sweep stops during its third run, at the same point every time (in-process, one
-    # worker): on Ctrl-C it writes what it has; killed, results.csv holds the rows appended as
-    # each run finished. Either way the same sweep again runs only the other two.
+    # The sweep stops during its second batch of two runs (a worker's share is cut in two), at
+    # the same point every time (in-process, one worker): on Ctrl-C it writes what it has;
+    # killed, results.csv holds the rows appended as each batch finished. Either way the same
+    # sweep again runs only the other two.
     import agvsim.tools.runner
 
-    real = agvsim.tools.runner.run_scenario
-    ran: list[float] = []
+    real = agvsim.tools.runner.run_batch
+    ran: list[list[float]] = []
     interrupt = {"ctrl_c": KeyboardInterrupt, "kill": _Killed}[stop]
 
-    def stop_during_the_third_run(scenario, **kwargs):
-        ran.append(scenario.control.K1)
-        if interrupt is not None and len(ran) == 3:
+    def stop_during_the_second_batch(scenarios, **kwargs):
+        ran.append([s.control.K1 for s in scenarios])
+        if interrupt is not None and len(ran) == 2:
             raise interrupt
-        return real(scenario, **kwargs)
+        return real(scenarios, **kwargs)
 
-    monkeypatch.setattr(agvsim.tools.runner, "run_scenario", stop_during_the_third_run)
+    monkeypatch.setattr(agvsim.tools.runner, "run_batch", stop_during_the_second_batch)
     out = tmp_path / "resume"
     grid = ["control.K1=2:8:4"]
     with pytest.raises(interrupt) as stopped:
@@ -137,11 +138,11 @@ def test_interrupted_sweep_resumes_and_skips_what_is_done(tmp_path, monkeypatch,
         assert "2 of 4 runs kept" in str(stopped.value)
     first = read_results(out / "results.csv")
     assert [(r["point"], r["status"]) for r in first] == [("0", "ok"), ("1", "ok")]
-    assert ran == [2.0, 4.0, 6.0]
+    assert ran == [[2.0, 4.0], [6.0, 8.0]]
     ran.clear()
     interrupt = None
     rows = run_sweep(SCENARIO, grid, out, overrides=["duration_s=2"], workers=1, progress=False)
-    assert ran == [6.0, 8.0]  # the two that had not finished, and only they
+    assert ran == [[6.0], [8.0]]  # the two that had not finished, and only they
     assert [int(r["point"]) for r in rows] == [0, 1, 2, 3]
     assert all(r["status"] == "ok" for r in rows)
     again = read_results(out / "results.csv")
@@ -151,17 +152,18 @@ def test_interrupted_sweep_resumes_and_skips_what_is_done(tmp_path, monkeypatch,
 
 def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, monkeypatch):
     # Every input that can fail is refused before the sweep starts; a run failing mid-way
-    # (here: a simulated crash for K1 = 7, in-process with one worker) is recorded.
-    import agvsim.tools.runner
+    # (here: a simulated crash for K1 = 7 at its fifth tick, in-process with one worker, in the
+    # same batch as K1 = 6) is recorded, and the other run of its batch goes on.
+    import agvsim.loop
 
-    real = agvsim.tools.runner.run_scenario
+    real = agvsim.loop.Loop.begin
 
-    def crash_for_k1_7(scenario, **kwargs):
-        if scenario.control.K1 == 7:
+    def crash_for_k1_7(self, command=None):
+        if self.scenario.control.K1 == 7 and self.ticks == 5:
             raise RuntimeError("simulated crash in faults")
-        return real(scenario, **kwargs)
+        return real(self, command)
 
-    monkeypatch.setattr(agvsim.tools.runner, "run_scenario", crash_for_k1_7)
+    monkeypatch.setattr(agvsim.loop.Loop, "begin", crash_for_k1_7)
     args = [
         "sweep",
         SCENARIO,
@@ -179,6 +181,35 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, mon
     assert [r["status"] for r in rows] == ["ok", "error"]
     assert "faults" in rows[1]["error"] and rows[1]["cross_track_rms_m"] == ""
     assert "1 failed" in capsys.readouterr().out
+
+
+def test_a_row_of_a_batched_sweep_is_agvsim_run_of_its_point_and_seed(tmp_path):
+    # The batch of a worker's share is a set of single runs: the row for (K1, K2, seed) is
+    # `agvsim run --set control.K1=... --set control.K2=... --seed ...`'s summary.
+    rows = run_sweep(
+        SCENARIO,
+        ["control.K1=3,6", "control.K2=5"],
+        tmp_path / "sweep",
+        overrides=SHORT,
+        seeds=2,
+        workers=1,
+        progress=False,
+    )
+    row = rows[3]
+    assert (row["control.K1"], row["seed"]) == (6, 8)
+    out = tmp_path / "run"
+    args = ["run", SCENARIO, "--sensor", "analytic", "--out", str(out), "--seed", "8"]
+    args += ["--set", SHORT[0], "--set", "control.K1=6", "--set", "control.K2=5"]
+    assert main(args) == 0
+    from agvsim.tools.sweep import _flatten
+
+    summary = json.loads((out / "summary.json").read_text())
+    expected = {}
+    for k, v in summary.items():
+        if k not in ("versions", "mujoco_warnings", *TIMING_METRICS):
+            expected.update(_flatten(k, v))
+    assert {k: row[k] for k in expected} == expected
+    assert row["localisation_rms_m"] > 0
 
 
 def test_bad_grid_is_bad_input(tmp_path, capsys):

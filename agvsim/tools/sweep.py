@@ -12,7 +12,12 @@ Ray tasks) at once, keeps every run that had finished and says how to resume; a 
 progress bar.
 
 Workers are separate processes (``spawn``: an EGL renderer does not survive a ``fork``), each
-building its own world; each keeps its renderer from run to run (making one costs ~0.3-0.5 s:
+building its own worlds. With the analytic sensor (or none) a worker runs its share of the grid
+points × seeds as batches of single runs ticked in lockstep (:func:`run_tasks`,
+:class:`agvsim.run_batch.RunBatch`: two batches a worker, at most :data:`SWEEP_BATCH` runs each);
+a row is the single run's (``agvsim run --set ... --seed ...``), its wall time the run's share of
+its batch's. A rendered run, or one with a recording or a bag, runs alone (:func:`run_task`), and
+its worker keeps its renderer from run to run (making one costs ~0.3-0.5 s:
 :func:`agvsim.plant.camera.keep_renderers`). ``--workers`` defaults to the cores this process may
 use.
 
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -61,10 +67,17 @@ __all__ = [
     "read_results",
     "run_sweep",
     "run_task",
+    "run_tasks",
     "write_results",
 ]
 
 SPEC = "sweep.json"
+
+
+# A worker runs its share of the grid's analytic runs as batches of at most this many (and at
+# least two batches a worker: a stopped sweep keeps the batches that had finished, and the
+# progress bar moves).
+SWEEP_BATCH = 32
 
 
 def run_task(
@@ -75,7 +88,9 @@ def run_task(
     rerun_dir: str | None = None,
     bag: tuple[str, str] | None = None,
 ) -> dict[str, Any]:
-    """Runs one task and returns its results row (this is what a worker executes).
+    """Runs one task and returns its results row (a worker's job, one run at a time).
+
+    For the rendered sensor and for runs with a recording or a bag.
 
     ``bag``: (directory, image mode) to write the run's ROS 2 bag under
     (:class:`agvsim.viz.rosbag.BagWriter`), or None. A failing run returns a row with ``status``
@@ -84,7 +99,6 @@ def run_task(
     from agvsim.scenario import load_scenario
     from agvsim.tools.runner import run_scenario
 
-    row: dict[str, Any] = {"point": task.point, "seed": task.seed, **dict(task.params)}
     try:
         overrides = [*base_overrides, *overrides_for(task)]
         if rerun_dir is not None:
@@ -111,14 +125,86 @@ def run_task(
             scenario, sensor=sensor, source=scenario_path, observers=observers
         ).summary
     except Exception as e:  # a sweep records every failure (with its message) and goes on
-        row.update(status="error", error=f"{type(e).__name__}: {e}".replace("\n", " "))
+        return _row(task, e)
+    return _row(task, summary)
+
+
+def run_tasks(
+    scenario_path: str,
+    base_overrides: list[str],
+    tasks: list[Task],
+    sensor: str | None,
+    threads: int | None = None,
+) -> list[dict[str, Any]]:
+    """Runs tasks as one batch of single runs (:func:`agvsim.tools.runner.run_batch`); their rows.
+
+    What a worker executes for the analytic sensor (or none): row i is :func:`run_task`'s for
+    ``tasks[i]``, bit for bit but for the wall-clock columns (a run's share of the batch's
+    time). A run that fails gives its error row; the others go on.
+
+    Args:
+        scenario_path: the sweep's scenario file.
+        base_overrides: its ``--set`` overrides.
+        tasks: the runs.
+        sensor: ``analytic`` or None.
+        threads: physics threads of the batch (None: one per core this process may use).
+    """
+    from agvsim.scenario import load_scenario
+    from agvsim.tools import runner
+
+    rows: list[dict[str, Any] | None] = [None] * len(tasks)
+    scenarios, where = [], []
+    for i, task in enumerate(tasks):
+        try:
+            scenarios.append(load_scenario(scenario_path, [*base_overrides, *overrides_for(task)]))
+            where.append(i)
+        except Exception as e:
+            rows[i] = _row(task, e)
+    results = runner.run_batch(
+        scenarios, sensor=sensor, sources=[scenario_path] * len(scenarios), threads=threads
+    )
+    for i, result in zip(where, results, strict=True):
+        rows[i] = _row(tasks[i], result if isinstance(result, Exception) else result.summary)
+    return [r for r in rows if r is not None]
+
+
+def _row(task: Task, outcome: dict[str, Any] | BaseException) -> dict[str, Any]:
+    """A task's results row: its parameters and seed, then its summary's numbers or its error."""
+    row: dict[str, Any] = {"point": task.point, "seed": task.seed, **dict(task.params)}
+    if isinstance(outcome, BaseException):
+        error = f"{type(outcome).__name__}: {outcome}".replace("\n", " ")
+        row.update(status="error", error=error)
         return row
     row.update(status="ok", error="")
-    for k, v in summary.items():
+    for k, v in outcome.items():
         if k in ("versions", "mujoco_warnings"):
             continue
         row.update(_flatten(k, v))
     return row
+
+
+def batches(tasks: list[Task], workers: int) -> list[list[Task]]:
+    """The tasks cut into batches, in order: two a worker, at most :data:`SWEEP_BATCH` runs each."""
+    if not tasks:
+        return []
+    size = min(-(-len(tasks) // (2 * max(1, workers))), SWEEP_BATCH)
+    return [tasks[i : i + size] for i in range(0, len(tasks), size)]
+
+
+def physics_threads(workers: int) -> int:
+    """Physics threads of each worker's batch: the cores this process may use, shared."""
+    return max(1, default_workers() // max(1, workers))
+
+
+def flat(results: Iterator[list[dict[str, Any]]]) -> Iterator[dict[str, Any]]:
+    """The rows of a backend's batches, one at a time (closing it closes the backend's run)."""
+    try:
+        for rows in results:
+            yield from rows
+    finally:
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()
 
 
 def _flatten(key: str, value: Any) -> dict[str, Any]:
@@ -202,10 +288,21 @@ def run_sweep(
         bag_arg = (str(out / "bags"), bag)
     run = backend(backend_name, workers, address)
     show = sys.stderr.isatty() if progress is None else progress
-    argsets = [
-        (str(scenario_path), list(overrides or []), t, sensor, rerun_dir, bag_arg) for t in todo
-    ]
-    finished = run(run_task, argsets)
+    if sensor == "rendered" or rerun_dir is not None or bag_arg is not None:
+        # One run per task on the pool: a rendered run keeps its worker's renderer, and a
+        # recording or a bag is written by one run at a time.
+        argsets = [
+            (str(scenario_path), list(overrides or []), t, sensor, rerun_dir, bag_arg) for t in todo
+        ]
+        finished = run(run_task, argsets)
+    else:
+        # Each worker's share as one batch of single runs (agvsim.run_batch).
+        threads = 1 if backend_name == "ray" else physics_threads(workers)
+        shares = [
+            (str(scenario_path), list(overrides or []), share, sensor, threads)
+            for share in batches(todo, workers)
+        ]
+        finished = flat(run(run_tasks, shares))
     try:
         with tqdm(
             total=len(tasks), initial=len(tasks) - len(todo), disable=not show, unit="run"
