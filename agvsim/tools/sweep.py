@@ -183,11 +183,11 @@ def _row(task: Task, outcome: dict[str, Any] | BaseException) -> dict[str, Any]:
     return row
 
 
-def batches(tasks: list[Task], workers: int) -> list[list[Task]]:
-    """The tasks cut into batches, in order: two a worker, at most :data:`SWEEP_BATCH` runs each."""
+def batches(tasks: list[Task], workers: int, per_worker: int = 2) -> list[list[Task]]:
+    """The tasks in batches, in order: ``per_worker`` a worker, of at most :data:`SWEEP_BATCH`."""
     if not tasks:
         return []
-    size = min(-(-len(tasks) // (2 * max(1, workers))), SWEEP_BATCH)
+    size = min(-(-len(tasks) // (per_worker * max(1, workers))), SWEEP_BATCH)
     return [tasks[i : i + size] for i in range(0, len(tasks), size)]
 
 

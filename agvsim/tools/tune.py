@@ -2,8 +2,12 @@
 
 The study is stored as an Optuna journal file in the output directory (``study.journal``; safe for
 several processes), or in an RDB server with ``--storage URL`` (several machines; PostgreSQL needs
-the extra ``postgres``). Trials are asked up to ``--workers`` at a time, each run over ``--seeds``
-seeds on the local pool or Ray, and told the mean of the metric; a run that fails (or does not
+the extra ``postgres``). Trials are asked a batch at a time (TPE with Optuna's constant liar, which
+it recommends for parallel asks), each run over ``--seeds`` seeds on the local pool or Ray, and
+told the mean of the metric as soon as its seeds are in. With the analytic sensor a batch is
+:data:`TRIALS_PER_WORKER` trials a worker, and each worker runs its share of their runs as one batch
+of single runs (:func:`agvsim.tools.sweep.run_tasks`); with the rendered sensor it is ``--workers``
+trials, one run per task; a run that fails (or does not
 complete) fails its trial. ``--trials`` counts the trials of the whole study, whichever process
 ran them, so several processes or machines sharing a study share its budget. A grid study ends
 when every point of its grid is evaluated. The best gains go to ``best.json`` and the
@@ -35,7 +39,7 @@ import numpy as np
 from agvsim.errors import InputError
 from agvsim.metrics import DEFAULT_METRIC
 from agvsim.tools.integrity import check_journal
-from agvsim.tools.sweep import Task, backend, run_task
+from agvsim.tools.sweep import Task, backend, batches, flat, physics_threads, run_task, run_tasks
 from agvsim.tools.tune_recovery import (
     GRACE_S,
     HEARTBEAT_S,
@@ -49,6 +53,8 @@ from agvsim.tools.tune_recovery import (
 )
 
 DEFAULT_PARAMS = ("control.K1=0:20", "control.K2=0:40")
+# Analytic trials asked at a time, per worker (each worker's runs are then one batch).
+TRIALS_PER_WORKER = 4
 # summary.json numbers that make sense to minimise.
 METRICS = (
     DEFAULT_METRIC,  # tracking_cost_m: settled tracking plus settling (agvsim.metrics)
@@ -294,7 +300,8 @@ def run_tune(
             sampler; at least 1 (the grid has ``grid_points ** len(params)`` points).
         seeds: runs per trial, on the scenario's seed, seed + 1, ...; the trial is told the
             metric's mean over them. At least 1.
-        workers: trials asked at a time, and the backend's runs in parallel. At least 1.
+        workers: the backend's processes; trials asked at a time: ``workers`` with the
+            rendered sensor, :data:`TRIALS_PER_WORKER` times as many otherwise. At least 1.
         sensor: perception input of every run, ``analytic`` or ``rendered``; None for none
             (``--sensor none``).
         backend_name: ``local`` (a process pool) or ``ray`` (Ray, extra ``distributed``).
@@ -352,6 +359,9 @@ def run_tune(
     else:
         _check_spec(study, spec, "--storage", shown_url(storage))
     run = backend(backend_name, workers, address)
+    rendered = sensor == "rendered"
+    asked = workers if rendered else workers * TRIALS_PER_WORKER
+    threads = 1 if backend_name == "ray" else physics_threads(workers)
     state = optuna.trial.TrialState
     worker = f"{socket.gethostname()}:{os.getpid()}"
 
@@ -373,7 +383,7 @@ def run_tune(
             # One trial at a time, each after counting the study again: processes sharing it
             # stop together at --trials.
             batch = []
-            while len(batch) < workers and taken() < target:
+            while len(batch) < asked and taken() < target:
                 with quiet_experimental():  # "heartbeat ... with Study.optimize": we beat (below)
                     trial = study.ask(distributions)  # its parameters are drawn and stored here
                 trial.set_user_attr("worker", worker)
@@ -384,13 +394,19 @@ def run_tune(
             for trial in batch:
                 values = tuple((k, trial.suggest_float(k, lo, hi)) for k, lo, hi in space)
                 tasks += [Task(trial.number, values, base.seed + i) for i in range(seeds)]
-            argsets = [(str(scenario_path), list(overrides or []), t, sensor, None) for t in tasks]
+            path, sets = str(scenario_path), list(overrides or [])
+            if rendered:
+                argsets = [(path, sets, t, sensor, None) for t in tasks]
+                rows = run(run_task, argsets)
+            else:
+                shares = [(path, sets, b, sensor, threads) for b in batches(tasks, workers, 1)]
+                rows = flat(run(run_tasks, shares))
 
             def progressed() -> None:
                 bar.n = min(finished(), target)
                 _show_best(bar, study, metric)
 
-            _run_batch(optuna, study, batch, run, argsets, seeds, metric, progressed)
+            _run_batch(optuna, study, batch, rows, seeds, metric, progressed)
     complete = study.get_trials(deepcopy=False, states=(state.COMPLETE,))
     if not complete:
         raise InputError(str(scenario_path), "tune", "no trial completed; see the runs' errors")
@@ -417,13 +433,14 @@ def _run_batch(
     optuna: Any,
     study: Any,
     batch: list[Any],
-    run: Any,
-    argsets: list[tuple[Any, ...]],
+    rows_in: Any,
     seeds: int,
     metric: str,
     progressed: Any,
 ) -> None:
     """Runs a batch of asked trials and tells each as soon as its seeds are in.
+
+    ``rows_in``: the backend's results rows of the batch's runs, as they come.
 
     An interrupt (SIGINT, SIGTERM) queues the untold trials again, so that a resume runs their
     parameters; any other error fails them.
@@ -434,7 +451,7 @@ def _run_batch(
     told: set[int] = set()
     try:
         with heartbeats(study, batch):
-            for row in run(run_task, argsets):
+            for row in rows_in:
                 number = int(row["point"])
                 rows = results.setdefault(number, [])
                 rows.append(row)
@@ -462,7 +479,10 @@ def _sampler(
 ) -> tuple[Any, int]:
     """The Optuna sampler and the number of trials to run (a grid's size at most)."""
     if sampler != "grid":
-        return optuna.samplers.TPESampler(seed=seed), trials
+        # The constant liar (Optuna's advice for trials asked in parallel or in batches): the
+        # trials still running count as bad ones, so a batch's asks spread out.
+        with quiet_experimental():
+            return optuna.samplers.TPESampler(seed=seed, constant_liar=True), trials
     search = {k: [float(v) for v in np.linspace(lo, hi, grid_points)] for k, lo, hi in space}
     # Optuna gives trial n < grid size the grid's point n: the first trials cover the grid.
     return _grid_sampler(optuna, search, seed), min(trials, grid_points ** len(space))
