@@ -111,3 +111,13 @@ def test_a_budget_of_a_scenario_without_a_reality_source_is_refused_naming_reali
     err = capsys.readouterr().err.strip()
     assert ": reality: turns on only image, which needs --sensor rendered" in err, err
     assert not out.exists()
+
+
+def test_a_batch_of_budget_runs_is_their_single_runs():
+    # A worker's share runs as one batch of single runs: each row is the single run's, bit for
+    # bit, whichever sources its configuration has on (worlds of different geometry included).
+    scenario = load_scenario(REALISTIC, ["duration_s=6"])
+    configs = budget.configurations(scenario)
+    tasks = [(label, sc.model_dump(), 7 + k, "analytic") for k, (label, sc) in enumerate(configs)]
+    assert len(tasks) > 3
+    assert budget.run_many(tasks, threads=2) == [budget.run_one(*t) for t in tasks]

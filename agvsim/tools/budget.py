@@ -101,11 +101,35 @@ def configurations(scenario: Scenario, sensor: str = "analytic") -> list[tuple[s
 
 
 def run_one(label: str, scenario_data: dict[str, Any], seed: int, sensor: str) -> dict[str, Any]:
-    """One run of the budget (what a worker executes): its row."""
+    """One run of the budget (what a worker executes with the rendered sensor): its row."""
     from agvsim.tools.runner import run_scenario
 
     scenario = Scenario.model_validate({**scenario_data, "seed": seed})
-    summary = run_scenario(scenario, sensor=sensor).summary
+    return _row(label, seed, run_scenario(scenario, sensor=sensor).summary)
+
+
+def run_many(
+    tasks: list[tuple[str, dict[str, Any], int, str]], threads: int | None = None
+) -> list[dict[str, Any]]:
+    """Runs of the budget as one batch of single runs (a worker's share, analytic): their rows.
+
+    Row i is :func:`run_one`'s for ``tasks[i]``, bit for bit (:func:`agvsim.tools.runner.
+    run_scenarios`).
+    """
+    from agvsim.tools.runner import run_scenarios
+
+    scenarios = [Scenario.model_validate({**data, "seed": seed}) for _, data, seed, _ in tasks]
+    sensors = {sensor for *_, sensor in tasks}
+    if len(sensors) != 1:
+        raise ValueError("a batch of the budget runs one sensor")
+    results = run_scenarios(scenarios, sensor=sensors.pop(), threads=threads)
+    return [
+        _row(label, seed, r.summary) for (label, _, seed, _), r in zip(tasks, results, strict=True)
+    ]
+
+
+def _row(label: str, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
+    """A budget row of a run's summary."""
     row: dict[str, Any] = {
         "source": label,
         "seed": seed,
@@ -120,7 +144,7 @@ def run_budget(
     scenario: Scenario, seeds: int, sensor: str, workers: int = 1
 ) -> tuple[list[dict[str, Any]], list[str]]:
     """Runs the budget. Returns the rows (configuration order, then seed) and the labels."""
-    from agvsim.tools.sweep import backend
+    from agvsim.tools.sweep import backend, physics_threads
 
     if seeds < 1 or workers < 1:
         raise InputError("--seeds/--workers", str(min(seeds, workers)), "must be at least 1")
@@ -131,7 +155,14 @@ def run_budget(
         for k in range(seeds)
     ]
     run = backend("local", workers)
-    rows = list(run(run_one, tasks))
+    if sensor == "rendered":
+        rows = list(run(run_one, tasks))
+    else:  # each worker's share as one batch of single runs
+        size = -(-len(tasks) // workers)
+        shares = [
+            (tasks[i : i + size], physics_threads(workers)) for i in range(0, len(tasks), size)
+        ]
+        rows = [row for share in run(run_many, shares) for row in share]
     order = {label: i for i, (label, _) in enumerate(configs)}
     rows.sort(key=lambda r: (order[r["source"]], r["seed"]))
     return rows, [label for label, _ in configs]
