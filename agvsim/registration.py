@@ -18,8 +18,8 @@ import gymnasium as gym
 def register() -> None:
     """Registers ``AgvSim/Corridor-v0`` and ``AgvSim/GainTuning-v0`` (idempotent).
 
-    ``Corridor-v0`` comes with its batched ``vector_entry_point``,
-    :class:`agvsim.envs.vector.CorridorVectorEnv`.
+    Each comes with its batched ``vector_entry_point``: :class:`agvsim.envs.vector.
+    CorridorVectorEnv` and :class:`agvsim.envs.gain_tuning.GainTuningVectorEnv`.
     """
     if "AgvSim/Corridor-v0" not in gym.registry:
         gym.register(
@@ -31,4 +31,5 @@ def register() -> None:
         gym.register(
             id="AgvSim/GainTuning-v0",
             entry_point="agvsim.envs.gain_tuning:GainTuningEnv",
+            vector_entry_point="agvsim.envs.gain_tuning:GainTuningVectorEnv",
         )

@@ -1,21 +1,26 @@
 """``AgvSim/GainTuning-v0``: gain scheduling and black-box tuning of the incremental PID.
 
 One path segment per step. Registered on ``import agvsim``; importable as
-``agvsim.envs.corridor.GainTuningEnv``.
+``agvsim.envs.corridor.GainTuningEnv``. ``gym.make_vec(..., vectorization_mode=
+"vector_entry_point")`` gives :class:`GainTuningVectorEnv`, N of them as one batch of single runs.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 
-from agvsim.envs.common import END_REASONS, LoopEnv
-from agvsim.loop import Tick
+from agvsim.envs.common import END_REASONS, LoopEnv, seed_from
+from agvsim.loop import Loop, Tick
 from agvsim.metrics import max_abs, rms
+from agvsim.run_batch import RunBatch
 from agvsim.scenario import Scenario
 
 
@@ -142,3 +147,224 @@ class GainTuningEnv(LoopEnv):
             "gains": (float(k1), float(k2)),
         }
         return obs, float(sum(terms.values())), terminated, truncated, info
+
+
+class GainTuningVectorEnv(VectorEnv):
+    """N ``GainTuning-v0`` envs stepped together: a batch of single runs (Gymnasium 1.x).
+
+    ``gym.make_vec("AgvSim/GainTuning-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+    (the id's ``vector_entry_point``). The N runs are one :class:`agvsim.run_batch.RunBatch`: each
+    segment's ticks run in lockstep, every env's tick in two halves around one physics step of
+    all of them, so env i is, bit for bit, ``gym.make("AgvSim/GainTuning-v0")`` reset with seed
+    ``s + i`` (a list of seeds gives each its own, as ``SyncVectorEnv`` does) and stepped with the
+    same actions, autoresets included (each env draws its next episode from its own generator).
+    Spaces, actions, observations, rewards and episode ends are :class:`GainTuningEnv`'s,
+    batched: observations (N, 6) float32, actions (N, 2), rewards (N,) float64.
+
+    Autoreset (``AutoresetMode.NEXT_STEP``): the step after an env terminated or was truncated
+    resets it and returns its first observation with reward 0, ``terminated`` and ``truncated``
+    False; that env's action is ignored.
+
+    ``info`` holds ``t_s`` (every env), and for the envs stepped (not reset) ``reward_terms``
+    (``tracking`` and ``effort``, each (N,)), ``terminated_reason`` (None or the reason) and
+    ``gains`` ((N, 2), the K1 and K2 applied), each key with its ``_key`` mask.
+
+    Args:
+        num_envs: N.
+        scenario, overrides, sensor, segment_s, effort_weight, k1_max, k2_max, randomisation: as
+            for :class:`GainTuningEnv` (no rendering).
+        render_mode: None only.
+        physics_threads: threads stepping the physics (None: one per core this process may use).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": [],
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str | Path | Scenario | None = None,
+        overrides: list[str] | None = None,
+        *,
+        sensor: str = "analytic",
+        segment_s: float = 2.0,
+        effort_weight: float = 0.0,
+        k1_max: float = 20.0,
+        k2_max: float = 40.0,
+        render_mode: str | None = None,
+        randomisation: dict[str, Any] | None = None,
+        physics_threads: int | None = None,
+    ) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, not {num_envs}")
+        if render_mode is not None:
+            raise ValueError("the vector env does not render: render_mode must be None")
+        # One env's parts (its scenario, spaces, segment and observation), never reset itself.
+        self.env = GainTuningEnv(
+            scenario,
+            overrides,
+            sensor=sensor,
+            segment_s=segment_s,
+            effort_weight=effort_weight,
+            k1_max=k1_max,
+            k2_max=k2_max,
+            randomisation=randomisation,
+        )
+        self.num_envs = num_envs
+        self.render_mode = None
+        self.physics_threads = physics_threads
+        self.single_action_space = self.env.action_space
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.single_observation_space = self.env.observation_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._batch: RunBatch | None = None
+        self._last: list[Tick | None] = [None] * num_envs
+        self._autoreset = np.zeros(num_envs, bool)
+
+    @property
+    def loops(self) -> list[Loop]:
+        """The N runs (after the first reset)."""
+        return [] if self._batch is None else self._batch.loops
+
+    def _rng(self, i: int) -> np.random.Generator:
+        rng = self._rngs[i]
+        if rng is None:  # as gym.Env.np_random: seeded from the OS when first needed
+            rng = self._rngs[i] = seeding.np_random()[0]
+        return rng
+
+    def _new_runs(self, rows: list[int]) -> None:
+        """Starts the next episode of each row, as ``GainTuningEnv.reset`` does (its loop)."""
+        env = self.env
+        if self._batch is None:
+            loops = [
+                Loop(env.scenario, env.sensor, seed_from(self._rng(i)), score=False)
+                for i in range(self.num_envs)
+            ]
+            self._batch = RunBatch(loops, self.physics_threads)
+            return
+        for i in rows:
+            self._batch.reset(i, seed_from(self._rng(i)))
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Starts a new episode in every env (seeds as ``SyncVectorEnv``: ``seed + i``)."""
+        super().reset(seed=seed if isinstance(seed, int) else None)
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"{len(seeds)} seeds for {n} envs")
+        for i, s in enumerate(seeds):
+            if s is not None:
+                self._rngs[i] = seeding.np_random(s)[0]
+        rows = list(range(n))
+        self._new_runs(rows)
+        segments = self._segments(rows, [])
+        self._autoreset[:] = False
+        obs = np.stack([self.env._segment(segments[i]) for i in rows])
+        t_s = np.array([segments[i][-1].state.t_s for i in rows])
+        return obs, {"t_s": t_s, "_t_s": np.ones(n, bool)}
+
+    def _segments(self, starting: list[int], stepping: list[int]) -> dict[int, list[Tick]]:
+        """One segment of ticks of each row, in lockstep.
+
+        ``starting``: rows whose episode has just begun (their first segment, whatever the
+        end rule says, as ``GainTuningEnv.reset``); ``stepping``: rows that stop at their run's
+        end (``GainTuningEnv.step``).
+        """
+        assert self._batch is not None
+        ticks: dict[int, list[Tick]] = {i: [] for i in [*starting, *stepping]}
+        ends_early = set(stepping)
+        active = sorted(ticks)
+        for _ in range(self.env.ticks_per_step):
+            if not active:
+                break
+            done, errors = self._batch.tick(active)
+            if errors:
+                raise next(iter(errors.values()))
+            for i in active:
+                ticks[i].append(done[i])
+            active = [i for i in active if not (i in ends_early and done[i].end is not None)]
+        for i, seg in ticks.items():
+            self._last[i] = seg[-1]
+        return ticks
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Runs one segment of each env with gains (K1, K2) = its action.
+
+        The envs that ended at the previous step are autoreset instead.
+        """
+        assert self._batch is not None, "call reset() first"
+        n, env = self.num_envs, self.env
+        space = self.single_action_space
+        gains = np.clip(np.asarray(actions, np.float64).reshape(n, 2), space.low, space.high)
+        resetting = [i for i in range(n) if self._autoreset[i]]
+        stepping = [i for i in range(n) if not self._autoreset[i]]
+        u0: dict[int, float] = {}
+        for i in stepping:
+            self._batch.loops[i].set_gains(float(gains[i, 0]), float(gains[i, 1]))
+            last = self._last[i]
+            assert last is not None and last.pid is not None
+            u0[i] = last.pid.u
+        self._new_runs(resetting)
+        segments = self._segments(resetting, stepping)
+        obs = np.stack([env._segment(segments[i]) for i in range(n)])
+        reward = np.zeros(n)
+        terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
+        tracking, effort = np.zeros(n), np.zeros(n)
+        reasons = np.full(n, None, dtype=object)
+        for i in stepping:
+            du, u = [], u0[i]
+            for tick in segments[i]:
+                assert tick.pid is not None
+                du.append(abs(tick.pid.u - u))
+                u = tick.pid.u
+            end = segments[i][-1].end
+            if end is not None and end.terminal:
+                terminated[i], reasons[i] = True, END_REASONS[end.reason]
+            elif end is not None:
+                truncated[i] = True
+            # As GainTuningEnv.step: the terms' floats, summed in their order.
+            terms = {
+                "tracking": -float(obs[i, 0]),
+                "effort": -env.effort_weight * float(np.mean(du)),
+            }
+            tracking[i], effort[i] = terms["tracking"], terms["effort"]
+            reward[i] = float(sum(terms.values()))
+        self._autoreset = terminated | truncated
+        mask = np.zeros(n, bool)
+        mask[stepping] = True
+        info: dict[str, Any] = {
+            "t_s": np.array([segments[i][-1].state.t_s for i in range(n)]),
+            "_t_s": np.ones(n, bool),
+            "reward_terms": {
+                "tracking": tracking,
+                "effort": effort,
+                "_tracking": mask.copy(),
+                "_effort": mask.copy(),
+            },
+            "_reward_terms": mask.copy(),
+            "terminated_reason": reasons,
+            "_terminated_reason": mask.copy(),
+            "gains": np.where(mask[:, None], gains, 0.0),
+            "_gains": mask.copy(),
+        }
+        return obs, reward, terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Frees the runs' renderers and the physics threads."""
+        if self._batch is not None:
+            self._batch.close()
+            for loop in self._batch.loops:
+                loop.close()
+            self._batch = None
