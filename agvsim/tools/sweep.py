@@ -236,8 +236,12 @@ def run_sweep(
     rerun: bool = False,
     progress: bool | None = None,
     bag: str | None = None,
+    batch: bool = True,
 ) -> list[dict[str, Any]]:
     """Runs (or resumes) a sweep; returns all its rows in grid order.
+
+    ``batch``: analytic runs as batches of single runs (:func:`run_tasks`); False runs each
+    alone (:func:`run_task`, as the rendered sensor does: the same rows but for wall times).
 
     ``bag``: write each run's ROS 2 bag under ``bags/`` with these images (``--bag-images``), or
     None.
@@ -288,7 +292,7 @@ def run_sweep(
         bag_arg = (str(out / "bags"), bag)
     run = backend(backend_name, workers, address)
     show = sys.stderr.isatty() if progress is None else progress
-    if sensor == "rendered" or rerun_dir is not None or bag_arg is not None:
+    if not batch or sensor == "rendered" or rerun_dir is not None or bag_arg is not None:
         # One run per task on the pool: a rendered run keeps its worker's renderer, and a
         # recording or a bag is written by one run at a time.
         argsets = [
