@@ -46,6 +46,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_rerun.py
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_envs.py
+	$(PY) benchmarks/bench_gain_tuning.py
 	$(PY) benchmarks/bench_soak.py
 	$(PY) benchmarks/bench_bag.py
 	$(PY) benchmarks/bench_contact_settings.py

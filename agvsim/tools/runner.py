@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -67,6 +68,12 @@ class Observer(Protocol):
 
 def versions() -> dict[str, str]:
     """Versions of agvsim and the libraries that shape its results."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:
+    """:func:`versions`, looked up once a process (about 15 ms: every run of a batch needs it)."""
     dists = {
         "agvsim": "agvsim",
         "mujoco": "mujoco",
