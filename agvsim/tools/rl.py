@@ -263,13 +263,18 @@ def _run_policy(model: Any, path: str, seed: int, overrides: list[str]) -> dict[
     return _metrics(np.array(times), np.array(cross), reason in (None, "goal"))
 
 
-def _run_pid(path: str, seed: int, overrides: list[str]) -> dict[str, Any]:
+def _run_pids(path: str, seeds: int, overrides: list[str]) -> list[dict[str, Any]]:
+    """The PID's runs of seeds 0 .. seeds-1 (one batch of single runs): their metrics."""
     from agvsim.scenario import load_scenario
-    from agvsim.tools.runner import run_scenario
+    from agvsim.tools.runner import run_scenarios
 
-    result = run_scenario(load_scenario(path, [*overrides, f"seed={seed}"]), sensor="analytic")
-    log = result.trajectory
-    return _metrics(log.array("t"), log.array("cross_track_m"), bool(result.summary["completed"]))
+    scenarios = [load_scenario(path, [*overrides, f"seed={seed}"]) for seed in range(seeds)]
+    out = []
+    for result in run_scenarios(scenarios, sensor="analytic"):
+        log = result.trajectory
+        times, cross = log.array("t"), log.array("cross_track_m")
+        out.append(_metrics(times, cross, bool(result.summary["completed"])))
+    return out
 
 
 def evaluate(
@@ -286,9 +291,9 @@ def evaluate(
     rows = []
     for name in scenarios:
         path = str(_scenario_path(name))
-        for seed in range(seeds):
+        pids = _run_pids(path, seeds, list(overrides or []))
+        for seed, pid in enumerate(pids):
             ppo = _run_policy(model, path, seed, list(overrides or []))
-            pid = _run_pid(path, seed, list(overrides or []))
             rows.append({"scenario": name, "seed": seed, "controller": "ppo", **ppo})
             rows.append({"scenario": name, "seed": seed, "controller": "pid", **pid})
     out.mkdir(parents=True, exist_ok=True)
