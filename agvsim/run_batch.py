@@ -34,8 +34,16 @@ __all__ = ["RunBatch", "world_key"]
 
 # Scenario fields that no compiled world depends on: the run's name, seed, length and mode, and
 # the navigator (a sweep over K1 and K2 runs in one world).
-_RUN_ONLY = ("name", "description", "seed", "duration_s", "mode", "control", "manual")
-_RUN_ONLY += ("semi_automatic",)
+_RUN_ONLY: tuple[str, ...] = (
+    "name",
+    "description",
+    "seed",
+    "duration_s",
+    "mode",
+    "control",
+    "manual",
+    "semi_automatic",
+)
 
 
 def world_key(loop: Loop) -> str:

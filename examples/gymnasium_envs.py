@@ -52,7 +52,7 @@ def main() -> None:
     print("make_vec:", obs.shape, reward.shape)
     batch.close()
 
-    # GainTuning-v0 has no batched engine yet: make_vec gives Gymnasium's SyncVectorEnv of it.
+    # GainTuning-v0's vector_entry_point: N single runs as one batch (GainTuningVectorEnv).
     tunes = gym.make_vec("AgvSim/GainTuning-v0", num_envs=2, segment_s=2.0)
     print("make_vec GainTuning-v0:", type(tunes).__name__)
     tunes.close()

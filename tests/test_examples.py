@@ -56,7 +56,7 @@ def test_gymnasium_example_runs_as_a_script(tmp_path: Path):
     assert any(line.startswith("GainTuning-v0 reward: -") for line in lines), proc.stdout
     assert "AsyncVectorEnv: (2, 5) (2,)" in lines
     assert "make_vec: (32, 5) (32,)" in lines
-    assert "make_vec GainTuning-v0: SyncVectorEnv" in lines
+    assert "make_vec GainTuning-v0: GainTuningVectorEnv" in lines
 
 
 @pytest.mark.slow  # two subprocess runs
@@ -136,7 +136,7 @@ def test_the_readme_names_every_reward_term_and_how_to_pick_an_engine():
     sentence = readme[readme.index('info["reward_terms"]') :].split(") and sum", 1)[0]
     names = [k.replace("_", "-") for k in REWARD_WEIGHTS]
     assert len(names) == 5 and [n for n in names if n not in sentence] == [], sentence
-    assert 'engine="loops"' in readme and "GainTuning-v0` has no batched engine yet" in readme
+    assert 'engine="loops"' in readme and "`agvsim.envs.gain_tuning.GainTuningVectorEnv`" in readme
     assert 'gym.make_vec("AgvSim/Corridor-v0", num_envs=32)' in (
         EXAMPLES / "gymnasium_envs.py"
     ).read_text(encoding="utf-8")

@@ -12,11 +12,12 @@ Ray tasks) at once, keeps every run that had finished and says how to resume; a 
 progress bar.
 
 Workers are separate processes (``spawn``: an EGL renderer does not survive a ``fork``), each
-building its own worlds. With the analytic sensor (or none) a worker runs its share of the grid
-points × seeds as batches of single runs ticked in lockstep (:func:`run_tasks`,
+building its own worlds. With the analytic sensor (or none) a local worker runs its share of the
+grid points × seeds as batches of single runs ticked in lockstep (:func:`run_tasks`,
 :class:`agvsim.run_batch.RunBatch`: two batches a worker, at most :data:`SWEEP_BATCH` runs each);
 a row is the single run's (``agvsim run --set ... --seed ...``), its wall time the run's share of
-its batch's. A rendered run, or one with a recording or a bag, runs alone (:func:`run_task`), and
+its batch's. A rendered run, one with a recording or a bag, and every run on Ray (a task Ray
+schedules and retries on its own) runs alone (:func:`run_task`), and
 its worker keeps its renderer from run to run (making one costs ~0.3-0.5 s:
 :func:`agvsim.plant.camera.keep_renderers`). ``--workers`` defaults to the cores this process may
 use.
@@ -292,18 +293,18 @@ def run_sweep(
         bag_arg = (str(out / "bags"), bag)
     run = backend(backend_name, workers, address)
     show = sys.stderr.isatty() if progress is None else progress
-    if not batch or sensor == "rendered" or rerun_dir is not None or bag_arg is not None:
-        # One run per task on the pool: a rendered run keeps its worker's renderer, and a
-        # recording or a bag is written by one run at a time.
+    alone = sensor == "rendered" or rerun_dir is not None or bag_arg is not None
+    if not batch or alone or backend_name == "ray":
+        # One run per task: a rendered run keeps its worker's renderer, a recording or a bag is
+        # written by one run at a time, and Ray schedules (and retries, a node lost) each run.
         argsets = [
             (str(scenario_path), list(overrides or []), t, sensor, rerun_dir, bag_arg) for t in todo
         ]
         finished = run(run_task, argsets)
     else:
         # Each worker's share as one batch of single runs (agvsim.run_batch).
-        threads = 1 if backend_name == "ray" else physics_threads(workers)
         shares = [
-            (str(scenario_path), list(overrides or []), share, sensor, threads)
+            (str(scenario_path), list(overrides or []), share, sensor, physics_threads(workers))
             for share in batches(todo, workers)
         ]
         finished = flat(run(run_tasks, shares))

@@ -6,8 +6,8 @@ the extra ``postgres``). Trials are asked a batch at a time (TPE with Optuna's c
 it recommends for parallel asks), each run over ``--seeds`` seeds on the local pool or Ray, and
 told the mean of the metric as soon as its seeds are in. With the analytic sensor a batch is
 :data:`TRIALS_PER_WORKER` trials a worker, and each worker runs its share of their runs as one batch
-of single runs (:func:`agvsim.tools.sweep.run_tasks`); with the rendered sensor it is ``--workers``
-trials, one run per task; a run that fails (or does not
+of single runs (:func:`agvsim.tools.sweep.run_tasks`); with the rendered sensor or on Ray it is
+``--workers`` trials, one run per task; a run that fails (or does not
 complete) fails its trial. ``--trials`` counts the trials of the whole study, whichever process
 ran them, so several processes or machines sharing a study share its budget. A grid study ends
 when every point of its grid is evaluated. The best gains go to ``best.json`` and the
@@ -300,8 +300,8 @@ def run_tune(
             sampler; at least 1 (the grid has ``grid_points ** len(params)`` points).
         seeds: runs per trial, on the scenario's seed, seed + 1, ...; the trial is told the
             metric's mean over them. At least 1.
-        workers: the backend's processes; trials asked at a time: ``workers`` with the
-            rendered sensor, :data:`TRIALS_PER_WORKER` times as many otherwise. At least 1.
+        workers: the backend's processes (at least 1); trials asked at a time: ``workers`` with
+            the rendered sensor or on Ray, :data:`TRIALS_PER_WORKER` times as many otherwise.
         sensor: perception input of every run, ``analytic`` or ``rendered``; None for none
             (``--sensor none``).
         backend_name: ``local`` (a process pool) or ``ray`` (Ray, extra ``distributed``).
@@ -359,9 +359,10 @@ def run_tune(
     else:
         _check_spec(study, spec, "--storage", shown_url(storage))
     run = backend(backend_name, workers, address)
-    rendered = sensor == "rendered"
-    asked = workers if rendered else workers * TRIALS_PER_WORKER
-    threads = 1 if backend_name == "ray" else physics_threads(workers)
+    # One run per task for the rendered sensor and on Ray (as a sweep's runs there).
+    alone = sensor == "rendered" or backend_name == "ray"
+    asked = workers if alone else workers * TRIALS_PER_WORKER
+    threads = physics_threads(workers)
     state = optuna.trial.TrialState
     worker = f"{socket.gethostname()}:{os.getpid()}"
 
@@ -395,7 +396,7 @@ def run_tune(
                 values = tuple((k, trial.suggest_float(k, lo, hi)) for k, lo, hi in space)
                 tasks += [Task(trial.number, values, base.seed + i) for i in range(seeds)]
             path, sets = str(scenario_path), list(overrides or [])
-            if rendered:
+            if alone:
                 argsets = [(path, sets, t, sensor, None) for t in tasks]
                 rows = run(run_task, argsets)
             else:
