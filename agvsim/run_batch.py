@@ -24,10 +24,7 @@ import numpy as np
 
 from agvsim.loop import Loop, Pending, Tick
 from agvsim.plant.batch import PlantBatch, default_threads
-
-# The plant's own notion of what of a scenario is compiled into its world (private to the plant;
-# one rule, not a second copy of it).
-from agvsim.plant.sim import _geometry_key
+from agvsim.plant.sim import geometry_key
 
 __all__ = ["RunBatch", "world_key"]
 
@@ -50,10 +47,10 @@ def world_key(loop: Loop) -> str:
     """What the loop's compiled world is made of: loops with equal keys share a physics step.
 
     The world's scenario as the plant compiled it, less what a run changes without compiling
-    (the start pose, the lens and the on-board side: :func:`agvsim.plant.sim._geometry_key`)
+    (the start pose, the lens and the on-board side: :func:`agvsim.plant.sim.geometry_key`)
     and less what is the run's alone (:data:`_RUN_ONLY`).
     """
-    key = _geometry_key(loop.plant.sim.scenario)
+    key = geometry_key(loop.plant.sim.scenario)
     for field in _RUN_ONLY:
         key.pop(field, None)
     return json.dumps(key, sort_keys=True, default=str)

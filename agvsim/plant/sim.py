@@ -383,8 +383,8 @@ class Simulation:
         """
         scenario = resolve_profile(scenario, None)
         if not hasattr(self, "_geometry"):
-            self._geometry = _geometry_key(self.scenario)
-        if _geometry_key(scenario) != self._geometry:
+            self._geometry = geometry_key(self.scenario)
+        if geometry_key(scenario) != self._geometry:
             del self._geometry
             batch, row = self.batch, self.row
             self.__init__(scenario, rng)  # type: ignore[misc]
@@ -455,7 +455,7 @@ def _id_slice(m: mujoco.MjModel, geoms: tuple[str, ...]) -> slice:
     return slice(ids[0], ids[-1] + 1)
 
 
-def _geometry_key(scenario: Scenario) -> dict:
+def geometry_key(scenario: Scenario) -> dict:
     """What of a scenario the compiled world depends on.
 
     All but the start pose, the camera (of which only its height and true mount are built into
