@@ -1,8 +1,9 @@
 """The batched tick of ``Corridor-v0``: N loops' plants, one batched on-board computer.
 
-:class:`BatchedTicks` ticks N envs of one world together: the N plants' physics on a thread pool
-(:class:`agvsim.plant.batch.PlantBatch`: each plant's own step), the analytic sensor over the N
-camera poses (:class:`agvsim.plant.batch.BatchAnalyticSensor`), the on-board computer over N
+:class:`BatchedTicks` ticks N envs of one world together: the N plants' physics at once
+(:class:`agvsim.plant.batch.PlantBatch` on :class:`agvsim.plant.physics.PhysicsBatch`:
+``mujoco.batch``), the analytic sensor over the N camera poses
+(:class:`agvsim.plant.batch.BatchAnalyticSensor`), the on-board computer over N
 (:class:`agvsim.onboard_batch.OnboardBatch`) and the ground truth's path errors, all in NumPy
 over N; the ends are :func:`agvsim.loop.end_of_run`'s, the loop's one rule, asked of the envs
 near one of its bounds. An episode starts on its env's scalar :class:`agvsim.loop.Loop` (reset

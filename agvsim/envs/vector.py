@@ -12,8 +12,8 @@ Two engines tick the N envs:
 
 - ``batched`` (the default where :func:`agvsim.envs.batched.batchable` admits the world, as it
   does the default Corridor-v0's): everything after physics over the N envs at once
-  (:class:`agvsim.envs.batched.BatchedTicks`), physics on a thread per core. Each env's
-  statistics are the single env's; its random stream is the batch's, not a single env's.
+  (:class:`agvsim.envs.batched.BatchedTicks`), physics on ``mujoco.batch``'s native threads.
+  Each env's statistics are the single env's; its random stream is the batch's, not a single env's.
 - ``loops``: each loop's own tick, one after the other (any world, any sensor): each env of the
   batch gets bit for bit what a ``Corridor-v0`` seeded alike gets for the same actions.
 
