@@ -72,7 +72,9 @@ def _states(out: Path) -> list[str]:
 def test_tune_resumed_after_kill_9_finishes_every_trial_and_leaves_none_running(tmp_path, capsys):
     pytest.importorskip("optuna")
     out = tmp_path / "tune"
-    args = ["tune", SCENARIO, "--trials", "6", "--workers", "2", "--set", "duration_s=6"]
+    # Twelve trials: tune asks TRIALS_PER_WORKER (4) a worker at a time, so the first round's
+    # eight complete together and the second round's four are the ones running at the kill.
+    args = ["tune", SCENARIO, "--trials", "12", "--workers", "2", "--set", "duration_s=6"]
     proc = _agvsim(*args, "--out", str(out))
     deadline = time.monotonic() + 240
     try:
@@ -96,9 +98,9 @@ def test_tune_resumed_after_kill_9_finishes_every_trial_and_leaves_none_running(
     assert all(f"#{n}" in recovered[0] for n in running), recovered[0]
     trials = _trials(out)
     assert [t for t in trials if t.state.name == "RUNNING"] == []
-    assert sum(t.state.name == "COMPLETE" for t in trials) == 6
-    assert json.loads((out / "best.json").read_text())["complete"] == 6
-    assert "best of 6 completed trials" in captured.out
+    assert sum(t.state.name == "COMPLETE" for t in trials) == 12
+    assert json.loads((out / "best.json").read_text())["complete"] == 12
+    assert "best of 12 completed trials" in captured.out
     # The stale trials' parameters were run again.
     params = {n: trials[n].params for n in running}
     retries = [t for t in trials if t.system_attrs.get("failed_trial") in params]
