@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.utils import seeding
 
 from agvsim.constants import SCENARIOS_DIR
 from agvsim.loop import Loop, Tick
@@ -48,6 +49,32 @@ def with_randomisation(scenario: Scenario, fields: dict[str, Any] | None) -> Sce
     data = scenario.model_dump(mode="json")
     data["randomisation"].update(fields)
     return scenario_from_mapping(data, "randomisation")
+
+
+def reseed(
+    rngs: list[np.random.Generator | None], seed: int | list[int | None] | None
+) -> list[int | None]:
+    """A vector env's reset seeds, as ``SyncVectorEnv``'s: env i gets ``seed + i``, or its own.
+
+    Each env given a seed gets a new generator in ``rngs`` (as ``gym.Env.np_random``); one
+    without keeps its stream. Returns the seeds, one an env (None: not reseeded).
+
+    Raises:
+        ValueError: a list of seeds whose length is not the number of envs.
+    """
+    n = len(rngs)
+    if seed is None:
+        seeds: list[int | None] = [None] * n
+    elif isinstance(seed, int):
+        seeds = [seed + i for i in range(n)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"{len(seeds)} seeds for {n} envs")
+    for i, s in enumerate(seeds):
+        if s is not None:
+            rngs[i] = seeding.np_random(s)[0]
+    return seeds
 
 
 def seed_from(np_random: np.random.Generator) -> np.random.Generator:

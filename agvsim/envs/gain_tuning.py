@@ -17,7 +17,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from agvsim.envs.common import END_REASONS, LoopEnv, seed_from
+from agvsim.envs.common import END_REASONS, LoopEnv, reseed, seed_from
 from agvsim.loop import Loop, Tick
 from agvsim.metrics import max_abs, rms
 from agvsim.run_batch import RunBatch
@@ -254,17 +254,7 @@ class GainTuningVectorEnv(VectorEnv):
         """Starts a new episode in every env (seeds as ``SyncVectorEnv``: ``seed + i``)."""
         super().reset(seed=seed if isinstance(seed, int) else None)
         n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, int):
-            seeds = [seed + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"{len(seeds)} seeds for {n} envs")
-        for i, s in enumerate(seeds):
-            if s is not None:
-                self._rngs[i] = seeding.np_random(s)[0]
+        reseed(self._rngs, seed)
         rows = list(range(n))
         self._new_runs(rows)
         segments = self._segments(rows, [])

@@ -34,6 +34,7 @@ from agvsim.envs.batched import BatchedTicks, batchable
 from agvsim.envs.common import (
     END_REASONS,
     load_env_scenario,
+    reseed,
     seed_from,
     start_episode,
     with_randomisation,
@@ -170,17 +171,7 @@ class CorridorVectorEnv(VectorEnv):
         """Starts a new episode in every env (seeds as ``SyncVectorEnv``: ``seed + i``)."""
         super().reset(seed=seed if isinstance(seed, int) else None)
         n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, int):
-            seeds = [seed + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"{len(seeds)} seeds for {n} envs")
-        for i, s in enumerate(seeds):
-            if s is not None:
-                self._rngs[i] = seeding.np_random(s)[0]
+        seeds = reseed(self._rngs, seed)
         if seed is not None or self._batch_rng is None:
             # The batched engine's own stream (the sensor's noise), from the same seeds.
             entropy = None if seed is None else [0 if s is None else s for s in seeds]
