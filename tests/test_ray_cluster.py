@@ -319,10 +319,14 @@ def _kill_a_third_node_mid_run(address: str, cmd: list[str], progress) -> str:
             cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=RAY_ENV
         )
         deadline = time.monotonic() + 300
-        while time.monotonic() < deadline and not (progress() and _busy(node)):
+        busy = False  # looked at once a round: a short run may end between two looks
+        while time.monotonic() < deadline:
+            busy = progress() and _busy(node)
+            if busy:
+                break
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.1)
-        assert _busy(node), "the third node never ran a run"
+        assert busy, "the third node never ran a run"
         os.kill(raylet, signal.SIGKILL)  # the node is lost with the run it was doing
         _, err = proc.communicate(timeout=600)
         assert proc.returncode == 0, err
