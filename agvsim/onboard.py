@@ -13,12 +13,16 @@ readings and the track encoders' readings, and holds:
 - the navigator (automatic and semi-automatic modes), the manual schedule, or an external
   command given to :meth:`OnboardComputer.decide`.
 
+The serial link, dead reckoning, the EKF's state and the timeout's clock are a row of an
+on-board core (:class:`agvsim.perception.onboard_core.OnboardCore`, compiled kernels over an env
+axis): a single run's computer holds a core of one row, and a batch moves its envs' computers onto
+rows of one core (:meth:`OnboardComputer.move_to`), so that a batched env is the single run.
+
 It never sees the ground truth or MuJoCo.
 """
 
 from __future__ import annotations
 
-import collections
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, cast
@@ -27,9 +31,9 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim.perception.lens import Lens
+from agvsim.perception.onboard_core import OnboardCore
 from agvsim.perception.pipeline import Perception
-from agvsim.perception.pose_filter import PoseEstimate, propagate
-from agvsim.perception.records import PerceptionOutput, PerceptionState
+from agvsim.perception.records import PerceptionOutput
 from agvsim.records import Measurement, Status
 from agvsim.scenario import make_navigator, manual_schedule
 
@@ -77,31 +81,6 @@ class Decision:
     fix_age_s: float | None
 
 
-@dataclass(frozen=True)
-class OnboardState:
-    """What the on-board computer carries from one tick to the next.
-
-    Perception's analytic path included: for the batched on-board computer
-    (:mod:`agvsim.onboard_batch`) to go on from.
-
-    Attributes:
-        in_flight: the results on the serial link, in order: (delivery time, exposure time,
-            pose (3,), whether it holds a vision fix).
-        delivered: (exposure time, pose (3,)) of the last result delivered, or None.
-        last_fix_exposed: exposure time of the last vision fix delivered.
-        odometry: the encoder readings kept for dead reckoning: (time read, left, right).
-        last_odometry: the last (left, right) reading.
-        perception: perception's state (:class:`~agvsim.perception.records.PerceptionState`).
-    """
-
-    in_flight: tuple[tuple[float, float, np.ndarray, bool], ...]
-    delivered: tuple[float, np.ndarray] | None
-    last_fix_exposed: float
-    odometry: tuple[tuple[float, float, float], ...]
-    last_odometry: tuple[float, float]
-    perception: PerceptionState
-
-
 class OnboardComputer:
     """Perception, the serial link, dead reckoning, the supervisor and the navigator.
 
@@ -117,19 +96,36 @@ class OnboardComputer:
         self._schedule = manual_schedule(scenario)
         self._navigator = make_navigator(scenario) if scenario.mode != "manual" else None
         self.period = plan.control_period_s
-        self._camera_period = plan.camera_period_s
         self.delivery_delay = plan.delivery_delay_s
         self.localisation_timeout = scenario.control.localisation_timeout_s
-        self._gauge = plan.effective_gauge_m
-        # (delivery time, exposure time, estimate, beacons measured, whether it holds a fix)
-        self._in_flight: collections.deque[tuple[float, float, PoseEstimate, int, bool]] = (
-            collections.deque()
+        self._gauge = plan.effective_gauge_m  # dead reckoning's
+        # The link, dead reckoning and the EKF: a row of an on-board core, perception's own (or
+        # one of this computer's without perception) until moved onto a batch's (move_to).
+        if perception is not None:
+            self._core, self._row = perception.pose_filter.core, perception.pose_filter.row
+        else:
+            self._core, self._row = OnboardCore(1), 0
+        self._core.set_link(
+            self._row,
+            self.period,
+            plan.camera_period_s,
+            self.delivery_delay,
+            self.localisation_timeout,
+            self._gauge,
         )
-        self._delivered: tuple[float, PoseEstimate, int] | None = None
-        self._last_fix_exposed = 0.0  # the start station counts as the first fix
-        self._odometry: collections.deque[tuple[float, float, float]] = collections.deque()
-        self.last_odometry = (0.0, 0.0)
         self._had_fix = False
+
+    def move_to(self, core: OnboardCore, row: int) -> None:
+        """Goes on in ``core``'s row ``row`` (this computer's state copied there): a batch's."""
+        core.copy_row(row, self._core, self._row)
+        if self._perception is not None:
+            self._perception.pose_filter.move_to(core, row)
+        self._core, self._row = core, row
+
+    @property
+    def last_odometry(self) -> tuple[float, float]:
+        """The last (left, right) encoder reading."""
+        return self._core.last_odometry(self._row)
 
     @property
     def perception(self) -> Perception | None:
@@ -172,49 +168,20 @@ class OnboardComputer:
         self._had_fix |= out.fix is not None
         est = out.estimate
         if est is not None:
-            # The serial link keeps the order of what it carries: a delayed result holds up the
-            # ones behind it.
-            deliver_at = t + self.delivery_delay + link_delay_s
-            if self._in_flight:
-                deliver_at = max(deliver_at, self._in_flight[-1][0])
+            # The serial link keeps the order of what it carries (onboard_core.send).
             has_fix = out.fix is not None
-            self._in_flight.append((deliver_at, t, est, len(out.beacons), has_fix))
+            self._core.send(self._row, t, link_delay_s, est.pose, len(out.beacons), has_fix)
         return out, relocalised
 
     def odometry(self, t_read: float, left_mps: float, right_mps: float) -> None:
-        """Takes the track encoders' readings of the period ending at ``t_read``."""
-        self.last_odometry = (left_mps, right_mps)
-        # Readings are stamped with the end of their period and kept while an estimate exposed
-        # before them may still need carrying forward.
-        self._odometry.append((t_read, left_mps, right_mps))
-        if self._delivered is not None:
-            horizon = self._delivered[0]
-        else:
-            horizon = t_read - self.delivery_delay - 2 * self._camera_period
-        while self._odometry and self._odometry[0][0] <= horizon + 1e-9:
-            self._odometry.popleft()
-        if self._perception is not None:
-            self._perception.predict(left_mps, right_mps, self.period)
+        """Takes the track encoders' readings of the period ending at ``t_read``.
+
+        The EKF predicts with them; dead reckoning keeps them while it may need them.
+        """
+        predict = self._perception is not None
+        self._core.odometry(self._row, t_read, left_mps, right_mps, predict)
 
     # --- the decision ----------------------------------------------------------------------
-
-    def _estimate(self, t: float) -> tuple[np.ndarray | None, int | None]:
-        while self._in_flight and self._in_flight[0][0] <= t + 1e-9:
-            _, exposed, est, n, has_fix = self._in_flight.popleft()
-            self._delivered = (exposed, est, n)
-            if has_fix:
-                self._last_fix_exposed = exposed
-        if self._delivered is None:
-            return None, (0 if self._perception is not None else None)
-        exposed, est, n = self._delivered
-        pose = est.pose
-        x, y, yaw = pose.tolist()
-        moved = False
-        for t_read, left, right in self._odometry:
-            if t_read > exposed + 1e-9:
-                x, y, yaw = propagate(x, y, yaw, left, right, self.period, self._gauge)
-                moved = True
-        return (np.array([x, y, yaw]) if moved else pose), n
 
     def decide(
         self, t: float, ranges: np.ndarray, command: tuple[float, float] | None = None
@@ -227,8 +194,11 @@ class OnboardComputer:
             command: an external (left, right) command; None lets the scenario's mode decide
                 (manual mode: the schedule). Either way the localisation timeout stops the AGV.
         """
-        estimate, n_beacons = self._estimate(t)
-        fix_age = None if self._perception is None else t - self._last_fix_exposed
+        x, y, yaw, has, n, age = self._core.decide(self._row, t).tolist()
+        estimate = np.array([x, y, yaw]) if has else None
+        n_beacons = fix_age = None
+        if self._perception is not None:
+            n_beacons, fix_age = int(n), age
         lost = fix_age is not None and fix_age > self.localisation_timeout + 1e-9
         if command is not None:
             status = "external"
@@ -274,26 +244,6 @@ class OnboardComputer:
     def particles(self) -> dict[int, np.ndarray]:
         """Each active particle filter's particles: beacon id → (N, 2) pixels (copies)."""
         return {} if self._perception is None else self._perception.particles()
-
-    def export_state(self) -> OnboardState:
-        """What this computer carries to the next tick (:class:`OnboardState`).
-
-        Raises:
-            ValueError: without perception.
-        """
-        if self._perception is None:
-            raise ValueError("no perception on board: nothing to export")
-        delivered = None
-        if self._delivered is not None:
-            delivered = (self._delivered[0], self._delivered[1].pose.copy())
-        return OnboardState(
-            tuple((d, e, est.pose.copy(), fix) for d, e, est, _, fix in self._in_flight),
-            delivered,
-            self._last_fix_exposed,
-            tuple(self._odometry),
-            self.last_odometry,
-            self._perception.export_state(),
-        )
 
     def ceiling_plane(self) -> tuple[Lens, float] | None:
         """(lens, ceiling plane height above the lens in m) as calibrated on board, or None."""

@@ -4,12 +4,13 @@ Each env is stepped for the same wall time with fixed actions (Corridor: a steer
 observation; Ant: random actions), resetting when an episode ends (the batched env autoresets).
 Prints env-steps/s of each and the ratio to Ant-v5 measured in the same process (the targets of
 issue 13: single Corridor-v0 >= 0.5x, batched N = 128 >= 3x). The batched env runs its default
-engine (``batched``: physics on a thread per core, the rest over N in NumPy); N = 128 is also
-run with one physics thread (the figure per core) and on the ``loops`` engine. Then where a
-batched env-step's time goes: physics (``PlantBatch.step``), the analytic sensor, the on-board
-perception, the rest of the on-board computer and of the tick, and the task (observation,
-reward, ends, autoresets); and what starting a run costs, a new ``Loop`` against
-``Loop.reset``.
+engine (``batched``: physics on a thread per core, each env's sensor and perception, the
+on-board core's deliveries and odometry over the N rows at once); N = 128 is also run with one
+physics thread (the figure per core) and on the ``loops`` engine. Then where a batched
+env-step's time goes: physics (``PlantBatch.step``), the analytic sensor (``Plant.capture``),
+the on-board perception (``OnboardComputer.perceive``), the on-board core's two calls, the rest
+of the tick, and the task (observation, reward, ends, autoresets); and what starting a run
+costs, a new ``Loop`` against ``Loop.reset``.
 
 Usage: python benchmarks/bench_envs.py [--seconds 5] [--sizes 1,32,128]
 """
@@ -27,8 +28,10 @@ import numpy as np
 import agvsim  # noqa: F401  (registers AgvSim/Corridor-v0)
 from agvsim.envs.batched import BatchedTicks
 from agvsim.loop import Loop
-from agvsim.onboard_batch import OnboardBatch
-from agvsim.plant.batch import BatchAnalyticSensor, PlantBatch
+from agvsim.onboard import OnboardComputer
+from agvsim.perception.onboard_core import OnboardCore
+from agvsim.plant.batch import PlantBatch
+from agvsim.plant.plant import Plant
 
 
 def steer(obs: np.ndarray) -> np.ndarray:
@@ -86,8 +89,10 @@ class Timers:
     TIMED: ClassVar[dict[str, tuple[type, str]]] = {
         "tick": (BatchedTicks, "tick"),
         "physics (PlantBatch.step)": (PlantBatch, "step"),
-        "analytic sensor": (BatchAnalyticSensor, "detect"),
-        "perception (on board)": (OnboardBatch, "perceive"),
+        "analytic sensor (Plant.capture)": (Plant, "capture"),
+        "perception (on board)": (OnboardComputer, "perceive"),
+        "on-board core: deliveries": (OnboardCore, "decide_rows"),
+        "on-board core: odometry, EKF": (OnboardCore, "odometry_rows"),
     }
 
     def __init__(self) -> None:
@@ -136,12 +141,12 @@ def breakdown(n: int) -> None:
     t = {k: v / steps * 1e6 for k, v in timers.total.items()}
     per = wall / steps * 1e6
     tick = t["tick"]
-    parts = ("physics (PlantBatch.step)", "analytic sensor", "perception (on board)")
+    parts = tuple(name for name in Timers.TIMED if name != "tick")
     rest = tick - sum(t[name] for name in parts)
     print(f"\nN = {n}: {per:.1f} us per env-step (timers on):")
     for name in parts:
         print(f"  {name:<38}{t[name]:7.1f} us")
-    print(f"  {'rest of the tick (link, truth, ends)':<38}{rest:7.1f} us")
+    print(f"  {'rest of the tick (faults, truth, ends)':<38}{rest:7.1f} us")
     print(f"  {'task, autoresets (scalar start)':<38}{per - tick:7.1f} us")
 
 

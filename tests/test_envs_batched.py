@@ -1,9 +1,10 @@
-"""The batched engine of ``Corridor-v0``'s vector env against the per-env loops.
+"""The batched engine of ``Corridor-v0``'s vector env: env i of a batch is its single run.
 
-Real parts: MuJoCo worlds, the analytic sensor, the on-board computer (batched and scalar). The
-batched engine draws its sensor noise from one stream for the batch, so its rows are compared
-with the loops' rows in statistics (and tick for tick until the first noise draw tells them
-apart); the kernels themselves are compared row for row in tests/test_perception_batched.py.
+Real parts: MuJoCo worlds, the analytic sensor, the on-board computer. Each env's plant,
+sensor (its own generator) and perception are the single run's, and its link, dead reckoning
+and EKF a row of the batch's on-board core: the batch's rows are compared with single loops of
+the same seeds and commands bit for bit, tick by tick (estimate, status, command, errors,
+odometry, ends), in worlds with every fault kind, obstacles, noise and randomisation.
 """
 
 from __future__ import annotations
@@ -13,146 +14,166 @@ import numpy as np
 import pytest
 
 import agvsim  # noqa: F401  (registers the envs)
-from agvsim.envs.batched import batchable
-from agvsim.envs.common import load_env_scenario, with_randomisation
+from agvsim.constants import SCENARIOS_DIR
+from agvsim.envs.batched import BatchedTicks, batchable
+from agvsim.envs.common import load_env_scenario, start_episode, with_randomisation
+from agvsim.loop import Loop
+from agvsim.run_plan import plan_run
+from agvsim.scenario import FAULT_KINDS
+
+# Every fault kind, one after the other, over a 12 s run (robustness.yaml's corridor).
+_EVERY_FAULT = (
+    "faults=[{kind: beacon_occluded, beacon_id: 5, onset_s: 1, duration_s: 2},"
+    " {kind: beacon_missing, beacon_id: 8, onset_s: 2, duration_s: 3},"
+    " {kind: dropped_frames, magnitude: 0.5, onset_s: 3, duration_s: 2},"
+    " {kind: latency_spike, magnitude: 0.3, onset_s: 4, duration_s: 1},"
+    " {kind: track_slip, magnitude: 0.15, onset_s: 5, duration_s: 2},"
+    " {kind: camera_noise_burst, magnitude: 25, onset_s: 6, duration_s: 1},"
+    " {kind: colour_distractor, beacon_id: 5, magnitude: 0.3, onset_s: 6, duration_s: 2},"
+    " {kind: lighting_dim, magnitude: 0.3, onset_s: 7, duration_s: 1},"
+    " {kind: estimate_jump, magnitude: 0.3, yaw_deg: 10, onset_s: 8, duration_s: 1},"
+    " {kind: lighting_flicker, magnitude: 0.8, onset_s: 9, duration_s: 1},"
+    " {kind: odometry_bias, magnitude: 0.2, onset_s: 9, duration_s: 2}]"
+)
+_NOISY = [
+    "perception.analytic.miss_probability=0.1",
+    "perception.analytic.false_positives_per_frame=1.0",
+    "perception.analytic.pixel_noise_std_px=0.5",
+]
+_RANDOMISED = {
+    "light_scale": [0.6, 1.2],
+    "beacon_rgb_tolerance": 0.05,
+    "focal_scale": [0.97, 1.03],
+    "center_offset_px": 3.0,
+    "start_offset_m": 0.1,
+    "start_yaw_deg": 3.0,
+}
 
 
-def _steer(obs: np.ndarray) -> np.ndarray:
-    return np.clip(-1.5 * obs[:, :1] - 3.0 * obs[:, 1:2], -1, 1).astype(np.float32)
+def _steer(estimate: np.ndarray, has: np.ndarray) -> np.ndarray:
+    """(N, 2) track speeds from each env's estimate: back onto y = 0, heading 0."""
+    u = np.where(has, np.clip(-1.0 * estimate[:, 1] - 1.0 * estimate[:, 2], -0.3, 0.3), 0.0)
+    return np.stack([0.5 - u, 0.5 + u], axis=1)
 
 
-def _rollout(engine: str, n: int, steps: int, seed: int = 0, **kw) -> dict[str, np.ndarray]:
-    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n, engine=engine, **kw)
+def _same_as_single_runs(scenario, seeds: list[int], ticks: int) -> int:
+    """Ticks N envs batched and N single loops alike; asserts bit-identity; returns ends seen."""
+    plan = plan_run(scenario, "analytic")
+    batch = [Loop(plan, "analytic", np.random.default_rng(s), score=False) for s in seeds]
+    single = [Loop(plan, "analytic", np.random.default_rng(s), score=False) for s in seeds]
+    n, ends = len(seeds), 0
+    first = [start_episode(lp) for lp in single]
+    for lp in batch:
+        start_episode(lp)
+    engine = BatchedTicks(batch, None, threads=2)
     try:
-        assert envs.unwrapped.engine == engine
-        obs, _ = envs.reset(seed=seed)
-        out: dict[str, list] = {k: [] for k in ("obs", "cross", "heading", "reward", "end")}
-        for _ in range(steps):
-            obs, reward, terminated, truncated, info = envs.step(_steer(obs))
-            out["obs"].append(obs.copy())
-            out["cross"].append(info["cross_track_m"].copy())
-            out["heading"].append(info["heading_err_rad"].copy())
-            out["reward"].append(reward.copy())
-            out["end"].append(terminated | truncated)
-        return {k: np.array(v) for k, v in out.items()}
+        for i in range(n):
+            engine.load(i)
+        rows = np.ones(n, bool)
+        est = np.array([t.estimate if t.estimate is not None else np.zeros(3) for t in first])
+        has = np.array([t.estimate is not None for t in first])
+        for _ in range(ticks):
+            commands = _steer(est, has)
+            bt = engine.tick(rows, commands)
+            for i, lp in enumerate(single):
+                if not rows[i]:
+                    continue
+                tk = lp.tick((float(commands[i, 0]), float(commands[i, 1])))
+                assert (tk.estimate is not None) == bool(bt.has_estimate[i])
+                if tk.estimate is not None:
+                    assert np.array_equal(tk.estimate, bt.estimate[i])
+                lost = tk.status == "localisation_lost"
+                assert tk.status in ("external", "localisation_lost")
+                assert lost == bool(bt.lost[i])
+                command = (0.0, 0.0) if lost else tuple(commands[i].tolist())
+                assert tk.command == command
+                assert tk.odometry == tuple(bt.odometry[i].tolist())
+                assert tk.errors.s_m == bt.s_m[i]
+                assert tk.errors.cross_track_m == bt.cross_track_m[i]
+                assert tk.errors.heading_err_rad == bt.heading_err_rad[i]
+                assert tk.end == bt.ends.get(i)
+                if tk.end is not None:
+                    rows[i] = False
+                    ends += 1
+            est, has = bt.estimate, bt.has_estimate
+            if not rows.any():
+                break
     finally:
-        envs.close()
+        engine.close()
+        for lp in batch + single:
+            lp.close()
+    return ends
 
 
-@pytest.fixture(scope="module")
-def runs() -> dict[str, dict[str, np.ndarray]]:
-    return {e: _rollout(e, 12, 250) for e in ("batched", "loops")}
-
-
-def test_the_default_corridor_is_batched_and_other_worlds_say_why_not():
+def test_every_analytic_world_is_batched_and_the_rendered_sensor_says_why_not():
     envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=2)
     assert envs.unwrapped.engine == "batched"
     envs.close()
     base = load_env_scenario(None, None)
     assert batchable(base, "analytic") is None
     assert "rendered" in batchable(base, "rendered")
-    lights = with_randomisation(base, {"light_scale": [0.6, 1.2]})
-    assert "randomisation.light_scale" in batchable(lights, "analytic")
     faulty = load_env_scenario(
         None, ["faults=[{kind: beacon_missing, beacon_id: 2, onset_s: 0.5, duration_s: 3}]"]
     )
-    assert "faults" in batchable(faulty, "analytic")
-    with pytest.raises(ValueError, match="faults"):
-        gym.make_vec(
-            "AgvSim/Corridor-v0",
-            num_envs=2,
-            engine="batched",
-            overrides=[
-                "faults=[{kind: beacon_missing, beacon_id: 2, onset_s: 0.5, duration_s: 3}]"
-            ],
-        )
-    auto = gym.make_vec("AgvSim/Corridor-v0", num_envs=2, randomisation={"light_scale": [0.6, 1]})
-    assert auto.unwrapped.engine == "loops"
-    auto.close()
+    assert batchable(with_randomisation(faulty, _RANDOMISED), "analytic") is None
 
 
-@pytest.mark.slow  # 32 seeds on both engines
-def test_batched_rows_start_as_the_loops_and_match_them_in_statistics(runs):
-    batched, loops = runs["batched"], runs["loops"]
-    # The same start (each env's own generator draws it), the same physics: the first ticks
-    # agree until the sensor's noise (a different stream) moves the estimates apart.
-    assert np.allclose(batched["cross"][:3], loops["cross"][:3], atol=1e-9)
-    # Each env's run: cross-track and heading of the ground truth (the policy closes the loop
-    # on the estimate), the localisation error (estimate against truth), the reward.
-    for key, tol in (("cross", 0.006), ("heading", 0.01)):
-        b = np.sqrt((batched[key][40:] ** 2).mean(axis=0))
-        lp = np.sqrt((loops[key][40:] ** 2).mean(axis=0))
-        assert np.abs(b - lp).max() < tol, (key, b, lp)
-    for run in (batched, loops):
-        loc = run["obs"][40:, :, 1] - run["cross"][40:]
-        assert np.sqrt((loc**2).mean()) < 0.003  # m: the analytic fix, 0.25 px noise
-        assert abs(loc.mean()) < 0.001  # no bias
-    b_loc = batched["obs"][40:, :, 1] - batched["cross"][40:]
-    l_loc = loops["obs"][40:, :, 1] - loops["cross"][40:]
-    ratio = np.sqrt((b_loc**2).mean()) / np.sqrt((l_loc**2).mean())
-    assert 0.8 < ratio < 1.25, ratio
-    rel = abs(batched["reward"].sum() - loops["reward"].sum()) / abs(loops["reward"].sum())
-    assert rel < 0.02
+def test_env_i_of_the_batch_is_its_single_run_in_the_default_corridor():
+    base = with_randomisation(load_env_scenario(None, None), {"start_offset_m": 0.05})
+    _same_as_single_runs(base, [3, 4, 5], 200)
 
 
-def test_batched_engine_is_deterministic_whatever_the_physics_threads():
-    one = _rollout("batched", 4, 60, seed=5, physics_threads=1)
-    two = _rollout("batched", 4, 60, seed=5, physics_threads=2)
-    again = _rollout("batched", 4, 60, seed=5, physics_threads=2)
-    for k in one:
-        assert np.array_equal(one[k], two[k]) and np.array_equal(two[k], again[k]), k
+def test_env_i_of_the_batch_is_its_single_run_with_every_fault_noise_and_randomisation():
+    assert set(FAULT_KINDS) == {p.split(",")[0] for p in _EVERY_FAULT.split("kind: ")[1:]}
+    scenario = load_env_scenario(
+        SCENARIOS_DIR / "robustness.yaml",
+        [_EVERY_FAULT, "duration_s=12", *_NOISY],
+    )
+    scenario = with_randomisation(scenario, _RANDOMISED)
+    _same_as_single_runs(scenario, [7, 8], 300)
 
 
-def test_batched_engine_ends_and_autoresets_as_the_loops():
-    """Into the wall: both engines crash each env at the same tick (the physics is the same and
-    the noise too small to move a crash), then autoreset to the same next episode."""
-    out = {}
-    for engine in ("batched", "loops"):
-        envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=3, engine=engine)
-        try:
-            obs, _ = envs.reset(seed=11)
-            rows = []
-            for _ in range(120):
-                actions = np.ones((3, 1), np.float32)
-                obs, reward, terminated, _, info = envs.step(actions)
-                rows.append(
-                    (terminated.copy(), reward.copy(), obs.copy(), info["terminated_reason"])
-                )
-            out[engine] = rows
-        finally:
-            envs.close()
-    b_term = np.array([r[0] for r in out["batched"]])
-    l_term = np.array([r[0] for r in out["loops"]])
-    assert b_term.any() and np.array_equal(b_term, l_term)
-    for (_, br, bo, breason), (_, lr, lo, lreason) in zip(
-        out["batched"], out["loops"], strict=True
-    ):
-        assert list(breason) == list(lreason)
-        restart = br == 0.0
-        assert np.array_equal(restart, lr == 0.0)
-        # The step after an end: the next episode's first observation, from the env's generator.
-        assert np.array_equal(bo[restart], lo[restart])
-        assert np.allclose(br, lr, atol=0.05)
+def test_env_i_of_the_batch_is_its_single_run_among_obstacles_until_it_ends():
+    scenario = load_env_scenario(SCENARIOS_DIR / "obstacle_stop.yaml", ["duration_s=8"])
+    assert scenario.obstacles
+    assert _same_as_single_runs(scenario, [1, 2], 400) == 2
 
 
-def test_batched_engine_finds_a_wrong_estimate_out_and_relocalises():
-    """An estimate 0.5 m off (as a kidnap would leave it): no frame confirms it, so after
-    ``relocalise_after_frames`` frames with a full group in view the env stops trusting it and
-    the group search (the scalar one) relocalises it; the other env is left alone."""
-    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=2)
+def _rollout(
+    engine: str, n: int, steps: int, seed: int = 0, wall: bool = False, **kw
+) -> dict[str, np.ndarray]:
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n, engine=engine, **kw)
     try:
-        envs.reset(seed=3)
-        ticks = envs.unwrapped._ticks
-        onboard = ticks.onboard
-        onboard.filter.x[0, 0] += 0.5
-        before = onboard.relocalisations
-        still = np.zeros((2, 1), np.float32)
-        for _ in range(onboard.relocalise_after + 3):
-            envs.step(still)
-        assert onboard.relocalisations == before + 1
-        assert onboard.trusted.all()
-        pose, _ = onboard.filter.estimate()
-        truth, _ = ticks.plants.poses()
-        assert np.abs(pose[:, :2] - truth[:, :2]).max() < 0.01
+        assert envs.unwrapped.engine == engine
+        obs, _ = envs.reset(seed=seed)
+        out: dict[str, list] = {k: [] for k in ("obs", "cross", "reward", "end", "status")}
+        for _ in range(steps):
+            actions = np.clip(-1.5 * obs[:, :1] - 3.0 * obs[:, 1:2], -1, 1).astype(np.float32)
+            if wall:
+                actions[:] = 1.0
+            obs, reward, terminated, truncated, info = envs.step(actions)
+            out["obs"].append(obs.copy())
+            out["cross"].append(info["cross_track_m"].copy())
+            out["reward"].append(reward.copy())
+            out["end"].append(terminated | truncated)
+            out["status"].append(info["status"].astype(str))
+        return {k: np.array(v) for k, v in out.items()}
     finally:
         envs.close()
+
+
+def test_the_batched_vector_env_steps_as_the_loops_engine_autoresets_included():
+    """Into the wall and back: both engines give the same steps, ends and next episodes."""
+    batched = _rollout("batched", 3, 160, seed=11, wall=True, physics_threads=2)
+    loops = _rollout("loops", 3, 160, seed=11, wall=True)
+    assert batched["end"].any()
+    for k in batched:
+        assert np.array_equal(batched[k], loops[k]), k
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batched_engine_is_deterministic_whatever_the_physics_threads(threads):
+    one = _rollout("batched", 4, 40, seed=5, physics_threads=threads)
+    loops = _rollout("loops", 4, 40, seed=5)
+    for k in one:
+        assert np.array_equal(one[k], loops[k]), k

@@ -1,19 +1,21 @@
-"""The batched tick of ``Corridor-v0``: N loops' plants, one batched on-board computer.
+"""The batched tick of ``Corridor-v0``: N loops' plants and on-board computers ticked together.
 
-:class:`BatchedTicks` ticks N envs of one world together: the N plants' physics on a thread pool
-(:class:`agvsim.plant.batch.PlantBatch`: each plant's own step), the analytic sensor over the N
-camera poses (:class:`agvsim.plant.batch.BatchAnalyticSensor`), the on-board computer over N
-(:class:`agvsim.onboard_batch.OnboardBatch`) and the ground truth's path errors, all in NumPy
-over N; the ends are :func:`agvsim.loop.end_of_run`'s, the loop's one rule, asked of the envs
-near one of its bounds. An episode starts on its env's scalar :class:`agvsim.loop.Loop` (reset
-without recompiling, held still until the first fix is delivered) and goes on here from the
-state the loop's on-board computer exports.
+:class:`BatchedTicks` ticks N envs of one world as a set of single runs: each env's own plant
+(faults, camera frame, analytic sensor with its own generator) and its own on-board computer,
+whose link, dead reckoning and EKF are rows of one on-board core
+(:class:`agvsim.perception.onboard_core.OnboardCore`): the deliveries, the estimates carried
+to the tick and the odometry's prediction run over the N rows in one compiled call each; the
+frames go through each env's perception
+(:meth:`agvsim.onboard.OnboardComputer.perceive`); the physics runs on a thread pool
+(:class:`agvsim.plant.batch.PlantBatch`: each plant's own step). The ends are
+:func:`agvsim.loop.end_of_run`'s, the loop's one rule, asked of the envs near one of its bounds.
 
-Which worlds it covers: :func:`batchable` (the default ``Corridor-v0`` and the reality gap's
-plant-side parts; the envs fall back to ticking each loop otherwise).
+An episode starts on its env's :class:`agvsim.loop.Loop` (reset without recompiling, held still
+until the first fix is delivered: :func:`agvsim.envs.common.start_episode`); its on-board computer
+then moves onto the batch's core (its row copied there) and goes on there. Env i of the batch is
+the single run of its seed and actions, bit for bit (tests/test_envs_batched.py).
 
-The statistics of each env are those of ``Corridor-v0`` (tests/test_envs_batched.py); its
-random streams are not: the batch draws the sensor's noise from one generator.
+Which worlds it covers: :func:`batchable` (every world of the analytic sensor).
 """
 
 from __future__ import annotations
@@ -23,9 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run
-from agvsim.onboard_batch import OnboardBatch
-from agvsim.plant.batch import BatchAnalyticSensor, PlantBatch
-from agvsim.plant.sensing import AnalyticSensor
+from agvsim.perception.onboard_core import OnboardCore
+from agvsim.plant.batch import PlantBatch
 from agvsim.records import End
 from agvsim.scenario import Scenario
 
@@ -35,29 +36,11 @@ __all__ = ["BatchTick", "BatchedTicks", "batchable"]
 def batchable(scenario: Scenario, sensor: str) -> str | None:
     """Why the batched tick cannot run ``scenario`` with ``sensor``, or None when it can.
 
-    It covers the analytic sensor with EKF fusion in a world of beacons alone: no faults,
-    obstacles, pedestrians or wall clutter (nothing that occludes or distracts), no image
-    noise, and a randomisation of the start pose only; the reality gap's plant-side parts
-    (mast, floor, friction, drive link) run in each plant's own step.
+    It covers the analytic sensor in any world: each env's plant and perception are its own.
     """
     if sensor != "analytic":
         return f"the {sensor} sensor (the batched tick is the analytic sensor's)"
-    checks = {
-        "faults": bool(scenario.faults),
-        "obstacles": bool(scenario.obstacles),
-        "appearance.people": bool(scenario.appearance.people),
-        "appearance.clutter": any(v for k, v in scenario.appearance.clutter if k != "seed"),
-        "camera.effects.noise_std": scenario.camera.effects.noise_std > 0.0,
-        "perception.fusion": scenario.perception.fusion != "ekf",
-        "reality.survey": any(v for _, v in scenario.reality.survey),
-        "reality.drive.frame_time_jitter_ms": scenario.reality.drive.frame_time_jitter_ms > 0.0,
-    }
-    r = scenario.randomisation
-    for name, value in r:
-        if name not in ("start_offset_m", "start_yaw_deg") and value not in (None, 0.0, False):
-            checks[f"randomisation.{name}"] = True
-    reasons = [name for name, bad in checks.items() if bad]
-    return f"{', '.join(reasons)} (not batched)" if reasons else None
+    return None
 
 
 @dataclass(frozen=True)
@@ -86,83 +69,111 @@ class BatchTick:
     ends: dict[int, End]
 
 
+@dataclass
+class _Unused:
+    """Where ``CorridorVectorEnv`` still puts the batch's generator (``sensor.rng``).
+
+    Nothing draws from it: each env's sensor draws from its own loop's generator.
+    """
+
+    rng: np.random.Generator | None
+
+
 class BatchedTicks:
     """N envs' loops ticked together (:func:`batchable` worlds).
 
     Args:
         loops: the N loops, each just started (:meth:`load` them before ticking).
-        rng: the batch's generator (the sensor's noise).
+        rng: unused (each env's sensor has its loop's generator).
         threads: physics threads.
     """
 
-    def __init__(self, loops: list[Loop], rng: np.random.Generator, threads: int) -> None:
+    def __init__(self, loops: list[Loop], rng: np.random.Generator | None, threads: int) -> None:
         first = loops[0]
-        sensor = first.plant.sensor
-        perception = first.onboard.perception
-        if not isinstance(sensor, AnalyticSensor) or perception is None:
+        if first.onboard.perception is None or first.info.sensor != "analytic":
             raise ValueError("the batched tick needs loops with the analytic sensor")
-        if perception.mount.tilt is not None:
-            raise ValueError("the batched tick needs a level camera mount on board")
         self.n = n = len(loops)
         self.loops = loops
         self.plants = PlantBatch([lp.plant for lp in loops], threads)
-        self.sensor = BatchAnalyticSensor(sensor, rng)
-        self.onboard = OnboardBatch(n, first.scenario, perception)
+        self.sensor = _Unused(rng)
+        self.core = OnboardCore(n)
+        self.timeout = first.onboard.localisation_timeout
         self.path = first.path
         self.period = first.period
         self.bounds = first.bounds
+        # Obstacles and people can be touched anywhere: every tick asks for contacts then.
+        world = first.scenario
+        self._contact_anywhere = bool(world.obstacles or world.appearance.people)
         self.k = np.zeros(n, np.int64)
+        self.relocalisations = np.zeros(n, np.int64)
 
     def load(self, i: int) -> None:
         """Env ``i`` goes on from its loop, just started (``envs.common.start_episode``)."""
         loop = self.loops[i]
-        self.onboard.load(i, loop.onboard.export_state(), loop.plant.next_frame_s)
+        loop.onboard.move_to(self.core, i)
         self.plants.refresh(i)
         self.k[i] = loop.ticks
 
     def tick(self, rows: np.ndarray, commands: np.ndarray) -> BatchTick:
         """Observes at each env's time, applies its (left, right) command for one period.
 
+        Each env as :meth:`agvsim.loop.Loop.tick` with an external command.
+
         Args:
             rows: (N,) bool, the envs that tick (the others hold still and are left as they are).
             commands: (N, 2) track-speed commands.
         """
-        onboard, plants = self.onboard, self.plants
+        core, n = self.core, self.n
         t = self.k * self.period
-        pose, _ = plants.poses()
-        s, cross, heading = self.path.errors_many(pose)
-        due = onboard.frames_due(rows, t)
-        if due.any():
-            rot, origin = plants.camera_poses()
-            uv, colours, ok = self.sensor.detect(rot, origin)
-            onboard.perceive(due, t, uv, colours, ok)
-        estimate, has, lost = onboard.decide(rows, t)
-        odometry = onboard.last_odometry.copy()
+        idx = np.flatnonzero(rows)
+        s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
+        states = {}
+        for i in idx.tolist():
+            plant, onboard = self.loops[i].plant, self.loops[i].onboard
+            ti = float(t[i])
+            for left_m, yaw_rad in plant.begin_tick(ti):
+                onboard.kidnap(left_m, yaw_rad)
+            states[i] = state = plant.truth()
+            e = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
+            s[i], cross[i], heading[i] = e.s_m, e.cross_track_m, e.heading_err_rad
+            capture, _ = plant.capture(ti, state.t_s)
+            if capture is not None:
+                _, relocalised = onboard.perceive(
+                    capture.measurement, plant.link_delay_s(state.t_s)
+                )
+                self.relocalisations[i] += relocalised
+        out = core.decide_rows(idx, t)
+        estimate, has = out[:, :3].copy(), out[:, 3] > 0.0
+        lost = out[:, 5] > self.timeout + 1e-9
+        odometry = core.f[:, 10:12].copy()  # onboard_core's last reading
         command = np.where(lost[:, None], 0.0, commands)
-        encoders = plants.step(np.flatnonzero(rows), t, command)
+        encoders = self.plants.step(idx, t, command)
         self.k += rows
-        onboard.odometry(rows, self.k * self.period, encoders)
-        return BatchTick(
-            t, s, cross, heading, estimate, has, odometry, lost, self._ends(rows, pose, s)
-        )
+        core.odometry_rows(idx, self.k * self.period, encoders, True)
+        ends = self._ends(idx, states, s)
+        return BatchTick(t, s, cross, heading, estimate, has, odometry, lost, ends)
 
-    def _ends(self, rows: np.ndarray, pose: np.ndarray, s: np.ndarray) -> dict[int, End]:
+    def _ends(self, idx: np.ndarray, states: dict, s: np.ndarray) -> dict[int, End]:
         """The runs that end at this tick: :func:`agvsim.loop.end_of_run` of each env that may.
 
         Which may: a wide margin around each of the rule's bounds picks them (a handful of
         rows, or none), and the rule decides.
         """
         b, plants = self.bounds, self.plants
-        x, y = pose[:, 0], pose[:, 1]
-        # Near a wall (the pose before the step: the reach has room for a period's travel), at
-        # the corridor's ends, at the goal, at the last tick.
         reach = plants.reach_m + 0.05
-        near = (np.abs(y) > b.half_width_m - reach) | (x < reach) | (x > b.length_m - reach)
-        may = near | (b.path_length_m - s < GOAL_TOLERANCE_M + 0.05) | (self.k - 1 >= b.n_ticks)
         ends = {}
-        for i in np.flatnonzero(rows & may).tolist():
-            contact = plants.plants[i].blocking_contact() if near[i] else None
-            end = end_of_run(b, contact, x[i], y[i], s[i], "external", 0.0, True, int(self.k[i]))
+        for i in idx.tolist():
+            st = states[i]
+            x, y = st.x_m, st.y_m
+            # Near a wall (the pose before the step: the reach has room for a period's travel), at
+            # the corridor's ends, at the goal, at the last tick.
+            near = abs(y) > b.half_width_m - reach or x < reach or x > b.length_m - reach
+            near = near or self._contact_anywhere
+            k = int(self.k[i])
+            if not (near or b.path_length_m - s[i] < GOAL_TOLERANCE_M + 0.05 or k - 1 >= b.n_ticks):
+                continue
+            contact = plants.plants[i].blocking_contact() if near else None
+            end = end_of_run(b, contact, x, y, float(s[i]), "external", st.speed_mps, True, k)
             if end is not None:
                 ends[i] = end
         return ends

@@ -3,9 +3,7 @@
 :class:`LandmarkTables` holds the map's positions, its groups (members, the groups of each
 beacon, their centres), the mapped distances between beacons with their tolerance without pixel
 noise, each beacon's valid-zone reach on its plane, and the gate's pixels per metre on the
-ceiling. :class:`~agvsim.perception.pipeline.Perception` reads them per frame (as plain floats)
-and the batched on-board computer (:mod:`agvsim.onboard_batch`) as arrays: one computation for
-both.
+ceiling. :class:`~agvsim.perception.backend.BackEnd` turns them into its kernels' arrays.
 """
 
 from __future__ import annotations
@@ -15,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agvsim.perception.backend import distance_tolerance
 from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.relocalise import distance_tolerance
 
 __all__ = ["LandmarkTables", "landmark_tables"]
 

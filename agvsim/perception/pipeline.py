@@ -27,29 +27,26 @@ would give: :mod:`agvsim.perception.search`.
 from __future__ import annotations
 
 import math
-from bisect import bisect_left, bisect_right
 from typing import cast
 
 import numpy as np
 
 from agvsim.control.path import wrap_angle
-from agvsim.perception.consistency import consistent_subset
+from agvsim.perception.backend import BackEnd, associate
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.landmark_tables import landmark_tables
-from agvsim.perception.localiser import Localiser, Plane, PlaneJacobian
+from agvsim.perception.localiser import Localiser
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
 from agvsim.perception.records import (
     PerceptionOutput,
     PerceptionSettings,
-    PerceptionState,
     TrackedBeacon,
 )
 from agvsim.perception.relocalise import Association, GroupSearch
 from agvsim.perception.search import (
     ImageSearch,
     candidate_rows,
-    gate_px,
     nearest_candidate,
     roi_box,
 )
@@ -97,18 +94,13 @@ class Perception:
         self._last_t = 0.0
         self._filters: dict[int, ColourParticleFilter] = {}
         self._current_group: int | None = None
-        # Worked out once (agvsim.perception.landmark_tables); the per-frame code runs on plain
-        # floats: the map, its distances and their plain tolerances as nested lists.
+        # Worked out once (agvsim.perception.landmark_tables), as the compiled back end's arrays.
         self.tables = t = landmark_tables(landmarks, mount, settings.valid_zone_rad)
-        self._xyz, self._xyz_rows = t.xyz, t.xyz.tolist()
-        self._members, self._groups_of, self._empty_groups = t.members, t.groups_of, t.empty_groups
-        self._centres, self._zone_reach2, self._px_per_m = t.centres, t.zone_reach2, t.px_per_m
-        self._d_map_rows, self._plain_tol = t.d_map.tolist(), t.plain_tol.tolist()
-        # _view's window: the beacons by x, and a reach along x past which dx² alone exceeds
-        # every beacon's zone reach² (a margin for the rounding of x ± reach; inf: all).
-        self._x_order = sorted(range(len(self._xyz_rows)), key=lambda i: self._xyz_rows[i][0])
-        self._x_sorted = [self._xyz_rows[i][0] for i in self._x_order]
-        self._x_reach = math.sqrt(max(t.zone_reach2, default=0.0)) * (1.0 + 1e-6) + 1e-6
+        self._xyz = t.xyz
+        self._colours = np.array([b.colour for b in landmarks.beacons], dtype=np.int64)
+        self.backend = BackEnd(
+            t, mount, settings.valid_zone_rad, settings.pixel_std_px, settings.track_groups
+        )
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search.
         self._trusted = False
@@ -127,6 +119,11 @@ class Perception:
     def predict(self, odo_left_mps: float, odo_right_mps: float, dt: float) -> None:
         """Propagates the pose with the track encoders' readings over ``dt``."""
         self._filter.predict(odo_left_mps, odo_right_mps, dt)
+
+    @property
+    def pose_filter(self) -> PoseFilter:
+        """The EKF (a row of an on-board core: :mod:`agvsim.perception.onboard_core`)."""
+        return self._filter
 
     @property
     def estimate(self) -> PoseEstimate:
@@ -149,134 +146,6 @@ class Perception:
     def particles(self) -> dict[int, np.ndarray]:
         """Each active filter's particle positions: beacon id → (N, 2) pixels (copies)."""
         return {bid: pf.particles[:, :2].copy() for bid, pf in self._filters.items()}
-
-    # --- groups --------------------------------------------------------------------------------
-
-    def _choose_groups(
-        self, theta: list[float], pose: np.ndarray, near: set[int] | None = None
-    ) -> tuple[int, ...]:
-        """The groups to track, from each beacon's off-axis angle (inf: not imaged).
-
-        ``near``: the groups of the beacons in the zone (and any empty group), if known
-        (:meth:`_view`).
-        """
-        zone = self.settings.valid_zone_rad
-        # A group is in the zone when its worst beacon is (θ is inf, never NaN, off the image):
-        # only the groups of beacons in the zone (and any empty group) can be, in order.
-        angle = theta.__getitem__
-        groups_of, members = self._groups_of, self._members
-        if near is None:
-            near = set(self._empty_groups)
-            for i, t in enumerate(theta):
-                if t <= zone:
-                    near.update(groups_of[i])
-        worst: dict[int, float] = {}
-        in_zone = []
-        for g in sorted(near):
-            w = max(map(angle, members[g]), default=-math.inf)
-            if w <= zone:
-                worst[g] = w
-                in_zone.append(g)
-        if not in_zone:
-            self._current_group = None
-            return ()
-        if self._current_group not in in_zone:
-            # Switch to the next group along the way: ahead of the AGV and nearest the axis.
-            x, y, heading = pose.tolist()
-            fx, fy = math.cos(heading), math.sin(heading)
-            ox, oy = self.mount.offset_xy_m
-            cx, cy = x + fx * ox - fy * oy, y + fy * ox + fx * oy  # the lens (camera_pose)
-            centres = self._centres
-            ahead_groups = [
-                g for g in in_zone if (centres[g][0] - cx) * fx + (centres[g][1] - cy) * fy > -0.5
-            ] or in_zone
-            self._current_group = min(ahead_groups, key=worst.__getitem__)
-        others = sorted((g for g in in_zone if g != self._current_group), key=worst.__getitem__)
-        return (self._current_group, *others[: self.settings.track_groups - 1])
-
-    # --- the frame -----------------------------------------------------------------------------
-
-    def _view(
-        self, pose: list[float]
-    ) -> tuple[list[tuple[float, float, float] | None], list[float], set[int] | None]:
-        """Every beacon's camera-frame point and off-axis angle θ for an AGV pose (x, y, yaw).
-
-        θ is inf where the beacon is not imaged or lies beyond its zone radius
-        (``_zone_reach2``; its point is then None): outside the valid zone either way, which is
-        all that the groups' choice asks of it. The others are
-        :meth:`~agvsim.perception.geometry.CameraMount.camera_points`' numbers. Third, the
-        groups of the beacons in the zone and any empty group (None for a tilted mount: the
-        groups' choice works them out).
-        """
-        mount = self.mount
-        edge, inf = mount.lens.half_fov_rad, math.inf
-        if mount.tilt is not None:
-            cam: list[tuple[float, float, float] | None] = []
-            theta = []
-            for a, b, z in mount.camera_points(pose, self._xyz_rows):
-                cam.append((a, b, z))
-                t = math.atan2(math.hypot(a, b), z)
-                theta.append(t if t <= edge else inf)
-            return cam, theta, None
-        x, y, yaw = pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        ox, oy = mount.offset_xy_m
-        x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, mount.height_m
-        n = len(self._xyz_rows)
-        cam = [None] * n
-        theta = [inf] * n
-        zone, groups_of = self.settings.valid_zone_rad, self._groups_of
-        near = set(self._empty_groups)
-        # Only the beacons within the reach along x can be within their zone radius (the rest
-        # keep None and inf, as the test below would give them).
-        x_sorted, reach = self._x_sorted, self._x_reach
-        window = self._x_order[
-            bisect_left(x_sorted, x0 - reach) : bisect_right(x_sorted, x0 + reach)
-        ]
-        xyz, zone_reach2 = self._xyz_rows, self._zone_reach2
-        for i in window:
-            px, py, pz = xyz[i]
-            dx, dy = px - x0, py - y0
-            if dx * dx + dy * dy > zone_reach2[i]:
-                continue
-            a, b, z = c * dy - s * dx, -c * dx - s * dy, pz - h
-            cam[i] = (a, b, z)
-            t = math.atan2(math.hypot(a, b), z)
-            if t > edge:
-                t = inf
-            elif t <= zone:
-                near.update(groups_of[i])
-            theta[i] = t
-        return cam, theta, near
-
-    def _pixels(
-        self, cam: list[tuple[float, float, float] | None], theta: list[float], ids: list[int]
-    ) -> dict[int, tuple[float, float]]:
-        """Predicted pixels of beacons ``ids`` from their camera-frame points and off-axis angles.
-
-        The lens' radial map r(θ), then u = cx + r cos φ, v = cy + r sin φ
-        (docs/architecture.md#frames), on plain floats:
-        :meth:`~agvsim.perception.lens.Lens.project` without recomputing θ.
-        """
-        lens = self.mount.lens
-        out: dict[int, tuple[float, float]] = {}
-        for i in ids:
-            r = float(lens.theta_to_radius(theta[i]))
-            a, b, _ = cast(tuple[float, float, float], cam[i])  # in the zone: worked out
-            phi = math.atan2(b, a)
-            out[i] = (lens.cx + r * math.cos(phi), lens.cy + r * math.sin(phi))
-        return out
-
-    def _gate_terms(self, predicted: PoseEstimate) -> tuple[float, float]:
-        """(a, b) of a predicted beacon's pixel gate 3 (a + b r) + 4 px, r px from the centre.
-
-        Its pixel uncertainty: ~f/d px per metre, plus the rotation about the lens centre, plus
-        the beacon's own size. 3 σ, never under 6 px (:func:`_gate_px`).
-        """
-        (c00, _, _), (_, c11, _), (_, _, c22) = predicted.cov.tolist()
-        sxy = math.sqrt(max(c00 + c11, 0.0))
-        syaw = math.sqrt(max(c22, 0.0))
-        return sxy * self._px_per_m, syaw
 
     def _predicted(self, t_s: float) -> PoseEstimate:
         predicted = self.estimate
@@ -303,37 +172,29 @@ class Perception:
         self,
         hsv: np.ndarray | None,
         candidates: list[Candidate] | ImageSearch,
-        predicted: PoseEstimate,
         wanted: list,
-        pix: dict[int, tuple[float, float]],
+        pix: np.ndarray,
+        gates: np.ndarray,
     ) -> tuple[list[TrackedBeacon], int]:
         """Steps 3: the wanted beacons measured (filters validated by the recogniser).
 
         Args:
             hsv: the frame's HSV image, or None (analytic detections: association only).
             candidates: the analytic sensor's detections, or the image's search.
-            predicted: the pose predicted for the exposure.
             wanted: the beacons of the groups tracked.
-            pix: their predicted pixels, by beacon id.
+            pix: (W, 2) their predicted pixels (:func:`agvsim.perception.backend.select`).
+            gates: (W,) their gates (px).
         """
         measured: list[TrackedBeacon] = []
         reinits = 0
-        lens = self.mount.lens
-        gate_a, gate_b = self._gate_terms(predicted)
         if hsv is None and not isinstance(candidates, ImageSearch):
-            # Analytic detections: association only, each beacon with the candidates of its
-            # colour (in their order: the same nearest, the last of equals).
-            by_colour: dict[int, list[tuple]] = {}
-            for row in candidate_rows(candidates):
-                by_colour.setdefault(row[0], []).append(row)
-            cx, cy = lens.cx, lens.cy
-            for beacon in wanted:
-                u, v = pix[beacon.id]
-                gate = gate_px(gate_a, gate_b, math.hypot(u - cx, v - cy))
-                rows = by_colour.get(beacon.colour)
-                c = nearest_candidate(rows, beacon.colour, u, v, gate) if rows else None
-                if c is not None:
-                    measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
+            # Analytic detections: association only (backend.associate).
+            colours, uv = _detections(candidates)
+            wanted_colours = self._colours[[b.id for b in wanted]]
+            matched = associate(colours, uv, wanted_colours, pix, gates).tolist()
+            for beacon, k in zip(wanted, matched, strict=True):
+                if k >= 0:
+                    measured.append(TrackedBeacon(beacon.id, candidates[k].uv, None, False))
             return measured, reinits
         if isinstance(candidates, ImageSearch):
             rows_within = candidates.rows_within
@@ -343,15 +204,13 @@ class Perception:
             def rows_within(u: float, v: float, reach: float) -> list[tuple]:
                 return cands
 
-        for beacon in wanted:
-            u, v = pix[beacon.id]
-            gate = gate_px(gate_a, gate_b, math.hypot(u - lens.cx, v - lens.cy))
+        for beacon, (u, v), gate in zip(wanted, pix.tolist(), gates.tolist(), strict=True):
             if hsv is None:  # analytic detections: association only
                 c = nearest_candidate(rows_within(u, v, gate), beacon.colour, u, v, gate)
                 if c is not None:
                     measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
                 continue
-            pred_uv = np.array(pix[beacon.id])
+            pred_uv = np.array((u, v))
             radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
             pf = self._filters.get(beacon.id)
             step_uv = None
@@ -435,17 +294,8 @@ class Perception:
         """Whether detections show a full group (a pair at a mapped group separation)."""
         return bool(self._search.group_observations(colours, uv.reshape(-1, 2)))
 
-    def export_state(self) -> PerceptionState:
-        """What the analytic path carries to the next frame (:class:`PerceptionState`)."""
-        pose, cov = self._filter.state()
-        return PerceptionState(pose, cov, self._trusted, self._current_group, self._unconfirmed)
-
     def _search_rois(
-        self,
-        search: ImageSearch,
-        predicted: PoseEstimate,
-        wanted: list,
-        pix: dict[int, tuple[float, float]],
+        self, search: ImageSearch, wanted: list, pix: np.ndarray, gates: np.ndarray
     ) -> None:
         """Searches the image where this frame's tracking needs it (module docstring)."""
         self._since_full += 1
@@ -455,13 +305,10 @@ class Perception:
             and all(b.id in self._filters for b in wanted)
         )
         if roi_ok:
-            lens = self.mount.lens
-            gate_a, gate_b = self._gate_terms(predicted)
-            boxes = []
-            for b in wanted:
-                u, v = pix[b.id]
-                gate = gate_px(gate_a, gate_b, math.hypot(u - lens.cx, v - lens.cy))
-                boxes.append(roi_box(self.recogniser, u, v, gate))
+            boxes = [
+                roi_box(self.recogniser, u, v, gate)
+                for (u, v), gate in zip(pix.tolist(), gates.tolist(), strict=True)
+            ]
             roi_ok = search.search_boxes(boxes, self.settings.roi_max_fraction)
         if not roi_ok:
             search.whole()
@@ -528,18 +375,20 @@ class Perception:
             (fix or None, measured beacons, re-initialisations, groups, candidates: the image's
             whole-zone candidates where no fix was made, else as given).
         """
-        # Every beacon's off-axis angle (inf where not imaged) chooses the groups; only the
-        # wanted beacons are projected.
-        cam, theta, near = self._view(predicted.pose.tolist())
-        groups = self._choose_groups(theta, predicted.pose, near)
-        wanted = [self.map.beacons[i] for g in groups for i in self._members[g]]
-        pix = self._pixels(cam, theta, [b.id for b in wanted])
+        # The groups, the wanted beacons' pixels and gates (backend.select).
+        pose, cov = _plain(predicted.pose), _plain(predicted.cov)
+        current = -1 if self._current_group is None else self._current_group
+        current, chosen, ids, pix, gates = self.backend.select(pose, cov, current)
+        self._current_group = None if current < 0 else int(current)
+        groups = tuple(chosen.tolist())
+        beacons = self.map.beacons
+        wanted = [beacons[i] for i in ids.tolist()]
         wanted_ids = {b.id for b in wanted}
         for bid in [bid for bid in self._filters if bid not in wanted_ids]:
             del self._filters[bid]
         if search is not None:
-            self._search_rois(search, predicted, wanted, pix)
-        measured, reinits = self._track(hsv, candidates, predicted, wanted, pix)
+            self._search_rois(search, wanted, pix, gates)
+        measured, reinits = self._track(hsv, candidates, wanted, pix, gates)
         fix = self._fix_from(measured, predicted)
         if search is not None:
             self._healthy = fix is not None and not reinits and len(measured) == len(wanted)
@@ -563,61 +412,18 @@ class Perception:
     def _fix_from(
         self, measured: list[TrackedBeacon], predicted: PoseEstimate
     ) -> PoseEstimate | None:
-        """Step 4: the fix from the measured beacons that agree with the map, if plausible."""
-        keep, plane, jac = self._consistent(measured)
-        if len(keep) < 2:
-            return None
-        xyz = self._xyz_rows
-        if len(keep) == len(measured):  # the usual frame: all of them
-            fix = self.localiser.locate_on_plane([xyz[m.id] for m in measured], plane, jac)
-        else:
-            fix = self.localiser.locate_on_plane(
-                [xyz[measured[k].id] for k in keep],
-                [plane[k] for k in keep],
-                [jac[k] for k in keep],
-            )
-        if fix is not None and not self._plausible(fix, predicted):
-            return None  # inconsistent with where we are: a wrong association
-        return fix
+        """Step 4: the fix from the measured beacons that agree with the map, if plausible.
 
-    def _consistent(self, measured: list[TrackedBeacon]) -> tuple[list[int], Plane, PlaneJacobian]:
-        """Drops beacons whose distances on the ceiling to the others disagree with the map.
-
-        A wrong association (a false detection taken for a beacon) shows as pairs whose measured
-        distance differs from the mapped one; the beacon in most such pairs goes first.
-
-        Returns:
-            The indices into ``measured`` of the beacons kept, and all measured beacons' plane
-            coordinates and d(plane)/d(pixel) (:func:`~agvsim.perception.localiser.plane_points`),
-            for the localiser.
+        :func:`agvsim.perception.backend.fix`.
         """
-        ids = [m.id for m in measured]
-        n = len(ids)
-        if not n:
-            return [], [], []
-        xyz = self._xyz_rows
-        plane, jac = self.localiser.plane_points(
-            [xyz[i][2] for i in ids], [m.uv.tolist() for m in measured]
-        )
-        keep = consistent_subset(
-            ids, plane, jac, self._d_map_rows, self._plain_tol, self.settings.pixel_std_px
-        )
-        return keep, plane, jac
-
-    def _plausible(self, fix: PoseEstimate, predicted: PoseEstimate) -> bool:
-        """A fix within 5 cm / 2° of the prediction, or within its 99.9 % ellipsoid."""
-        # Plain floats: the same differences, and wrap_angle's % is NumPy's mod.
-        (f0, f1, f2), (p0, p1, p2) = fix.pose.tolist(), predicted.pose.tolist()
-        r0, r1, r2 = f0 - p0, f1 - p1, wrap_angle(f2 - p2)
-        if math.hypot(r0, r1) < 0.05 and abs(r2) < math.radians(2.0):
-            return True
-        r = np.array([r0, r1, r2])
-        s = predicted.cov + fix.cov
-        try:
-            d2 = float(r @ np.linalg.solve(s, r))
-        except np.linalg.LinAlgError:
-            return False
-        return d2 <= 16.27  # χ²(3) at 99.9 %
+        if len(measured) < 2:
+            return None
+        ids = np.array([m.id for m in measured], dtype=np.int64)
+        uv = np.array([m.uv for m in measured], dtype=np.float64).reshape(-1, 2)
+        backend = self.backend
+        plane, jac = backend.plane_points(self.mount, ids, uv)
+        n, pose, cov = backend.fix(ids, plane, jac, _plain(predicted.pose), _plain(predicted.cov))
+        return PoseEstimate(pose, cov, n) if n else None
 
     def process_image(
         self, image: np.ndarray, t_s: float, box: tuple[int, int, int, int] | None = None
@@ -642,3 +448,17 @@ class Perception:
     def process_detections(self, candidates: list[Candidate], t_s: float) -> PerceptionOutput:
         """One frame of the analytic sensor's detections."""
         return self._process(t_s, None, candidates)
+
+
+def _plain(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-ordered float64 array (the kernels' one layout), without a copy if it is."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _detections(candidates: list[Candidate]) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) colours and (K, 2) pixels of a frame's candidates."""
+    colours = np.array([c.colour for c in candidates], dtype=np.int64)
+    uv = np.array([c.uv for c in candidates], dtype=np.float64).reshape(-1, 2)
+    return colours, uv

@@ -80,25 +80,3 @@ class PerceptionOutput:
     candidates: list[Candidate] = field(default_factory=list)
     relocalised: bool = False
     trusted: bool = True
-
-
-@dataclass(frozen=True)
-class PerceptionState:
-    """What the analytic path of perception carries from one frame to the next.
-
-    Of :class:`~agvsim.perception.pipeline.Perception`, without particle filters: for the
-    batched on-board computer to go on from.
-
-    Attributes:
-        pose: (3,) the EKF's state (x, y, yaw), as held (yaw not wrapped).
-        cov: (3, 3) its covariance.
-        trusted: whether the estimate is confirmed by vision.
-        current_group: the landmark group being tracked, or None.
-        unconfirmed: frames in a row with a full group in view and no fix accepted.
-    """
-
-    pose: np.ndarray
-    cov: np.ndarray
-    trusted: bool
-    current_group: int | None
-    unconfirmed: int

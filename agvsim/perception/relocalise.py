@@ -28,15 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.control.path import wrap_angle
+from agvsim.perception.backend import NOISE_SIGMAS, distance_tolerance
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.localiser import eq6_two_beacons
 from agvsim.perception.rectify import pixels_to_plane
 
-# A distance between two beacons measured on the ceiling agrees with the map within this much,
-# plus a share of the distance (scale errors of the lens), plus 4 σ of the measurement noise.
-DISTANCE_TOL_M = 0.05
-DISTANCE_TOL_SHARE = 0.05
-NOISE_SIGMAS = 4.0
 # A detection mapped into the world lands on a beacon within this much (plus 4 σ).
 MATCH_TOL_M = 0.05
 # A hypothesis' distance from the prior: position plus this much per radian of yaw.
@@ -74,11 +70,6 @@ def plane_points(
     if finite.any():
         sigma[finite] = pixel_std_px * np.linalg.norm(jac[finite], ord=2, axis=(1, 2))
     return p, sigma
-
-
-def distance_tolerance(d_map: np.ndarray, sigma_a: np.ndarray, sigma_b: np.ndarray) -> np.ndarray:
-    """How far a measured distance may be from the mapped ``d_map`` (m), given point errors."""
-    return DISTANCE_TOL_M + DISTANCE_TOL_SHARE * d_map + NOISE_SIGMAS * np.hypot(sigma_a, sigma_b)
 
 
 @dataclass(frozen=True)

@@ -163,17 +163,6 @@ def nearest_candidate(cands: list[tuple], colour: int, u: float, v: float, gate:
     return best
 
 
-def gate_px(sxy_px: float, syaw: float, radius_from_centre_px: float) -> float:
-    """The association gate around a predicted beacon, px: 3 σ of its pixel, at least 6.
-
-    Args:
-        sxy_px: the position's uncertainty in pixels (1 σ).
-        syaw: the heading's (rad), which moves a beacon further the further it is from the centre.
-        radius_from_centre_px: the beacon's distance from the principal point.
-    """
-    return max(6.0, 3.0 * (sxy_px + syaw * radius_from_centre_px) + 4.0)
-
-
 def roi_box(recogniser: Recogniser, u: float, v: float, gate: float) -> tuple[int, int, int, int]:
     """The region of interest (row0, row1, col0, col1) of a beacon predicted at (u, v).
 
