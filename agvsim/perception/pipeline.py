@@ -20,6 +20,10 @@ Per frame (paper Fig. 9 and §5.1):
 The same steps 1, 2, 4 and 5 run on the analytic sensor's detections (``process_detections``),
 which stand in for the recogniser and need no tracker.
 
+Steps 2 and 4, and the analytic detections' association, are compiled kernels
+(:mod:`agvsim.perception.backend`), the same for a single run and every env of a batch; the EKF
+is a row of an on-board core (:mod:`agvsim.perception.onboard_core`).
+
 Where the recogniser searches an image, and why the tracker gets the answers a whole-zone search
 would give: :mod:`agvsim.perception.search`.
 """
