@@ -327,7 +327,10 @@ class KannalaBrandtLens(Lens):
         # dense grid plus at the real parts of its roots (where a dip below zero would be).
         t_max = self.half_fov_rad
         k1, k2, k3, k4 = k
-        s = np.roots([9 * k4, 7 * k3, 5 * k2, 3 * k1, 1.0]).real
+        # A leading coefficient near the smallest double overflows np.roots' companion matrix:
+        # no warning for it (its LinAlgError is the caller's refusal of the coefficients).
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            s = np.roots([9 * k4, 7 * k3, 5 * k2, 3 * k1, 1.0]).real
         s = s[(s >= 0) & (s <= t_max**2)]
         t = np.concatenate([np.linspace(0.0, t_max, 1025), np.sqrt(s)])
         if np.any(self._unit_slope(t) <= 0):
