@@ -65,7 +65,7 @@ def _same_as_single_runs(scenario, seeds: list[int], ticks: int) -> int:
     first = [start_episode(lp) for lp in single]
     for lp in batch:
         start_episode(lp)
-    engine = BatchedTicks(batch, None, threads=2)
+    engine = BatchedTicks(batch, threads=2)
     try:
         for i in range(n):
             engine.load(i)

@@ -70,33 +70,22 @@ class BatchTick:
     ends: dict[int, End]
 
 
-@dataclass
-class _Unused:
-    """Where ``CorridorVectorEnv`` still puts the batch's generator (``sensor.rng``).
-
-    Nothing draws from it: each env's sensor draws from its own loop's generator.
-    """
-
-    rng: np.random.Generator | None
-
-
 class BatchedTicks:
     """N envs' loops ticked together (:func:`batchable` worlds).
 
     Args:
-        loops: the N loops, each just started (:meth:`load` them before ticking).
-        rng: unused (each env's sensor has its loop's generator).
+        loops: the N loops, each just started (:meth:`load` them before ticking); each env's
+            sensor draws from its own loop's generator.
         threads: physics threads.
     """
 
-    def __init__(self, loops: list[Loop], rng: np.random.Generator | None, threads: int) -> None:
+    def __init__(self, loops: list[Loop], threads: int) -> None:
         first = loops[0]
         if first.onboard.perception is None or first.info.sensor != "analytic":
             raise ValueError("the batched tick needs loops with the analytic sensor")
         self.n = n = len(loops)
         self.loops = loops
         self.plants = PlantBatch([lp.plant for lp in loops], threads)
-        self.sensor = _Unused(rng)
         self.core = OnboardCore(n)
         self.timeout = first.onboard.localisation_timeout
         self.path = first.path

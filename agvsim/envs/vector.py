@@ -10,12 +10,14 @@ the same actions).
 
 Two engines tick the N envs:
 
-- ``batched`` (the default where :func:`agvsim.envs.batched.batchable` admits the world, as it
-  does the default Corridor-v0's): everything after physics over the N envs at once
-  (:class:`agvsim.envs.batched.BatchedTicks`), physics on ``mujoco.batch``'s native threads.
-  Each env's statistics are the single env's; its random stream is the batch's, not a single env's.
-- ``loops``: each loop's own tick, one after the other (any world, any sensor): each env of the
-  batch gets bit for bit what a ``Corridor-v0`` seeded alike gets for the same actions.
+- ``batched`` (the default where :func:`agvsim.envs.batched.batchable` admits the world: any
+  world of the analytic sensor): :class:`agvsim.envs.batched.BatchedTicks`, the physics on
+  ``mujoco.batch``'s native threads, each env's link, dead reckoning and EKF a row of one
+  on-board core, each env's sensor and perception its own (its own generator).
+- ``loops``: each loop's own tick, one after the other (any world, any sensor).
+
+On either engine each env of the batch gets bit for bit what a ``Corridor-v0`` seeded alike gets
+for the same actions.
 
 A reset rewrites each loop in place (:meth:`agvsim.loop.Loop.reset`), without recompiling.
 """
@@ -122,7 +124,6 @@ class CorridorVectorEnv(VectorEnv):
         self.physics_threads = default_threads() if physics_threads is None else physics_threads
         self._ticks: BatchedTicks | None = None
         self._plan: RunPlan | None = None
-        self._batch_rng: np.random.Generator | None = None
         self.task = CorridorTask(self.scenario, control_speed, reward_weights)
         self.num_envs = num_envs
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
@@ -171,16 +172,11 @@ class CorridorVectorEnv(VectorEnv):
         """Starts a new episode in every env (seeds as ``SyncVectorEnv``: ``seed + i``)."""
         super().reset(seed=seed if isinstance(seed, int) else None)
         n = self.num_envs
-        seeds = reseed(self._rngs, seed)
-        if seed is not None or self._batch_rng is None:
-            # The batched engine's own stream (the sensor's noise), from the same seeds.
-            entropy = None if seed is None else [0 if s is None else s for s in seeds]
-            self._batch_rng = np.random.default_rng(entropy)
+        reseed(self._rngs, seed)
         ticks = [self._start(i) for i in range(n)]
         if self.engine == "batched":
             if self._ticks is None:
-                self._ticks = BatchedTicks(self.loops, self._batch_rng, self.physics_threads)
-            self._ticks.sensor.rng = self._batch_rng
+                self._ticks = BatchedTicks(self.loops, self.physics_threads)
             for i in range(n):
                 self._ticks.load(i)
         self._autoreset[:] = False
