@@ -3,10 +3,12 @@
 Each env is stepped for the same wall time with fixed actions (Corridor: a steering law on its
 observation; Ant: random actions), resetting when an episode ends (the batched env autoresets).
 Prints env-steps/s of each and the ratio to Ant-v5 measured in the same process (the targets of
-issue 13: single Corridor-v0 >= 0.5x, batched N = 128 >= 3x). The batched env runs its default
-engine (``batched``: physics on a thread per core, each env's sensor and perception, the
-on-board core's deliveries and odometry over the N rows at once); N = 128 is also run with one
-physics thread (the figure per core) and on the ``loops`` engine. Then where a batched
+issue 13: single Corridor-v0 >= 0.5x; issue 27's: batched N = 128 >= 6x, on one thread >= 3.5x,
+in the hard world >= 4x). The batched env runs its default engine (``batched``: the physics on
+``mujoco.batch``'s native threads, each env's sensor and perception, the on-board core's
+deliveries and odometry over the N rows at once); N = 128 is also run with one physics thread
+(the figure per core), on the ``loops`` engine, and in a hard world (three faults in force and
+every randomisation field: :data:`HARD_FAULTS`, :data:`HARD_RANDOMISATION`). Then where a batched
 env-step's time goes: physics (``PlantBatch.step``), the analytic sensor (``Plant.capture``),
 the on-board perception (``OnboardComputer.perceive``), the on-board core's two calls, the rest
 of the tick, and the task (observation, reward, ends, autoresets); and what starting a run
@@ -38,6 +40,24 @@ from agvsim.plant.batch import PlantBatch
 from agvsim.plant.plant import Plant
 
 _INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
+
+# The hard world of issue 27's bar: three faults in force through most of an episode and every
+# randomisation field (the appearance's look and clutter included).
+HARD_FAULTS = (
+    "faults=[{kind: track_slip, magnitude: 0.1, onset_s: 2, duration_s: 20},"
+    " {kind: odometry_bias, magnitude: 0.05, onset_s: 6, duration_s: 20},"
+    " {kind: dropped_frames, magnitude: 0.2, onset_s: 3, duration_s: 20}]"
+)
+HARD_RANDOMISATION = {
+    "light_scale": [0.8, 1.2],
+    "beacon_rgb_tolerance": 0.05,
+    "camera_noise_std": [0.0, 4.0],
+    "focal_scale": [0.98, 1.02],
+    "center_offset_px": 2.0,
+    "start_offset_m": 0.05,
+    "start_yaw_deg": 2.0,
+    "appearance": True,
+}
 
 
 def steer(obs: np.ndarray) -> np.ndarray:
@@ -302,7 +322,12 @@ def main() -> None:
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=n)
         runners[f"Corridor-v0 batched N = {n}"] = Runner(envs, steer, True, whole_episode=True)
     big = max(sizes)
-    for name, kw in (("1 thread", {"physics_threads": 1}), ("loops", {"engine": "loops"})):
+    hard = {"overrides": [HARD_FAULTS], "randomisation": HARD_RANDOMISATION}
+    for name, kw in (
+        ("1 thread", {"physics_threads": 1}),
+        ("loops", {"engine": "loops"}),
+        ("3 faults, randomised", hard),
+    ):
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=big, **kw)
         runners[f"  N = {big}, {name}"] = Runner(envs, steer, True)
     floor = PhysicsFloor(big)
@@ -332,6 +357,7 @@ def main() -> None:
         "Corridor-v0 (single)": 0.5,
         "Corridor-v0 batched N = 128": 6.0,
         "  N = 128, 1 thread": 3.5,
+        "  N = 128, 3 faults, randomised": 4.0,
     }
     for name, runner in runners.items():
         ratio = "" if theirs is None else f"  {runner.rate / theirs:5.2f}x Ant-v5"
