@@ -52,6 +52,7 @@ bench: setup egl
 	$(PY) benchmarks/bench_contact_settings.py
 	$(PY) benchmarks/bench_detector.py
 	$(PY) benchmarks/bench_profiles.py
+	$(PY) benchmarks/bench_laws.py
 
 # ruff over all the Python; mypy over the packages that are typed so far (add a folder here, e.g.
 # agvsim/perception, once `mypy` passes on it). Either fails the target on any error.

@@ -271,6 +271,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_options(bud)
     bud.set_defaults(func=commands.cmd_budget)
 
+    bench = sub.add_parser(
+        "benchmark-laws",
+        help="tune every built-in steering law alike, compare them on every world "
+        "(docs/controllers.md)",
+    )
+    bench.add_argument("--out", default="runs/benchmark_laws", help="studies and rows.json")
+    bench.add_argument("--page", help="the Markdown page to write (its '## Reading' is kept)")
+    bench.add_argument("--trials", type=int, default=24, help="Optuna trials per law")
+    bench.add_argument("--seeds", type=int, default=5, help="seeds per law and world")
+    bench.add_argument("--workers", type=int, default=2, help="runs in parallel")
+    bench.set_defaults(func=commands.cmd_benchmark_laws)
+
     rep = sub.add_parser(
         "replay",
         help="run the on-board computer open loop on a ROS 2 bag's images and odometry "

@@ -24,7 +24,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``agvsim run``: one scenario to its end, its files in ``--out``."""
     from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
     from agvsim.scenario import Override, load_scenario
-    from agvsim.tools.runner import RUN_MARKER_FILES, run_scenario, write_run_files
+    from agvsim.tools.runner import RUN_MARKER_FILES, law_failed, run_scenario, write_run_files
 
     overrides = list(args.overrides)
     if args.seed is not None:
@@ -87,6 +87,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"(whole run; after 5 s {'-' if after is None else f'{after:.4f} m'}), "
         f"real-time factor {s['real_time_factor']:.1f}"
     )
+    if law_failed(s):
+        return 1  # the files hold the run up to the tick the law failed: it is incomplete
     if no_viewer:
         return 1  # said before the run: the viewer asked for was not there
     lost = [r.unreachable for r in recorders if r.unreachable]
@@ -242,18 +244,32 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     """``agvsim analyze``: margins, closed-loop poles and a K1 × K2 stability map."""
     from agvsim.outputs import atomic_output_dir, check_output_dir, replaced_note
     from agvsim.scenario import load_scenario
-    from agvsim.tools.analyze import ANALYSIS_MARKER_FILES, lateral_model, report_text, write_map
+    from agvsim.tools.analyze import (
+        ANALYSIS_MARKER_FILES,
+        check_linearised,
+        lateral_model,
+        report_text,
+        write_lqr_map,
+        write_map,
+    )
 
     scenario = load_scenario(args.scenario, args.overrides)
+    check_linearised(scenario, args.scenario)
     out = Path(args.out) if args.out else _default_out(args.scenario, "_analysis")
     replaced = check_output_dir(out, ANALYSIS_MARKER_FILES, "analyze")
     model = lateral_model(scenario, compensated=not args.uncompensated)
     text = report_text(scenario, model)
     print(text)
+    lqr = scenario.control.law == "lqr"
+    name = "q_map.png" if lqr else "k1_k2_map.png"
     with atomic_output_dir(out, ANALYSIS_MARKER_FILES, "analyze") as tmp:
         (tmp / "report.txt").write_text(text + "\n", encoding="utf-8")
-        write_map(scenario, model, tmp / "k1_k2_map.png", progress=sys.stderr.isatty())
-    print(f"K1 x K2 map: {out / 'k1_k2_map.png'}{replaced_note(replaced)}")
+        if lqr:
+            write_lqr_map(scenario, model, tmp / name)
+        else:
+            write_map(scenario, model, tmp / name, progress=sys.stderr.isatty())
+    what = "LQR q_cross x q_heading map" if lqr else "K1 x K2 map"
+    print(f"{what}: {out / name}{replaced_note(replaced)}")
     return 0
 
 
@@ -361,6 +377,31 @@ def cmd_tune(args: argparse.Namespace) -> int:
         metric=args.metric,
     )
     print(best_gains_text(result))
+    return 0
+
+
+def cmd_benchmark_laws(args: argparse.Namespace) -> int:
+    """``agvsim benchmark-laws``: the built-in steering laws tuned alike and compared."""
+    from agvsim.tools.law_benchmark import run_benchmark
+
+    for name in ("trials", "seeds", "workers"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name}", f"--{name}", "must be at least 1")
+    command = " ".join(
+        ["agvsim benchmark-laws", f"--trials {args.trials}", f"--seeds {args.seeds}"]
+        + [f"--workers {args.workers}", f"--out {args.out}"]
+        + ([f"--page {args.page}"] if args.page else [])
+    )
+    rows = run_benchmark(
+        Path(args.out),
+        trials=args.trials,
+        seeds=args.seeds,
+        workers=args.workers,
+        page=Path(args.page) if args.page else None,
+        command=command,
+    )
+    done = sum(r["completed"] for r in rows)
+    print(f"{args.out}/rows.json: {len(rows)} runs, {done} completed")
     return 0
 
 

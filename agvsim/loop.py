@@ -374,6 +374,10 @@ class Loop:
         """Sets the navigator's K1 and K2 from the next tick on."""
         self.onboard.set_gains(k1, k2)
 
+    def set_law_params(self, values: dict[str, float]) -> None:
+        """Sets the steering law's parameters by name from the next tick on."""
+        self.onboard.set_law_params(values)
+
     def mujoco_warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name."""
         return self.plant.warnings()

@@ -238,7 +238,9 @@ class OnboardComputer:
             command, status = self._schedule.command(t), "manual"
         else:
             front = ranges[: len(names.FRONT_RANGE_SENSORS)]
-            command = self._navigator.command(t, estimate, front, localised=not lost)
+            command = self._navigator.command(
+                t, estimate, front, localised=not lost, covariance=self.covariance()
+            )
             status = self._navigator.status
         return Decision(command, cast(Status, status), estimate, n_beacons, fix_age)
 
@@ -253,6 +255,16 @@ class OnboardComputer:
         if self._navigator is None:
             raise ValueError("no navigator on board (manual mode): no gains to set")
         self._navigator.pid.k1, self._navigator.pid.k2 = float(k1), float(k2)
+
+    def set_law_params(self, values: dict[str, float]) -> None:
+        """Sets the steering law's parameters by name (the law keeps its state).
+
+        Raises:
+            ValueError: without a navigator (manual mode), or a name the law does not have.
+        """
+        if self._navigator is None:
+            raise ValueError("no navigator on board (manual mode): no law to set")
+        self._navigator.set_law_params(values)
 
     @property
     def pid_terms(self) -> PidTerms | None:

@@ -153,3 +153,61 @@ def time_constant_s(report: LoopReport, period_s: float) -> float:
     mags = np.abs(report.poles)
     slowest = float(np.max(mags[mags > 1e-12])) if np.any(mags > 1e-12) else 0.0
     return -period_s / math.log(slowest) if 0 < slowest < 1 else 0.0
+
+
+# --- the LQR -------------------------------------------------------------------------------------
+
+
+def _plant_states(model: LateralModel) -> ct.StateSpace:
+    """The discrete lateral plant from u to (r, θ), the measurement delay at its input."""
+    v, b, tau = model.speed_mps, model.gauge_m, model.motor_tau_s
+    if tau > 0:
+        a = np.array([[0.0, v, 0.0], [0.0, 0.0, 2.0 / b], [0.0, 0.0, -1.0 / tau]])
+        bu = np.array([[0.0], [0.0], [1.0 / tau]])
+        c = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    else:
+        a = np.array([[0.0, v], [0.0, 0.0]])
+        bu = np.array([[0.0], [2.0 / b]])
+        c = np.eye(2)
+    sysd = ct.sample_system(ct.ss(a, bu, c, np.zeros((2, 1))), model.period_s, method="zoh")
+    if model.delay_ticks > 0:
+        # In a loop with one input the delay may sit at the input: the loop's poles are the same.
+        delay = ct.tf([1.0], [1.0] + [0.0] * model.delay_ticks, model.period_s)
+        sysd = sysd * ct.ss(delay)
+    return sysd
+
+
+def lqr_controller(gain: np.ndarray, period_s: float) -> ct.StateSpace:
+    """The LQR law (:class:`agvsim.control.laws.Lqr`) as a system from (r, θ) to u.
+
+    Its states are the delay line of the commands it sent: u(k) = −K_y·(r, θ) − K_z·z(k), and
+    z shifts by one each tick, taking u(k).
+    """
+    k = np.asarray(gain, dtype=np.float64).reshape(1, -1)
+    ky, kz = k[:, :2], k[:, 2:]
+    d = kz.shape[1]
+    if d == 0:  # a static gain (a state that stays 0 keeps python-control's shapes)
+        return ct.ss(np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((1, 1)), -ky, period_s)
+    shift = np.eye(d, k=1)
+    last = np.zeros((d, 1))
+    last[-1, 0] = 1.0
+    return ct.ss(shift - last @ kz, -last @ ky, -kz, -ky, period_s)
+
+
+def analyse_lqr(model: LateralModel, gain: np.ndarray) -> LoopReport:
+    """Margins (at the plant's input) and closed-loop poles of the LQR on the lateral plant."""
+    p = _plant_states(model)
+    c = lqr_controller(gain, model.period_s)
+    poles = np.asarray(ct.poles(ct.feedback(p, c, sign=1)), dtype=complex)
+    stable = bool(np.all(np.abs(poles) < 1.0 - 1e-9))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="stability_margins", category=UserWarning)
+        gm, pm, _, wcp = ct.margin(-(c * p))  # the loop broken at u, negative feedback
+    return LoopReport(
+        gain_margin=float(gm),
+        phase_margin_deg=float(pm),
+        gain_crossover_rps=float(wcp),
+        poles=poles,
+        stable=stable,
+        damping=_min_damping(poles, model.period_s),
+    )

@@ -1,9 +1,12 @@
 """Navigation along the planned path: the on-board computer's side of the loop.
 
-From the pose estimate the navigator follows the current path segment with the incremental PID;
-it slows down before a corner, turns on the spot to the next segment (tracks can), and stops at
-the end of the path. On top: the operator's buttons (semi-automatic mode: stop, resume, speed)
-and the protective stop on the range sensors, which resumes once the way is clear.
+From the pose estimate the navigator follows the current path segment with a steering law
+(:mod:`agvsim.control.laws`; the paper's incremental PID unless the scenario names another); it
+slows down before a corner, turns on the spot to the next segment (tracks can), and stops at the
+end of the path. On top: the operator's buttons (semi-automatic mode: stop, resume, speed) and
+the protective stop on the range sensors, which resumes once the way is clear. The law decides
+the steering u while following; the navigator clamps it to the room the track-speed limit and
+the turn bound leave, and sends left = V − u, right = V + u (eq. 9).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agvsim.control.laws import LawInput, SteeringLaw
 from agvsim.control.path import Polyline
 from agvsim.control.pid import IncrementalGains, IncrementalPid
 
@@ -38,6 +42,8 @@ class NavigatorSettings:
             saturating the PID into a spot turn. None: the paper's controller, limited by the
             track speeds alone.
         gauge_m: the odometry's effective gauge, to turn the rate into a track-speed difference.
+        delay_s: a frame's result reaches the controller this long after its exposure (for the
+            law's input).
     """
 
     base_speed_mps: float
@@ -53,6 +59,7 @@ class NavigatorSettings:
     control_period_s: float = 0.04
     max_turn_rate_rps: float | None = None
     gauge_m: float = 1.9
+    delay_s: float = 0.0
 
     @property
     def steer_limit_mps(self) -> float:
@@ -60,6 +67,39 @@ class NavigatorSettings:
         if self.max_turn_rate_rps is None:
             return math.inf
         return 0.5 * self.max_turn_rate_rps * self.gauge_m
+
+
+@dataclass(frozen=True)
+class SteeringTerms:
+    """A law's steering after a tick, in the shape of the PID's terms (for observers and envs).
+
+    Attributes:
+        u: the law's steering before the clamp (m/s).
+        e1, e2: 0 (the PID's error history; other laws have none).
+        k1, k2: NaN (the PID's gains).
+        saturated: whether u exceeded the room the limits left.
+    """
+
+    u: float
+    e1: float
+    e2: float
+    k1: float
+    k2: float
+    saturated: bool
+
+
+class LawError(RuntimeError):
+    """The steering law raised, or gave a steering that is not a finite number.
+
+    Args:
+        t_s: simulated time of the tick.
+        cause: what went wrong.
+    """
+
+    def __init__(self, t_s: float, cause: str) -> None:
+        self.t_s = t_s
+        self.cause = cause
+        super().__init__(f"at t = {t_s:.2f} s: {cause}")
 
 
 @dataclass(frozen=True)
@@ -78,12 +118,14 @@ _CREEP_MPS = 0.05
 
 
 class Navigator:
-    """Path following with the incremental PID, corners, goal, operator and protective stop.
+    """Path following with a steering law, corners, goal, operator and protective stop.
 
     Args:
         path: the planned path.
         settings: navigation settings.
         operator: scheduled operator actions (semi-automatic mode), in time order.
+        law: the steering law (:class:`agvsim.control.laws.SteeringLaw`); None: the incremental
+            PID of ``settings``.
     """
 
     def __init__(
@@ -91,17 +133,22 @@ class Navigator:
         path: Polyline,
         settings: NavigatorSettings,
         operator: list[OperatorAction] | None = None,
+        law: SteeringLaw | None = None,
     ) -> None:
         self.path = path
         self.settings = settings
         self.operator = list(operator or [])
-        self.pid = IncrementalPid(
-            settings.gains,
-            settings.k1,
-            settings.k2,
-            settings.track_speed_limit_mps,
-            settings.steer_limit_mps,
-        )
+        if law is None:
+            law = IncrementalPid(
+                settings.gains,
+                settings.k1,
+                settings.k2,
+                settings.track_speed_limit_mps,
+                settings.steer_limit_mps,
+            )
+        self.law = law
+        self._u = 0.0
+        self._saturated = False
         self.segment = 0
         self.turning = False
         self.goal_reached = False
@@ -111,6 +158,24 @@ class Navigator:
         self._clear_since: float | None = None
         self._next_op = 0
         self.status = "start"
+
+    @property
+    def pid(self) -> IncrementalPid | SteeringTerms:
+        """The incremental PID when it is the law (its gains settable), else the law's steering."""
+        if isinstance(self.law, IncrementalPid):
+            return self.law
+        return SteeringTerms(self._u, 0.0, 0.0, math.nan, math.nan, self._saturated)
+
+    def set_law_params(self, values: dict[str, float]) -> None:
+        """Sets the law's parameters by name from the next tick on (the law keeps its state).
+
+        Raises:
+            ValueError: a name the law has no attribute of.
+        """
+        for name, value in values.items():
+            if not hasattr(self.law, name):
+                raise ValueError(f"the steering law {type(self.law).__name__} has no {name!r}")
+            setattr(self.law, name, float(value))
 
     def _errors(self, pose: np.ndarray, i: int) -> tuple[float, float, float]:
         """(along, cross-track, heading error) of the pose against segment ``i``."""
@@ -156,6 +221,7 @@ class Navigator:
         front_ranges: np.ndarray,
         *,
         localised: bool = True,
+        covariance: np.ndarray | None = None,
     ) -> tuple[float, float]:
         """Track-speed commands for this tick.
 
@@ -165,9 +231,13 @@ class Navigator:
             front_ranges: readings of the forward-looking range sensors (m, inf = clear).
             localised: False while vision fixes have stopped arriving for too long: the AGV
                 stops (status ``localisation_lost``) until they return.
+            covariance: (3, 3) covariance of perception's latest estimate, for the law.
 
         Returns:
             (left, right) in m/s.
+
+        Raises:
+            LawError: the law raised, or its steering is not a finite number.
         """
         s = self.settings
         self._apply_operator(t)
@@ -183,7 +253,7 @@ class Navigator:
         ):
             if active:
                 self.status = reason
-                self.pid.reset()
+                self.law.reset()
                 return 0.0, 0.0
         assert pose is not None
         if self.turning:
@@ -192,7 +262,7 @@ class Navigator:
             if abs(h_next) <= _ALIGNED_RAD:
                 self.turning = False
                 self.segment += 1
-                self.pid.reset()
+                self.law.reset()
             else:
                 self.status = "turning"
                 u = -math.copysign(min(s.turn_speed_mps, 2.0 * abs(h_next) + 0.03), h_next)
@@ -217,4 +287,30 @@ class Navigator:
             # Plan to arrive at the corner (or the goal) at creeping speed.
             speed = min(speed, max(_CREEP_MPS, math.sqrt(2.0 * s.approach_decel_mps2 * remaining)))
         self.status = "following"
-        return self.pid.update(heading, cross, speed)
+        # Both V − u and V + u within ±limit, and |u| within the steering limit.
+        room = min(max(s.track_speed_limit_mps - abs(speed), 0.0), s.steer_limit_mps)
+        x = LawInput(
+            t_s=t,
+            pose=np.array(pose, dtype=np.float64),  # a copy: the law cannot move the estimate
+            covariance=covariance,
+            path=self.path,
+            segment=self.segment,
+            along_m=along,
+            cross_track_m=cross,
+            heading_err_rad=heading,
+            speed_mps=speed,
+            base_speed_mps=self.speed,
+            control_period_s=s.control_period_s,
+            delay_s=s.delay_s,
+            gauge_m=s.gauge_m,
+            steer_room_mps=room,
+        )
+        try:
+            u = float(self.law.steer(x))
+        except Exception as e:  # a user's law can raise anything: the run ends cleanly
+            raise LawError(t, f"{type(e).__name__}: {e}") from e
+        if not math.isfinite(u):
+            raise LawError(t, f"the steering is {u}")
+        out = min(max(u, -room), room)
+        self._u, self._saturated = u, abs(u) > room
+        return speed - out, speed + out  # eq. 9

@@ -33,6 +33,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from agvsim.control.laws import LawInput
 
 
 @dataclass(frozen=True)
@@ -105,17 +109,25 @@ class IncrementalPid:
         Returns:
             (left, right) track-speed commands.
         """
+        # Both V − u and V + u within ±limit, and |u| within the steering limit.
+        room = min(max(self.limit - abs(speed_mps), 0.0), self.steer_limit)
+        out = self.step(heading_err_rad, cross_track_m, room)
+        return speed_mps - out, speed_mps + out  # eq. 9
+
+    def steer(self, x: LawInput) -> float:
+        """The steering law's tick (:class:`agvsim.control.laws.SteeringLaw`): u of eq. 9."""
+        return self.step(x.heading_err_rad, x.cross_track_m, x.steer_room_mps)
+
+    def step(self, heading_err_rad: float, cross_track_m: float, room: float) -> float:
+        """Eq. 7-8 with conditional integration; returns u(k) clamped to ±``room``."""
         g = self.gains
         e = self.error(heading_err_rad, cross_track_m)
         du = g.a * e + g.b * self.e1 + g.c * self.e2  # eq. 8
         self.e2, self.e1 = self.e1, e
-        # Both V − u and V + u within ±limit, and |u| within the steering limit.
-        room = min(max(self.limit - abs(speed_mps), 0.0), self.steer_limit)
         du_integral = (g.a + g.b + g.c) * e  # the Ki·e(k) part of Δu(k)
         u = self.u + du  # eq. 7: u(k) = u(k−1) + Δu(k)
         if abs(u) > room and du_integral * u > 0:
             u -= du_integral  # conditional integration: no windup while saturated
         self.u = u
         self.saturated = abs(u) > room
-        out = min(max(u, -room), room)
-        return speed_mps - out, speed_mps + out  # eq. 9
+        return min(max(u, -room), room)

@@ -21,7 +21,25 @@ from agvsim.envs.common import END_REASONS, LoopEnv, reseed, seed_from
 from agvsim.loop import Loop, Tick
 from agvsim.metrics import max_abs, rms
 from agvsim.run_batch import RunBatch
-from agvsim.scenario import Scenario
+from agvsim.scenario import TUNABLE, Scenario
+
+
+def _tuned(law: str | None) -> list[tuple[str, float, float]] | None:
+    """The tunable parameters of ``law`` (None: the PID's K1 and K2, as before ``law=``)."""
+    if law is None or law == "incremental_pid":
+        return None
+    if law not in TUNABLE:
+        raise ValueError(f"law must be one of {', '.join(TUNABLE)}, not {law!r}")
+    return TUNABLE[law]
+
+
+def apply_action(loop: Loop, law: str | None, values: np.ndarray) -> None:
+    """Sets the navigator's gains (the PID) or its law's tunable parameters from an action."""
+    tuned = _tuned(law)
+    if tuned is None:
+        loop.set_gains(float(values[0]), float(values[1]))
+        return
+    loop.set_law_params({name: float(v) for (name, _, _), v in zip(tuned, values, strict=True)})
 
 
 class GainTuningEnv(LoopEnv):
@@ -29,7 +47,8 @@ class GainTuningEnv(LoopEnv):
 
     The incremental PID navigates as in ``agvsim run``; the action sets its K1 and K2 for the next
     segment (``segment_s`` simulated seconds, default 2 s), and the observation is that segment's
-    tracking statistics. An episode is one run of the scenario.
+    tracking statistics. An episode is one run of the scenario. With ``law=`` another built-in
+    steering law navigates (docs/controllers.md), and the action sets its two tunable parameters.
 
     ## Action space
 
@@ -37,6 +56,14 @@ class GainTuningEnv(LoopEnv):
     |---|---|---|---|
     | 0 | K1, weight of the angle error | [0, ``k1_max``] (20) | 1/rad |
     | 1 | K2, weight of the position error | [0, ``k2_max``] (40) | 1/m |
+
+    With ``law=`` (``control.law_params``; the ranges of ``agvsim.scenario.TUNABLE``):
+
+    | law | index 0 | index 1 |
+    |---|---|---|
+    | ``pure_pursuit`` | ``lookahead_m`` [0.2, 3] m | ``lookahead_gain_s`` [0, 3] s |
+    | ``stanley`` | ``k_per_s`` [0.1, 10] 1/s | ``wheelbase_m`` [0.2, 3] m |
+    | ``lqr`` | ``q_cross`` [0.5, 500] 1/m² | ``q_heading`` [0, 50] 1/rad² |
 
     ## Observation space (float32, ground truth of the segment)
 
@@ -65,7 +92,9 @@ class GainTuningEnv(LoopEnv):
     ## Arguments
 
     ``scenario``, ``overrides``, ``sensor``, ``render_mode`` as for ``Corridor-v0``;
-    ``segment_s``; ``effort_weight``; ``k1_max``, ``k2_max``; ``randomisation`` (fields replacing
+    ``segment_s``; ``effort_weight``; ``k1_max``, ``k2_max``; ``law`` (``incremental_pid``,
+    ``pure_pursuit``, ``stanley`` or ``lqr``; None: the scenario's ``control.law``, a built-in
+    one); ``randomisation`` (fields replacing
     the scenario's ``randomisation`` section; default: the scenario's own), drawn per episode from
     the env's generator.
 
@@ -87,15 +116,29 @@ class GainTuningEnv(LoopEnv):
         k2_max: float = 40.0,
         render_mode: str | None = None,
         randomisation: dict[str, Any] | None = None,
+        law: str | None = None,
     ) -> None:
+        _tuned(law)  # an unknown law is refused before the scenario loads
+        if law is not None and isinstance(scenario, Scenario):
+            control = scenario.control.model_copy(update={"law": law, "law_params": {}})
+            scenario = scenario.model_copy(update={"control": control})
+        elif law is not None:
+            overrides = [*(overrides or []), f"control.law={law}"]
         super().__init__(scenario, overrides, sensor, render_mode, randomisation)
+        if law is None and self.scenario.control.law != "incremental_pid":
+            law = self.scenario.control.law  # the scenario's law: its parameters are the action
+            if law not in TUNABLE:
+                raise ValueError(f"gain tuning acts on a built-in law's parameters, not {law!r}")
+        self.law = law
+        tuned = _tuned(law)
         if self.scenario.mode == "manual":
             raise ValueError("gain tuning needs mode automatic or semi_automatic")
         self.ticks_per_step = max(1, round(segment_s / self.scenario.timing.control_period_s))
         self.effort_weight = effort_weight
-        self.action_space = spaces.Box(
-            np.array([0.0, 0.0], np.float32), np.array([k1_max, k2_max], np.float32)
-        )
+        low, high = [0.0, 0.0], [k1_max, k2_max]
+        if tuned is not None:
+            low, high = [t[1] for t in tuned], [t[2] for t in tuned]
+        self.action_space = spaces.Box(np.array(low, np.float32), np.array(high, np.float32))
         self.observation_space = spaces.Box(
             np.array([0, 0, 0, -50, -math.pi, -5], np.float32),
             np.array([50, 50, math.pi, 50, math.pi, 5], np.float32),
@@ -117,12 +160,12 @@ class GainTuningEnv(LoopEnv):
         return self._segment(ticks), {"reward_terms": {}, "t_s": ticks[-1].state.t_s}
 
     def step(self, action):
-        """Runs one segment with gains (K1, K2) = action."""
+        """Runs one segment with gains (K1, K2) = action (or the law's two parameters)."""
         assert self.loop is not None, "call reset() first"
         k1, k2 = np.clip(
             np.asarray(action, np.float64), self.action_space.low, self.action_space.high
         )
-        self.loop.set_gains(float(k1), float(k2))
+        apply_action(self.loop, self.law, np.array([k1, k2]))
         ticks, du = [], []
         terminated, truncated, reason = False, False, None
         u0 = self._last.pid.u
@@ -173,6 +216,7 @@ class GainTuningVectorEnv(VectorEnv):
         num_envs: N.
         scenario, overrides, sensor, segment_s, effort_weight, k1_max, k2_max, randomisation: as
             for :class:`GainTuningEnv` (no rendering).
+        law: as for :class:`GainTuningEnv`.
         render_mode: None only.
         physics_threads: threads stepping the physics (None: one per core this process may use).
     """
@@ -196,6 +240,7 @@ class GainTuningVectorEnv(VectorEnv):
         render_mode: str | None = None,
         randomisation: dict[str, Any] | None = None,
         physics_threads: int | None = None,
+        law: str | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, not {num_envs}")
@@ -211,6 +256,7 @@ class GainTuningVectorEnv(VectorEnv):
             k1_max=k1_max,
             k2_max=k2_max,
             randomisation=randomisation,
+            law=law,
         )
         self.num_envs = num_envs
         self.render_mode = None
@@ -302,7 +348,7 @@ class GainTuningVectorEnv(VectorEnv):
         stepping = [i for i in range(n) if not self._autoreset[i]]
         u0: dict[int, float] = {}
         for i in stepping:
-            self._batch.loops[i].set_gains(float(gains[i, 0]), float(gains[i, 1]))
+            apply_action(self._batch.loops[i], self.env.law, gains[i])
             last = self._last[i]
             assert last is not None and last.pid is not None
             u0[i] = last.pid.u

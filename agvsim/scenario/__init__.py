@@ -52,9 +52,12 @@ from agvsim.scenario.objects import (
     make_navigator,
     manual_schedule,
     planned_path,
+    steering_law,
     true_lens,
 )
 from agvsim.scenario.onboard_sections import (
+    BUILTIN_LAWS,
+    TUNABLE,
     AnalyticSensorConfig,
     CalibratedMount,
     ControlConfig,
@@ -110,6 +113,7 @@ __all__ = [
     "AGV_HALF_WIDTH_M",
     "AGV_HEIGHT_M",
     "BEACON_THICKNESS_M",
+    "BUILTIN_LAWS",
     "COLOUR_NAMES",
     "ESTIMATE_JUMP_YAW_DEG",
     "FAULT_KINDS",
@@ -118,6 +122,7 @@ __all__ = [
     "MAST_INERTIA_KGM2",
     "MAX_BASE_DEPTH",
     "MIN_SIZE_M",
+    "TUNABLE",
     "AgvConfig",
     "AnalyticSensorConfig",
     "BeaconColour",
@@ -177,5 +182,6 @@ __all__ = [
     "read_yaml",
     "resolve_scenario_path",
     "scenario_from_mapping",
+    "steering_law",
     "true_lens",
 ]

@@ -16,7 +16,13 @@ from agvsim.scenario.base import (
     BEACON_THICKNESS_M,
     FAULT_SPECS,
 )
-from agvsim.scenario.objects import camera_lens, landmark_layout, planned_path, true_lens
+from agvsim.scenario.objects import (
+    camera_lens,
+    landmark_layout,
+    planned_path,
+    steering_law,
+    true_lens,
+)
 from agvsim.scenario.reality_sections import MAST_INERTIA_KGM2
 from agvsim.scenario.run_sections import _SPAN_BOUNDS
 from agvsim.scenario.schema import Scenario
@@ -85,6 +91,7 @@ def check_consistency(scenario: Scenario, source: str) -> None:
     check_appearance(sc.appearance, source)
     _check_reality(sc, source, step)
     _check_camera(sc, source)
+    steering_law(sc.control, source)  # a law that cannot be built is bad input
 
 
 def _inside(c: CorridorConfig, x: float, y: float, margin: float = 0.0) -> bool:

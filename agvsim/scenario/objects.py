@@ -8,21 +8,26 @@ mount): :func:`agvsim.perception_setup.build_perception` builds it from these.
 
 from __future__ import annotations
 
+import importlib
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from pydantic import ValidationError
 
+from agvsim.control.laws import Lqr, PurePursuit, Stanley, SteeringLaw
 from agvsim.control.manual import ManualSchedule
 from agvsim.control.navigator import Navigator, NavigatorSettings, OperatorAction
 from agvsim.control.path import Polyline
 from agvsim.control.pid import IncrementalGains
+from agvsim.errors import InputError
 from agvsim.perception.lens import Lens, make_lens
 from agvsim.records import InstalledBeacon
 from agvsim.scenario.base import BEACON_THICKNESS_M
+from agvsim.scenario.onboard_sections import BUILTIN_LAWS
 
 if TYPE_CHECKING:
-    from agvsim.scenario.onboard_sections import PidGains
+    from agvsim.scenario.onboard_sections import ControlConfig, PidGains
     from agvsim.scenario.schema import Scenario
     from agvsim.scenario.world_sections import CameraConfig
 
@@ -114,6 +119,85 @@ def incremental_gains(pid: PidGains) -> IncrementalGains:
     return IncrementalGains.from_pid(pid.kp, pid.ki, pid.kd)
 
 
+_BUILTIN_CLASSES: dict[str, type] = {
+    "pure_pursuit": PurePursuit,
+    "stanley": Stanley,
+    "lqr": Lqr,
+}
+
+
+def steering_law(control: ControlConfig, source: str = "scenario") -> SteeringLaw | None:
+    """The steering law ``control.law`` names, built with ``control.law_params``.
+
+    Args:
+        control: the scenario's control section.
+        source: the scenario's file name, for error messages.
+
+    Returns:
+        The law; None for ``incremental_pid`` (the navigator builds it from K1, K2 and pid).
+
+    Raises:
+        InputError: naming ``control.law`` (a user law that cannot be imported, a missing class,
+            not a law) or the parameter (``control.law_params.<name>``) the law refuses.
+    """
+    name, params = control.law, dict(control.law_params)
+    if name in BUILTIN_LAWS:
+        section = BUILTIN_LAWS[name]
+        if section is None:
+            if params:
+                raise InputError(
+                    source,
+                    f"control.law_params.{next(iter(params))}",
+                    "unknown key: incremental_pid takes its gains from control.K1, control.K2 "
+                    "and control.pid",
+                )
+            return None
+        try:
+            values = section.model_validate(params)
+        except ValidationError as e:
+            raise _refused(source, name, e) from None
+        return _BUILTIN_CLASSES[name](**values.model_dump())
+    return _user_law(name, params, source)
+
+
+def _refused(source: str, law: str, error: ValidationError) -> InputError:
+    """The first of ``error``'s complaints, naming its ``control.law_params`` field."""
+    err = error.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"])
+    field = "control.law_params" + (f".{loc}" if loc else "")
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = f"unknown key: {law} does not take it"
+    return InputError(source, field, msg)
+
+
+def _user_law(spec: str, params: dict[str, Any], source: str) -> SteeringLaw:
+    """``package.module:Class`` from the Python path, constructed with ``params``."""
+    module_name, _, class_name = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as e:  # ImportError, or whatever the user's module raises on import
+        raise InputError(
+            source, "control.law", f"cannot import {module_name!r}: {type(e).__name__}: {e}"
+        ) from None
+    cls = getattr(module, class_name, None)
+    if not isinstance(cls, type):
+        raise InputError(
+            source, "control.law", f"module {module_name!r} has no class {class_name!r}"
+        )
+    if not (callable(getattr(cls, "steer", None)) and callable(getattr(cls, "reset", None))):
+        raise InputError(
+            source, "control.law", f"{spec} is not a steering law: it needs reset() and steer(x)"
+        )
+    try:
+        law = cls(params)
+    except ValidationError as e:
+        raise _refused(source, spec, e) from None
+    except (ValueError, TypeError, KeyError) as e:
+        raise InputError(source, "control.law_params", f"{spec} refuses them: {e}") from None
+    return law
+
+
 def make_navigator(scenario: Scenario) -> Navigator:
     """The navigator the scenario's control section describes (operator actions when semi)."""
     if scenario.perception.effective_gauge_m == "auto":
@@ -135,6 +219,7 @@ def make_navigator(scenario: Scenario) -> Navigator:
         control_period_s=scenario.timing.control_period_s,
         max_turn_rate_rps=rate,
         gauge_m=scenario.perception.effective_gauge_m,
+        delay_s=delivery_delay_s(scenario),
     )
     operator = []
     if scenario.mode == "semi_automatic":
@@ -142,7 +227,18 @@ def make_navigator(scenario: Scenario) -> Navigator:
             OperatorAction(op.t_s, op.action, op.speed_mps)
             for op in scenario.semi_automatic.commands
         ]
-    return Navigator(planned_path(scenario), settings, operator)
+    law = steering_law(c)
+    return Navigator(planned_path(scenario), settings, operator, law)
+
+
+def delivery_delay_s(scenario: Scenario) -> float:
+    """How long after its exposure a frame's result reaches the controller (s).
+
+    The perception latency plus the serial delay: :attr:`agvsim.run_plan.RunPlan.delivery_delay_s`
+    for a run without link faults.
+    """
+    t = scenario.timing
+    return t.perception_latency_frames * scenario.camera_period_s + t.serial_delay_s
 
 
 def manual_schedule(scenario: Scenario) -> ManualSchedule:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, Literal
 
 from pydantic import (
     Discriminator,
     Field,
     Tag,
+    field_validator,
 )
 
 from agvsim.scenario.base import Section
@@ -140,9 +142,89 @@ class PidGains(Section):
     )
 
 
+class PurePursuitParams(Section):
+    """``control.law: pure_pursuit`` (Coulter 1992): steer along the arc through a goal point."""
+
+    lookahead_m: float = Field(
+        1.0, gt=0.0, le=20.0, description="Look-ahead distance L at standstill (m)."
+    )
+    lookahead_gain_s: float = Field(
+        0.0,
+        ge=0.0,
+        le=20.0,
+        description="Speed scaling of the look-ahead: L = lookahead_m + "
+        "this·V (s); 0: a fixed look-ahead.",
+    )
+
+
+class StanleyParams(Section):
+    """``control.law: stanley`` (Hoffmann et al. 2007): δ = −(θ + atan(k·r / (V + ε)))."""
+
+    k_per_s: float = Field(1.0, gt=0.0, le=100.0, description="k, the cross-track gain (1/s).")
+    softening_mps: float = Field(
+        0.1, gt=0.0, le=5.0, description="ε, keeps the cross-track term finite at low speed."
+    )
+    heading_gain: float = Field(
+        1.0, gt=0.0, le=20.0, description="Weight of the heading term (1 in the paper)."
+    )
+    wheelbase_m: float = Field(
+        1.0, gt=0.05, le=20.0, description="Virtual wheelbase: yaw rate = V·tan δ / this (m)."
+    )
+    max_steer_deg: float = Field(
+        60.0, gt=0.0, le=85.0, description="Bound of the steering angle δ (deg)."
+    )
+
+
+class LqrParams(Section):
+    """``control.law: lqr``: discrete LQR on ṙ = V·θ, θ̇ = 2u/gauge, the frame delay as states."""
+
+    q_cross: float = Field(10.0, gt=0.0, le=1e6, description="Q's weight on r² (1/m²).")
+    q_heading: float = Field(1.0, ge=0.0, le=1e6, description="Q's weight on θ² (1/rad²).")
+    r_steer: float = Field(1.0, gt=0.0, le=1e6, description="R, the weight on u² (s²/m²).")
+    delay_ticks: int | None = Field(
+        None,
+        ge=0,
+        le=50,
+        description="Delay states d (control ticks); null: the run's frame delay (perception "
+        "latency plus serial delay) in ticks.",
+    )
+
+
+# The built-in laws and the sections that validate their control.law_params (None: none taken).
+BUILTIN_LAWS: dict[str, type[Section] | None] = {
+    "incremental_pid": None,
+    "pure_pursuit": PurePursuitParams,
+    "stanley": StanleyParams,
+    "lqr": LqrParams,
+}
+# Each built-in law's two tunable parameters and their search ranges (``agvsim benchmark-laws``
+# tunes them, ``GainTuning-v0(law=...)`` acts on them): (field, low, high), the field under
+# ``control`` for the PID and under ``control.law_params`` for the others.
+TUNABLE: dict[str, list[tuple[str, float, float]]] = {
+    "incremental_pid": [("K1", 0.0, 20.0), ("K2", 0.0, 40.0)],
+    "pure_pursuit": [("lookahead_m", 0.2, 3.0), ("lookahead_gain_s", 0.0, 3.0)],
+    "stanley": [("k_per_s", 0.1, 10.0), ("wheelbase_m", 0.2, 3.0)],
+    "lqr": [("q_cross", 0.5, 500.0), ("q_heading", 0.0, 50.0)],
+}
+USER_LAW_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$"
+
+
 class ControlConfig(Section):
     """Navigation control (paper §5.2, eq. 7-9): e = K1·θ + K2·r, left/right = V ∓ u."""
 
+    law: str = Field(
+        "incremental_pid",
+        description="The steering law: incremental_pid (the paper's, on K1, K2 and pid), "
+        "pure_pursuit, stanley, lqr, or a user law 'package.module:Class' found on the Python "
+        "path (docs/controllers.md).",
+    )
+    law_params: dict[str, Any] = Field(
+        default_factory=dict,
+        description="The law's parameters: pure_pursuit {lookahead_m, lookahead_gain_s}; "
+        "stanley {k_per_s, softening_mps, heading_gain, wheelbase_m, max_steer_deg}; lqr "
+        "{q_cross, q_heading, r_steer, delay_ticks}; a user law gets the mapping as it is. "
+        "incremental_pid takes none (its gains are K1, K2 and pid).",
+    )
     base_speed_mps: float = Field(0.6, ge=0.0, le=3.0, description="V, the straight-line speed.")
     K1: float = Field(6.0, ge=0.0, le=100.0, description="Weight of the angle error θ (per rad).")
     K2: float = Field(10.0, ge=0.0, le=100.0, description="Weight of the position error r (per m).")
@@ -178,6 +260,15 @@ class ControlConfig(Section):
         description="Protective stop when no vision fix has reached the controller for this "
         "long (odometry alone drifts); it resumes with the next fix.",
     )
+
+    @field_validator("law")
+    @classmethod
+    def _law_named(cls, value: str) -> str:
+        if value in BUILTIN_LAWS or re.match(USER_LAW_PATTERN, value):
+            return value
+        raise ValueError(
+            "expected one of: " + ", ".join(BUILTIN_LAWS) + ", or a user law 'package.module:Class'"
+        )
 
 
 # --- mode -----------------------------------------------------------------------------------------

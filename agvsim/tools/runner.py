@@ -19,6 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from agvsim.control.navigator import LawError
 from agvsim.errors import InputError
 from agvsim.loop import Loop, RunInfo, Tick
 from agvsim.metrics import (
@@ -130,8 +131,13 @@ def run_scenario(
     try:
         record = RunRecorder(scenario, loop, sensor, observers)
         with tqdm(total=loop.n_ticks, disable=not progress, unit="tick", desc=scenario.name) as bar:
-            while record.end is None:
-                record.add(loop.tick())
+            while record.end is None and record.failure is None:
+                try:
+                    tick = loop.tick()
+                except LawError as e:
+                    record.fail(e)
+                    break
+                record.add(tick)
                 if record.end is None:
                     bar.update(1)
             bar.total = bar.n  # a run that ends early (at the goal, say) ends its bar at 100 %
@@ -227,6 +233,10 @@ class _BatchRuns:
                         if r in errors:
                             raise errors[r]
                         self.records[i].add(ticks[r])
+                    except LawError as e:  # as in a single run: the ticks so far are its result
+                        self.records[i].fail(e)
+                        ended.append(i)
+                        continue
                     except Exception as e:
                         self.end(i, e)
                         continue
@@ -303,6 +313,8 @@ class RunRecorder:
         self.sensor = sensor
         self.log = ColumnLog(TRAJECTORY_COLUMNS)
         self.end: End | None = None
+        # Why the steering law ended the run (summary.json's terminated_reason), or None.
+        self.failure: str | None = None
         self._protective_stops = 0
         self._localisation_stops = 0
         self._previous_status = ""
@@ -351,6 +363,10 @@ class RunRecorder:
         self.end = tick.end
         self._k += 1
 
+    def fail(self, error: LawError) -> None:
+        """Ends the record at a tick whose steering law failed: the run is incomplete."""
+        self.failure = f"control.law {self.scenario.control.law} failed {error}"
+
     def close(self) -> None:
         """Closes the observers (once)."""
         watchers, self._watchers = self._watchers, []
@@ -361,7 +377,7 @@ class RunRecorder:
         """The run's result, its wall time ``wall`` seconds (after its last tick)."""
         loop, log, sensor, scenario = self.loop, self.log, self.sensor, self.scenario
         plan = loop.plan
-        reason = terminated_reason(self.end, log, scenario)
+        reason = self.failure or terminated_reason(self.end, log, scenario)
         sim_time = log.last("t")
         times = log.array("t")
         cross = log.array("cross_track_m")
@@ -427,6 +443,11 @@ class RunRecorder:
             frames=loop.stats.log,
             scenario=plan.scenario,
         )
+
+
+def law_failed(summary: dict[str, Any]) -> bool:
+    """Whether the run's steering law ended it (:meth:`RunRecorder.fail`): it is incomplete."""
+    return str(summary.get("terminated_reason") or "").startswith("control.law ")
 
 
 def terminated_reason(end: End | None, log: ColumnLog, scenario: Scenario) -> str | None:
