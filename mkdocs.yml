@@ -92,6 +92,7 @@ nav:
       - Fidelity and the error budget: fidelity.md
       - Robustness table: robustness.md
       - RL baseline result: rl_baseline.md
+      - Steering laws compared: controllers.md
       - Performance: performance.md
   - Reference:
       - Architecture: architecture.md
