@@ -1,8 +1,10 @@
 """The batched tick of ``Corridor-v0``: N loops' plants and on-board computers ticked together.
 
 :class:`BatchedTicks` ticks N envs of one world as a set of single runs: each env's own plant
-(faults, camera frame, analytic sensor with its own generator) and its own on-board computer,
-whose link, dead reckoning and EKF are rows of one on-board core
+(faults, camera frame, analytic sensor with its own generator; the cameras' poses all at once
+from :meth:`agvsim.plant.physics.PhysicsBatch.camera_poses`, so that no env's MjData is fetched
+for its frame: :meth:`agvsim.plant.sensing.AnalyticSensor.capture_at`) and its own on-board
+computer, whose link, dead reckoning and EKF are rows of one on-board core
 (:class:`agvsim.perception.onboard_core.OnboardCore`): the deliveries, the estimates carried
 to the tick and the odometry's prediction run over the N rows in one compiled call each; the
 frames go through each env's perception
@@ -118,6 +120,8 @@ class BatchedTicks:
         idx = np.flatnonzero(rows)
         s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
         states = {}
+        # Every camera's pose at once, MuJoCo's numbers (no env's MjData fetched for it).
+        cam_xpos, cam_xmat = self.plants.physics.camera_poses()
         for i in idx.tolist():
             plant, onboard = self.loops[i].plant, self.loops[i].onboard
             ti = float(t[i])
@@ -126,7 +130,7 @@ class BatchedTicks:
             states[i] = state = plant.truth()
             e = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
             s[i], cross[i], heading[i] = e.s_m, e.cross_track_m, e.heading_err_rad
-            capture, _ = plant.capture(ti, state.t_s)
+            capture, _ = plant.capture(ti, state.t_s, (cam_xmat[i], cam_xpos[i]))
             if capture is not None:
                 _, relocalised = onboard.perceive(
                     capture.measurement, plant.link_delay_s(state.t_s)

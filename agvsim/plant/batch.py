@@ -5,7 +5,7 @@ simulations as one :class:`~agvsim.plant.physics.PhysicsBatch` (the drives over 
 integration on MuJoCo's native threads, the encoders over N: :meth:`Simulation.step`'s sequence,
 bit for bit), each plant's drive link and odometry faults around it where it has them (the same
 calls as :meth:`~agvsim.plant.plant.Plant.step`). It gives what the batched on-board side needs
-as arrays: the ground-truth pose and the camera pose.
+as arrays: the ground-truth pose (the cameras' poses: :meth:`PhysicsBatch.camera_poses`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ import os
 import numpy as np
 
 from agvsim import constants as names
-from agvsim.plant.detector import CV_FROM_MJ
 from agvsim.plant.physics import PhysicsBatch
 from agvsim.plant.plant import Plant
 
@@ -100,11 +99,6 @@ class PlantBatch:
         w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
         yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))  # yaw_from_quat
         return np.stack([q[:, 0], q[:, 1], yaw], axis=1), q
-
-    def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3, 3) rotations of the cameras' OpenCV-style frames and (N, 3) lens centres."""
-        pos, mat = self.physics.camera_poses()
-        return mat.reshape(-1, 3, 3) @ CV_FROM_MJ, pos
 
     def close(self) -> None:
         """Hands each plant its state back and stops the threads."""

@@ -26,6 +26,7 @@ camera and ceiling) go out in one ``mj_multiRay``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -303,15 +304,19 @@ class TargetProjector:
         origin: np.ndarray,
         extra: np.ndarray | None = None,
         extra_geoms: np.ndarray | None = None,
+        current: Callable[[], mujoco.MjData] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Pixels of the beacons (and of extra targets) and which of them are imaged.
 
         Args:
-            data: the state (beacon geoms taken away by a fault count as not imaged).
+            data: the state (beacon geoms taken away by a fault count as not imaged); only its
+                world is read (the beacons, the obstacles, the fault bodies), not the AGV's.
             rot: (3, 3) rotation of the camera frame (OpenCV style) in the world.
             origin: (3,) lens centre in the world.
             extra: (E, 3) more targets after the beacons (the faces of a fault's distractors).
             extra_geoms: (E,) their geoms.
+            current: the state with the AGV's geoms where they are now, for the occlusion rays
+                (None: ``data`` is; an env of a physics batch fetches it only when a ray is cast).
 
         Returns:
             (N + E, 2) float64 pixels (NaN outside the field of view) and (N + E,) bool, imaged.
@@ -360,7 +365,8 @@ class TargetProjector:
             ray &= ok
             idx = np.flatnonzero(ray)
             if len(idx):
-                ok[idx[self.hidden(data, origin, pts[idx], geoms[idx])]] = False
+                now = data if current is None else current()
+                ok[idx[self.hidden(now, origin, pts[idx], geoms[idx])]] = False
         return uv, ok
 
 

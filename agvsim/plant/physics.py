@@ -250,11 +250,17 @@ class PhysicsBatch:
         """(N, 3) lens centres and (N, 9) rotations (MuJoCo's camera frame) of every env.
 
         As :func:`mujoco.mj_kinematics` and :func:`mujoco.mj_camlight` give them at the state
-        now (MuJoCo's own arithmetic, bit for bit: NumPy's differs in the last bit).
+        now (MuJoCo's own arithmetic, bit for bit: NumPy's differs in the last bit). The envs the
+        batch does not hold (not stale: fetched, or moved outside it since their last tick) give
+        their MjData's own, which may come from a model the rig has not mounted yet.
         """
-        if self._rig is not None:
-            return self._rig.poses(self.free_qpos())
         c = self._cam
+        if self._rig is not None:
+            pos, mat = self._rig.poses(self.free_qpos())
+            for i, s in enumerate(self.sims):
+                if not s.stale:
+                    pos[i], mat[i] = s._data.cam_xpos[c], s._data.cam_xmat[c]
+            return pos, mat
         pos, mat = np.zeros((self.n, 3)), np.zeros((self.n, 9))
         for i, s in enumerate(self.sims):  # the camera on a moving mast (the reality gap)
             d = s.data

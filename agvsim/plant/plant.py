@@ -111,12 +111,17 @@ class Plant:
         """The AGV's ground-truth state."""
         return self.sim.state()
 
-    def capture(self, t: float, exposure_s: float) -> tuple[Capture | None, bool]:
+    def capture(
+        self, t: float, exposure_s: float, camera: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[Capture | None, bool]:
         """The camera frame of the control tick at ``t``, when one is due.
 
         Args:
             t: the tick's time (the camera runs on the control clock).
             exposure_s: the simulated time of the exposure (for the faults in force).
+            camera: the camera's pose now, (9,) ``cam_xmat`` and (3,) ``cam_xpos``, when the
+                plant is an env of a physics batch that gives it (the analytic sensor then reads
+                the state only for occlusion rays: :meth:`AnalyticSensor.capture_at`).
 
         Returns:
             (capture, dropped): the capture (None when no frame is due or it was dropped) and
@@ -128,7 +133,11 @@ class Plant:
         conditions = self.faults.frame(exposure_s)
         if conditions.dropped:
             return None, True
-        capture = self.sensor.capture(self.sim.data, conditions)
+        sensor = self.sensor
+        if camera is not None and isinstance(sensor, AnalyticSensor):
+            capture = sensor.capture_at(self.sim, camera[0], camera[1], conditions)
+        else:
+            capture = sensor.capture(self.sim.data, conditions)
         return self.link.stamped(capture), False
 
     @property

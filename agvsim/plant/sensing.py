@@ -14,6 +14,8 @@ perception stack is built from what the AGV believes (``nominal``: :mod:`agvsim.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -27,6 +29,9 @@ from agvsim.plant.faults import FrameConditions
 from agvsim.plant.reality import image_formation_for
 from agvsim.records import Capture, InstalledBeacon, Measurement
 from agvsim.scenario import BEACON_THICKNESS_M, Scenario, camera_lens
+
+if TYPE_CHECKING:
+    from agvsim.plant.sim import Simulation
 
 SENSORS = ("rendered", "analytic")
 NO_FAULT = FrameConditions()
@@ -323,18 +328,32 @@ class AnalyticSensor:
             The candidates, in the order perception gets them (beacons by id, distractors, false
             positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
         """
-        cfg, rng, rec, lens = self.config, self.rng, self.recogniser, self.lens
         if data is not self._data:  # the camera's pose, as views into the state (live)
             self._data = data
             self._cam_xmat = data.cam_xmat[self._cam_id].reshape(3, 3)
             self._cam_xpos = data.cam_xpos[self._cam_id]
-        # camera_pose's numbers
-        rot, origin = self._cam_xmat @ CV_FROM_MJ, self._cam_xpos
+        return self._detect(self._cam_xmat, self._cam_xpos, data, None, conditions)
+
+    def _detect(
+        self,
+        cam_xmat: np.ndarray,
+        cam_xpos: np.ndarray,
+        data: mujoco.MjData,
+        current: Callable[[], mujoco.MjData] | None,
+        conditions: FrameConditions,
+    ) -> tuple[list[Candidate], list[list[float] | None]]:
+        """:meth:`detect` with the camera at ``cam_xmat`` ((3, 3), MuJoCo's frame), ``cam_xpos``.
+
+        ``data`` gives the world (beacons, fault bodies, obstacles), ``current`` the state now
+        for the occlusion rays (None: ``data`` is; :meth:`TargetProjector.project`).
+        """
+        cfg, rng, rec, lens = self.config, self.rng, self.recogniser, self.lens
+        rot, origin = cam_xmat @ CV_FROM_MJ, cam_xpos  # camera_pose's numbers
         n = len(self.beacons)
         extra = []
         if self._distractors:
             xyz, geoms, colours = self._distractors_in_force(data)
-            uv, imaged = self._projector.project(data, rot, origin, xyz, geoms)
+            uv, imaged = self._projector.project(data, rot, origin, xyz, geoms, current)
             extra = [
                 (c, uv[n + j], g)
                 for j, (c, g) in enumerate(zip(colours, geoms, strict=True))
@@ -342,7 +361,7 @@ class AnalyticSensor:
             ]
             uv, imaged = uv[:n], imaged[:n]
         else:
-            uv, imaged = self._projector.project(data, rot, origin)
+            uv, imaged = self._projector.project(data, rot, origin, current=current)
         rows, imaged_rows = uv.tolist(), imaged.tolist()
         if all(imaged_rows):
             truth: list[list[float] | None] = list(rows)
@@ -396,6 +415,24 @@ class AnalyticSensor:
         """The frame at the state in ``data``: the detections, and the beacons' true pixels."""
         detections, truth = self.detect(data, conditions)
         return Capture(Measurement(float(data.time), detections=detections), truth)
+
+    def capture_at(
+        self,
+        sim: Simulation,
+        cam_xmat: np.ndarray,
+        cam_xpos: np.ndarray,
+        conditions: FrameConditions = NO_FAULT,
+    ) -> Capture:
+        """:meth:`capture` of ``sim``'s state, with its camera's pose given (an env of a batch).
+
+        The pose, (9,) ``cam_xmat`` and (3,) ``cam_xpos``, is the row of
+        :meth:`agvsim.plant.physics.PhysicsBatch.camera_poses` (MuJoCo's, bit for bit), so the
+        env's MjData is fetched from the batch only when an occlusion ray is cast: the same
+        detections and draws as :meth:`capture` on the fetched state.
+        """
+        data, rot = sim.held_data, cam_xmat.reshape(3, 3)
+        detections, truth = self._detect(rot, cam_xpos, data, lambda: sim.data, conditions)
+        return Capture(Measurement(sim.time_s, detections=detections), truth)
 
     def close(self) -> None:
         """Nothing to free."""

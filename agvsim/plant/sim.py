@@ -250,6 +250,18 @@ class Simulation:
             self.batch.fetch(self.row)
         return self._data
 
+    @property
+    def held_data(self) -> mujoco.MjData:
+        """The MuJoCo data as last fetched, not fetched again (for what the AGV does not move).
+
+        In a physics batch it is a tick old, but for the world around the AGV: the beacons,
+        the fault bodies (a fault moves them on the fetched state:
+        :meth:`agvsim.plant.faults.FaultInjector.update` reads :attr:`data`) and the obstacles
+        and pedestrians (their envs are fetched every tick) are where they are now; the AGV, its
+        camera, the time, contacts and sensors are not.
+        """
+        return self._data
+
     def _set_fine_steps(self, scenario: Scenario) -> None:
         """The finer step of sharp turns (:class:`agvsim.timing.PhysicsProfile`), if any.
 
