@@ -163,3 +163,48 @@ def test_an_env_reset_between_batch_ticks_is_the_single_runs_reset():
         batch.close()
     for a, b in zip(single, batched, strict=True):
         assert _observe(a) == _observe(b)
+
+
+def _frame(capture) -> tuple | None:
+    """A capture as plain values (its detections, their pixels, its ground truth)."""
+    if capture is None:
+        return None
+    m = capture.measurement
+    found = [(c.colour, c.uv.tolist(), c.area_px, c.expected_area_px) for c in m.detections]
+    return m.t_s, found, capture.truth_uv
+
+
+@pytest.mark.parametrize(
+    "name", ["paper_corridor", "obstacle_stop", "paper_realistic", "faults", "people", "randomised"]
+)
+def test_a_batch_envs_analytic_sensor_sees_its_single_run_from_the_batchs_camera_pose(name):
+    # AnalyticSensor.capture_at: the pose from PhysicsBatch.camera_poses, the world from the
+    # MjData as last fetched, the state fetched only for an occlusion ray.
+    scenario = _scenario(name)
+    ticks = 60
+    commands = _commands(np.random.default_rng(7), ticks)
+    period = scenario.timing.control_period_s
+    single, batched = _plants(scenario, 3), _plants(scenario, 3)
+    for i, (a, b) in enumerate(zip(single, batched, strict=True)):
+        a.mount_sensor("analytic", np.random.default_rng([9, i]))
+        b.mount_sensor("analytic", np.random.default_rng([9, i]))
+    batch = PlantBatch(batched, threads=2)
+    rows = np.arange(N)
+    frames = 0
+    try:
+        for k in range(ticks):
+            t = k * period
+            for a, b in zip(single, batched, strict=True):
+                assert a.begin_tick(t) == b.begin_tick(t)
+            xpos, xmat = batch.physics.camera_poses()
+            for i, (a, b) in enumerate(zip(single, batched, strict=True)):
+                expected, dropped = a.capture(t, t)
+                got, got_dropped = b.capture(t, t, (xmat[i], xpos[i]))
+                assert (_frame(got), got_dropped) == (_frame(expected), dropped), (k, i)
+                frames += expected is not None
+            for i, p in enumerate(single):
+                p.step(t, tuple(commands[k, i]))
+            batch.step(rows, np.full(N, t), commands[k])
+    finally:
+        batch.close()
+    assert frames > ticks  # frames were seen, in every env
