@@ -66,6 +66,36 @@ def test_l_turn(sensor):
 
 
 @pytest.mark.parametrize("sensor", SENSORS)
+def test_right_turn(sensor):
+    result = _run("right_turn", sensor)
+    s = result.summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    assert s["cross_track_max_m"] <= 0.10
+    assert _col(result, "y")[-1] < -2.5  # round the corner and down the second leg
+    assert "turning" in set(result.trajectory.values("status"))
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_s_bends_are_driven_through(sensor):
+    result = _run("s_bends", sensor)
+    s = result.summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    # Bends under 20° are not spot turns: the AGV keeps moving and follows each segment in turn.
+    assert "turning" not in set(result.trajectory.values("status"))
+    assert s["cross_track_rms_after_5s_m"] <= 0.06
+    assert s["cross_track_max_after_5s_m"] <= 0.15
+    assert _col(result, "y")[-1] > 0.8  # on the last leg, which ends 1 m left
+
+
+@pytest.mark.slow
+def test_long_corridor():
+    s = _run("long_corridor", "analytic").summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    assert s["distance_m"] > 55.0
+    assert s["cross_track_rms_after_5s_m"] <= 0.02
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
 def test_obstacle_stop(sensor):
     result = _run("obstacle_stop", sensor)
     s = result.summary

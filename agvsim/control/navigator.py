@@ -271,6 +271,14 @@ class Navigator:
         along, cross, heading = self._errors(pose, self.segment)
         length = self.path.segment_length(self.segment)
         corner = self.path.turn_after(self.segment)
+        while along >= length and self.segment + 1 < self.path.n_segments:
+            if abs(corner) >= _SPOT_TURN_RAD:
+                break
+            # A gentle bend is driven through: past its vertex, follow the next segment.
+            self.segment += 1
+            along, cross, heading = self._errors(pose, self.segment)
+            length = self.path.segment_length(self.segment)
+            corner = self.path.turn_after(self.segment)
         last = self.segment + 1 >= self.path.n_segments
         remaining = length - along
         stop_here = last or abs(corner) >= _SPOT_TURN_RAD

@@ -59,6 +59,9 @@ CASES: list[Case] = [
     Case("straight corridor, rendered", "paper_corridor.yaml", (), "rendered"),
     Case("L-turn, analytic", "l_turn.yaml", (), "analytic"),
     Case("L-turn, rendered", "l_turn.yaml", (), "rendered"),
+    Case("right turn, analytic", "right_turn.yaml", (), "analytic"),
+    Case("S-bends, analytic", "s_bends.yaml", (), "analytic"),
+    Case("long corridor, analytic", "long_corridor.yaml", (), "analytic"),
     Case("realistic world, analytic", "paper_realistic.yaml", (), "analytic"),
     Case("degraded camera, analytic", "paper_corridor.yaml", tuple(DEGRADED), "analytic"),
     *(
