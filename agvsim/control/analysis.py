@@ -94,20 +94,25 @@ def analyse(
 ) -> LoopReport:
     """Margins and closed-loop poles of the lateral loop for gains K1, K2 and A, B, C."""
     loop = controller(*abc, model.period_s) * plant(model, k1, k2)
-    poles = np.asarray(ct.poles(ct.feedback(loop, 1)), dtype=complex)
+    return _report(loop, ct.feedback(loop, 1), model.period_s)
+
+
+def _report(open_loop: ct.LTI, closed_loop: ct.LTI, period_s: float) -> LoopReport:
+    """The margins of ``open_loop`` (negative feedback) and the poles of ``closed_loop``."""
+    poles = np.asarray(ct.poles(closed_loop), dtype=complex)
     stable = bool(np.all(np.abs(poles) < 1.0 - 1e-9))
     with warnings.catch_warnings():
         # python-control says when it falls back from the polynomial method to the frequency
         # response one: that is a detail of how, not a problem with the result.
         warnings.filterwarnings("ignore", message="stability_margins", category=UserWarning)
-        gm, pm, _, wcp = ct.margin(loop)
+        gm, pm, _, wcp = ct.margin(open_loop)
     return LoopReport(
         gain_margin=float(gm),
         phase_margin_deg=float(pm),
         gain_crossover_rps=float(wcp),
         poles=poles,
         stable=stable,
-        damping=_min_damping(poles, model.period_s),
+        damping=_min_damping(poles, period_s),
     )
 
 
@@ -198,16 +203,5 @@ def analyse_lqr(model: LateralModel, gain: np.ndarray) -> LoopReport:
     """Margins (at the plant's input) and closed-loop poles of the LQR on the lateral plant."""
     p = _plant_states(model)
     c = lqr_controller(gain, model.period_s)
-    poles = np.asarray(ct.poles(ct.feedback(p, c, sign=1)), dtype=complex)
-    stable = bool(np.all(np.abs(poles) < 1.0 - 1e-9))
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="stability_margins", category=UserWarning)
-        gm, pm, _, wcp = ct.margin(-(c * p))  # the loop broken at u, negative feedback
-    return LoopReport(
-        gain_margin=float(gm),
-        phase_margin_deg=float(pm),
-        gain_crossover_rps=float(wcp),
-        poles=poles,
-        stable=stable,
-        damping=_min_damping(poles, model.period_s),
-    )
+    # The loop broken at u, negative feedback.
+    return _report(-(c * p), ct.feedback(p, c, sign=1), model.period_s)
