@@ -312,7 +312,7 @@ def postgres_url(postgres_server, request):
 
 @pytest.mark.slow  # a PostgreSQL server, two processes
 def test_two_processes_share_one_study_in_postgresql(tmp_path, postgres_url):
-    trials = 6
+    trials = 24  # a process asks 8 at a time (2 workers x 4): room for the one that starts later
     cmd = [
         sys.executable,
         "-m",

@@ -55,6 +55,8 @@ from agvsim.tools.tune_recovery import (
 DEFAULT_PARAMS = ("control.K1=0:20", "control.K2=0:40")
 # Analytic trials asked at a time, per worker (each worker's runs are then one batch).
 TRIALS_PER_WORKER = 4
+# How long a process that ran no trial of a shared study waits for the others' trials (s).
+OTHERS_WAIT_S = 600.0
 # summary.json numbers that make sense to minimise.
 METRICS = (
     DEFAULT_METRIC,  # tracking_cost_m: settled tracking plus settling (agvsim.metrics)
@@ -409,6 +411,13 @@ def run_tune(
 
             _run_batch(optuna, study, batch, rows, seeds, metric, progressed)
     complete = study.get_trials(deepcopy=False, states=(state.COMPLETE,))
+    # A process that joined a shared study whose --trials other processes had already asked ran
+    # none itself: it reports the study once their trials are in (a bounded wait: a stopped
+    # process's trials stay RUNNING until a later tune recovers them).
+    deadline = time.monotonic() + OTHERS_WAIT_S
+    while not complete and counted(optuna, study, (state.RUNNING,)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+        complete = study.get_trials(deepcopy=False, states=(state.COMPLETE,))
     if not complete:
         raise InputError(str(scenario_path), "tune", "no trial completed; see the runs' errors")
     result = _best(study, len(complete), metric, sampler, storage, out, scenario_path, overrides)
