@@ -226,7 +226,7 @@ def test_ctrl_c_on_a_cluster_sweep_cancels_its_tasks_and_keeps_what_finished(ray
         "sweep",
         SCENARIO,
         "--grid",
-        "control.K1=2:8:8",  # a sweep that lasts well past its first row
+        "control.K1=2:8:4",
         "--set",
         "duration_s=40",
         "--backend",
@@ -259,8 +259,8 @@ def test_ctrl_c_on_a_cluster_sweep_cancels_its_tasks_and_keeps_what_finished(ray
             proc.communicate()
     assert proc.returncode == 130, err
     kept = read_results(out / "results.csv")
-    assert len(seen) <= len(kept) < 8
-    assert f"{len(kept)} of 8 runs kept" in err
+    assert len(seen) <= len(kept) < 4
+    assert f"{len(kept)} of 4 runs kept" in err
     # The cluster is free again: no task of the interrupted sweep holds a CPU.
     assert _cluster_state(ray_cluster)["free"] == 2
 

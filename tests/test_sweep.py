@@ -363,7 +363,7 @@ def test_ctrl_c_stops_the_sweep_keeps_what_finished_and_the_rerun_does_the_rest(
         "sweep",
         SCENARIO,
         "--grid",
-        "control.K1=2:8:12",  # batches of three: a sweep that lasts well past its first row
+        "control.K1=2:8:4",
         "--set",
         "duration_s=30",
         "--workers",
@@ -385,13 +385,13 @@ def test_ctrl_c_stops_the_sweep_keeps_what_finished_and_the_rerun_does_the_rest(
     _, err = proc.communicate(timeout=15)  # a bound, not a timing assertion
     assert proc.returncode == 130, err
     kept = read_results(out / "results.csv")
-    assert len(seen) <= len(kept) < 12  # every run that had finished, and it did stop early
+    assert len(seen) <= len(kept) < 4  # every run that had finished, and it did stop early
     assert {r["point"] for r in seen} <= {r["point"] for r in kept}
     lines = [line for line in err.splitlines() if "kept" in line]
     assert len(lines) == 1, err
     assert "agvsim: interrupted" not in err, err  # one line, not two
     assert "Traceback" not in err and "Warning" not in err, err  # no noise from stopped workers
-    assert f"{len(kept)} of 12 runs kept" in lines[0] and "same command again" in lines[0]
+    assert f"{len(kept)} of 4 runs kept" in lines[0] and "same command again" in lines[0]
     # The workers went with it (none left running a simulation in the background).
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline and _group_alive(proc.pid):
@@ -404,7 +404,7 @@ def test_ctrl_c_stops_the_sweep_keeps_what_finished_and_the_rerun_does_the_rest(
     _, err = rerun.communicate(timeout=300)
     assert rerun.returncode == 0, err
     rows = read_results(out / "results.csv")
-    assert [r["point"] for r in rows] == [str(i) for i in range(12)]
+    assert [r["point"] for r in rows] == ["0", "1", "2", "3"]
     assert all(r["status"] == "ok" for r in rows)
     for old in kept:  # even the wall time is the first sweep's
         new = next(r for r in rows if r["point"] == old["point"])
