@@ -350,6 +350,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
+        # A shell without job control starts a background command (``agvsim sweep … &`` in a
+        # script) with SIGINT ignored, and Python then leaves it ignored: ``kill -INT`` did
+        # nothing. Ctrl-C and SIGINT stop every command the same way, however it was started.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return int(args.func(args))
     except InputError as e:
