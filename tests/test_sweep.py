@@ -325,9 +325,18 @@ def sweep_process():
     """Starts ``python -m agvsim sweep`` in its own process group; kills the group at the end."""
     procs: list[subprocess.Popen] = []
 
-    def start(cmd: list[str]) -> subprocess.Popen:
+    def start(cmd: list[str], sigint_ignored: bool = False) -> subprocess.Popen:
+        # sigint_ignored: started as a script's background command (``agvsim sweep … &`` in a
+        # shell without job control), which inherits SIGINT ignored.
         proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+            if sigint_ignored
+            else None,
         )
         procs.append(proc)
         return proc
@@ -371,7 +380,8 @@ def test_ctrl_c_stops_the_sweep_keeps_what_finished_and_the_rerun_does_the_rest(
         "--out",
         str(out),
     ]
-    proc = sweep_process(cmd)
+    # "parent" as a scheduler or a script would: started in the background, SIGINT ignored.
+    proc = sweep_process(cmd, sigint_ignored=to == "parent")
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and not read_results(out / "results.csv"):
         assert proc.poll() is None, proc.communicate()
