@@ -55,23 +55,17 @@ def test_fig13_pair(sensor):
 
 
 @pytest.mark.parametrize("sensor", SENSORS)
-def test_l_turn(sensor):
-    result = _run("l_turn", sensor)
+@pytest.mark.parametrize(
+    ("name", "side"),
+    [pytest.param("l_turn", 1.0, id="l_turn"), pytest.param("right_turn", -1.0, id="right_turn")],
+)
+def test_corner(sensor, name, side):
+    result = _run(name, sensor)
     s = result.summary
     assert s["completed"] and s["end_reason"] == "goal_reached"
     assert s["cross_track_max_m"] <= 0.10
-    y = _col(result, "y")
-    assert y[-1] > 2.5  # went round the corner and up the second leg
-    assert "turning" in set(result.trajectory.values("status"))
-
-
-@pytest.mark.parametrize("sensor", SENSORS)
-def test_right_turn(sensor):
-    result = _run("right_turn", sensor)
-    s = result.summary
-    assert s["completed"] and s["end_reason"] == "goal_reached"
-    assert s["cross_track_max_m"] <= 0.10
-    assert _col(result, "y")[-1] < -2.5  # round the corner and down the second leg
+    # Went round the corner and along the second leg (+y for the left turn, -y for the right).
+    assert side * _col(result, "y")[-1] > 2.5
     assert "turning" in set(result.trajectory.values("status"))
 
 
