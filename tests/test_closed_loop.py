@@ -55,14 +55,38 @@ def test_fig13_pair(sensor):
 
 
 @pytest.mark.parametrize("sensor", SENSORS)
-def test_l_turn(sensor):
-    result = _run("l_turn", sensor)
+@pytest.mark.parametrize(
+    ("name", "side"),
+    [pytest.param("l_turn", 1.0, id="l_turn"), pytest.param("right_turn", -1.0, id="right_turn")],
+)
+def test_corner(sensor, name, side):
+    result = _run(name, sensor)
     s = result.summary
     assert s["completed"] and s["end_reason"] == "goal_reached"
     assert s["cross_track_max_m"] <= 0.10
-    y = _col(result, "y")
-    assert y[-1] > 2.5  # went round the corner and up the second leg
+    # Went round the corner and along the second leg (+y for the left turn, -y for the right).
+    assert side * _col(result, "y")[-1] > 2.5
     assert "turning" in set(result.trajectory.values("status"))
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_s_bends_are_driven_through(sensor):
+    result = _run("s_bends", sensor)
+    s = result.summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    # Bends under 20° are not spot turns: the AGV keeps moving and follows each segment in turn.
+    assert "turning" not in set(result.trajectory.values("status"))
+    assert s["cross_track_rms_after_5s_m"] <= 0.06
+    assert s["cross_track_max_after_5s_m"] <= 0.15
+    assert _col(result, "y")[-1] > 0.8  # on the last leg, which ends 1 m left
+
+
+@pytest.mark.slow
+def test_long_corridor():
+    s = _run("long_corridor", "analytic").summary
+    assert s["completed"] and s["end_reason"] == "goal_reached"
+    assert s["distance_m"] > 55.0
+    assert s["cross_track_rms_after_5s_m"] <= 0.02
 
 
 @pytest.mark.parametrize("sensor", SENSORS)
