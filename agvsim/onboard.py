@@ -17,6 +17,9 @@ The serial link, dead reckoning, the EKF's state and the timeout's clock are a r
 on-board core (:class:`agvsim.perception.onboard_core.OnboardCore`, compiled kernels over an env
 axis): a single run's computer holds a core of one row, and a batch moves its envs' computers onto
 rows of one core (:meth:`OnboardComputer.move_to`), so that a batched env is the single run.
+Perception's state between frames is a row of the same core, and the analytic frames of a tick
+go through perception over rows (:func:`perceive_rows`: one compiled call for the trusted rows,
+:func:`agvsim.perception.pipeline.process_rows`); a single run's frame is its one row.
 
 It never sees the ground truth or MuJoCo.
 """
@@ -24,6 +27,7 @@ It never sees the ground truth or MuJoCo.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, cast
 
@@ -32,7 +36,7 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.perception.lens import Lens
 from agvsim.perception.onboard_core import OnboardCore
-from agvsim.perception.pipeline import Perception
+from agvsim.perception.pipeline import Perception, process_rows
 from agvsim.perception.records import PerceptionOutput
 from agvsim.records import Measurement, Status
 from agvsim.scenario import make_navigator, manual_schedule
@@ -158,20 +162,21 @@ class OnboardComputer:
             (output, relocalised): what perception reported, and whether the frame relocalised
             the AGV from vision alone after an earlier fix (the run's first fix does not count).
         """
-        assert self._perception is not None, "no perception on board"
-        t = measurement.t_s
-        if measurement.image is not None:
-            out = self._perception.process_image(measurement.image, t, measurement.box)
-        else:
-            out = self._perception.process_detections(measurement.detections or [], t)
+        out, relocalised = perceive_rows([self], [measurement], [link_delay_s], outputs=True)[0]
+        assert out is not None
+        return out, relocalised
+
+    def _perceived(self, out: PerceptionOutput | None) -> bool:
+        """Notes a frame's output; whether it relocalised the AGV after an earlier fix.
+
+        None: the rows' kernel fixed the frame (trusted, so not the run's first fix).
+        """
+        if out is None:
+            self._had_fix = True
+            return False
         relocalised = out.relocalised and self._had_fix
         self._had_fix |= out.fix is not None
-        est = out.estimate
-        if est is not None:
-            # The serial link keeps the order of what it carries (onboard_core.send).
-            has_fix = out.fix is not None
-            self._core.send(self._row, t, link_delay_s, est.pose, len(out.beacons), has_fix)
-        return out, relocalised
+        return relocalised
 
     def odometry(self, t_read: float, left_mps: float, right_mps: float) -> None:
         """Takes the track encoders' readings of the period ending at ``t_read``.
@@ -262,3 +267,50 @@ class OnboardComputer:
         if self._perception is None:
             return None
         return self._perception.mount.lens, self._perception.recogniser.plane_height_m
+
+
+def perceive_rows(
+    computers: Sequence[OnboardComputer],
+    measurements: Sequence[Measurement],
+    link_delays_s: Sequence[float],
+    outputs: bool = False,
+) -> list[tuple[PerceptionOutput | None, bool]]:
+    """:meth:`OnboardComputer.perceive` for M computers (a batch's tick, or one single run's).
+
+    The analytic frames go through :func:`agvsim.perception.pipeline.process_rows` together
+    (one compiled call for the trusted rows that share a core and tables); images one by one.
+
+    Args:
+        computers: the computers with a frame (each with perception).
+        measurements: their camera's image or detections.
+        link_delays_s: extra delay of each one's link for this result (a fault).
+        outputs: build each analytic frame's output (else None where the kernel fixed it).
+
+    Returns:
+        Each frame's (output or None, relocalised): see :meth:`OnboardComputer.perceive`.
+    """
+    results: list[tuple[PerceptionOutput | None, bool]] = [(None, False)] * len(computers)
+    analytic = []
+    for m, (computer, measurement) in enumerate(zip(computers, measurements, strict=True)):
+        perception = computer._perception
+        assert perception is not None, "no perception on board"
+        if measurement.image is None:
+            analytic.append(m)
+            continue
+        t = measurement.t_s
+        out = perception.process_image(measurement.image, t, measurement.box)
+        # The serial link keeps the order of what it carries (onboard_core.send).
+        perception.send(out, link_delays_s[m])
+        results[m] = out, computer._perceived(out)
+    if analytic:
+        stacks = [cast(Perception, computers[m]._perception) for m in analytic]
+        outs = process_rows(
+            stacks,
+            [measurements[m].detections or [] for m in analytic],
+            [measurements[m].t_s for m in analytic],
+            [link_delays_s[m] for m in analytic],
+            outputs,
+        )
+        for m, out in zip(analytic, outs, strict=True):
+            results[m] = out, computers[m]._perceived(out)
+    return results

@@ -7,8 +7,9 @@ for its frame: :meth:`agvsim.plant.sensing.AnalyticSensor.capture_at`) and its o
 computer, whose link, dead reckoning and EKF are rows of one on-board core
 (:class:`agvsim.perception.onboard_core.OnboardCore`): the deliveries, the estimates carried
 to the tick and the odometry's prediction run over the N rows in one compiled call each; the
-frames go through each env's perception
-(:meth:`agvsim.onboard.OnboardComputer.perceive`); the physics runs at once
+tick's frames go through perception over rows (:func:`agvsim.onboard.perceive_rows`: one
+compiled call for the trusted rows, whose perception state is a row of the same core); the
+physics runs at once
 (:class:`agvsim.plant.batch.PlantBatch` on :class:`agvsim.plant.physics.PhysicsBatch`:
 ``mujoco.batch``). The ends are
 :func:`agvsim.loop.end_of_run`'s, the loop's one rule, asked of the envs near one of its bounds.
@@ -28,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run
+from agvsim.onboard import perceive_rows
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
 from agvsim.records import End
@@ -120,6 +122,7 @@ class BatchedTicks:
         idx = np.flatnonzero(rows)
         s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
         states = {}
+        frames = []
         # Every camera's pose at once, MuJoCo's numbers (no env's MjData fetched for it).
         cam_xpos, cam_xmat = self.plants.physics.camera_poses()
         for i in idx.tolist():
@@ -132,9 +135,15 @@ class BatchedTicks:
             s[i], cross[i], heading[i] = e.s_m, e.cross_track_m, e.heading_err_rad
             capture, _ = plant.capture(ti, state.t_s, (cam_xmat[i], cam_xpos[i]))
             if capture is not None:
-                _, relocalised = onboard.perceive(
-                    capture.measurement, plant.link_delay_s(state.t_s)
-                )
+                frames.append((i, capture.measurement, plant.link_delay_s(state.t_s)))
+        # The frames through perception over rows (one compiled call for the trusted rows).
+        if frames:
+            got = perceive_rows(
+                [self.loops[i].onboard for i, _, _ in frames],
+                [measurement for _, measurement, _ in frames],
+                [delay for _, _, delay in frames],
+            )
+            for (i, _, _), (_, relocalised) in zip(frames, got, strict=True):
                 self.relocalisations[i] += relocalised
         out = core.decide_rows(idx, t)
         estimate, has = out[:, :3].copy(), out[:, 3] > 0.0

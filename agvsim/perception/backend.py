@@ -22,6 +22,7 @@ and the lens come from :class:`BackEnd`, made once per perception stack.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import TYPE_CHECKING
 
@@ -838,6 +839,12 @@ class BackEnd:
         tables: the map's tables (:func:`agvsim.perception.landmark_tables.landmark_tables`).
         mount: the camera's mounting as calibrated.
         valid_zone_rad, pixel_std_px, track_groups: perception's settings.
+        colours: (B,) each beacon's colour class.
+
+    Attributes:
+        key: the tables' content (equal keys: the same arrays, so one call of the rows'
+            kernel serves stacks of either: :mod:`agvsim.perception.frame_rows`).
+        level: whether the mount is level (the rows' kernel takes only level mounts).
     """
 
     def __init__(
@@ -847,6 +854,7 @@ class BackEnd:
         valid_zone_rad: float,
         pixel_std_px: float,
         track_groups: int,
+        colours: np.ndarray,
     ) -> None:
         self.lens = lens_array(mount.lens)
         self.cfg = mount_config(mount, pixel_std_px, valid_zone_rad, tables.px_per_m)
@@ -859,6 +867,16 @@ class BackEnd:
         self.centres = np.array(tables.centres, dtype=np.float64).reshape(-1, 2)
         self.d_map = np.ascontiguousarray(tables.d_map, dtype=np.float64)
         self.plain_tol = np.ascontiguousarray(tables.plain_tol, dtype=np.float64)
+        self.colours = np.ascontiguousarray(colours, dtype=np.int64)
+        self.max_group = int(np.diff(self.gptr).max(initial=0))
+        self.level = mount.tilt is None
+        arrays = (self.lens, self.cfg, self.xyz, self.heights, self.reach2, self.gptr)
+        arrays += (self.gmem, self.bptr, self.bgrp, self.centres, self.d_map, self.plain_tol)
+        digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
+        for a in (*arrays, self.colours):
+            digest.update(np.array(a.shape, np.int64).tobytes())
+            digest.update(a.tobytes())
+        self.key = digest.hexdigest()
 
     def select(self, pose: np.ndarray, cov: np.ndarray, current: int):
         """:func:`select` for this stack."""

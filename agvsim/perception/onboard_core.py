@@ -15,7 +15,11 @@ What a row holds:
 - the serial link: the results in flight, in order, in a ring of slots (delivery time, exposure
   time, pose (3), beacons measured, whether it holds a vision fix), and the last one delivered;
 - the odometry ring: the encoder readings (time read, left, right) kept for dead reckoning;
-- the periods, the delivery delay, the localisation timeout and the odometry gauge.
+- the periods, the delivery delay, the localisation timeout and the odometry gauge;
+- perception's state between frames (:class:`agvsim.perception.pipeline.Perception` reads it):
+  the last vision fix (pose, covariance, beacons, exposure time: without fusion the estimate),
+  whether the estimate is trusted, the frames in a row without a fix that showed a full group,
+  the group being tracked, the relocalisations and whether the stack fuses odometry.
 
 The rings grow (:meth:`OnboardCore.grow`) when a row fills one: a link fault's extra delay, or a
 run without fusion that delivers nothing for a while, keeps more in them.
@@ -31,7 +35,15 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["EKF_WIDTH", "OnboardCore"]
+__all__ = [
+    "CURRENT",
+    "EKF_WIDTH",
+    "FUSION",
+    "RELOCALISATIONS",
+    "TRUSTED",
+    "UNCONFIRMED",
+    "OnboardCore",
+]
 
 # A row of OnboardCore.ekf: the state, the covariance (row-major), the parameters.
 _X, _P = 0, 3
@@ -51,6 +63,13 @@ _S_WIDTH = 6
 # A link slot: delivery time, exposure time, pose (3), beacons, fix (1.0) or not (0.0).
 _AT, _EXPOSED, _POSE, _N, _FIX = 0, 1, 2, 5, 6
 _SLOT = 7
+# A row of OnboardCore.pf: the last fix's pose (3), covariance (row-major), exposure time, 2.0.
+LAST_POSE, LAST_COV, LAST_T, PF_TWO = 0, 3, 12, 13
+_PF_WIDTH = 14
+# A row of OnboardCore.ps: trusted (1/0), frames unconfirmed, the current group (-1: none),
+# relocalisations, the last fix's beacons, fusion (1/0).
+TRUSTED, UNCONFIRMED, CURRENT, RELOCALISATIONS, LAST_N, FUSION = 0, 1, 2, 3, 4, 5
+_PS_WIDTH = 6
 _R_FLOOR = 1e-10  # on the diagonal: keeps a perfect fix's covariance invertible
 
 
@@ -350,6 +369,7 @@ class OnboardCore:
         link: (N, L, 7) each row's serial link (a ring).
         odo: (N, M, 3) each row's odometry readings (a ring).
         out: (N, 6) what :func:`decide` wrote for each row.
+        pf, ps: (N, ·) float and int numbers of each row's perception (module docstring).
     """
 
     def __init__(self, n: int) -> None:
@@ -361,6 +381,10 @@ class OnboardCore:
         self.link = np.zeros((n, 4, _SLOT))
         self.odo = np.zeros((n, 8, 3))
         self.out = np.zeros((n, 6))
+        self.pf = np.zeros((n, _PF_WIDTH))
+        self.pf[:, PF_TWO] = 2.0
+        self.ps = np.zeros((n, _PS_WIDTH), np.int64)
+        self.ps[:, CURRENT] = -1
 
     def set_filter(
         self,
@@ -401,6 +425,26 @@ class OnboardCore:
         self.s[i, :_VERSION] = 0
         self.s[i, _DELIVERED_N] = -1
 
+    def set_last(self, i: int, pose: np.ndarray, cov: np.ndarray, n: int, t: float) -> None:
+        """Row ``i``'s last fix: (3,) pose, (3, 3) covariance, beacons used, exposure time."""
+        r = self.pf[i]
+        r[LAST_POSE : LAST_POSE + 3] = np.asarray(pose, dtype=np.float64).reshape(3)
+        r[LAST_COV : LAST_COV + 9] = np.asarray(cov, dtype=np.float64).reshape(9)
+        r[LAST_T] = t
+        self.ps[i, LAST_N] = n
+
+    def last(self, i: int) -> tuple[np.ndarray, np.ndarray, int, float]:
+        """Row ``i``'s last fix (copies): (3,) pose, (3, 3) covariance, beacons, exposure time."""
+        r = self.pf[i]
+        pose = r[LAST_POSE : LAST_POSE + 3].copy()
+        cov = r[LAST_COV : LAST_COV + 9].reshape(3, 3).copy()
+        return pose, cov, int(self.ps[i, LAST_N]), float(r[LAST_T])
+
+    def room_on_links(self, rows: np.ndarray) -> None:
+        """Grows the link ring until each of ``rows`` has room for one more result."""
+        while (self.s[rows, _LINK_COUNT] >= self.link.shape[1]).any():
+            self.grow("link")
+
     def version(self, i: int) -> int:
         """A number that changes whenever row ``i``'s EKF state does."""
         return int(self.s[i, _VERSION])
@@ -409,6 +453,7 @@ class OnboardCore:
         """Row ``i`` becomes a copy of ``other``'s row ``j`` (its rings in order)."""
         self.ekf[i], self.f[i] = other.ekf[j], other.f[j]
         self.s[i] = other.s[j]
+        self.pf[i], self.ps[i] = other.pf[j], other.ps[j]
         self.s[i, _VERSION] += 1
         for ring, h, c in (("link", _LINK_HEAD, _LINK_COUNT), ("odo", _ODO_HEAD, _ODO_COUNT)):
             src = getattr(other, ring)

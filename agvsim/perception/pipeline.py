@@ -17,12 +17,18 @@ Per frame (paper Fig. 9 and §5.1):
    The search takes the group nearest the prediction that explains the detections, and its fix
    re-seeds the EKF and the particle filters.
 
-The same steps 1, 2, 4 and 5 run on the analytic sensor's detections (``process_detections``),
-which stand in for the recogniser and need no tracker.
+The same steps 1, 2, 4 and 5 run on the analytic sensor's detections (``process_detections``,
+:func:`process_rows`), which stand in for the recogniser and need no tracker.
 
 Steps 2 and 4, and the analytic detections' association, are compiled kernels
-(:mod:`agvsim.perception.backend`), the same for a single run and every env of a batch; the EKF
-is a row of an on-board core (:mod:`agvsim.perception.onboard_core`).
+(:mod:`agvsim.perception.backend`), the same for a single run and every env of a batch. The
+stack's state between frames (the EKF, the last fix, whether it is trusted, the frames
+unconfirmed, the current group, the relocalisations) is a row of an on-board core
+(:mod:`agvsim.perception.onboard_core`), moved with the EKF onto a batch's. While the estimate
+is trusted, the analytic frames of a tick run steps 1 to 4 and the link's send in one compiled
+call over their rows (:mod:`agvsim.perception.frame_rows`; a single run's frame is its one
+row); Python handles the rows without a fix (the full-group count, step 5), the untrusted ones,
+a tilted mount's and the rendered sensor's frames.
 
 Where the recogniser searches an image, and why the tracker gets the answers a whole-zone search
 would give: :mod:`agvsim.perception.search`.
@@ -31,15 +37,24 @@ would give: :mod:`agvsim.perception.search`.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import cast
 
 import numpy as np
 
 from agvsim.control.path import wrap_angle
 from agvsim.perception.backend import BackEnd, associate
+from agvsim.perception.frame_rows import FIXED, NO_FIX, TrackRows, candidate_csr
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.landmark_tables import landmark_tables
 from agvsim.perception.localiser import Localiser
+from agvsim.perception.onboard_core import (
+    CURRENT,
+    FUSION,
+    RELOCALISATIONS,
+    TRUSTED,
+    UNCONFIRMED,
+)
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Candidate, Recogniser
 from agvsim.perception.records import (
@@ -94,22 +109,25 @@ class Perception:
             random_walk_m=settings.random_walk_m,
             random_walk_rad=settings.random_walk_rad,
         )
-        self._last = start
-        self._last_t = 0.0
+        core, row = self._filter.core, self._filter.row
+        core.set_last(row, start.pose, start.cov, start.n_beacons, 0.0)
+        core.ps[row, FUSION] = settings.fusion
         self._filters: dict[int, ColourParticleFilter] = {}
-        self._current_group: int | None = None
         # Worked out once (agvsim.perception.landmark_tables), as the compiled back end's arrays.
         self.tables = t = landmark_tables(landmarks, mount, settings.valid_zone_rad)
         self._xyz = t.xyz
         self._colours = np.array([b.colour for b in landmarks.beacons], dtype=np.int64)
         self.backend = BackEnd(
-            t, mount, settings.valid_zone_rad, settings.pixel_std_px, settings.track_groups
+            t,
+            mount,
+            settings.valid_zone_rad,
+            settings.pixel_std_px,
+            settings.track_groups,
+            self._colours,
         )
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
-        # The start station is a prior, not a fix: the first fix comes from the search.
-        self._trusted = False
-        self._unconfirmed = 0  # frames in a row with a full group in view and no accepted fix
-        self.relocalisations = 0
+        # The start station is a prior, not a fix: the first fix comes from the search. (The
+        # row starts untrusted, with no frame unconfirmed, no group, no relocalisation.)
         # The recogniser's regions of interest (ImageSearch): frames since the last whole-zone
         # search, and whether the last frame tracked every wanted beacon without a restart.
         self._since_full = 0
@@ -117,6 +135,58 @@ class Perception:
         self.search_counts = {"whole": 0, "roi": 0, "fallback": 0}
         self._hsv_box: tuple | None = None
         self._hsv_buffer = np.zeros((0, 0, 3), np.uint8)
+
+    # --- the state between frames: a row of the on-board core ----------------------------------
+
+    def _get(self, column: int) -> int:
+        return int(self._filter.core.ps[self._filter.row, column])
+
+    def _put(self, column: int, value: int) -> None:
+        self._filter.core.ps[self._filter.row, column] = value
+
+    @property
+    def relocalisations(self) -> int:
+        """Fixes from the group search so far (the first fix of a run counts)."""
+        return self._get(RELOCALISATIONS)
+
+    @property
+    def _trusted(self) -> bool:
+        return bool(self._get(TRUSTED))
+
+    @_trusted.setter
+    def _trusted(self, value: bool) -> None:
+        self._put(TRUSTED, int(value))
+
+    @property
+    def _unconfirmed(self) -> int:
+        """Frames in a row with a full group in view and no accepted fix."""
+        return self._get(UNCONFIRMED)
+
+    @_unconfirmed.setter
+    def _unconfirmed(self, value: int) -> None:
+        self._put(UNCONFIRMED, value)
+
+    @property
+    def _current_group(self) -> int | None:
+        g = self._get(CURRENT)
+        return None if g < 0 else g
+
+    @_current_group.setter
+    def _current_group(self, value: int | None) -> None:
+        self._put(CURRENT, -1 if value is None else value)
+
+    @property
+    def _last(self) -> PoseEstimate:
+        """The last fix (the start station before one)."""
+        pose, cov, n, _ = self._filter.core.last(self._filter.row)
+        return PoseEstimate(pose, cov, n)
+
+    @property
+    def _last_t(self) -> float:
+        return self._filter.core.last(self._filter.row)[3]
+
+    def _set_last(self, fix: PoseEstimate, t_s: float) -> None:
+        self._filter.core.set_last(self._filter.row, fix.pose, fix.cov, fix.n_beacons, t_s)
 
     # --- prediction ----------------------------------------------------------------------------
 
@@ -143,9 +213,10 @@ class Perception:
         """Moves the on-board estimate by ``delta`` (x, y, yaw): the ``estimate_jump`` fault."""
         delta = np.asarray(delta, dtype=np.float64)
         self._filter.displace(delta)
-        pose = self._last.pose + delta
+        last, t_last = self._last, self._last_t
+        pose = last.pose + delta
         pose[2] = wrap_angle(float(pose[2]))
-        self._last = PoseEstimate(pose, self._last.cov, self._last.n_beacons)
+        self._set_last(PoseEstimate(pose, last.cov, last.n_beacons), t_last)
 
     def particles(self) -> dict[int, np.ndarray]:
         """Each active filter's particle positions: beacon id → (N, 2) pixels (copies)."""
@@ -331,6 +402,23 @@ class Perception:
             fix, measured, reinits, groups, candidates = self._track_frame(
                 hsv, candidates, search, predicted
             )
+        return self._conclude(
+            t_s, hsv, candidates, search, predicted, fix, measured, reinits, groups
+        )
+
+    def _conclude(
+        self,
+        t_s: float,
+        hsv: np.ndarray | None,
+        candidates: _Candidates,
+        search: ImageSearch | None,
+        predicted: PoseEstimate,
+        fix: PoseEstimate | None,
+        measured: list[TrackedBeacon],
+        reinits: int,
+        groups: tuple[int, ...],
+    ) -> PerceptionOutput:
+        """Step 5 where the estimate is not trusted (now), the fusion, and the frame's output."""
         relocalised = False
         if not self._trusted:
             if search is not None:
@@ -342,11 +430,11 @@ class Perception:
                 relocalised = True
                 self._trusted = True
                 self._unconfirmed = 0
-                self.relocalisations += 1
+                self._put(RELOCALISATIONS, self.relocalisations + 1)
                 self._filter.reset(fix)
-                self._last, self._last_t = fix, t_s
+                self._set_last(fix, t_s)
         if fix is not None and not relocalised:
-            self._last, self._last_t = fix, t_s
+            self._set_last(fix, t_s)
             if self.settings.fusion:
                 self._filter.update(fix)
         if search is not None:
@@ -400,18 +488,18 @@ class Perception:
                 candidates = search.whole()
         if fix is not None:
             self._unconfirmed = 0
-        elif self._search.group_observations(
+        else:
             # (a list here: an image's search gave its whole-zone candidates just above)
-            np.array([c.colour for c in cast(list[Candidate], candidates)], dtype=int),
-            np.array([c.uv for c in cast(list[Candidate], candidates)], dtype=np.float64).reshape(
-                -1, 2
-            ),
-        ):
+            self._count_unconfirmed(cast(list[Candidate], candidates))
+        return fix, measured, reinits, groups, candidates
+
+    def _count_unconfirmed(self, candidates: list[Candidate]) -> None:
+        """A trusted frame without a fix: a full group in view counts towards step 5."""
+        if self._search.group_observations(*_detections(candidates)):
             # A full group in view and still no fix: the prediction may be what is wrong.
             self._unconfirmed += 1
             if self._unconfirmed >= self.settings.relocalise_after_frames:
                 self._trusted = False
-        return fix, measured, reinits, groups, candidates
 
     def _fix_from(
         self, measured: list[TrackedBeacon], predicted: PoseEstimate
@@ -450,8 +538,120 @@ class Perception:
         return self._process(t_s, hsv, ImageSearch(self.recogniser, hsv))
 
     def process_detections(self, candidates: list[Candidate], t_s: float) -> PerceptionOutput:
-        """One frame of the analytic sensor's detections."""
-        return self._process(t_s, None, candidates)
+        """One frame of the analytic sensor's detections (:func:`process_rows`, one row)."""
+        out = process_rows([self], [candidates], [t_s], None, outputs=True)[0]
+        assert out is not None
+        return out
+
+    def _tracked(
+        self, candidates: list[Candidate], rows: TrackRows, m: int
+    ) -> tuple[list[TrackedBeacon], tuple[int, ...]]:
+        """The beacons measured and the groups tracked in row m of the rows' kernel."""
+        measured = [
+            TrackedBeacon(bid, candidates[k].uv, None, False) for bid, k in rows.measured(m)
+        ]
+        return measured, rows.chosen(m)
+
+    def _fixed_output(
+        self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
+    ) -> PerceptionOutput:
+        """The output of a frame the rows' kernel fixed (and fused)."""
+        measured, groups = self._tracked(candidates, rows, m)
+        pose, cov, n = rows.fix(m)
+        return PerceptionOutput(
+            t_s=t_s,
+            beacons=measured,
+            fix=PoseEstimate(pose, cov, n),
+            estimate=self.estimate,
+            reinits=0,
+            groups=groups,
+            candidates=candidates,
+            relocalised=False,
+            trusted=True,
+        )
+
+    def _unfixed(
+        self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
+    ) -> PerceptionOutput:
+        """A trusted frame the rows' kernel could not fix: the full-group count, then step 5."""
+        measured, groups = self._tracked(candidates, rows, m)
+        self._count_unconfirmed(candidates)
+        predicted = self._predicted(t_s)  # unchanged by a frame without a fix
+        return self._conclude(t_s, None, candidates, None, predicted, None, measured, 0, groups)
+
+    def send(self, out: PerceptionOutput, extra_delay_s: float) -> None:
+        """A frame's result onto the serial link of this stack's core row (if it has an estimate).
+
+        :func:`agvsim.perception.onboard_core.send`: the pose, the beacons measured, whether the
+        frame gave a fix.
+        """
+        est = out.estimate
+        if est is not None:
+            core, row = self._filter.core, self._filter.row
+            core.send(row, out.t_s, extra_delay_s, est.pose, len(out.beacons), out.fix is not None)
+
+
+def process_rows(
+    stacks: Sequence[Perception],
+    frames: Sequence[list[Candidate]],
+    t_s: Sequence[float],
+    delays: Sequence[float] | None,
+    outputs: bool,
+) -> list[PerceptionOutput | None]:
+    """The analytic sensor's frames of M stacks: a batch's tick, or a single run's frame.
+
+    The trusted rows of a level mount go through one compiled call per core and tables
+    (:func:`agvsim.perception.frame_rows.track_rows`); the others, and the rows it gives no
+    fix, through Python (module docstring).
+
+    Args:
+        stacks: the M stacks (their rows may share a core: a batch's).
+        frames: each stack's detections.
+        t_s: each frame's exposure time.
+        delays: each result's extra delay on the stack's serial link; None: nothing is sent (a
+            stack without an on-board computer).
+        outputs: build each frame's output (a single run's ``Tick``); else the rows the kernel
+            fixed get None.
+
+    Returns:
+        Each frame's output, or None (the kernel's fix, ``outputs`` False).
+
+    Raises:
+        numpy.linalg.LinAlgError: a fix met a singular innovation covariance.
+    """
+    results: list[PerceptionOutput | None] = [None] * len(stacks)
+    calls: dict[tuple[int, str], list[int]] = {}
+    for m, st in enumerate(stacks):
+        if st._trusted and st.backend.level:
+            calls.setdefault((id(st._filter.core), st.backend.key), []).append(m)
+            continue
+        out = results[m] = st._process(t_s[m], None, frames[m])
+        if delays is not None:
+            st.send(out, delays[m])
+    for members in calls.values():
+        first = stacks[members[0]]
+        rows = TrackRows(first.backend, len(members))
+        rows.run(
+            first._filter.core,
+            first.backend,
+            np.array([stacks[m]._filter.row for m in members], np.int64),
+            np.array([t_s[m] for m in members], np.float64),
+            np.array([0.0 if delays is None else delays[m] for m in members], np.float64),
+            candidate_csr([frames[m] for m in members]),
+            delays is not None,
+        )
+        for j, m in enumerate(members):
+            st, status = stacks[m], rows.status(j)
+            if status == FIXED:
+                if outputs:
+                    results[m] = st._fixed_output(t_s[m], frames[m], rows, j)
+            elif status == NO_FIX:
+                out = results[m] = st._unfixed(t_s[m], frames[m], rows, j)
+                if delays is not None:
+                    st.send(out, delays[m])
+            else:
+                raise np.linalg.LinAlgError("singular innovation covariance")
+    return results
 
 
 def _plain(a: np.ndarray) -> np.ndarray:
