@@ -166,14 +166,8 @@ class OnboardComputer:
         assert out is not None
         return out, relocalised
 
-    def _perceived(self, out: PerceptionOutput | None) -> bool:
-        """Notes a frame's output; whether it relocalised the AGV after an earlier fix.
-
-        None: the rows' kernel fixed the frame (trusted, so not the run's first fix).
-        """
-        if out is None:
-            self._had_fix = True
-            return False
+    def _perceived(self, out: PerceptionOutput) -> bool:
+        """Notes a frame's output; whether it relocalised the AGV after an earlier fix."""
         relocalised = out.relocalised and self._had_fix
         self._had_fix |= out.fix is not None
         return relocalised
@@ -312,5 +306,6 @@ def perceive_rows(
             outputs,
         )
         for m, out in zip(analytic, outs, strict=True):
-            results[m] = out, computers[m]._perceived(out)
+            if out is not None:  # (None: a trusted frame fixed, so not the run's first fix)
+                results[m] = out, computers[m]._perceived(out)
     return results

@@ -10,7 +10,7 @@ deliveries and odometry over the N rows at once); N = 128 is also run with one p
 (the figure per core), on the ``loops`` engine, and in a hard world (three faults in force and
 every randomisation field: :data:`HARD_FAULTS`, :data:`HARD_RANDOMISATION`). Then where a batched
 env-step's time goes: physics (``PlantBatch.step``), the analytic sensor (``Plant.capture``),
-the on-board perception (``OnboardComputer.perceive``), the on-board core's two calls, the rest
+the on-board perception (``agvsim.onboard.perceive_rows``), the on-board core's two calls, the rest
 of the tick, and the task (observation, reward, ends, autoresets); and what starting a run
 costs, a new ``Loop`` against ``Loop.reset``.
 
@@ -32,9 +32,9 @@ import mujoco
 import numpy as np
 
 import agvsim  # noqa: F401  (registers AgvSim/Corridor-v0)
+from agvsim.envs import batched
 from agvsim.envs.batched import BatchedTicks
 from agvsim.loop import Loop
-from agvsim.onboard import OnboardComputer
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
 from agvsim.plant.plant import Plant
@@ -110,13 +110,13 @@ class Runner:
 
 
 class Timers:
-    """Wall time spent in a few methods, patched on their classes while in use."""
+    """Wall time spent in a few methods, patched on their classes (or module) while in use."""
 
-    TIMED: ClassVar[dict[str, tuple[type, str]]] = {
+    TIMED: ClassVar[dict[str, tuple[object, str]]] = {
         "tick": (BatchedTicks, "tick"),
         "physics (PlantBatch.step)": (PlantBatch, "step"),
         "analytic sensor (Plant.capture)": (Plant, "capture"),
-        "perception (on board)": (OnboardComputer, "perceive"),
+        "perception (on board)": (batched, "perceive_rows"),
         "on-board core: deliveries": (OnboardCore, "decide_rows"),
         "on-board core: odometry, EKF": (OnboardCore, "odometry_rows"),
     }

@@ -401,3 +401,66 @@ def test_analytic_sensor_localises_through_misses_and_false_positives():
     a = [t.frame.output.estimate.pose for t in ticks]
     b = [t.frame.output.estimate.pose for t in ticks2]
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_rows_of_one_core_in_one_call_are_each_stack_alone():
+    """Two stacks on rows of one core, their frames in one call, are each stack on its own.
+
+    The second stack sees its detections 30 px off for a while, so that its row goes through
+    frames without a fix (Python's full-group count, the estimate lost, a relocalisation) while
+    the first's are fixed in the kernel (``frame_rows.track_rows``); both start untrusted.
+    """
+    import dataclasses
+
+    from agvsim.perception.onboard_core import OnboardCore
+    from agvsim.perception.pipeline import process_rows
+    from agvsim.perception_setup import build_perception
+    from agvsim.plant.sensing import AnalyticSensor
+    from agvsim.plant.sim import Simulation
+    from agvsim.run_plan import plan_run
+
+    sc = Scenario(mode="manual", agv={"start": {"x_m": 1.0, "y_m": 0.15}})
+    sim = Simulation(sc, np.random.default_rng(0))
+    sensor = AnalyticSensor(sc, sim.model, sim.info.beacons, np.random.default_rng(1))
+
+    def stack():
+        plan = plan_run(sc, "analytic")
+        return build_perception(plan, sim.model, sim.info.beacons, np.random.default_rng(2))
+
+    alone = [stack(), stack()]
+    shared = [stack(), stack()]
+    core = OnboardCore(3)
+    for p, row in zip(shared, (2, 0), strict=True):
+        core.copy_row(row, p.pose_filter.core, p.pose_filter.row)
+        p.pose_filter.move_to(core, row)
+    fixed = 0
+    for k in range(150):
+        sim.step(0.6, 0.62)
+        m = sensor.capture(sim.data).measurement
+        seen = m.detections or []
+        off = [dataclasses.replace(c, uv=c.uv + np.array([30.0, 0.0])) for c in seen]
+        frames = [seen, off if 60 <= k < 90 else seen]
+        for p in (*alone, *shared):
+            p.predict(0.6, 0.62, 0.04)
+        pairs = zip(alone, frames, strict=True)
+        ones = [process_rows([p], [f], [m.t_s], None, True)[0] for p, f in pairs]
+        both = process_rows(shared, frames, [m.t_s, m.t_s], None, True)
+        for a, b in zip(ones, both, strict=True):
+            assert a is not None and b is not None
+            assert [(t.id, t.uv.tolist()) for t in a.beacons] == [
+                (t.id, t.uv.tolist()) for t in b.beacons
+            ]
+            assert a.groups == b.groups and a.trusted == b.trusted
+            assert (a.fix is None) == (b.fix is None) and a.relocalised == b.relocalised
+            if a.fix is not None:
+                assert np.array_equal(a.fix.pose, b.fix.pose)
+                assert np.array_equal(a.fix.cov, b.fix.cov)
+            assert np.array_equal(a.estimate.pose, b.estimate.pose)
+            assert np.array_equal(a.estimate.cov, b.estimate.cov)
+            fixed += a.fix is not None and not a.relocalised
+    for a, b in zip(alone, shared, strict=True):
+        assert a.relocalisations == b.relocalisations
+        assert a._unconfirmed == b._unconfirmed and a._current_group == b._current_group
+    assert fixed > 150  # most frames of both stacks were fixed in the kernel
+    assert shared[0].relocalisations == 1  # the first fix
+    assert shared[1].relocalisations > 1  # the second lost its estimate and found it again

@@ -870,8 +870,9 @@ class BackEnd:
         self.colours = np.ascontiguousarray(colours, dtype=np.int64)
         self.max_group = int(np.diff(self.gptr).max(initial=0))
         self.level = mount.tilt is None
-        arrays = (self.lens, self.cfg, self.xyz, self.heights, self.reach2, self.gptr)
-        arrays += (self.gmem, self.bptr, self.bgrp, self.centres, self.d_map, self.plain_tol)
+        arrays: tuple[np.ndarray, ...] = (self.lens, self.cfg, self.xyz, self.heights)
+        arrays += (self.reach2, self.gptr, self.gmem, self.bptr, self.bgrp, self.centres)
+        arrays += (self.d_map, self.plain_tol)
         digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
         for a in (*arrays, self.colours):
             digest.update(np.array(a.shape, np.int64).tobytes())

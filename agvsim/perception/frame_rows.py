@@ -153,8 +153,11 @@ def candidate_csr(frames: Sequence[list[Candidate]]) -> tuple[np.ndarray, np.nda
     """Frames' candidates in CSR form: (M + 1,) int64 offsets, (K,) int64 colours, (K, 2) uv."""
     offsets = np.zeros(len(frames) + 1, np.int64)
     offsets[1:] = np.cumsum([len(c) for c in frames])
-    colour = np.array([c.colour for cs in frames for c in cs], dtype=np.int64)
-    uv = np.array([c.uv for cs in frames for c in cs], dtype=np.float64).reshape(-1, 2)
+    flat = [c for cs in frames for c in cs]
+    colour = np.array([c.colour for c in flat], dtype=np.int64)
+    if not flat:
+        return offsets, colour, np.zeros((0, 2))
+    uv = np.concatenate([c.uv for c in flat]).astype(np.float64, copy=False).reshape(-1, 2)
     return offsets, colour, uv
 
 
@@ -191,8 +194,8 @@ class TrackRows:
         if send_link:
             core.room_on_links(rows)
         b = backend
-        tables = (b.lens, b.cfg, b.xyz, b.reach2, b.gptr, b.gmem, b.bptr, b.bgrp, b.centres)
-        tables += (b.d_map, b.plain_tol, b.colours, b.heights)
+        tables: tuple[np.ndarray, ...] = (b.lens, b.cfg, b.xyz, b.reach2, b.gptr, b.gmem)
+        tables += (b.bptr, b.bgrp, b.centres, b.d_map, b.plain_tol, b.colours, b.heights)
         track_rows(
             (core.ekf, core.f, core.s, core.link, core.pf, core.ps),
             rows,

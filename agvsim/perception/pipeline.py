@@ -65,7 +65,6 @@ from agvsim.perception.records import (
 from agvsim.perception.relocalise import Association, GroupSearch
 from agvsim.perception.search import (
     ImageSearch,
-    candidate_rows,
     nearest_candidate,
     roi_box,
 )
@@ -254,7 +253,8 @@ class Perception:
         """Steps 3: the wanted beacons measured (filters validated by the recogniser).
 
         Args:
-            hsv: the frame's HSV image, or None (analytic detections: association only).
+            hsv: the frame's HSV image, or None (analytic detections of a tilted mount: the
+                rows' kernel takes the level ones; association only).
             candidates: the analytic sensor's detections, or the image's search.
             wanted: the beacons of the groups tracked.
             pix: (W, 2) their predicted pixels (:func:`agvsim.perception.backend.select`).
@@ -271,20 +271,9 @@ class Perception:
                 if k >= 0:
                     measured.append(TrackedBeacon(beacon.id, candidates[k].uv, None, False))
             return measured, reinits
-        if isinstance(candidates, ImageSearch):
-            rows_within = candidates.rows_within
-        else:
-            cands = candidate_rows(candidates)
-
-            def rows_within(u: float, v: float, reach: float) -> list[tuple]:
-                return cands
-
+        assert isinstance(candidates, ImageSearch) and hsv is not None  # an image's frame
+        rows_within = candidates.rows_within
         for beacon, (u, v), gate in zip(wanted, pix.tolist(), gates.tolist(), strict=True):
-            if hsv is None:  # analytic detections: association only
-                c = nearest_candidate(rows_within(u, v, gate), beacon.colour, u, v, gate)
-                if c is not None:
-                    measured.append(TrackedBeacon(beacon.id, c.uv, None, False))
-                continue
             pred_uv = np.array((u, v))
             radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
             pf = self._filters.get(beacon.id)
@@ -622,8 +611,10 @@ def process_rows(
     results: list[PerceptionOutput | None] = [None] * len(stacks)
     calls: dict[tuple[int, str], list[int]] = {}
     for m, st in enumerate(stacks):
-        if st._trusted and st.backend.level:
-            calls.setdefault((id(st._filter.core), st.backend.key), []).append(m)
+        pose_filter, backend = st._filter, st.backend
+        core = pose_filter.core
+        if core.ps[pose_filter.row, TRUSTED] and backend.level:
+            calls.setdefault((id(core), backend.key), []).append(m)
             continue
         out = results[m] = st._process(t_s[m], None, frames[m])
         if delays is not None:
@@ -636,15 +627,17 @@ def process_rows(
             first.backend,
             np.array([stacks[m]._filter.row for m in members], np.int64),
             np.array([t_s[m] for m in members], np.float64),
-            np.array([0.0 if delays is None else delays[m] for m in members], np.float64),
+            np.array([delays[m] for m in members] if delays is not None else [0.0] * len(members)),
             candidate_csr([frames[m] for m in members]),
             delays is not None,
         )
-        for j, m in enumerate(members):
+        # The rows the kernel fixed are done (their output made if asked for); the others go on.
+        todo = range(len(members)) if outputs else np.flatnonzero(rows.info[:, 0] != FIXED)
+        for j in map(int, todo):
+            m = members[j]
             st, status = stacks[m], rows.status(j)
             if status == FIXED:
-                if outputs:
-                    results[m] = st._fixed_output(t_s[m], frames[m], rows, j)
+                results[m] = st._fixed_output(t_s[m], frames[m], rows, j)
             elif status == NO_FIX:
                 out = results[m] = st._unfixed(t_s[m], frames[m], rows, j)
                 if delays is not None:
