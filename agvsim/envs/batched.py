@@ -98,11 +98,14 @@ class BatchedTicks:
         self._contact_anywhere = bool(world.obstacles or world.appearance.people)
         self.k = np.zeros(n, np.int64)
         self.relocalisations = np.zeros(n, np.int64)
+        # The envs whose faults need a look every tick (Plant.begin_tick does nothing without).
+        self._faulty = np.array([bool(lp.plant.faults.faults) for lp in loops])
 
     def load(self, i: int) -> None:
         """Env ``i`` goes on from its loop, just started (``envs.common.start_episode``)."""
         loop = self.loops[i]
         loop.onboard.move_to(self.core, i)
+        self._faulty[i] = bool(loop.plant.faults.faults)
         self.plants.refresh(i)
         self.k[i] = loop.ticks
 
@@ -118,23 +121,23 @@ class BatchedTicks:
         core, n = self.core, self.n
         t = self.k * self.period
         idx = np.flatnonzero(rows)
+        physics = self.plants.physics
+        for i in idx[self._faulty[idx]].tolist():  # the faults in force (and kidnaps) first
+            for left_m, yaw_rad in self.loops[i].plant.begin_tick(float(t[i])):
+                self.loops[i].onboard.kidnap(left_m, yaw_rad)
+        # The ground truth and every camera's pose at once, MuJoCo's numbers (no env's MjData
+        # fetched for them).
+        qpos = physics.free_qpos()
+        truth = physics.truth(idx, qpos)
+        cam_xpos, cam_xmat = physics.camera_poses(qpos)
         s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
-        states = {}
-        # Every camera's pose at once, MuJoCo's numbers (no env's MjData fetched for it).
-        cam_xpos, cam_xmat = self.plants.physics.camera_poses()
-        for i in idx.tolist():
+        s[idx], cross[idx], heading[idx] = self.path.errors_many(truth[:, 1:4])
+        for k, i in enumerate(idx.tolist()):
             plant, onboard = self.loops[i].plant, self.loops[i].onboard
-            ti = float(t[i])
-            for left_m, yaw_rad in plant.begin_tick(ti):
-                onboard.kidnap(left_m, yaw_rad)
-            states[i] = state = plant.truth()
-            e = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
-            s[i], cross[i], heading[i] = e.s_m, e.cross_track_m, e.heading_err_rad
-            capture, _ = plant.capture(ti, state.t_s, (cam_xmat[i], cam_xpos[i]))
+            exposed = float(truth[k, 0])
+            capture, _ = plant.capture(float(t[i]), exposed, (cam_xmat[i], cam_xpos[i]))
             if capture is not None:
-                _, relocalised = onboard.perceive(
-                    capture.measurement, plant.link_delay_s(state.t_s)
-                )
+                _, relocalised = onboard.perceive(capture.measurement, plant.link_delay_s(exposed))
                 self.relocalisations[i] += relocalised
         out = core.decide_rows(idx, t)
         estimate, has = out[:, :3].copy(), out[:, 3] > 0.0
@@ -144,30 +147,35 @@ class BatchedTicks:
         encoders = self.plants.step(idx, t, command)
         self.k += rows
         core.odometry_rows(idx, self.k * self.period, encoders, True)
-        ends = self._ends(idx, states, s)
+        ends = self._ends(idx, truth, s[idx])
         return BatchTick(t, s, cross, heading, estimate, has, odometry, lost, ends)
 
-    def _ends(self, idx: np.ndarray, states: dict, s: np.ndarray) -> dict[int, End]:
+    def _ends(self, idx: np.ndarray, truth: np.ndarray, s: np.ndarray) -> dict[int, End]:
         """The runs that end at this tick: :func:`agvsim.loop.end_of_run` of each env that may.
 
         Which may: a wide margin around each of the rule's bounds picks them (a handful of
         rows, or none), and the rule decides.
+
+        Args:
+            idx: (M,) the envs that ticked.
+            truth: (M, 5) their ground truth before the step (:meth:`PhysicsBatch.truth`).
+            s: (M,) their arc lengths then.
         """
         b, plants = self.bounds, self.plants
         reach = plants.reach_m + 0.05
+        x, y = truth[:, 1], truth[:, 2]
+        # Near a wall (the pose before the step: the reach has room for a period's travel), at
+        # the corridor's ends, at the goal, at the last tick.
+        near = (np.abs(y) > b.half_width_m - reach) | (x < reach) | (x > b.length_m - reach)
+        near |= self._contact_anywhere
+        k = self.k[idx]
+        may = near | (b.path_length_m - s < GOAL_TOLERANCE_M + 0.05) | (k - 1 >= b.n_ticks)
         ends = {}
-        for i in idx.tolist():
-            st = states[i]
-            x, y = st.x_m, st.y_m
-            # Near a wall (the pose before the step: the reach has room for a period's travel), at
-            # the corridor's ends, at the goal, at the last tick.
-            near = abs(y) > b.half_width_m - reach or x < reach or x > b.length_m - reach
-            near = near or self._contact_anywhere
-            k = int(self.k[i])
-            if not (near or b.path_length_m - s[i] < GOAL_TOLERANCE_M + 0.05 or k - 1 >= b.n_ticks):
-                continue
-            contact = plants.plants[i].blocking_contact() if near else None
-            end = end_of_run(b, contact, x, y, float(s[i]), "external", st.speed_mps, True, k)
+        for j in np.flatnonzero(may).tolist():
+            i = int(idx[j])
+            contact = plants.plants[i].blocking_contact() if near[j] else None
+            xj, yj, speed = float(x[j]), float(y[j]), float(truth[j, 4])
+            end = end_of_run(b, contact, xj, yj, float(s[j]), "external", speed, True, int(k[j]))
             if end is not None:
                 ends[i] = end
         return ends

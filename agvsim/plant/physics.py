@@ -32,9 +32,12 @@ obstacles or pedestrians are fetched every tick; the others only when something 
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import mujoco.batch
 import numpy as np
+from numba import njit
 
 from agvsim import constants as names
 from agvsim.plant.agv import encoder_reading, lag_blocks
@@ -246,17 +249,40 @@ class PhysicsBatch:
                 q[i] = s._data.qpos[a : a + 7]
         return q
 
-    def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
+    def truth(self, rows: np.ndarray, qpos: np.ndarray) -> np.ndarray:
+        """(M, 5) time, x, y, yaw and forward speed of the envs ``rows``, the AGV's ground truth.
+
+        :meth:`Simulation.state`'s numbers, bit for bit, from the batch's arrays (the yaw as
+        :func:`agvsim.plant.world.yaw_from_quat` works it out, libm's atan2).
+
+        Args:
+            rows: (M,) int, the envs.
+            qpos: (N, 7) every env's free-joint qpos (:meth:`free_qpos`).
+        """
+        b, vel = self.backend, self.sims[0]._vel_adr
+        out = np.empty((len(rows), 5))
+        out[:, 0], out[:, 4] = b.time[rows], b.sensordata[rows, vel]
+        for k, i in enumerate(rows.tolist()):
+            s = self.sims[i]
+            if not s.stale:
+                out[k, 0], out[k, 4] = s._data.time, s._data.sensordata[vel]
+        q = qpos[rows]
+        out[:, 1:3] = q[:, :2]
+        out[:, 3] = _yaws(q)
+        return out
+
+    def camera_poses(self, qpos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) lens centres and (N, 9) rotations (MuJoCo's camera frame) of every env.
 
         As :func:`mujoco.mj_kinematics` and :func:`mujoco.mj_camlight` give them at the state
         now (MuJoCo's own arithmetic, bit for bit: NumPy's differs in the last bit). The envs the
         batch does not hold (not stale: fetched, or moved outside it since their last tick) give
-        their MjData's own, which may come from a model the rig has not mounted yet.
+        their MjData's own, which may come from a model the rig has not mounted yet. ``qpos``:
+        :meth:`free_qpos`, when the caller has it.
         """
         c = self._cam
         if self._rig is not None:
-            pos, mat = self._rig.poses(self.free_qpos())
+            pos, mat = self._rig.poses(self.free_qpos() if qpos is None else qpos)
             for i, s in enumerate(self.sims):
                 if not s.stale:
                     pos[i], mat[i] = s._data.cam_xpos[c], s._data.cam_xmat[c]
@@ -275,6 +301,16 @@ class PhysicsBatch:
             s.batch = None
             s.drive.speeds = s.drive.speeds.copy()
         self.backend.close()
+
+
+@njit(cache=True)
+def _yaws(q: np.ndarray) -> np.ndarray:
+    """(M,) yaw of (M, 7) free-joint qpos rows: :func:`agvsim.plant.world.yaw_from_quat`'s."""
+    out = np.empty(q.shape[0])
+    for k in range(q.shape[0]):
+        w, x, y, z = q[k, 3], q[k, 4], q[k, 5], q[k, 6]
+        out[k] = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return out
 
 
 class _CameraRig:
