@@ -21,6 +21,7 @@ from agvsim.control.path import PathErrors
 from agvsim.metrics import PerceptionStats
 from agvsim.onboard import Decision, OnboardComputer, PidTerms
 from agvsim.perception.lens import Lens
+from agvsim.perception.records import PerceptionOutput
 from agvsim.perception_setup import build_perception, renew_perception
 from agvsim.plant import reality
 from agvsim.plant.camera import body_from_camera
@@ -28,7 +29,14 @@ from agvsim.plant.plant import Plant
 from agvsim.plant.randomisation import WorldDraw
 from agvsim.plant.sensing import SENSORS
 from agvsim.plant.sim import AgvState
-from agvsim.records import FRAME_COLUMNS, End, InstalledBeacon, SensedFrame, Status
+from agvsim.records import (
+    FRAME_COLUMNS,
+    Capture,
+    End,
+    InstalledBeacon,
+    SensedFrame,
+    Status,
+)
 from agvsim.run_plan import RunBounds, RunPlan, plan_run
 from agvsim.scenario import Scenario, planned_path
 
@@ -37,10 +45,12 @@ __all__ = [
     "GOAL_TOLERANCE_M",
     "STOPPED_MPS",
     "Loop",
+    "Observed",
     "Pending",
     "RunBounds",
     "RunInfo",
     "RunPlan",
+    "Sensed",
     "Tick",
     "end_of_run",
 ]
@@ -98,6 +108,32 @@ class Tick:
     particles: dict[int, np.ndarray] | None = None
     frame_dropped: bool = False
     end: End | None = None
+
+
+@dataclass(frozen=True)
+class Observed:
+    """A tick's start (:meth:`Loop.observe`): its time, the ground truth, the path errors."""
+
+    t_s: float
+    state: AgvState
+    errors: PathErrors
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """A tick's frame (:meth:`Loop.sense`).
+
+    Attributes:
+        capture: the camera's capture, or None (no frame due, or it was dropped).
+        output: perception's output of it, or None.
+        relocalised: the frame relocalised the AGV from vision alone after an earlier fix.
+        dropped: a due frame was dropped on its way to the on-board computer.
+    """
+
+    capture: Capture | None
+    output: PerceptionOutput | None
+    relocalised: bool
+    dropped: bool
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -278,37 +314,59 @@ class Loop:
     def begin(self, command: tuple[float, float] | None = None) -> Pending:
         """The tick up to the plant's step: observe, perceive, decide (:meth:`tick`'s first half).
 
-        The caller applies :attr:`Pending.command` for one control period from
-        :attr:`Pending.t_s` (:meth:`agvsim.plant.plant.Plant.step`, alone or in a batch) and
-        hands the encoders' readings to :meth:`finish`.
+        :meth:`observe`, :meth:`sense` and :meth:`decide`, one after the other (a
+        :class:`agvsim.run_batch.RunBatch` runs each over its runs in turn). The caller applies
+        :attr:`Pending.command` for one control period from :attr:`Pending.t_s`
+        (:meth:`agvsim.plant.plant.Plant.step`, alone or in a batch) and hands the encoders'
+        readings to :meth:`finish`.
         """
+        seen = self.observe()
+        return self.decide(seen, self.sense(seen), command)
+
+    def observe(self) -> Observed:
+        """The tick's start: the faults in force, the ground truth and its path errors."""
         t = self.time_s
-        plant, onboard = self.plant, self.onboard
+        plant = self.plant
         for left_m, yaw_rad in plant.begin_tick(t):
-            onboard.kidnap(left_m, yaw_rad)
+            self.onboard.kidnap(left_m, yaw_rad)
         state = plant.truth()
-        errors = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
-        capture, dropped = plant.capture(t, state.t_s)
-        frame, relocalised = None, False
-        if dropped:
+        return Observed(t, state, self.path.errors(state.x_m, state.y_m, state.yaw_rad))
+
+    def sense(self, seen: Observed) -> Sensed:
+        """The camera's frame of the tick, when one is due, through on-board perception."""
+        plant = self.plant
+        capture, dropped = plant.capture(seen.t_s, seen.state.t_s)
+        if capture is None:
+            return Sensed(None, None, False, dropped)
+        delay = plant.link_delay_s(seen.state.t_s)
+        output, relocalised = self.onboard.perceive(capture.measurement, delay)
+        return Sensed(capture, output, relocalised, False)
+
+    def decide(
+        self, seen: Observed, sensed: Sensed, command: tuple[float, float] | None = None
+    ) -> Pending:
+        """The tick's decision, after its frame: the command to apply (see :meth:`begin`)."""
+        state, capture, frame = seen.state, sensed.capture, None
+        if sensed.dropped:
             self.stats.frames_dropped += 1
-        elif capture is not None:
-            delay = plant.link_delay_s(state.t_s)
-            output, relocalised = onboard.perceive(capture.measurement, delay)
+        elif capture is not None and sensed.output is not None:
             if self.score:
                 truth_pose = (state.x_m, state.y_m, state.yaw_rad)
-                self.stats.add(output, capture.truth_uv, state.t_s, truth_pose, relocalised)
-            frame = SensedFrame(output, capture.truth_uv, capture.measurement.image)
-        ranges = plant.ranges()
-        decision = onboard.decide(t, ranges, command)
+                self.stats.add(
+                    sensed.output, capture.truth_uv, state.t_s, truth_pose, sensed.relocalised
+                )
+            frame = SensedFrame(sensed.output, capture.truth_uv, capture.measurement.image)
+        onboard = self.onboard
+        ranges = self.plant.ranges()
+        decision = onboard.decide(seen.t_s, ranges, command)
         return Pending(
-            t_s=t,
+            t_s=seen.t_s,
             command=decision.command,
             state=state,
-            errors=errors,
+            errors=seen.errors,
             frame=frame,
-            relocalised=relocalised,
-            dropped=dropped,
+            relocalised=sensed.relocalised,
+            dropped=sensed.dropped,
             ranges=ranges,
             decision=decision,
             odometry=onboard.last_odometry,

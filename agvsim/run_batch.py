@@ -2,8 +2,9 @@
 
 A :class:`RunBatch` holds N :class:`agvsim.loop.Loop` s, each a single run with its own plan,
 scenario, seed and generator. One :meth:`RunBatch.tick` runs each chosen loop's tick in two
-halves around the physics: :meth:`agvsim.loop.Loop.begin` (observe, perceive, decide), one
-:meth:`agvsim.plant.batch.PlantBatch.step` of every plant at once, then
+halves around the physics: :meth:`agvsim.loop.Loop.begin`'s three parts (observe, sense,
+decide), each over the loops in turn, one :meth:`agvsim.plant.batch.PlantBatch.step` of every
+plant at once, then
 :meth:`agvsim.loop.Loop.finish` (odometry, the end). Nothing is shared between the runs but the
 physics call, which steps each plant as its own :meth:`agvsim.plant.plant.Plant.step` would, so
 run i of a batch is the single run of its scenario and seed, bit for bit
@@ -22,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agvsim.loop import Loop, Pending, Tick
+from agvsim.loop import Loop, Observed, Pending, Sensed, Tick
 from agvsim.plant.batch import PlantBatch, default_threads
 from agvsim.plant.sim import geometry_key
 
@@ -117,12 +118,28 @@ class RunBatch:
             raised is in a state of its own: tick it no more). A physics step that raises
             fails every row of its world at that tick.
         """
-        pending: dict[int, Pending] = {}
+        loops = self.loops
         errors: dict[int, Exception] = {}
+        # Each of Loop.begin's three parts over the runs in turn (one run's failure is that
+        # run's result, not the batch's).
+        seen: dict[int, Observed] = {}
         for i in rows:
             try:
-                pending[i] = self.loops[i].begin(None if commands is None else commands[i])
-            except Exception as e:  # one run's failure is that run's result, not the batch's
+                seen[i] = loops[i].observe()
+            except Exception as e:
+                errors[i] = e
+        sensed: dict[int, Sensed] = {}
+        for i, obs in seen.items():
+            try:
+                sensed[i] = loops[i].sense(obs)
+            except Exception as e:
+                errors[i] = e
+        pending: dict[int, Pending] = {}
+        for i, frame in sensed.items():
+            try:
+                command = None if commands is None else commands[i]
+                pending[i] = loops[i].decide(seen[i], frame, command)
+            except Exception as e:
                 errors[i] = e
         encoders: dict[int, tuple[float, float]] = {}
         for group in self._groups:

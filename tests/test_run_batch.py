@@ -133,14 +133,15 @@ def test_runs_of_one_world_share_a_physics_batch() -> None:
 def test_a_failing_run_is_its_own_result_and_the_others_go_on(monkeypatch) -> None:
     import agvsim.loop
 
-    real = agvsim.loop.Loop.begin
+    real = agvsim.loop.Loop.decide
 
-    def crash_for_seed_2(self, command=None):
+    def crash_for_seed_2(self, seen, sensed, command=None):
         if self.scenario.seed == 2 and self.ticks == 5:
             raise RuntimeError("simulated crash")
-        return real(self, command)
+        return real(self, seen, sensed, command)
 
-    monkeypatch.setattr(agvsim.loop.Loop, "begin", crash_for_seed_2)
+    # Loop.begin's last part (a batch calls the three parts of each run in turn).
+    monkeypatch.setattr(agvsim.loop.Loop, "decide", crash_for_seed_2)
     scenarios = [_scenario("noisy_sensor", seed) for seed in (1, 2, 3)]
     results = run_batch(scenarios, sensor="analytic", threads=1)
     assert isinstance(results[1], RuntimeError) and "simulated crash" in str(results[1])
@@ -148,7 +149,7 @@ def test_a_failing_run_is_its_own_result_and_the_others_go_on(monkeypatch) -> No
     for i in (0, 2):
         _same_run(results[i], run_scenario(scenarios[i], sensor="analytic"))
     with pytest.raises(RuntimeError):
-        monkeypatch.setattr(agvsim.loop.Loop, "begin", crash_for_seed_2)
+        monkeypatch.setattr(agvsim.loop.Loop, "decide", crash_for_seed_2)
         run_scenarios(scenarios, sensor="analytic", threads=1)
 
 

@@ -156,14 +156,15 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, mon
     # same batch as K1 = 6) is recorded, and the other run of its batch goes on.
     import agvsim.loop
 
-    real = agvsim.loop.Loop.begin
+    real = agvsim.loop.Loop.observe
 
-    def crash_for_k1_7(self, command=None):
+    def crash_for_k1_7(self):
         if self.scenario.control.K1 == 7 and self.ticks == 5:
             raise RuntimeError("simulated crash in faults")
-        return real(self, command)
+        return real(self)
 
-    monkeypatch.setattr(agvsim.loop.Loop, "begin", crash_for_k1_7)
+    # A tick's first part (its faults), alone or in a batch.
+    monkeypatch.setattr(agvsim.loop.Loop, "observe", crash_for_k1_7)
     args = [
         "sweep",
         SCENARIO,
