@@ -53,6 +53,7 @@ __all__ = [
     "Sensed",
     "Tick",
     "end_of_run",
+    "may_touch",
 ]
 
 # The navigator's goal counts as reached once the AGV has stopped there (below this speed).
@@ -222,6 +223,17 @@ def end_of_run(
     if ticks - 1 >= bounds.n_ticks:
         return End("duration")
     return None
+
+
+def may_touch(bounds: RunBounds, reach_m: float, x_m, y_m):
+    """Whether an AGV at (x, y) before a tick may touch a wall in it (floats, or arrays of them).
+
+    Within ``reach_m`` (:attr:`agvsim.plant.sim.Simulation.wall_reach_m`) of a side wall or an
+    end of the corridor: elsewhere only the tracks touch the floor, and
+    :meth:`agvsim.plant.sim.Simulation.blocking_contact` is None (obstacles and people aside).
+    """
+    half, length = bounds.half_width_m - reach_m, bounds.length_m - reach_m
+    return (abs(y_m) > half) | (x_m < reach_m) | (x_m > length)
 
 
 class Loop:
@@ -411,10 +423,16 @@ class Loop:
     def _end(
         self, state: AgvState, errors: PathErrors, status: Status, external: bool
     ) -> End | None:
-        """Why the run ends at this tick (after its step), or None (:func:`end_of_run`)."""
+        """Why the run ends at this tick (after its step), or None (:func:`end_of_run`).
+
+        The contacts are looked at only where the AGV can touch something
+        (:func:`may_touch`).
+        """
+        sim, x, y = self.plant.sim, state.x_m, state.y_m
+        touch = sim.touches_anywhere or may_touch(self.bounds, sim.wall_reach_m, x, y)
         return end_of_run(
             self.bounds,
-            self.plant.blocking_contact(),
+            self.plant.blocking_contact() if touch else None,
             state.x_m,
             state.y_m,
             errors.s_m,

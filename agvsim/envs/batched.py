@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run
+from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run, may_touch
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
 from agvsim.records import End
@@ -94,8 +94,8 @@ class BatchedTicks:
         self.period = first.period
         self.bounds = first.bounds
         # Obstacles and people can be touched anywhere: every tick asks for contacts then.
-        world = first.scenario
-        self._contact_anywhere = bool(world.obstacles or world.appearance.people)
+        sim = first.plant.sim
+        self._contact_anywhere, self._reach_m = sim.touches_anywhere, sim.wall_reach_m
         self.k = np.zeros(n, np.int64)
         self.relocalisations = np.zeros(n, np.int64)
         # The envs whose faults need a look every tick (Plant.begin_tick does nothing without).
@@ -162,12 +162,9 @@ class BatchedTicks:
             s: (M,) their arc lengths then.
         """
         b, plants = self.bounds, self.plants
-        reach = plants.reach_m + 0.05
         x, y = truth[:, 1], truth[:, 2]
-        # Near a wall (the pose before the step: the reach has room for a period's travel), at
-        # the corridor's ends, at the goal, at the last tick.
-        near = (np.abs(y) > b.half_width_m - reach) | (x < reach) | (x > b.length_m - reach)
-        near |= self._contact_anywhere
+        # Where a wall can be touched (the loop's rule: may_touch), at the goal, at the last tick.
+        near = may_touch(b, self._reach_m, x, y) | self._contact_anywhere
         k = self.k[idx]
         may = near | (b.path_length_m - s < GOAL_TOLERANCE_M + 0.05) | (k - 1 >= b.n_ticks)
         ends = {}

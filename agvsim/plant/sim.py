@@ -123,6 +123,13 @@ class Simulation:
         ]
         # The pedestrians (agvsim.plant.appearance), placed per tick like the obstacles.
         self._people = People(scenario.appearance.people, m)
+        # How near a wall the body origin must be for the AGV to touch it within a tick: its
+        # geoms' reach in xy, with room for a period's travel (0.05 m) and 0.05 m to spare.
+        geoms = np.flatnonzero(m.geom_bodyid == agv_body)
+        reach = np.hypot(m.geom_pos[geoms, 0], m.geom_pos[geoms, 1]) + m.geom_rbound[geoms]
+        self.wall_reach_m = float(reach.max()) + 0.1
+        # Obstacles and people can be touched anywhere.
+        self.touches_anywhere = bool(scenario.obstacles or scenario.appearance.people)
         self._place_obstacles()
         self._people.place(self.data)
         self._patches: np.ndarray | None = None  # friction patches (set_friction_patches)
