@@ -21,6 +21,7 @@ from agvsim.control.path import PathErrors
 from agvsim.metrics import PerceptionStats
 from agvsim.onboard import Decision, OnboardComputer, PidTerms
 from agvsim.perception.lens import Lens
+from agvsim.perception.records import PerceptionOutput
 from agvsim.perception_setup import build_perception, renew_perception
 from agvsim.plant import reality
 from agvsim.plant.camera import body_from_camera
@@ -28,7 +29,14 @@ from agvsim.plant.plant import Plant
 from agvsim.plant.randomisation import WorldDraw
 from agvsim.plant.sensing import SENSORS
 from agvsim.plant.sim import AgvState
-from agvsim.records import FRAME_COLUMNS, End, InstalledBeacon, SensedFrame, Status
+from agvsim.records import (
+    FRAME_COLUMNS,
+    Capture,
+    End,
+    InstalledBeacon,
+    SensedFrame,
+    Status,
+)
 from agvsim.run_plan import RunBounds, RunPlan, plan_run
 from agvsim.scenario import Scenario, planned_path
 
@@ -37,12 +45,15 @@ __all__ = [
     "GOAL_TOLERANCE_M",
     "STOPPED_MPS",
     "Loop",
+    "Observed",
     "Pending",
     "RunBounds",
     "RunInfo",
     "RunPlan",
+    "Sensed",
     "Tick",
     "end_of_run",
+    "may_touch",
 ]
 
 # The navigator's goal counts as reached once the AGV has stopped there (below this speed).
@@ -98,6 +109,32 @@ class Tick:
     particles: dict[int, np.ndarray] | None = None
     frame_dropped: bool = False
     end: End | None = None
+
+
+@dataclass(frozen=True)
+class Observed:
+    """A tick's start (:meth:`Loop.observe`): its time, the ground truth, the path errors."""
+
+    t_s: float
+    state: AgvState
+    errors: PathErrors
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """A tick's frame (:meth:`Loop.sense`).
+
+    Attributes:
+        capture: the camera's capture, or None (no frame due, or it was dropped).
+        output: perception's output of it, or None.
+        relocalised: the frame relocalised the AGV from vision alone after an earlier fix.
+        dropped: a due frame was dropped on its way to the on-board computer.
+    """
+
+    capture: Capture | None
+    output: PerceptionOutput | None
+    relocalised: bool
+    dropped: bool
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -186,6 +223,17 @@ def end_of_run(
     if ticks - 1 >= bounds.n_ticks:
         return End("duration")
     return None
+
+
+def may_touch(bounds: RunBounds, reach_m: float, x_m, y_m):
+    """Whether an AGV at (x, y) before a tick may touch a wall in it (floats, or arrays of them).
+
+    Within ``reach_m`` (:attr:`agvsim.plant.sim.Simulation.wall_reach_m`) of a side wall or an
+    end of the corridor: elsewhere only the tracks touch the floor, and
+    :meth:`agvsim.plant.sim.Simulation.blocking_contact` is None (obstacles and people aside).
+    """
+    half, length = bounds.half_width_m - reach_m, bounds.length_m - reach_m
+    return (abs(y_m) > half) | (x_m < reach_m) | (x_m > length)
 
 
 class Loop:
@@ -278,37 +326,59 @@ class Loop:
     def begin(self, command: tuple[float, float] | None = None) -> Pending:
         """The tick up to the plant's step: observe, perceive, decide (:meth:`tick`'s first half).
 
-        The caller applies :attr:`Pending.command` for one control period from
-        :attr:`Pending.t_s` (:meth:`agvsim.plant.plant.Plant.step`, alone or in a batch) and
-        hands the encoders' readings to :meth:`finish`.
+        :meth:`observe`, :meth:`sense` and :meth:`decide`, one after the other (a
+        :class:`agvsim.run_batch.RunBatch` runs each over its runs in turn). The caller applies
+        :attr:`Pending.command` for one control period from :attr:`Pending.t_s`
+        (:meth:`agvsim.plant.plant.Plant.step`, alone or in a batch) and hands the encoders'
+        readings to :meth:`finish`.
         """
+        seen = self.observe()
+        return self.decide(seen, self.sense(seen), command)
+
+    def observe(self) -> Observed:
+        """The tick's start: the faults in force, the ground truth and its path errors."""
         t = self.time_s
-        plant, onboard = self.plant, self.onboard
+        plant = self.plant
         for left_m, yaw_rad in plant.begin_tick(t):
-            onboard.kidnap(left_m, yaw_rad)
+            self.onboard.kidnap(left_m, yaw_rad)
         state = plant.truth()
-        errors = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
-        capture, dropped = plant.capture(t, state.t_s)
-        frame, relocalised = None, False
-        if dropped:
+        return Observed(t, state, self.path.errors(state.x_m, state.y_m, state.yaw_rad))
+
+    def sense(self, seen: Observed) -> Sensed:
+        """The camera's frame of the tick, when one is due, through on-board perception."""
+        plant = self.plant
+        capture, dropped = plant.capture(seen.t_s, seen.state.t_s)
+        if capture is None:
+            return Sensed(None, None, False, dropped)
+        delay = plant.link_delay_s(seen.state.t_s)
+        output, relocalised = self.onboard.perceive(capture.measurement, delay)
+        return Sensed(capture, output, relocalised, False)
+
+    def decide(
+        self, seen: Observed, sensed: Sensed, command: tuple[float, float] | None = None
+    ) -> Pending:
+        """The tick's decision, after its frame: the command to apply (see :meth:`begin`)."""
+        state, capture, frame = seen.state, sensed.capture, None
+        if sensed.dropped:
             self.stats.frames_dropped += 1
-        elif capture is not None:
-            delay = plant.link_delay_s(state.t_s)
-            output, relocalised = onboard.perceive(capture.measurement, delay)
+        elif capture is not None and sensed.output is not None:
             if self.score:
                 truth_pose = (state.x_m, state.y_m, state.yaw_rad)
-                self.stats.add(output, capture.truth_uv, state.t_s, truth_pose, relocalised)
-            frame = SensedFrame(output, capture.truth_uv, capture.measurement.image)
-        ranges = plant.ranges()
-        decision = onboard.decide(t, ranges, command)
+                self.stats.add(
+                    sensed.output, capture.truth_uv, state.t_s, truth_pose, sensed.relocalised
+                )
+            frame = SensedFrame(sensed.output, capture.truth_uv, capture.measurement.image)
+        onboard = self.onboard
+        ranges = self.plant.ranges()
+        decision = onboard.decide(seen.t_s, ranges, command)
         return Pending(
-            t_s=t,
+            t_s=seen.t_s,
             command=decision.command,
             state=state,
-            errors=errors,
+            errors=seen.errors,
             frame=frame,
-            relocalised=relocalised,
-            dropped=dropped,
+            relocalised=sensed.relocalised,
+            dropped=sensed.dropped,
             ranges=ranges,
             decision=decision,
             odometry=onboard.last_odometry,
@@ -353,10 +423,16 @@ class Loop:
     def _end(
         self, state: AgvState, errors: PathErrors, status: Status, external: bool
     ) -> End | None:
-        """Why the run ends at this tick (after its step), or None (:func:`end_of_run`)."""
+        """Why the run ends at this tick (after its step), or None (:func:`end_of_run`).
+
+        The contacts are looked at only where the AGV can touch something
+        (:func:`may_touch`).
+        """
+        sim, x, y = self.plant.sim, state.x_m, state.y_m
+        touch = sim.touches_anywhere or may_touch(self.bounds, sim.wall_reach_m, x, y)
         return end_of_run(
             self.bounds,
-            self.plant.blocking_contact(),
+            self.plant.blocking_contact() if touch else None,
             state.x_m,
             state.y_m,
             errors.s_m,
