@@ -178,8 +178,9 @@ def _frame(capture) -> tuple | None:
     "name", ["paper_corridor", "obstacle_stop", "paper_realistic", "faults", "people", "randomised"]
 )
 def test_a_batch_envs_analytic_sensor_sees_its_single_run_from_the_batchs_camera_pose(name):
-    # AnalyticSensor.capture_at: the pose from PhysicsBatch.camera_poses, the world from the
-    # MjData as last fetched, the state fetched only for an occlusion ray.
+    # PlantBatch.capture: the sensors as rows of one compiled call, the pose from
+    # PhysicsBatch.camera_poses, the world from the MjData as last fetched, the state fetched
+    # only for an occlusion ray.
     scenario = _scenario(name)
     ticks = 60
     commands = _commands(np.random.default_rng(7), ticks)
@@ -197,10 +198,10 @@ def test_a_batch_envs_analytic_sensor_sees_its_single_run_from_the_batchs_camera
             for a, b in zip(single, batched, strict=True):
                 assert a.begin_tick(t) == b.begin_tick(t)
             xpos, xmat = batch.physics.camera_poses()
-            for i, (a, b) in enumerate(zip(single, batched, strict=True)):
-                expected, dropped = a.capture(t, t)
-                got, got_dropped = b.capture(t, t, (xmat[i], xpos[i]))
-                assert (_frame(got), got_dropped) == (_frame(expected), dropped), (k, i)
+            got = batch.capture(list(range(N)), [t] * N, [t] * N, xmat, xpos)
+            for i, a in enumerate(single):
+                expected, _ = a.capture(t, t)
+                assert _frame(got.get(i)) == _frame(expected), (k, i)
                 frames += expected is not None
             for i, p in enumerate(single):
                 p.step(t, tuple(commands[k, i]))

@@ -130,7 +130,12 @@ class BatchedTicks:
             states[i] = state = plant.truth()
             e = self.path.errors(state.x_m, state.y_m, state.yaw_rad)
             s[i], cross[i], heading[i] = e.s_m, e.cross_track_m, e.heading_err_rad
-            capture, _ = plant.capture(ti, state.t_s, (cam_xmat[i], cam_xpos[i]))
+        # The frames due, all at once (the analytic sensors as rows: one compiled call).
+        ticked = idx.tolist()
+        exposure = [states[i].t_s for i in ticked]
+        captures = self.plants.capture(ticked, t[idx].tolist(), exposure, cam_xmat, cam_xpos)
+        for i, capture in captures.items():
+            plant, onboard, state = self.loops[i].plant, self.loops[i].onboard, states[i]
             if capture is not None:
                 _, relocalised = onboard.perceive(
                     capture.measurement, plant.link_delay_s(state.t_s)

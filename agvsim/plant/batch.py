@@ -5,7 +5,9 @@ simulations as one :class:`~agvsim.plant.physics.PhysicsBatch` (the drives over 
 integration on MuJoCo's native threads, the encoders over N: :meth:`Simulation.step`'s sequence,
 bit for bit), each plant's drive link and odometry faults around it where it has them (the same
 calls as :meth:`~agvsim.plant.plant.Plant.step`). It gives what the batched on-board side needs
-as arrays: the ground-truth pose (the cameras' poses: :meth:`PhysicsBatch.camera_poses`).
+as arrays: the ground-truth pose (the cameras' poses: :meth:`PhysicsBatch.camera_poses`), and
+the camera frames of a tick in one compiled call (:meth:`PlantBatch.capture`: the analytic
+sensors as rows of one :class:`~agvsim.plant.sensor_kernels.SensorRows`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,9 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.plant.physics import PhysicsBatch
 from agvsim.plant.plant import Plant
+from agvsim.plant.sensing import AnalyticSensor, candidates_of, truth_of
+from agvsim.plant.sensor_kernels import SensorRows, capture_rows
+from agvsim.records import Capture, Measurement
 
 __all__ = ["PlantBatch", "default_threads"]
 
@@ -54,6 +59,8 @@ class PlantBatch:
         reach = np.hypot(m.geom_pos[geoms, 0], m.geom_pos[geoms, 1]) + m.geom_rbound[geoms]
         self.reach_m = float(reach.max()) + 0.05
         self._encoders = np.zeros((self.n, 2))
+        # The envs' analytic sensors, row i env i's (moved there at its first frame here).
+        self.sensors = SensorRows(self.n, len(self.plants[0].beacons))
 
     def refresh(self, i: int) -> None:
         """Env ``i`` was moved outside :meth:`step` (its loop ticked it): nothing to gather.
@@ -91,6 +98,59 @@ class PlantBatch:
                 left, right = odometry[k].tolist()
                 scale_left, scale_right = plant.faults.odometry_scale(t[idx[k]])
                 out[idx[k]] = plant.link.encoders(left * scale_left, right * scale_right)
+        return out
+
+    def capture(
+        self,
+        idx: list[int],
+        t_s: list[float],
+        exposure_s: list[float],
+        cam_xmat: np.ndarray,
+        cam_xpos: np.ndarray,
+    ) -> dict[int, Capture]:
+        """The camera frames of the envs ``idx`` at their ticks: :meth:`Plant.capture` of each.
+
+        Which frames are due, their faults and the frame clock's stamp stay each plant's; the
+        analytic sensors' frames are one :func:`~agvsim.plant.sensor_kernels.capture_rows`. The
+        cameras' poses come from :meth:`PhysicsBatch.camera_poses` (MuJoCo's, bit for bit), so
+        an env's MjData is fetched from the physics only when an occlusion ray is cast.
+
+        Args:
+            idx: the envs that tick.
+            t_s: each one's tick time.
+            exposure_s: each one's simulated time now (the exposure's).
+            cam_xmat: (N, 9) every env's camera orientation.
+            cam_xpos: (N, 3) every env's camera position.
+
+        Returns:
+            env → its capture, for the envs whose frame reaches the on-board computer.
+        """
+        rows = self.sensors
+        due = []
+        for i, t, exposure in zip(idx, t_s, exposure_s, strict=True):
+            plant = self.plants[i]
+            conditions, _ = plant.frame_conditions(t, exposure)
+            if conditions is None:
+                continue
+            sensor, sim = plant.sensor, plant.sim
+            if not isinstance(sensor, AnalyticSensor):
+                raise ValueError("a batch's envs have the analytic sensor")
+            if sensor.rows is not rows or sensor.row != i:
+                sensor.move_to(rows, i)  # a new sensor (the world drawn again)
+            # The world as last fetched; the state now fetched only for an occlusion ray.
+            sensor.prepare(
+                cam_xmat[i], cam_xpos[i], sim.held_data, lambda s=sim: s.data, conditions
+            )
+            due.append(i)
+        if not due:
+            return {}
+        r = np.array(due, np.int64)
+        frames = capture_rows(rows, r, cam_xmat[r], cam_xpos[r])
+        out = {}
+        for m, i in enumerate(due):
+            plant = self.plants[i]
+            measurement = Measurement(plant.sim.time_s, detections=candidates_of(frames, m))
+            out[i] = plant.link.stamped(Capture(measurement, truth_of(frames, m)))
         return out
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:

@@ -37,19 +37,17 @@ from agvsim.perception.lens import Lens
 from agvsim.perception.recogniser import Candidate
 from agvsim.plant.camera import CV_FROM_MJ, world_from_camera
 from agvsim.plant.ground_truth import beacon_ground_truth, target_pixels
+from agvsim.plant.sensor_kernels import (
+    FALSE_POSITIVE_AREA_PX,
+    lens_row,
+    project_points,
+    rays_needed,
+)
 from agvsim.records import InstalledBeacon
 from agvsim.scenario import BEACON_THICKNESS_M
 
-# The area (px²) the analytic sensors give a false detection (no blob to measure).
-FALSE_POSITIVE_AREA_PX = 10.0
-
 # Rays see the world's groups only (not the robot's own 2 and 3), as in beacon_ground_truth.
 WORLD_GROUPS = np.array([1, 1, 0, 0, 1, 1], np.uint8)
-# What a ray meets within this fraction of its length short of the target is met at a distance
-# the reference counts as visible (≥ 1 - 1e-6): it is no occluder.
-_TOP_SLACK = 1e-7
-# ndarray.max without its Python wrapper (the same reduction).
-_max = np.maximum.reduce
 # Slack on the box tests (m): boxes that only touch count as meeting.
 _BOX_TOL = 1e-9
 # A beacon displaced this far from where the map has it is taken away (a fault).
@@ -63,30 +61,6 @@ def _world_boxes(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) 
     centre = data.geom_xpos[geoms] + np.einsum("gij,gj->gi", rot, aabb[:, :3])
     half = np.einsum("gij,gj->gi", np.abs(rot), aabb[:, 3:])
     return np.stack([centre - half, centre + half], axis=1)
-
-
-def segments_meet_boxes(origin: np.ndarray, points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """(N, G) bool: whether the segment from ``origin`` to each point meets each box.
-
-    The segments stop short of their points by a hair (a fraction ``_TOP_SLACK``): what lies
-    there is met at a distance the reference counts as visible. Boxes grow by ``_BOX_TOL``.
-
-    Args:
-        origin: (3,) start of every segment.
-        points: (N, 3) ends.
-        boxes: (G, 2, 3) low and high corners.
-    """
-    d = (points - origin)[:, None, :]  # (N, 1, 3)
-    lo = boxes[None, :, 0] - _BOX_TOL - origin  # (1, G, 3)
-    hi = boxes[None, :, 1] + _BOX_TOL - origin
-    flat = d == 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1, t2 = lo / d, hi / d
-    # An axis the segment does not move along: all of it or none of it, by where it lies.
-    inside = (lo <= 0.0) & (hi >= 0.0)
-    t_in = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=2)
-    t_out = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=2)
-    return (t_in <= t_out) & (t_out >= 0.0) & (t_in <= 1.0 - _TOP_SLACK)
 
 
 class TargetProjector:
@@ -142,13 +116,12 @@ class TargetProjector:
         # a ray meets a disc at its target's height at distance 1; the lens is at least 0.1 m
         # below them, so 1e-9 m is within the reference's 1e-6 of the distance).
         keep &= boxes[:, 0, 2] <= self._top - _BOX_TOL
-        self._static_boxes = boxes[keep]
-        self._no_boxes = boxes[:0]
-        self._static_list = [tuple(b.ravel().tolist()) for b in boxes[keep]]
+        self.static_boxes = boxes[keep].reshape(-1, 6)  # low, high
+        self._static_rows = self.static_boxes
+        self._all_rows = self.static_boxes
         self._moving_key = b""
-        self._moving_boxes = np.zeros((0, 2, 3))
-        self._moving_list: list[tuple[float, ...]] = []
         self._box = (*self._box_lo.tolist(), *self._box_hi.tolist())
+        self.lens_row = lens_row(lens)
         self._points_z = self.points[:, 2].copy()
         g = self.geoms
         # The beacons' heights, read every frame to find one a fault took away: one slice when
@@ -191,39 +164,20 @@ class TargetProjector:
         depth = (corners - data.geom_xpos[g]) @ normal
         return bool(depth.min() >= -_BOX_TOL)
 
-    def occluders(
-        self, data: mujoco.MjData, origin: np.ndarray, lo: np.ndarray, hi: np.ndarray
-    ) -> np.ndarray:
-        """(G, 2, 3) boxes of the geoms that may meet a segment from ``origin`` into box lo-hi."""
-        ox, oy, oz = origin.tolist()
-        lx, ly, lz = lo.tolist()
-        hx, hy, hz = hi.tolist()
-        t = _BOX_TOL
-        x0, y0, z0 = min(lx, ox) - t, min(ly, oy) - t, min(lz, oz) - t
-        x1, y1 = max(hx, ox) + t, max(hy, oy) + t
-        z1 = max(hz, oz) - _TOP_SLACK * max(hz - oz, 0.0) + t
-        # Scalar tests: a handful of boxes, most of them far from the line of sight.
-        meets = [
-            k
-            for k, (bx0, by0, bz0, bx1, by1, bz1) in enumerate(self._static_list)
-            if bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0 and bz0 <= z1 and bz1 >= z0
-        ]
-        boxes = self._static_boxes[meets] if meets else self._no_boxes
-        if self._moving.size:
-            # Moving geoms (obstacles, fault bodies) are boxed again only when one has moved.
-            key = data.geom_xpos[self._moving].tobytes() + data.geom_xmat[self._moving].tobytes()
-            if key != self._moving_key:
-                self._moving_key = key
-                self._moving_boxes = _world_boxes(self.model, data, self._moving)
-                self._moving_list = [tuple(b.ravel().tolist()) for b in self._moving_boxes]
-            near = [
-                k
-                for k, (bx0, by0, bz0, bx1, by1, bz1) in enumerate(self._moving_list)
-                if bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0 and bz0 <= z1 and bz1 >= z0
-            ]
-            if near:
-                boxes = np.concatenate([boxes, self._moving_boxes[near]])
-        return boxes
+    def occlusion_boxes(self, data: mujoco.MjData) -> np.ndarray:
+        """(G, 6) boxes (low, high) of the geoms that may block a line of sight in ``data``.
+
+        The static ones, boxed once; the moving ones (obstacles, fault bodies; parked ones drop
+        out below the floor) boxed again only when one has moved.
+        """
+        if not self._moving.size:
+            return self._static_rows
+        key = data.geom_xpos[self._moving].tobytes() + data.geom_xmat[self._moving].tobytes()
+        if key != self._moving_key:
+            self._moving_key = key
+            moving = _world_boxes(self.model, data, self._moving).reshape(-1, 6)
+            self._all_rows = np.concatenate([self._static_rows, moving])
+        return self._all_rows
 
     # --- projection -----------------------------------------------------------------------------
 
@@ -261,10 +215,11 @@ class TargetProjector:
         """:meth:`rays_needed`, or None where no target needs a ray (the usual frame)."""
         if self._always_ray or not inside or not self._point_inside(*origin.tolist()):
             return np.ones(len(points), bool)
-        boxes = self.occluders(data, origin, lo, hi)
-        if not len(boxes):
+        boxes = self.occlusion_boxes(data)
+        out = np.zeros(len(points), bool)
+        if not rays_needed(origin, points, lo, hi, boxes, len(boxes), out):
             return None
-        return segments_meet_boxes(origin, points, boxes).any(axis=1)
+        return out
 
     def hidden(
         self, data: mujoco.MjData, origin: np.ndarray, points: np.ndarray, geoms: np.ndarray
@@ -330,21 +285,9 @@ class TargetProjector:
             # Above the beacons, geoms left out of the static boxes could block them: rays then.
             inside = inside and bool(self.inside(extra).all()) and extra[:, 2].max() <= self._top
         b = (pts - origin) @ rot  # rows: R^T (p - t)
-        x, y = b[:, 0], b[:, 1]
-        # Lens.project's arithmetic, less its checks: no target sits at the lens centre.
-        lens = self.lens
-        theta = np.arctan2(np.hypot(x, y), b[:, 2])  # in [0, π]
-        if _max(theta) <= lens._theta_edge:  # all in the field of view: theta_to_radius's map
-            r = lens.focal_px * lens._unit_radius(theta)
-        else:
-            r = lens.theta_to_radius(theta)  # NaN: outside
-        phi = np.arctan2(y, x)
         uv = np.empty((len(pts), 2))
-        c = np.cos(phi)
-        np.add(lens.cx, np.multiply(r, c, out=c), out=uv[:, 0])
-        c = np.sin(phi, out=c)
-        np.add(lens.cy, np.multiply(r, c, out=c), out=uv[:, 1])
-        ok = r == r  # not NaN
+        ok = np.empty(len(pts), bool)  # not NaN
+        project_points(b, self.lens_row, uv, ok)
         # A beacon is taken away (a fault) by moving its geom: worked out again when one moves.
         if data is not self._data:  # the beacons' heights as a view into the state (live)
             self._data = data

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from agvsim.plant import reality
-from agvsim.plant.faults import FaultInjector
+from agvsim.plant.faults import FaultInjector, FrameConditions
 from agvsim.plant.randomisation import WorldDraw, apply_to_model, draw_world
 from agvsim.plant.sensing import SENSORS, AnalyticSensor, RenderedSensor, make_sensor
 from agvsim.plant.sim import AgvState, Simulation
@@ -111,21 +111,16 @@ class Plant:
         """The AGV's ground-truth state."""
         return self.sim.state()
 
-    def capture(
-        self, t: float, exposure_s: float, camera: tuple[np.ndarray, np.ndarray] | None = None
-    ) -> tuple[Capture | None, bool]:
-        """The camera frame of the control tick at ``t``, when one is due.
+    def frame_conditions(self, t: float, exposure_s: float) -> tuple[FrameConditions | None, bool]:
+        """Whether the camera frame of the control tick at ``t`` is due, and its conditions.
 
         Args:
             t: the tick's time (the camera runs on the control clock).
             exposure_s: the simulated time of the exposure (for the faults in force).
-            camera: the camera's pose now, (9,) ``cam_xmat`` and (3,) ``cam_xpos``, when the
-                plant is an env of a physics batch that gives it (the analytic sensor then reads
-                the state only for occlusion rays: :meth:`AnalyticSensor.capture_at`).
 
         Returns:
-            (capture, dropped): the capture (None when no frame is due or it was dropped) and
-            whether a due frame was dropped on its way to the on-board computer.
+            (conditions, dropped): the frame's faults (None when no frame is due or it was
+            dropped) and whether a due frame was dropped on its way to the on-board computer.
         """
         if self.sensor is None or t + 1e-9 < self._next_frame_s:
             return None, False
@@ -133,12 +128,25 @@ class Plant:
         conditions = self.faults.frame(exposure_s)
         if conditions.dropped:
             return None, True
-        sensor = self.sensor
-        if camera is not None and isinstance(sensor, AnalyticSensor):
-            capture = sensor.capture_at(self.sim, camera[0], camera[1], conditions)
-        else:
-            capture = sensor.capture(self.sim.data, conditions)
-        return self.link.stamped(capture), False
+        return conditions, False
+
+    def capture(self, t: float, exposure_s: float) -> tuple[Capture | None, bool]:
+        """The camera frame of the control tick at ``t``, when one is due.
+
+        A batch's envs take theirs together (:meth:`agvsim.plant.batch.PlantBatch.capture`).
+
+        Args:
+            t: the tick's time (the camera runs on the control clock).
+            exposure_s: the simulated time of the exposure (for the faults in force).
+
+        Returns:
+            (capture, dropped): the capture (None when no frame is due or it was dropped) and
+            whether a due frame was dropped on its way to the on-board computer.
+        """
+        conditions, dropped = self.frame_conditions(t, exposure_s)
+        if conditions is None or self.sensor is None:
+            return None, dropped
+        return self.link.stamped(self.sensor.capture(self.sim.data, conditions)), False
 
     @property
     def next_frame_s(self) -> float:

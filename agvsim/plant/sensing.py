@@ -15,23 +15,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from agvsim import constants as names
+from agvsim.perception.recogniser import _GRID as AREA_GRID_PX
 from agvsim.perception.recogniser import Candidate
 from agvsim.perception_setup import face_height, recogniser_model
 from agvsim.plant.camera import CV_FROM_MJ, Camera
-from agvsim.plant.detector import FALSE_POSITIVE_AREA_PX, TargetProjector, camera_pose
+from agvsim.plant.detector import TargetProjector, camera_pose
 from agvsim.plant.faults import FrameConditions
 from agvsim.plant.reality import image_formation_for
+from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows
 from agvsim.records import Capture, InstalledBeacon, Measurement
 from agvsim.scenario import BEACON_THICKNESS_M, Scenario, camera_lens
-
-if TYPE_CHECKING:
-    from agvsim.plant.sim import Simulation
 
 SENSORS = ("rendered", "analytic")
 NO_FAULT = FrameConditions()
@@ -180,13 +178,26 @@ class AnalyticSensor:
         self._values_key = b""
         self._values = np.zeros(0)
         self._visible_key: tuple[bytes, float] | None = None
-        self._visible = np.zeros(0, bool)
-        self._visible_n: list[bool] = []
         self.rng = rng
-        self._z = np.empty((len(beacons), 2))  # the draws of each frame
-        self._u = np.empty(len(beacons))
-        self._data: mujoco.MjData | None = None
+        self._data_views: mujoco.MjData | None = None
         self._cam_xmat = self._cam_xpos = np.zeros(0)
+        self._data: mujoco.MjData | None = None  # the frame's world, for project_with_rays
+        self._current: Callable[[], mujoco.MjData] | None = None
+        self._corridor = np.array(box, float).reshape(6)
+        # The rare worlds projected in Python every frame, with occlusion rays (the kernel's
+        # test covers the static geoms of a corridor that holds the camera and the beacons).
+        projector = self._projector
+        self._projected = bool(
+            self._distractors
+            or projector._moving.size
+            or projector._always_ray
+            or not projector._beacons_inside
+            or any(f.kind == "beacon_missing" for f in scenario.faults)
+        )
+        self.rows = SensorRows(1, len(beacons))
+        self.row = 0
+        self._idx = np.zeros(1, np.int64)
+        self.move_to(self.rows, 0)
 
     def _brightness(self, geoms: np.ndarray) -> np.ndarray:
         """Grey level (0-255) of each geom's face under the ceiling light."""
@@ -208,15 +219,6 @@ class AnalyticSensor:
             colours.append(colour)
         return np.array(xyz, float).reshape(-1, 3), geoms, colours
 
-    def _in_zone(self, r: float) -> bool:
-        """Whether a detection ``r`` px from the principal point lies in the valid zone."""
-        edge = self._zone_px
-        if r < edge * (1.0 - 1e-9):
-            return True
-        if not r <= edge * (1.0 + 1e-9):
-            return False  # NaN (outside the image circle) too
-        return bool(self.lens.radius_to_theta(r) <= self._zone_rad)
-
     def _beacon_values(self) -> np.ndarray:
         """:meth:`_brightness` of the beacons, again only when the light or a colour changes."""
         ambient, diffuse, rgba = self._value_views
@@ -228,178 +230,115 @@ class AnalyticSensor:
             self._values = self._brightness(self._beacon_geoms)
         return self._values
 
-    def _points_in_zone(
-        self,
-        rows: list[list[float]],
-        imaged: list[bool],
-        noise: list[list[float]],
-        kept: list[float],
-        extra: list[tuple],
-        visible: np.ndarray,
-        visible_n: list[bool],
-    ) -> tuple[list[tuple[int, list[float], int]], list[bool]]:
-        """The points detected in the valid zone, and per beacon whether it is seen.
+    def move_to(self, rows: SensorRows, row: int) -> None:
+        """Goes on as row ``row`` of ``rows`` (this sensor's constants written there): a batch's."""
+        lens, rec, cfg = self.lens, self.recogniser, self.config
+        numbers = (
+            self._zone_rad,
+            self._zone_px,
+            self._near_r2,
+            cfg.pixel_noise_std_px,
+            cfg.miss_probability,
+        )
+        rows.set_row(
+            row,
+            self,
+            lens,
+            numbers,
+            self._projector.points,
+            self.colours,
+            self._corridor,
+            self._projector.static_boxes,
+            rec._area_grid,
+            rec._grid_origin,
+            float(AREA_GRID_PX),
+            self._projected,
+        )
+        self.rows, self.row = rows, row
+        self._idx = np.array([row], np.int64)
+        self._visible_key = None
 
-        Points: the beacons imaged, not missed (``kept``: the miss draws) and bright enough
-        (``visible_n``; ``visible``: the beacons' then the distractors'): ``seen``, moved by their
-        pixel noise (``noise``: its standard normal draws, 0 + σ z as ``normal`` makes them), then
-        the distractors; (colour, [u, v], index), index n + j for distractor j. Only points that
-        can land in the zone go on to the zone test: r² within the zone's, with a margin. Plain
-        floats: the same element-wise sums as on the arrays.
-        """
-        n, (cx, cy) = len(rows), (self.lens.cx, self.lens.cy)
-        miss, near_r2, colours = self.config.miss_probability, self._near_r2, self.colours
-        seen = [False] * n
-        points = []
-        sd = self.config.pixel_noise_std_px
-        for i, ((u, v), (zu, zv)) in enumerate(zip(rows, noise, strict=True)):
-            if imaged[i] and kept[i] >= miss and visible_n[i]:
-                seen[i] = True
-                u += 0.0 + sd * zu
-                v += 0.0 + sd * zv
-                x, y = u - cx, v - cy
-                if x * x + y * y <= near_r2:
-                    points.append((colours[i], [u, v], i))
-        if extra:
-            points += [
-                (c, p.tolist(), n + j) for j, (c, p, _) in enumerate(extra) if visible[n + j]
-            ]
-        # _in_zone, its first test inline (most points are well inside)
-        in_zone, within = self._in_zone, self._zone_px * (1.0 - 1e-9)
-        inside = []
-        for q in points:
-            r = math.hypot(q[1][0] - cx, q[1][1] - cy)
-            if r < within or in_zone(r):
-                inside.append(q)
-        return inside, seen
-
-    def _beacon_candidates(
-        self,
-        inside: list[tuple[int, list[float], int]],
-        seen: list[bool],
-        visible: np.ndarray,
-        value: np.ndarray,
-        image_noise: float,
-    ) -> list[Candidate]:
-        """The candidates of the points in the zone (:meth:`_points_in_zone`).
-
-        Noise on the blob's rim moves its centroid (drawn only when there is noise), one draw
-        per point in view: the beacons seen by id, then the visible distractors. Plain floats
-        past σ: the same products and sums as on the arrays (sqrt is exact either way).
-        """
-        n = len(seen)
-        n_points = k0 = 0
-        if image_noise > 0:
-            k0 = seen.count(True)
-            visible_extra = visible[n:].tolist()
-            n_points = k0 + visible_extra.count(True)
-        if not inside:
-            if n_points:
-                self.rng.normal(0.0, 1.0, (n_points, 2))  # the draw the points in view take
-            return []
-        area_at = self.recogniser.expected_area_at
-        area_rows = [area_at(u, v) for _, (u, v), _ in inside]
-        if not n_points:
-            return [
-                Candidate(colour, np.array(uv), area, area)
-                for (colour, uv, _), area in zip(inside, area_rows, strict=True)
-            ]
-        rim = self.rng.normal(0.0, 1.0, (n_points, 2)).tolist()
-        # σ as an array: the brightness is float32 (the model's colours), and so is σ.
-        sigma = 0.5 * image_noise / np.maximum(value[[q[2] for q in inside]], 1.0)
-        detections = []
-        for (colour, (u, v), i), area, s in zip(inside, area_rows, sigma.tolist(), strict=True):
-            w = seen[:i].count(True) if i < n else k0 + visible_extra[: i - n].count(True)
-            f = s * math.sqrt(area / math.pi)
-            ru, rv = rim[w]
-            detections.append(Candidate(colour, np.array([u + ru * f, v + rv * f]), area, area))
-        return detections
-
-    def detect(
-        self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT
-    ) -> tuple[list[Candidate], list[list[float] | None]]:
-        """The beacon candidates at the state in ``data``, and the ground truth to score them.
-
-        Every random number is drawn every frame, in the same order and shapes, so that the
-        streams do not depend on what is seen (the centroid noise of a noisy image excepted: one
-        draw per beacon in view).
-
-        Returns:
-            The candidates, in the order perception gets them (beacons by id, distractors, false
-            positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
-        """
-        if data is not self._data:  # the camera's pose, as views into the state (live)
-            self._data = data
-            self._cam_xmat = data.cam_xmat[self._cam_id].reshape(3, 3)
-            self._cam_xpos = data.cam_xpos[self._cam_id]
-        return self._detect(self._cam_xmat, self._cam_xpos, data, None, conditions)
-
-    def _detect(
+    def prepare(
         self,
         cam_xmat: np.ndarray,
         cam_xpos: np.ndarray,
         data: mujoco.MjData,
         current: Callable[[], mujoco.MjData] | None,
         conditions: FrameConditions,
-    ) -> tuple[list[Candidate], list[list[float] | None]]:
-        """:meth:`detect` with the camera at ``cam_xmat`` ((3, 3), MuJoCo's frame), ``cam_xpos``.
+    ) -> None:
+        """This sensor's part of a frame, in its row: draws, brightness, rays where needed.
 
-        ``data`` gives the world (beacons, fault bodies, obstacles), ``current`` the state now
-        for the occlusion rays (None: ``data`` is; :meth:`TargetProjector.project`).
+        The draws from its generator, the brightness test and, where the world needs it
+        (:mod:`agvsim.plant.sensor_kernels`), the projection with occlusion rays.
+
+        Every random number is drawn every frame, in the same order and shapes, so that the
+        streams do not depend on what is seen (the centroid noise of a noisy image excepted: one
+        draw per point in view, :func:`agvsim.plant.sensor_kernels.capture_rows`).
+
+        Args:
+            cam_xmat: (9,) the camera's orientation (MuJoCo's ``cam_xmat``).
+            cam_xpos: (3,) its position.
+            data: the world (beacons, fault bodies, obstacles).
+            current: the state now, for the occlusion rays (None: ``data`` is;
+                :meth:`TargetProjector.project`).
+            conditions: the frame's faults.
         """
-        cfg, rng, rec, lens = self.config, self.rng, self.recogniser, self.lens
-        rot, origin = cam_xmat @ CV_FROM_MJ, cam_xpos  # camera_pose's numbers
-        n = len(self.beacons)
-        extra = []
-        if self._distractors:
-            xyz, geoms, colours = self._distractors_in_force(data)
-            uv, imaged = self._projector.project(data, rot, origin, xyz, geoms, current)
-            extra = [
-                (c, uv[n + j], g)
-                for j, (c, g) in enumerate(zip(colours, geoms, strict=True))
-                if imaged[n + j]
-            ]
-            uv, imaged = uv[:n], imaged[:n]
-        else:
-            uv, imaged = self._projector.project(data, rot, origin, current=current)
-        rows, imaged_rows = uv.tolist(), imaged.tolist()
-        if all(imaged_rows):
-            truth: list[list[float] | None] = list(rows)
-        else:
-            truth = [row if ok else None for row, ok in zip(rows, imaged_rows, strict=True)]
-        # normal(0, σ, (n, 2)) as the generator draws it, 0 + σ z (on plain floats, for the
-        # beacons that need it), and random(n), each into its buffer: the same draws.
-        noise = rng.standard_normal(out=self._z).tolist()
-        kept = rng.random(out=self._u).tolist()  # not missed: >= miss_probability (never NaN)
+        cfg, rng, rows, i = self.config, self.rng, self.rows, self.row
+        # normal(0, σ, (n, 2)) as the generator draws it is 0 + σ z (the kernel's sum), and
+        # random(n), each into the row's buffer: the same draws.
+        rng.standard_normal(out=rows.z[i])
+        rng.random(out=rows.kept[i])  # not missed: >= miss_probability (never NaN)
         rate = cfg.false_positives_per_frame
         n_false = int(rng.poisson(rate)) if rate else 0  # poisson(0) draws nothing: 0
-        false_positives = []
         if n_false:  # an empty draw leaves the stream where it is
             radius = rng.random(n_false) * self._max_radius_px * 0.9
             angle = rng.random(n_false) * 2.0 * math.pi
-            false_colour = rng.integers(0, 2, n_false)
-            false_positives = list(
-                zip(radius.tolist(), angle.tolist(), false_colour.tolist(), strict=True)
-            )
+            rows.set_false(i, radius, angle, rng.integers(0, 2, n_false))
+        else:
+            rows.n_false[i] = 0
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
+        rows.noise[i] = image_noise
         value = self._beacon_values()
-        if extra:
-            value = np.concatenate([value, self._brightness(np.array([g for *_, g in extra]))])
-        if extra or (self._values_key, image_noise) != self._visible_key:
-            visible = (value >= rec.value_min) & (image_noise <= value / 3.0)
-            self._visible_key = (self._values_key, image_noise) if not extra else None
-            self._visible = visible
-            self._visible_n = visible[:n].tolist()
-        visible, visible_n = self._visible, self._visible_n
-        inside, seen = self._points_in_zone(
-            rows, imaged_rows, noise, kept, extra, visible, visible_n
-        )
-        detections = self._beacon_candidates(inside, seen, visible, value, image_noise)
-        cx, cy = lens.cx, lens.cy
-        for r, a, c in false_positives:
-            p = np.array([cx + r * math.cos(a), cy + r * math.sin(a)])
-            detections.append(Candidate(c, p, FALSE_POSITIVE_AREA_PX, FALSE_POSITIVE_AREA_PX))
-        return detections, truth
+        self._data, self._current = data, current
+        if not self._projected:
+            key = (self._values_key, image_noise)
+            if key != self._visible_key:
+                self._visible_key = key
+                n = len(value)
+                rows.visible[i, :n] = (value >= self.recogniser.value_min) & (
+                    image_noise <= value / 3.0
+                )
+                # σ of the centroid noise: float32, as the brightness is (the model's colours).
+                rows.sigma[i, :n] = 0.5 * image_noise / np.maximum(value, 1.0)
+            return
+        rot, origin = cam_xmat.reshape(3, 3) @ CV_FROM_MJ, cam_xpos  # camera_pose's numbers
+        n = len(self.beacons)
+        colours: list[int] = []
+        if self._distractors:
+            xyz, geoms, colours = self._distractors_in_force(data)
+            uv, imaged = self._projector.project(data, rot, origin, xyz, geoms, current)
+            shown = np.flatnonzero(imaged[n:])
+            keep = np.concatenate([np.arange(n), n + shown])
+            uv, imaged = uv[keep], imaged[keep]
+            colours = [colours[j] for j in shown.tolist()]
+            if len(shown):
+                value = np.concatenate([value, self._brightness(np.array(geoms)[shown])])
+        else:
+            uv, imaged = self._projector.project(data, rot, origin, current=current)
+        visible = (value >= self.recogniser.value_min) & (image_noise <= value / 3.0)
+        sigma = 0.5 * image_noise / np.maximum(value, 1.0)
+        rows.visible[i, :n] = visible[:n]
+        rows.sigma[i, :n] = sigma[:n]
+        rows.set_targets(i, uv, imaged, colours, visible[n:], sigma[n:])
+
+    def project_with_rays(self, rot: np.ndarray, origin: np.ndarray) -> None:
+        """The frame's projection again, with the occlusion rays its lines of sight need.
+
+        For a row whose line of sight the kernel found may be blocked (a panel by the wall):
+        :meth:`TargetProjector.project` on the state :meth:`prepare` was given.
+        """
+        uv, imaged = self._projector.project(self._data, rot, origin, current=self._current)
+        self.rows.set_targets(self.row, uv, imaged, [], uv[:0, 0], uv[:0, 0])
 
     @property
     def zone_radius_px(self) -> float:
@@ -411,31 +350,49 @@ class AnalyticSensor:
         value = self._beacon_values()
         return (value >= self.recogniser.value_min) & (self.noise_std <= value / 3.0)
 
+    def detect(
+        self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT
+    ) -> tuple[list[Candidate], list[list[float] | None]]:
+        """The beacon candidates at the state in ``data``, and the ground truth to score them.
+
+        The N = 1 case of a batch's frame: :meth:`prepare`, then
+        :func:`agvsim.plant.sensor_kernels.capture_rows` of this sensor's row.
+
+        Returns:
+            The candidates, in the order perception gets them (beacons by id, distractors, false
+            positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
+        """
+        if data is not self._data_views:  # the camera's pose, as views into the state (live)
+            self._data_views = data
+            self._cam_xmat = data.cam_xmat[self._cam_id : self._cam_id + 1]
+            self._cam_xpos = data.cam_xpos[self._cam_id : self._cam_id + 1]
+        self.prepare(self._cam_xmat[0], self._cam_xpos[0], data, None, conditions)
+        frames = capture_rows(self.rows, self._idx, self._cam_xmat, self._cam_xpos)
+        return candidates_of(frames, 0), truth_of(frames, 0)
+
     def capture(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> Capture:
         """The frame at the state in ``data``: the detections, and the beacons' true pixels."""
         detections, truth = self.detect(data, conditions)
         return Capture(Measurement(float(data.time), detections=detections), truth)
 
-    def capture_at(
-        self,
-        sim: Simulation,
-        cam_xmat: np.ndarray,
-        cam_xpos: np.ndarray,
-        conditions: FrameConditions = NO_FAULT,
-    ) -> Capture:
-        """:meth:`capture` of ``sim``'s state, with its camera's pose given (an env of a batch).
-
-        The pose, (9,) ``cam_xmat`` and (3,) ``cam_xpos``, is the row of
-        :meth:`agvsim.plant.physics.PhysicsBatch.camera_poses` (MuJoCo's, bit for bit), so the
-        env's MjData is fetched from the batch only when an occlusion ray is cast: the same
-        detections and draws as :meth:`capture` on the fetched state.
-        """
-        data, rot = sim.held_data, cam_xmat.reshape(3, 3)
-        detections, truth = self._detect(rot, cam_xpos, data, lambda: sim.data, conditions)
-        return Capture(Measurement(sim.time_s, detections=detections), truth)
-
     def close(self) -> None:
         """Nothing to free."""
+
+
+def candidates_of(frames: Frames, m: int) -> list[Candidate]:
+    """Row ``m``'s detections of ``frames`` as perception's candidates (uv: views, (2,))."""
+    s, e = int(frames.offsets[m]), int(frames.offsets[m + 1])
+    area = frames.area[s:e].tolist()
+    colour = frames.colour[s:e].tolist()
+    return [Candidate(c, uv, a, a) for c, uv, a in zip(colour, frames.uv[s:e], area, strict=True)]
+
+
+def truth_of(frames: Frames, m: int) -> list[list[float] | None]:
+    """Row ``m``'s ground truth: per beacon id its pixel ``[u, v]``, or None (not imaged)."""
+    rows, imaged = frames.truth_uv[m].tolist(), frames.imaged[m].tolist()
+    if all(imaged):
+        return rows
+    return [row if ok else None for row, ok in zip(rows, imaged, strict=True)]
 
 
 def make_sensor(
