@@ -9,7 +9,7 @@ in the hard world >= 4x). The batched env runs its default engine (``batched``: 
 deliveries and odometry over the N rows at once); N = 128 is also run with one physics thread
 (the figure per core), on the ``loops`` engine, and in a hard world (three faults in force and
 every randomisation field: :data:`HARD_FAULTS`, :data:`HARD_RANDOMISATION`). Then where a batched
-env-step's time goes: physics (``PlantBatch.step``), the analytic sensor (``Plant.capture``),
+env-step's time goes: physics (``PlantBatch.step``), the analytic sensor (``PlantBatch.capture``),
 the on-board perception (``OnboardComputer.perceive``), the on-board core's two calls, the rest
 of the tick, and the task (observation, reward, ends, autoresets); and what starting a run
 costs, a new ``Loop`` against ``Loop.reset``.
@@ -37,7 +37,6 @@ from agvsim.loop import Loop
 from agvsim.onboard import OnboardComputer
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
-from agvsim.plant.plant import Plant
 
 _INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -115,7 +114,7 @@ class Timers:
     TIMED: ClassVar[dict[str, tuple[type, str]]] = {
         "tick": (BatchedTicks, "tick"),
         "physics (PlantBatch.step)": (PlantBatch, "step"),
-        "analytic sensor (Plant.capture)": (Plant, "capture"),
+        "analytic sensor (PlantBatch.capture)": (PlantBatch, "capture"),
         "perception (on board)": (OnboardComputer, "perceive"),
         "on-board core: deliveries": (OnboardCore, "decide_rows"),
         "on-board core: odometry, EKF": (OnboardCore, "odometry_rows"),

@@ -7,6 +7,8 @@ import pytest
 
 from agvsim.plant.batch import PlantBatch
 from agvsim.plant.plant import Plant
+from agvsim.plant.sensing import candidates_of, truth_of
+from agvsim.records import Capture, Measurement
 from agvsim.scenario.loading import load_scenario
 from agvsim.timing import resolve_profile
 
@@ -198,10 +200,15 @@ def test_a_batch_envs_analytic_sensor_sees_its_single_run_from_the_batchs_camera
             for a, b in zip(single, batched, strict=True):
                 assert a.begin_tick(t) == b.begin_tick(t)
             xpos, xmat = batch.physics.camera_poses()
-            got = batch.capture(list(range(N)), [t] * N, [t] * N, xmat, xpos)
+            due, stamps, got = batch.capture(list(range(N)), [t] * N, [t] * N, xmat, xpos)
             for i, a in enumerate(single):
                 expected, _ = a.capture(t, t)
-                assert _frame(got.get(i)) == _frame(expected), (k, i)
+                seen = None
+                if i in due:
+                    m = due.index(i)
+                    measurement = Measurement(stamps[m], detections=candidates_of(got, m))
+                    seen = Capture(measurement, truth_of(got, m))
+                assert _frame(seen) == _frame(expected), (k, i)
                 frames += expected is not None
             for i, p in enumerate(single):
                 p.step(t, tuple(commands[k, i]))

@@ -30,7 +30,8 @@ import numpy as np
 from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
-from agvsim.records import End
+from agvsim.plant.sensing import candidates_of
+from agvsim.records import End, Measurement
 from agvsim.scenario import Scenario
 
 __all__ = ["BatchTick", "BatchedTicks", "batchable"]
@@ -133,14 +134,14 @@ class BatchedTicks:
         # The frames due, all at once (the analytic sensors as rows: one compiled call).
         ticked = idx.tolist()
         exposure = [states[i].t_s for i in ticked]
-        captures = self.plants.capture(ticked, t[idx].tolist(), exposure, cam_xmat, cam_xpos)
-        for i, capture in captures.items():
+        due, stamps, frames = self.plants.capture(
+            ticked, t[idx].tolist(), exposure, cam_xmat, cam_xpos
+        )
+        for m, i in enumerate(due if frames is not None else []):
             plant, onboard, state = self.loops[i].plant, self.loops[i].onboard, states[i]
-            if capture is not None:
-                _, relocalised = onboard.perceive(
-                    capture.measurement, plant.link_delay_s(state.t_s)
-                )
-                self.relocalisations[i] += relocalised
+            measurement = Measurement(stamps[m], detections=candidates_of(frames, m))
+            _, relocalised = onboard.perceive(measurement, plant.link_delay_s(state.t_s))
+            self.relocalisations[i] += relocalised
         out = core.decide_rows(idx, t)
         estimate, has = out[:, :3].copy(), out[:, 3] > 0.0
         lost = out[:, 5] > self.timeout + 1e-9

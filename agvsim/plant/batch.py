@@ -19,9 +19,8 @@ import numpy as np
 from agvsim import constants as names
 from agvsim.plant.physics import PhysicsBatch
 from agvsim.plant.plant import Plant
-from agvsim.plant.sensing import AnalyticSensor, candidates_of, truth_of
-from agvsim.plant.sensor_kernels import SensorRows, capture_rows
-from agvsim.records import Capture, Measurement
+from agvsim.plant.sensing import AnalyticSensor
+from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows
 
 __all__ = ["PlantBatch", "default_threads"]
 
@@ -107,7 +106,7 @@ class PlantBatch:
         exposure_s: list[float],
         cam_xmat: np.ndarray,
         cam_xpos: np.ndarray,
-    ) -> dict[int, Capture]:
+    ) -> tuple[list[int], list[float], Frames | None]:
         """The camera frames of the envs ``idx`` at their ticks: :meth:`Plant.capture` of each.
 
         Which frames are due, their faults and the frame clock's stamp stay each plant's; the
@@ -123,10 +122,12 @@ class PlantBatch:
             cam_xpos: (N, 3) every env's camera position.
 
         Returns:
-            env → its capture, for the envs whose frame reaches the on-board computer.
+            The envs whose frame reaches the on-board computer, each one's stamp (its
+            measurement's ``t_s``) and their frames, row m the m-th env's (None: no frame;
+            :func:`agvsim.plant.sensing.candidates_of` gives a row's detections).
         """
         rows = self.sensors
-        due = []
+        due, stamps = [], []
         for i, t, exposure in zip(idx, t_s, exposure_s, strict=True):
             plant = self.plants[i]
             conditions, _ = plant.frame_conditions(t, exposure)
@@ -142,16 +143,11 @@ class PlantBatch:
                 cam_xmat[i], cam_xpos[i], sim.held_data, lambda s=sim: s.data, conditions
             )
             due.append(i)
+            stamps.append(plant.link.stamp(sim.time_s))
         if not due:
-            return {}
+            return due, stamps, None
         r = np.array(due, np.int64)
-        frames = capture_rows(rows, r, cam_xmat[r], cam_xpos[r])
-        out = {}
-        for m, i in enumerate(due):
-            plant = self.plants[i]
-            measurement = Measurement(plant.sim.time_s, detections=candidates_of(frames, m))
-            out[i] = plant.link.stamped(Capture(measurement, truth_of(frames, m)))
-        return out
+        return due, stamps, capture_rows(rows, r, cam_xmat[r], cam_xpos[r])
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) ground-truth (x, y, yaw) of the body and (N, 7) its free joint's qpos."""

@@ -91,7 +91,7 @@ class Plant:
             # The analytic sensor of the last run, in the same world (a new start pose only):
             # it holds nothing of that run but its generator, which is new.
             self.sensor = spare[2]
-            self.sensor.rng = rng
+            self.sensor.reuse(rng)
         else:
             self.sensor = make_sensor(name, world, self.sim.model, self.beacons, rng)
         self._sensor_key = key

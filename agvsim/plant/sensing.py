@@ -194,6 +194,12 @@ class AnalyticSensor:
             or not projector._beacons_inside
             or any(f.kind == "beacon_missing" for f in scenario.faults)
         )
+        # The light changes between frames only under a lighting fault (FaultInjector.frame);
+        # the colours and the light otherwise only with a new draw of the world (reuse).
+        self._light_live = any(
+            f.kind in ("lighting_dim", "lighting_flicker") for f in scenario.faults
+        )
+        self._beacon_values()
         self.rows = SensorRows(1, len(beacons))
         self.row = 0
         self._idx = np.zeros(1, np.int64)
@@ -229,6 +235,14 @@ class AnalyticSensor:
             self._values_key = key
             self._values = self._brightness(self._beacon_geoms)
         return self._values
+
+    def reuse(self, rng: np.random.Generator) -> None:
+        """Goes on in the next run of the same world, drawing from ``rng``.
+
+        The world's light and colours may have been drawn again (randomisation).
+        """
+        self.rng = rng
+        self._beacon_values()
 
     def move_to(self, rows: SensorRows, row: int) -> None:
         """Goes on as row ``row`` of ``rows`` (this sensor's constants written there): a batch's."""
@@ -298,7 +312,7 @@ class AnalyticSensor:
             rows.n_false[i] = 0
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
         rows.noise[i] = image_noise
-        value = self._beacon_values()
+        value = self._beacon_values() if self._light_live else self._values
         self._data, self._current = data, current
         if not self._projected:
             key = (self._values_key, image_noise)

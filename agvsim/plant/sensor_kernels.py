@@ -215,6 +215,15 @@ def rays_needed(
         if not (near and bx[2] <= z1 and bx[5] >= z0):
             continue
         for k in range(points.shape[0]):
+            # A box apart from the segment's own box (both grown by the slack) cannot meet it:
+            # the slab test below, rounded as it is, finds so too (it is the cheaper test).
+            apart = False
+            for a in range(3):
+                p, q = origin[a], points[k, a]
+                if bx[a] - _BOX_TOL > max(p, q) or bx[3 + a] + _BOX_TOL < min(p, q):
+                    apart = True
+            if apart:
+                continue
             t_in, t_out = -math.inf, math.inf
             for a in range(3):
                 d = points[k, a] - origin[a]
