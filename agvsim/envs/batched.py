@@ -30,7 +30,8 @@ import numpy as np
 from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run, may_touch
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
-from agvsim.records import End
+from agvsim.plant.sensing import candidates_of
+from agvsim.records import End, Measurement
 from agvsim.scenario import Scenario
 
 __all__ = ["BatchTick", "BatchedTicks", "batchable"]
@@ -132,13 +133,18 @@ class BatchedTicks:
         cam_xpos, cam_xmat = physics.camera_poses(qpos)
         s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
         s[idx], cross[idx], heading[idx] = self.path.errors_many(truth[:, 1:4])
-        for k, i in enumerate(idx.tolist()):
+        # The frames due, all at once (the analytic sensors as rows: one compiled call).
+        ticked = idx.tolist()
+        exposure = truth[:, 0].tolist()
+        due, stamps, frames = self.plants.capture(
+            ticked, t[idx].tolist(), exposure, cam_xmat, cam_xpos
+        )
+        exposed_at = dict(zip(ticked, exposure, strict=True))
+        for m, i in enumerate(due if frames is not None else []):
             plant, onboard = self.loops[i].plant, self.loops[i].onboard
-            exposed = float(truth[k, 0])
-            capture, _ = plant.capture(float(t[i]), exposed, (cam_xmat[i], cam_xpos[i]))
-            if capture is not None:
-                _, relocalised = onboard.perceive(capture.measurement, plant.link_delay_s(exposed))
-                self.relocalisations[i] += relocalised
+            measurement = Measurement(stamps[m], detections=candidates_of(frames, m))
+            _, relocalised = onboard.perceive(measurement, plant.link_delay_s(exposed_at[i]))
+            self.relocalisations[i] += relocalised
         out = core.decide_rows(idx, t)
         estimate, has = out[:, :3].copy(), out[:, 3] > 0.0
         lost = out[:, 5] > self.timeout + 1e-9
