@@ -7,8 +7,9 @@ for its frame: :meth:`agvsim.plant.sensing.AnalyticSensor.capture_at`) and its o
 computer, whose link, dead reckoning and EKF are rows of one on-board core
 (:class:`agvsim.perception.onboard_core.OnboardCore`): the deliveries, the estimates carried
 to the tick and the odometry's prediction run over the N rows in one compiled call each; the
-frames go through each env's perception
-(:meth:`agvsim.onboard.OnboardComputer.perceive`); the physics runs at once
+tick's frames go through perception over rows (:func:`agvsim.onboard.perceive_rows`: one
+compiled call for the trusted rows, whose perception state is a row of the same core); the
+physics runs at once
 (:class:`agvsim.plant.batch.PlantBatch` on :class:`agvsim.plant.physics.PhysicsBatch`:
 ``mujoco.batch``). The ends are
 :func:`agvsim.loop.end_of_run`'s, the loop's one rule, asked of the envs near one of its bounds.
@@ -28,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.loop import GOAL_TOLERANCE_M, Loop, end_of_run, may_touch
+from agvsim.onboard import perceive_rows
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
 from agvsim.plant.sensing import candidates_of
@@ -133,18 +135,25 @@ class BatchedTicks:
         cam_xpos, cam_xmat = physics.camera_poses(qpos)
         s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
         s[idx], cross[idx], heading[idx] = self.path.errors_many(truth[:, 1:4])
-        # The frames due, all at once (the analytic sensors as rows: one compiled call).
+        # The frames due, all at once (the analytic sensors as rows: one compiled call), then
+        # through perception over rows (one compiled call for the trusted rows).
         ticked = idx.tolist()
         exposure = truth[:, 0].tolist()
         due, stamps, frames = self.plants.capture(
             ticked, t[idx].tolist(), exposure, cam_xmat, cam_xpos
         )
-        exposed_at = dict(zip(ticked, exposure, strict=True))
-        for m, i in enumerate(due if frames is not None else []):
-            plant, onboard = self.loops[i].plant, self.loops[i].onboard
-            measurement = Measurement(stamps[m], detections=candidates_of(frames, m))
-            _, relocalised = onboard.perceive(measurement, plant.link_delay_s(exposed_at[i]))
-            self.relocalisations[i] += relocalised
+        if frames is not None:
+            exposed_at = dict(zip(ticked, exposure, strict=True))
+            got = perceive_rows(
+                [self.loops[i].onboard for i in due],
+                [
+                    Measurement(stamps[m], detections=candidates_of(frames, m))
+                    for m in range(len(due))
+                ],
+                [self.loops[i].plant.link_delay_s(exposed_at[i]) for i in due],
+            )
+            for i, (_, relocalised) in zip(due, got, strict=True):
+                self.relocalisations[i] += relocalised
         out = core.decide_rows(idx, t)
         estimate, has = out[:, :3].copy(), out[:, 3] > 0.0
         lost = out[:, 5] > self.timeout + 1e-9
