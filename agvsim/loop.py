@@ -333,7 +333,7 @@ class Loop:
         readings to :meth:`finish`.
         """
         seen = self.observe()
-        return self.decide(seen, self.sense(seen), command)
+        return self.decide(seen, self.sense(seen.t_s, seen.state.t_s), command)
 
     def observe(self) -> Observed:
         """The tick's start: the faults in force, the ground truth and its path errors."""
@@ -344,13 +344,16 @@ class Loop:
         state = plant.truth()
         return Observed(t, state, self.path.errors(state.x_m, state.y_m, state.yaw_rad))
 
-    def sense(self, seen: Observed) -> Sensed:
-        """The camera's frame of the tick, when one is due, through on-board perception."""
+    def sense(self, t: float, exposure_s: float) -> Sensed:
+        """The camera's frame of the tick at ``t``, when one is due, through on-board perception.
+
+        ``exposure_s``: the simulated time now (:attr:`Observed.state`'s), the frame's exposure.
+        """
         plant = self.plant
-        capture, dropped = plant.capture(seen.t_s, seen.state.t_s)
+        capture, dropped = plant.capture(t, exposure_s)
         if capture is None:
             return Sensed(None, None, False, dropped)
-        delay = plant.link_delay_s(seen.state.t_s)
+        delay = plant.link_delay_s(exposure_s)
         output, relocalised = self.onboard.perceive(capture.measurement, delay)
         return Sensed(capture, output, relocalised, False)
 

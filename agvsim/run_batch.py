@@ -1,33 +1,62 @@
-"""Many single runs ticked in lockstep, their physics stepped together.
+"""Many single runs ticked in lockstep: the one engine of every batch (the tools, the envs).
 
 A :class:`RunBatch` holds N :class:`agvsim.loop.Loop` s, each a single run with its own plan,
-scenario, seed and generator. One :meth:`RunBatch.tick` runs each chosen loop's tick in two
-halves around the physics: :meth:`agvsim.loop.Loop.begin`'s three parts (observe, sense,
-decide), each over the loops in turn, one :meth:`agvsim.plant.batch.PlantBatch.step` of every
-plant at once, then
-:meth:`agvsim.loop.Loop.finish` (odometry, the end). Nothing is shared between the runs but the
-physics call, which steps each plant as its own :meth:`agvsim.plant.plant.Plant.step` would, so
-run i of a batch is the single run of its scenario and seed, bit for bit
-(``tests/test_run_batch.py``).
+scenario, seed and generator. What the runs share is only where their numbers are computed:
+
+- the on-board computers are rows of one on-board core
+  (:class:`agvsim.perception.onboard_core.OnboardCore`: each run's link, dead reckoning, EKF and
+  perception state), moved there from each loop (:meth:`RunBatch.load`);
+- the analytic sensors are rows of each world's sensor rows, and a tick's frames are worked out
+  in one compiled call (:meth:`agvsim.plant.batch.PlantBatch.capture`), then go through
+  perception over rows (:func:`agvsim.onboard.perceive_rows`: one compiled call for the
+  trusted rows);
+- the physics is one :class:`~agvsim.plant.batch.PlantBatch` per compiled world (``mujoco.batch``
+  on native threads).
+
+Every computation of a run reads and writes that run's rows only, in the single run's order,
+so run i of a batch is the single run of its scenario and seed, bit for bit
+(``tests/test_run_batch.py``, ``tests/test_envs_batched.py``).
+
+Two ways to tick:
+
+- :meth:`RunBatch.tick` gives each run's :class:`~agvsim.loop.Tick` (``agvsim run``'s batches,
+  sweeps, tune, budget, ``GainTuning-v0``): :meth:`Loop.observe`, the frames over the rows, then
+  :meth:`Loop.decide`, the physics, :meth:`Loop.finish`.
+- :meth:`RunBatch.step` gives (N,) arrays (:class:`BatchTick`) for commands from outside (the
+  vector ``Corridor-v0``): the ground truth, the path errors, the on-board decisions, the odometry
+  and the ends all over the rows, no per-run records.
 
 Runs whose worlds compile to different models (a different corridor, obstacles, clutter: what
 :func:`world_key` tells apart) cannot share one physics step: the batch groups the loops by
-compiled world, one :class:`~agvsim.plant.batch.PlantBatch` per group, stepped one group after
-the other. A run that ends early is left out of the rows stepped from then on.
+compiled world, stepped one group after the other.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from agvsim.loop import Loop, Observed, Pending, Sensed, Tick
+from agvsim.loop import (
+    GOAL_TOLERANCE_M,
+    Loop,
+    Observed,
+    Pending,
+    Sensed,
+    Tick,
+    end_of_run,
+    may_touch,
+)
+from agvsim.onboard import perceive_rows
+from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch, default_threads
+from agvsim.plant.sensing import candidates_of, truth_of
 from agvsim.plant.sim import geometry_key
+from agvsim.records import Capture, End, Measurement
 
-__all__ = ["RunBatch", "world_key"]
+__all__ = ["BatchTick", "RunBatch", "world_key"]
 
 
 # Scenario fields that no compiled world depends on: the run's name, seed, length and mode, and
@@ -57,11 +86,37 @@ def world_key(loop: Loop) -> str:
     return json.dumps(key, sort_keys=True, default=str)
 
 
+@dataclass(frozen=True)
+class BatchTick:
+    """One :meth:`RunBatch.step` of N runs (rows that did not tick hold stale values).
+
+    Attributes:
+        t_s: (N,) each run's time at the tick.
+        s_m, cross_track_m, heading_err_rad: (N,) the ground truth's path errors at the tick.
+        estimate: (N, 3) the on-board estimate at the tick; rows without one: ``has_estimate``.
+        has_estimate: (N,) bool.
+        odometry: (N, 2) the encoders' readings of the previous period.
+        lost: (N,) bool, the localisation timeout held the AGV (status ``localisation_lost``).
+        ends: run → why it ends at this tick (:func:`agvsim.loop.end_of_run`), for the runs
+            that do.
+    """
+
+    t_s: np.ndarray
+    s_m: np.ndarray
+    cross_track_m: np.ndarray
+    heading_err_rad: np.ndarray
+    estimate: np.ndarray
+    has_estimate: np.ndarray
+    odometry: np.ndarray
+    lost: np.ndarray
+    ends: dict[int, End]
+
+
 class _Group:
     """The loops of one compiled world and their plants' batch."""
 
     def __init__(self, members: list[int], loops: list[Loop], threads: int) -> None:
-        self.members = members  # indices into the batch's loops
+        self.members = np.array(members, np.int64)  # indices into the batch's loops
         self.local = {i: j for j, i in enumerate(members)}
         self.plants = PlantBatch([loops[i].plant for i in members], threads)
         n = len(members)
@@ -70,36 +125,154 @@ class _Group:
 
 
 class RunBatch:
-    """N single runs ticked together (their physics stepped by compiled world).
+    """N single runs ticked together (module docstring).
 
     Args:
         loops: the runs (each built as for a single run; the batch does not own them: close
-            them yourself).
+            them yourself). Their on-board computers move onto the batch's core.
         threads: physics threads of each world's :class:`~agvsim.plant.batch.PlantBatch`
             (None: one per core this process may run on).
     """
 
     def __init__(self, loops: Sequence[Loop], threads: int | None = None) -> None:
         self.loops = list(loops)
+        self.n = n = len(self.loops)
         self.threads = default_threads() if threads is None else max(1, int(threads))
+        self.core = OnboardCore(n)
+        self.k = np.zeros(n, np.int64)  # each run's ticks (step's clock)
+        self.relocalisations = np.zeros(n, np.int64)  # step's count, per run
+        self._faulty = np.zeros(n, bool)  # runs whose faults need a look every tick
         self._keys = [world_key(loop) for loop in self.loops]
         self._groups: list[_Group] = []
         self._group_of: dict[int, _Group] = {}
         self._regroup()
+        for i in range(n):
+            self._board(i)
 
     def _regroup(self) -> None:
         """One physics batch per compiled world (in the order of their first loop)."""
-        self.close()
+        self._close_groups()
         by_key: dict[str, list[int]] = {}
         for i, key in enumerate(self._keys):
             by_key.setdefault(key, []).append(i)
         self._groups = [_Group(members, self.loops, self.threads) for members in by_key.values()]
-        self._group_of = {i: g for g in self._groups for i in g.members}
+        self._group_of = {i: g for g in self._groups for i in g.members.tolist()}
+
+    def _board(self, i: int) -> None:
+        """Run ``i``'s on-board computer onto the core's row ``i``; its clock and faults."""
+        loop = self.loops[i]
+        loop.onboard.move_to(self.core, i)
+        self.k[i] = loop.ticks
+        self._faulty[i] = bool(loop.plant.faults.faults)
 
     @property
     def worlds(self) -> int:
         """How many compiled worlds (physics batches) the runs fall into."""
         return len(self._groups)
+
+    @property
+    def plant_batches(self) -> list[PlantBatch]:
+        """Each compiled world's plants (in the order of their first run)."""
+        return [group.plants for group in self._groups]
+
+    # --- runs started again ------------------------------------------------------------------
+
+    def load(self, i: int) -> None:
+        """Run ``i`` was started again (or ticked) outside the batch: the batch takes it back.
+
+        Its on-board computer moves onto the core; a world compiled anew regroups the batch.
+        """
+        loop = self.loops[i]
+        key = world_key(loop)
+        group = self._group_of[i]
+        if key == self._keys[i] and group.plants.plants[group.local[i]] is loop.plant:
+            group.plants.refresh(group.local[i])
+        else:
+            self._keys[i] = key
+            self._regroup()
+        self._board(i)
+
+    def reset(self, i: int, rng: np.random.Generator) -> None:
+        """Starts run i again (:meth:`agvsim.loop.Loop.reset`) and takes it back (:meth:`load`)."""
+        self.loops[i].reset(rng)
+        self.load(i)
+
+    # --- the frames of a tick --------------------------------------------------------------
+
+    def _frames(
+        self, rows: list[int], t_s: list[float], exposure_s: list[float], outputs: bool
+    ) -> tuple[dict[int, Sensed], dict[int, Exception]]:
+        """The frames due at the runs' ticks, through their perception: :meth:`Loop.sense` of each.
+
+        The analytic sensors' frames of each world in one call, then perception over the rows
+        of all of them; the other sensors' frames run by themselves.
+
+        Args:
+            rows: the runs.
+            t_s: each one's tick time.
+            exposure_s: each one's simulated time now (its frame's exposure).
+            outputs: build each frame's perception output (a :class:`Tick`'s); else only what
+                the batch's arrays need.
+
+        Returns:
+            (sensed, errors): each run's frame, or the exception its frame raised.
+        """
+        loops = self.loops
+        sensed: dict[int, Sensed] = {}
+        errors: dict[int, Exception] = {}
+        when = dict(zip(rows, zip(t_s, exposure_s, strict=True), strict=True))
+        due: list[int] = []
+        captures: list[Capture] = []
+        for group in self._groups:
+            local = []
+            for i in rows:
+                if self._group_of[i] is not group:
+                    continue
+                if loops[i].info.sensor == "analytic":
+                    local.append(group.local[i])
+                    continue
+                try:  # another sensor (or none): the run's own frame
+                    sensed[i] = loops[i].sense(*when[i])
+                except Exception as e:
+                    errors[i] = e
+            if not local:
+                continue
+            physics = group.plants.physics
+            cam_xpos, cam_xmat = physics.camera_poses(physics.free_qpos())
+            members = group.members[local].tolist()
+            got, stamps, frames, dropped = group.plants.capture(
+                local,
+                [when[i][0] for i in members],
+                [when[i][1] for i in members],
+                cam_xmat,
+                cam_xpos,
+            )
+            for j in dropped:
+                sensed[int(group.members[j])] = Sensed(None, None, False, True)
+            for m, j in enumerate(got):
+                assert frames is not None
+                i = int(group.members[j])
+                measurement = Measurement(stamps[m], detections=candidates_of(frames, m))
+                due.append(i)
+                captures.append(Capture(measurement, truth_of(frames, m)))
+        if due:
+            computers = [loops[i].onboard for i in due]
+            delays = [loops[i].plant.link_delay_s(when[i][1]) for i in due]
+            try:
+                perceived = perceive_rows(
+                    computers, [c.measurement for c in captures], delays, outputs=outputs
+                )
+            except Exception as e:  # a singular fix: every frame of the call fails with it
+                errors.update(dict.fromkeys(due, e))
+                return sensed, errors
+            for i, capture, (output, relocalised) in zip(due, captures, perceived, strict=True):
+                sensed[i] = Sensed(capture, output, relocalised, False)
+        for i in rows:
+            if i not in sensed and i not in errors:
+                sensed[i] = Sensed(None, None, False, False)
+        return sensed, errors
+
+    # --- a tick of each run, as its Tick -------------------------------------------------------
 
     def tick(
         self,
@@ -120,7 +293,7 @@ class RunBatch:
         """
         loops = self.loops
         errors: dict[int, Exception] = {}
-        # Each of Loop.begin's three parts over the runs in turn (one run's failure is that
+        # Loop.begin's three parts, each over the runs in turn (one run's failure is that
         # run's result, not the batch's).
         seen: dict[int, Observed] = {}
         for i in rows:
@@ -128,63 +301,138 @@ class RunBatch:
                 seen[i] = loops[i].observe()
             except Exception as e:
                 errors[i] = e
-        sensed: dict[int, Sensed] = {}
-        for i, obs in seen.items():
-            try:
-                sensed[i] = loops[i].sense(obs)
-            except Exception as e:
-                errors[i] = e
+        ids = list(seen)
+        sensed, failed = self._frames(
+            ids, [seen[i].t_s for i in ids], [seen[i].state.t_s for i in ids], outputs=True
+        )
+        errors.update(failed)
         pending: dict[int, Pending] = {}
-        for i, frame in sensed.items():
+        for i in ids:
+            if i in failed:
+                continue
             try:
                 command = None if commands is None else commands[i]
-                pending[i] = loops[i].decide(seen[i], frame, command)
+                pending[i] = loops[i].decide(seen[i], sensed[i], command)
             except Exception as e:
                 errors[i] = e
         encoders: dict[int, tuple[float, float]] = {}
         for group in self._groups:
-            local = [j for j, i in enumerate(group.members) if i in pending]
+            local = [j for j, i in enumerate(group.members.tolist()) if i in pending]
             if not local:
                 continue
             for j in local:
-                p = pending[group.members[j]]
+                p = pending[int(group.members[j])]
                 group.t_s[j] = p.t_s
                 group.commands[j] = p.command
             try:
                 out = group.plants.step(np.array(local, np.intp), group.t_s, group.commands)
             except Exception as e:
                 for j in local:
-                    errors[group.members[j]] = e
-                    del pending[group.members[j]]
+                    i = int(group.members[j])
+                    errors[i] = e
+                    del pending[i]
                 continue
             for j in local:
-                encoders[group.members[j]] = (float(out[j, 0]), float(out[j, 1]))
+                encoders[int(group.members[j])] = (float(out[j, 0]), float(out[j, 1]))
         ticks: dict[int, Tick] = {}
         for i, p in pending.items():
             try:
-                ticks[i] = self.loops[i].finish(p, encoders[i])
+                ticks[i] = loops[i].finish(p, encoders[i])
+                self.k[i] = loops[i].ticks
             except Exception as e:
                 errors[i] = e
         return ticks, errors
 
-    def reset(self, i: int, rng: np.random.Generator) -> None:
-        """Starts run i again (:meth:`agvsim.loop.Loop.reset`) and gathers its plant's state.
+    # --- a tick of each run, as arrays -----------------------------------------------------------
 
-        A reset that compiled a different world regroups the batch.
+    def step(self, rows: np.ndarray, commands: np.ndarray) -> BatchTick:
+        """One tick of the runs ``rows`` with commands from outside, as (N,) arrays.
+
+        Each run as :meth:`agvsim.loop.Loop.tick` with an external command (the localisation
+        timeout holds it still), of runs of one plan (the vector env's).
+
+        Args:
+            rows: (N,) bool, the runs that tick (the others hold still and are left as they are).
+            commands: (N, 2) track-speed commands.
         """
-        loop = self.loops[i]
-        loop.reset(rng)
-        key = world_key(loop)
-        group = self._group_of[i]
-        if key == self._keys[i] and group.plants.plants[group.local[i]] is loop.plant:
-            group.plants.refresh(group.local[i])
-            return
-        self._keys[i] = key
-        self._regroup()
+        loops, core, n = self.loops, self.core, self.n
+        first = loops[0]
+        period, bounds = first.period, first.bounds
+        t = self.k * period
+        idx = np.flatnonzero(rows)
+        for i in idx[self._faulty[idx]].tolist():  # the faults in force (and kidnaps) first
+            for left_m, yaw_rad in loops[i].plant.begin_tick(float(t[i])):
+                loops[i].onboard.kidnap(left_m, yaw_rad)
+        # The ground truth at once, MuJoCo's numbers (no run's MjData fetched for it).
+        truth = np.zeros((n, 5))
+        for group in self._groups:
+            local = np.flatnonzero(rows[group.members])
+            if len(local):
+                physics = group.plants.physics
+                truth[group.members[local]] = physics.truth(local, physics.free_qpos())
+        s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
+        s[idx], cross[idx], heading[idx] = first.path.errors_many(truth[idx, 1:4])
+        ids = idx.tolist()
+        sensed, errors = self._frames(ids, t[idx].tolist(), truth[idx, 0].tolist(), outputs=False)
+        if errors:
+            raise next(iter(errors.values()))
+        for i in ids:
+            self.relocalisations[i] += sensed[i].relocalised
+        out = core.decide_rows(idx, t)
+        estimate, has = out[:, :3].copy(), out[:, 3] > 0.0
+        lost = out[:, 5] > first.onboard.localisation_timeout + 1e-9
+        odometry = core.f[:, 10:12].copy()  # onboard_core's last reading
+        command = np.where(lost[:, None], 0.0, commands)
+        encoders = np.zeros((n, 2))
+        for group in self._groups:
+            local = np.flatnonzero(rows[group.members])
+            if len(local):
+                m = group.members
+                encoders[m[local]] = group.plants.step(local, t[m], command[m])[local]
+        self.k += rows
+        core.odometry_rows(idx, self.k * period, encoders, True)
+        ends = self._ends(idx, truth[idx], s[idx], bounds)
+        return BatchTick(t, s, cross, heading, estimate, has, odometry, lost, ends)
 
-    def close(self) -> None:
-        """Stops the physics batches' threads (the loops stay the caller's)."""
+    def _ends(self, idx: np.ndarray, truth: np.ndarray, s: np.ndarray, bounds) -> dict[int, End]:
+        """The runs that end at this tick: :func:`agvsim.loop.end_of_run` of each run that may.
+
+        Which may: the loop's contact rule (:func:`agvsim.loop.may_touch`), and a margin around
+        the goal and the last tick, pick them (a handful of rows, or none); the rule decides.
+
+        Args:
+            idx: (M,) the runs that ticked.
+            truth: (M, 5) their ground truth before the step (:meth:`PhysicsBatch.truth`).
+            s: (M,) their arc lengths then.
+            bounds: their plan's bounds.
+        """
+        sim = self.loops[0].plant.sim
+        x, y = truth[:, 1], truth[:, 2]
+        near = may_touch(bounds, sim.wall_reach_m, x, y) | sim.touches_anywhere
+        k = self.k[idx]
+        may = (
+            near | (bounds.path_length_m - s < GOAL_TOLERANCE_M + 0.05) | (k - 1 >= bounds.n_ticks)
+        )
+        ends = {}
+        for j in np.flatnonzero(may).tolist():
+            i = int(idx[j])
+            contact = self.loops[i].plant.blocking_contact() if near[j] else None
+            xj, yj, speed = float(x[j]), float(y[j]), float(truth[j, 4])
+            end = end_of_run(
+                bounds, contact, xj, yj, float(s[j]), "external", speed, True, int(k[j])
+            )
+            if end is not None:
+                ends[i] = end
+        return ends
+
+    # --- the end ---------------------------------------------------------------------------
+
+    def _close_groups(self) -> None:
         for group in self._groups:
             group.plants.close()
         self._groups = []
         self._group_of = {}
+
+    def close(self) -> None:
+        """Stops the physics batches' threads (the loops stay the caller's)."""
+        self._close_groups()

@@ -32,11 +32,11 @@ import mujoco
 import numpy as np
 
 import agvsim  # noqa: F401  (registers AgvSim/Corridor-v0)
-from agvsim.envs import batched
-from agvsim.envs.batched import BatchedTicks
+from agvsim import run_batch
 from agvsim.loop import Loop
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch
+from agvsim.run_batch import RunBatch
 
 _INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -112,10 +112,10 @@ class Timers:
     """Wall time spent in a few methods, patched on their classes (or module) while in use."""
 
     TIMED: ClassVar[dict[str, tuple[object, str]]] = {
-        "tick": (BatchedTicks, "tick"),
+        "tick": (RunBatch, "step"),
         "physics (PlantBatch.step)": (PlantBatch, "step"),
         "analytic sensor (PlantBatch.capture)": (PlantBatch, "capture"),
-        "perception (on board)": (batched, "perceive_rows"),
+        "perception (on board)": (run_batch, "perceive_rows"),
         "on-board core: deliveries": (OnboardCore, "decide_rows"),
         "on-board core: odometry, EKF": (OnboardCore, "odometry_rows"),
     }
@@ -166,7 +166,7 @@ class PhysicsFloor:
     ``_record`` runs the batched env through a whole episode of each env (the early finishers
     autoreset and go on, as in the batched rows) and keeps, per tick, the rows stepped and their
     track-speed commands, and each env's state where an episode (re)started on the batch
-    (``BatchedTicks.load``). The runner steps a fresh batch of the same seed through the same
+    (``RunBatch.load``). The runner steps a fresh batch of the same seed through the same
     ticks with :meth:`PlantBatch.step` and nothing else, putting each (re)started env's state
     back where the recording took it (outside the timing; the replay is the recording bit for
     bit but for the ticks around an autoreset), through the whole recording at least (its start,
@@ -188,7 +188,7 @@ class PhysicsFloor:
         obs, _ = envs.reset(seed=0)
         ticks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         loads: dict[int, list[tuple[int, np.ndarray, np.ndarray]]] = {}
-        step, load = PlantBatch.step, BatchedTicks.load
+        step, load = PlantBatch.step, RunBatch.load
 
         def record_step(batch, rows, t_s, commands):
             ticks.append((rows.copy(), t_s.copy(), commands.copy()))
@@ -203,14 +203,14 @@ class PhysicsFloor:
             model = [(name, getattr(sim.model, name).copy()) for name in _small_arrays(sim.model)]
             loads.setdefault(len(ticks), []).append((i, state, sim.drive.speeds.copy(), model))
 
-        PlantBatch.step, BatchedTicks.load = record_step, record_load
+        PlantBatch.step, RunBatch.load = record_step, record_load
         ended = np.zeros(self.n, bool)
         try:
             while not ended.all():
                 obs, _, terminated, truncated, _ = envs.step(steer(obs))
                 ended |= terminated | truncated
         finally:
-            PlantBatch.step, BatchedTicks.load = step, load
+            PlantBatch.step, RunBatch.load = step, load
             envs.close()
         return ticks, loads
 
@@ -222,7 +222,7 @@ class PhysicsFloor:
         kw = {} if self.threads is None else {"physics_threads": self.threads}
         self.env = gym.make_vec("AgvSim/Corridor-v0", num_envs=self.n, **kw)
         self.env.reset(seed=0)
-        self.plants = self.env.unwrapped._ticks.plants
+        (self.plants,) = self.env.unwrapped._ticks.plant_batches
         self.k = 0
 
     def _put_back(self) -> None:

@@ -1,8 +1,9 @@
 """The batched engine of ``Corridor-v0``'s vector env: env i of a batch is its single run.
 
 Real parts: MuJoCo worlds, the analytic sensor, the on-board computer. Each env's plant,
-sensor (its own generator) and perception are the single run's, and its link, dead reckoning
-and EKF a row of the batch's on-board core: the batch's rows are compared with single loops of
+generators and on-board computer are the single run's, its sensor, perception, link, dead
+reckoning and EKF rows of the batch's (``RunBatch.step``): the batch's rows are compared with
+single loops of
 the same seeds and commands bit for bit, tick by tick (estimate, status, command, errors,
 odometry, ends), in worlds with every fault kind, obstacles, noise and randomisation.
 """
@@ -15,9 +16,9 @@ import pytest
 
 import agvsim  # noqa: F401  (registers the envs)
 from agvsim.constants import SCENARIOS_DIR
-from agvsim.envs.batched import BatchedTicks, batchable
 from agvsim.envs.common import load_env_scenario, start_episode, with_randomisation
 from agvsim.loop import Loop
+from agvsim.run_batch import RunBatch
 from agvsim.run_plan import plan_run
 from agvsim.scenario import FAULT_KINDS
 
@@ -65,16 +66,14 @@ def _same_as_single_runs(scenario, seeds: list[int], ticks: int) -> int:
     first = [start_episode(lp) for lp in single]
     for lp in batch:
         start_episode(lp)
-    engine = BatchedTicks(batch, threads=2)
+    engine = RunBatch(batch, threads=2)
     try:
-        for i in range(n):
-            engine.load(i)
         rows = np.ones(n, bool)
         est = np.array([t.estimate if t.estimate is not None else np.zeros(3) for t in first])
         has = np.array([t.estimate is not None for t in first])
         for _ in range(ticks):
             commands = _steer(est, has)
-            bt = engine.tick(rows, commands)
+            bt = engine.step(rows, commands)
             for i, lp in enumerate(single):
                 if not rows[i]:
                     continue
@@ -105,17 +104,21 @@ def _same_as_single_runs(scenario, seeds: list[int], ticks: int) -> int:
     return ends
 
 
-def test_every_analytic_world_is_batched_and_the_rendered_sensor_says_why_not():
+def test_every_analytic_world_is_batched_and_the_rendered_sensor_is_not():
     envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=2)
     assert envs.unwrapped.engine == "batched"
     envs.close()
-    base = load_env_scenario(None, None)
-    assert batchable(base, "analytic") is None
-    assert "rendered" in batchable(base, "rendered")
-    faulty = load_env_scenario(
-        None, ["faults=[{kind: beacon_missing, beacon_id: 2, onset_s: 0.5, duration_s: 3}]"]
+    faults = ["faults=[{kind: beacon_missing, beacon_id: 2, onset_s: 0.5, duration_s: 3}]"]
+    envs = gym.make_vec(
+        "AgvSim/Corridor-v0", num_envs=2, overrides=faults, randomisation=_RANDOMISED
     )
-    assert batchable(with_randomisation(faulty, _RANDOMISED), "analytic") is None
+    assert envs.unwrapped.engine == "batched"
+    envs.close()
+    envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=2, sensor="rendered")
+    assert envs.unwrapped.engine == "loops"
+    envs.close()
+    with pytest.raises(ValueError, match="rendered"):
+        gym.make_vec("AgvSim/Corridor-v0", num_envs=2, sensor="rendered", engine="batched")
 
 
 def test_env_i_of_the_batch_is_its_single_run_in_the_default_corridor():

@@ -122,7 +122,8 @@ def test_each_env_of_a_batch_is_its_single_run(name):
 
 
 def test_an_env_ticked_alone_between_batch_ticks_stays_its_single_run():
-    # BatchedTicks starts each episode on its loop: the plant steps itself, then the batch.
+    # A vector env (RunBatch.step) starts each episode on its loop: the plant steps itself,
+    # then the batch.
     scenario = _scenario("paper_corridor")
     commands = _commands(np.random.default_rng(1), 30)
     single, batched = _plants(scenario, 5), _plants(scenario, 5)
@@ -200,9 +201,10 @@ def test_a_batch_envs_analytic_sensor_sees_its_single_run_from_the_batchs_camera
             for a, b in zip(single, batched, strict=True):
                 assert a.begin_tick(t) == b.begin_tick(t)
             xpos, xmat = batch.physics.camera_poses()
-            due, stamps, got = batch.capture(list(range(N)), [t] * N, [t] * N, xmat, xpos)
+            due, stamps, got, dropped = batch.capture(list(range(N)), [t] * N, [t] * N, xmat, xpos)
             for i, a in enumerate(single):
-                expected, _ = a.capture(t, t)
+                expected, lost = a.capture(t, t)
+                assert (i in dropped) == lost, (k, i)
                 seen = None
                 if i in due:
                     m = due.index(i)

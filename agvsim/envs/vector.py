@@ -10,11 +10,12 @@ the same actions).
 
 Two engines tick the N envs:
 
-- ``batched`` (the default where :func:`agvsim.envs.batched.batchable` admits the world: any
-  world of the analytic sensor): :class:`agvsim.envs.batched.BatchedTicks`, the physics on
-  ``mujoco.batch``'s native threads, each env's link, dead reckoning and EKF a row of one
-  on-board core, each env's sensor and perception its own (its own generator).
-- ``loops``: each loop's own tick, one after the other (any world, any sensor).
+- ``batched`` (the default with the analytic sensor, in any world):
+  :meth:`agvsim.run_batch.RunBatch.step`, the batch engine of every tool: the physics on
+  ``mujoco.batch``'s native threads, the analytic sensors' frames, perception, each env's link,
+  dead reckoning and EKF as rows of compiled calls, each env drawing from its own generators.
+- ``loops``: each loop's own tick, one after the other (any world, any sensor: the rendered
+  sensor's frames are rendered one by one).
 
 On either engine each env of the batch gets bit for bit what a ``Corridor-v0`` seeded alike gets
 for the same actions.
@@ -32,7 +33,6 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from agvsim.envs.batched import BatchedTicks, batchable
 from agvsim.envs.common import (
     END_REASONS,
     load_env_scenario,
@@ -44,6 +44,7 @@ from agvsim.envs.common import (
 from agvsim.envs.corridor_task import CRASHES, RL_RANDOMISATION, CorridorTask
 from agvsim.loop import Loop, Tick
 from agvsim.plant.batch import default_threads
+from agvsim.run_batch import RunBatch
 from agvsim.run_plan import RunPlan, plan_run
 from agvsim.scenario import Scenario
 
@@ -115,14 +116,18 @@ class CorridorVectorEnv(VectorEnv):
             raise ValueError("engine must be 'auto', 'batched' or 'loops'")
         self.scenario = with_randomisation(load_env_scenario(scenario, overrides), randomisation)
         self.sensor = sensor
-        why = batchable(self.scenario, sensor)
-        if engine == "batched" and why is not None:
-            raise ValueError(f"the batched engine cannot run this env: {why}")
+        if engine == "batched" and sensor != "analytic":
+            raise ValueError(
+                "the batched engine cannot run this env: the rendered sensor's frames are"
+                " rendered one by one (engine='loops')"
+            )
         self.engine = (
-            "batched" if engine == "batched" or (engine == "auto" and not why) else "loops"
+            "batched"
+            if engine == "batched" or (engine == "auto" and sensor == "analytic")
+            else "loops"
         )
         self.physics_threads = default_threads() if physics_threads is None else physics_threads
-        self._ticks: BatchedTicks | None = None
+        self._ticks: RunBatch | None = None
         self._plan: RunPlan | None = None
         self.task = CorridorTask(self.scenario, control_speed, reward_weights)
         self.num_envs = num_envs
@@ -176,7 +181,7 @@ class CorridorVectorEnv(VectorEnv):
         ticks = [self._start(i) for i in range(n)]
         if self.engine == "batched":
             if self._ticks is None:
-                self._ticks = BatchedTicks(self.loops, self.physics_threads)
+                self._ticks = RunBatch(self.loops, self.physics_threads)
             for i in range(n):
                 self._ticks.load(i)
         self._autoreset[:] = False
@@ -242,7 +247,7 @@ class CorridorVectorEnv(VectorEnv):
         actions = task.actions(actions, n)
         resetting = self._autoreset
         stepped = ~resetting
-        bt = ticks.tick(stepped, task.command_array(actions))
+        bt = ticks.step(stepped, task.command_array(actions))
         terminal, crashed = np.zeros(n, bool), np.zeros(n, bool)
         timed_out = np.zeros(n, bool)
         reasons = np.full(n, None, dtype=object)

@@ -106,7 +106,7 @@ class PlantBatch:
         exposure_s: list[float],
         cam_xmat: np.ndarray,
         cam_xpos: np.ndarray,
-    ) -> tuple[list[int], list[float], Frames | None]:
+    ) -> tuple[list[int], list[float], Frames | None, list[int]]:
         """The camera frames of the envs ``idx`` at their ticks: :meth:`Plant.capture` of each.
 
         Which frames are due, their faults and the frame clock's stamp stay each plant's; the
@@ -123,15 +123,18 @@ class PlantBatch:
 
         Returns:
             The envs whose frame reaches the on-board computer, each one's stamp (its
-            measurement's ``t_s``) and their frames, row m the m-th env's (None: no frame;
-            :func:`agvsim.plant.sensing.candidates_of` gives a row's detections).
+            measurement's ``t_s``), their frames, row m the m-th env's (None: no frame;
+            :func:`agvsim.plant.sensing.candidates_of` gives a row's detections), and the envs
+            whose due frame was dropped.
         """
         rows = self.sensors
-        due, stamps = [], []
+        due, stamps, dropped = [], [], []
         for i, t, exposure in zip(idx, t_s, exposure_s, strict=True):
             plant = self.plants[i]
-            conditions, _ = plant.frame_conditions(t, exposure)
+            conditions, lost = plant.frame_conditions(t, exposure)
             if conditions is None:
+                if lost:
+                    dropped.append(i)
                 continue
             sensor, sim = plant.sensor, plant.sim
             if not isinstance(sensor, AnalyticSensor):
@@ -145,9 +148,9 @@ class PlantBatch:
             due.append(i)
             stamps.append(plant.link.stamp(sim.time_s))
         if not due:
-            return due, stamps, None
+            return due, stamps, None, dropped
         r = np.array(due, np.int64)
-        return due, stamps, capture_rows(rows, r, cam_xmat[r], cam_xpos[r])
+        return due, stamps, capture_rows(rows, r, cam_xmat[r], cam_xpos[r]), dropped
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) ground-truth (x, y, yaw) of the body and (N, 7) its free joint's qpos."""
