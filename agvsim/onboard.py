@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 
 from agvsim import constants as names
+from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.lens import Lens
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.perception.pipeline import Perception, process_rows
@@ -308,4 +309,36 @@ def perceive_rows(
         for m, out in zip(analytic, outs, strict=True):
             if out is not None:  # (None: a trusted frame fixed, so not the run's first fix)
                 results[m] = out, computers[m]._perceived(out)
+    return results
+
+
+def perceive_detections(
+    computers: Sequence[OnboardComputer],
+    t_s: Sequence[float],
+    detections: DetectionRows,
+    link_delays_s: Sequence[float],
+    outputs: bool = False,
+) -> list[tuple[PerceptionOutput | None, bool]]:
+    """The analytic sensor's frames of M computers in CSR form (a batch's tick).
+
+    :func:`perceive_rows` without the candidate lists: they are made only for the frames that
+    Python handles or whose output is built (:class:`~agvsim.perception.frame_rows.
+    DetectionRows`).
+
+    Args:
+        computers: the computers with a frame (each with perception).
+        t_s: each frame's exposure time.
+        detections: row m the frame of ``computers[m]``.
+        link_delays_s: extra delay of each one's link for this result (a fault).
+        outputs: build each frame's output (else None where the kernel fixed it).
+
+    Returns:
+        Each frame's (output or None, relocalised): see :meth:`OnboardComputer.perceive`.
+    """
+    stacks = [cast(Perception, c._perception) for c in computers]
+    outs = process_rows(stacks, detections, t_s, link_delays_s, outputs)
+    results: list[tuple[PerceptionOutput | None, bool]] = [(None, False)] * len(computers)
+    for m, out in enumerate(outs):
+        if out is not None:  # (None: a trusted frame fixed, so not the run's first fix)
+            results[m] = out, computers[m]._perceived(out)
     return results

@@ -8,8 +8,9 @@ scenario, seed and generator. What the runs share is only where their numbers ar
   perception state), moved there from each loop (:meth:`RunBatch.load`);
 - the analytic sensors are rows of each world's sensor rows, and a tick's frames are worked out
   in one compiled call (:meth:`agvsim.plant.batch.PlantBatch.capture`), then go through
-  perception over rows (:func:`agvsim.onboard.perceive_rows`: one compiled call for the
-  trusted rows);
+  perception over rows as they are, in CSR form (:func:`agvsim.onboard.perceive_detections`:
+  one compiled call for the trusted rows; a frame's candidates and truth are made only where
+  its output is);
 - the physics is one :class:`~agvsim.plant.batch.PlantBatch` per compiled world (``mujoco.batch``
   on native threads).
 
@@ -49,10 +50,12 @@ from agvsim.loop import (
     end_of_run,
     may_touch,
 )
-from agvsim.onboard import perceive_rows
+from agvsim.onboard import perceive_detections
+from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch, default_threads
-from agvsim.plant.sensing import candidates_of, truth_of
+from agvsim.plant.sensing import truth_of
+from agvsim.plant.sensor_kernels import Frames
 from agvsim.plant.sim import geometry_key
 from agvsim.records import Capture, End, Measurement
 
@@ -221,8 +224,8 @@ class RunBatch:
         sensed: dict[int, Sensed] = {}
         errors: dict[int, Exception] = {}
         when = dict(zip(rows, zip(t_s, exposure_s, strict=True), strict=True))
-        due: list[int] = []
-        captures: list[Capture] = []
+        due: list[tuple[int, float, Frames, int]] = []  # run, stamp, its world's frames, row
+        parts: list[DetectionRows] = []
         for group in self._groups:
             local = []
             for i in rows:
@@ -249,23 +252,33 @@ class RunBatch:
             )
             for j in dropped:
                 sensed[int(group.members[j])] = Sensed(None, None, False, True)
-            for m, j in enumerate(got):
+            if got:
                 assert frames is not None
-                i = int(group.members[j])
-                measurement = Measurement(stamps[m], detections=candidates_of(frames, m))
-                due.append(i)
-                captures.append(Capture(measurement, truth_of(frames, m)))
+                parts.append(DetectionRows(frames.offsets, frames.colour, frames.uv, frames.area))
+                due += [(int(group.members[j]), stamps[m], frames, m) for m, j in enumerate(got)]
         if due:
-            computers = [loops[i].onboard for i in due]
-            delays = [loops[i].plant.link_delay_s(when[i][1]) for i in due]
+            # Perception takes the frames as they are (CSR); a frame's candidates and truth are
+            # made only where there is an output to go with them.
+            runs = [i for i, _, _, _ in due]
+            computers = [loops[i].onboard for i in runs]
+            delays = [loops[i].plant.link_delay_s(when[i][1]) for i in runs]
             try:
-                perceived = perceive_rows(
-                    computers, [c.measurement for c in captures], delays, outputs=outputs
+                perceived = perceive_detections(
+                    computers,
+                    [stamp for _, stamp, _, _ in due],
+                    DetectionRows.concat(parts),
+                    delays,
+                    outputs=outputs,
                 )
             except Exception as e:  # a singular fix: every frame of the call fails with it
-                errors.update(dict.fromkeys(due, e))
+                errors.update(dict.fromkeys(runs, e))
                 return sensed, errors
-            for i, capture, (output, relocalised) in zip(due, captures, perceived, strict=True):
+            for (i, stamp, frames, m), (output, relocalised) in zip(due, perceived, strict=True):
+                if output is None:  # fixed by the rows' kernel, no output asked for
+                    sensed[i] = Sensed(None, None, relocalised, False)
+                    continue
+                measurement = Measurement(stamp, detections=output.candidates)
+                capture = Capture(measurement, truth_of(frames, m))
                 sensed[i] = Sensed(capture, output, relocalised, False)
         for i in rows:
             if i not in sensed and i not in errors:

@@ -13,8 +13,9 @@ Its state is as the kernel left it: the current group chosen, nothing else chang
 
 The rows' state is an :class:`~agvsim.perception.onboard_core.OnboardCore`'s; the tables (map,
 mount, lens, settings) are one :class:`~agvsim.perception.backend.BackEnd`'s, shared by every
-row of a call (a level mount: a tilted one's pixels are levelled in Python). The detections come
-in CSR form: row m's are ``offsets[m]:offsets[m + 1]`` of ``colour`` and ``uv``. The numbers are
+row of a call (a level mount: a tilted mount's frames go through Python). The detections come
+in CSR form (:class:`DetectionRows`, as the batch's sensor gives them): row m's are
+``offsets[m]:offsets[m + 1]`` of ``colour`` and ``uv``. The numbers are
 those of the Python the kernel replaced, bit for bit (the same kernels, the same order).
 """
 
@@ -42,7 +43,7 @@ from agvsim.perception.onboard_core import (
 )
 from agvsim.perception.recogniser import Candidate
 
-__all__ = ["FIXED", "NO_FIX", "SINGULAR", "TrackRows", "candidate_csr", "track_rows"]
+__all__ = ["FIXED", "NO_FIX", "SINGULAR", "DetectionRows", "TrackRows", "track_rows"]
 
 # What happened to a row (TrackRows.info[:, 0]).
 FIXED, NO_FIX, SINGULAR = 0, 1, 2
@@ -149,16 +150,89 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
             send(f, s, link, i, tm, delay[m], x, y, yaw, len(mids), True)
 
 
-def candidate_csr(frames: Sequence[list[Candidate]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Frames' candidates in CSR form: (M + 1,) int64 offsets, (K,) int64 colours, (K, 2) uv."""
-    offsets = np.zeros(len(frames) + 1, np.int64)
-    offsets[1:] = np.cumsum([len(c) for c in frames])
-    flat = [c for cs in frames for c in cs]
-    colour = np.array([c.colour for c in flat], dtype=np.int64)
-    if not flat:
-        return offsets, colour, np.zeros((0, 2))
-    uv = np.concatenate([c.uv for c in flat]).astype(np.float64, copy=False).reshape(-1, 2)
-    return offsets, colour, uv
+class DetectionRows:
+    """M frames' detections in CSR form: row m's are ``offsets[m]:offsets[m + 1]``.
+
+    What the batch's analytic sensor gives (:class:`agvsim.plant.sensor_kernels.Frames` has
+    these fields); perception builds a row's :class:`Candidate` list only where Python needs
+    it (:meth:`candidates`).
+
+    Args:
+        offsets: (M + 1,) int64.
+        colour: (K,) int64 each detection's colour class.
+        uv: (K, 2) its centroid (px).
+        area: (K,) its blob's area (px²; the expected area is the same).
+        lists: each row's candidates where they exist already (:meth:`of_candidates`).
+    """
+
+    def __init__(
+        self,
+        offsets: np.ndarray,
+        colour: np.ndarray,
+        uv: np.ndarray,
+        area: np.ndarray,
+        lists: Sequence[list[Candidate]] | None = None,
+    ) -> None:
+        self.offsets, self.colour, self.uv, self.area = offsets, colour, uv, area
+        self._lists = lists
+
+    @classmethod
+    def of_candidates(cls, frames: Sequence[list[Candidate]]) -> DetectionRows:
+        """The rows of frames' candidate lists (kept: :meth:`candidates` gives them back)."""
+        offsets = np.zeros(len(frames) + 1, np.int64)
+        offsets[1:] = np.cumsum([len(c) for c in frames])
+        flat = [c for cs in frames for c in cs]
+        colour = np.array([c.colour for c in flat], dtype=np.int64)
+        area = np.array([c.area_px for c in flat], dtype=np.float64)
+        if not flat:
+            return cls(offsets, colour, np.zeros((0, 2)), area, frames)
+        uv = np.concatenate([c.uv for c in flat]).astype(np.float64, copy=False).reshape(-1, 2)
+        return cls(offsets, colour, uv, area, frames)
+
+    @classmethod
+    def concat(cls, parts: Sequence[DetectionRows]) -> DetectionRows:
+        """The rows of ``parts``, one after the other."""
+        if len(parts) == 1:
+            return parts[0]
+        sizes = [p.offsets[1:] + base for p, base in zip(parts, _bases(parts), strict=True)]
+        offsets = np.concatenate([np.zeros(1, np.int64), *sizes])
+        return cls(
+            offsets,
+            np.concatenate([p.colour for p in parts]),
+            np.concatenate([p.uv for p in parts]).reshape(-1, 2),
+            np.concatenate([p.area for p in parts]),
+        )
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    def candidates(self, m: int) -> list[Candidate]:
+        """Row m's detections as perception's candidates (uv: views, (2,))."""
+        if self._lists is not None:
+            return self._lists[m]
+        s, e = int(self.offsets[m]), int(self.offsets[m + 1])
+        area, colour = self.area[s:e].tolist(), self.colour[s:e].tolist()
+        return [Candidate(c, uv, a, a) for c, uv, a in zip(colour, self.uv[s:e], area, strict=True)]
+
+    def take(self, rows: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The CSR (offsets, colour, uv) of ``rows`` (all of them in order: these arrays)."""
+        if len(rows) == len(self) and rows == list(range(len(self))):
+            return self.offsets, self.colour, self.uv
+        lo, hi = self.offsets[rows], self.offsets[np.asarray(rows, np.int64) + 1]
+        offsets = np.zeros(len(rows) + 1, np.int64)
+        offsets[1:] = np.cumsum(hi - lo)
+        spans = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi, strict=True)]
+        pick = np.concatenate(spans) if spans else np.zeros(0, np.int64)
+        return offsets, np.ascontiguousarray(self.colour[pick]), self.uv[pick].reshape(-1, 2)
+
+
+def _bases(parts: Sequence[DetectionRows]) -> list[int]:
+    """Where each part's detections start in the parts concatenated."""
+    bases, k = [], 0
+    for p in parts:
+        bases.append(k)
+        k += int(p.offsets[-1])
+    return bases
 
 
 class TrackRows:

@@ -44,7 +44,7 @@ import numpy as np
 
 from agvsim.control.path import wrap_angle
 from agvsim.perception.backend import BackEnd, associate
-from agvsim.perception.frame_rows import FIXED, NO_FIX, TrackRows, candidate_csr
+from agvsim.perception.frame_rows import FIXED, NO_FIX, DetectionRows, TrackRows
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.landmark_tables import landmark_tables
 from agvsim.perception.localiser import Localiser
@@ -582,7 +582,7 @@ class Perception:
 
 def process_rows(
     stacks: Sequence[Perception],
-    frames: Sequence[list[Candidate]],
+    frames: Sequence[list[Candidate]] | DetectionRows,
     t_s: Sequence[float],
     delays: Sequence[float] | None,
     outputs: bool,
@@ -595,7 +595,8 @@ def process_rows(
 
     Args:
         stacks: the M stacks (their rows may share a core: a batch's).
-        frames: each stack's detections.
+        frames: each stack's detections (candidate lists, or the rows of the batch's sensor:
+            their candidates are made only where Python needs them).
         t_s: each frame's exposure time.
         delays: each result's extra delay on the stack's serial link; None: nothing is sent (a
             stack without an on-board computer).
@@ -609,6 +610,7 @@ def process_rows(
         numpy.linalg.LinAlgError: a fix met a singular innovation covariance.
     """
     results: list[PerceptionOutput | None] = [None] * len(stacks)
+    rows_in = frames if isinstance(frames, DetectionRows) else DetectionRows.of_candidates(frames)
     calls: dict[tuple[int, str], list[int]] = {}
     for m, st in enumerate(stacks):
         pose_filter, backend = st._filter, st.backend
@@ -616,7 +618,7 @@ def process_rows(
         if core.ps[pose_filter.row, TRUSTED] and backend.level:
             calls.setdefault((id(core), backend.key), []).append(m)
             continue
-        out = results[m] = st._process(t_s[m], None, frames[m])
+        out = results[m] = st._process(t_s[m], None, rows_in.candidates(m))
         if delays is not None:
             st.send(out, delays[m])
     for members in calls.values():
@@ -628,7 +630,7 @@ def process_rows(
             np.array([stacks[m]._filter.row for m in members], np.int64),
             np.array([t_s[m] for m in members], np.float64),
             np.array([delays[m] for m in members] if delays is not None else [0.0] * len(members)),
-            candidate_csr([frames[m] for m in members]),
+            rows_in.take(members),
             delays is not None,
         )
         # The rows the kernel fixed are done (their output made if asked for); the others go on.
@@ -637,9 +639,9 @@ def process_rows(
             m = members[j]
             st, status = stacks[m], rows.status(j)
             if status == FIXED:
-                results[m] = st._fixed_output(t_s[m], frames[m], rows, j)
+                results[m] = st._fixed_output(t_s[m], rows_in.candidates(m), rows, j)
             elif status == NO_FIX:
-                out = results[m] = st._unfixed(t_s[m], frames[m], rows, j)
+                out = results[m] = st._unfixed(t_s[m], rows_in.candidates(m), rows, j)
                 if delays is not None:
                     st.send(out, delays[m])
             else:

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
+from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.recogniser import _GRID as AREA_GRID_PX
 from agvsim.perception.recogniser import Candidate
 from agvsim.perception_setup import face_height, recogniser_model
@@ -395,10 +396,8 @@ class AnalyticSensor:
 
 def candidates_of(frames: Frames, m: int) -> list[Candidate]:
     """Row ``m``'s detections of ``frames`` as perception's candidates (uv: views, (2,))."""
-    s, e = int(frames.offsets[m]), int(frames.offsets[m + 1])
-    area = frames.area[s:e].tolist()
-    colour = frames.colour[s:e].tolist()
-    return [Candidate(c, uv, a, a) for c, uv, a in zip(colour, frames.uv[s:e], area, strict=True)]
+    rows = DetectionRows(frames.offsets, frames.colour, frames.uv, frames.area)
+    return rows.candidates(m)
 
 
 def truth_of(frames: Frames, m: int) -> list[list[float] | None]:
