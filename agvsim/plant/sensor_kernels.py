@@ -45,6 +45,7 @@ from agvsim.perception.lens import (
     OrthographicLens,
     StereographicLens,
 )
+from agvsim.plant.camera import CV_FROM_MJ
 
 __all__ = [
     "FALSE_POSITIVE_AREA_PX",
@@ -254,15 +255,26 @@ def _project_rows(
     points: np.ndarray,
     boxes: np.ndarray,
     n_boxes: np.ndarray,
+    projected: np.ndarray,
     uv: np.ndarray,
     ok: np.ndarray,
+    n_targets: np.ndarray,
     ray: np.ndarray,
-) -> np.ndarray:
-    """Each row's beacons projected (``uv``, ``ok``); (M,) bool: whether a row needs rays."""
+    need: np.ndarray,
+) -> bool:
+    """The beacons of each row not ``projected`` in Python, projected (``uv``, ``ok``).
+
+    ``need`` (M,) is written: whether a row's lines of sight need rays (then its projection
+    is Python's, :meth:`AnalyticSensor.project_with_rays`); returns whether any does.
+    """
     m_rows, n = len(idx), points.shape[1]
-    need = np.zeros(m_rows, np.bool_)
+    anything = False
     for m in range(m_rows):
         i = idx[m]
+        need[m] = False
+        if projected[i]:
+            continue
+        n_targets[i] = n
         row = f[i]
         project_points(b[m], row[:LENS_WIDTH], uv[i, :n], ok[i, :n])
         o = origin[m]
@@ -274,14 +286,14 @@ def _project_rows(
             and box[1] + t < o[1] < box[4] - t
             and box[2] + t < o[2] < box[5] - t
         ):
-            need[m] = True
+            need[m] = anything = True
             continue
         lo, hi = row[_TARGETS : _TARGETS + 3], row[_TARGETS + 3 : _TARGETS + 6]
         if rays_needed(o, points[i], lo, hi, boxes[i], n_boxes[i], ray[:n]):
             for k in range(n):
                 if ray[k] and ok[i, k]:
-                    need[m] = True
-    return need
+                    need[m] = anything = True
+    return anything
 
 
 @njit(cache=True)
@@ -315,7 +327,6 @@ def _detections(
     false: np.ndarray,
     n_false: np.ndarray,
     grid: np.ndarray,
-    capacity: int,
 ):
     """The detections of each row (CSR), and where each takes its centroid noise.
 
@@ -331,6 +342,9 @@ def _detections(
         -1: none) and factor (K,), and per row the centroid draws it takes (M,).
     """
     m_rows = len(idx)
+    capacity = m_rows * uv.shape[1]
+    for m in range(m_rows):
+        capacity += n_false[idx[m]]
     offsets = np.zeros(m_rows + 1, np.int64)
     out_colour = np.zeros(capacity, np.int64)
     out_uv = np.zeros((capacity, 2))
@@ -395,6 +409,55 @@ def _detections(
             k += 1
         offsets[m + 1] = k
     return offsets, out_colour, out_uv, out_area, rim_w, rim_f, n_rim
+
+
+@njit(cache=True)
+def _frames(
+    idx: np.ndarray,
+    project: bool,
+    b: np.ndarray,
+    origin: np.ndarray,
+    f: np.ndarray,
+    points: np.ndarray,
+    boxes: np.ndarray,
+    n_boxes: np.ndarray,
+    projected: np.ndarray,
+    uv: np.ndarray,
+    ok: np.ndarray,
+    n_targets: np.ndarray,
+    ray: np.ndarray,
+    colour: np.ndarray,
+    visible: np.ndarray,
+    sigma: np.ndarray,
+    z: np.ndarray,
+    kept: np.ndarray,
+    noise: np.ndarray,
+    false: np.ndarray,
+    n_false: np.ndarray,
+    grid: np.ndarray,
+):
+    """One call for a frame of rows ``idx``: the projection, detections and ground truth.
+
+    :func:`_project_rows` (when ``project``), then :func:`_detections` and the ground truth;
+    with ``need`` (M,), whether any row needs rays (its detections then wait for its
+    projection with rays and a call without ``project``) and the centroid draws in all.
+    """
+    m_rows, n = len(idx), points.shape[1]
+    need = np.zeros(m_rows, np.bool_)
+    anything = False
+    if project:
+        anything = _project_rows(
+            idx, b, origin, f, points, boxes, n_boxes, projected, uv, ok, n_targets, ray, need
+        )
+    found = _detections(
+        idx, f, n, n_targets, uv, ok, colour, visible, sigma, z, kept, noise, false, n_false, grid
+    )
+    truth_uv = np.empty((m_rows, n, 2))
+    imaged = np.empty((m_rows, n), np.bool_)
+    for m in range(m_rows):
+        truth_uv[m] = uv[idx[m], :n]
+        imaged[m] = ok[idx[m], :n]
+    return need, anything, found, truth_uv, imaged, found[6].sum()
 
 
 @njit(cache=True)
@@ -469,6 +532,30 @@ class SensorRows:
         self.false = np.zeros((n, 0, 3))
         self.n_false = np.zeros(n, np.int64)
         self._ray = np.zeros(b, bool)
+
+    @property
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """What :func:`_frames` reads and writes, in its order (as the arrays are now)."""
+        return (
+            self.f,
+            self.points,
+            self.boxes,
+            self.n_boxes,
+            self.projected,
+            self.uv,
+            self.ok,
+            self.n_targets,
+            self._ray,
+            self.colour,
+            self.visible,
+            self.sigma,
+            self.z,
+            self.kept,
+            self.noise,
+            self.false,
+            self.n_false,
+            self.grid,
+        )
 
     def set_row(
         self,
@@ -592,57 +679,21 @@ def capture_rows(
         cam_xmat: (M, 9) each row's camera orientation (MuJoCo's ``cam_xmat``).
         cam_xpos: (M, 3) its position.
     """
-    from agvsim.plant.camera import CV_FROM_MJ
-
-    idx = np.asarray(idx, np.int64)
-    n = rows.n_beacons
-    kernel = ~rows.projected[idx]
-    if kernel.any():
-        # camera_pose's rotation and TargetProjector.project's camera-frame points, stacked.
-        rot = np.matmul(cam_xmat.reshape(-1, 3, 3), CV_FROM_MJ)
-        b = np.matmul(rows.points[idx] - cam_xpos[:, None, :], rot)
-        k_idx = idx[kernel]
-        need = _project_rows(
-            k_idx,
-            b[kernel],
-            cam_xpos[kernel],
-            rows.f,
-            rows.points,
-            rows.boxes,
-            rows.n_boxes,
-            rows.uv,
-            rows.ok,
-            rows._ray,
-        )
-        rows.n_targets[k_idx] = n
+    # camera_pose's rotations and TargetProjector.project's camera-frame points, stacked.
+    rot = np.matmul(cam_xmat.reshape(-1, 3, 3), CV_FROM_MJ)
+    b = np.matmul(rows.points[idx] - cam_xpos[:, None, :], rot)
+    need, anything, found, truth_uv, imaged, rims = _frames(idx, True, b, cam_xpos, *rows.arrays)
+    if anything:
         for m in np.flatnonzero(need).tolist():
-            i = int(k_idx[m])
-            rows.sensors[i].project_with_rays(rot[kernel][m], cam_xpos[kernel][m])
-    capacity = int(len(idx) * rows.uv.shape[1] + rows.n_false[idx].sum())
-    offsets, colour, uv, area, rim_w, rim_f, n_rim = _detections(
-        idx,
-        rows.f,
-        n,
-        rows.n_targets,
-        rows.uv,
-        rows.ok,
-        rows.colour,
-        rows.visible,
-        rows.sigma,
-        rows.z,
-        rows.kept,
-        rows.noise,
-        rows.false,
-        rows.n_false,
-        rows.grid,
-        capacity,
-    )
-    noisy = np.flatnonzero(n_rim)
-    if len(noisy):
+            rows.sensors[int(idx[m])].project_with_rays(rot[m], cam_xpos[m])
+        _, _, found, truth_uv, imaged, rims = _frames(idx, False, b, cam_xpos, *rows.arrays)
+    offsets, colour, uv, area, rim_w, rim_f, n_rim = found
+    if rims:
         # The centroid noise, one draw per point in view, from each env's own generator.
+        noisy = np.flatnonzero(n_rim)
         draws = [rows.sensors[int(idx[m])].rng.normal(0.0, 1.0, (int(n_rim[m]), 2)) for m in noisy]
         rim_at = np.zeros(len(idx), np.int64)
         rim_at[noisy] = np.cumsum(n_rim[noisy]) - n_rim[noisy]
         _add_centroid_noise(offsets, uv, rim_w, rim_f, np.concatenate(draws), rim_at)
     k = int(offsets[-1])
-    return Frames(offsets, colour[:k], uv[:k], area[:k], rows.uv[idx, :n], rows.ok[idx, :n])
+    return Frames(offsets, colour[:k], uv[:k], area[:k], truth_uv, imaged)
