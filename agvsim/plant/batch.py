@@ -60,6 +60,8 @@ class PlantBatch:
         self._encoders = np.zeros((self.n, 2))
         # The envs' analytic sensors, row i env i's (moved there at its first frame here).
         self.sensors = SensorRows(self.n, len(self.plants[0].beacons))
+        # Each env's state now, fetched from the physics only for an occlusion ray.
+        self._fetch = [lambda s=p.sim: s.data for p in self.plants]
 
     def refresh(self, i: int) -> None:
         """Env ``i`` was moved outside :meth:`step` (its loop ticked it): nothing to gather.
@@ -134,14 +136,12 @@ class PlantBatch:
             if conditions is None:
                 continue
             sensor, sim = plant.sensor, plant.sim
-            if not isinstance(sensor, AnalyticSensor):
-                raise ValueError("a batch's envs have the analytic sensor")
-            if sensor.rows is not rows or sensor.row != i:
+            if getattr(sensor, "rows", None) is not rows or sensor.row != i:
+                if not isinstance(sensor, AnalyticSensor):
+                    raise ValueError("a batch's envs have the analytic sensor")
                 sensor.move_to(rows, i)  # a new sensor (the world drawn again)
-            # The world as last fetched; the state now fetched only for an occlusion ray.
-            sensor.prepare(
-                cam_xmat[i], cam_xpos[i], sim.held_data, lambda s=sim: s.data, conditions
-            )
+            # The world as last fetched; the state now only for an occlusion ray.
+            sensor.prepare(cam_xmat[i], cam_xpos[i], sim.held_data, self._fetch[i], conditions)
             due.append(i)
             stamps.append(plant.link.stamp(sim.time_s))
         if not due:

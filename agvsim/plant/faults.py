@@ -75,6 +75,7 @@ class FaultInjector:
         self._light = m.light(names.FISHEYE_LIGHT).id
         self._ambient = m.light_ambient[self._light].copy()
         self._diffuse = m.light_diffuse[self._light].copy()
+        self._light_scale = 1.0  # the scale the light is at now
         self._friction_geoms = [
             m.geom(g).id for g in (names.FLOOR_GEOM, *names.TRACK_FRICTION_GEOMS)
         ]
@@ -168,6 +169,9 @@ class FaultInjector:
             mujoco.mj_forward(m, d)
 
     def _set_light(self, scale: float) -> None:
+        if scale == self._light_scale:
+            return  # the light as it is (the model's own at scale 1)
+        self._light_scale = scale
         m = self.sim.model
         m.light_ambient[self._light] = self._ambient * scale
         m.light_diffuse[self._light] = self._diffuse * scale

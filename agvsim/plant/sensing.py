@@ -270,6 +270,7 @@ class AnalyticSensor:
         )
         self.rows, self.row = rows, row
         self._idx = np.array([row], np.int64)
+        self._z, self._kept = rows.z[row], rows.kept[row]  # the draws' buffers (views)
         self._visible_key = None
 
     def prepare(
@@ -300,8 +301,8 @@ class AnalyticSensor:
         cfg, rng, rows, i = self.config, self.rng, self.rows, self.row
         # normal(0, σ, (n, 2)) as the generator draws it is 0 + σ z (the kernel's sum), and
         # random(n), each into the row's buffer: the same draws.
-        rng.standard_normal(out=rows.z[i])
-        rng.random(out=rows.kept[i])  # not missed: >= miss_probability (never NaN)
+        rng.standard_normal(out=self._z)
+        rng.random(out=self._kept)  # not missed: >= miss_probability (never NaN)
         rate = cfg.false_positives_per_frame
         n_false = int(rng.poisson(rate)) if rate else 0  # poisson(0) draws nothing: 0
         if n_false:  # an empty draw leaves the stream where it is
