@@ -1,9 +1,10 @@
 """The batched tick of ``Corridor-v0``: N loops' plants and on-board computers ticked together.
 
 :class:`BatchedTicks` ticks N envs of one world as a set of single runs: each env's own plant
-(faults, camera frame, analytic sensor with its own generator; the cameras' poses all at once
-from :meth:`agvsim.plant.physics.PhysicsBatch.camera_poses`, so that no env's MjData is fetched
-for its frame: :meth:`agvsim.plant.sensing.AnalyticSensor.capture_at`) and its own on-board
+(faults, camera frame, analytic sensor with its own generator; the frames due, all envs' at once:
+:meth:`agvsim.plant.batch.PlantBatch.capture`, one compiled call over the sensors as rows, the
+cameras' poses from :meth:`agvsim.plant.physics.PhysicsBatch.camera_poses`, so that no env's
+MjData is fetched for its frame) and its own on-board
 computer, whose link, dead reckoning and EKF are rows of one on-board core
 (:class:`agvsim.perception.onboard_core.OnboardCore`): the deliveries, the estimates carried
 to the tick and the odometry's prediction run over the N rows in one compiled call each; the

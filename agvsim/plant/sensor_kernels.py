@@ -24,7 +24,8 @@ sensors are moved onto. A frame of M rows goes:
 The kernels (numba, ``@njit(cache=True)``, never ``fastmath``) loop over rows; a row's numbers
 never depend on the others or on N, and they are those of the NumPy and plain-float Python they
 replace (the same IEEE operations in the same order; NumPy's float64 ``arctan2``, ``hypot``,
-``sin``, ``cos``, ``tan``, ``arcsin`` are libm's, as numba's ``math`` functions are; the
+``sin``, ``cos``, ``tan``, ``arcsin`` are libm's, as numba's ``math`` functions are, and
+CPython's ``math.hypot``, which is not libm's, is :func:`agvsim.perception.backend.hypot`; the
 ``matmul`` stays NumPy's, whose stacked form is its 2-D form slice by slice).
 """
 
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from agvsim.perception.backend import hypot as cpython_hypot
 from agvsim.perception.lens import (
     EquidistantLens,
     EquisolidLens,
@@ -387,7 +389,7 @@ def _detections(
         within = edge * (1.0 - 1e-9)
         for p in range(n_points):
             u, v, t = pu[p], pv[p], pt[p]
-            r = math.hypot(u - cx, v - cy)
+            r = cpython_hypot(u - cx, v - cy)  # the plain-float zone test's math.hypot
             if not r < within:  # AnalyticSensor._in_zone
                 if not r <= edge * (1.0 + 1e-9):
                     continue  # NaN (outside the image circle) too
