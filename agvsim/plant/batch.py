@@ -143,7 +143,7 @@ class PlantBatch:
             # The world as last fetched; the state now only for an occlusion ray.
             sensor.prepare(cam_xmat[i], cam_xpos[i], sim.held_data, self._fetch[i], conditions)
             due.append(i)
-            stamps.append(plant.link.stamp(sim.time_s))
+            stamps.append(plant.link.stamp(exposure))  # the frame's time: the time now
         if not due:
             return due, stamps, None
         r = np.array(due, np.int64)
