@@ -211,8 +211,8 @@ class RunBatch:
             rows: the runs.
             t_s: each one's tick time.
             exposure_s: each one's simulated time now (its frame's exposure).
-            outputs: build each frame's perception output (a :class:`Tick`'s); else only what
-                the batch's arrays need.
+            outputs: build each frame's capture and perception output (a :class:`Tick`'s);
+                else only what the batch's arrays need (whether the frame relocalised).
 
         Returns:
             (sensed, errors): each run's frame, or the exception its frame raised.
@@ -222,6 +222,7 @@ class RunBatch:
         errors: dict[int, Exception] = {}
         when = dict(zip(rows, zip(t_s, exposure_s, strict=True), strict=True))
         due: list[int] = []
+        measurements: list[Measurement] = []
         captures: list[Capture] = []
         for group in self._groups:
             local = []
@@ -254,19 +255,19 @@ class RunBatch:
                 i = int(group.members[j])
                 measurement = Measurement(stamps[m], detections=candidates_of(frames, m))
                 due.append(i)
-                captures.append(Capture(measurement, truth_of(frames, m)))
+                measurements.append(measurement)
+                if outputs:  # the ground truth, for the Tick's frame (and its scoring)
+                    captures.append(Capture(measurement, truth_of(frames, m)))
         if due:
             computers = [loops[i].onboard for i in due]
             delays = [loops[i].plant.link_delay_s(when[i][1]) for i in due]
             try:
-                perceived = perceive_rows(
-                    computers, [c.measurement for c in captures], delays, outputs=outputs
-                )
+                perceived = perceive_rows(computers, measurements, delays, outputs=outputs)
             except Exception as e:  # a singular fix: every frame of the call fails with it
                 errors.update(dict.fromkeys(due, e))
                 return sensed, errors
-            for i, capture, (output, relocalised) in zip(due, captures, perceived, strict=True):
-                sensed[i] = Sensed(capture, output, relocalised, False)
+            for k, (i, (output, relocalised)) in enumerate(zip(due, perceived, strict=True)):
+                sensed[i] = Sensed(captures[k] if outputs else None, output, relocalised, False)
         for i in rows:
             if i not in sensed and i not in errors:
                 sensed[i] = Sensed(None, None, False, False)
