@@ -26,14 +26,13 @@ Two ways to tick:
   vector ``Corridor-v0``): the ground truth, the path errors, the on-board decisions, the odometry
   and the ends all over the rows, no per-run records.
 
-Runs whose worlds compile to different models (a different corridor, obstacles, clutter: what
+Runs whose models lay out MjData differently (obstacles, another number of beacons: what
 :func:`world_key` tells apart) cannot share one physics step: the batch groups the loops by
-compiled world, stepped one group after the other.
+it, one physics batch after the other.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -53,37 +52,34 @@ from agvsim.onboard import perceive_rows
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch, default_threads
 from agvsim.plant.sensing import candidates_of, truth_of
-from agvsim.plant.sim import geometry_key
 from agvsim.records import Capture, End, Measurement
 
 __all__ = ["BatchTick", "RunBatch", "world_key"]
 
 
-# Scenario fields that no compiled world depends on: the run's name, seed, length and mode, and
-# the navigator (a sweep over K1 and K2 runs in one world).
-_RUN_ONLY: tuple[str, ...] = (
-    "name",
-    "description",
-    "seed",
-    "duration_s",
-    "mode",
-    "control",
-    "manual",
-    "semi_automatic",
-)
+# The model sizes that size MjData's arrays (textures, materials, meshes, names and the like
+# are the model's alone).
+_DATA_SIZES = (
+    "nq", "nv", "nu", "na", "nbody", "nbvh", "nbvhdynamic", "njnt", "ngeom", "nsite", "ncam",
+    "nlight", "nflex", "nflexvert", "nflexedge", "nflexelem", "ntendon", "nwrap", "nsensor",
+    "nsensordata", "nmocap", "nuserdata", "nplugin", "npluginstate", "neq", "nD", "nB", "nC",
+    "nM", "nJmom", "nJten", "nhistory", "ntree",
+)  # fmt: skip
 
 
-def world_key(loop: Loop) -> str:
-    """What the loop's compiled world is made of: loops with equal keys share a physics step.
+def world_key(loop: Loop) -> tuple:
+    """What runs must share to share a physics step: their MjData's layout and their timing.
 
-    The world's scenario as the plant compiled it, less what a run changes without compiling
-    (the start pose, the lens and the on-board side: :func:`agvsim.plant.sim.geometry_key`)
-    and less what is the run's alone (:data:`_RUN_ONLY`).
+    ``mujoco.batch`` steps each run on its own model, so models compiled from different
+    scenarios (other corridors, drawn lights, colours, textures, clutter) share a batch as long
+    as they lay out MjData alike (:meth:`mujoco.batch.Batch.set_models`); the physics batch
+    also needs one timing (:class:`agvsim.plant.physics.PhysicsBatch`).
     """
-    key = geometry_key(loop.plant.sim.scenario)
-    for field in _RUN_ONLY:
-        key.pop(field, None)
-    return json.dumps(key, sort_keys=True, default=str)
+    sim = loop.plant.sim
+    m, d = sim.model, sim._data
+    sizes = tuple(getattr(m, name) for name in _DATA_SIZES)
+    layout = (*sizes, d.nbuffer, d.narena)
+    return layout, sim.profile.per_tick, sim.steps_per_control, sim.drive_steps_per_physics
 
 
 @dataclass(frozen=True)
@@ -142,7 +138,7 @@ class RunBatch:
         self.k = np.zeros(n, np.int64)  # each run's ticks (step's clock)
         self.relocalisations = np.zeros(n, np.int64)  # step's count, per run
         self._faulty = np.zeros(n, bool)  # runs whose faults need a look every tick
-        self._keys = [world_key(loop) for loop in self.loops]
+        self._keys: list[tuple] = [world_key(loop) for loop in self.loops]
         self._groups: list[_Group] = []
         self._group_of: dict[int, _Group] = {}
         self._regroup()
@@ -152,7 +148,7 @@ class RunBatch:
     def _regroup(self) -> None:
         """One physics batch per compiled world (in the order of their first loop)."""
         self._close_groups()
-        by_key: dict[str, list[int]] = {}
+        by_key: dict[tuple, list[int]] = {}
         for i, key in enumerate(self._keys):
             by_key.setdefault(key, []).append(i)
         self._groups = [_Group(members, self.loops, self.threads) for members in by_key.values()]
