@@ -20,7 +20,7 @@ from agvsim.envs.common import load_env_scenario, start_episode, with_randomisat
 from agvsim.loop import Loop
 from agvsim.run_batch import RunBatch
 from agvsim.run_plan import plan_run
-from agvsim.scenario import FAULT_KINDS
+from agvsim.scenario import FAULT_KINDS, RandomisationConfig
 
 # Every fault kind, one after the other, over a 12 s run (robustness.yaml's corridor).
 _EVERY_FAULT = (
@@ -48,6 +48,8 @@ _RANDOMISED = {
     "center_offset_px": 3.0,
     "start_offset_m": 0.1,
     "start_yaw_deg": 3.0,
+    "camera_noise_std": [0.0, 4.0],
+    "appearance": True,
 }
 
 
@@ -128,6 +130,7 @@ def test_env_i_of_the_batch_is_its_single_run_in_the_default_corridor():
 
 def test_env_i_of_the_batch_is_its_single_run_with_every_fault_noise_and_randomisation():
     assert set(FAULT_KINDS) == {p.split(",")[0] for p in _EVERY_FAULT.split("kind: ")[1:]}
+    assert set(_RANDOMISED) == set(RandomisationConfig.model_fields)  # every field
     scenario = load_env_scenario(
         SCENARIOS_DIR / "robustness.yaml",
         [_EVERY_FAULT, "duration_s=12", *_NOISY],
@@ -180,3 +183,18 @@ def test_batched_engine_is_deterministic_whatever_the_physics_threads(threads):
     loops = _rollout("loops", 4, 40, seed=5)
     for k in one:
         assert np.array_equal(one[k], loops[k]), k
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["timing.profile=reference", "duration_s=4"],
+        ["perception.fusion=none", "duration_s=6"],
+    ],
+    ids=["reference_profile", "no_fusion"],
+)
+def test_env_i_of_the_batch_is_its_single_run_in_the_reality_gap(overrides):
+    # paper_realistic: the reality gap's every source (survey error, frame-time jitter, the
+    # camera's mast, ...), on the other timing profile, and without fusion.
+    scenario = load_env_scenario(SCENARIOS_DIR / "paper_realistic.yaml", overrides)
+    _same_as_single_runs(scenario, [11, 12], 150)
