@@ -201,9 +201,10 @@ def test_a_batch_envs_analytic_sensor_sees_its_single_run_from_the_batchs_camera
             for a, b in zip(single, batched, strict=True):
                 assert a.begin_tick(t) == b.begin_tick(t)
             xpos, xmat = batch.physics.camera_poses()
-            due, stamps, got, dropped = batch.capture(list(range(N)), [t] * N, [t] * N, xmat, xpos)
+            now = [b.sim.time_s for b in batched]  # the exposure: the simulated time now
+            due, stamps, got, dropped = batch.capture(list(range(N)), [t] * N, now, xmat, xpos)
             for i, a in enumerate(single):
-                expected, lost = a.capture(t, t)
+                expected, lost = a.capture(t, a.sim.time_s)
                 assert (i in dropped) == lost, (k, i)
                 seen = None
                 if i in due:
