@@ -33,13 +33,13 @@ import mujoco
 import numpy as np
 
 from agvsim import constants as names
+from agvsim.perception.backend import lens_array
 from agvsim.perception.lens import Lens
 from agvsim.perception.recogniser import Candidate
 from agvsim.plant.camera import CV_FROM_MJ, world_from_camera
 from agvsim.plant.ground_truth import beacon_ground_truth, target_pixels
 from agvsim.plant.sensor_kernels import (
     FALSE_POSITIVE_AREA_PX,
-    lens_row,
     project_points,
     rays_needed,
 )
@@ -121,7 +121,7 @@ class TargetProjector:
         self._all_rows = self.static_boxes
         self._moving_key = b""
         self._box = (*self._box_lo.tolist(), *self._box_hi.tolist())
-        self.lens_row = lens_row(lens)
+        self.lens_row = lens_array(lens)
         self._points_z = self.points[:, 2].copy()
         g = self.geoms
         # The beacons' heights, read every frame to find one a fault took away: one slice when

@@ -38,15 +38,10 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from agvsim.perception.backend import _CX, _CY, _F, _T_EDGE, _THREE, _unit_radius, lens_array
+from agvsim.perception.backend import _theta as radius_to_theta
 from agvsim.perception.backend import hypot as cpython_hypot
-from agvsim.perception.lens import (
-    EquidistantLens,
-    EquisolidLens,
-    KannalaBrandtLens,
-    Lens,
-    OrthographicLens,
-    StereographicLens,
-)
+from agvsim.perception.lens import Lens
 from agvsim.plant.camera import CV_FROM_MJ
 
 __all__ = [
@@ -54,23 +49,13 @@ __all__ = [
     "Frames",
     "SensorRows",
     "capture_rows",
-    "lens_row",
     "project_points",
     "rays_needed",
 ]
 
-# A lens row (lens_row): the model, the principal point, the focal length, the edges.
-_MODEL, _CX, _CY, _FOCAL, _THETA_EDGE, _RADIUS_EDGE, _MAX_RADIUS, _HALF_FOV, _K = range(9)
-LENS_WIDTH = _K + 4
-_MODELS = {
-    EquidistantLens: 0,
-    EquisolidLens: 1,
-    StereographicLens: 2,
-    OrthographicLens: 3,
-    KannalaBrandtLens: 4,
-}
-_NEWTON_TOL = 1e-12  # agvsim.perception.lens's
-_NEWTON_MAX_ITER = 100
+# A lens row: the perception back end's (backend.lens_array: the model, the principal point,
+# the focal length, the edges, the coefficients), read by its kernels.
+LENS_WIDTH = _THREE + 1
 # A row of SensorRows.f: the lens, then the sensor's numbers.
 _ZONE_RAD, _ZONE_PX, _NEAR_R2, _SD, _MISS = range(LENS_WIDTH, LENS_WIDTH + 5)
 _GRID_R0, _GRID_C0, _GRID_LAST_I, _GRID_LAST_J, _GRID_STEP = range(LENS_WIDTH + 5, LENS_WIDTH + 10)
@@ -83,79 +68,6 @@ _BOX_TOL = 1e-9
 _TOP_SLACK = 1e-7
 
 
-def lens_row(lens: Lens) -> np.ndarray:
-    """(:data:`LENS_WIDTH`,) the lens's numbers as the kernels read them."""
-    row = np.zeros(LENS_WIDTH)
-    row[_MODEL] = _MODELS[type(lens)]
-    row[_CX], row[_CY], row[_FOCAL] = lens.cx, lens.cy, lens.focal_px
-    row[_THETA_EDGE], row[_RADIUS_EDGE] = lens._theta_edge, lens._radius_edge
-    row[_MAX_RADIUS], row[_HALF_FOV] = lens.max_radius_px, lens.half_fov_rad
-    if isinstance(lens, KannalaBrandtLens):
-        row[_K : _K + 4] = lens.k
-    return row
-
-
-# --- the lens -------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _unit_radius(lens: np.ndarray, theta: float) -> float:
-    """ρ(θ) = r / f of the lens's model (:meth:`agvsim.perception.lens.Lens._unit_radius`)."""
-    model = lens[_MODEL]
-    if model == 0.0:
-        return theta
-    if model == 1.0:
-        return 2.0 * math.sin(theta / 2.0)
-    if model == 2.0:
-        return 2.0 * math.tan(theta / 2.0)
-    if model == 3.0:
-        return math.sin(theta)
-    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
-    t2 = theta * theta
-    return theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-
-
-@njit(cache=True)
-def _unit_theta(lens: np.ndarray, rho: float) -> float:
-    """θ(ρ), the inverse (Kannala-Brandt: the lens's safeguarded Newton, on one value)."""
-    model = lens[_MODEL]
-    if model == 0.0:
-        return rho
-    if model == 1.0:
-        return 2.0 * math.asin(min(rho / 2.0, 1.0))
-    if model == 2.0:
-        return 2.0 * math.atan(rho / 2.0)
-    if model == 3.0:
-        return math.asin(min(rho, 1.0))
-    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
-    lo, hi = 0.0, lens[_HALF_FOV]
-    t = min(max(rho, lo), hi)
-    for _ in range(_NEWTON_MAX_ITER):
-        t2 = t * t
-        err = t * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - rho
-        if err < 0:
-            lo = t
-        if err > 0:
-            hi = t
-        slope = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
-        t_new = t - err / slope
-        if not (t_new >= lo and t_new <= hi):
-            t_new = 0.5 * (lo + hi)
-        done = abs(t_new - t) <= _NEWTON_TOL
-        t = t_new
-        if done:
-            break
-    return t
-
-
-@njit(cache=True)
-def _radius_to_theta(lens: np.ndarray, r: float) -> float:
-    """:meth:`agvsim.perception.lens.Lens.radius_to_theta` of one radius (NaN: outside)."""
-    if not (r >= 0.0 and r <= lens[_RADIUS_EDGE]):
-        return math.nan
-    return _unit_theta(lens, min(r, lens[_MAX_RADIUS]) / lens[_FOCAL])
-
-
 @njit(cache=True)
 def project_points(b: np.ndarray, lens: np.ndarray, uv: np.ndarray, ok: np.ndarray) -> None:
     """Pixels of camera-frame points: (K, 3) ``b`` → (K, 2) ``uv`` (NaN outside) and ``ok``.
@@ -164,7 +76,7 @@ def project_points(b: np.ndarray, lens: np.ndarray, uv: np.ndarray, ok: np.ndarr
     at the lens centre): θ = atan2(√(x²+y²), z), r = f ρ(θ) up to the field's edge (NaN past
     it), u = cx + r cos φ, v = cy + r sin φ.
     """
-    cx, cy, focal, edge = lens[_CX], lens[_CY], lens[_FOCAL], lens[_THETA_EDGE]
+    cx, cy, focal, edge = lens[_CX], lens[_CY], lens[_F], lens[_T_EDGE]
     for k in range(b.shape[0]):
         x, y, z = b[k, 0], b[k, 1], b[k, 2]
         theta = math.atan2(math.hypot(x, y), z)  # in [0, π]
@@ -393,7 +305,7 @@ def _detections(
             if not r < within:  # AnalyticSensor._in_zone
                 if not r <= edge * (1.0 + 1e-9):
                     continue  # NaN (outside the image circle) too
-                if not _radius_to_theta(row, r) <= zone:
+                if not radius_to_theta(row, r) <= zone:
                     continue
             area = _area_at(row, grid[i], u, v)
             out_colour[k] = colour[i, t]
@@ -593,7 +505,7 @@ class SensorRows:
         """
         self.sensors[i] = sensor
         r = self.f[i]
-        r[:LENS_WIDTH] = lens_row(lens)
+        r[:LENS_WIDTH] = lens_array(lens)
         r[_ZONE_RAD : _MISS + 1] = numbers
         h, w = area_grid.shape
         r[_GRID_R0], r[_GRID_C0] = grid_origin
