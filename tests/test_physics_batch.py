@@ -102,11 +102,11 @@ def test_each_env_of_a_batch_is_its_single_run(name):
             expected = np.array([p.step(t, tuple(commands[k, i])) for i, p in enumerate(single)])
             got = batch.step(rows, np.full(N, t), commands[k])
             assert np.array_equal(got, expected), k
-            pose, _ = batch.poses()
+            truth = batch.physics.truth(rows, batch.physics.free_qpos())
             origin, rotation = batch.physics.camera_poses()
             for i, (a, b) in enumerate(zip(single, batched, strict=True)):
                 s = a.truth()
-                assert pose[i, :2].tolist() == [s.x_m, s.y_m]
+                assert truth[i].tolist() == [s.t_s, s.x_m, s.y_m, s.yaw_rad, s.speed_mps]
                 cam = batch.physics._cam
                 assert origin[i].tolist() == a.sim.data.cam_xpos[cam].tolist()
                 assert rotation[i].tolist() == a.sim.data.cam_xmat[cam].tolist()

@@ -152,13 +152,6 @@ class PlantBatch:
         r = np.array(due, np.int64)
         return due, stamps, capture_rows(rows, r, cam_xmat[r], cam_xpos[r]), dropped
 
-    def poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) ground-truth (x, y, yaw) of the body and (N, 7) its free joint's qpos."""
-        q = self.physics.free_qpos()
-        w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))  # yaw_from_quat
-        return np.stack([q[:, 0], q[:, 1], yaw], axis=1), q
-
     def close(self) -> None:
         """Hands each plant its state back and stops the threads."""
         self.physics.close()
