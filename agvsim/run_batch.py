@@ -199,7 +199,12 @@ class RunBatch:
     # --- the frames of a tick --------------------------------------------------------------
 
     def _frames(
-        self, rows: list[int], t_s: list[float], exposure_s: list[float], outputs: bool
+        self,
+        rows: list[int],
+        t_s: list[float],
+        exposure_s: list[float],
+        outputs: bool,
+        qpos: dict[int, np.ndarray] | None = None,
     ) -> tuple[dict[int, Sensed], dict[int, Exception]]:
         """The frames due at the runs' ticks, through their perception: :meth:`Loop.sense` of each.
 
@@ -212,6 +217,8 @@ class RunBatch:
             exposure_s: each one's simulated time now (its frame's exposure).
             outputs: build each frame's capture and perception output (a :class:`Tick`'s);
                 else only what the batch's arrays need (whether the frame relocalised).
+            qpos: each world's free-joint qpos (:meth:`PhysicsBatch.free_qpos`), by the
+                group's index, when the caller has gathered it this tick.
 
         Returns:
             (sensed, errors): each run's frame, or the exception its frame raised.
@@ -222,7 +229,7 @@ class RunBatch:
         when = dict(zip(rows, zip(t_s, exposure_s, strict=True), strict=True))
         due: list[tuple[int, float, Frames, int]] = []  # run, stamp, its world's frames, row
         parts: list[DetectionRows] = []
-        for group in self._groups:
+        for g, group in enumerate(self._groups):
             local = []
             for i in rows:
                 if self._group_of[i] is not group:
@@ -237,7 +244,8 @@ class RunBatch:
             if not local:
                 continue
             physics = group.plants.physics
-            cam_xpos, cam_xmat = physics.camera_poses(physics.free_qpos())
+            q = qpos[g] if qpos is not None else physics.free_qpos()
+            cam_xpos, cam_xmat = physics.camera_poses(q)
             members = group.members[local].tolist()
             got, stamps, frames, dropped = group.plants.capture(
                 local,
@@ -374,15 +382,19 @@ class RunBatch:
                 loops[i].onboard.kidnap(left_m, yaw_rad)
         # The ground truth at once, MuJoCo's numbers (no run's MjData fetched for it).
         truth = np.zeros((n, 5))
-        for group in self._groups:
+        qpos = {}  # each world's, gathered once for the truth and the cameras
+        for g, group in enumerate(self._groups):
             local = np.flatnonzero(rows[group.members])
             if len(local):
                 physics = group.plants.physics
-                truth[group.members[local]] = physics.truth(local, physics.free_qpos())
+                qpos[g] = physics.free_qpos()
+                truth[group.members[local]] = physics.truth(local, qpos[g])
         s, cross, heading = np.zeros(n), np.zeros(n), np.zeros(n)
         s[idx], cross[idx], heading[idx] = first.path.errors_many(truth[idx, 1:4])
         ids = idx.tolist()
-        sensed, errors = self._frames(ids, t[idx].tolist(), truth[idx, 0].tolist(), outputs=False)
+        sensed, errors = self._frames(
+            ids, t[idx].tolist(), truth[idx, 0].tolist(), outputs=False, qpos=qpos
+        )
         if errors:
             raise next(iter(errors.values()))
         for i in ids:
