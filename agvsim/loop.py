@@ -13,13 +13,15 @@ run's :class:`RunInfo`, never the loop's parts. Simulated time never depends on 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from agvsim.control.path import PathErrors
 from agvsim.metrics import PerceptionStats
-from agvsim.onboard import Decision, OnboardComputer, PidTerms
+from agvsim.onboard import Decision, OnboardComputer, PidTerms, perceive_detections
+from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.lens import Lens
 from agvsim.perception.records import PerceptionOutput
 from agvsim.perception_setup import build_perception, renew_perception
@@ -27,13 +29,15 @@ from agvsim.plant import reality
 from agvsim.plant.camera import body_from_camera
 from agvsim.plant.plant import Plant
 from agvsim.plant.randomisation import WorldDraw
-from agvsim.plant.sensing import SENSORS
+from agvsim.plant.sensing import SENSORS, truth_of
+from agvsim.plant.sensor_kernels import Frames
 from agvsim.plant.sim import AgvState
 from agvsim.records import (
     FRAME_COLUMNS,
     Capture,
     End,
     InstalledBeacon,
+    Measurement,
     SensedFrame,
     Status,
 )
@@ -236,6 +240,49 @@ def may_touch(bounds: RunBounds, reach_m: float, x_m, y_m):
     return (abs(y_m) > half) | (x_m < reach_m) | (x_m > length)
 
 
+def perceive_frames(
+    computers: Sequence[OnboardComputer],
+    stamps: Sequence[float],
+    worlds: Sequence[Frames],
+    link_delays_s: Sequence[float],
+    outputs: bool,
+) -> tuple[list[Sensed | None], dict[int, Exception]]:
+    """The analytic sensor's frames through on-board perception: :meth:`Loop.sense` of M runs.
+
+    A single run's tick (M = 1) and a batch's (:class:`agvsim.run_batch.RunBatch`) alike: the
+    frames go to perception as they are, in CSR form (:func:`agvsim.onboard.
+    perceive_detections`); a frame's candidates and truth are made only where its output is.
+
+    Args:
+        computers: the runs' on-board computers.
+        stamps: each frame's time stamp (its measurement's ``t_s``).
+        worlds: the frames of each world in turn; the runs' frames are their rows, in order.
+        link_delays_s: extra delay of each one's link for this result (a fault).
+        outputs: build each frame's capture and perception output (a :class:`Tick`'s); else
+            only what a batch's arrays need (whether the frame relocalised).
+
+    Returns:
+        (sensed, errors): each run's frame (None where it failed), and what each failed frame
+        raised (a singular fix), by its index: that run is in a state of its own.
+    """
+    rows = DetectionRows.concat([DetectionRows(w.offsets, w.colour, w.uv, w.area) for w in worlds])
+    perceived, errors = perceive_detections(computers, stamps, rows, link_delays_s, outputs)
+    where = [(w, m) for w in worlds for m in range(len(w.offsets) - 1)]
+    sensed: list[Sensed | None] = []
+    for k, (stamp, (w, m), (output, relocalised)) in enumerate(
+        zip(stamps, where, perceived, strict=True)
+    ):
+        capture = None
+        if k in errors:
+            sensed.append(None)
+            continue
+        if outputs:  # the capture, with the ground truth, for the Tick's frame (scoring)
+            assert output is not None
+            capture = Capture(Measurement(stamp, detections=output.candidates), truth_of(w, m))
+        sensed.append(Sensed(capture, output, relocalised, False))
+    return sensed, errors
+
+
 class Loop:
     """The simulated AGV: the plant and the on-board computer, ticked together.
 
@@ -350,6 +397,16 @@ class Loop:
         ``exposure_s``: the simulated time now (:attr:`Observed.state`'s), the frame's exposure.
         """
         plant = self.plant
+        if self.info.sensor == "analytic":  # the batch's path, with one row
+            stamp, frames, dropped = plant.analytic_frame(t, exposure_s)
+            if frames is None:
+                return Sensed(None, None, False, dropped)
+            delay = plant.link_delay_s(exposure_s)
+            sensed, errors = perceive_frames([self.onboard], [stamp], [frames], [delay], True)
+            if errors:
+                raise errors[0]
+            assert sensed[0] is not None
+            return sensed[0]
         capture, dropped = plant.capture(t, exposure_s)
         if capture is None:
             return Sensed(None, None, False, dropped)

@@ -18,8 +18,8 @@ on-board core (:class:`agvsim.perception.onboard_core.OnboardCore`, compiled ker
 axis): a single run's computer holds a core of one row, and a batch moves its envs' computers onto
 rows of one core (:meth:`OnboardComputer.move_to`), so that a batched env is the single run.
 Perception's state between frames is a row of the same core, and the analytic frames of a tick
-go through perception over rows (:func:`perceive_rows`: one compiled call for the trusted rows,
-:func:`agvsim.perception.pipeline.process_rows`); a single run's frame is its one row.
+go through perception over rows (:func:`perceive_detections`: one compiled call for the trusted
+rows, :func:`agvsim.perception.pipeline.process_rows`); a single run's frame is its one row.
 
 It never sees the ground truth or MuJoCo.
 """
@@ -163,9 +163,20 @@ class OnboardComputer:
             (output, relocalised): what perception reported, and whether the frame relocalised
             the AGV from vision alone after an earlier fix (the run's first fix does not count).
         """
-        out, relocalised = perceive_rows([self], [measurement], [link_delay_s], outputs=True)[0]
-        assert out is not None
-        return out, relocalised
+        perception = self._perception
+        assert perception is not None, "no perception on board"
+        if measurement.image is None:  # the analytic sensor's detections: one row
+            rows = DetectionRows.of_candidates([measurement.detections or []])
+            results, errors = perceive_detections([self], [measurement.t_s], rows, [link_delay_s])
+            if errors:
+                raise errors[0]
+            out, relocalised = results[0]
+            assert out is not None
+            return out, relocalised
+        out = perception.process_image(measurement.image, measurement.t_s, measurement.box)
+        # The serial link keeps the order of what it carries (onboard_core.send).
+        perception.send(out, link_delay_s)
+        return out, self._perceived(out)
 
     def _perceived(self, out: PerceptionOutput) -> bool:
         """Notes a frame's output; whether it relocalised the AGV after an earlier fix."""
@@ -264,66 +275,18 @@ class OnboardComputer:
         return self._perception.mount.lens, self._perception.recogniser.plane_height_m
 
 
-def perceive_rows(
-    computers: Sequence[OnboardComputer],
-    measurements: Sequence[Measurement],
-    link_delays_s: Sequence[float],
-    outputs: bool = False,
-) -> list[tuple[PerceptionOutput | None, bool]]:
-    """:meth:`OnboardComputer.perceive` for M computers (a batch's tick, or one single run's).
-
-    The analytic frames go through :func:`agvsim.perception.pipeline.process_rows` together
-    (one compiled call for the trusted rows that share a core and tables); images one by one.
-
-    Args:
-        computers: the computers with a frame (each with perception).
-        measurements: their camera's image or detections.
-        link_delays_s: extra delay of each one's link for this result (a fault).
-        outputs: build each analytic frame's output (else None where the kernel fixed it).
-
-    Returns:
-        Each frame's (output or None, relocalised): see :meth:`OnboardComputer.perceive`.
-    """
-    results: list[tuple[PerceptionOutput | None, bool]] = [(None, False)] * len(computers)
-    analytic = []
-    for m, (computer, measurement) in enumerate(zip(computers, measurements, strict=True)):
-        perception = computer._perception
-        assert perception is not None, "no perception on board"
-        if measurement.image is None:
-            analytic.append(m)
-            continue
-        t = measurement.t_s
-        out = perception.process_image(measurement.image, t, measurement.box)
-        # The serial link keeps the order of what it carries (onboard_core.send).
-        perception.send(out, link_delays_s[m])
-        results[m] = out, computer._perceived(out)
-    if analytic:
-        stacks = [cast(Perception, computers[m]._perception) for m in analytic]
-        outs = process_rows(
-            stacks,
-            [measurements[m].detections or [] for m in analytic],
-            [measurements[m].t_s for m in analytic],
-            [link_delays_s[m] for m in analytic],
-            outputs,
-        )
-        for m, out in zip(analytic, outs, strict=True):
-            if out is not None:  # (None: a trusted frame fixed, so not the run's first fix)
-                results[m] = out, computers[m]._perceived(out)
-    return results
-
-
 def perceive_detections(
     computers: Sequence[OnboardComputer],
     t_s: Sequence[float],
     detections: DetectionRows,
     link_delays_s: Sequence[float],
-    outputs: bool = False,
-) -> list[tuple[PerceptionOutput | None, bool]]:
-    """The analytic sensor's frames of M computers in CSR form (a batch's tick).
+    outputs: bool = True,
+) -> tuple[list[tuple[PerceptionOutput | None, bool]], dict[int, Exception]]:
+    """The analytic sensor's frames of M computers in CSR form (a batch's tick, or one run's).
 
-    :func:`perceive_rows` without the candidate lists: they are made only for the frames that
-    Python handles or whose output is built (:class:`~agvsim.perception.frame_rows.
-    DetectionRows`).
+    One compiled call for the trusted rows (:func:`agvsim.perception.pipeline.process_rows`);
+    the frames' candidate lists are made only for the frames that Python handles or whose
+    output is built (:class:`~agvsim.perception.frame_rows.DetectionRows`).
 
     Args:
         computers: the computers with a frame (each with perception).
@@ -333,12 +296,14 @@ def perceive_detections(
         outputs: build each frame's output (else None where the kernel fixed it).
 
     Returns:
-        Each frame's (output or None, relocalised): see :meth:`OnboardComputer.perceive`.
+        (results, errors): each frame's (output or None, relocalised), see
+        :meth:`OnboardComputer.perceive`, and what each failed frame raised, by its index
+        (that computer is in a state of its own; the others go on).
     """
     stacks = [cast(Perception, c._perception) for c in computers]
-    outs = process_rows(stacks, detections, t_s, link_delays_s, outputs)
+    outs, errors = process_rows(stacks, detections, t_s, link_delays_s, outputs)
     results: list[tuple[PerceptionOutput | None, bool]] = [(None, False)] * len(computers)
     for m, out in enumerate(outs):
         if out is not None:  # (None: a trusted frame fixed, so not the run's first fix)
             results[m] = out, computers[m]._perceived(out)
-    return results
+    return results, errors

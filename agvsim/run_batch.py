@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -48,14 +49,12 @@ from agvsim.loop import (
     Tick,
     end_of_run,
     may_touch,
+    perceive_frames,
 )
-from agvsim.onboard import perceive_detections
-from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.onboard_core import OnboardCore
 from agvsim.plant.batch import PlantBatch, default_threads
-from agvsim.plant.sensing import truth_of
 from agvsim.plant.sensor_kernels import Frames
-from agvsim.records import Capture, End, Measurement
+from agvsim.records import End
 
 __all__ = ["BatchTick", "RunBatch", "world_key"]
 
@@ -227,8 +226,9 @@ class RunBatch:
         sensed: dict[int, Sensed] = {}
         errors: dict[int, Exception] = {}
         when = dict(zip(rows, zip(t_s, exposure_s, strict=True), strict=True))
-        due: list[tuple[int, float, Frames, int]] = []  # run, stamp, its world's frames, row
-        parts: list[DetectionRows] = []
+        runs: list[int] = []  # the analytic frames' runs, and their stamps, worlds' frames
+        stamps: list[float] = []
+        worlds: list[Frames] = []
         for g, group in enumerate(self._groups):
             local = []
             for i in rows:
@@ -247,7 +247,7 @@ class RunBatch:
             q = qpos[g] if qpos is not None else physics.free_qpos()
             cam_xpos, cam_xmat = physics.camera_poses(q)
             members = group.members[local].tolist()
-            got, stamps, frames, dropped = group.plants.capture(
+            got, got_stamps, frames, dropped = group.plants.capture(
                 local,
                 [when[i][0] for i in members],
                 [when[i][1] for i in members],
@@ -258,32 +258,18 @@ class RunBatch:
                 sensed[int(group.members[j])] = Sensed(None, None, False, True)
             if got:
                 assert frames is not None
-                parts.append(DetectionRows(frames.offsets, frames.colour, frames.uv, frames.area))
-                due += [(int(group.members[j]), stamps[m], frames, m) for m, j in enumerate(got)]
-        if due:
-            # Perception takes the frames as they are (CSR); a frame's candidates and truth are
-            # made only where there is an output to go with them.
-            runs = [i for i, _, _, _ in due]
+                worlds.append(frames)
+                runs += group.members[got].tolist()
+                stamps += got_stamps
+        if runs:
             computers = [loops[i].onboard for i in runs]
             delays = [loops[i].plant.link_delay_s(when[i][1]) for i in runs]
-            try:
-                perceived = perceive_detections(
-                    computers,
-                    [stamp for _, stamp, _, _ in due],
-                    DetectionRows.concat(parts),
-                    delays,
-                    outputs=outputs,
-                )
-            except Exception as e:  # a singular fix: every frame of the call fails with it
-                errors.update(dict.fromkeys(runs, e))
-                return sensed, errors
-            for (i, stamp, frames, m), (output, relocalised) in zip(due, perceived, strict=True):
-                capture = None
-                if outputs:  # the capture, with the ground truth, for the Tick's frame (scoring)
-                    assert output is not None
-                    measurement = Measurement(stamp, detections=output.candidates)
-                    capture = Capture(measurement, truth_of(frames, m))
-                sensed[i] = Sensed(capture, output, relocalised, False)
+            perceived, failed = perceive_frames(computers, stamps, worlds, delays, outputs)
+            for m, i in enumerate(runs):  # a singular fix fails its run only
+                if m in failed:
+                    errors[i] = failed[m]
+                else:
+                    sensed[i] = cast(Sensed, perceived[m])
         for i in rows:
             if i not in sensed and i not in errors:
                 sensed[i] = Sensed(None, None, False, False)

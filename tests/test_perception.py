@@ -443,8 +443,9 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
         for p in (*alone, *shared):
             p.predict(0.6, 0.62, 0.04)
         pairs = zip(alone, frames, strict=True)
-        ones = [process_rows([p], [f], [m.t_s], None, True)[0] for p, f in pairs]
-        both = process_rows(shared, frames, [m.t_s, m.t_s], None, True)
+        ones = [process_rows([p], [f], [m.t_s], None, True)[0][0] for p, f in pairs]
+        both, errors = process_rows(shared, frames, [m.t_s, m.t_s], None, True)
+        assert not errors
         for a, b in zip(ones, both, strict=True):
             assert a is not None and b is not None
             assert [(t.id, t.uv.tolist()) for t in a.beacons] == [

@@ -153,6 +153,32 @@ def test_a_failing_run_is_its_own_result_and_the_others_go_on(monkeypatch) -> No
         run_scenarios(scenarios, sensor="analytic", threads=1)
 
 
+def test_a_singular_fix_fails_its_run_only(monkeypatch) -> None:
+    # The compiled fix of the trusted rows is one call for the batch's runs; a row whose fix
+    # meets a singular innovation covariance fails that run (as the single run raises), and the
+    # other rows of the call go on as their single runs.
+    from agvsim.perception import frame_rows
+
+    real = frame_rows.TrackRows.run
+    calls: list[int] = []
+
+    def singular_once(self, *args) -> None:
+        real(self, *args)
+        calls.append(len(self.info))
+        if len(calls) >= 20 and len(self.info) == 3 and not any(c < 0 for c in calls):
+            self.info[1, 0] = frame_rows.SINGULAR  # the middle run's row
+            calls.append(-1)
+
+    monkeypatch.setattr(frame_rows.TrackRows, "run", singular_once)
+    scenarios = [_scenario("noisy_sensor", seed) for seed in (1, 2, 3)]
+    results = run_batch(scenarios, sensor="analytic", threads=1)
+    assert -1 in calls
+    assert isinstance(results[1], np.linalg.LinAlgError), results[1]
+    monkeypatch.undo()
+    for i in (0, 2):
+        _same_run(results[i], run_scenario(scenarios[i], sensor="analytic"))
+
+
 def test_batch_wall_times_add_up_to_shares() -> None:
     results = run_scenarios([_scenario("no_fusion", s) for s in (1, 2)], threads=1)
     for r in results:

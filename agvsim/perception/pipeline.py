@@ -528,9 +528,11 @@ class Perception:
 
     def process_detections(self, candidates: list[Candidate], t_s: float) -> PerceptionOutput:
         """One frame of the analytic sensor's detections (:func:`process_rows`, one row)."""
-        out = process_rows([self], [candidates], [t_s], None, outputs=True)[0]
-        assert out is not None
-        return out
+        outs, errors = process_rows([self], [candidates], [t_s], None, outputs=True)
+        if errors:
+            raise errors[0]
+        assert outs[0] is not None
+        return outs[0]
 
     def _tracked(
         self, candidates: list[Candidate], rows: TrackRows, m: int
@@ -586,7 +588,7 @@ def process_rows(
     t_s: Sequence[float],
     delays: Sequence[float] | None,
     outputs: bool,
-) -> list[PerceptionOutput | None]:
+) -> tuple[list[PerceptionOutput | None], dict[int, Exception]]:
     """The analytic sensor's frames of M stacks: a batch's tick, or a single run's frame.
 
     The trusted rows of a level mount go through one compiled call per core and tables
@@ -604,12 +606,14 @@ def process_rows(
             fixed get None.
 
     Returns:
-        Each frame's output, or None (the kernel's fix, ``outputs`` False).
-
-    Raises:
-        numpy.linalg.LinAlgError: a fix met a singular innovation covariance.
+        (outputs, errors): each frame's output, or None (the kernel's fix, ``outputs`` False;
+        or the frame failed), and what each failed frame raised, by its index (a fix that met
+        a singular innovation covariance: :class:`numpy.linalg.LinAlgError`). A stack whose
+        frame failed is in a state of its own, as a single run that raised; the others are not
+        touched by it.
     """
     results: list[PerceptionOutput | None] = [None] * len(stacks)
+    errors: dict[int, Exception] = {}
     rows_in = frames if isinstance(frames, DetectionRows) else DetectionRows.of_candidates(frames)
     calls: dict[tuple[int, str], list[int]] = {}
     for m, st in enumerate(stacks):
@@ -618,7 +622,11 @@ def process_rows(
         if core.ps[pose_filter.row, TRUSTED] and backend.level:
             calls.setdefault((id(core), backend.key), []).append(m)
             continue
-        out = results[m] = st._process(t_s[m], None, rows_in.candidates(m))
+        try:
+            out = results[m] = st._process(t_s[m], None, rows_in.candidates(m))
+        except Exception as e:  # this frame's failure, not its batch's
+            errors[m] = e
+            continue
         if delays is not None:
             st.send(out, delays[m])
     for members in calls.values():
@@ -645,8 +653,8 @@ def process_rows(
                 if delays is not None:
                     st.send(out, delays[m])
             else:
-                raise np.linalg.LinAlgError("singular innovation covariance")
-    return results
+                errors[m] = np.linalg.LinAlgError("singular innovation covariance")
+    return results, errors
 
 
 def _plain(a: np.ndarray) -> np.ndarray:

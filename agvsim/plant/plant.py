@@ -18,6 +18,7 @@ from agvsim.plant import reality
 from agvsim.plant.faults import FaultInjector, FrameConditions
 from agvsim.plant.randomisation import WorldDraw, apply_to_model, draw_world
 from agvsim.plant.sensing import SENSORS, AnalyticSensor, RenderedSensor, make_sensor
+from agvsim.plant.sensor_kernels import Frames
 from agvsim.plant.sim import AgvState, Simulation
 from agvsim.records import Capture, InstalledBeacon
 from agvsim.scenario import Scenario, landmark_layout
@@ -147,6 +148,21 @@ class Plant:
         if conditions is None or self.sensor is None:
             return None, dropped
         return self.link.stamped(self.sensor.capture(self.sim.data, conditions)), False
+
+    def analytic_frame(self, t: float, exposure_s: float) -> tuple[float, Frames | None, bool]:
+        """:meth:`capture` of the analytic sensor, as the frame's time stamp and its one row.
+
+        Returns:
+            (stamp, frames, dropped): the measurement's time, the frame as the one row of
+            :class:`~agvsim.plant.sensor_kernels.Frames` (None when no frame is due or it was
+            dropped), and whether a due frame was dropped.
+        """
+        conditions, dropped = self.frame_conditions(t, exposure_s)
+        if conditions is None:
+            return exposure_s, None, dropped
+        assert isinstance(self.sensor, AnalyticSensor)
+        frames = self.sensor.frames(self.sim.data, conditions)
+        return self.link.stamp(exposure_s), frames, False
 
     @property
     def next_frame_s(self) -> float:

@@ -378,13 +378,21 @@ class AnalyticSensor:
             The candidates, in the order perception gets them (beacons by id, distractors, false
             positives), and per beacon id its ground-truth pixel ``[u, v]`` or None (not imaged).
         """
+        frames = self.frames(data, conditions)
+        return candidates_of(frames, 0), truth_of(frames, 0)
+
+    def frames(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> Frames:
+        """The frame at the state in ``data`` as the one row of a batch's :class:`Frames`.
+
+        :meth:`prepare`, then :func:`agvsim.plant.sensor_kernels.capture_rows` of this
+        sensor's row (what :meth:`detect` and a single run's tick take the frame from).
+        """
         if data is not self._data_views:  # the camera's pose, as views into the state (live)
             self._data_views = data
             self._cam_xmat = data.cam_xmat[self._cam_id : self._cam_id + 1]
             self._cam_xpos = data.cam_xpos[self._cam_id : self._cam_id + 1]
         self.prepare(self._cam_xmat[0], self._cam_xpos[0], data, None, conditions)
-        frames = capture_rows(self.rows, self._idx, self._cam_xmat, self._cam_xpos)
-        return candidates_of(frames, 0), truth_of(frames, 0)
+        return capture_rows(self.rows, self._idx, self._cam_xmat, self._cam_xpos)
 
     def capture(self, data: mujoco.MjData, conditions: FrameConditions = NO_FAULT) -> Capture:
         """The frame at the state in ``data``: the detections, and the beacons' true pixels."""
