@@ -294,6 +294,10 @@ class Loop:
             and the randomisation draw).
         score: score every frame's perception against the ground truth (:attr:`stats`, for
             the run's summary); the Gym envs, which report no perception statistics, skip it.
+        frames: keep each frame in its :class:`Tick` (:attr:`Tick.frame`, with the estimate's
+            covariance and the particles); False: the Ticks hold none and perception builds
+            no output for a frame the compiled fix settles (``GainTuning-v0``, which reads the
+            errors and the PID only).
     """
 
     def __init__(
@@ -303,6 +307,7 @@ class Loop:
         rng: np.random.Generator,
         *,
         score: bool = True,
+        frames: bool = True,
     ) -> None:
         if sensor is not None and sensor not in SENSORS:
             raise ValueError(f"unknown sensor {sensor!r}; expected one of {SENSORS}")
@@ -321,7 +326,7 @@ class Loop:
             perception = build_perception(plan, plant.model, plant.nominal_beacons, perception_rng)
             plant.mount_sensor(sensor, detector_rng)
         self.onboard = OnboardComputer(plan, perception)
-        self.score = score
+        self.score, self.frames = score, frames
         self.stats = PerceptionStats()
         self.info = RunInfo(
             scenario,
@@ -346,6 +351,11 @@ class Loop:
     def ticks(self) -> int:
         """Ticks run so far (the next tick's time is ``ticks`` control periods)."""
         return self._k
+
+    @property
+    def needs_outputs(self) -> bool:
+        """Whether the run's frames need perception's output and the capture (scored or kept)."""
+        return self.score or self.frames
 
     @property
     def world(self) -> Scenario:
@@ -402,7 +412,9 @@ class Loop:
             if frames is None:
                 return Sensed(None, None, False, dropped)
             delay = plant.link_delay_s(exposure_s)
-            sensed, errors = perceive_frames([self.onboard], [stamp], [frames], [delay], True)
+            sensed, errors = perceive_frames(
+                [self.onboard], [stamp], [frames], [delay], self.needs_outputs
+            )
             if errors:
                 raise errors[0]
             assert sensed[0] is not None
@@ -427,7 +439,8 @@ class Loop:
                 self.stats.add(
                     sensed.output, capture.truth_uv, state.t_s, truth_pose, sensed.relocalised
                 )
-            frame = SensedFrame(sensed.output, capture.truth_uv, capture.measurement.image)
+            if self.frames:
+                frame = SensedFrame(sensed.output, capture.truth_uv, capture.measurement.image)
         onboard = self.onboard
         ranges = self.plant.ranges()
         decision = onboard.decide(seen.t_s, ranges, command)

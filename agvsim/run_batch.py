@@ -305,8 +305,9 @@ class RunBatch:
             except Exception as e:
                 errors[i] = e
         ids = list(seen)
+        outputs = any(loops[i].needs_outputs for i in ids)
         sensed, failed = self._frames(
-            ids, [seen[i].t_s for i in ids], [seen[i].state.t_s for i in ids], outputs=True
+            ids, [seen[i].t_s for i in ids], [seen[i].state.t_s for i in ids], outputs
         )
         errors.update(failed)
         pending: dict[int, Pending] = {}

@@ -116,6 +116,7 @@ class LoopEnv(gym.Env):
             self.scenario = with_full_render(self.scenario)  # render() shows the whole image
         self.sensor = sensor
         self.render_mode = render_mode
+        self.keep_frames = True  # the Ticks' frames (render, image observations): Loop's frames
         self.loop: Loop | None = None
         self._last: Tick | None = None
 
@@ -127,7 +128,7 @@ class LoopEnv(gym.Env):
         """
         rng = seed_from(self.np_random)
         if self.loop is None:
-            self.loop = Loop(self.scenario, self.sensor, rng, score=False)
+            self.loop = Loop(self.scenario, self.sensor, rng, score=False, frames=self.keep_frames)
         else:
             self.loop.reset(rng)
         return self.loop

@@ -130,6 +130,7 @@ class GainTuningEnv(LoopEnv):
             if law not in TUNABLE:
                 raise ValueError(f"gain tuning acts on a built-in law's parameters, not {law!r}")
         self.law = law
+        self.keep_frames = render_mode is not None  # the segments read the errors and the PID
         tuned = _tuned(law)
         if self.scenario.mode == "manual":
             raise ValueError("gain tuning needs mode automatic or semi_automatic")
@@ -286,7 +287,7 @@ class GainTuningVectorEnv(VectorEnv):
         env = self.env
         if self._batch is None:
             loops = [
-                Loop(env.scenario, env.sensor, seed_from(self._rng(i)), score=False)
+                Loop(env.scenario, env.sensor, seed_from(self._rng(i)), score=False, frames=False)
                 for i in range(self.num_envs)
             ]
             self._batch = RunBatch(loops, self.physics_threads)
