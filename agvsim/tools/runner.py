@@ -126,7 +126,8 @@ def run_scenario(
     wall_start = time.perf_counter()
     # The run resolved once (an 'auto' gauge that cannot be identified is bad input).
     plan = plan_run(scenario, sensor, source)
-    loop = Loop(plan, sensor, np.random.default_rng(scenario.seed))
+    # The Ticks' frames are for the observers alone (the summary scores every frame anyway).
+    loop = Loop(plan, sensor, np.random.default_rng(scenario.seed), frames=bool(observers))
     record: RunRecorder | None = None
     try:
         record = RunRecorder(scenario, loop, sensor, observers)
@@ -206,7 +207,8 @@ class _BatchRuns:
         try:
             _check_sensor(scenario, sensor, source)
             plan = plan_run(scenario, sensor, source)
-            self.loops[i] = Loop(plan, sensor, np.random.default_rng(scenario.seed))
+            rng = np.random.default_rng(scenario.seed)
+            self.loops[i] = Loop(plan, sensor, rng, frames=bool(observers))  # as run_scenario
             self.records[i] = RunRecorder(scenario, self.loops[i], sensor, observers)
         except Exception as e:
             self.end(i, e)
