@@ -515,10 +515,6 @@ class OnboardCore:
         decide_rows(self.f, self.s, self.link, self.odo, rows, t, self.out)
         return self.out
 
-    def last_fix_exposed(self, i: int) -> float:
-        """Exposure time of row ``i``'s last vision fix delivered (0: the start station)."""
-        return float(self.f[i, _LAST_FIX])
-
     def last_odometry(self, i: int) -> tuple[float, float]:
         """Row ``i``'s last (left, right) encoder reading."""
         left, right = self.f[i, _LAST_ODO : _LAST_ODO + 2].tolist()

@@ -339,25 +339,6 @@ class Perception:
         fix = self.localiser.locate(self._xyz[list(found.beacon_ids)], uv[list(found.detections)])
         return None if fix is None else (found, fix)
 
-    def relocalisation_fix(
-        self, colours: np.ndarray, uv: np.ndarray, predicted: PoseEstimate
-    ) -> PoseEstimate | None:
-        """Step 5 on detections alone, changing nothing: the fix the group search finds, or None.
-
-        Args:
-            colours: (K,) colour class of each detection.
-            uv: (K, 2) their pixels.
-            predicted: the pose predicted for the exposure.
-        """
-        if len(uv) < 2:
-            return None
-        searched = self._search_fix(colours, uv, predicted)
-        return None if searched is None else searched[1]
-
-    def full_group_in_view(self, colours: np.ndarray, uv: np.ndarray) -> bool:
-        """Whether detections show a full group (a pair at a mapped group separation)."""
-        return bool(self._search.group_observations(colours, uv.reshape(-1, 2)))
-
     def _search_rois(
         self, search: ImageSearch, wanted: list, pix: np.ndarray, gates: np.ndarray
     ) -> None:
