@@ -37,7 +37,7 @@ import math
 import mujoco
 import mujoco.batch
 import numpy as np
-from numba import njit
+from numba import njit, typed
 
 from agvsim import constants as names
 from agvsim.plant.agv import encoder_reading, lag_blocks
@@ -128,7 +128,8 @@ class PhysicsBatch:
         self._scale = np.ones((n, 2))
         self._sigma = np.zeros((n, 1))
         self._z = np.zeros((n, 2))
-        self._z_rows = [self._z[i] for i in range(n)]
+        # Each env's encoders' generator (taken with the env), for one draw of each in a call.
+        self._gens = typed.List([s.encoders.rng for s in self.sims])
         self._moves = [s.moves_things for s in self.sims]
         # Env-ticks by physics steps taken (a per-tick profile: the straight and the fine ticks).
         self.ticks_by_steps: dict[int, int] = {}
@@ -165,6 +166,7 @@ class PhysicsBatch:
         )
         self._scale[i] = s.encoders.scale
         self._sigma[i, 0] = s.encoders.sigma
+        self._gens[i] = s.encoders.rng
         if self._rig is not None:
             self._rig.mount(i, s.model.cam_pos[self._cam], s.model.cam_quat[self._cam])
 
@@ -231,9 +233,7 @@ class PhysicsBatch:
 
     def odometry(self, rows: np.ndarray) -> np.ndarray:
         """(M, 2) the track encoders' readings of the envs ``rows`` (one noise draw each)."""
-        z, sims = self._z_rows, self.sims
-        for i in rows.tolist():
-            sims[i].encoders.draw(z[i])
+        _draw_encoders(self._gens, rows, self._sigma, self._z)
         return encoder_reading(
             self._scale[rows], self.speeds[rows], self._sigma[rows], self._z[rows]
         )
@@ -301,6 +301,22 @@ class PhysicsBatch:
             s.batch = None
             s.drive.speeds = s.drive.speeds.copy()
         self.backend.close()
+
+
+@njit(cache=True)
+def _draw_encoders(gens, rows: np.ndarray, sigma: np.ndarray, z: np.ndarray) -> None:
+    """Each row's encoder draws, from its own generator: two standard normals (zeros at σ 0).
+
+    As :meth:`agvsim.plant.agv.TrackEncoders.read` draws them (``standard_normal`` of two;
+    numba's ``Generator`` draws as NumPy's, bit for bit).
+    """
+    for i in rows:
+        if sigma[i, 0] > 0:
+            g = gens[i]
+            z[i, 0] = g.standard_normal()
+            z[i, 1] = g.standard_normal()
+        else:
+            z[i, 0] = z[i, 1] = 0.0
 
 
 @njit(cache=True)

@@ -28,7 +28,7 @@ from agvsim.plant.camera import CV_FROM_MJ, Camera
 from agvsim.plant.detector import TargetProjector, camera_pose
 from agvsim.plant.faults import FrameConditions
 from agvsim.plant.reality import image_formation_for
-from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows
+from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows, draw_rows
 from agvsim.records import Capture, InstalledBeacon, Measurement
 from agvsim.scenario import BEACON_THICKNESS_M, Scenario, camera_lens
 
@@ -243,6 +243,7 @@ class AnalyticSensor:
         The world's light and colours may have been drawn again (randomisation).
         """
         self.rng = rng
+        self.rows.gens[self.row] = rng  # the row's draws (sensor_kernels.draw_rows)
         self._beacon_values()
 
     def move_to(self, rows: SensorRows, row: int) -> None:
@@ -284,7 +285,8 @@ class AnalyticSensor:
     ) -> None:
         """This sensor's part of a frame, in its row: draws, brightness, rays where needed.
 
-        The draws from its generator, the brightness test and, where the world needs it
+        After the row's first draws (:func:`agvsim.plant.sensor_kernels.draw_rows`): the false
+        positives' draws from its generator, the brightness test and, where the world needs it
         (:mod:`agvsim.plant.sensor_kernels`), the projection with occlusion rays.
 
         Every random number is drawn every frame, in the same order and shapes, so that the
@@ -299,19 +301,15 @@ class AnalyticSensor:
                 :meth:`TargetProjector.project`).
             conditions: the frame's faults.
         """
-        cfg, rng, rows, i = self.config, self.rng, self.rows, self.row
-        # normal(0, σ, (n, 2)) as the generator draws it is 0 + σ z (the kernel's sum), and
-        # random(n), each into the row's buffer: the same draws.
-        rng.standard_normal(out=self._z)
-        rng.random(out=self._kept)  # not missed: >= miss_probability (never NaN)
-        rate = cfg.false_positives_per_frame
-        n_false = int(rng.poisson(rate)) if rate else 0  # poisson(0) draws nothing: 0
+        rng, rows, i = self.rng, self.rows, self.row
+        # The frame's first draws are made (draw_rows: normal(0, σ, (n, 2)) as the generator
+        # draws it is 0 + σ z, the kernel's sum; random(n), not missed where >= the miss
+        # probability; the number of false positives), then the false positives' own.
+        n_false = int(rows.n_false[i])
         if n_false:  # an empty draw leaves the stream where it is
             radius = rng.random(n_false) * self._max_radius_px * 0.9
             angle = rng.random(n_false) * 2.0 * math.pi
             rows.set_false(i, radius, angle, rng.integers(0, 2, n_false))
-        else:
-            rows.n_false[i] = 0
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
         rows.noise[i] = image_noise
         value = self._beacon_values() if self._light_live else self._values
@@ -391,6 +389,8 @@ class AnalyticSensor:
             self._data_views = data
             self._cam_xmat = data.cam_xmat[self._cam_id : self._cam_id + 1]
             self._cam_xpos = data.cam_xpos[self._cam_id : self._cam_id + 1]
+        rows = self.rows
+        draw_rows(rows.gens, self._idx, rows.z, rows.kept, rows.rate, rows.n_false)
         self.prepare(self._cam_xmat[0], self._cam_xpos[0], data, None, conditions)
         return capture_rows(self.rows, self._idx, self._cam_xmat, self._cam_xpos)
 
