@@ -128,8 +128,10 @@ class PhysicsBatch:
         self._scale = np.ones((n, 2))
         self._sigma = np.zeros((n, 1))
         self._z = np.zeros((n, 2))
-        # Each env's encoders' generator (taken with the env), for one draw of each in a call.
-        self._gens = typed.List([s.encoders.rng for s in self.sims])
+        # Each env's encoders' generator (taken with the env), for one draw of each in a call;
+        # the Python list tells a new one (a typed list's item is slow to set and to read).
+        self._rngs = [s.encoders.rng for s in self.sims]
+        self._gens = typed.List(self._rngs)
         self._moves = [s.moves_things for s in self.sims]
         # Env-ticks by physics steps taken (a per-tick profile: the straight and the fine ticks).
         self.ticks_by_steps: dict[int, int] = {}
@@ -166,7 +168,8 @@ class PhysicsBatch:
         )
         self._scale[i] = s.encoders.scale
         self._sigma[i, 0] = s.encoders.sigma
-        self._gens[i] = s.encoders.rng
+        if s.encoders.rng is not self._rngs[i]:  # a reset's
+            self._rngs[i] = self._gens[i] = s.encoders.rng
         if self._rig is not None:
             self._rig.mount(i, s.model.cam_pos[self._cam], s.model.cam_quat[self._cam])
 

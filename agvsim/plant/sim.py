@@ -212,11 +212,13 @@ class Simulation:
         self.set_speeds(v_left, v_right)
         if not self._fine_steps:
             return self.steps_per_control
-        opt = self._opt
         fine = abs(v_left - v_right) > self.profile.fine_above_mps
-        opt.timestep = self._fine_step_s if fine else self._step_s
-        for option, coarse_value, fine_value in self._fine_options:
-            setattr(opt, option, fine_value if fine else coarse_value)
+        if fine != self._fine:  # the options change with the step only
+            self._fine = fine
+            opt = self._opt
+            opt.timestep = self._fine_step_s if fine else self._step_s
+            for option, coarse_value, fine_value in self._fine_options:
+                setattr(opt, option, fine_value if fine else coarse_value)
         return self._fine_steps if fine else self.steps_per_control
 
     @property
@@ -287,6 +289,7 @@ class Simulation:
         self._fine_options = [
             (name, getattr(opt, name), value) for name, value in profile.fine_options if usable
         ]
+        self._fine = False  # the model holds the coarse step and options (set_tick)
 
     def set_friction_patches(self, patches: np.ndarray) -> None:
         """Sets the floor's friction patches for this run.
@@ -416,6 +419,7 @@ class Simulation:
         m.opt.timestep = self._step_s  # a sharp turn of the last run may have left the fine one
         for option, coarse_value, _ in self._fine_options:
             setattr(m.opt, option, coarse_value)
+        self._fine = False
         for live, pristine in self._pristine:
             np.copyto(live, pristine)
         # The camera sizes the offscreen buffer for its lens (agvsim.plant.camera): as compiled.
