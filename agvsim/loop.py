@@ -394,12 +394,19 @@ class Loop:
 
     def observe(self) -> Observed:
         """The tick's start: the faults in force, the ground truth and its path errors."""
-        t = self.time_s
-        plant = self.plant
-        for left_m, yaw_rad in plant.begin_tick(t):
-            self.onboard.kidnap(left_m, yaw_rad)
-        state = plant.truth()
+        t = self.begin_faults()
+        state = self.plant.truth()
         return Observed(t, state, self.path.errors(state.x_m, state.y_m, state.yaw_rad))
+
+    def begin_faults(self) -> float:
+        """:meth:`observe`'s first part: the faults in force at the tick; the tick's time.
+
+        The estimate's jumps among them. A batch works out the rest over its runs at once.
+        """
+        t = self.time_s
+        for left_m, yaw_rad in self.plant.begin_tick(t):
+            self.onboard.kidnap(left_m, yaw_rad)
+        return t
 
     def sense(self, t: float, exposure_s: float) -> Sensed:
         """The camera's frame of the tick at ``t``, when one is due, through on-board perception.
@@ -427,9 +434,17 @@ class Loop:
         return Sensed(capture, output, relocalised, False)
 
     def decide(
-        self, seen: Observed, sensed: Sensed, command: tuple[float, float] | None = None
+        self,
+        seen: Observed,
+        sensed: Sensed,
+        command: tuple[float, float] | None = None,
+        ranges: np.ndarray | None = None,
     ) -> Pending:
-        """The tick's decision, after its frame: the command to apply (see :meth:`begin`)."""
+        """The tick's decision, after its frame: the command to apply (see :meth:`begin`).
+
+        ``ranges``: the range sensors' readings now, where a batch has read them (None: the
+        plant's, :meth:`agvsim.plant.plant.Plant.ranges`).
+        """
         state, capture, frame = seen.state, sensed.capture, None
         if sensed.dropped:
             self.stats.frames_dropped += 1
@@ -442,7 +457,8 @@ class Loop:
             if self.frames:
                 frame = SensedFrame(sensed.output, capture.truth_uv, capture.measurement.image)
         onboard = self.onboard
-        ranges = self.plant.ranges()
+        if ranges is None:
+            ranges = self.plant.ranges()
         decision = onboard.decide(seen.t_s, ranges, command)
         return Pending(
             t_s=seen.t_s,

@@ -40,6 +40,7 @@ from typing import cast
 
 import numpy as np
 
+from agvsim.control.path import PathErrors
 from agvsim.loop import (
     GOAL_TOLERANCE_M,
     Loop,
@@ -140,6 +141,7 @@ class RunBatch:
         self.k = np.zeros(n, np.int64)  # each run's ticks (step's clock)
         self.relocalisations = np.zeros(n, np.int64)  # step's count, per run
         self._faulty = np.zeros(n, bool)  # runs whose faults need a look every tick
+        self._paths: list[bytes] = [b""] * n  # each run's path, as its waypoints' bytes
         self._keys: list[tuple] = [world_key(loop) for loop in self.loops]
         self._groups: list[_Group] = []
         self._group_of: dict[int, _Group] = {}
@@ -162,6 +164,7 @@ class RunBatch:
         loop.onboard.move_to(self.core, i)
         self.k[i] = loop.ticks
         self._faulty[i] = bool(loop.plant.faults.faults)
+        self._paths[i] = loop.path.waypoints.tobytes()  # runs of one path: one errors_many
 
     @property
     def worlds(self) -> int:
@@ -297,17 +300,13 @@ class RunBatch:
         loops = self.loops
         errors: dict[int, Exception] = {}
         # Loop.begin's three parts, each over the runs in turn (one run's failure is that
-        # run's result, not the batch's).
-        seen: dict[int, Observed] = {}
-        for i in rows:
-            try:
-                seen[i] = loops[i].observe()
-            except Exception as e:
-                errors[i] = e
+        # run's result, not the batch's); the truth, path errors and range readings over each
+        # world's rows at once.
+        seen, ranges, qpos = self._observe(rows, errors)
         ids = list(seen)
         outputs = any(loops[i].needs_outputs for i in ids)
         sensed, failed = self._frames(
-            ids, [seen[i].t_s for i in ids], [seen[i].state.t_s for i in ids], outputs
+            ids, [seen[i].t_s for i in ids], [seen[i].state.t_s for i in ids], outputs, qpos
         )
         errors.update(failed)
         pending: dict[int, Pending] = {}
@@ -316,7 +315,7 @@ class RunBatch:
                 continue
             try:
                 command = None if commands is None else commands[i]
-                pending[i] = loops[i].decide(seen[i], sensed[i], command)
+                pending[i] = loops[i].decide(seen[i], sensed[i], command, ranges[i])
             except Exception as e:
                 errors[i] = e
         encoders: dict[int, tuple[float, float]] = {}
@@ -346,6 +345,53 @@ class RunBatch:
             except Exception as e:
                 errors[i] = e
         return ticks, errors
+
+    def _observe(
+        self, rows: Sequence[int], errors: dict[int, Exception]
+    ) -> tuple[dict[int, Observed], dict[int, np.ndarray], dict[int, np.ndarray]]:
+        """:meth:`Loop.observe` of each run, and its range sensors' readings now.
+
+        Each run's faults in force first (:meth:`Loop.begin_faults`), then each world's truth
+        (:meth:`PhysicsBatch.states`), path errors (``Path.errors_many`` of the runs of one path,
+        bit for bit :meth:`Path.errors`) and range readings (:meth:`PhysicsBatch.ranges`) over
+        its rows.
+
+        Returns:
+            (seen, ranges, qpos): each run's :class:`Observed` and readings (a run that raised
+            is in ``errors``), and each world's free-joint qpos, by the group's index.
+        """
+        loops = self.loops
+        t_s: dict[int, float] = {}
+        for i in rows:
+            try:
+                t_s[i] = loops[i].begin_faults() if self._faulty[i] else loops[i].time_s
+            except Exception as e:
+                errors[i] = e
+        seen: dict[int, Observed] = {}
+        ranges: dict[int, np.ndarray] = {}
+        qpos: dict[int, np.ndarray] = {}
+        for g, group in enumerate(self._groups):
+            members = [i for i in group.members.tolist() if i in t_s]
+            if not members:
+                continue
+            physics = group.plants.physics
+            local = np.array([group.local[i] for i in members], np.intp)
+            qpos[g] = q = physics.free_qpos()
+            states = physics.states(local, q)
+            read = physics.ranges(local)
+            by_path: dict[bytes, list[int]] = {}
+            for k, i in enumerate(members):
+                by_path.setdefault(self._paths[i], []).append(k)
+            for ks in by_path.values():
+                path = loops[members[ks[0]]].path
+                poses = np.array([(states[k].x_m, states[k].y_m, states[k].yaw_rad) for k in ks])
+                s, cross, heading = (a.tolist() for a in path.errors_many(poses))
+                for j, k in enumerate(ks):
+                    i = members[k]
+                    errs = PathErrors(s_m=s[j], cross_track_m=cross[j], heading_err_rad=heading[j])
+                    seen[i] = Observed(t_s[i], states[k], errs)
+                    ranges[i] = read[k]
+        return seen, ranges, qpos
 
     # --- a tick of each run, as arrays -----------------------------------------------------------
 

@@ -135,10 +135,10 @@ def test_a_failing_run_is_its_own_result_and_the_others_go_on(monkeypatch) -> No
 
     real = agvsim.loop.Loop.decide
 
-    def crash_for_seed_2(self, seen, sensed, command=None):
+    def crash_for_seed_2(self, *args):
         if self.scenario.seed == 2 and self.ticks == 5:
             raise RuntimeError("simulated crash")
-        return real(self, seen, sensed, command)
+        return real(self, *args)
 
     # Loop.begin's last part (a batch calls the three parts of each run in turn).
     monkeypatch.setattr(agvsim.loop.Loop, "decide", crash_for_seed_2)

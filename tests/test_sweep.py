@@ -156,15 +156,15 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, mon
     # same batch as K1 = 6) is recorded, and the other run of its batch goes on.
     import agvsim.loop
 
-    real = agvsim.loop.Loop.observe
+    real = agvsim.loop.Loop.decide
 
-    def crash_for_k1_7(self):
+    def crash_for_k1_7(self, *args):
         if self.scenario.control.K1 == 7 and self.ticks == 5:
-            raise RuntimeError("simulated crash in faults")
-        return real(self)
+            raise RuntimeError("simulated crash in the decision")
+        return real(self, *args)
 
-    # A tick's first part (its faults), alone or in a batch.
-    monkeypatch.setattr(agvsim.loop.Loop, "observe", crash_for_k1_7)
+    # A tick's decision, alone or in a batch (a batch observes its runs at once).
+    monkeypatch.setattr(agvsim.loop.Loop, "decide", crash_for_k1_7)
     args = [
         "sweep",
         SCENARIO,
@@ -180,7 +180,7 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, mon
     assert main(args) == 0
     rows = read_results(tmp_path / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "error"]
-    assert "faults" in rows[1]["error"] and rows[1]["cross_track_rms_m"] == ""
+    assert "decision" in rows[1]["error"] and rows[1]["cross_track_rms_m"] == ""
     assert "1 failed" in capsys.readouterr().out
 
 

@@ -1,7 +1,8 @@
 """The AGV's drive and on-board sensors, simulated around the MuJoCo model.
 
-Plain NumPy: the drive turns commanded track speeds into actual track speeds (which the simulation
-writes into the track geoms' surface velocity); the sensors turn true quantities into readings.
+NumPy (and one compiled kernel, the range readings of many envs): the drive turns commanded
+track speeds into actual track speeds (which the simulation writes into the track geoms' surface
+velocity); the sensors turn true quantities into readings.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit, typed
 
 from agvsim.scenario import MotorConfig, OdometryConfig, RangeSensorConfig
 
@@ -207,32 +209,60 @@ class RangeSensors:
     """
 
     def __init__(self, config: RangeSensorConfig, rng: np.random.Generator) -> None:
-        self._max = config.max_range_m
-        self._sigma = config.noise_std_m
-        self._rng = rng
-        self._z = np.empty(0)  # the draws of a reading
+        self.max_m = config.max_range_m
+        self.sigma = config.noise_std_m
+        self.rng = rng
+        self._gens = typed.List([rng])  # read_ranges' generators: this one's
+        self._row = np.zeros(1, np.int64)
+        self._numbers = np.array([self.sigma]), np.array([self.max_m])
 
     def read(self, raw: np.ndarray) -> np.ndarray:
-        """Turns raw rangefinder values ((K,) float64, -1 = no hit) into readings ((K,) float64)."""
-        top, sigma = self._max, self._sigma
-        # A handful of values: plain floats. The noise is normal(0, σ) as the generator makes
-        # it, 0 + σ z (the same draws and values). The clip is np.clip's for floats, NaN kept:
-        # min(max(v, 0), top) with a NaN passing through.
-        raw_values = raw.tolist()
-        noisy = raw_values
-        if sigma > 0:
-            if self._z.shape != raw.shape:
-                self._z = np.empty(raw.shape)
-            z = self._rng.standard_normal(out=self._z).tolist()
-            noisy = [r + (0.0 + sigma * w) for r, w in zip(raw_values, z, strict=True)]
-        out = []
-        for r, v in zip(raw_values, noisy, strict=True):
-            if r < 0.0 or r >= top:
-                out.append(math.inf)
+        """Turns raw rangefinder values ((K,) float64, -1 = no hit) into readings ((K,) float64).
+
+        :func:`read_ranges` of one row (a batch's envs are its rows).
+        """
+        out = np.empty((1, len(raw)))
+        read_ranges(self._gens, self._row, raw.reshape(1, -1), *self._numbers, out)
+        return out[0]
+
+
+@njit(cache=True)
+def read_ranges(
+    gens: Any,
+    rows: np.ndarray,
+    raw: np.ndarray,
+    sigma: np.ndarray,
+    top: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The range readings of M envs (:class:`RangeSensors`), each env's noise from its generator.
+
+    Args:
+        gens: each env's generator (``gens[rows[m]]`` row m's).
+        rows: (M,) int64 the envs.
+        raw: (M, K) their rangefinders' values (-1: no hit).
+        sigma: (N,) each env's noise σ (m).
+        top: (N,) each env's maximum range (m).
+        out: (M, K) the readings (m; +inf: nothing within range).
+    """
+    for m in range(len(rows)):
+        i = rows[m]
+        s, hi = sigma[i], top[i]
+        if s > 0:  # normal(0, σ) as the generator makes it: 0 + σ z, one z a reading
+            g = gens[i]
+            for k in range(raw.shape[1]):
+                out[m, k] = raw[m, k] + (0.0 + s * g.standard_normal())
+        else:
+            for k in range(raw.shape[1]):
+                out[m, k] = raw[m, k]
+        for k in range(raw.shape[1]):
+            r, v = raw[m, k], out[m, k]
+            if r < 0.0 or r >= hi:
+                out[m, k] = math.inf
                 continue
+            # np.clip's for floats, NaN kept: min(max(v, 0), top) with a NaN passing through.
             if not v > 0.0 and v == v:
                 v = 0.0
-            if not v < top and v == v:
-                v = top
-            out.append(v)
-        return np.array(out)
+            if not v < hi and v == v:
+                v = hi
+            out[m, k] = v

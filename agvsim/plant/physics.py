@@ -40,8 +40,8 @@ import numpy as np
 from numba import njit, typed
 
 from agvsim import constants as names
-from agvsim.plant.agv import encoder_reading, lag_blocks
-from agvsim.plant.sim import Simulation
+from agvsim.plant.agv import encoder_reading, lag_blocks, read_ranges
+from agvsim.plant.sim import AgvState, Simulation
 
 __all__ = ["MujocoBackend", "PhysicsBatch"]
 
@@ -128,10 +128,14 @@ class PhysicsBatch:
         self._scale = np.ones((n, 2))
         self._sigma = np.zeros((n, 1))
         self._z = np.zeros((n, 2))
-        # Each env's encoders' generator (taken with the env), for one draw of each in a call;
-        # the Python list tells a new one (a typed list's item is slow to set and to read).
+        # Each env's encoders' and range sensors' generators (taken with the env), for the
+        # draws of all in one call; the Python lists tell a new one (a typed list's item is slow
+        # to set and to read).
         self._rngs = [s.encoders.rng for s in self.sims]
         self._gens = typed.List(self._rngs)
+        self._range_rngs = [s.ranges.rng for s in self.sims]
+        self._range_gens = typed.List(self._range_rngs)
+        self._range_sigma, self._range_max = np.zeros(n), np.zeros(n)
         self._moves = [s.moves_things for s in self.sims]
         # Env-ticks by physics steps taken (a per-tick profile: the straight and the fine ticks).
         self.ticks_by_steps: dict[int, int] = {}
@@ -170,6 +174,9 @@ class PhysicsBatch:
         self._sigma[i, 0] = s.encoders.sigma
         if s.encoders.rng is not self._rngs[i]:  # a reset's
             self._rngs[i] = self._gens[i] = s.encoders.rng
+        if s.ranges.rng is not self._range_rngs[i]:
+            self._range_rngs[i] = self._range_gens[i] = s.ranges.rng
+        self._range_sigma[i], self._range_max[i] = s.ranges.sigma, s.ranges.max_m
         if self._rig is not None:
             self._rig.mount(i, s.model.cam_pos[self._cam], s.model.cam_quat[self._cam])
 
@@ -272,6 +279,38 @@ class PhysicsBatch:
         q = qpos[rows]
         out[:, 1:3] = q[:, :2]
         out[:, 3] = _yaws(q)
+        return out
+
+    def states(self, rows: np.ndarray, qpos: np.ndarray) -> list[AgvState]:
+        """:meth:`Simulation.state` of the envs ``rows``, bit for bit, from the batch's arrays.
+
+        Args:
+            rows: (M,) int, the envs.
+            qpos: (N, 7) every env's free-joint qpos (:meth:`free_qpos`).
+        """
+        truth = self.truth(rows, qpos)
+        gyro = self.sims[0]._gyro_adr + 2
+        rate = self.backend.sensordata[rows, gyro]
+        for k, i in enumerate(rows.tolist()):
+            if not self.sims[i].stale:
+                rate[k] = self.sims[i]._data.sensordata[gyro]
+        speeds = self.speeds[rows].tolist()
+        return [
+            AgvState(t, x, y, yaw, v, w, left, right)
+            for (t, x, y, yaw, v), w, (left, right) in zip(
+                truth.tolist(), rate.tolist(), speeds, strict=True
+            )
+        ]
+
+    def ranges(self, rows: np.ndarray) -> np.ndarray:
+        """(M, K) :meth:`Simulation.range_readings` of the envs ``rows``, in one compiled call."""
+        adr = self.sims[0]._range_adr
+        raw = self.backend.sensordata[rows][:, adr]
+        for k, i in enumerate(rows.tolist()):
+            if not self.sims[i].stale:
+                raw[k] = self.sims[i]._data.sensordata[adr]
+        out = np.empty_like(raw)
+        read_ranges(self._range_gens, rows, raw, self._range_sigma, self._range_max, out)
         return out
 
     def camera_poses(self, qpos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
