@@ -33,7 +33,8 @@ import numpy as np
 
 from agvsim.control.path import wrap_angle
 from agvsim.loop import Loop
-from agvsim.perception.localiser import Localiser, eq6_two_beacons, rigid_fit
+from agvsim.perception.backend import eq6, kabsch
+from agvsim.perception.localiser import Localiser
 from agvsim.perception.pipeline import Perception
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter, propagate_pose
 from agvsim.perception.rectify import pixels_to_plane
@@ -134,7 +135,11 @@ def _numerical_locate(loc: Localiser, world_xyz: np.ndarray, uv: np.ndarray) -> 
     world = world_xyz[:, :2]
 
     def solve(c: np.ndarray) -> np.ndarray:  # the pose alone, as the localiser finds it
-        x0, y0, theta = eq6_two_beacons(*world, *c) if n == 2 else rigid_fit(world, c)
+        if n == 2:
+            x0, y0, theta = eq6(*world[0], *world[1], *c[0], *c[1])
+        else:
+            x0, y0, theta, _, _ = kabsch(np.ascontiguousarray(world), np.ascontiguousarray(c))
+            theta = wrap_angle(theta)
         return loc.mount.body_from_camera_xy(np.array([x0, y0]), theta)
 
     pose = solve(cam)

@@ -10,9 +10,10 @@ import pytest
 
 from agvsim.control.path import wrap_angle
 from agvsim.loop import Loop
+from agvsim.perception.backend import eq6, kabsch, lens_array, plane_points
 from agvsim.perception.geometry import Beacon, CameraMount, LandmarkMap
 from agvsim.perception.lens import LENS_MODELS, make_lens
-from agvsim.perception.localiser import Localiser, eq6_two_beacons, plane_with_jacobian, rigid_fit
+from agvsim.perception.localiser import Localiser
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter, propagate_pose
 from agvsim.perception.recogniser import Recogniser
 from agvsim.perception.rectify import pixels_to_plane
@@ -60,16 +61,14 @@ def test_eq6_against_a_hand_computed_pose():
     world2 = np.array([2 + 0.5 * c - 0.4 * s, 1 + 0.5 * s + 0.4 * c])  # (2.2330, 1.5964)
     assert world1 == pytest.approx([2.4330127, 1.25])
     assert world2 == pytest.approx([2.2330127, 1.5964102])
-    x0, y0, theta = eq6_two_beacons(world1, world2, cam1, cam2)
+    x0, y0, theta = eq6(*world1, *world2, *cam1, *cam2)
     assert (x0, y0) == pytest.approx((2.0, 1.0), abs=1e-12)
     assert theta == pytest.approx(math.radians(30), abs=1e-12)
     # atan2 keeps the full circle: a camera turned by 170°
     c, s = math.cos(math.radians(170)), math.sin(math.radians(170))
     w1 = np.array([c * 0.5, s * 0.5])
     w2 = np.array([c * 0.5 - s * 0.4, s * 0.5 + c * 0.4])
-    assert eq6_two_beacons(w1, w2, cam1, cam2) == pytest.approx(
-        (0, 0, math.radians(170)), abs=1e-12
-    )
+    assert eq6(*w1, *w2, *cam1, *cam2) == pytest.approx((0, 0, math.radians(170)), abs=1e-12)
 
 
 def test_rigid_fit_and_eq6_agree_on_two_beacons():
@@ -79,8 +78,9 @@ def test_rigid_fit_and_eq6_agree_on_two_beacons():
         cam = rng.uniform(-2, 2, (2, 2))
         rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
         world = cam @ rot.T + t
-        a = eq6_two_beacons(world[0], world[1], cam[0], cam[1])
-        b = rigid_fit(world, cam)
+        a = eq6(*world[0], *world[1], *cam[0], *cam[1])
+        tx, ty, fit_theta, _, _ = kabsch(world, cam)
+        b = (tx, ty, wrap_angle(fit_theta))
         assert a == pytest.approx(b, abs=1e-9)
         assert a == pytest.approx((t[0], t[1], theta), abs=1e-9)
 
@@ -168,7 +168,8 @@ def test_plane_jacobian_is_the_derivative_of_pixels_to_plane(model):
     uv = np.array([lens.cx, lens.cy]) + rng.uniform(-300, 300, (60, 2))
     uv[0], uv[1] = (lens.cx, lens.cy), (lens.cx + 1e-3, lens.cy - 2e-3)  # on and next to the axis
     heights = rng.uniform(1.5, 2.1, len(uv))
-    plane, jac = plane_with_jacobian(lens, uv, heights)
+    plane, jac = plane_points(lens_array(lens), uv, heights)
+    jac = jac.reshape(-1, 2, 2)
     ref = pixels_to_plane(lens, uv, heights)
     seen = np.isfinite(ref).all(axis=1)
     assert 40 <= seen.sum() < len(uv)  # some rays miss the plane or the image circle

@@ -100,6 +100,7 @@ def test_perception_told_the_mount_loses_its_bias():
 def test_a_calibrated_mount_inverts_the_tilted_projection():
     """Pixels of a camera tilted 3° / -2° and offset: the localiser told that mount recovers the
     pose exactly, and the consistency check's Jacobian is the finite difference of the plane."""
+    from agvsim.perception.backend import lens_array, level_plane_points
     from agvsim.perception.geometry import CameraMount, mount_tilt
     from agvsim.perception.lens import make_lens
     from agvsim.perception.localiser import Localiser
@@ -116,13 +117,18 @@ def test_a_calibrated_mount_inverts_the_tilted_projection():
     for ids in ([0, 1], [0, 1, 2, 3]):
         assert loc.locate(world[ids], uv[ids]).pose == pytest.approx(pose, abs=1e-9)
     assert Localiser(level).locate(world, uv).pose[:2] != pytest.approx(pose[:2], abs=0.05)
+
     # ∂plane/∂pixel against a finite difference of the plane itself.
-    plane, jac = loc.plane(world, uv)
+    def plane_of(pixels):
+        plane, jac = level_plane_points(mount, lens_array(mount.lens), pixels, world[:, 2] - 0.88)
+        return plane, jac.reshape(-1, 2, 2)
+
+    plane, jac = plane_of(uv)
     h = 1e-4
     for axis in (0, 1):
         step = np.zeros(2)
         step[axis] = h
-        fd = (loc.plane(world, uv + step)[0] - loc.plane(world, uv - step)[0]) / (2 * h)
+        fd = (plane_of(uv + step)[0] - plane_of(uv - step)[0]) / (2 * h)
         assert jac[:, :, axis] == pytest.approx(fd, rel=1e-5, abs=1e-9)
     # The relocaliser's plane points agree with the localiser's.
     reloc, _ = plane_points(mount, uv, world[:, 2] - 0.88, 0.5)

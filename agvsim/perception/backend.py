@@ -235,7 +235,7 @@ def _theta(lens: np.ndarray, r: float) -> float:
 
 @njit(cache=True)
 def _slope(lens: np.ndarray, t: float) -> float:
-    """dr/dθ (Lens.radius_slope)."""
+    """dr/dθ, NaN outside [0, fov/2]."""
     if not 0.0 <= t <= lens[_T_EDGE]:
         return math.nan
     return lens[_F] * _unit_slope(lens, t)
@@ -456,7 +456,7 @@ def associate(
 def plane_points(
     lens: np.ndarray, uv: np.ndarray, heights: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels onto their ceiling planes, with d(plane)/d(pixel) (localiser.plane_points).
+    """Pixels onto their ceiling planes, with d(plane)/d(pixel).
 
     Returns:
         (K, 2) plane points and (K, 4) Jacobians (∂X/∂u, ∂X/∂v, ∂Y/∂u, ∂Y/∂v), NaN where the
@@ -559,9 +559,10 @@ def _consistent(
 def eq6(
     x1: float, y1: float, x2: float, y2: float, u1: float, v1: float, u2: float, v2: float
 ) -> tuple[float, float, float]:
-    """The paper's eq. 6 as written (:func:`agvsim.perception.localiser.eq6_two_beacons`).
+    """The paper's eq. 6 as written (:mod:`agvsim.perception.localiser`'s docstring).
 
-    The camera's (x0, y0, θ) from two beacons' world (x, y) and camera-frame plane coordinates.
+    The camera's (x0, y0, θ) from two beacons' world (x, y) and camera-frame plane coordinates
+    k·(x″, y″), metres.
     """
     theta = math.atan2(y2 - y1, x2 - x1) - math.atan2(v2 - v1, u2 - u1)
     c, s = math.cos(theta), math.sin(theta)

@@ -28,9 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.control.path import wrap_angle
-from agvsim.perception.backend import NOISE_SIGMAS, distance_tolerance
+from agvsim.perception.backend import NOISE_SIGMAS, distance_tolerance, eq6
 from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.localiser import eq6_two_beacons
 from agvsim.perception.rectify import pixels_to_plane
 
 # A detection mapped into the world lands on a beacon within this much (plus 4 σ).
@@ -185,7 +184,7 @@ class GroupSearch:
         for i, j in pairs:
             for g in near:
                 b0, b1 = self._groups[g]
-                x0, y0, theta = eq6_two_beacons(b0.xyz[:2], b1.xyz[:2], plane[i], plane[j])
+                x0, y0, theta = eq6(*b0.xyz[:2], *b1.xyz[:2], *plane[i], *plane[j])
                 pose = self.mount.body_from_camera_xy(np.array([x0, y0]), theta)
                 dxy = float(np.hypot(*(pose[:2] - prior[:2])))
                 if dxy > reach:
