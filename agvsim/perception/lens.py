@@ -84,9 +84,6 @@ class Lens:
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         raise NotImplementedError
 
-    def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        raise NotImplementedError
-
     # Worked out once per lens (it is frozen): the per-frame code reads them for every point.
     @cached_property
     def half_fov_rad(self) -> float:
@@ -118,7 +115,7 @@ class Lens:
             Radii in pixels, same shape as `theta` (a float for a float); NaN where θ lies
             outside [0, fov/2].
         """
-        if type(theta) is float:  # one angle: plain floats (perception's few points a frame)
+        if type(theta) is float:  # one angle (a zone's edge): plain floats, math's sin and tan
             if not 0.0 <= theta <= self._theta_edge:
                 return math.nan
             return self.focal_px * float(self._unit_radius(theta))
@@ -128,40 +125,16 @@ class Lens:
             return self.focal_px * self._unit_radius(t)
         return np.where(ok, self.focal_px * self._unit_radius(np.where(ok, t, 0.0)), np.nan)
 
-    def radius_slope(self, theta: ArrayLike) -> FloatArray:
-        """The radial mapping's derivative dr/dθ (pixels per radian), for θ in [0, fov/2].
-
-        Args:
-            theta: Off-axis angles in radians, any shape, or one float.
-
-        Returns:
-            dr/dθ, same shape as `theta` (a float for a float); NaN where θ lies outside
-            [0, fov/2].
-        """
-        if type(theta) is float:  # one angle, as theta_to_radius
-            if not 0.0 <= theta <= self._theta_edge:
-                return math.nan
-            return self.focal_px * float(self._unit_slope(theta))
-        t = np.asarray(theta, dtype=np.float64)
-        ok = (t >= 0) & (t <= self._theta_edge)
-        if ok.all():
-            return self.focal_px * self._unit_slope(t)
-        return np.where(ok, self.focal_px * self._unit_slope(np.where(ok, t, 0.0)), np.nan)
-
     def radius_to_theta(self, r: ArrayLike) -> FloatArray:
         """Inverse radial mapping θ(r).
 
         Args:
-            r: Radii in pixels from the principal point, any shape, or one float.
+            r: Radii in pixels from the principal point, any shape.
 
         Returns:
-            Off-axis angles in radians, same shape as `r` (a float for a float); NaN where r
+            Off-axis angles in radians, same shape as `r`; NaN where r
             lies outside [0, max_radius_px].
         """
-        if type(r) is float:  # one radius, as theta_to_radius
-            if not 0.0 <= r <= self._radius_edge:
-                return math.nan
-            return float(self._unit_theta(min(r, self.max_radius_px) / self.focal_px))
         r = np.asarray(r, dtype=np.float64)
         ok = (r >= 0) & (r <= self._radius_edge)
         every = ok.all()
@@ -247,9 +220,6 @@ class EquidistantLens(Lens):
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return rho
 
-    def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        return np.ones_like(theta) if isinstance(theta, np.ndarray) else 1.0
-
 
 @dataclass(frozen=True)
 class EquisolidLens(Lens):
@@ -262,9 +232,6 @@ class EquisolidLens(Lens):
 
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return 2 * np.arcsin(np.minimum(rho / 2, 1.0))
-
-    def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        return np.cos(theta / 2)
 
 
 @dataclass(frozen=True)
@@ -284,9 +251,6 @@ class StereographicLens(Lens):
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return 2 * np.arctan(rho / 2)
 
-    def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        return 1 / np.cos(theta / 2) ** 2
-
 
 @dataclass(frozen=True)
 class OrthographicLens(Lens):
@@ -300,9 +264,6 @@ class OrthographicLens(Lens):
 
     def _unit_theta(self, rho: FloatArray) -> FloatArray:
         return np.arcsin(np.minimum(rho, 1.0))
-
-    def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        return np.cos(theta)
 
 
 @dataclass(frozen=True)
