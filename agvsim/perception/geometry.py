@@ -173,34 +173,6 @@ class CameraMount:
             rot = rot @ np.array(self.tilt)
         return rot, origin
 
-    def to_camera(self, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """World points (N, 3) to camera-frame points (N, 3) for the AGV pose (x, y, yaw)."""
-        xy_yaw = np.asarray(pose, dtype=np.float64).tolist()
-        rows = np.asarray(points, dtype=np.float64).reshape(-1, 3).tolist()
-        return np.array(self.camera_points(xy_yaw, rows), dtype=np.float64).reshape(-1, 3)
-
-    def camera_points(
-        self, pose: list[float], points: list[list[float]]
-    ) -> list[tuple[float, float, float]]:
-        """:meth:`to_camera` on plain floats: pose (x, y, yaw), N world points (x, y, z)."""
-        x, y, yaw = pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        ox, oy = self.offset_xy_m
-        x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, self.height_m
-        # The columns of camera_pose's rotation: camera x = body +y, camera y = body −x.
-        out = []
-        for px, py, pz in points:
-            dx, dy = px - x0, py - y0
-            out.append((c * dy - s * dx, -c * dx - s * dy, pz - h))
-        if self.tilt is None:
-            return out
-        # Into the tilted camera frame: Tᵀ q.
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self.tilt
-        return [
-            (a0 * q0 + b0 * q1 + c0 * q2, a1 * q0 + b1 * q1 + c1 * q2, a2 * q0 + b2 * q1 + c2 * q2)
-            for q0, q1, q2 in out
-        ]
-
     def level_pixels(
         self, uv: list[list[float]]
     ) -> tuple[list[list[float]], list[tuple[float, float, float, float]]]:
@@ -232,7 +204,8 @@ class CameraMount:
 
     def project(self, pose: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) to pixels (N, 2) and off-axis angles θ (N,) in radians."""
-        p = self.to_camera(pose, points)
+        rot, origin = self.camera_pose(pose)
+        p = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - origin) @ rot  # Rᵀ (x − o)
         theta = np.arctan2(np.hypot(p[:, 0], p[:, 1]), p[:, 2])
         return self.lens.project(p), theta
 
