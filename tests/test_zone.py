@@ -191,13 +191,13 @@ def test_detect_in_finds_whole_blobs_and_reports_cut_ones(world):
     c = whole[0]
     u, v = c.uv
     box = (int(v) - 20, int(v) + 21, int(u) - 20, int(u) + 21)
-    found, cut = rec.detect_in(hsv, [box], report_cut=True)
+    found, cut = rec.detect_in(hsv, [box])
     same = [d for d in found if d.colour == c.colour and np.hypot(*(d.uv - c.uv)) < 1e-6]
     assert len(same) == 1 and not cut
     assert all(any(np.hypot(*(d.uv - w.uv)) < 1e-6 for w in whole) for d in found)
     # A box through the blob's centre cuts it: left out, and reported.
     half = (int(v) - 20, int(v) + 21, int(u) - 20, int(u))
-    found, cut = rec.detect_in(hsv, [half], report_cut=True)
+    found, cut = rec.detect_in(hsv, [half])
     assert cut and not any(np.hypot(*(d.uv - c.uv)) < 3 for d in found if d.colour == c.colour)
 
 

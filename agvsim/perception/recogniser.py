@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, cast, overload
+from typing import cast
 
 import cv2
 import numpy as np
@@ -246,7 +246,7 @@ class Recogniser:
         """Mask (255) of the colour's pixels inside the valid zone, over the zone's bounding box.
 
         Returns:
-            (h, w) uint8 for the box; :attr:`box_origin` gives its top-left pixel.
+            (h, w) uint8 for the box (:attr:`zone_box`).
         """
         return self._mask(hsv, colour, self._box)
 
@@ -261,11 +261,6 @@ class Recogniser:
         z0, _, zc0, _ = self._box
         return mask & self._zone_crop[r0 - z0 : r1 - z0, c0 - zc0 : c1 - zc0]
 
-    @property
-    def box_origin(self) -> tuple[int, int]:
-        """(u, v) of the top-left pixel of the valid zone's bounding box."""
-        return self._box[2], self._box[0]
-
     def detect(self, hsv: np.ndarray) -> list[Candidate]:
         """Beacon candidates in the whole image (``hsv`` from :meth:`hsv`)."""
         out: list[Candidate] = []
@@ -273,39 +268,20 @@ class Recogniser:
             self._detect_box(hsv, colour, self._box, out)
         return out
 
-    @overload
     def detect_in(
-        self,
-        hsv: np.ndarray,
-        boxes: list[tuple[int, int, int, int]],
-        *,
-        report_cut: Literal[False] = False,
-    ) -> list[Candidate]: ...
-
-    @overload
-    def detect_in(
-        self, hsv: np.ndarray, boxes: list[tuple[int, int, int, int]], *, report_cut: Literal[True]
-    ) -> tuple[list[Candidate], bool]: ...
-
-    def detect_in(
-        self,
-        hsv: np.ndarray,
-        boxes: list[tuple[int, int, int, int]],
-        *,
-        report_cut: bool = False,
-    ) -> list[Candidate] | tuple[list[Candidate], bool]:
+        self, hsv: np.ndarray, boxes: list[tuple[int, int, int, int]]
+    ) -> tuple[list[Candidate], bool]:
         """Beacon candidates in regions of interest only.
 
         Args:
             hsv: the HSV image (:meth:`hsv`).
             boxes: (row0, row1, col0, col1) each; clipped to the valid zone's bounding box, and
                 should not overlap (a blob in two boxes would be found twice).
-            report_cut: also return whether some blob (2 px or more) of a beacon colour was cut.
 
         Returns:
-            The candidates, colour by colour and box by box; a blob that touches a box's side
-            (other than the zone box's own) is cut by it and left out. With ``report_cut``,
-            (candidates, cut).
+            The candidates, colour by colour and box by box, and whether some blob (2 px or more)
+            of a beacon colour was cut: a blob that touches a box's side (other than the zone
+            box's own) is cut by it and left out.
         """
         z0, z1, zc0, zc1 = self._box
         clipped = []
@@ -318,7 +294,7 @@ class Recogniser:
         for colour in range(len(self.hues)):
             for b in clipped:
                 cut |= self._detect_box(hsv, colour, b, out)
-        return (out, cut) if report_cut else out
+        return out, cut
 
     def _detect_box(
         self, hsv: np.ndarray, colour: int, box: tuple[int, int, int, int], out: list[Candidate]

@@ -74,7 +74,7 @@ class ImageSearch:
         area = sum((r1 - r0) * (c1 - c0) for r0, r1, c0, c1 in merged)
         if area > max_fraction * (z1 - z0) * (zc1 - zc0):
             return False
-        found, cut = self.recogniser.detect_in(self.hsv, merged, report_cut=True)
+        found, cut = self.recogniser.detect_in(self.hsv, merged)
         if cut:
             return False
         self._counts["roi"] += 1
