@@ -98,7 +98,6 @@ class ColourParticleFilter:
         self.lam = likelihood_lambda
         self.min_likelihood = min_likelihood
         self.particles = np.zeros((n_particles, 4))
-        self.weights = np.full(n_particles, 1.0 / n_particles)
         self.reference = np.zeros(N_BINS)
         self.radius_px = 3.0
 
@@ -186,7 +185,6 @@ class ColourParticleFilter:
         spread = max(0.3 * radius_px, 0.5)
         self.particles[:, :2] = uv + self.rng.normal(0.0, spread, (self.n, 2))
         self.particles[:, 2:] = 0.0
-        self.weights[:] = 1.0 / self.n
         centre = np.asarray(uv, dtype=np.float64).reshape(1, 2)
         bins, origin = self._roi(hsv, centre)
         self.reference = self._histograms(bins, origin, centre)[0]
@@ -211,7 +209,6 @@ class ColourParticleFilter:
         uv = w @ p[:, :2]
         # 4) systematic resampling with the filter's generator
         self.particles = p[systematic_resample(w, self.rng)]
-        self.weights[:] = 1.0 / self.n
         return FilterStep(uv=uv, best_likelihood=best, collapsed=False)
 
 
