@@ -4,8 +4,7 @@ The scenario they load, each episode's world and generator, the start of an epis
 class that owns the loop (:class:`LoopEnv`).
 
 Used by :mod:`agvsim.envs.corridor` (``Corridor-v0``), :mod:`agvsim.envs.gain_tuning`
-(``GainTuning-v0``)
-and :mod:`agvsim.envs.vector` (``Corridor-v0`` batched).
+(``GainTuning-v0``) and :mod:`agvsim.envs.vector` (``Corridor-v0`` batched).
 """
 
 from __future__ import annotations
@@ -51,13 +50,11 @@ def with_randomisation(scenario: Scenario, fields: dict[str, Any] | None) -> Sce
     return scenario_from_mapping(data, "randomisation")
 
 
-def reseed(
-    rngs: list[np.random.Generator | None], seed: int | list[int | None] | None
-) -> list[int | None]:
+def reseed(rngs: list[np.random.Generator | None], seed: int | list[int | None] | None) -> None:
     """A vector env's reset seeds, as ``SyncVectorEnv``'s: env i gets ``seed + i``, or its own.
 
     Each env given a seed gets a new generator in ``rngs`` (as ``gym.Env.np_random``); one
-    without keeps its stream. Returns the seeds, one an env (None: not reseeded).
+    without keeps its stream.
 
     Raises:
         ValueError: a list of seeds whose length is not the number of envs.
@@ -74,7 +71,6 @@ def reseed(
     for i, s in enumerate(seeds):
         if s is not None:
             rngs[i] = seeding.np_random(s)[0]
-    return seeds
 
 
 def seed_from(np_random: np.random.Generator) -> np.random.Generator:
@@ -132,11 +128,6 @@ class LoopEnv(gym.Env):
             self.loop.reset(rng)
         return self.loop
 
-    def _close_loop(self) -> None:
-        if self.loop is not None:
-            self.loop.close()
-            self.loop = None
-
     def render(self) -> np.ndarray | None:
         """``rgb_array``: the latest fish-eye frame (rendered sensor) or a third-person view."""
         if self.render_mode is None or self.loop is None:
@@ -148,4 +139,6 @@ class LoopEnv(gym.Env):
 
     def close(self) -> None:
         """Frees the renderers."""
-        self._close_loop()
+        if self.loop is not None:
+            self.loop.close()
+            self.loop = None

@@ -131,9 +131,7 @@ class CorridorEnv(LoopEnv):
         if observation == "image":
             self.scenario = with_full_render(self.scenario)  # the whole image, downscaled
         self.observation_mode = observation
-        self.control_speed = control_speed
         self.task = CorridorTask(self.scenario, control_speed, reward_weights)
-        self.weights = self.task.weights
         self.action_space = self.task.action_space
         if observation == "state":
             self.observation_space = self.task.observation_space

@@ -121,11 +121,7 @@ class CorridorVectorEnv(VectorEnv):
                 "the batched engine cannot run this env: the rendered sensor's frames are"
                 " rendered one by one (engine='loops')"
             )
-        self.engine = (
-            "batched"
-            if engine == "batched" or (engine == "auto" and sensor == "analytic")
-            else "loops"
-        )
+        self.engine = "loops" if engine == "loops" or sensor != "analytic" else "batched"
         self.physics_threads = default_threads() if physics_threads is None else physics_threads
         self._ticks: RunBatch | None = None
         self._plan: RunPlan | None = None
