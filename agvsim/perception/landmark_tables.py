@@ -27,7 +27,6 @@ class LandmarkTables:
         xyz: (B, 3) the beacons' positions.
         members: each group's beacon ids.
         groups_of: each beacon's groups.
-        empty_groups: the groups without a beacon.
         centres: each group's centre (x, y) (NaN for an empty group).
         d_map: (B, B) mapped distances between beacons on the ceiling (m).
         plain_tol: (B, B) their tolerances without pixel noise.
@@ -41,7 +40,6 @@ class LandmarkTables:
     xyz: np.ndarray
     members: list[list[int]]
     groups_of: list[list[int]]
-    empty_groups: list[int]
     centres: list[tuple[float, float]]
     d_map: np.ndarray
     plain_tol: np.ndarray
@@ -84,7 +82,6 @@ def landmark_tables(
         xyz=xyz,
         members=members,
         groups_of=groups_of,
-        empty_groups=[g for g, m in enumerate(members) if not m],
         centres=centres,
         d_map=d_map,
         plain_tol=distance_tolerance(d_map, no_noise, no_noise),

@@ -79,13 +79,11 @@ class Association:
         beacon_ids: the map ids matched, one per used detection.
         detections: the index of each matched detection in the input.
         pose: (3,) the hypothesis pose the match was made under (before the refit).
-        distance_m: the hypothesis' distance from the prior.
     """
 
     beacon_ids: tuple[int, ...]
     detections: tuple[int, ...]
     pose: np.ndarray
-    distance_m: float
 
 
 class GroupSearch:
@@ -196,7 +194,7 @@ class GroupSearch:
                 key = (len(ids), -dist)
                 if best_key is None or key > best_key:
                     best_key = key
-                    best = Association(tuple(ids), tuple(dets), pose, dist)
+                    best = Association(tuple(ids), tuple(dets), pose)
         return best
 
     def _inliers(
