@@ -129,7 +129,7 @@ class Recogniser:
             )
         self._sat_min = saturation_min
         self.value_min = value_min
-        # The zone's masks and the area look-up depend on the geometry alone: built once per
+        # The zone's mask and the area look-up depend on the geometry alone: built once per
         # process for each (read-only, shared by the recognisers of that geometry).
         key = (lens, float(valid_zone_rad), float(plane_height_m), self.disc_radius_m)
         tables = _GEOMETRY_TABLES.get(key)
@@ -139,17 +139,15 @@ class Recogniser:
             tables = _GEOMETRY_TABLES[key] = self._geometry_tables()
         (
             self._box,
-            self.zone_mask,
             self._zone_crop,
             self._area_grid,
             self._area_rows,
-            self._grid_shape,
             self._grid_origin,
             self._grid_last,
         ) = tables
 
     def _geometry_tables(self) -> tuple:
-        """The zone's box, mask and crop, and the expected-area look-up (see ``__init__``)."""
+        """The zone's box, its mask over the box, and the expected-area look-up (``__init__``)."""
         zone = _zone_pixels(self.lens, self.valid_zone_rad)
         rows, cols = np.flatnonzero(zone.any(axis=1)), np.flatnonzero(zone.any(axis=0))
         # Masks and components are computed on the valid zone's bounding box only.
@@ -159,26 +157,16 @@ class Recogniser:
             else (0, 0, 0, 0)
         )
         r0, r1, c0, c1 = box
-        zone_mask = np.where(zone, np.uint8(255), np.uint8(0))
-        zone_crop = np.ascontiguousarray(zone_mask[r0:r1, c0:c1])
+        zone_crop = np.where(zone[r0:r1, c0:c1], np.uint8(255), np.uint8(0))
         # Expected beacon area on a coarse grid over the zone (it varies slowly): a look-up.
         gv, gu = np.mgrid[r0 : r1 + _GRID : _GRID, c0 : c1 + _GRID : _GRID]
         grid = np.stack([gu.ravel(), gv.ravel()], axis=1).astype(np.float64)
         area_grid = self._expected_area_exact(grid).reshape(gu.shape)
-        for a in (zone_mask, zone_crop, area_grid):
+        for a in (zone_crop, area_grid):
             a.setflags(write=False)
-        shape = area_grid.shape
         # The look-up's origin and last row and column, for expected_area_at.
-        return (
-            box,
-            zone_mask,
-            zone_crop,
-            area_grid,
-            area_grid.tolist(),
-            shape,
-            (float(r0), float(c0)),
-            (shape[0] - 1, shape[1] - 1),
-        )
+        last = (area_grid.shape[0] - 1, area_grid.shape[1] - 1)
+        return box, zone_crop, area_grid, area_grid.tolist(), (float(r0), float(c0)), last
 
     # --- geometry -----------------------------------------------------------------------------
 

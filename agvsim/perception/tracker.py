@@ -60,12 +60,10 @@ class FilterStep:
 
     Attributes:
         uv: (2,) posterior mean position.
-        best_likelihood: largest particle likelihood before normalisation.
         collapsed: all weights (near) zero or not finite: the filter has lost the target.
     """
 
     uv: np.ndarray
-    best_likelihood: float
     collapsed: bool
 
 
@@ -203,13 +201,13 @@ class ColourParticleFilter:
         best = float(np.max(likelihood)) if likelihood.size else 0.0
         total = float(likelihood.sum())
         if not np.isfinite(total) or total <= 0.0 or best < self.min_likelihood:
-            return FilterStep(uv=p[:, :2].mean(axis=0), best_likelihood=best, collapsed=True)
+            return FilterStep(uv=p[:, :2].mean(axis=0), collapsed=True)
         # 2c) normalisation; 3) output: the posterior mean
         w = likelihood / total
         uv = w @ p[:, :2]
         # 4) systematic resampling with the filter's generator
         self.particles = p[systematic_resample(w, self.rng)]
-        return FilterStep(uv=uv, best_likelihood=best, collapsed=False)
+        return FilterStep(uv=uv, collapsed=False)
 
 
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
