@@ -30,16 +30,7 @@ import numpy as np
 from numba import njit
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount
-from agvsim.perception.lens import (
-    _NEWTON_MAX_ITER,
-    _NEWTON_TOL,
-    EquidistantLens,
-    EquisolidLens,
-    KannalaBrandtLens,
-    Lens,
-    OrthographicLens,
-    StereographicLens,
-)
+from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
 
 if TYPE_CHECKING:
     from agvsim.perception.landmark_tables import LandmarkTables
@@ -72,15 +63,9 @@ def distance_tolerance(d_map: np.ndarray, sigma_a: np.ndarray, sigma_b: np.ndarr
     return DISTANCE_TOL_M + DISTANCE_TOL_SHARE * d_map + NOISE_SIGMAS * np.hypot(sigma_a, sigma_b)
 
 
-_LENS_KINDS = {
-    EquidistantLens: 0,
-    EquisolidLens: 1,
-    StereographicLens: 2,
-    OrthographicLens: 3,
-    KannalaBrandtLens: 4,
-}
-# The lens array: kind, cx, cy, f, θ's edge, r's edge, r(fov/2), Kannala-Brandt's k1..k4, and
-# 3.0 (read at run time: ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does).
+# The lens array: kind (the model's place in LENS_MODELS: 0 equidistant ... 4 Kannala-Brandt),
+# cx, cy, f, θ's edge, r's edge, r(fov/2), Kannala-Brandt's k1..k4, and 3.0 (read at run time:
+# ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does).
 _KIND, _CX, _CY, _F, _T_EDGE, _R_EDGE, _R_MAX, _HALF_FOV, _K, _THREE = 0, 1, 2, 3, 4, 5, 6, 7, 8, 12
 # The config array: mount height, lens offset (x, y), valid zone, gate px per m, pixel σ and σ²
 # (Python's **), whether the mount is tilted (1.0) and its tilt T (row-major).
@@ -779,7 +764,7 @@ def lens_array(lens: Lens) -> np.ndarray:
     k = getattr(lens, "k", (0.0, 0.0, 0.0, 0.0))
     return np.array(
         [
-            float(_LENS_KINDS[type(lens)]),
+            float(LENS_MODELS.index(lens.model)),
             lens.cx,
             lens.cy,
             lens.focal_px,

@@ -123,12 +123,8 @@ def mount_tilt(roll_rad: float, pitch_rad: float) -> Rotation | None:
     """
     if roll_rad == 0.0 and pitch_rad == 0.0:
         return None
-    cr, sr, cp, sp = (
-        math.cos(roll_rad),
-        math.sin(roll_rad),
-        math.cos(pitch_rad),
-        math.sin(pitch_rad),
-    )
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     r = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]]) @ np.array(
         [[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]]
     )
