@@ -356,7 +356,7 @@ def test_recogniser_rejects_hydrants_by_size_even_without_the_zone(rendered_driv
             ]
             assert d and min(d) < 3.0
         # the hydrants are in the picture: plenty of saturated red pixels the zone cut would hide
-        seen += int(np.count_nonzero(wide.colour_mask(hsv, 0)) > 400)
+        seen += int(np.count_nonzero(wide.colour_mask(hsv, 0, wide.zone_box)) > 400)
     assert seen >= 3
 
 

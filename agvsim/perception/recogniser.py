@@ -230,16 +230,13 @@ class Recogniser:
         """(row0, row1, col0, col1) of the valid zone's bounding box."""
         return self._box
 
-    def colour_mask(self, hsv: np.ndarray, colour: int) -> np.ndarray:
-        """Mask (255) of the colour's pixels inside the valid zone, over the zone's bounding box.
+    def colour_mask(
+        self, hsv: np.ndarray, colour: int, box: tuple[int, int, int, int]
+    ) -> np.ndarray:
+        """Mask (255) of the colour's pixels inside the valid zone: (h, w) uint8 over ``box``.
 
-        Returns:
-            (h, w) uint8 for the box (:attr:`zone_box`).
+        ``box`` (row0, row1, col0, col1) lies inside the zone's bounding box (:attr:`zone_box`).
         """
-        return self._mask(hsv, colour, self._box)
-
-    def _mask(self, hsv: np.ndarray, colour: int, box: tuple[int, int, int, int]) -> np.ndarray:
-        """:meth:`colour_mask` over ``box`` (inside the zone's bounding box)."""
         r0, r1, c0, c1 = box
         h, s, v = cv2.split(hsv[r0:r1, c0:c1])
         # (uint8 images: OpenCV's stubs type them as any integer or floating array)
@@ -292,7 +289,7 @@ class Recogniser:
         Returns:
             Whether a blob of 2 px or more was cut by a side of ``box`` inside the zone's box.
         """
-        mask = self._mask(hsv, colour, box)
+        mask = self.colour_mask(hsv, colour, box)
         n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         if n <= 1:
             return False
