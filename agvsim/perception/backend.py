@@ -802,9 +802,8 @@ def level_plane_points(
     """
     if mount.tilt is None:
         return plane_points(lens, uv, heights)
-    level, dl = mount.level_pixels(uv.tolist())
-    plane, jac = plane_points(lens, np.array(level, dtype=np.float64).reshape(-1, 2), heights)
-    d = np.array(dl, dtype=np.float64).reshape(-1, 4)
+    level, d = mount.level_pixels(uv)
+    plane, jac = plane_points(lens, level, heights)
     a, b, c, e = jac[:, 0], jac[:, 1], jac[:, 2], jac[:, 3]
     chained = np.stack(
         [

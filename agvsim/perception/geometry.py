@@ -169,34 +169,28 @@ class CameraMount:
             rot = rot @ np.array(self.tilt)
         return rot, origin
 
-    def level_pixels(
-        self, uv: list[list[float]]
-    ) -> tuple[list[list[float]], list[tuple[float, float, float, float]]]:
+    def level_pixels(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pixels a level camera at the lens would see where the tilted one sees ``uv``.
 
         Each pixel's ray turned into the level frame (T · unproject) and projected again, with
         the derivative d(level pixel)/d(pixel) by central differences (±0.01 px).
 
         Args:
-            uv: N pixels (u, v) of the camera as mounted (``tilt`` must not be None).
+            uv: (N, 2) pixels (u, v) of the camera as mounted (``tilt`` must not be None).
 
         Returns:
-            N level pixels and N Jacobians (∂u'/∂u, ∂u'/∂v, ∂v'/∂u, ∂v'/∂v); NaN where a ray
-            leaves the image circle.
+            (N, 2) level pixels and (N, 4) Jacobians (∂u'/∂u, ∂u'/∂v, ∂v'/∂u, ∂v'/∂v); NaN where
+            a ray leaves the image circle.
         """
-        n = len(uv)
-        if n == 0:
-            return [], []
         eps = 0.01
-        p = np.asarray(uv, dtype=np.float64).reshape(n, 2)
+        p = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         steps = np.array([[0.0, 0.0], [eps, 0.0], [-eps, 0.0], [0.0, eps], [0.0, -eps]])
         shifted = (p[None, :, :] + steps[:, None, :]).reshape(-1, 2)
         rays = self.lens.unproject(shifted) @ np.array(self.tilt).T
-        level = self.lens.project(rays).reshape(5, n, 2)
+        level = self.lens.project(rays).reshape(5, len(p), 2)
         du = (level[1] - level[2]) / (2.0 * eps)
         dv = (level[3] - level[4]) / (2.0 * eps)
-        jac = np.stack([du[:, 0], dv[:, 0], du[:, 1], dv[:, 1]], axis=1)
-        return level[0].tolist(), [tuple(row) for row in jac.tolist()]
+        return level[0], np.stack([du[:, 0], dv[:, 0], du[:, 1], dv[:, 1]], axis=1)
 
     def project(self, pose: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) to pixels (N, 2) and off-axis angles θ (N,) in radians."""

@@ -58,8 +58,7 @@ def plane_points(
     eps = 0.05
     shifted = np.concatenate([uv, uv + np.array([eps, 0.0]), uv + np.array([0.0, eps])])
     if mount.tilt is not None:  # the pixels a level camera would see (a calibrated tilt)
-        level = mount.level_pixels(shifted.tolist())[0]
-        shifted = np.array(level, dtype=np.float64).reshape(-1, 2)
+        shifted = mount.level_pixels(shifted)[0]
     plane = pixels_to_plane(mount.lens, shifted, np.tile(heights_m, 3))
     p = plane[:n]
     jac = np.stack([(plane[n : 2 * n] - p) / eps, (plane[2 * n :] - p) / eps], axis=2)
