@@ -2,11 +2,9 @@
 
 ``gym.make_vec("AgvSim/Corridor-v0", num_envs=N)`` (or ``vectorization_mode="vector_entry_point"``)
 returns a :class:`CorridorVectorEnv`, the id's ``vector_entry_point``. It holds N
-:class:`agvsim.loop.Loop` s (one MuJoCo model and data each) and ticks them one after the other; the
-commands, observations, rewards, terminations, truncations and autoresets are worked out over the N
-envs at once in NumPy (:class:`agvsim.envs.corridor_task.CorridorTask`, the same operations as the
-single env's, so each env of the batch gets bit for bit what a ``Corridor-v0`` seeded alike gets for
-the same actions).
+:class:`agvsim.loop.Loop` s (one MuJoCo model and data each); the commands, observations,
+rewards, terminations, truncations and autoresets are worked out over the N envs at once in
+NumPy (:class:`agvsim.envs.corridor_task.CorridorTask`, the same operations as the single env's).
 
 Two engines tick the N envs:
 
