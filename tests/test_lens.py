@@ -84,7 +84,7 @@ def test_batched_matches_single(model):
     assert px.shape == (64, 2)
     np.testing.assert_array_equal(px[5], lens.project(b[5]))
     np.testing.assert_allclose(lens.unproject(px), b, rtol=0, atol=1e-9)
-    assert lens.in_fov(b).all()
+    assert np.isfinite(px).all()  # every bearing imaged
 
 
 @pytest.mark.parametrize(
@@ -140,7 +140,7 @@ def test_past_90_degrees_projects_outside_90_circle(model):
     assert u - lens.cx > r90 and v == pytest.approx(lens.cy, abs=1e-9)
     u, v = lens.project(_bearing(theta, -math.pi / 2))  # -y: up in the image
     assert lens.cy - v > r90 and u == pytest.approx(lens.cx, abs=1e-9)
-    assert lens.in_fov(_bearing(theta, 0.0))
+    assert np.isfinite(lens.project(_bearing(theta, 0.0))).all()  # imaged past 90°
 
 
 @pytest.mark.parametrize("model", LENS_MODELS)
@@ -173,7 +173,7 @@ def test_out_of_fov_bearings_are_nan(model):
     px = lens.project(b)
     assert np.all(np.isfinite(px[0]))
     assert np.all(np.isnan(px[1:]))
-    np.testing.assert_array_equal(lens.in_fov(b), [True, False, False, False, False])
+    np.testing.assert_array_equal(np.isfinite(px[:, 0]), [True, False, False, False, False])
     assert np.isnan(lens.theta_to_radius(beyond)) and np.isnan(lens.theta_to_radius(-0.1))
     # The edge is sharp: only float round-off (≪ 1e-9 rad) is tolerated past fov/2.
     edge = lens.half_fov_rad

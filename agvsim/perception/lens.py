@@ -143,17 +143,6 @@ class Lens:
         theta = self._unit_theta(rho / self.focal_px)
         return theta if every else np.where(ok, theta, np.nan)
 
-    def in_fov(self, bearings: ArrayLike) -> NDArray[np.bool_]:
-        """Whether bearings are imaged, i.e. θ ≤ fov/2.
-
-        Args:
-            bearings: (N, 3) or (3,) camera-frame directions, any non-zero length.
-
-        Returns:
-            (N,) bool mask, or a 0-d bool for a (3,) input. Zero and NaN bearings are False.
-        """
-        return np.isfinite(self.project(bearings)[..., 0])
-
     def project(self, bearings: ArrayLike) -> FloatArray:
         """Projects camera-frame bearings to pixels.
 
