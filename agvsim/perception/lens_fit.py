@@ -194,10 +194,9 @@ def fit_equidistant(views: list[tuple[np.ndarray, np.ndarray]], nominal: Lens) -
     sol = least_squares(residuals, x0, method="lm", xtol=1e-12, ftol=1e-12)
     r = sol.fun.reshape(-1, 2)
     sizes = [len(p) for p, _ in views]
-    per_view, start = [], 0
-    for n in sizes:
-        per_view.append(float(np.sqrt(np.mean(np.sum(r[start : start + n] ** 2, axis=1)))))
-        start += n
+    per_view = [
+        float(np.sqrt(np.mean(np.sum(v**2, axis=1)))) for v in np.split(r, np.cumsum(sizes)[:-1])
+    ]
     poses = [
         (sol.x[3 + 6 * k : 6 + 6 * k], sol.x[6 + 6 * k : 9 + 6 * k]) for k in range(len(views))
     ]
