@@ -48,8 +48,7 @@ class CorridorTask:
         self, scenario: Scenario, control_speed: bool, reward_weights: dict[str, float] | None
     ) -> None:
         self.control_speed = control_speed
-        self.weights = dict(REWARD_WEIGHTS)
-        self.weights.update(reward_weights or {})
+        self.weights = {**REWARD_WEIGHTS, **(reward_weights or {})}
         self.action_space = spaces.Box(-1.0, 1.0, (2 if control_speed else 1,), np.float32)
         high = np.array([math.pi, 50.0, 5.0, 10.0, 1.0], np.float32)
         low = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
