@@ -30,16 +30,7 @@ import numpy as np
 from numba import njit
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount
-from agvsim.perception.lens import (
-    _NEWTON_MAX_ITER,
-    _NEWTON_TOL,
-    EquidistantLens,
-    EquisolidLens,
-    KannalaBrandtLens,
-    Lens,
-    OrthographicLens,
-    StereographicLens,
-)
+from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
 
 if TYPE_CHECKING:
     from agvsim.perception.landmark_tables import LandmarkTables
@@ -72,15 +63,9 @@ def distance_tolerance(d_map: np.ndarray, sigma_a: np.ndarray, sigma_b: np.ndarr
     return DISTANCE_TOL_M + DISTANCE_TOL_SHARE * d_map + NOISE_SIGMAS * np.hypot(sigma_a, sigma_b)
 
 
-_LENS_KINDS = {
-    EquidistantLens: 0,
-    EquisolidLens: 1,
-    StereographicLens: 2,
-    OrthographicLens: 3,
-    KannalaBrandtLens: 4,
-}
-# The lens array: kind, cx, cy, f, θ's edge, r's edge, r(fov/2), Kannala-Brandt's k1..k4, and
-# 3.0 (read at run time: ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does).
+# The lens array: kind (the model's place in LENS_MODELS: 0 equidistant ... 4 Kannala-Brandt),
+# cx, cy, f, θ's edge, r's edge, r(fov/2), Kannala-Brandt's k1..k4, and 3.0 (read at run time:
+# ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does).
 _KIND, _CX, _CY, _F, _T_EDGE, _R_EDGE, _R_MAX, _HALF_FOV, _K, _THREE = 0, 1, 2, 3, 4, 5, 6, 7, 8, 12
 # The config array: mount height, lens offset (x, y), valid zone, gate px per m, pixel σ and σ²
 # (Python's **), whether the mount is tilted (1.0) and its tilt T (row-major).
@@ -235,7 +220,7 @@ def _theta(lens: np.ndarray, r: float) -> float:
 
 @njit(cache=True)
 def _slope(lens: np.ndarray, t: float) -> float:
-    """dr/dθ (Lens.radius_slope)."""
+    """dr/dθ, NaN outside [0, fov/2]."""
     if not 0.0 <= t <= lens[_T_EDGE]:
         return math.nan
     return lens[_F] * _unit_slope(lens, t)
@@ -456,7 +441,7 @@ def associate(
 def plane_points(
     lens: np.ndarray, uv: np.ndarray, heights: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels onto their ceiling planes, with d(plane)/d(pixel) (localiser.plane_points).
+    """Pixels onto their ceiling planes, with d(plane)/d(pixel).
 
     Returns:
         (K, 2) plane points and (K, 4) Jacobians (∂X/∂u, ∂X/∂v, ∂Y/∂u, ∂Y/∂v), NaN where the
@@ -559,9 +544,10 @@ def _consistent(
 def eq6(
     x1: float, y1: float, x2: float, y2: float, u1: float, v1: float, u2: float, v2: float
 ) -> tuple[float, float, float]:
-    """The paper's eq. 6 as written (:func:`agvsim.perception.localiser.eq6_two_beacons`).
+    """The paper's eq. 6 as written (:mod:`agvsim.perception.localiser`'s docstring).
 
-    The camera's (x0, y0, θ) from two beacons' world (x, y) and camera-frame plane coordinates.
+    The camera's (x0, y0, θ) from two beacons' world (x, y) and camera-frame plane coordinates
+    k·(x″, y″), metres.
     """
     theta = math.atan2(y2 - y1, x2 - x1) - math.atan2(v2 - v1, u2 - u1)
     c, s = math.cos(theta), math.sin(theta)
@@ -778,7 +764,7 @@ def lens_array(lens: Lens) -> np.ndarray:
     k = getattr(lens, "k", (0.0, 0.0, 0.0, 0.0))
     return np.array(
         [
-            float(_LENS_KINDS[type(lens)]),
+            float(LENS_MODELS.index(lens.model)),
             lens.cx,
             lens.cy,
             lens.focal_px,
@@ -816,9 +802,8 @@ def level_plane_points(
     """
     if mount.tilt is None:
         return plane_points(lens, uv, heights)
-    level, dl = mount.level_pixels(uv.tolist())
-    plane, jac = plane_points(lens, np.array(level, dtype=np.float64).reshape(-1, 2), heights)
-    d = np.array(dl, dtype=np.float64).reshape(-1, 4)
+    level, d = mount.level_pixels(uv)
+    plane, jac = plane_points(lens, level, heights)
     a, b, c, e = jac[:, 0], jac[:, 1], jac[:, 2], jac[:, 3]
     chained = np.stack(
         [

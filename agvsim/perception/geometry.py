@@ -123,12 +123,8 @@ def mount_tilt(roll_rad: float, pitch_rad: float) -> Rotation | None:
     """
     if roll_rad == 0.0 and pitch_rad == 0.0:
         return None
-    cr, sr, cp, sp = (
-        math.cos(roll_rad),
-        math.sin(roll_rad),
-        math.cos(pitch_rad),
-        math.sin(pitch_rad),
-    )
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     r = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]]) @ np.array(
         [[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]]
     )
@@ -173,66 +169,33 @@ class CameraMount:
             rot = rot @ np.array(self.tilt)
         return rot, origin
 
-    def to_camera(self, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """World points (N, 3) to camera-frame points (N, 3) for the AGV pose (x, y, yaw)."""
-        xy_yaw = np.asarray(pose, dtype=np.float64).tolist()
-        rows = np.asarray(points, dtype=np.float64).reshape(-1, 3).tolist()
-        return np.array(self.camera_points(xy_yaw, rows), dtype=np.float64).reshape(-1, 3)
-
-    def camera_points(
-        self, pose: list[float], points: list[list[float]]
-    ) -> list[tuple[float, float, float]]:
-        """:meth:`to_camera` on plain floats: pose (x, y, yaw), N world points (x, y, z)."""
-        x, y, yaw = pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        ox, oy = self.offset_xy_m
-        x0, y0, h = x + c * ox - s * oy, y + s * ox + c * oy, self.height_m
-        # The columns of camera_pose's rotation: camera x = body +y, camera y = body −x.
-        out = []
-        for px, py, pz in points:
-            dx, dy = px - x0, py - y0
-            out.append((c * dy - s * dx, -c * dx - s * dy, pz - h))
-        if self.tilt is None:
-            return out
-        # Into the tilted camera frame: Tᵀ q.
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self.tilt
-        return [
-            (a0 * q0 + b0 * q1 + c0 * q2, a1 * q0 + b1 * q1 + c1 * q2, a2 * q0 + b2 * q1 + c2 * q2)
-            for q0, q1, q2 in out
-        ]
-
-    def level_pixels(
-        self, uv: list[list[float]]
-    ) -> tuple[list[list[float]], list[tuple[float, float, float, float]]]:
+    def level_pixels(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pixels a level camera at the lens would see where the tilted one sees ``uv``.
 
         Each pixel's ray turned into the level frame (T · unproject) and projected again, with
         the derivative d(level pixel)/d(pixel) by central differences (±0.01 px).
 
         Args:
-            uv: N pixels (u, v) of the camera as mounted (``tilt`` must not be None).
+            uv: (N, 2) pixels (u, v) of the camera as mounted (``tilt`` must not be None).
 
         Returns:
-            N level pixels and N Jacobians (∂u'/∂u, ∂u'/∂v, ∂v'/∂u, ∂v'/∂v); NaN where a ray
-            leaves the image circle.
+            (N, 2) level pixels and (N, 4) Jacobians (∂u'/∂u, ∂u'/∂v, ∂v'/∂u, ∂v'/∂v); NaN where
+            a ray leaves the image circle.
         """
-        n = len(uv)
-        if n == 0:
-            return [], []
         eps = 0.01
-        p = np.asarray(uv, dtype=np.float64).reshape(n, 2)
+        p = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         steps = np.array([[0.0, 0.0], [eps, 0.0], [-eps, 0.0], [0.0, eps], [0.0, -eps]])
         shifted = (p[None, :, :] + steps[:, None, :]).reshape(-1, 2)
         rays = self.lens.unproject(shifted) @ np.array(self.tilt).T
-        level = self.lens.project(rays).reshape(5, n, 2)
+        level = self.lens.project(rays).reshape(5, len(p), 2)
         du = (level[1] - level[2]) / (2.0 * eps)
         dv = (level[3] - level[4]) / (2.0 * eps)
-        jac = np.stack([du[:, 0], dv[:, 0], du[:, 1], dv[:, 1]], axis=1)
-        return level[0].tolist(), [tuple(row) for row in jac.tolist()]
+        return level[0], np.stack([du[:, 0], dv[:, 0], du[:, 1], dv[:, 1]], axis=1)
 
     def project(self, pose: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) to pixels (N, 2) and off-axis angles θ (N,) in radians."""
-        p = self.to_camera(pose, points)
+        rot, origin = self.camera_pose(pose)
+        p = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - origin) @ rot  # Rᵀ (x − o)
         theta = np.arctan2(np.hypot(p[:, 0], p[:, 1]), p[:, 2])
         return self.lens.project(p), theta
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, cast, overload
+from typing import cast
 
 import cv2
 import numpy as np
@@ -129,7 +129,7 @@ class Recogniser:
             )
         self._sat_min = saturation_min
         self.value_min = value_min
-        # The zone's masks and the area look-up depend on the geometry alone: built once per
+        # The zone's mask and the area look-up depend on the geometry alone: built once per
         # process for each (read-only, shared by the recognisers of that geometry).
         key = (lens, float(valid_zone_rad), float(plane_height_m), self.disc_radius_m)
         tables = _GEOMETRY_TABLES.get(key)
@@ -139,17 +139,15 @@ class Recogniser:
             tables = _GEOMETRY_TABLES[key] = self._geometry_tables()
         (
             self._box,
-            self.zone_mask,
             self._zone_crop,
             self._area_grid,
             self._area_rows,
-            self._grid_shape,
             self._grid_origin,
             self._grid_last,
         ) = tables
 
     def _geometry_tables(self) -> tuple:
-        """The zone's box, mask and crop, and the expected-area look-up (see ``__init__``)."""
+        """The zone's box, its mask over the box, and the expected-area look-up (``__init__``)."""
         zone = _zone_pixels(self.lens, self.valid_zone_rad)
         rows, cols = np.flatnonzero(zone.any(axis=1)), np.flatnonzero(zone.any(axis=0))
         # Masks and components are computed on the valid zone's bounding box only.
@@ -159,26 +157,16 @@ class Recogniser:
             else (0, 0, 0, 0)
         )
         r0, r1, c0, c1 = box
-        zone_mask = np.where(zone, np.uint8(255), np.uint8(0))
-        zone_crop = np.ascontiguousarray(zone_mask[r0:r1, c0:c1])
+        zone_crop = np.where(zone[r0:r1, c0:c1], np.uint8(255), np.uint8(0))
         # Expected beacon area on a coarse grid over the zone (it varies slowly): a look-up.
         gv, gu = np.mgrid[r0 : r1 + _GRID : _GRID, c0 : c1 + _GRID : _GRID]
         grid = np.stack([gu.ravel(), gv.ravel()], axis=1).astype(np.float64)
         area_grid = self._expected_area_exact(grid).reshape(gu.shape)
-        for a in (zone_mask, zone_crop, area_grid):
+        for a in (zone_crop, area_grid):
             a.setflags(write=False)
-        shape = area_grid.shape
         # The look-up's origin and last row and column, for expected_area_at.
-        return (
-            box,
-            zone_mask,
-            zone_crop,
-            area_grid,
-            area_grid.tolist(),
-            shape,
-            (float(r0), float(c0)),
-            (shape[0] - 1, shape[1] - 1),
-        )
+        last = (area_grid.shape[0] - 1, area_grid.shape[1] - 1)
+        return box, zone_crop, area_grid, area_grid.tolist(), (float(r0), float(c0)), last
 
     # --- geometry -----------------------------------------------------------------------------
 
@@ -242,16 +230,13 @@ class Recogniser:
         """(row0, row1, col0, col1) of the valid zone's bounding box."""
         return self._box
 
-    def colour_mask(self, hsv: np.ndarray, colour: int) -> np.ndarray:
-        """Mask (255) of the colour's pixels inside the valid zone, over the zone's bounding box.
+    def colour_mask(
+        self, hsv: np.ndarray, colour: int, box: tuple[int, int, int, int]
+    ) -> np.ndarray:
+        """Mask (255) of the colour's pixels inside the valid zone: (h, w) uint8 over ``box``.
 
-        Returns:
-            (h, w) uint8 for the box; :attr:`box_origin` gives its top-left pixel.
+        ``box`` (row0, row1, col0, col1) lies inside the zone's bounding box (:attr:`zone_box`).
         """
-        return self._mask(hsv, colour, self._box)
-
-    def _mask(self, hsv: np.ndarray, colour: int, box: tuple[int, int, int, int]) -> np.ndarray:
-        """:meth:`colour_mask` over ``box`` (inside the zone's bounding box)."""
         r0, r1, c0, c1 = box
         h, s, v = cv2.split(hsv[r0:r1, c0:c1])
         # (uint8 images: OpenCV's stubs type them as any integer or floating array)
@@ -261,11 +246,6 @@ class Recogniser:
         z0, _, zc0, _ = self._box
         return mask & self._zone_crop[r0 - z0 : r1 - z0, c0 - zc0 : c1 - zc0]
 
-    @property
-    def box_origin(self) -> tuple[int, int]:
-        """(u, v) of the top-left pixel of the valid zone's bounding box."""
-        return self._box[2], self._box[0]
-
     def detect(self, hsv: np.ndarray) -> list[Candidate]:
         """Beacon candidates in the whole image (``hsv`` from :meth:`hsv`)."""
         out: list[Candidate] = []
@@ -273,39 +253,20 @@ class Recogniser:
             self._detect_box(hsv, colour, self._box, out)
         return out
 
-    @overload
     def detect_in(
-        self,
-        hsv: np.ndarray,
-        boxes: list[tuple[int, int, int, int]],
-        *,
-        report_cut: Literal[False] = False,
-    ) -> list[Candidate]: ...
-
-    @overload
-    def detect_in(
-        self, hsv: np.ndarray, boxes: list[tuple[int, int, int, int]], *, report_cut: Literal[True]
-    ) -> tuple[list[Candidate], bool]: ...
-
-    def detect_in(
-        self,
-        hsv: np.ndarray,
-        boxes: list[tuple[int, int, int, int]],
-        *,
-        report_cut: bool = False,
-    ) -> list[Candidate] | tuple[list[Candidate], bool]:
+        self, hsv: np.ndarray, boxes: list[tuple[int, int, int, int]]
+    ) -> tuple[list[Candidate], bool]:
         """Beacon candidates in regions of interest only.
 
         Args:
             hsv: the HSV image (:meth:`hsv`).
             boxes: (row0, row1, col0, col1) each; clipped to the valid zone's bounding box, and
                 should not overlap (a blob in two boxes would be found twice).
-            report_cut: also return whether some blob (2 px or more) of a beacon colour was cut.
 
         Returns:
-            The candidates, colour by colour and box by box; a blob that touches a box's side
-            (other than the zone box's own) is cut by it and left out. With ``report_cut``,
-            (candidates, cut).
+            The candidates, colour by colour and box by box, and whether some blob (2 px or more)
+            of a beacon colour was cut: a blob that touches a box's side (other than the zone
+            box's own) is cut by it and left out.
         """
         z0, z1, zc0, zc1 = self._box
         clipped = []
@@ -318,7 +279,7 @@ class Recogniser:
         for colour in range(len(self.hues)):
             for b in clipped:
                 cut |= self._detect_box(hsv, colour, b, out)
-        return (out, cut) if report_cut else out
+        return out, cut
 
     def _detect_box(
         self, hsv: np.ndarray, colour: int, box: tuple[int, int, int, int], out: list[Candidate]
@@ -328,7 +289,7 @@ class Recogniser:
         Returns:
             Whether a blob of 2 px or more was cut by a side of ``box`` inside the zone's box.
         """
-        mask = self._mask(hsv, colour, box)
+        mask = self.colour_mask(hsv, colour, box)
         n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         if n <= 1:
             return False

@@ -28,9 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.control.path import wrap_angle
-from agvsim.perception.backend import NOISE_SIGMAS, distance_tolerance
+from agvsim.perception.backend import NOISE_SIGMAS, distance_tolerance, eq6
 from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.localiser import eq6_two_beacons
 from agvsim.perception.rectify import pixels_to_plane
 
 # A detection mapped into the world lands on a beacon within this much (plus 4 σ).
@@ -59,8 +58,7 @@ def plane_points(
     eps = 0.05
     shifted = np.concatenate([uv, uv + np.array([eps, 0.0]), uv + np.array([0.0, eps])])
     if mount.tilt is not None:  # the pixels a level camera would see (a calibrated tilt)
-        level = mount.level_pixels(shifted.tolist())[0]
-        shifted = np.array(level, dtype=np.float64).reshape(-1, 2)
+        shifted = mount.level_pixels(shifted)[0]
     plane = pixels_to_plane(mount.lens, shifted, np.tile(heights_m, 3))
     p = plane[:n]
     jac = np.stack([(plane[n : 2 * n] - p) / eps, (plane[2 * n :] - p) / eps], axis=2)
@@ -80,13 +78,11 @@ class Association:
         beacon_ids: the map ids matched, one per used detection.
         detections: the index of each matched detection in the input.
         pose: (3,) the hypothesis pose the match was made under (before the refit).
-        distance_m: the hypothesis' distance from the prior.
     """
 
     beacon_ids: tuple[int, ...]
     detections: tuple[int, ...]
     pose: np.ndarray
-    distance_m: float
 
 
 class GroupSearch:
@@ -185,7 +181,7 @@ class GroupSearch:
         for i, j in pairs:
             for g in near:
                 b0, b1 = self._groups[g]
-                x0, y0, theta = eq6_two_beacons(b0.xyz[:2], b1.xyz[:2], plane[i], plane[j])
+                x0, y0, theta = eq6(*b0.xyz[:2], *b1.xyz[:2], *plane[i], *plane[j])
                 pose = self.mount.body_from_camera_xy(np.array([x0, y0]), theta)
                 dxy = float(np.hypot(*(pose[:2] - prior[:2])))
                 if dxy > reach:
@@ -197,7 +193,7 @@ class GroupSearch:
                 key = (len(ids), -dist)
                 if best_key is None or key > best_key:
                     best_key = key
-                    best = Association(tuple(ids), tuple(dets), pose, dist)
+                    best = Association(tuple(ids), tuple(dets), pose)
         return best
 
     def _inliers(

@@ -60,12 +60,10 @@ class FilterStep:
 
     Attributes:
         uv: (2,) posterior mean position.
-        best_likelihood: largest particle likelihood before normalisation.
         collapsed: all weights (near) zero or not finite: the filter has lost the target.
     """
 
     uv: np.ndarray
-    best_likelihood: float
     collapsed: bool
 
 
@@ -98,7 +96,6 @@ class ColourParticleFilter:
         self.lam = likelihood_lambda
         self.min_likelihood = min_likelihood
         self.particles = np.zeros((n_particles, 4))
-        self.weights = np.full(n_particles, 1.0 / n_particles)
         self.reference = np.zeros(N_BINS)
         self.radius_px = 3.0
 
@@ -186,7 +183,6 @@ class ColourParticleFilter:
         spread = max(0.3 * radius_px, 0.5)
         self.particles[:, :2] = uv + self.rng.normal(0.0, spread, (self.n, 2))
         self.particles[:, 2:] = 0.0
-        self.weights[:] = 1.0 / self.n
         centre = np.asarray(uv, dtype=np.float64).reshape(1, 2)
         bins, origin = self._roi(hsv, centre)
         self.reference = self._histograms(bins, origin, centre)[0]
@@ -205,14 +201,13 @@ class ColourParticleFilter:
         best = float(np.max(likelihood)) if likelihood.size else 0.0
         total = float(likelihood.sum())
         if not np.isfinite(total) or total <= 0.0 or best < self.min_likelihood:
-            return FilterStep(uv=p[:, :2].mean(axis=0), best_likelihood=best, collapsed=True)
+            return FilterStep(uv=p[:, :2].mean(axis=0), collapsed=True)
         # 2c) normalisation; 3) output: the posterior mean
         w = likelihood / total
         uv = w @ p[:, :2]
         # 4) systematic resampling with the filter's generator
         self.particles = p[systematic_resample(w, self.rng)]
-        self.weights[:] = 1.0 / self.n
-        return FilterStep(uv=uv, best_likelihood=best, collapsed=False)
+        return FilterStep(uv=uv, collapsed=False)
 
 
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
