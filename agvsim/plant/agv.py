@@ -8,7 +8,7 @@ velocity); the sensors turn true quantities into readings.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -212,7 +212,7 @@ class RangeSensors:
         self.max_m = config.max_range_m
         self.sigma = config.noise_std_m
         self.rng = rng
-        self._gens = typed.List([rng])  # read_ranges' generators: this one's
+        self._gens = generators([rng])  # read_ranges' generators: this one's
         self._row = np.zeros(1, np.int64)
         self._numbers = np.array([self.sigma]), np.array([self.max_m])
 
@@ -224,6 +224,34 @@ class RangeSensors:
         out = np.empty((1, len(raw)))
         read_ranges(self._gens, self._row, raw.reshape(1, -1), *self._numbers, out)
         return out[0]
+
+
+def generators(rngs: Sequence[np.random.Generator]) -> Any:
+    """The generators as a numba typed list, for kernels that draw each env's numbers from its own.
+
+    The kernels' draws are the Python generators' (the list holds their states, not copies; the
+    objects that own the generators keep them alive). Made and set in compiled code
+    (:func:`set_generator`): a typed list's own methods called from Python compile on first
+    use, some 2 s a process.
+    """
+    gens = _list_of(rngs[0], len(rngs))
+    for i in range(1, len(rngs)):
+        set_generator(gens, i, rngs[i])
+    return gens
+
+
+@njit(cache=True)
+def _list_of(g: Any, n: int) -> Any:
+    out = typed.List()
+    for _ in range(n):
+        out.append(g)
+    return out
+
+
+@njit(cache=True)
+def set_generator(gens: Any, i: int, g: Any) -> None:
+    """``gens[i] = g`` (:func:`generators`)."""
+    gens[i] = g
 
 
 @njit(cache=True)

@@ -37,10 +37,10 @@ import math
 import mujoco
 import mujoco.batch
 import numpy as np
-from numba import njit, typed
+from numba import njit
 
 from agvsim import constants as names
-from agvsim.plant.agv import encoder_reading, lag_blocks, read_ranges
+from agvsim.plant.agv import encoder_reading, generators, lag_blocks, read_ranges, set_generator
 from agvsim.plant.sim import AgvState, Simulation
 
 __all__ = ["MujocoBackend", "PhysicsBatch"]
@@ -132,9 +132,9 @@ class PhysicsBatch:
         # draws of all in one call; the Python lists tell a new one (a typed list's item is slow
         # to set and to read).
         self._rngs = [s.encoders.rng for s in self.sims]
-        self._gens = typed.List(self._rngs)
+        self._gens = generators(self._rngs)
         self._range_rngs = [s.ranges.rng for s in self.sims]
-        self._range_gens = typed.List(self._range_rngs)
+        self._range_gens = generators(self._range_rngs)
         self._range_sigma, self._range_max = np.zeros(n), np.zeros(n)
         self._moves = [s.moves_things for s in self.sims]
         # Env-ticks by physics steps taken (a per-tick profile: the straight and the fine ticks).
@@ -173,9 +173,11 @@ class PhysicsBatch:
         self._scale[i] = s.encoders.scale
         self._sigma[i, 0] = s.encoders.sigma
         if s.encoders.rng is not self._rngs[i]:  # a reset's
-            self._rngs[i] = self._gens[i] = s.encoders.rng
+            self._rngs[i] = s.encoders.rng
+            set_generator(self._gens, i, s.encoders.rng)
         if s.ranges.rng is not self._range_rngs[i]:
-            self._range_rngs[i] = self._range_gens[i] = s.ranges.rng
+            self._range_rngs[i] = s.ranges.rng
+            set_generator(self._range_gens, i, s.ranges.rng)
         self._range_sigma[i], self._range_max[i] = s.ranges.sigma, s.ranges.max_m
         if self._rig is not None:
             self._rig.mount(i, s.model.cam_pos[self._cam], s.model.cam_quat[self._cam])

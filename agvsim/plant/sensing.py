@@ -24,6 +24,7 @@ from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.recogniser import _GRID as AREA_GRID_PX
 from agvsim.perception.recogniser import Candidate
 from agvsim.perception_setup import face_height, recogniser_model
+from agvsim.plant.agv import set_generator
 from agvsim.plant.camera import CV_FROM_MJ, Camera
 from agvsim.plant.detector import TargetProjector, camera_pose
 from agvsim.plant.faults import FrameConditions
@@ -243,7 +244,7 @@ class AnalyticSensor:
         The world's light and colours may have been drawn again (randomisation).
         """
         self.rng = rng
-        self.rows.gens[self.row] = rng  # the row's draws (sensor_kernels.draw_rows)
+        set_generator(self.rows.gens, self.row, rng)  # the row's draws (draw_rows)
         self._beacon_values()
 
     def move_to(self, rows: SensorRows, row: int) -> None:

@@ -36,12 +36,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit, typed
+from numba import njit
 
 from agvsim.perception.backend import _CX, _CY, _F, _T_EDGE, _THREE, _unit_radius, lens_array
 from agvsim.perception.backend import _theta as radius_to_theta
 from agvsim.perception.backend import hypot as cpython_hypot
 from agvsim.perception.lens import Lens
+from agvsim.plant.agv import generators, set_generator
 from agvsim.plant.camera import CV_FROM_MJ
 
 __all__ = [
@@ -474,7 +475,7 @@ class SensorRows:
         self.n_false = np.zeros(n, np.int64)
         self.rate = np.zeros(n)  # false positives per frame
         # Each row's generator (its sensor's), for the frame's draws in :func:`draw_rows`.
-        self.gens = typed.List([_NO_GENERATOR] * n)
+        self.gens = generators([_NO_GENERATOR] * n)
         self._ray = np.zeros(b, bool)
 
     @property
@@ -534,7 +535,7 @@ class SensorRows:
             projected: the sensor projects in Python every frame.
         """
         self.sensors[i] = sensor
-        self.gens[i] = sensor.rng
+        set_generator(self.gens, i, sensor.rng)
         self.rate[i] = sensor.config.false_positives_per_frame
         r = self.f[i]
         r[:LENS_WIDTH] = lens_array(lens)
