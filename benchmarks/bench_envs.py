@@ -10,7 +10,7 @@ deliveries and odometry over the N rows at once); N = 128 is also run with one p
 (the figure per core), on the ``loops`` engine, and in a hard world (three faults in force and
 every randomisation field: :data:`HARD_FAULTS`, :data:`HARD_RANDOMISATION`). Then where a batched
 env-step's time goes: physics (``PlantBatch.step``), the analytic sensor (``PlantBatch.capture``),
-the on-board perception (``agvsim.onboard.perceive_detections``), the on-board core's two calls,
+the on-board perception (``agvsim.loop.perceive_frames``), the on-board core's two calls,
 the rest of the tick, and the task (observation, reward, ends, autoresets); and what starting a run
 costs, a new ``Loop`` against ``Loop.reset``.
 
@@ -115,7 +115,7 @@ class Timers:
         "tick": (RunBatch, "step"),
         "physics (PlantBatch.step)": (PlantBatch, "step"),
         "analytic sensor (PlantBatch.capture)": (PlantBatch, "capture"),
-        "perception (on board)": (run_batch, "perceive_detections"),
+        "perception (on board)": (run_batch, "perceive_frames"),
         "on-board core: deliveries": (OnboardCore, "decide_rows"),
         "on-board core: odometry, EKF": (OnboardCore, "odometry_rows"),
     }
