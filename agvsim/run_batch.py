@@ -21,7 +21,8 @@ so run i of a batch is the single run of its scenario and seed, bit for bit
 Two ways to tick:
 
 - :meth:`RunBatch.tick` gives each run's :class:`~agvsim.loop.Tick` (``agvsim run``'s batches,
-  sweeps, tune, budget, ``GainTuning-v0``): :meth:`Loop.observe`, the frames over the rows, then
+  sweeps, tune, budget, ``GainTuning-v0``): each run's faults, then its truth, path errors and
+  range readings over each world's rows (:meth:`RunBatch._observe`), the frames over the rows, then
   :meth:`Loop.decide`, the physics, :meth:`Loop.finish`.
 - :meth:`RunBatch.step` gives (N,) arrays (:class:`BatchTick`) for commands from outside (the
   vector ``Corridor-v0``): the ground truth, the path errors, the on-board decisions, the odometry
