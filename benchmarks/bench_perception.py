@@ -201,29 +201,51 @@ class _FilterpyPoseFilter:
         self.ekf.x[2, 0] = wrap_angle(float(self.ekf.x[2, 0]))
 
 
-def analytic(args: argparse.Namespace) -> None:
-    """The analytic part: a scenario's perception calls, recorded once and replayed."""
+def _recorded(scenario) -> tuple[list[tuple[str, tuple]], list[tuple]]:
+    """A single analytic run's perception calls (each period's prediction, each frame), in order.
+
+    Returns:
+        (calls, made): ("p", (left, right, dt)) and ("d", (candidates, t_s)), and the arguments
+        the run's perception was built with.
+    """
     from agvsim import loop  # the loop builds the on-board perception
+    from agvsim.onboard import OnboardComputer
+    from agvsim.plant.sensing import candidates_of
     from agvsim.tools.runner import run_scenario
 
-    scenario = load_scenario(args.scenario)
+    period = scenario.timing.control_period_s
     calls: list[tuple[str, tuple]] = []
     made: list[tuple] = []
-    build = loop.build_perception
+    build, perceive = loop.build_perception, loop.perceive_frames
+    odometry = OnboardComputer.odometry
 
-    def recording(*a):  # the run's perception, its calls recorded on the way through
+    def recording(*a):  # the run's perception, as built
         per = build(*a)
         made.append((per.map, per.mount, per.recogniser, per.settings, per.estimate))
-        predict, process = per.predict, per.process_detections
-        per.predict = lambda *x: (calls.append(("p", x)), predict(*x))[1]
-        per.process_detections = lambda *x: (calls.append(("d", x)), process(*x))[1]
         return per
 
-    loop.build_perception = recording
+    def frames(computers, stamps, worlds, *rest):  # a single run's frame: its one row
+        calls.append(("d", (candidates_of(worlds[0], 0), stamps[0])))
+        return perceive(computers, stamps, worlds, *rest)
+
+    def reading(self, t_read, left, right):  # the EKF's prediction with each period's reading
+        calls.append(("p", (left, right, period)))
+        return odometry(self, t_read, left, right)
+
+    loop.build_perception, loop.perceive_frames = recording, frames
+    OnboardComputer.odometry = reading
     try:
         run_scenario(scenario, sensor="analytic")
     finally:
-        loop.build_perception = build
+        loop.build_perception, loop.perceive_frames = build, perceive
+        OnboardComputer.odometry = odometry
+    return calls, made
+
+
+def analytic(args: argparse.Namespace) -> None:
+    """The analytic part: a scenario's perception calls, recorded once and replayed."""
+    scenario = load_scenario(args.scenario)
+    calls, made = _recorded(scenario)
     frames = sum(kind == "d" for kind, _ in calls)
     fixes: list[tuple[np.ndarray, np.ndarray]] = []
     updates: list[tuple] = []
