@@ -8,12 +8,12 @@ velocity); the sensors turn true quantities into readings.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit, typed
+from numba import njit
 
 from agvsim.scenario import MotorConfig, OdometryConfig, RangeSensorConfig
 
@@ -185,6 +185,13 @@ class TrackEncoders:
         self.rng = rng
         self._z = np.empty(2)  # the draws of a reading
 
+    def draw(self, out: np.ndarray) -> None:
+        """The standard normal draws of one reading into ``out`` ((2,); zeros when σ is 0)."""
+        if self.sigma > 0:
+            self.rng.standard_normal(out=out)
+        else:
+            out[:] = 0.0
+
     def read(self, left_mps: float, right_mps: float) -> OdometryReading:
         """Reads both encoders from the actual track speeds (m/s)."""
         z_left = z_right = 0.0
@@ -212,63 +219,43 @@ class RangeSensors:
         self.max_m = config.max_range_m
         self.sigma = config.noise_std_m
         self.rng = rng
-        self._gens = generators([rng])  # read_ranges' generators: this one's
         self._row = np.zeros(1, np.int64)
         self._numbers = np.array([self.sigma]), np.array([self.max_m])
+
+    def draw(self, out: np.ndarray) -> None:
+        """A reading's standard normal draws into ``out`` ((K,), one a sensor; zeros at σ 0)."""
+        if self.sigma > 0:
+            self.rng.standard_normal(out=out)
+        else:
+            out[:] = 0.0
 
     def read(self, raw: np.ndarray) -> np.ndarray:
         """Turns raw rangefinder values ((K,) float64, -1 = no hit) into readings ((K,) float64).
 
         :func:`read_ranges` of one row (a batch's envs are its rows).
         """
+        z = np.empty((1, len(raw)))
+        self.draw(z[0])
         out = np.empty((1, len(raw)))
-        read_ranges(self._gens, self._row, raw.reshape(1, -1), *self._numbers, out)
+        read_ranges(self._row, raw.reshape(1, -1), z, *self._numbers, out)
         return out[0]
-
-
-def generators(rngs: Sequence[np.random.Generator]) -> Any:
-    """The generators as a numba typed list, for kernels that draw each env's numbers from its own.
-
-    The kernels' draws are the Python generators' (the list holds their states, not copies; the
-    objects that own the generators keep them alive). Made and set in compiled code
-    (:func:`set_generator`): a typed list's own methods called from Python compile on first
-    use, some 2 s a process.
-    """
-    gens = _list_of(rngs[0], len(rngs))
-    for i in range(1, len(rngs)):
-        set_generator(gens, i, rngs[i])
-    return gens
-
-
-@njit(cache=True)
-def _list_of(g: Any, n: int) -> Any:
-    out = typed.List()
-    for _ in range(n):
-        out.append(g)
-    return out
-
-
-@njit(cache=True)
-def set_generator(gens: Any, i: int, g: Any) -> None:
-    """``gens[i] = g`` (:func:`generators`)."""
-    gens[i] = g
 
 
 @njit(cache=True)
 def read_ranges(
-    gens: Any,
     rows: np.ndarray,
     raw: np.ndarray,
+    z: np.ndarray,
     sigma: np.ndarray,
     top: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """The range readings of M envs (:class:`RangeSensors`), each env's noise from its generator.
+    """The range readings of M envs (:class:`RangeSensors`), from each env's noise draws.
 
     Args:
-        gens: each env's generator (``gens[rows[m]]`` row m's).
         rows: (M,) int64 the envs.
         raw: (M, K) their rangefinders' values (-1: no hit).
+        z: (M, K) their standard normal draws (:meth:`RangeSensors.draw`, each env's own).
         sigma: (N,) each env's noise σ (m).
         top: (N,) each env's maximum range (m).
         out: (M, K) the readings (m; +inf: nothing within range).
@@ -276,15 +263,10 @@ def read_ranges(
     for m in range(len(rows)):
         i = rows[m]
         s, hi = sigma[i], top[i]
-        if s > 0:  # normal(0, σ) as the generator makes it: 0 + σ z, one z a reading
-            g = gens[i]
-            for k in range(raw.shape[1]):
-                out[m, k] = raw[m, k] + (0.0 + s * g.standard_normal())
-        else:
-            for k in range(raw.shape[1]):
-                out[m, k] = raw[m, k]
         for k in range(raw.shape[1]):
-            r, v = raw[m, k], out[m, k]
+            r = raw[m, k]
+            # normal(0, σ) as the generator makes it: 0 + σ z.
+            v = r + (0.0 + s * z[m, k]) if s > 0 else r
             if r < 0.0 or r >= hi:
                 out[m, k] = math.inf
                 continue

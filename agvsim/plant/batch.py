@@ -20,7 +20,7 @@ from agvsim import constants as names
 from agvsim.plant.physics import PhysicsBatch
 from agvsim.plant.plant import Plant
 from agvsim.plant.sensing import AnalyticSensor
-from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows, draw_rows
+from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows
 
 __all__ = ["PlantBatch", "default_threads"]
 
@@ -130,30 +130,26 @@ class PlantBatch:
             whose due frame was dropped.
         """
         rows = self.sensors
-        due, conditions, stamps, dropped = [], [], [], []
+        due, stamps, dropped = [], [], []
         for i, t, exposure in zip(idx, t_s, exposure_s, strict=True):
             plant = self.plants[i]
-            frame, lost = plant.frame_conditions(t, exposure)
-            if frame is None:
+            conditions, lost = plant.frame_conditions(t, exposure)
+            if conditions is None:
                 if lost:
                     dropped.append(i)
                 continue
-            sensor = plant.sensor
+            sensor, sim = plant.sensor, plant.sim
             if getattr(sensor, "rows", None) is not rows or sensor.row != i:
                 if not isinstance(sensor, AnalyticSensor):
                     raise ValueError("a batch's envs have the analytic sensor")
                 sensor.move_to(rows, i)  # a new sensor (the world drawn again)
+            # The world as last fetched; the state now only for an occlusion ray.
+            sensor.prepare(cam_xmat[i], cam_xpos[i], sim.held_data, self._fetch[i], conditions)
             due.append(i)
-            conditions.append(frame)
             stamps.append(plant.link.stamp(exposure))  # the frame's time: the time now
         if not due:
             return due, stamps, None, dropped
         r = np.array(due, np.int64)
-        draw_rows(rows.gens, r, rows.z, rows.kept, rows.rate, rows.n_false)  # each env's own
-        for i, frame in zip(due, conditions, strict=True):
-            sensor, sim = self.plants[i].sensor, self.plants[i].sim
-            # The world as last fetched; the state now only for an occlusion ray.
-            sensor.prepare(cam_xmat[i], cam_xpos[i], sim.held_data, self._fetch[i], frame)
         return due, stamps, capture_rows(rows, r, cam_xmat[r], cam_xpos[r]), dropped
 
     def close(self) -> None:

@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit
 
 from agvsim import constants as names
-from agvsim.plant.agv import encoder_reading, generators, lag_blocks, read_ranges, set_generator
+from agvsim.plant.agv import encoder_reading, lag_blocks, read_ranges
 from agvsim.plant.sim import AgvState, Simulation
 
 __all__ = ["MujocoBackend", "PhysicsBatch"]
@@ -128,13 +128,7 @@ class PhysicsBatch:
         self._scale = np.ones((n, 2))
         self._sigma = np.zeros((n, 1))
         self._z = np.zeros((n, 2))
-        # Each env's encoders' and range sensors' generators (taken with the env), for the
-        # draws of all in one call; the Python lists tell a new one (a typed list's item is slow
-        # to set and to read).
-        self._rngs = [s.encoders.rng for s in self.sims]
-        self._gens = generators(self._rngs)
-        self._range_rngs = [s.ranges.rng for s in self.sims]
-        self._range_gens = generators(self._range_rngs)
+        self._z_rows = [self._z[i] for i in range(n)]
         self._range_sigma, self._range_max = np.zeros(n), np.zeros(n)
         self._moves = [s.moves_things for s in self.sims]
         # Env-ticks by physics steps taken (a per-tick profile: the straight and the fine ticks).
@@ -172,12 +166,6 @@ class PhysicsBatch:
         )
         self._scale[i] = s.encoders.scale
         self._sigma[i, 0] = s.encoders.sigma
-        if s.encoders.rng is not self._rngs[i]:  # a reset's
-            self._rngs[i] = s.encoders.rng
-            set_generator(self._gens, i, s.encoders.rng)
-        if s.ranges.rng is not self._range_rngs[i]:
-            self._range_rngs[i] = s.ranges.rng
-            set_generator(self._range_gens, i, s.ranges.rng)
         self._range_sigma[i], self._range_max[i] = s.ranges.sigma, s.ranges.max_m
         if self._rig is not None:
             self._rig.mount(i, s.model.cam_pos[self._cam], s.model.cam_quat[self._cam])
@@ -245,7 +233,9 @@ class PhysicsBatch:
 
     def odometry(self, rows: np.ndarray) -> np.ndarray:
         """(M, 2) the track encoders' readings of the envs ``rows`` (one noise draw each)."""
-        _draw_encoders(self._gens, rows, self._sigma, self._z)
+        z, sims = self._z_rows, self.sims
+        for i in rows.tolist():  # each env's own generator, in Python (see read_ranges)
+            sims[i].encoders.draw(z[i])
         return encoder_reading(
             self._scale[rows], self.speeds[rows], self._sigma[rows], self._z[rows]
         )
@@ -311,8 +301,11 @@ class PhysicsBatch:
         for k, i in enumerate(rows.tolist()):
             if not self.sims[i].stale:
                 raw[k] = self.sims[i]._data.sensordata[adr]
+        z = np.empty_like(raw)
+        for k, i in enumerate(rows.tolist()):  # each env's draws, from its own generator
+            self.sims[i].ranges.draw(z[k])
         out = np.empty_like(raw)
-        read_ranges(self._range_gens, rows, raw, self._range_sigma, self._range_max, out)
+        read_ranges(rows, raw, z, self._range_sigma, self._range_max, out)
         return out
 
     def camera_poses(self, qpos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -345,22 +338,6 @@ class PhysicsBatch:
             s.batch = None
             s.drive.speeds = s.drive.speeds.copy()
         self.backend.close()
-
-
-@njit(cache=True)
-def _draw_encoders(gens, rows: np.ndarray, sigma: np.ndarray, z: np.ndarray) -> None:
-    """Each row's encoder draws, from its own generator: two standard normals (zeros at σ 0).
-
-    As :meth:`agvsim.plant.agv.TrackEncoders.read` draws them (``standard_normal`` of two;
-    numba's ``Generator`` draws as NumPy's, bit for bit).
-    """
-    for i in rows:
-        if sigma[i, 0] > 0:
-            g = gens[i]
-            z[i, 0] = g.standard_normal()
-            z[i, 1] = g.standard_normal()
-        else:
-            z[i, 0] = z[i, 1] = 0.0
 
 
 @njit(cache=True)

@@ -24,12 +24,11 @@ from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.recogniser import _GRID as AREA_GRID_PX
 from agvsim.perception.recogniser import Candidate
 from agvsim.perception_setup import face_height, recogniser_model
-from agvsim.plant.agv import set_generator
 from agvsim.plant.camera import CV_FROM_MJ, Camera
 from agvsim.plant.detector import TargetProjector, camera_pose
 from agvsim.plant.faults import FrameConditions
 from agvsim.plant.reality import image_formation_for
-from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows, draw_rows
+from agvsim.plant.sensor_kernels import Frames, SensorRows, capture_rows
 from agvsim.records import Capture, InstalledBeacon, Measurement
 from agvsim.scenario import BEACON_THICKNESS_M, Scenario, camera_lens
 
@@ -244,7 +243,6 @@ class AnalyticSensor:
         The world's light and colours may have been drawn again (randomisation).
         """
         self.rng = rng
-        set_generator(self.rows.gens, self.row, rng)  # the row's draws (draw_rows)
         self._beacon_values()
 
     def move_to(self, rows: SensorRows, row: int) -> None:
@@ -286,8 +284,7 @@ class AnalyticSensor:
     ) -> None:
         """This sensor's part of a frame, in its row: draws, brightness, rays where needed.
 
-        After the row's first draws (:func:`agvsim.plant.sensor_kernels.draw_rows`): the false
-        positives' draws from its generator, the brightness test and, where the world needs it
+        The draws from its generator, the brightness test and, where the world needs it
         (:mod:`agvsim.plant.sensor_kernels`), the projection with occlusion rays.
 
         Every random number is drawn every frame, in the same order and shapes, so that the
@@ -302,15 +299,19 @@ class AnalyticSensor:
                 :meth:`TargetProjector.project`).
             conditions: the frame's faults.
         """
-        rng, rows, i = self.rng, self.rows, self.row
-        # The frame's first draws are made (draw_rows: normal(0, σ, (n, 2)) as the generator
-        # draws it is 0 + σ z, the kernel's sum; random(n), not missed where >= the miss
-        # probability; the number of false positives), then the false positives' own.
-        n_false = int(rows.n_false[i])
+        cfg, rng, rows, i = self.config, self.rng, self.rows, self.row
+        # normal(0, σ, (n, 2)) as the generator draws it is 0 + σ z (the kernel's sum), and
+        # random(n), each into the row's buffer: the same draws.
+        rng.standard_normal(out=self._z)
+        rng.random(out=self._kept)  # not missed: >= miss_probability (never NaN)
+        rate = cfg.false_positives_per_frame
+        n_false = int(rng.poisson(rate)) if rate else 0  # poisson(0) draws nothing: 0
         if n_false:  # an empty draw leaves the stream where it is
             radius = rng.random(n_false) * self._max_radius_px * 0.9
             angle = rng.random(n_false) * 2.0 * math.pi
             rows.set_false(i, radius, angle, rng.integers(0, 2, n_false))
+        else:
+            rows.n_false[i] = 0
         image_noise = math.hypot(self.noise_std, conditions.extra_noise_std)
         rows.noise[i] = image_noise
         value = self._beacon_values() if self._light_live else self._values
@@ -390,8 +391,6 @@ class AnalyticSensor:
             self._data_views = data
             self._cam_xmat = data.cam_xmat[self._cam_id : self._cam_id + 1]
             self._cam_xpos = data.cam_xpos[self._cam_id : self._cam_id + 1]
-        rows = self.rows
-        draw_rows(rows.gens, self._idx, rows.z, rows.kept, rows.rate, rows.n_false)
         self.prepare(self._cam_xmat[0], self._cam_xpos[0], data, None, conditions)
         return capture_rows(self.rows, self._idx, self._cam_xmat, self._cam_xpos)
 

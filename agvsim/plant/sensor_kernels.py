@@ -42,7 +42,6 @@ from agvsim.perception.backend import _CX, _CY, _F, _T_EDGE, _THREE, _unit_radiu
 from agvsim.perception.backend import _theta as radius_to_theta
 from agvsim.perception.backend import hypot as cpython_hypot
 from agvsim.perception.lens import Lens
-from agvsim.plant.agv import generators, set_generator
 from agvsim.plant.camera import CV_FROM_MJ
 
 __all__ = [
@@ -50,7 +49,6 @@ __all__ = [
     "Frames",
     "SensorRows",
     "capture_rows",
-    "draw_rows",
     "project_points",
     "rays_needed",
 ]
@@ -63,8 +61,6 @@ _ZONE_RAD, _ZONE_PX, _NEAR_R2, _SD, _MISS = range(LENS_WIDTH, LENS_WIDTH + 5)
 _GRID_R0, _GRID_C0, _GRID_LAST_I, _GRID_LAST_J, _GRID_STEP = range(LENS_WIDTH + 5, LENS_WIDTH + 10)
 _BOX, _TARGETS = LENS_WIDTH + 10, LENS_WIDTH + 16  # (lo, hi) of the corridor, of the beacons
 _F_WIDTH = LENS_WIDTH + 22
-# What a row's generator is before its sensor moves there (never drawn from).
-_NO_GENERATOR = np.random.default_rng(0)
 # The area (px²) the analytic sensors give a false detection (no blob to measure).
 FALSE_POSITIVE_AREA_PX = 10.0
 # Slack on the box tests (m) and the stop short of the target: agvsim.plant.detector's.
@@ -330,30 +326,6 @@ def _detections(
 
 
 @njit(cache=True)
-def draw_rows(
-    gens: Any, idx: np.ndarray, z: np.ndarray, kept: np.ndarray, rate: np.ndarray, n: np.ndarray
-) -> None:
-    """The draws of the frames of rows ``idx``, each from its row's generator (``gens[i]``).
-
-    In the order and shapes :meth:`AnalyticSensor.prepare` made them in Python, so that the
-    streams are NumPy's (numba's ``Generator`` methods draw as NumPy's do, bit for bit):
-    ``standard_normal`` into ``z[i]`` ((B, 2), C order), ``random`` into ``kept[i]`` ((B,)),
-    then the number of false positives, ``poisson(rate[i])`` into ``n[i]`` (none drawn where
-    the rate is 0). The false positives' own draws follow in Python (rare: a noisy sensor's).
-    """
-    for m in range(len(idx)):
-        i = idx[m]
-        g = gens[i]
-        zi, ki = z[i], kept[i]
-        for b in range(zi.shape[0]):
-            zi[b, 0] = g.standard_normal()
-            zi[b, 1] = g.standard_normal()
-        for b in range(ki.shape[0]):
-            ki[b] = g.random()
-        n[i] = g.poisson(rate[i]) if rate[i] > 0.0 else 0
-
-
-@njit(cache=True)
 def _frames(
     idx: np.ndarray,
     project: bool,
@@ -473,9 +445,6 @@ class SensorRows:
         self.noise = np.zeros(n)
         self.false = np.zeros((n, 0, 3))
         self.n_false = np.zeros(n, np.int64)
-        self.rate = np.zeros(n)  # false positives per frame
-        # Each row's generator (its sensor's), for the frame's draws in :func:`draw_rows`.
-        self.gens = generators([_NO_GENERATOR] * n)
         self._ray = np.zeros(b, bool)
 
     @property
@@ -535,8 +504,6 @@ class SensorRows:
             projected: the sensor projects in Python every frame.
         """
         self.sensors[i] = sensor
-        set_generator(self.gens, i, sensor.rng)
-        self.rate[i] = sensor.config.false_positives_per_frame
         r = self.f[i]
         r[:LENS_WIDTH] = lens_array(lens)
         r[_ZONE_RAD : _MISS + 1] = numbers
