@@ -272,10 +272,10 @@ def perceive_frames(
     for k, (stamp, (w, m), (output, relocalised)) in enumerate(
         zip(stamps, where, perceived, strict=True)
     ):
-        capture = None
         if k in errors:
             sensed.append(None)
             continue
+        capture = None
         if outputs:  # the capture, with the ground truth, for the Tick's frame (scoring)
             assert output is not None
             capture = Capture(Measurement(stamp, detections=output.candidates), truth_of(w, m))

@@ -182,13 +182,13 @@ class TrackEncoders:
     def __init__(self, config: OdometryConfig, rng: np.random.Generator) -> None:
         self.scale = (1.0 + config.scale_error_left, 1.0 + config.scale_error_right)
         self.sigma = config.noise_std_mps
-        self.rng = rng
+        self._rng = rng
         self._z = np.empty(2)  # the draws of a reading
 
     def draw(self, out: np.ndarray) -> None:
         """The standard normal draws of one reading into ``out`` ((2,); zeros when σ is 0)."""
         if self.sigma > 0:
-            self.rng.standard_normal(out=out)
+            self._rng.standard_normal(out=out)
         else:
             out[:] = 0.0
 
@@ -196,7 +196,7 @@ class TrackEncoders:
         """Reads both encoders from the actual track speeds (m/s)."""
         z_left = z_right = 0.0
         if self.sigma > 0:
-            z_left, z_right = self.rng.standard_normal(out=self._z).tolist()
+            z_left, z_right = self._rng.standard_normal(out=self._z).tolist()
         return OdometryReading(
             encoder_reading(self.scale[0], left_mps, self.sigma, z_left),
             encoder_reading(self.scale[1], right_mps, self.sigma, z_right),
@@ -218,14 +218,14 @@ class RangeSensors:
     def __init__(self, config: RangeSensorConfig, rng: np.random.Generator) -> None:
         self.max_m = config.max_range_m
         self.sigma = config.noise_std_m
-        self.rng = rng
+        self._rng = rng
         self._row = np.zeros(1, np.int64)
         self._numbers = np.array([self.sigma]), np.array([self.max_m])
 
     def draw(self, out: np.ndarray) -> None:
         """A reading's standard normal draws into ``out`` ((K,), one a sensor; zeros at σ 0)."""
         if self.sigma > 0:
-            self.rng.standard_normal(out=out)
+            self._rng.standard_normal(out=out)
         else:
             out[:] = 0.0
 

@@ -298,12 +298,12 @@ class PhysicsBatch:
         """(M, K) :meth:`Simulation.range_readings` of the envs ``rows``, in one compiled call."""
         adr = self.sims[0]._range_adr
         raw = self.backend.sensordata[rows][:, adr]
-        for k, i in enumerate(rows.tolist()):
-            if not self.sims[i].stale:
-                raw[k] = self.sims[i]._data.sensordata[adr]
         z = np.empty_like(raw)
-        for k, i in enumerate(rows.tolist()):  # each env's draws, from its own generator
-            self.sims[i].ranges.draw(z[k])
+        for k, i in enumerate(rows.tolist()):
+            s = self.sims[i]
+            if not s.stale:
+                raw[k] = s._data.sensordata[adr]
+            s.ranges.draw(z[k])  # each env's draws, from its own generator
         out = np.empty_like(raw)
         read_ranges(rows, raw, z, self._range_sigma, self._range_max, out)
         return out
