@@ -220,7 +220,7 @@ class OnboardComputer:
         else:
             front = ranges[: len(names.FRONT_RANGE_SENSORS)]
             command = self._navigator.command(
-                t, estimate, front, localised=not lost, covariance=self.covariance()
+                t, estimate, front, localised=not lost, covariance=self.covariance
             )
             status = self._navigator.status
         return Decision(command, cast(Status, status), estimate, n_beacons, fix_age)

@@ -12,6 +12,7 @@ the turn bound leave, and sends left = V − u, right = V + u (eq. 9).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -221,7 +222,7 @@ class Navigator:
         front_ranges: np.ndarray,
         *,
         localised: bool = True,
-        covariance: np.ndarray | None = None,
+        covariance: Callable[[], np.ndarray | None] | None = None,
     ) -> tuple[float, float]:
         """Track-speed commands for this tick.
 
@@ -231,7 +232,8 @@ class Navigator:
             front_ranges: readings of the forward-looking range sensors (m, inf = clear).
             localised: False while vision fixes have stopped arriving for too long: the AGV
                 stops (status ``localisation_lost``) until they return.
-            covariance: (3, 3) covariance of perception's latest estimate, for the law.
+            covariance: gives the (3, 3) covariance of perception's latest estimate (or None),
+                for the law's input; called only when a law other than the built-in PID steers.
 
         Returns:
             (left, right) in m/s.
@@ -297,10 +299,34 @@ class Navigator:
         self.status = "following"
         # Both V − u and V + u within ±limit, and |u| within the steering limit.
         room = min(max(s.track_speed_limit_mps - abs(speed), 0.0), s.steer_limit_mps)
+        law = self.law
+        if type(law) is IncrementalPid:  # the paper's law needs no LawInput (its steer())
+            u = law.step(heading, cross, room)
+        else:
+            u = self._steer(t, pose, covariance, along, cross, heading, speed, room)
+        if not math.isfinite(u):
+            raise LawError(t, f"the steering is {u}")
+        out = min(max(u, -room), room)
+        self._u, self._saturated = u, abs(u) > room
+        return speed - out, speed + out  # eq. 9
+
+    def _steer(
+        self,
+        t: float,
+        pose: np.ndarray,
+        covariance: Callable[[], np.ndarray | None] | None,
+        along: float,
+        cross: float,
+        heading: float,
+        speed: float,
+        room: float,
+    ) -> float:
+        """The law's steering u from its :class:`LawInput` (:meth:`command` while following)."""
+        s = self.settings
         x = LawInput(
             t_s=t,
             pose=np.array(pose, dtype=np.float64),  # a copy: the law cannot move the estimate
-            covariance=covariance,
+            covariance=None if covariance is None else covariance(),
             path=self.path,
             segment=self.segment,
             along_m=along,
@@ -314,11 +340,6 @@ class Navigator:
             steer_room_mps=room,
         )
         try:
-            u = float(self.law.steer(x))
+            return float(self.law.steer(x))
         except Exception as e:  # a user's law can raise anything: the run ends cleanly
             raise LawError(t, f"{type(e).__name__}: {e}") from e
-        if not math.isfinite(u):
-            raise LawError(t, f"the steering is {u}")
-        out = min(max(u, -room), room)
-        self._u, self._saturated = u, abs(u) > room
-        return speed - out, speed + out  # eq. 9
