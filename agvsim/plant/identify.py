@@ -366,12 +366,37 @@ def _identified_gauge(key: str) -> float:
 GAUGE_TABLE = MODELS_DIR / "agv" / "identified_gauges.json"
 
 
+# The fields that cannot change a gauge key (a sweep's gains, a batch's seeds): gauge_key keys its
+# memory of the keys it made on the rest.
+_NOT_THE_GAUGE = {
+    "name": True,
+    "description": True,
+    "seed": True,
+    "duration_s": True,
+    "control": {"law", "law_params", "base_speed_mps", "pid"},
+}
+_GAUGE_KEYS: dict[str, str] = {}
+_GAUGE_KEYS_KEPT = 64  # (randomised AGVs differ every run: the memory stays small)
+
+
 def gauge_key(scenario: Scenario) -> str:
     """What the identified gauge depends on, as a key.
 
     The AGV, its drive's limit and the physics (the rest of the scenario left at its defaults, so
-    runs differing elsewhere share it).
+    runs differing elsewhere share it). Made once per process for scenarios that differ only in
+    fields it cannot depend on.
     """
+    rest = scenario.model_dump_json(exclude=_NOT_THE_GAUGE)
+    key = _GAUGE_KEYS.get(rest)
+    if key is None:
+        if len(_GAUGE_KEYS) >= _GAUGE_KEYS_KEPT:
+            _GAUGE_KEYS.clear()
+        key = _GAUGE_KEYS[rest] = _gauge_key(scenario)
+    return key
+
+
+def _gauge_key(scenario: Scenario) -> str:
+    """:func:`gauge_key`, made."""
     data = open_floor(scenario).model_dump(mode="json")
     corridor = {k: data["corridor"][k] for k in ("length_m", "width_m")}
     control = {"track_speed_limit_mps": data["control"]["track_speed_limit_mps"]}

@@ -7,8 +7,10 @@ obstacles, the camera height, the rangefinders' range and the track friction.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -33,6 +35,23 @@ _ENVIRONMENT = {"contype": 0, "conaffinity": 2}
 _VISUAL_ONLY = {"contype": 0, "conaffinity": 0}
 # Obstacles not present yet are parked here, far below the floor where no ray or contact finds them.
 OBSTACLE_PARKING_Z_M = -50.0
+# The scenario's fields that no part of the world builder reads: runs differing only in them (a
+# sweep's gains, a batch's seeds) share one compiled world (build_model).
+_NOT_THE_WORLD = {
+    "name",
+    "description",
+    "seed",
+    "duration_s",
+    "mode",
+    "perception",
+    "control",
+    "manual",
+    "semi_automatic",
+}
+# The worlds compiled last in this process, by the rest of the scenario (as JSON); a few, so that
+# randomised worlds (each one different) do not pile up.
+_COMPILED: OrderedDict[str, tuple[mujoco.MjModel, WorldInfo]] = OrderedDict()
+_COMPILED_KEPT = 4
 
 
 @dataclass(frozen=True)
@@ -238,7 +257,28 @@ def _add_fault_bodies(
 
 
 def build_model(scenario: Scenario) -> tuple[mujoco.MjModel, WorldInfo]:
-    """Compiles the scenario's world; its beacons know their geom ids."""
+    """Compiles the scenario's world; its beacons know their geom ids.
+
+    A world compiled before in this process (the same scenario but for the fields the builder
+    never reads) is copied instead (about 1 ms against 15): MuJoCo compiles deterministically, so
+    the copy is the model compiling would give, bit for bit, and each caller owns its copy.
+    """
+    key = scenario.model_dump_json(exclude=_NOT_THE_WORLD)
+    compiled = _COMPILED.get(key)
+    if compiled is None:
+        compiled = _COMPILED[key] = _compile(scenario)
+        while len(_COMPILED) > _COMPILED_KEPT:
+            _COMPILED.popitem(last=False)
+    else:
+        _COMPILED.move_to_end(key)
+    model, info = compiled
+    return copy.deepcopy(model), WorldInfo(
+        list(info.beacons), list(info.obstacle_poses), dict(info.fault_poses)
+    )
+
+
+def _compile(scenario: Scenario) -> tuple[mujoco.MjModel, WorldInfo]:
+    """:func:`build_model` without the process's worlds: the spec, compiled."""
     spec, info = build_spec(scenario)
     model = spec.compile()
     _check_skipped_stages(model, profile_of(scenario.timing).disable)
