@@ -115,7 +115,9 @@ class Tick:
     end: End | None = None
 
 
-@dataclass(frozen=True)
+# The tick's hand-offs (Observed, Sensed, Pending) are made for every run at every tick and are
+# not kept: plain slotted records (a frozen one's __init__ costs about four times as much).
+@dataclass(slots=True)
 class Observed:
     """A tick's start (:meth:`Loop.observe`): its time, the ground truth, the path errors."""
 
@@ -124,7 +126,7 @@ class Observed:
     errors: PathErrors
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Sensed:
     """A tick's frame (:meth:`Loop.sense`).
 
@@ -141,7 +143,7 @@ class Sensed:
     dropped: bool
 
 
-@dataclass(frozen=True, kw_only=True)
+@dataclass(slots=True, kw_only=True)
 class Pending:
     """A tick between :meth:`Loop.begin` and :meth:`Loop.finish`: decided, not yet stepped.
 
