@@ -194,3 +194,29 @@ def test_range_readings_clip_and_mark_no_return():
     readings = RangeSensors(cfg, np.random.default_rng(0)).read(raw)
     assert readings.tolist() == [np.inf, 0.0, 1.25, np.inf, np.inf, 0.0]
     assert readings.dtype == np.float64
+
+
+def test_a_world_compiled_before_is_a_copy_of_it():
+    """Scenarios differing only where the world builder never reads share a compiled world."""
+    from agvsim.plant import world
+
+    base = manual_scenario([(0.0, 0.6, 0.6)])
+    world._COMPILED.clear()
+    first, info = build_model(base)
+    other = base.model_copy(update={"seed": 7, "duration_s": 3.0, "name": "another"})
+    copied, copied_info = build_model(other)
+    assert len(world._COMPILED) == 1
+    assert copied is not first and copied_info.beacons == info.beacons
+    assert copied_info.beacons is not info.beacons  # each caller owns its record
+    fresh, _ = world._compile(other)
+    for name in ("geom_pos", "geom_size", "geom_friction", "body_pos", "opt.timestep"):
+        path = name.split(".")
+        a, b = copied, fresh
+        for part in path:
+            a, b = getattr(a, part), getattr(b, part)
+        assert np.array_equal(a, b), name
+    moved = base.model_copy(
+        update={"camera": base.camera.model_copy(update={"height_m": base.camera.height_m + 0.1})}
+    )
+    build_model(moved)  # another world: compiled, kept beside the first
+    assert len(world._COMPILED) == 2
