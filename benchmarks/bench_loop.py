@@ -5,7 +5,9 @@ Runs the paper scenario in one process, ``--rounds`` times in turn: the analytic
 (its default, ``reference``) in each camera render mode, ``zone`` (the default) and ``full``.
 Prints the real-time factor (simulated ÷ wall) of each, min / median over the rounds, with its
 ratio to the issues' targets on these 2-core machines (analytic fast ≥ 100, analytic reference
-≥ 40, rendered zone ≥ 4, rendered full ≥ 2), plus where the wall time of one tick goes.
+≥ 40, rendered zone ≥ 4, rendered full ≥ 2), plus where the wall time of one tick goes, and
+the analytic ``fast`` median per 1,000 Ant-v5 env-steps/s of the same process (issue 27's bar:
+at least 36).
 
 The real-time factors are absolute, and these shared machines differ from day to day by up to
 2x: the last line prints Ant-v5's env-steps/s in the same process (random actions), a gauge of
@@ -77,7 +79,13 @@ def main() -> None:
         loop.close()
         profile = loop.scenario.timing.profile
         print(f"tick with sensor {sensor!s:9s} ({profile:9s}): {dt * 1e3:6.3f} ms per 40 ms")
-    print(f"machine gauge: Ant-v5 {ant_steps_per_s():.0f} env-steps/s (random actions)")
+    ant = ant_steps_per_s()
+    fast = float(np.median(rtf["analytic", "fast", "-"]))
+    print(
+        f"analytic fast per 1,000 Ant-v5 env-steps/s: median {fast / ant * 1e3:.1f} "
+        "(issue 27's bar >= 36)"
+    )
+    print(f"machine gauge: Ant-v5 {ant:.0f} env-steps/s (random actions)")
 
 
 def ant_steps_per_s(seconds: float = 3.0) -> float:
