@@ -104,7 +104,6 @@ def test_a_calibrated_mount_inverts_the_tilted_projection():
     from agvsim.perception.geometry import CameraMount, mount_tilt
     from agvsim.perception.lens import make_lens
     from agvsim.perception.localiser import Localiser
-    from agvsim.perception.relocalise import plane_points
 
     tilt = mount_tilt(math.radians(3.0), math.radians(-2.0))
     mount = CameraMount(make_lens("equidistant"), 0.88, (-0.2, 0.03), tilt)
@@ -123,16 +122,13 @@ def test_a_calibrated_mount_inverts_the_tilted_projection():
         plane, jac = level_plane_points(mount, lens_array(mount.lens), pixels, world[:, 2] - 0.88)
         return plane, jac.reshape(-1, 2, 2)
 
-    plane, jac = plane_of(uv)
+    _, jac = plane_of(uv)
     h = 1e-4
     for axis in (0, 1):
         step = np.zeros(2)
         step[axis] = h
         fd = (plane_of(uv + step)[0] - plane_of(uv - step)[0]) / (2 * h)
         assert jac[:, :, axis] == pytest.approx(fd, rel=1e-5, abs=1e-9)
-    # The relocaliser's plane points agree with the localiser's.
-    reloc, _ = plane_points(mount, uv, world[:, 2] - 0.88, 0.5)
-    assert reloc == pytest.approx(plane, abs=1e-9)
     # The camera pose's rotation carries the tilt: its optical axis is the tilted one.
     rot, _ = mount.camera_pose(np.zeros(3))
     assert math.degrees(math.acos(rot[2, 2])) == pytest.approx(math.hypot(3.0, 2.0), rel=1e-3)

@@ -6,7 +6,8 @@ a kidnap it is not, and every correct fix would then be rejected as implausible.
 here needs no pixel prediction, only a rough idea of where the AGV is:
 
 1. every detection goes onto the ceiling plane (camera frame, metres), with its uncertainty
-   there from the pixel noise through the lens (the Jacobian of :func:`pixels_to_plane`);
+   there from the pixel noise through the lens (the Jacobian of
+   :func:`agvsim.perception.backend.level_plane_points`, which the localiser uses too);
 2. a *group observation* is a detection of colour 0 and one of colour 1 at the mapped
    separation (within the noise);
 3. each group observation, taken for each map group near the prior, gives a pose hypothesis
@@ -28,46 +29,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from agvsim.control.path import wrap_angle
-from agvsim.perception.backend import NOISE_SIGMAS, distance_tolerance, eq6
+from agvsim.perception.backend import (
+    NOISE_SIGMAS,
+    distance_tolerance,
+    eq6,
+    lens_array,
+    level_plane_points,
+)
 from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.rectify import pixels_to_plane
 
 # A detection mapped into the world lands on a beacon within this much (plus 4 σ).
 MATCH_TOL_M = 0.05
 # A hypothesis' distance from the prior: position plus this much per radian of yaw.
 YAW_WEIGHT_M_PER_RAD = 0.3
-
-
-def plane_points(
-    mount: CameraMount, uv: np.ndarray, heights_m: np.ndarray, pixel_std_px: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels onto the ceiling plane, with the 1 σ position error there.
-
-    Args:
-        mount: the camera mounting.
-        uv: (N, 2) pixels.
-        heights_m: (N,) height of each point's plane above the lens centre.
-        pixel_std_px: the pixel noise (1 σ).
-
-    Returns:
-        (N, 2) plane coordinates in metres (NaN where the ray misses the plane) and (N,) their
-        standard deviation in metres (the larger singular value of the Jacobian × pixel noise).
-    """
-    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    n = len(uv)
-    eps = 0.05
-    shifted = np.concatenate([uv, uv + np.array([eps, 0.0]), uv + np.array([0.0, eps])])
-    if mount.tilt is not None:  # the pixels a level camera would see (a calibrated tilt)
-        shifted = mount.level_pixels(shifted)[0]
-    plane = pixels_to_plane(mount.lens, shifted, np.tile(heights_m, 3))
-    p = plane[:n]
-    jac = np.stack([(plane[n : 2 * n] - p) / eps, (plane[2 * n :] - p) / eps], axis=2)
-    # NaN where a ray (or its neighbour) misses the plane: the SVD does not take NaN.
-    sigma = np.full(n, np.nan)
-    finite = np.isfinite(jac).all(axis=(1, 2))
-    if finite.any():
-        sigma[finite] = pixel_std_px * np.linalg.norm(jac[finite], ord=2, axis=(1, 2))
-    return p, sigma
 
 
 @dataclass(frozen=True)
@@ -98,6 +72,7 @@ class GroupSearch:
         self.map = landmarks
         self.mount = mount
         self.pixel_std_px = pixel_std_px
+        self._lens = lens_array(mount.lens)
         self._xyz = landmarks.xyz()
         self._colour = np.array([b.colour for b in landmarks.beacons], dtype=int)
         groups = [landmarks.group(g) for g in range(landmarks.n_groups)]
@@ -113,8 +88,19 @@ class GroupSearch:
             self.spacing_m = math.inf
 
     def _plane(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) plane points of pixels (NaN where a ray misses the plane) and their 1 σ (m).
+
+        σ is the pixel noise times the larger singular value of the Jacobian (NaN where it is
+        not finite: the SVD does not take NaN).
+        """
+        uv = np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 2)
         heights = np.full(len(uv), float(self._xyz[:, 2].mean()) - self.mount.height_m)
-        return plane_points(self.mount, uv, heights, self.pixel_std_px)
+        plane, jac = level_plane_points(self.mount, self._lens, uv, heights)
+        sigma = np.full(len(uv), np.nan)
+        ok = np.isfinite(jac).all(axis=1)
+        norm = np.linalg.norm(jac[ok].reshape(-1, 2, 2), ord=2, axis=(1, 2))
+        sigma[ok] = self.pixel_std_px * norm
+        return plane, sigma
 
     def group_observations(self, colours: np.ndarray, uv: np.ndarray) -> list[tuple[int, int]]:
         """Pairs (i, j) of detections, colour 0 then colour 1, at a mapped group separation."""
