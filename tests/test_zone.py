@@ -19,7 +19,7 @@ from agvsim import constants as names
 from agvsim.perception.lens import make_lens
 from agvsim.perception.pipeline import Perception
 from agvsim.perception.search import merge_boxes
-from agvsim.perception.tracker import ColourParticleFilter
+from agvsim.perception.tracker import N_BINS, ColourParticleFilter, _kernel, hsv_bins
 from agvsim.perception_setup import build_perception
 from agvsim.plant import camera as camera_module
 from agvsim.plant.camera import Camera
@@ -267,8 +267,13 @@ def test_likelihood_terms_match_the_explicit_histograms():
         pf = ColourParticleFilter(200, np.random.default_rng(1))
         pf.initialise(hsv, np.array(centre), 10.5)
         uv = pf.particles[:, :2] + rng.normal(0, 3, (200, 2))
-        bins, origin = pf._roi(hsv, uv)
-        explicit = np.sqrt(pf._histograms(bins, origin, uv) * pf.reference).sum(axis=1)
+        # Each particle's histogram by its definition: the kernel's weights over the image.
+        offsets, weights = _kernel(10.5)
+        cols = np.clip(np.rint(uv[:, :1]).astype(int) + offsets[:, 0], 0, hsv.shape[1] - 1)
+        rows = np.clip(np.rint(uv[:, 1:]).astype(int) + offsets[:, 1], 0, hsv.shape[0] - 1)
+        hist = np.zeros((len(uv), N_BINS))
+        np.add.at(hist, (np.arange(len(uv))[:, None], hsv_bins(hsv)[rows, cols]), weights)
+        explicit = np.sqrt(hist * pf.reference).sum(axis=1)
         assert np.allclose(pf._rho(hsv, uv), explicit, atol=1e-12, rtol=0)
 
 

@@ -96,26 +96,31 @@ class ColourParticleFilter:
         self.lam = likelihood_lambda
         self.min_likelihood = min_likelihood
         self.particles = np.zeros((n_particles, 4))
-        self.reference = np.zeros(N_BINS)
+        self.reference: np.ndarray = np.zeros(N_BINS)
         self.radius_px = 3.0
 
     # --- histograms ---------------------------------------------------------------------------
 
-    def _histograms(
-        self, bins_image: np.ndarray, origin: tuple[int, int], uv: np.ndarray
+    def _kernel_bins(
+        self, bins: np.ndarray, origin: tuple[int, int], uv: np.ndarray, offsets: np.ndarray
     ) -> np.ndarray:
-        """Kernel-weighted histograms around each position: (N, 2) → (N, N_BINS)."""
-        offsets, weights = _kernel(round(self.radius_px, 1))
-        x0, y0 = origin
-        h, w = bins_image.shape
-        cols = np.clip(np.rint(uv[:, 0]).astype(int)[:, None] + offsets[None, :, 0] - x0, 0, w - 1)
-        rows = np.clip(np.rint(uv[:, 1]).astype(int)[:, None] + offsets[None, :, 1] - y0, 0, h - 1)
-        b = bins_image[rows, cols]
-        idx = (np.arange(len(uv))[:, None] * N_BINS + b).ravel()
-        hist = np.bincount(
-            idx, weights=np.broadcast_to(weights, b.shape).ravel(), minlength=len(uv) * N_BINS
-        )
-        return hist.reshape(len(uv), N_BINS)
+        """(N, K) bins of ``bins`` (an ROI at ``origin``) under the kernel of each position."""
+        h, w = bins.shape
+        col = np.rint(uv[:, 0]).astype(np.intp) - origin[0]
+        row = np.rint(uv[:, 1]).astype(np.intp) - origin[1]
+        reach = int(np.abs(offsets).max())
+        if (
+            col.min() - reach < 0
+            or col.max() + reach >= w
+            or row.min() - reach < 0
+            or row.max() + reach >= h
+        ):
+            # At the image's border the ROI is cut: the kernel's pixels clipped to it.
+            cols = np.clip(col[:, None] + offsets[None, :, 0], 0, w - 1)
+            rows = np.clip(row[:, None] + offsets[None, :, 1], 0, h - 1)
+            return bins[rows, cols]
+        flat = offsets[:, 1] * w + offsets[:, 0]
+        return bins.ravel()[(row * w + col)[:, None] + flat[None, :]]
 
     def _rho(self, hsv: np.ndarray, uv: np.ndarray) -> np.ndarray:
         """Bhattacharyya coefficient Σ √(h·q) of each particle's histogram with the reference.
@@ -123,7 +128,7 @@ class ColourParticleFilter:
         One pass over the particles' ROI, no loop over particles: each particle's kernel pixels
         are gathered at once ((N, K) bins), and only the reference's non-empty bins are counted
         (the others add nothing to Σ √(h·q)); each counted bin sums the same weights in the same
-        order as :meth:`_histograms`.
+        order as the reference's histogram (:meth:`initialise`).
 
         Args:
             hsv: the frame's HSV image.
@@ -139,27 +144,11 @@ class ColourParticleFilter:
         k = len(nonzero)
         if k == 0 or n == 0:
             return np.zeros(n)
-        bins, (x0, y0) = self._roi(hsv, uv)
+        bins, origin = self._roi(hsv, uv)
         lut = np.full(N_BINS, k, np.intp)
         lut[nonzero] = np.arange(k)
-        compact = lut[bins]  # the ROI's bins, the reference's empty ones pooled as k
-        h, w = compact.shape
-        col = np.rint(uv[:, 0]).astype(np.intp) - x0
-        row = np.rint(uv[:, 1]).astype(np.intp) - y0
-        reach = int(np.abs(offsets).max())
-        if (
-            col.min() - reach < 0
-            or col.max() + reach >= w
-            or row.min() - reach < 0
-            or row.max() + reach >= h
-        ):
-            # At the image's border the ROI is cut: clip as _histograms does.
-            cols = np.clip(col[:, None] + offsets[None, :, 0], 0, w - 1)
-            rows = np.clip(row[:, None] + offsets[None, :, 1], 0, h - 1)
-            b = compact[rows, cols]
-        else:
-            flat = offsets[:, 1] * w + offsets[:, 0]
-            b = compact.ravel()[(row * w + col)[:, None] + flat[None, :]]
+        # The ROI's bins, the reference's empty ones pooled as k.
+        b = self._kernel_bins(lut[bins], origin, uv, offsets)
         idx = (np.arange(n)[:, None] * (k + 1) + b).ravel()
         hist = np.bincount(idx, weights=_tiled_weights(radius, n), minlength=n * (k + 1))
         hist = hist.reshape(n, k + 1)[:, :k]
@@ -184,8 +173,9 @@ class ColourParticleFilter:
         self.particles[:, :2] = uv + self.rng.normal(0.0, spread, (self.n, 2))
         self.particles[:, 2:] = 0.0
         centre = np.asarray(uv, dtype=np.float64).reshape(1, 2)
-        bins, origin = self._roi(hsv, centre)
-        self.reference = self._histograms(bins, origin, centre)[0]
+        offsets, weights = _kernel(round(self.radius_px, 1))
+        b = self._kernel_bins(*self._roi(hsv, centre), centre, offsets)[0]
+        self.reference = np.bincount(b, weights=weights, minlength=N_BINS)
 
     def step(self, hsv: np.ndarray, radius_px: float) -> FilterStep:
         """Steps 2–4 on a new frame: propagate, weigh, output, resample."""
