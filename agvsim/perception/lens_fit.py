@@ -31,23 +31,22 @@ def detect_dots(
     *,
     min_area_px: int = 6,
     max_area_px: int = 5000,
-    threshold: int | None = None,
 ) -> np.ndarray:
     """Dark, compact blobs and their darkness-weighted sub-pixel centroids.
+
+    A pixel is dark below Otsu's threshold over the pixels brighter than 20.
 
     Args:
         image: (H, W, 3) uint8 RGB or (H, W) grey fish-eye image.
         min_area_px: the smallest blob area accepted.
         max_area_px: the largest.
-        threshold: grey level below which a pixel is dark (None: Otsu over the bright pixels).
 
     Returns:
         (N, 2) float64 centroids (u, v).
     """
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    if threshold is None:
-        bright = grey[grey > 20]
-        threshold = int(cv2.threshold(bright.reshape(-1, 1), 0, 255, cv2.THRESH_OTSU)[0])
+    bright = grey[grey > 20]
+    threshold = int(cv2.threshold(bright.reshape(-1, 1), 0, 255, cv2.THRESH_OTSU)[0])
     dark = (grey < threshold).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
     white = float(np.median(grey[grey >= threshold])) if np.any(grey >= threshold) else 255.0

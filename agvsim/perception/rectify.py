@@ -82,14 +82,10 @@ class Rectifier:
         # Fixed-point maps remap about three times faster than float ones (1/32 px steps).
         return cv2.convertMaps(self.map_x, self.map_y, cv2.CV_16SC2)
 
-    def apply(self, image: np.ndarray, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
-        """Remaps a fish-eye image (any dtype/channels cv2 supports) into this view."""
-        if interpolation == cv2.INTER_LINEAR:
-            map1, map2 = self._fixed_maps
-            return cv2.remap(image, map1, map2, interpolation, borderMode=cv2.BORDER_CONSTANT)
-        return cv2.remap(
-            image, self.map_x, self.map_y, interpolation, borderMode=cv2.BORDER_CONSTANT
-        )
+    def apply(self, image: np.ndarray) -> np.ndarray:
+        """Remaps a fish-eye image (any dtype/channels cv2 supports) into this view, bilinearly."""
+        map1, map2 = self._fixed_maps
+        return cv2.remap(image, map1, map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
 
 def _maps_from_bearings(
@@ -136,19 +132,15 @@ def ceiling_view(
     metres_per_px: float = 0.01,
     width: int = 480,
     height: int = 480,
-    center_m: tuple[float, float] = (0.0, 0.0),
 ) -> Rectifier:
     """A metric view of the plane Z = ``plane_height_m`` (the ceiling) above the lens.
 
     Output pixel (col, row) shows the plane point ``origin + (col, row) * metres_per_px``, where the
-    origin is chosen so that ``center_m`` is at the image centre.
+    origin is chosen so that the point above the lens (X = Y = 0) is at the image centre.
     """
     if plane_height_m <= 0 or metres_per_px <= 0:
         raise ValueError("plane_height_m and metres_per_px must be positive")
-    origin = (
-        center_m[0] - (width - 1) / 2.0 * metres_per_px,
-        center_m[1] - (height - 1) / 2.0 * metres_per_px,
-    )
+    origin = (-(width - 1) / 2.0 * metres_per_px, -(height - 1) / 2.0 * metres_per_px)
     v, u = np.mgrid[0:height, 0:width].astype(np.float64)
     pts = np.stack(
         [
