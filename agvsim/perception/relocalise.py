@@ -69,7 +69,6 @@ class GroupSearch:
     """
 
     def __init__(self, landmarks: LandmarkMap, mount: CameraMount, pixel_std_px: float) -> None:
-        self.map = landmarks
         self.mount = mount
         self.pixel_std_px = pixel_std_px
         self._lens = lens_array(mount.lens)
