@@ -132,13 +132,10 @@ def merge_boxes(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, 
 
 
 def candidate_rows(candidates: list[Candidate]) -> list[tuple[int, float, float, Candidate]]:
-    """(colour, u, v, candidate) per candidate, plain floats for the association loops."""
+    """(colour, u, v, candidate) per candidate: its float64 pixel as plain floats, for the loops."""
     rows = []
     for c in candidates:
-        uv = c.uv
-        if type(uv) is not np.ndarray or uv.dtype != np.float64:
-            uv = np.asarray(uv, dtype=np.float64)
-        u, v = uv.tolist()
+        u, v = c.uv.tolist()
         rows.append((c.colour, u, v, c))
     return rows
 
