@@ -263,7 +263,8 @@ def build_model(scenario: Scenario) -> tuple[mujoco.MjModel, WorldInfo]:
     never reads) is copied instead (about 1 ms against 15): MuJoCo compiles deterministically, so
     the copy is the model compiling would give, bit for bit, and each caller owns its copy.
     """
-    key = scenario.model_dump_json(exclude=_NOT_THE_WORLD)
+    # The profile as it is now, too (what a benchmark or a test that tries settings changes).
+    key = scenario.model_dump_json(exclude=_NOT_THE_WORLD) + repr(profile_of(scenario.timing))
     compiled = _COMPILED.get(key)
     if compiled is None:
         compiled = _COMPILED[key] = _compile(scenario)
