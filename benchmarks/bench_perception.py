@@ -138,7 +138,7 @@ def _numerical_locate(loc: Localiser, world_xyz: np.ndarray, uv: np.ndarray) -> 
         if n == 2:
             x0, y0, theta = eq6(*world[0], *world[1], *c[0], *c[1])
         else:
-            x0, y0, theta, _, _ = kabsch(np.ascontiguousarray(world), np.ascontiguousarray(c))
+            x0, y0, theta, *_ = kabsch(np.ascontiguousarray(world), np.ascontiguousarray(c))
             theta = wrap_angle(theta)
         return loc.mount.body_from_camera_xy(np.array([x0, y0]), theta)
 

@@ -79,7 +79,7 @@ def test_rigid_fit_and_eq6_agree_on_two_beacons():
         rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
         world = cam @ rot.T + t
         a = eq6(*world[0], *world[1], *cam[0], *cam[1])
-        tx, ty, fit_theta, _, _ = kabsch(world, cam)
+        tx, ty, fit_theta, *_ = kabsch(world, cam)
         b = (tx, ty, wrap_angle(fit_theta))
         assert a == pytest.approx(b, abs=1e-9)
         assert a == pytest.approx((t[0], t[1], theta), abs=1e-9)
@@ -461,8 +461,7 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
             assert np.array_equal(a.estimate.cov, b.estimate.cov)
             fixed += a.fix is not None and not a.relocalised
     for a, b in zip(alone, shared, strict=True):
-        assert a.relocalisations == b.relocalisations
-        assert a._unconfirmed == b._unconfirmed and a._current_group == b._current_group
+        assert np.array_equal(a._ps, b._ps)  # trusted, unconfirmed, group, relocalisations ...
     assert fixed > 150  # most frames of both stacks were fixed in the kernel
     assert shared[0].relocalisations == 1  # the first fix
     assert shared[1].relocalisations > 1  # the second lost its estimate and found it again

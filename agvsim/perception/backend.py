@@ -31,6 +31,7 @@ from numba import njit
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount
 from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
+from agvsim.perception.onboard_core import wrap
 
 if TYPE_CHECKING:
     from agvsim.perception.landmark_tables import LandmarkTables
@@ -78,11 +79,6 @@ _DBL_MIN = 2.2250738585072014e-308
 
 
 # --- plain floats as Python has them -------------------------------------------------------------
-
-
-@njit(cache=True)
-def _wrap(angle: float) -> float:
-    return math.pi - (math.pi - angle) % (2.0 * math.pi)
 
 
 @njit(cache=True)
@@ -553,15 +549,15 @@ def eq6(
     c, s = math.cos(theta), math.sin(theta)
     x0 = x1 - u1 * c + v1 * s  # eq. 6
     y0 = y1 - u1 * s - v1 * c  # eq. 6
-    return x0, y0, _wrap(theta)
+    return x0, y0, wrap(theta)
 
 
 @njit(cache=True)
-def kabsch(world: np.ndarray, plane: np.ndarray) -> tuple[float, float, float, float, float]:
+def kabsch(world: np.ndarray, plane: np.ndarray) -> tuple[float, ...]:
     """The least-squares rigid fit world ≈ R(θ) plane + t (no scale).
 
     Returns:
-        (tx, ty, θ unwrapped, Σ dc × dw, Σ dc · dw).
+        (tx, ty, θ unwrapped, Σ dc × dw, Σ dc · dw, and the means: world's x, y, plane's x, y).
     """
     n = len(plane)
     mwx = mwy = mcx = mcy = 0.0
@@ -580,7 +576,7 @@ def kabsch(world: np.ndarray, plane: np.ndarray) -> tuple[float, float, float, f
         cs += dcx * dwx + dcy * dwy
     theta = math.atan2(sn, cs)
     c, s = math.cos(theta), math.sin(theta)
-    return mwx - (c * mcx - s * mcy), mwy - (s * mcx + c * mcy), theta, sn, cs
+    return mwx - (c * mcx - s * mcy), mwy - (s * mcx + c * mcy), theta, sn, cs, mwx, mwy, mcx, mcy
 
 
 @njit(cache=True)
@@ -623,18 +619,11 @@ def locate(
         grads[1, 0], grads[1, 1], grads[1, 2] = -ax * hx, -ax * hy, -ay * hx
         grads[1, 3], grads[1, 4], grads[1, 5] = -ay * hy, hx, hy
     else:  # the rigid fit, and its derivative
-        x0, y0, theta, sn, cs = kabsch(world, plane)
+        x0, y0, theta, sn, cs, mwx, mwy, mcx, mcy = kabsch(world, plane)
         q = sn * sn + cs * cs
         if q == 0.0:  # θ undefined: all points coincide
             return False, pose, cov
         c, s = math.cos(theta), math.sin(theta)
-        mwx = mwy = mcx = mcy = 0.0
-        for k in range(n):
-            mwx += world[k, 0]
-            mwy += world[k, 1]
-            mcx += plane[k, 0]
-            mcy += plane[k, 1]
-        mwx, mwy, mcx, mcy = mwx / n, mwy / n, mcx / n, mcy / n
         # dθ = (C dS − S dC)/(S² + C²), ∂S/∂c_k = (dwy_k, −dwx_k), ∂C/∂c_k = (dwx_k, dwy_k);
         # t = m_w − R(θ) m_c: ∂t/∂c_k = −R/n − (J R m_c) ∂θ/∂c_k, J the +90° turn.
         ax, ay = -(s * mcx + c * mcy), c * mcx - s * mcy  # J R m_c
@@ -645,12 +634,12 @@ def locate(
             grads[k, 0], grads[k, 1] = -c / n - ax * hx, s / n - ax * hy
             grads[k, 2], grads[k, 3] = -s / n - ay * hx, -c / n - ay * hy
             grads[k, 4], grads[k, 5] = hx, hy
-        theta = _wrap(theta)
+        theta = wrap(theta)
     # Body pose (CameraMount.body_from_camera_xy): p = p0 − R(yaw) o, yaw = θ − 90°.
     yaw = theta - CAMERA_YAW_OFFSET_RAD
     c, s = math.cos(yaw), math.sin(yaw)
     ox, oy = cfg[_OX], cfg[_OY]
-    pose[0], pose[1], pose[2] = x0 - (c * ox - s * oy), y0 - (s * ox + c * oy), _wrap(yaw)
+    pose[0], pose[1], pose[2] = x0 - (c * ox - s * oy), y0 - (s * ox + c * oy), wrap(yaw)
     e0, e1 = s * ox + c * oy, -(c * ox - s * oy)  # ∂p/∂yaw
     # Σ_k J_k J_kᵀ, J_k = ∂pose/∂plane_k (3×2) · ∂plane_k/∂pixel_k (2×2).
     c00 = c01 = c02 = c11 = c12 = c22 = 0.0
@@ -685,7 +674,7 @@ def _plausible(
     """A fix within 5 cm / 2° of the prediction, or within its 99.9 % ellipsoid."""
     r = np.empty(3)
     r[0], r[1] = fix_pose[0] - pred_pose[0], fix_pose[1] - pred_pose[1]
-    r[2] = _wrap(fix_pose[2] - pred_pose[2])
+    r[2] = wrap(fix_pose[2] - pred_pose[2])
     if hypot(r[0], r[1]) < _CLOSE_M and abs(r[2]) < _CLOSE_RAD:
         return True
     # d² = rᵀ S⁻¹ r, S = P + R: Gaussian elimination with partial pivoting.
@@ -827,6 +816,9 @@ class BackEnd:
         colours: (B,) each beacon's colour class.
 
     Attributes:
+        select_args: :func:`select`'s arguments after (pose, cov, current).
+        fix_args: :func:`fix`'s arguments after (ids, plane, jac, pred_pose, pred_cov).
+        tables: the rows' kernel's (:func:`agvsim.perception.frame_rows.track_rows`).
         key: the tables' content (equal keys: the same arrays, so one call of the rows'
             kernel serves stacks of either: :mod:`agvsim.perception.frame_rows`).
         level: whether the mount is level (the rows' kernel takes only level mounts).
@@ -846,60 +838,30 @@ class BackEnd:
         self.track_groups = track_groups
         self.xyz = np.ascontiguousarray(tables.xyz, dtype=np.float64)
         self.heights = self.xyz[:, 2] - mount.height_m
-        self.reach2 = np.array(tables.zone_reach2, dtype=np.float64).reshape(-1)
         self.gptr, self.gmem = _csr(tables.members)
-        self.bptr, self.bgrp = _csr(tables.groups_of)
-        self.centres = np.array(tables.centres, dtype=np.float64).reshape(-1, 2)
-        self.d_map = np.ascontiguousarray(tables.d_map, dtype=np.float64)
-        self.plain_tol = np.ascontiguousarray(tables.plain_tol, dtype=np.float64)
         self.colours = np.ascontiguousarray(colours, dtype=np.int64)
         self.max_group = int(np.diff(self.gptr).max(initial=0))
         self.level = mount.tilt is None
-        arrays: tuple[np.ndarray, ...] = (self.lens, self.cfg, self.xyz, self.heights)
-        arrays += (self.reach2, self.gptr, self.gmem, self.bptr, self.bgrp, self.centres)
-        arrays += (self.d_map, self.plain_tol)
-        digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
-        for a in (*arrays, self.colours):
-            digest.update(np.array(a.shape, np.int64).tobytes())
-            digest.update(a.tobytes())
-        self.key = digest.hexdigest()
-
-    def select(self, pose: np.ndarray, cov: np.ndarray, current: int):
-        """:func:`select` for this stack."""
-        return select(
-            pose,
-            cov,
-            current,
-            self.track_groups,
+        d_map = np.ascontiguousarray(tables.d_map, dtype=np.float64)
+        plain_tol = np.ascontiguousarray(tables.plain_tol, dtype=np.float64)
+        self.select_args = (
+            track_groups,
             self.lens,
             self.cfg,
             self.xyz,
-            self.reach2,
+            np.array(tables.zone_reach2, dtype=np.float64).reshape(-1),
             self.gptr,
             self.gmem,
-            self.bptr,
-            self.bgrp,
-            self.centres,
+            *_csr(tables.groups_of),
+            np.array(tables.centres, dtype=np.float64).reshape(-1, 2),
         )
-
-    def plane_points(
-        self, mount: CameraMount, ids: np.ndarray, uv: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The measured beacons' plane points and Jacobians (:func:`level_plane_points`)."""
-        return level_plane_points(mount, self.lens, uv, self.heights[ids])
-
-    def fix(
-        self,
-        ids: np.ndarray,
-        plane: np.ndarray,
-        jac: np.ndarray,
-        pred_pose: np.ndarray,
-        pred_cov: np.ndarray,
-    ) -> tuple[int, np.ndarray, np.ndarray]:
-        """:func:`fix` for this stack."""
-        return fix(
-            ids, plane, jac, pred_pose, pred_cov, self.cfg, self.xyz, self.d_map, self.plain_tol
-        )
+        self.fix_args = (self.cfg, self.xyz, d_map, plain_tol)
+        self.tables = (*self.select_args[1:], d_map, plain_tol, self.colours, self.heights)
+        digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
+        for a in self.tables:
+            digest.update(np.array(a.shape, np.int64).tobytes())
+            digest.update(a.tobytes())
+        self.key = digest.hexdigest()
 
 
 def _csr(rows: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:

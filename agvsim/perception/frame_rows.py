@@ -43,7 +43,7 @@ from agvsim.perception.onboard_core import (
 )
 from agvsim.perception.recogniser import Candidate
 
-__all__ = ["FIXED", "NO_FIX", "SINGULAR", "DetectionRows", "TrackRows", "track_rows"]
+__all__ = ["FIXED", "NO_FIX", "SINGULAR", "DetectionRows", "TrackRows", "prediction", "track_rows"]
 
 # What happened to a row (TrackRows.info[:, 0]).
 FIXED, NO_FIX, SINGULAR = 0, 1, 2
@@ -52,8 +52,8 @@ _STATUS, _N_FIX, _N_WANTED, _N_GROUPS = 0, 1, 2, 3
 
 
 @njit(cache=True)
-def _predicted(ekf, pf, ps, i, t, pose, cov) -> None:
-    """Step 1 for row ``i`` at ``t`` into ``pose``, ``cov`` (Perception._predicted)."""
+def prediction(ekf, pf, ps, i, t, pose, cov) -> None:
+    """Step 1 for row ``i`` at ``t`` into ``pose``, ``cov``: the EKF's, or the last fix's."""
     if ps[i, FUSION] != 0:
         e = ekf[i]
         pose[0], pose[1], pose[2] = e[0], e[1], wrap(e[2])
@@ -100,7 +100,7 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
         send_link: whether results go onto the link (a stack without a computer sends none).
         track_groups: how many groups at most.
         tables: the back end's (lens, cfg, xyz, reach2, gptr, gmem, bptr, bgrp, centres, d_map,
-            plain_tol, colours, heights) (:class:`BackEnd`).
+            plain_tol, colours, heights) (:attr:`BackEnd.tables`).
         out: :class:`TrackRows`'s (info, fixes, wanted, matched, groups), written.
     """
     ekf, f, s, link, pf, ps = core
@@ -111,7 +111,7 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
     pose, cov = np.empty(3), np.empty((3, 3))
     for m in range(len(rows)):
         i, tm = rows[m], t[m]
-        _predicted(ekf, pf, ps, i, tm, pose, cov)
+        prediction(ekf, pf, ps, i, tm, pose, cov)
         # Step 2: the groups, the wanted beacons, their pixels and gates; the association.
         current, chosen, ids, pix, gates = select(
             pose, cov, ps[i, CURRENT], track_groups, lens, cfg, xyz, reach2, gptr, gmem, bptr,
@@ -267,9 +267,6 @@ class TrackRows:
         """:func:`track_rows` on ``core``'s ``rows`` with ``backend``'s tables."""
         if send_link:
             core.room_on_links(rows)
-        b = backend
-        tables: tuple[np.ndarray, ...] = (b.lens, b.cfg, b.xyz, b.reach2, b.gptr, b.gmem)
-        tables += (b.bptr, b.bgrp, b.centres, b.d_map, b.plain_tol, b.colours, b.heights)
         track_rows(
             (core.ekf, core.f, core.s, core.link, core.pf, core.ps),
             rows,
@@ -277,8 +274,8 @@ class TrackRows:
             delay,
             *csr,
             send_link,
-            b.track_groups,
-            tables,
+            backend.track_groups,
+            backend.tables,
             (self.info, self.fixes, self.wanted, self.matched, self.groups),
         )
 

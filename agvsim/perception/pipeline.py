@@ -43,8 +43,9 @@ from typing import cast
 import numpy as np
 
 from agvsim.control.path import wrap_angle
-from agvsim.perception.backend import BackEnd, associate
-from agvsim.perception.frame_rows import FIXED, NO_FIX, DetectionRows, TrackRows
+from agvsim.perception.backend import BackEnd, associate, level_plane_points, select
+from agvsim.perception.backend import fix as fix_kernel
+from agvsim.perception.frame_rows import FIXED, NO_FIX, DetectionRows, TrackRows, prediction
 from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.landmark_tables import landmark_tables
 from agvsim.perception.localiser import Localiser
@@ -113,16 +114,13 @@ class Perception:
         core.ps[row, FUSION] = settings.fusion
         self._filters: dict[int, ColourParticleFilter] = {}
         # Worked out once (agvsim.perception.landmark_tables), as the compiled back end's arrays.
-        self.tables = t = landmark_tables(landmarks, mount, settings.valid_zone_rad)
-        self._xyz = t.xyz
-        self._colours = np.array([b.colour for b in landmarks.beacons], dtype=np.int64)
         self.backend = BackEnd(
-            t,
+            landmark_tables(landmarks, mount, settings.valid_zone_rad),
             mount,
             settings.valid_zone_rad,
             settings.pixel_std_px,
             settings.track_groups,
-            self._colours,
+            np.array([b.colour for b in landmarks.beacons], dtype=np.int64),
         )
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search. (The
@@ -137,52 +135,15 @@ class Perception:
 
     # --- the state between frames: a row of the on-board core ----------------------------------
 
-    def _get(self, column: int) -> int:
-        return int(self._filter.core.ps[self._filter.row, column])
-
-    def _put(self, column: int, value: int) -> None:
-        self._filter.core.ps[self._filter.row, column] = value
+    @property
+    def _ps(self) -> np.ndarray:
+        """This stack's row of the core's perception state (a view: TRUSTED, CURRENT, ...)."""
+        return self._filter.core.ps[self._filter.row]
 
     @property
     def relocalisations(self) -> int:
         """Fixes from the group search so far (the first fix of a run counts)."""
-        return self._get(RELOCALISATIONS)
-
-    @property
-    def _trusted(self) -> bool:
-        return bool(self._get(TRUSTED))
-
-    @_trusted.setter
-    def _trusted(self, value: bool) -> None:
-        self._put(TRUSTED, int(value))
-
-    @property
-    def _unconfirmed(self) -> int:
-        """Frames in a row with a full group in view and no accepted fix."""
-        return self._get(UNCONFIRMED)
-
-    @_unconfirmed.setter
-    def _unconfirmed(self, value: int) -> None:
-        self._put(UNCONFIRMED, value)
-
-    @property
-    def _current_group(self) -> int | None:
-        g = self._get(CURRENT)
-        return None if g < 0 else g
-
-    @_current_group.setter
-    def _current_group(self, value: int | None) -> None:
-        self._put(CURRENT, -1 if value is None else value)
-
-    @property
-    def _last(self) -> PoseEstimate:
-        """The last fix (the start station before one)."""
-        pose, cov, n, _ = self._filter.core.last(self._filter.row)
-        return PoseEstimate(pose, cov, n)
-
-    @property
-    def _last_t(self) -> float:
-        return self._filter.core.last(self._filter.row)[3]
+        return int(self._ps[RELOCALISATIONS])
 
     def _set_last(self, fix: PoseEstimate, t_s: float) -> None:
         self._filter.core.set_last(self._filter.row, fix.pose, fix.cov, fix.n_beacons, t_s)
@@ -201,35 +162,35 @@ class Perception:
     @property
     def estimate(self) -> PoseEstimate:
         """The current pose estimate (fused, or the last fix without fusion)."""
-        return self._filter.estimate if self.settings.fusion else self._last
+        if self.settings.fusion:
+            return self._filter.estimate
+        pose, cov, n, _ = self._filter.core.last(self._filter.row)
+        return PoseEstimate(pose, cov, n)
 
     @property
     def trusted(self) -> bool:
         """Whether the estimate is confirmed by vision (not before the first fix, not lost)."""
-        return self._trusted
+        return bool(self._ps[TRUSTED])
 
     def displace(self, delta: np.ndarray) -> None:
         """Moves the on-board estimate by ``delta`` (x, y, yaw): the ``estimate_jump`` fault."""
         delta = np.asarray(delta, dtype=np.float64)
         self._filter.displace(delta)
-        last, t_last = self._last, self._last_t
-        pose = last.pose + delta
+        core, row = self._filter.core, self._filter.row
+        pose, cov, n, t_last = core.last(row)
+        pose += delta
         pose[2] = wrap_angle(float(pose[2]))
-        self._set_last(PoseEstimate(pose, last.cov, last.n_beacons), t_last)
+        core.set_last(row, pose, cov, n, t_last)
 
     def particles(self) -> dict[int, np.ndarray]:
         """Each active filter's particle positions: beacon id → (N, 2) pixels (copies)."""
         return {bid: pf.particles[:, :2].copy() for bid, pf in self._filters.items()}
 
     def _predicted(self, t_s: float) -> PoseEstimate:
-        predicted = self.estimate
-        if not self.settings.fusion:
-            # Without odometry the last fix is all we have: it gets less certain with time, at
-            # up to 1 m/s and 1 rad/s.
-            dt = t_s - self._last_t
-            grow = np.diag([dt**2, dt**2, dt**2])
-            predicted = PoseEstimate(predicted.pose, predicted.cov + grow, predicted.n_beacons)
-        return predicted
+        """Step 1 (:func:`agvsim.perception.frame_rows.prediction`, the rows' kernel's)."""
+        pose, cov, core = np.empty(3), np.empty((3, 3)), self._filter.core
+        prediction(core.ekf, core.pf, core.ps, self._filter.row, t_s, pose, cov)
+        return PoseEstimate(pose, cov, 0)
 
     def _new_filter(self, bid: int) -> ColourParticleFilter:
         pf = ColourParticleFilter(
@@ -265,7 +226,7 @@ class Perception:
         if hsv is None and not isinstance(candidates, ImageSearch):
             # Analytic detections: association only (backend.associate).
             colours, uv = _detections(candidates)
-            wanted_colours = self._colours[[b.id for b in wanted]]
+            wanted_colours = self.backend.colours[[b.id for b in wanted]]
             matched = associate(colours, uv, wanted_colours, pix, gates).tolist()
             for beacon, k in zip(wanted, matched, strict=True):
                 if k >= 0:
@@ -310,15 +271,14 @@ class Perception:
         """Step 5: a fix from vision alone, near the prediction; it re-seeds the filters."""
         if not candidates:
             return None
-        colours = np.array([c.colour for c in candidates], dtype=int)
-        uv = np.array([c.uv for c in candidates], dtype=np.float64)
+        colours, uv = _detections(candidates)
         searched = self._search_fix(colours, uv, predicted)
         if searched is None:
             return None
         found, fix = searched
         ids = list(found.beacon_ids)
         self._filters.clear()
-        self._current_group = None
+        self._ps[CURRENT] = -1
         measured = []
         for bid, k in zip(ids, found.detections, strict=True):
             if hsv is not None:
@@ -336,7 +296,8 @@ class Perception:
         found = self._search.search(colours, uv, predicted.pose, std)
         if found is None:
             return None
-        fix = self.localiser.locate(self._xyz[list(found.beacon_ids)], uv[list(found.detections)])
+        world = self.backend.xyz[list(found.beacon_ids)]
+        fix = self.localiser.locate(world, uv[list(found.detections)])
         return None if fix is None else (found, fix)
 
     def _search_rois(
@@ -368,7 +329,7 @@ class Perception:
         reinits = 0
         groups: tuple[int, ...] = ()
         search = candidates if isinstance(candidates, ImageSearch) else None
-        if self._trusted:
+        if self._ps[TRUSTED]:
             fix, measured, reinits, groups, candidates = self._track_frame(
                 hsv, candidates, search, predicted
             )
@@ -389,8 +350,8 @@ class Perception:
         groups: tuple[int, ...],
     ) -> PerceptionOutput:
         """Step 5 where the estimate is not trusted (now), the fusion, and the frame's output."""
-        relocalised = False
-        if not self._trusted:
+        relocalised, ps = False, self._ps
+        if not ps[TRUSTED]:
             if search is not None:
                 candidates = search.whole()
                 self._healthy = False
@@ -398,14 +359,12 @@ class Perception:
             if found is not None:
                 fix, measured, groups = found
                 relocalised = True
-                self._trusted = True
-                self._unconfirmed = 0
-                self._put(RELOCALISATIONS, self.relocalisations + 1)
+                ps[TRUSTED], ps[UNCONFIRMED] = 1, 0
+                ps[RELOCALISATIONS] += 1
                 self._filter.reset(fix)
-                self._set_last(fix, t_s)
-        if fix is not None and not relocalised:
+        if fix is not None:
             self._set_last(fix, t_s)
-            if self.settings.fusion:
+            if self.settings.fusion and not relocalised:
                 self._filter.update(fix)
         if search is not None:
             candidates = search.candidates
@@ -421,7 +380,7 @@ class Perception:
             groups=groups,
             candidates=cast(list[Candidate], candidates),
             relocalised=relocalised,
-            trusted=self._trusted,
+            trusted=self.trusted,
         )
 
     def _track_frame(
@@ -438,10 +397,10 @@ class Perception:
             whole-zone candidates where no fix was made, else as given).
         """
         # The groups, the wanted beacons' pixels and gates (backend.select).
-        pose, cov = _plain(predicted.pose), _plain(predicted.cov)
-        current = -1 if self._current_group is None else self._current_group
-        current, chosen, ids, pix, gates = self.backend.select(pose, cov, current)
-        self._current_group = None if current < 0 else int(current)
+        ps = self._ps
+        current = int(ps[CURRENT])
+        args = (predicted.pose, predicted.cov, current, *self.backend.select_args)
+        ps[CURRENT], chosen, ids, pix, gates = select(*args)
         groups = tuple(chosen.tolist())
         beacons = self.map.beacons
         wanted = [beacons[i] for i in ids.tolist()]
@@ -457,7 +416,7 @@ class Perception:
             if fix is None:
                 candidates = search.whole()
         if fix is not None:
-            self._unconfirmed = 0
+            ps[UNCONFIRMED] = 0
         else:
             # (a list here: an image's search gave its whole-zone candidates just above)
             self._count_unconfirmed(cast(list[Candidate], candidates))
@@ -467,9 +426,10 @@ class Perception:
         """A trusted frame without a fix: a full group in view counts towards step 5."""
         if self._search.group_observations(*_detections(candidates)):
             # A full group in view and still no fix: the prediction may be what is wrong.
-            self._unconfirmed += 1
-            if self._unconfirmed >= self.settings.relocalise_after_frames:
-                self._trusted = False
+            ps = self._ps
+            ps[UNCONFIRMED] += 1
+            if ps[UNCONFIRMED] >= self.settings.relocalise_after_frames:
+                ps[TRUSTED] = 0
 
     def _fix_from(
         self, measured: list[TrackedBeacon], predicted: PoseEstimate
@@ -482,9 +442,9 @@ class Perception:
             return None
         ids = np.array([m.id for m in measured], dtype=np.int64)
         uv = np.array([m.uv for m in measured], dtype=np.float64).reshape(-1, 2)
-        backend = self.backend
-        plane, jac = backend.plane_points(self.mount, ids, uv)
-        n, pose, cov = backend.fix(ids, plane, jac, _plain(predicted.pose), _plain(predicted.cov))
+        b = self.backend
+        plane, jac = level_plane_points(self.mount, b.lens, uv, b.heights[ids])
+        n, pose, cov = fix_kernel(ids, plane, jac, predicted.pose, predicted.cov, *b.fix_args)
         return PoseEstimate(pose, cov, n) if n else None
 
     def process_image(
@@ -636,13 +596,6 @@ def process_rows(
             else:
                 errors[m] = np.linalg.LinAlgError("singular innovation covariance")
     return results, errors
-
-
-def _plain(a: np.ndarray) -> np.ndarray:
-    """``a`` as a C-ordered float64 array (the kernels' one layout), without a copy if it is."""
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _detections(candidates: list[Candidate]) -> tuple[np.ndarray, np.ndarray]:
