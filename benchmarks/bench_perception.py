@@ -35,8 +35,9 @@ from agvsim.control.path import wrap_angle
 from agvsim.loop import Loop
 from agvsim.perception.backend import eq6, kabsch
 from agvsim.perception.localiser import Localiser
-from agvsim.perception.pipeline import Perception
-from agvsim.perception.pose_filter import PoseEstimate, PoseFilter, propagate_pose
+from agvsim.perception.onboard_core import propagate
+from agvsim.perception.pipeline import Perception, process_rows
+from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.rectify import pixels_to_plane
 from agvsim.perception.tracker import ColourParticleFilter
 from agvsim.scenario import Scenario, load_scenario
@@ -91,7 +92,7 @@ def rendered(args: argparse.Namespace) -> None:
         times["recogniser"].append(time.perf_counter() - t0)
         if len(uvs) >= 2:
             t0 = time.perf_counter()
-            loc.locate(per._xyz[ids], np.array(uvs))
+            loc.locate(per.backend.xyz[ids], np.array(uvs))
             times["localiser"].append(time.perf_counter() - t0)
         for uv in uvs:
             pf = ColourParticleFilter(args.particles, rng)
@@ -171,7 +172,7 @@ class _FilterpyPoseFilter:
         ekf, m = self.ekf, self.like
         v, w = 0.5 * (vl + vr), (vr - vl) / m.gauge
         mid = float(ekf.x[2, 0]) + 0.5 * w * dt
-        ekf.x = propagate_pose(ekf.x.ravel(), vl, vr, dt, m.gauge).reshape(3, 1)
+        ekf.x = np.array(propagate(*ekf.x.ravel().tolist(), vl, vr, dt, m.gauge)).reshape(3, 1)
         f = np.array([[1, 0, -v * math.sin(mid) * dt], [0, 1, v * math.cos(mid) * dt], [0, 0, 1]])
         sv = (m.speed_noise * abs(v) + m.slip_noise * abs(vr - vl)) * dt + 1e-4
         sw = m.yaw_rate_noise * dt + 0.5 * abs(w) * dt
@@ -259,10 +260,10 @@ def analytic(args: argparse.Namespace) -> None:
                 if record:
                     updates.append(("p", x))
                 continue
-            out = per.process_detections(*x)
+            (out,), _ = process_rows([per], [x[0]], [x[1]], None, True)
             if record and out.fix is not None and not out.relocalised:
                 ids = [b.id for b in out.beacons]
-                fixes.append((per._xyz[ids], np.array([b.uv for b in out.beacons])))
+                fixes.append((per.backend.xyz[ids], np.array([b.uv for b in out.beacons])))
                 updates.append(("u", (out.fix,)))
         return (time.perf_counter() - t0) / frames
 
@@ -309,7 +310,7 @@ def analytic(args: argparse.Namespace) -> None:
         f"{scenario.name}, analytic sensor: {frames} frames, {len(fixes)} fixes, "
         f"{args.rounds} rounds"
     )
-    print(f"perception  {us('frame')}  per frame (predict + process_detections)")
+    print(f"perception  {us('frame')}  per frame (predict + process_rows of one)")
     print(f"localiser   {us('loc')}  per fix; numerical differences {us('loc_num')}")
     print(f"            analytic / numerical (min / median): {ratio('loc', 'loc_num')}")
     print(f"EKF         {us('ekf')}  per frame; filterpy {us('ekf_fp')}")

@@ -14,7 +14,8 @@ from agvsim.perception.backend import eq6, kabsch, lens_array, plane_points
 from agvsim.perception.geometry import Beacon, CameraMount, LandmarkMap
 from agvsim.perception.lens import LENS_MODELS, make_lens
 from agvsim.perception.localiser import Localiser
-from agvsim.perception.pose_filter import PoseEstimate, PoseFilter, propagate_pose
+from agvsim.perception.onboard_core import propagate
+from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Recogniser
 from agvsim.perception.rectify import pixels_to_plane
 from agvsim.perception.tracker import ColourParticleFilter, hsv_bins
@@ -200,7 +201,7 @@ def test_pose_filter_matches_filterpy():
         # The process model and noise as the filter documents them, in plain matrices.
         v, w = 0.5 * (vl + vr), (vr - vl) / ours.gauge
         mid = float(ekf.x[2, 0]) + 0.5 * w * dt
-        ekf.x = propagate_pose(ekf.x.ravel(), vl, vr, dt, ours.gauge).reshape(3, 1)
+        ekf.x = np.array(propagate(*ekf.x.ravel().tolist(), vl, vr, dt, ours.gauge)).reshape(3, 1)
         f = np.array([[1, 0, -v * math.sin(mid) * dt], [0, 1, v * math.cos(mid) * dt], [0, 0, 1]])
         sv = (ours.speed_noise * abs(v) + ours.slip_noise * abs(vr - vl)) * dt + 1e-4
         sw = ours.yaw_rate_noise * dt + 0.5 * abs(w) * dt

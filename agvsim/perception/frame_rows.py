@@ -194,7 +194,8 @@ class DetectionRows:
         """The rows of ``parts``, one after the other."""
         if len(parts) == 1:
             return parts[0]
-        sizes = [p.offsets[1:] + base for p, base in zip(parts, _bases(parts), strict=True)]
+        bases = np.cumsum([0] + [int(p.offsets[-1]) for p in parts[:-1]]).tolist()
+        sizes = [p.offsets[1:] + base for p, base in zip(parts, bases, strict=True)]
         offsets = np.concatenate([np.zeros(1, np.int64), *sizes])
         return cls(
             offsets,
@@ -224,15 +225,6 @@ class DetectionRows:
         spans = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi, strict=True)]
         pick = np.concatenate(spans) if spans else np.zeros(0, np.int64)
         return offsets, np.ascontiguousarray(self.colour[pick]), self.uv[pick].reshape(-1, 2)
-
-
-def _bases(parts: Sequence[DetectionRows]) -> list[int]:
-    """Where each part's detections start in the parts concatenated."""
-    bases, k = [], 0
-    for p in parts:
-        bases.append(k)
-        k += int(p.offsets[-1])
-    return bases
 
 
 class TrackRows:

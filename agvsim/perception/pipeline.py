@@ -17,8 +17,8 @@ Per frame (paper Fig. 9 and §5.1):
    The search takes the group nearest the prediction that explains the detections, and its fix
    re-seeds the EKF and the particle filters.
 
-The same steps 1, 2, 4 and 5 run on the analytic sensor's detections (``process_detections``,
-:func:`process_rows`), which stand in for the recogniser and need no tracker.
+The same steps 1, 2, 4 and 5 run on the analytic sensor's detections (:func:`process_rows`),
+which stand in for the recogniser and need no tracker.
 
 Steps 2 and 4, and the analytic detections' association, are compiled kernels
 (:mod:`agvsim.perception.backend`), the same for a single run and every env of a batch. The
@@ -63,7 +63,7 @@ from agvsim.perception.records import (
     PerceptionSettings,
     TrackedBeacon,
 )
-from agvsim.perception.relocalise import Association, GroupSearch
+from agvsim.perception.relocalise import GroupSearch
 from agvsim.perception.search import (
     ImageSearch,
     nearest_candidate,
@@ -272,11 +272,14 @@ class Perception:
         if not candidates:
             return None
         colours, uv = _detections(candidates)
-        searched = self._search_fix(colours, uv, predicted)
-        if searched is None:
+        std = math.sqrt(max(predicted.cov[0, 0] + predicted.cov[1, 1], 0.0))
+        found = self._search.search(colours, uv, predicted.pose, std)
+        if found is None:
             return None
-        found, fix = searched
         ids = list(found.beacon_ids)
+        fix = self.localiser.locate(self.backend.xyz[ids], uv[list(found.detections)])
+        if fix is None:
+            return None
         self._filters.clear()
         self._ps[CURRENT] = -1
         measured = []
@@ -287,18 +290,6 @@ class Perception:
             measured.append(TrackedBeacon(bid, uv[k].copy(), None, hsv is not None))
         groups = tuple(sorted({self.map.beacons[b].group for b in ids}))
         return fix, measured, groups
-
-    def _search_fix(
-        self, colours: np.ndarray, uv: np.ndarray, predicted: PoseEstimate
-    ) -> tuple[Association, PoseEstimate] | None:
-        """The group search near the prediction and its fix (step 5), or None."""
-        std = math.sqrt(max(predicted.cov[0, 0] + predicted.cov[1, 1], 0.0))
-        found = self._search.search(colours, uv, predicted.pose, std)
-        if found is None:
-            return None
-        world = self.backend.xyz[list(found.beacon_ids)]
-        fix = self.localiser.locate(world, uv[list(found.detections)])
-        return None if fix is None else (found, fix)
 
     def _search_rois(
         self, search: ImageSearch, wanted: list, pix: np.ndarray, gates: np.ndarray
@@ -467,28 +458,18 @@ class Perception:
             hsv = self.recogniser.hsv(image)
         return self._process(t_s, hsv, ImageSearch(self.recogniser, hsv))
 
-    def process_detections(self, candidates: list[Candidate], t_s: float) -> PerceptionOutput:
-        """One frame of the analytic sensor's detections (:func:`process_rows`, one row)."""
-        outs, errors = process_rows([self], [candidates], [t_s], None, outputs=True)
-        if errors:
-            raise errors[0]
-        assert outs[0] is not None
-        return outs[0]
-
-    def _tracked(
-        self, candidates: list[Candidate], rows: TrackRows, m: int
-    ) -> tuple[list[TrackedBeacon], tuple[int, ...]]:
-        """The beacons measured and the groups tracked in row m of the rows' kernel."""
+    def _row_output(
+        self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
+    ) -> PerceptionOutput:
+        """Row m of the rows' kernel: its fix's output, else the full-group count and step 5."""
         measured = [
             TrackedBeacon(bid, candidates[k].uv, None, False) for bid, k in rows.measured(m)
         ]
-        return measured, rows.chosen(m)
-
-    def _fixed_output(
-        self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
-    ) -> PerceptionOutput:
-        """The output of a frame the rows' kernel fixed (and fused)."""
-        measured, groups = self._tracked(candidates, rows, m)
+        if rows.status(m) != FIXED:
+            self._count_unconfirmed(candidates)
+            predicted = self._predicted(t_s)  # unchanged by a frame without a fix
+            args = (None, measured, 0, rows.chosen(m))
+            return self._conclude(t_s, None, candidates, None, predicted, *args)
         pose, cov, n = rows.fix(m)
         return PerceptionOutput(
             t_s=t_s,
@@ -496,20 +477,11 @@ class Perception:
             fix=PoseEstimate(pose, cov, n),
             estimate=self.estimate,
             reinits=0,
-            groups=groups,
+            groups=rows.chosen(m),
             candidates=candidates,
             relocalised=False,
             trusted=True,
         )
-
-    def _unfixed(
-        self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
-    ) -> PerceptionOutput:
-        """A trusted frame the rows' kernel could not fix: the full-group count, then step 5."""
-        measured, groups = self._tracked(candidates, rows, m)
-        self._count_unconfirmed(candidates)
-        predicted = self._predicted(t_s)  # unchanged by a frame without a fix
-        return self._conclude(t_s, None, candidates, None, predicted, None, measured, 0, groups)
 
     def send(self, out: PerceptionOutput, extra_delay_s: float) -> None:
         """A frame's result onto the serial link of this stack's core row (if it has an estimate).
@@ -587,14 +559,12 @@ def process_rows(
         for j in map(int, todo):
             m = members[j]
             st, status = stacks[m], rows.status(j)
-            if status == FIXED:
-                results[m] = st._fixed_output(t_s[m], rows_in.candidates(m), rows, j)
-            elif status == NO_FIX:
-                out = results[m] = st._unfixed(t_s[m], rows_in.candidates(m), rows, j)
-                if delays is not None:
-                    st.send(out, delays[m])
-            else:
+            if status not in (FIXED, NO_FIX):  # SINGULAR: the EKF's update met a singular S
                 errors[m] = np.linalg.LinAlgError("singular innovation covariance")
+                continue
+            out = results[m] = st._row_output(t_s[m], rows_in.candidates(m), rows, j)
+            if status == NO_FIX and delays is not None:
+                st.send(out, delays[m])
     return results, errors
 
 

@@ -1,9 +1,8 @@
 """The pose the on-board computer believes, carried between vision fixes.
 
-:class:`PoseEstimate` is a pose with its covariance; :func:`propagate` is the differential-drive
-dead reckoning on the tracks' odometry (with the effective gauge of skid steering); and
-:class:`PoseFilter` is the EKF over (x, y, yaw) in which the odometry predicts and each vision
-fix (:class:`agvsim.perception.localiser.Localiser`) corrects.
+:class:`PoseEstimate` is a pose with its covariance, and :class:`PoseFilter` the EKF over
+(x, y, yaw) in which the odometry predicts (the differential drive with the effective gauge of
+skid steering) and each vision fix (:class:`agvsim.perception.localiser.Localiser`) corrects.
 """
 
 from __future__ import annotations
@@ -19,16 +18,7 @@ from agvsim.perception.onboard_core import (
     ekf_displace,
     ekf_predict,
     ekf_update,
-    propagate,
 )
-
-
-def propagate_pose(
-    pose: np.ndarray, v_left: float, v_right: float, dt: float, gauge_m: float
-) -> np.ndarray:
-    """Differential-drive dead reckoning over ``dt`` (midpoint yaw): (x, y, yaw) → (x, y, yaw)."""
-    x, y, yaw = pose.tolist()
-    return np.array(propagate(x, y, yaw, v_left, v_right, dt, gauge_m))
 
 
 @dataclass(frozen=True)
@@ -117,11 +107,6 @@ class PoseFilter:
                 PoseEstimate(pose=x, cov=e[3:12].reshape(3, 3).copy(), n_beacons=0),
             )
         return self._estimate[1]
-
-    def state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(3,) state (x, y, yaw; yaw as held, not wrapped) and (3, 3) covariance, copies."""
-        e = self.core.ekf[self.row]
-        return e[0:3].copy(), e[3:12].reshape(3, 3).copy()
 
     def reset(self, estimate: PoseEstimate) -> None:
         """Re-seeds the filter: forgets everything but ``estimate`` (a relocalisation)."""

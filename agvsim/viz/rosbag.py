@@ -28,7 +28,7 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim.errors import InputError
-from agvsim.perception.pose_filter import propagate
+from agvsim.perception.onboard_core import propagate
 from agvsim.scenario import planned_path
 from agvsim.viz.cdr import (
     I32U32,
