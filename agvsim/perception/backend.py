@@ -16,8 +16,9 @@ steps 2 and 4, its module docstring):
 The numbers are those of the plain-float Python these kernels replaced, bit for bit (the same
 IEEE operations in the same order; :func:`hypot` is CPython's ``math.hypot``, which is not
 libm's, and ``x ** 2`` and ``x ** 3`` call libm's pow as Python's do), except the plausibility
-test's 3×3 solve (LAPACK's before), which only decides a bound. Arrays for the map, the mount
-and the lens come from :class:`BackEnd`, made once per perception stack.
+test's 3×3 solve (LAPACK's before; the EKF update's inverse now), which only decides a bound.
+Arrays for the map, the mount and the lens come from :class:`BackEnd`, made once per perception
+stack.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from numba import njit
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount
 from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
-from agvsim.perception.onboard_core import wrap
+from agvsim.perception.onboard_core import inverse3, wrap
 
 if TYPE_CHECKING:
     from agvsim.perception.landmark_tables import LandmarkTables
@@ -672,37 +673,19 @@ def _plausible(
     fix_pose: np.ndarray, fix_cov: np.ndarray, pred_pose: np.ndarray, pred_cov: np.ndarray
 ) -> bool:
     """A fix within 5 cm / 2° of the prediction, or within its 99.9 % ellipsoid."""
-    r = np.empty(3)
-    r[0], r[1] = fix_pose[0] - pred_pose[0], fix_pose[1] - pred_pose[1]
-    r[2] = wrap(fix_pose[2] - pred_pose[2])
-    if hypot(r[0], r[1]) < _CLOSE_M and abs(r[2]) < _CLOSE_RAD:
+    x, y = fix_pose[0] - pred_pose[0], fix_pose[1] - pred_pose[1]
+    yaw = wrap(fix_pose[2] - pred_pose[2])
+    if hypot(x, y) < _CLOSE_M and abs(yaw) < _CLOSE_RAD:
         return True
-    # d² = rᵀ S⁻¹ r, S = P + R: Gaussian elimination with partial pivoting.
-    a = pred_cov + fix_cov
-    b = r.copy()
-    for col in range(3):
-        p = col
-        for row in range(col + 1, 3):
-            if abs(a[row, col]) > abs(a[p, col]):
-                p = row
-        if a[p, col] == 0.0:
-            return False  # singular
-        if p != col:
-            for k in range(3):
-                a[col, k], a[p, k] = a[p, k], a[col, k]
-            b[col], b[p] = b[p], b[col]
-        for row in range(col + 1, 3):
-            f = a[row, col] / a[col, col]
-            for k in range(col, 3):
-                a[row, k] -= f * a[col, k]
-            b[row] -= f * b[col]
-    x = np.zeros(3)
-    for row in range(2, -1, -1):
-        acc = b[row]
-        for k in range(row + 1, 3):
-            acc -= a[row, k] * x[k]
-        x[row] = acc / a[row, row]
-    d2 = r[0] * x[0] + r[1] * x[1] + r[2] * x[2]
+    # d² = rᵀ S⁻¹ r, S = P + R (S⁻¹ as the EKF's update has it).
+    s = pred_cov + fix_cov
+    det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = inverse3(
+        s[0, 0], s[0, 1], s[0, 2], s[1, 0], s[1, 1], s[1, 2], s[2, 0], s[2, 1], s[2, 2]
+    )
+    if det == 0.0:
+        return False  # singular
+    d2 = x * (i00 * x + i01 * y + i02 * yaw) + y * (i10 * x + i11 * y + i12 * yaw)
+    d2 += yaw * (i20 * x + i21 * y + i22 * yaw)
     return d2 <= _CHI2_3_999
 
 

@@ -125,6 +125,20 @@ def ekf_predict(ekf: np.ndarray, s: np.ndarray, i: int, v_left: float, v_right: 
 
 
 @njit(cache=True)
+def inverse3(s00, s01, s02, s10, s11, s12, s20, s21, s22) -> tuple[float, ...]:
+    """A 3×3 matrix's inverse by its adjugate: (det, the inverse row-major); det 0.0: singular."""
+    a00, a01, a02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
+    a10, a11, a12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
+    a20, a21, a22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
+    det = s00 * a00 + s01 * a10 + s02 * a20
+    if det != 0.0:
+        a00, a01, a02 = a00 / det, a01 / det, a02 / det
+        a10, a11, a12 = a10 / det, a11 / det, a12 / det
+        a20, a21, a22 = a20 / det, a21 / det, a22 / det
+    return det, a00, a01, a02, a10, a11, a12, a20, a21, a22
+
+
+@njit(cache=True)
 def ekf_update(ekf: np.ndarray, s: np.ndarray, i: int, pose: np.ndarray, cov: np.ndarray) -> bool:
     """Row ``i``'s EKF corrected with a vision fix (PoseFilter.update); False: S is singular.
 
@@ -138,19 +152,13 @@ def ekf_update(ekf: np.ndarray, s: np.ndarray, i: int, pose: np.ndarray, cov: np
     r00, r01, r02 = cov[0, 0] + _R_FLOOR, cov[0, 1], cov[0, 2]
     r10, r11, r12 = cov[1, 0], cov[1, 1] + _R_FLOOR, cov[1, 2]
     r20, r21, r22 = cov[2, 0], cov[2, 1], cov[2, 2] + _R_FLOOR
-    # S = P + R, K = P S⁻¹ (S⁻¹ by its adjugate).
-    s00, s01, s02 = p00 + r00, p01 + r01, p02 + r02
-    s10, s11, s12 = p10 + r10, p11 + r11, p12 + r12
-    s20, s21, s22 = p20 + r20, p21 + r21, p22 + r22
-    a00, a01, a02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
-    a10, a11, a12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
-    a20, a21, a22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
-    det = s00 * a00 + s01 * a10 + s02 * a20
+    # S = P + R, K = P S⁻¹.
+    det, a00, a01, a02, a10, a11, a12, a20, a21, a22 = inverse3(
+        p00 + r00, p01 + r01, p02 + r02, p10 + r10, p11 + r11, p12 + r12, p20 + r20, p21 + r21,
+        p22 + r22,
+    )  # fmt: skip
     if det == 0.0:
         return False
-    a00, a01, a02 = a00 / det, a01 / det, a02 / det
-    a10, a11, a12 = a10 / det, a11 / det, a12 / det
-    a20, a21, a22 = a20 / det, a21 / det, a22 / det
     k00 = p00 * a00 + p01 * a10 + p02 * a20
     k01 = p00 * a01 + p01 * a11 + p02 * a21
     k02 = p00 * a02 + p01 * a12 + p02 * a22
