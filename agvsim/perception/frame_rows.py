@@ -70,22 +70,6 @@ def prediction(ekf, pf, ps, i, t, pose, cov) -> None:
 
 
 @njit(cache=True)
-def _measured(ids, found, uv, lo) -> tuple[np.ndarray, np.ndarray]:
-    """The wanted beacons with a detection: (n,) their ids, (n, 2) the detections' pixels."""
-    nm = 0
-    for w in range(len(ids)):
-        if found[w] >= 0:
-            nm += 1
-    mids, muv, k = np.empty(nm, np.int64), np.empty((nm, 2)), 0
-    for w in range(len(ids)):
-        if found[w] >= 0:
-            mids[k] = ids[w]
-            muv[k, 0], muv[k, 1] = uv[lo + found[w], 0], uv[lo + found[w], 1]
-            k += 1
-    return mids, muv
-
-
-@njit(cache=True)
 def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_groups, tables, out):
     """Each of ``rows``'s frame, tracked (module docstring); the link's rings must have room.
 
@@ -124,7 +108,8 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
         groups[m, : len(chosen)] = chosen
         wanted[m, : len(ids)], matched[m, : len(ids)] = ids, found
         # Step 4: the fix from the measured beacons.
-        mids, muv = _measured(ids, found, uv, lo)
+        seen = found >= 0  # the wanted beacons with a detection, and its pixel
+        mids, muv = ids[seen], uv[lo + found[seen]]
         n, fpose, fcov = 0, pose, cov
         if len(mids) >= 2:
             plane, jac = plane_points(lens, muv, heights[mids])
