@@ -14,7 +14,8 @@ from agvsim.perception.backend import eq6, kabsch, lens_array, plane_points
 from agvsim.perception.geometry import Beacon, CameraMount, LandmarkMap
 from agvsim.perception.lens import LENS_MODELS, make_lens
 from agvsim.perception.localiser import Localiser
-from agvsim.perception.pose_filter import PoseEstimate, PoseFilter, propagate_pose
+from agvsim.perception.onboard_core import propagate
+from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Recogniser
 from agvsim.perception.rectify import pixels_to_plane
 from agvsim.perception.tracker import ColourParticleFilter, hsv_bins
@@ -79,7 +80,7 @@ def test_rigid_fit_and_eq6_agree_on_two_beacons():
         rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
         world = cam @ rot.T + t
         a = eq6(*world[0], *world[1], *cam[0], *cam[1])
-        tx, ty, fit_theta, _, _ = kabsch(world, cam)
+        tx, ty, fit_theta, *_ = kabsch(world, cam)
         b = (tx, ty, wrap_angle(fit_theta))
         assert a == pytest.approx(b, abs=1e-9)
         assert a == pytest.approx((t[0], t[1], theta), abs=1e-9)
@@ -200,7 +201,7 @@ def test_pose_filter_matches_filterpy():
         # The process model and noise as the filter documents them, in plain matrices.
         v, w = 0.5 * (vl + vr), (vr - vl) / ours.gauge
         mid = float(ekf.x[2, 0]) + 0.5 * w * dt
-        ekf.x = propagate_pose(ekf.x.ravel(), vl, vr, dt, ours.gauge).reshape(3, 1)
+        ekf.x = np.array(propagate(*ekf.x.ravel().tolist(), vl, vr, dt, ours.gauge)).reshape(3, 1)
         f = np.array([[1, 0, -v * math.sin(mid) * dt], [0, 1, v * math.cos(mid) * dt], [0, 0, 1]])
         sv = (ours.speed_noise * abs(v) + ours.slip_noise * abs(vr - vl)) * dt + 1e-4
         sw = ours.yaw_rate_noise * dt + 0.5 * abs(w) * dt
@@ -461,8 +462,7 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
             assert np.array_equal(a.estimate.cov, b.estimate.cov)
             fixed += a.fix is not None and not a.relocalised
     for a, b in zip(alone, shared, strict=True):
-        assert a.relocalisations == b.relocalisations
-        assert a._unconfirmed == b._unconfirmed and a._current_group == b._current_group
+        assert np.array_equal(a._ps, b._ps)  # trusted, unconfirmed, group, relocalisations ...
     assert fixed > 150  # most frames of both stacks were fixed in the kernel
     assert shared[0].relocalisations == 1  # the first fix
     assert shared[1].relocalisations > 1  # the second lost its estimate and found it again

@@ -16,8 +16,9 @@ steps 2 and 4, its module docstring):
 The numbers are those of the plain-float Python these kernels replaced, bit for bit (the same
 IEEE operations in the same order; :func:`hypot` is CPython's ``math.hypot``, which is not
 libm's, and ``x ** 2`` and ``x ** 3`` call libm's pow as Python's do), except the plausibility
-test's 3×3 solve (LAPACK's before), which only decides a bound. Arrays for the map, the mount
-and the lens come from :class:`BackEnd`, made once per perception stack.
+test's 3×3 solve (LAPACK's before; the EKF update's inverse now), which only decides a bound.
+Arrays for the map, the mount and the lens come from :class:`BackEnd`, made once per perception
+stack.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from numba import njit
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount
 from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
+from agvsim.perception.onboard_core import inverse3, wrap
 
 if TYPE_CHECKING:
     from agvsim.perception.landmark_tables import LandmarkTables
@@ -78,11 +80,6 @@ _DBL_MIN = 2.2250738585072014e-308
 
 
 # --- plain floats as Python has them -------------------------------------------------------------
-
-
-@njit(cache=True)
-def _wrap(angle: float) -> float:
-    return math.pi - (math.pi - angle) % (2.0 * math.pi)
 
 
 @njit(cache=True)
@@ -553,15 +550,15 @@ def eq6(
     c, s = math.cos(theta), math.sin(theta)
     x0 = x1 - u1 * c + v1 * s  # eq. 6
     y0 = y1 - u1 * s - v1 * c  # eq. 6
-    return x0, y0, _wrap(theta)
+    return x0, y0, wrap(theta)
 
 
 @njit(cache=True)
-def kabsch(world: np.ndarray, plane: np.ndarray) -> tuple[float, float, float, float, float]:
+def kabsch(world: np.ndarray, plane: np.ndarray) -> tuple[float, ...]:
     """The least-squares rigid fit world ≈ R(θ) plane + t (no scale).
 
     Returns:
-        (tx, ty, θ unwrapped, Σ dc × dw, Σ dc · dw).
+        (tx, ty, θ unwrapped, Σ dc × dw, Σ dc · dw, and the means: world's x, y, plane's x, y).
     """
     n = len(plane)
     mwx = mwy = mcx = mcy = 0.0
@@ -580,7 +577,7 @@ def kabsch(world: np.ndarray, plane: np.ndarray) -> tuple[float, float, float, f
         cs += dcx * dwx + dcy * dwy
     theta = math.atan2(sn, cs)
     c, s = math.cos(theta), math.sin(theta)
-    return mwx - (c * mcx - s * mcy), mwy - (s * mcx + c * mcy), theta, sn, cs
+    return mwx - (c * mcx - s * mcy), mwy - (s * mcx + c * mcy), theta, sn, cs, mwx, mwy, mcx, mcy
 
 
 @njit(cache=True)
@@ -623,18 +620,11 @@ def locate(
         grads[1, 0], grads[1, 1], grads[1, 2] = -ax * hx, -ax * hy, -ay * hx
         grads[1, 3], grads[1, 4], grads[1, 5] = -ay * hy, hx, hy
     else:  # the rigid fit, and its derivative
-        x0, y0, theta, sn, cs = kabsch(world, plane)
+        x0, y0, theta, sn, cs, mwx, mwy, mcx, mcy = kabsch(world, plane)
         q = sn * sn + cs * cs
         if q == 0.0:  # θ undefined: all points coincide
             return False, pose, cov
         c, s = math.cos(theta), math.sin(theta)
-        mwx = mwy = mcx = mcy = 0.0
-        for k in range(n):
-            mwx += world[k, 0]
-            mwy += world[k, 1]
-            mcx += plane[k, 0]
-            mcy += plane[k, 1]
-        mwx, mwy, mcx, mcy = mwx / n, mwy / n, mcx / n, mcy / n
         # dθ = (C dS − S dC)/(S² + C²), ∂S/∂c_k = (dwy_k, −dwx_k), ∂C/∂c_k = (dwx_k, dwy_k);
         # t = m_w − R(θ) m_c: ∂t/∂c_k = −R/n − (J R m_c) ∂θ/∂c_k, J the +90° turn.
         ax, ay = -(s * mcx + c * mcy), c * mcx - s * mcy  # J R m_c
@@ -645,12 +635,12 @@ def locate(
             grads[k, 0], grads[k, 1] = -c / n - ax * hx, s / n - ax * hy
             grads[k, 2], grads[k, 3] = -s / n - ay * hx, -c / n - ay * hy
             grads[k, 4], grads[k, 5] = hx, hy
-        theta = _wrap(theta)
+        theta = wrap(theta)
     # Body pose (CameraMount.body_from_camera_xy): p = p0 − R(yaw) o, yaw = θ − 90°.
     yaw = theta - CAMERA_YAW_OFFSET_RAD
     c, s = math.cos(yaw), math.sin(yaw)
     ox, oy = cfg[_OX], cfg[_OY]
-    pose[0], pose[1], pose[2] = x0 - (c * ox - s * oy), y0 - (s * ox + c * oy), _wrap(yaw)
+    pose[0], pose[1], pose[2] = x0 - (c * ox - s * oy), y0 - (s * ox + c * oy), wrap(yaw)
     e0, e1 = s * ox + c * oy, -(c * ox - s * oy)  # ∂p/∂yaw
     # Σ_k J_k J_kᵀ, J_k = ∂pose/∂plane_k (3×2) · ∂plane_k/∂pixel_k (2×2).
     c00 = c01 = c02 = c11 = c12 = c22 = 0.0
@@ -683,37 +673,19 @@ def _plausible(
     fix_pose: np.ndarray, fix_cov: np.ndarray, pred_pose: np.ndarray, pred_cov: np.ndarray
 ) -> bool:
     """A fix within 5 cm / 2° of the prediction, or within its 99.9 % ellipsoid."""
-    r = np.empty(3)
-    r[0], r[1] = fix_pose[0] - pred_pose[0], fix_pose[1] - pred_pose[1]
-    r[2] = _wrap(fix_pose[2] - pred_pose[2])
-    if hypot(r[0], r[1]) < _CLOSE_M and abs(r[2]) < _CLOSE_RAD:
+    x, y = fix_pose[0] - pred_pose[0], fix_pose[1] - pred_pose[1]
+    yaw = wrap(fix_pose[2] - pred_pose[2])
+    if hypot(x, y) < _CLOSE_M and abs(yaw) < _CLOSE_RAD:
         return True
-    # d² = rᵀ S⁻¹ r, S = P + R: Gaussian elimination with partial pivoting.
-    a = pred_cov + fix_cov
-    b = r.copy()
-    for col in range(3):
-        p = col
-        for row in range(col + 1, 3):
-            if abs(a[row, col]) > abs(a[p, col]):
-                p = row
-        if a[p, col] == 0.0:
-            return False  # singular
-        if p != col:
-            for k in range(3):
-                a[col, k], a[p, k] = a[p, k], a[col, k]
-            b[col], b[p] = b[p], b[col]
-        for row in range(col + 1, 3):
-            f = a[row, col] / a[col, col]
-            for k in range(col, 3):
-                a[row, k] -= f * a[col, k]
-            b[row] -= f * b[col]
-    x = np.zeros(3)
-    for row in range(2, -1, -1):
-        acc = b[row]
-        for k in range(row + 1, 3):
-            acc -= a[row, k] * x[k]
-        x[row] = acc / a[row, row]
-    d2 = r[0] * x[0] + r[1] * x[1] + r[2] * x[2]
+    # d² = rᵀ S⁻¹ r, S = P + R (S⁻¹ as the EKF's update has it).
+    s = pred_cov + fix_cov
+    det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = inverse3(
+        s[0, 0], s[0, 1], s[0, 2], s[1, 0], s[1, 1], s[1, 2], s[2, 0], s[2, 1], s[2, 2]
+    )
+    if det == 0.0:
+        return False  # singular
+    d2 = x * (i00 * x + i01 * y + i02 * yaw) + y * (i10 * x + i11 * y + i12 * yaw)
+    d2 += yaw * (i20 * x + i21 * y + i22 * yaw)
     return d2 <= _CHI2_3_999
 
 
@@ -827,6 +799,9 @@ class BackEnd:
         colours: (B,) each beacon's colour class.
 
     Attributes:
+        select_args: :func:`select`'s arguments after (pose, cov, current).
+        fix_args: :func:`fix`'s arguments after (ids, plane, jac, pred_pose, pred_cov).
+        tables: the rows' kernel's (:func:`agvsim.perception.frame_rows.track_rows`).
         key: the tables' content (equal keys: the same arrays, so one call of the rows'
             kernel serves stacks of either: :mod:`agvsim.perception.frame_rows`).
         level: whether the mount is level (the rows' kernel takes only level mounts).
@@ -846,60 +821,30 @@ class BackEnd:
         self.track_groups = track_groups
         self.xyz = np.ascontiguousarray(tables.xyz, dtype=np.float64)
         self.heights = self.xyz[:, 2] - mount.height_m
-        self.reach2 = np.array(tables.zone_reach2, dtype=np.float64).reshape(-1)
         self.gptr, self.gmem = _csr(tables.members)
-        self.bptr, self.bgrp = _csr(tables.groups_of)
-        self.centres = np.array(tables.centres, dtype=np.float64).reshape(-1, 2)
-        self.d_map = np.ascontiguousarray(tables.d_map, dtype=np.float64)
-        self.plain_tol = np.ascontiguousarray(tables.plain_tol, dtype=np.float64)
         self.colours = np.ascontiguousarray(colours, dtype=np.int64)
         self.max_group = int(np.diff(self.gptr).max(initial=0))
         self.level = mount.tilt is None
-        arrays: tuple[np.ndarray, ...] = (self.lens, self.cfg, self.xyz, self.heights)
-        arrays += (self.reach2, self.gptr, self.gmem, self.bptr, self.bgrp, self.centres)
-        arrays += (self.d_map, self.plain_tol)
-        digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
-        for a in (*arrays, self.colours):
-            digest.update(np.array(a.shape, np.int64).tobytes())
-            digest.update(a.tobytes())
-        self.key = digest.hexdigest()
-
-    def select(self, pose: np.ndarray, cov: np.ndarray, current: int):
-        """:func:`select` for this stack."""
-        return select(
-            pose,
-            cov,
-            current,
-            self.track_groups,
+        d_map = np.ascontiguousarray(tables.d_map, dtype=np.float64)
+        plain_tol = np.ascontiguousarray(tables.plain_tol, dtype=np.float64)
+        self.select_args = (
+            track_groups,
             self.lens,
             self.cfg,
             self.xyz,
-            self.reach2,
+            np.array(tables.zone_reach2, dtype=np.float64).reshape(-1),
             self.gptr,
             self.gmem,
-            self.bptr,
-            self.bgrp,
-            self.centres,
+            *_csr(tables.groups_of),
+            np.array(tables.centres, dtype=np.float64).reshape(-1, 2),
         )
-
-    def plane_points(
-        self, mount: CameraMount, ids: np.ndarray, uv: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The measured beacons' plane points and Jacobians (:func:`level_plane_points`)."""
-        return level_plane_points(mount, self.lens, uv, self.heights[ids])
-
-    def fix(
-        self,
-        ids: np.ndarray,
-        plane: np.ndarray,
-        jac: np.ndarray,
-        pred_pose: np.ndarray,
-        pred_cov: np.ndarray,
-    ) -> tuple[int, np.ndarray, np.ndarray]:
-        """:func:`fix` for this stack."""
-        return fix(
-            ids, plane, jac, pred_pose, pred_cov, self.cfg, self.xyz, self.d_map, self.plain_tol
-        )
+        self.fix_args = (self.cfg, self.xyz, d_map, plain_tol)
+        self.tables = (*self.select_args[1:], d_map, plain_tol, self.colours, self.heights)
+        digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
+        for a in self.tables:
+            digest.update(np.array(a.shape, np.int64).tobytes())
+            digest.update(a.tobytes())
+        self.key = digest.hexdigest()
 
 
 def _csr(rows: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:

@@ -43,7 +43,7 @@ from agvsim.perception.onboard_core import (
 )
 from agvsim.perception.recogniser import Candidate
 
-__all__ = ["FIXED", "NO_FIX", "SINGULAR", "DetectionRows", "TrackRows", "track_rows"]
+__all__ = ["FIXED", "NO_FIX", "SINGULAR", "DetectionRows", "TrackRows", "prediction", "track_rows"]
 
 # What happened to a row (TrackRows.info[:, 0]).
 FIXED, NO_FIX, SINGULAR = 0, 1, 2
@@ -52,8 +52,8 @@ _STATUS, _N_FIX, _N_WANTED, _N_GROUPS = 0, 1, 2, 3
 
 
 @njit(cache=True)
-def _predicted(ekf, pf, ps, i, t, pose, cov) -> None:
-    """Step 1 for row ``i`` at ``t`` into ``pose``, ``cov`` (Perception._predicted)."""
+def prediction(ekf, pf, ps, i, t, pose, cov) -> None:
+    """Step 1 for row ``i`` at ``t`` into ``pose``, ``cov``: the EKF's, or the last fix's."""
     if ps[i, FUSION] != 0:
         e = ekf[i]
         pose[0], pose[1], pose[2] = e[0], e[1], wrap(e[2])
@@ -67,22 +67,6 @@ def _predicted(ekf, pf, ps, i, t, pose, cov) -> None:
         pose[k] = p[LAST_POSE + k]
     for k in range(9):
         cov[k // 3, k % 3] = p[LAST_COV + k] + (grow if k % 4 == 0 else 0.0)
-
-
-@njit(cache=True)
-def _measured(ids, found, uv, lo) -> tuple[np.ndarray, np.ndarray]:
-    """The wanted beacons with a detection: (n,) their ids, (n, 2) the detections' pixels."""
-    nm = 0
-    for w in range(len(ids)):
-        if found[w] >= 0:
-            nm += 1
-    mids, muv, k = np.empty(nm, np.int64), np.empty((nm, 2)), 0
-    for w in range(len(ids)):
-        if found[w] >= 0:
-            mids[k] = ids[w]
-            muv[k, 0], muv[k, 1] = uv[lo + found[w], 0], uv[lo + found[w], 1]
-            k += 1
-    return mids, muv
 
 
 @njit(cache=True)
@@ -100,7 +84,7 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
         send_link: whether results go onto the link (a stack without a computer sends none).
         track_groups: how many groups at most.
         tables: the back end's (lens, cfg, xyz, reach2, gptr, gmem, bptr, bgrp, centres, d_map,
-            plain_tol, colours, heights) (:class:`BackEnd`).
+            plain_tol, colours, heights) (:attr:`BackEnd.tables`).
         out: :class:`TrackRows`'s (info, fixes, wanted, matched, groups), written.
     """
     ekf, f, s, link, pf, ps = core
@@ -111,7 +95,7 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
     pose, cov = np.empty(3), np.empty((3, 3))
     for m in range(len(rows)):
         i, tm = rows[m], t[m]
-        _predicted(ekf, pf, ps, i, tm, pose, cov)
+        prediction(ekf, pf, ps, i, tm, pose, cov)
         # Step 2: the groups, the wanted beacons, their pixels and gates; the association.
         current, chosen, ids, pix, gates = select(
             pose, cov, ps[i, CURRENT], track_groups, lens, cfg, xyz, reach2, gptr, gmem, bptr,
@@ -124,7 +108,8 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
         groups[m, : len(chosen)] = chosen
         wanted[m, : len(ids)], matched[m, : len(ids)] = ids, found
         # Step 4: the fix from the measured beacons.
-        mids, muv = _measured(ids, found, uv, lo)
+        seen = found >= 0  # the wanted beacons with a detection, and its pixel
+        mids, muv = ids[seen], uv[lo + found[seen]]
         n, fpose, fcov = 0, pose, cov
         if len(mids) >= 2:
             plane, jac = plane_points(lens, muv, heights[mids])
@@ -194,7 +179,8 @@ class DetectionRows:
         """The rows of ``parts``, one after the other."""
         if len(parts) == 1:
             return parts[0]
-        sizes = [p.offsets[1:] + base for p, base in zip(parts, _bases(parts), strict=True)]
+        bases = np.cumsum([0] + [int(p.offsets[-1]) for p in parts[:-1]]).tolist()
+        sizes = [p.offsets[1:] + base for p, base in zip(parts, bases, strict=True)]
         offsets = np.concatenate([np.zeros(1, np.int64), *sizes])
         return cls(
             offsets,
@@ -224,15 +210,6 @@ class DetectionRows:
         spans = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi, strict=True)]
         pick = np.concatenate(spans) if spans else np.zeros(0, np.int64)
         return offsets, np.ascontiguousarray(self.colour[pick]), self.uv[pick].reshape(-1, 2)
-
-
-def _bases(parts: Sequence[DetectionRows]) -> list[int]:
-    """Where each part's detections start in the parts concatenated."""
-    bases, k = [], 0
-    for p in parts:
-        bases.append(k)
-        k += int(p.offsets[-1])
-    return bases
 
 
 class TrackRows:
@@ -267,9 +244,6 @@ class TrackRows:
         """:func:`track_rows` on ``core``'s ``rows`` with ``backend``'s tables."""
         if send_link:
             core.room_on_links(rows)
-        b = backend
-        tables: tuple[np.ndarray, ...] = (b.lens, b.cfg, b.xyz, b.reach2, b.gptr, b.gmem)
-        tables += (b.bptr, b.bgrp, b.centres, b.d_map, b.plain_tol, b.colours, b.heights)
         track_rows(
             (core.ekf, core.f, core.s, core.link, core.pf, core.ps),
             rows,
@@ -277,8 +251,8 @@ class TrackRows:
             delay,
             *csr,
             send_link,
-            b.track_groups,
-            tables,
+            backend.track_groups,
+            backend.tables,
             (self.info, self.fixes, self.wanted, self.matched, self.groups),
         )
 
