@@ -358,16 +358,16 @@ def test_loop_reset_recompiles_only_when_the_geometry_changes():
     assert not sim.reset(wider, np.random.default_rng(1)) and sim.model is not model
 
 
-# --- Corridor-v0's task: one env and N envs the same ------------------------------------------
+# --- Corridor-v0's task: each of N rows as that row alone ------------------------------------
 
 
-def test_task_rows_equal_one_env():
+def test_task_rows_equal_each_row_alone():
     from agvsim.envs.corridor import CorridorTask
 
     env = gym.make("AgvSim/Corridor-v0", control_speed=True).unwrapped
     task = CorridorTask(env.scenario, True, {"heading": 0.3})
     rng = np.random.default_rng(1)
-    n = 64
+    n = 64  # past the few rows that take the path's plain-float errors
     est = np.column_stack([rng.uniform(0, 20, n), rng.uniform(-1, 1, n), rng.uniform(-3, 3, n)])
     has = rng.random(n) < 0.8
     odo, s_true = rng.uniform(-1, 1, (n, 2)), rng.uniform(0, 20, n)
@@ -378,14 +378,19 @@ def test_task_rows_equal_one_env():
     crashed = rng.random(n) < 0.3
     rewards, terms = task.rewards(prog, cross, head, actions, prev, crashed)
     commands = task.commands(actions)
+    assert obs.dtype == np.float32 and obs.shape == (n, 5) and commands.shape == (n, 2)
+    assert (obs[:, 4] == has).all() and (obs[~has, :2] == 0.0).all()
+    assert np.array_equal(rewards, sum(terms.values()))
     for k in range(n):
-        one = task.observe_one(est[k] if has[k] else None, tuple(odo[k]), float(s_true[k]))
-        assert np.array_equal(one, obs[k]) and one.dtype == obs.dtype == np.float32
-        reward, t = task.reward_one(
-            float(prog[k]), float(cross[k]), float(head[k]), actions[k], prev[k], bool(crashed[k])
+        one = slice(k, k + 1)
+        assert np.array_equal(task.observe(est[one], has[one], odo[one], s_true[one]), obs[one])
+        reward, t = task.rewards(
+            prog[one], cross[one], head[one], actions[one], prev[one], crashed[one]
         )
-        assert reward == rewards[k] and t == {key: v[k] for key, v in terms.items()}
-        assert task.command_one(actions[k]) == commands[k]
+        assert reward[0] == rewards[k] and {key: v[0] for key, v in t.items()} == {
+            key: v[k] for key, v in terms.items()
+        }
+        assert np.array_equal(task.commands(actions[one]), commands[one])
 
 
 # --- the batched Corridor-v0 ---------------------------------------------------------------

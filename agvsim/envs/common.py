@@ -1,7 +1,7 @@
 """What the agvsim envs share.
 
-The scenario they load, each episode's world and generator, the start of an episode, and the base
-class that owns the loop (:class:`LoopEnv`).
+The scenario they load, each episode's world and generator, the start of an episode, the base
+class that owns the loop (:class:`LoopEnv`) and the vector envs' (:class:`BatchEnv`).
 
 Used by :mod:`agvsim.envs.corridor` (``Corridor-v0``), :mod:`agvsim.envs.gain_tuning`
 (``GainTuning-v0``) and :mod:`agvsim.envs.vector` (``Corridor-v0`` batched).
@@ -15,6 +15,8 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 
 from agvsim.constants import SCENARIOS_DIR
 from agvsim.loop import Loop, Tick
@@ -48,29 +50,6 @@ def with_randomisation(scenario: Scenario, fields: dict[str, Any] | None) -> Sce
     data = scenario.model_dump(mode="json")
     data["randomisation"].update(fields)
     return scenario_from_mapping(data, "randomisation")
-
-
-def reseed(rngs: list[np.random.Generator | None], seed: int | list[int | None] | None) -> None:
-    """A vector env's reset seeds, as ``SyncVectorEnv``'s: env i gets ``seed + i``, or its own.
-
-    Each env given a seed gets a new generator in ``rngs`` (as ``gym.Env.np_random``); one
-    without keeps its stream.
-
-    Raises:
-        ValueError: a list of seeds whose length is not the number of envs.
-    """
-    n = len(rngs)
-    if seed is None:
-        seeds: list[int | None] = [None] * n
-    elif isinstance(seed, int):
-        seeds = [seed + i for i in range(n)]
-    else:
-        seeds = list(seed)
-        if len(seeds) != n:
-            raise ValueError(f"{len(seeds)} seeds for {n} envs")
-    for i, s in enumerate(seeds):
-        if s is not None:
-            rngs[i] = seeding.np_random(s)[0]
 
 
 def seed_from(np_random: np.random.Generator) -> np.random.Generator:
@@ -143,3 +122,58 @@ class LoopEnv(gym.Env):
         if self.loop is not None:
             self.loop.close()
             self.loop = None
+
+
+class BatchEnv(VectorEnv):
+    """What the vector envs share: N envs' generators, seeded as ``SyncVectorEnv``'s, autoreset.
+
+    Autoreset (``AutoresetMode.NEXT_STEP``): the step after an env terminated or was truncated
+    resets it and returns its first observation with reward 0, ``terminated`` and ``truncated``
+    False; that env's action is ignored.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": [],
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(self, num_envs: int, render_mode: str | None) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, not {num_envs}")
+        if render_mode is not None:
+            raise ValueError("the vector env does not render: render_mode must be None")
+        self.num_envs = num_envs
+        self.render_mode = None
+        # Each env's generator (as gym.Env.np_random: from the OS until a seed is given).
+        self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
+        self._autoreset = np.zeros(num_envs, bool)
+
+    def _spaces(self, action_space: gym.Space, observation_space: gym.Space) -> None:
+        """One env's spaces, and the batch's."""
+        self.single_action_space = action_space
+        self.action_space = batch_space(action_space, self.num_envs)
+        self.single_observation_space = observation_space
+        self.observation_space = batch_space(observation_space, self.num_envs)
+
+    def _reseed(self, seed: int | list[int | None] | None) -> None:
+        """A reset's seeds, as ``SyncVectorEnv``'s: env i gets ``seed + i``, or its own.
+
+        Each env given a seed gets a new generator (as ``gym.Env.np_random``); one without
+        keeps its stream.
+
+        Raises:
+            ValueError: a list of seeds whose length is not the number of envs.
+        """
+        super().reset(seed=seed if isinstance(seed, int) else None)
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"{len(seeds)} seeds for {n} envs")
+        for i, s in enumerate(seeds):
+            if s is not None:
+                self._rngs[i] = seeding.np_random(s)[0]

@@ -20,11 +20,18 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from agvsim.envs.common import DEFAULT_SCENARIO, END_REASONS, LoopEnv, start_episode
-from agvsim.envs.corridor_task import CRASHES, REWARD_WEIGHTS, RL_RANDOMISATION, CorridorTask
+from agvsim.envs.common import DEFAULT_SCENARIO, LoopEnv, start_episode
+from agvsim.envs.corridor_task import (
+    REWARD_WEIGHTS,
+    RL_RANDOMISATION,
+    CorridorTask,
+    episode_ends,
+    tick_rows,
+)
 from agvsim.envs.gain_tuning import GainTuningEnv
 from agvsim.loop import Tick
 from agvsim.plant.sensing import with_full_render
+from agvsim.run_batch import BatchTick
 from agvsim.scenario import Scenario
 
 __all__ = [
@@ -137,12 +144,12 @@ class CorridorEnv(LoopEnv):
             self.observation_space = self.task.observation_space
         else:
             self.observation_space = spaces.Box(0, 255, IMAGE_SHAPE, np.uint8)
-        self._prev_action = np.zeros(self.action_space.shape, np.float32)
-        self._s = 0.0
+        self._prev_action = np.zeros((1, *self.action_space.shape), np.float32)
+        self._s = np.zeros(1)
 
     # --- observation --------------------------------------------------------------------------
 
-    def _observe(self, tick: Tick) -> np.ndarray:
+    def _observe(self, tick: Tick, row: BatchTick) -> np.ndarray:
         if self.observation_mode == "image":
             import cv2
 
@@ -150,7 +157,7 @@ class CorridorEnv(LoopEnv):
             if image is None:
                 return np.zeros(IMAGE_SHAPE, np.uint8)
             return cv2.resize(image, IMAGE_SHAPE[1::-1], interpolation=cv2.INTER_AREA)
-        return self.task.observe_one(tick.estimate, tick.odometry, self._s)
+        return self.task.observe(row.estimate, row.has_estimate, row.odometry, self._s)[0]
 
     # --- the API --------------------------------------------------------------------------------
 
@@ -158,35 +165,35 @@ class CorridorEnv(LoopEnv):
         """Starts a new run of the scenario (a new world; the renderer is made here)."""
         super().reset(seed=seed)
         tick = start_episode(self._new_loop())
-        self._prev_action = np.zeros(self.action_space.shape, np.float32)
+        row = tick_rows({0: tick}, 1)
+        self._prev_action = np.zeros_like(self._prev_action)
         self._last = tick
-        self._s = tick.errors.s_m
-        return self._observe(tick), self._info(tick, {})
+        self._s = row.s_m
+        return self._observe(tick, row), self._info(tick, {})
 
     def step(self, action):
-        """Applies the action for one control period."""
+        """Applies the action for one control period: the task's rows (of one env)."""
         assert self.loop is not None, "call reset() first"
         task = self.task
-        action = task.action_one(action)
-        tick = self.loop.tick(task.command_one(action))
+        action = task.actions(action, 1)
+        ((left, right),) = task.commands(action).tolist()
+        tick = self.loop.tick((left, right))
         self._last = tick
-        e = tick.errors
-        # The loop decides the end: the task's (terminated) or the scenario's duration (truncated).
-        terminated = tick.end is not None and tick.end.terminal
-        truncated = tick.end is not None and not tick.end.terminal
-        reason = END_REASONS[tick.end.reason] if terminated else None
-        reward, terms = task.reward_one(
-            e.s_m - self._s,
-            e.cross_track_m,
-            e.heading_err_rad,
+        row = tick_rows({0: tick}, 1)
+        terminated, truncated, reasons, crashed = episode_ends(row.ends, 1)
+        reward, terms = task.rewards(
+            row.s_m - self._s,
+            row.cross_track_m,
+            row.heading_err_rad,
             action,
             self._prev_action,
-            reason in CRASHES,
+            crashed,
         )
-        self._s = e.s_m
+        self._s = row.s_m
         self._prev_action = action
-        info = self._info(tick, terms, reason)
-        return self._observe(tick), reward, terminated, truncated, info
+        info = self._info(tick, {k: float(v[0]) for k, v in terms.items()}, reasons[0])
+        obs = self._observe(tick, row)
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def _info(self, tick: Tick, terms: dict[str, float], reason: str | None = None) -> dict:
         s = tick.state

@@ -2,9 +2,10 @@
 
 They follow the tables of :class:`agvsim.envs.corridor.CorridorEnv`.
 
-One implementation for the single env (N = 1, on plain floats) and
-:class:`agvsim.envs.vector.CorridorVectorEnv` (NumPy over N), doing the same IEEE operations so
-that each env of the batch gets bit for bit what the single env would.
+One implementation for the single env (N = 1) and
+:class:`agvsim.envs.vector.CorridorVectorEnv` (N envs): compiled kernels over the rows (numba,
+``cache=True``, never ``fastmath``), whose rows never depend on each other or on N, so that each
+env of the batch gets bit for bit what the single env would.
 """
 
 from __future__ import annotations
@@ -14,14 +15,18 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
+from agvsim.envs.common import END_REASONS
+from agvsim.loop import End, Tick
+from agvsim.run_batch import BatchTick
 from agvsim.scenario import Scenario, planned_path
 
 # The ends (:data:`agvsim.envs.common.END_REASONS`) that cost the termination term.
 CRASHES = ("collision", "left_corridor")
 # Corridor-v0's default randomisation: the start within ±5 cm and ±2° of the start station.
 RL_RANDOMISATION: dict[str, Any] = {"start_offset_m": 0.05, "start_yaw_deg": 2.0}
-# Corridor-v0's reward weights by default (the class docstring's Rewards).
+# Corridor-v0's reward weights by default (the class docstring's Rewards), in the terms' order.
 REWARD_WEIGHTS = {
     "progress": 1.0,
     "cross_track": 1.0,
@@ -29,6 +34,9 @@ REWARD_WEIGHTS = {
     "smoothness": 0.05,
     "termination": 50.0,
 }
+# Up to this many rows, the estimates' path errors take the path's plain-float forms, which are
+# its NumPy forms' numbers bit for bit (tests/unit/test_path.py) at a tenth of their cost on a row.
+_FEW_ROWS = 4
 
 
 class CorridorTask:
@@ -49,6 +57,7 @@ class CorridorTask:
     ) -> None:
         self.control_speed = control_speed
         self.weights = {**REWARD_WEIGHTS, **(reward_weights or {})}
+        self._weights = np.array([self.weights[k] for k in REWARD_WEIGHTS])
         self.action_space = spaces.Box(-1.0, 1.0, (2 if control_speed else 1,), np.float32)
         high = np.array([math.pi, 50.0, 5.0, 10.0, 1.0], np.float32)
         low = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
@@ -60,92 +69,19 @@ class CorridorTask:
         self.nominal_step = max(self.v_nominal * scenario.timing.control_period_s, 1e-9)
         self.path = planned_path(scenario)
 
-    # --- one env ----------------------------------------------------------------------------
-
-    def action_one(self, action: Any) -> np.ndarray:
-        """The action as (A,) float32, clipped to [−1, 1] (a copy)."""
-        a = np.asarray(action, np.float32).reshape(self.action_space.shape)
-        return np.minimum(np.maximum(a, -1.0), 1.0)
-
-    def command_one(self, action: np.ndarray) -> tuple[float, float]:
-        """(left, right) track speeds: left = V − u, right = V + u."""
-        a = action.tolist()
-        v = self.v_nominal
-        if self.control_speed:
-            v = v * (0.5 * (a[1] + 1.0))
-        u = a[0] * max(self.limit - v, 0.0)
-        return v - u, v + u
-
-    def observe_one(
-        self, estimate: np.ndarray | None, odometry: tuple[float, float], s_m: float
-    ) -> np.ndarray:
-        """(5,) float32 observation (:class:`CorridorEnv`'s table) of one env.
-
-        Args:
-            estimate: the on-board pose estimate, or None before the first fix.
-            odometry: encoder speeds (left, right) over the last period.
-            s_m: path distance of the ground truth (used where there is no fix).
-        """
-        if estimate is None:
-            theta = r = fix = 0.0
-            s = s_m
-        else:
-            e = self.path.errors(*estimate.tolist())
-            s, r, theta = e.s_m, e.cross_track_m, e.heading_err_rad
-            fix = 1.0
-        speed = 0.5 * (odometry[0] + odometry[1])
-        obs = np.array([theta, r, speed, self.path.turn_ahead(s) / 1.0, fix], np.float32)
-        return np.minimum(np.maximum(obs, self._low), self._high)
-
-    def reward_one(
-        self,
-        progress_m: float,
-        cross_track_m: float,
-        heading_err_rad: float,
-        action: np.ndarray,
-        prev_action: np.ndarray,
-        crashed: bool,
-    ) -> tuple[float, dict[str, float]]:
-        """The reward and its terms (they sum to it), from the ground truth.
-
-        Per tick about +1 on the path at the nominal speed, down to 0 at 0.5 m off: staying on
-        the path always pays more than ending the episode, which costs the termination term.
-        """
-        w = self.weights
-        change = float(((action - prev_action) ** 2).sum())
-        terms = {
-            "progress": w["progress"] * progress_m / self.nominal_step,
-            "cross_track": -w["cross_track"] * min(abs(cross_track_m) / 0.5, 1.0),
-            "heading": -w["heading"] * min(abs(heading_err_rad) / 0.5, 1.0),
-            "smoothness": -w["smoothness"] * change,
-            "termination": -w["termination"] if crashed else 0.0,
-        }
-        return float(sum(terms.values())), terms
-
-    # --- N envs (the same operations, over arrays) ---------------------------------------------
-
     def actions(self, actions: Any, n: int) -> np.ndarray:
         """The actions as (n, A) float32, clipped to [−1, 1] (a copy)."""
         a = np.asarray(actions, np.float32).reshape(n, self.action_space.shape[0])
         return np.minimum(np.maximum(a, -1.0), 1.0)
 
-    def commands(self, actions: np.ndarray) -> list[tuple[float, float]]:
-        """:meth:`command_one` of each row of (N, A) actions."""
-        c = self.command_array(actions)
-        return list(zip(c[:, 0].tolist(), c[:, 1].tolist(), strict=True))
-
-    def command_array(self, actions: np.ndarray) -> np.ndarray:
-        """:meth:`command_one` of each row of (N, A) actions: (N, 2) (left, right)."""
-        v = np.full(len(actions), self.v_nominal)
-        if self.control_speed:
-            v = v * (0.5 * (actions[:, 1].astype(np.float64) + 1.0))
-        u = actions[:, 0].astype(np.float64) * np.maximum(self.limit - v, 0.0)
-        return np.stack([v - u, v + u], axis=1)
+    def commands(self, actions: np.ndarray) -> np.ndarray:
+        """(N, 2) (left, right) track speeds of (N, A) actions: left = V − u, right = V + u."""
+        return _commands(actions, self.v_nominal, self.limit, self.control_speed)
 
     def observe(
         self, estimates: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray, s_m: np.ndarray
     ) -> np.ndarray:
-        """:meth:`observe_one` of N envs: (N, 5) float32.
+        """(N, 5) float32 observations (:class:`CorridorEnv`'s table).
 
         Args:
             estimates: (N, 3) on-board pose estimates (rows without a fix are ignored).
@@ -153,13 +89,23 @@ class CorridorTask:
             odometry: (N, 2) encoder speeds (left, right) over the last period.
             s_m: (N,) path distance of the ground truth (used where there is no fix).
         """
-        s, r, theta = self.path.errors_many(estimates)
-        s = np.where(has_fix, s, s_m)
-        r, theta = np.where(has_fix, r, 0.0), np.where(has_fix, theta, 0.0)
-        speed = 0.5 * (odometry[:, 0] + odometry[:, 1])
-        turn = self.path.turn_ahead_many(s) / 1.0
-        obs = np.stack([theta, r, speed, turn, has_fix.astype(np.float64)], axis=1)
-        return np.minimum(np.maximum(obs.astype(np.float32), self._low), self._high)
+        path = self.path
+        if len(has_fix) > _FEW_ROWS:
+            s, r, theta = path.errors_many(estimates)
+            s = np.where(has_fix, s, s_m)
+            r, theta = np.where(has_fix, r, 0.0), np.where(has_fix, theta, 0.0)
+            errors = np.stack([s, r, theta, path.turn_ahead_many(s)])
+        else:
+            errors = np.zeros((4, len(has_fix)))
+            for k, (pose, has, s_true) in enumerate(
+                zip(estimates.tolist(), has_fix.tolist(), s_m.tolist(), strict=True)
+            ):
+                e = path.errors(*pose) if has else None
+                s = s_true if e is None else e.s_m
+                if e is not None:
+                    errors[1:3, k] = e.cross_track_m, e.heading_err_rad
+                errors[[0, 3], k] = s, path.turn_ahead(s)
+        return _observations(errors, has_fix, odometry, self._low, self._high)
 
     def rewards(
         self,
@@ -170,17 +116,131 @@ class CorridorTask:
         prev_actions: np.ndarray,
         crashed: np.ndarray,
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """:meth:`reward_one` of N envs: (N,) rewards and (N,) terms."""
-        w = self.weights
-        change = ((actions - prev_actions) ** 2).sum(axis=1).astype(np.float64)
-        terms = {
-            "progress": w["progress"] * progress_m / self.nominal_step,
-            "cross_track": -w["cross_track"] * np.minimum(np.abs(cross_track_m) / 0.5, 1.0),
-            "heading": -w["heading"] * np.minimum(np.abs(heading_err_rad) / 0.5, 1.0),
-            "smoothness": -w["smoothness"] * change,
-            "termination": np.where(crashed, -w["termination"], 0.0),
-        }
-        reward = 0.0 + terms["progress"]  # summed in the order sum() adds the terms
-        for k in ("cross_track", "heading", "smoothness", "termination"):
-            reward = reward + terms[k]
-        return reward, terms
+        """(N,) rewards and their (N,) terms (they sum to them), from the ground truth.
+
+        Per tick about +1 on the path at the nominal speed, down to 0 at 0.5 m off: staying on
+        the path always pays more than ending the episode, which costs the termination term.
+        """
+        reward, terms = _rewards(
+            progress_m,
+            cross_track_m,
+            heading_err_rad,
+            actions,
+            prev_actions,
+            crashed,
+            self._weights,
+            self.nominal_step,
+        )
+        return reward, dict(zip(REWARD_WEIGHTS, terms, strict=True))
+
+
+def tick_rows(ticks: dict[int, Tick], n: int, into: BatchTick | None = None) -> BatchTick:
+    """Loops' ticks as N rows of a batch's (:meth:`agvsim.run_batch.RunBatch.step`'s record).
+
+    Row i is ``ticks[i]``'s; the other rows hold zeros, or ``into``'s, where given (the ticks
+    are written into it, its ends left as they are).
+    """
+    rows = into or BatchTick(
+        t_s=np.zeros(n),
+        s_m=np.zeros(n),
+        cross_track_m=np.zeros(n),
+        heading_err_rad=np.zeros(n),
+        estimate=np.zeros((n, 3)),
+        has_estimate=np.zeros(n, bool),
+        odometry=np.zeros((n, 2)),
+        lost=np.zeros(n, bool),
+        ends={i: t.end for i, t in ticks.items() if t.end is not None},
+    )
+    for i, t in ticks.items():
+        e = t.errors
+        rows.t_s[i], rows.s_m[i], rows.cross_track_m[i] = t.state.t_s, e.s_m, e.cross_track_m
+        rows.heading_err_rad[i], rows.odometry[i] = e.heading_err_rad, t.odometry
+        rows.has_estimate[i] = t.estimate is not None
+        if t.estimate is not None:
+            rows.estimate[i] = t.estimate
+        rows.lost[i] = t.status == "localisation_lost"
+    return rows
+
+
+def episode_ends(
+    ends: dict[int, End], n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(terminated, truncated, reasons, crashed) of N rows, each (N,), from the loop's ends.
+
+    The loop decides the end: the task's terminates, the scenario's duration truncates;
+    ``reasons`` are :data:`agvsim.envs.common.END_REASONS` (None where not terminated).
+    """
+    terminated, truncated, crashed = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+    reasons = np.full(n, None, dtype=object)
+    for i, end in ends.items():
+        if end.terminal:
+            terminated[i], reasons[i] = True, END_REASONS[end.reason]
+            crashed[i] = reasons[i] in CRASHES
+        else:
+            truncated[i] = True
+    return terminated, truncated, reasons, crashed
+
+
+@njit(cache=True)
+def _commands(
+    actions: np.ndarray, v_nominal: float, limit: float, control_speed: bool
+) -> np.ndarray:
+    out = np.empty((len(actions), 2))
+    for k in range(len(actions)):
+        v = v_nominal
+        if control_speed:
+            v = v * (0.5 * (np.float64(actions[k, 1]) + 1.0))
+        u = np.float64(actions[k, 0]) * max(limit - v, 0.0)
+        out[k, 0], out[k, 1] = v - u, v + u
+    return out
+
+
+@njit(cache=True)
+def _observations(
+    errors: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray, low: np.ndarray, high: np.ndarray
+) -> np.ndarray:
+    # errors: (4, N) s, r, θ (0 without a fix), turn ahead (rad over 1 m: per metre).
+    obs = np.empty((len(has_fix), 5), np.float32)
+    for k in range(len(has_fix)):
+        speed = 0.5 * (odometry[k, 0] + odometry[k, 1])
+        fix = 1.0 if has_fix[k] else 0.0
+        row = (errors[2, k], errors[1, k], speed, errors[3, k], fix)
+        for j in range(5):
+            x = np.float32(row[j])  # clipped as NumPy's maximum then minimum
+            if x < low[j]:
+                x = low[j]
+            if x > high[j]:
+                x = high[j]
+            obs[k, j] = x
+    return obs
+
+
+@njit(cache=True)
+def _rewards(
+    progress: np.ndarray,
+    cross: np.ndarray,
+    heading: np.ndarray,
+    actions: np.ndarray,
+    prev: np.ndarray,
+    crashed: np.ndarray,
+    w: np.ndarray,
+    nominal_step: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    # The terms in REWARD_WEIGHTS' order, (5, N); their sum in that order.
+    n = len(progress)
+    terms, reward = np.empty((5, n)), np.empty(n)
+    for k in range(n):
+        change = np.float32(0.0)  # Σ (Δaction)² in float32, as NumPy's sum of the squares
+        for j in range(actions.shape[1]):
+            d = actions[k, j] - prev[k, j]
+            change += d * d
+        terms[0, k] = w[0] * progress[k] / nominal_step
+        terms[1, k] = -w[1] * min(abs(cross[k]) / 0.5, 1.0)
+        terms[2, k] = -w[2] * min(abs(heading[k]) / 0.5, 1.0)
+        terms[3, k] = -w[3] * np.float64(change)
+        terms[4, k] = -w[4] if crashed[k] else 0.0
+        total = 0.0
+        for j in range(5):
+            total += terms[j, k]
+        reward[k] = total
+    return reward, terms

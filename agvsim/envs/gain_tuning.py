@@ -9,15 +9,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
 
-from agvsim.envs.common import END_REASONS, LoopEnv, reseed, seed_from
+from agvsim.envs.common import END_REASONS, BatchEnv, LoopEnv, seed_from
 from agvsim.loop import Loop, Tick
 from agvsim.metrics import max_abs, rms
 from agvsim.run_batch import RunBatch
@@ -167,23 +164,14 @@ class GainTuningEnv(LoopEnv):
             np.asarray(action, np.float64), self.action_space.low, self.action_space.high
         )
         apply_action(self.loop, self.law, np.array([k1, k2]))
-        ticks, du = [], []
-        terminated, truncated, reason = False, False, None
         u0 = self._last.pid.u
+        ticks = []
         for _ in range(self.ticks_per_step):
-            tick = self.loop.tick()
-            ticks.append(tick)
-            du.append(abs(tick.pid.u - u0))
-            u0 = tick.pid.u
-            if tick.end is not None:
-                if tick.end.terminal:
-                    terminated, reason = True, END_REASONS[tick.end.reason]
-                else:
-                    truncated = True
+            ticks.append(self.loop.tick())
+            if ticks[-1].end is not None:
                 break
         self._last = ticks[-1]
-        obs = self._segment(ticks)
-        terms = {"tracking": -float(obs[0]), "effort": -self.effort_weight * float(np.mean(du))}
+        obs, terms, terminated, truncated, reason = self._outcome(ticks, u0)
         info = {
             "reward_terms": terms,
             "t_s": ticks[-1].state.t_s,
@@ -192,8 +180,26 @@ class GainTuningEnv(LoopEnv):
         }
         return obs, float(sum(terms.values())), terminated, truncated, info
 
+    def _outcome(
+        self, ticks: list[Tick], u0: float
+    ) -> tuple[np.ndarray, dict[str, float], bool, bool, str | None]:
+        """A stepped segment's observation, reward terms, terminated, truncated and end reason.
 
-class GainTuningVectorEnv(VectorEnv):
+        ``u0``: the PID's u before the segment (its first change counts in the effort).
+        """
+        du = []
+        for tick in ticks:
+            du.append(abs(tick.pid.u - u0))
+            u0 = tick.pid.u
+        obs = self._segment(ticks)
+        terms = {"tracking": -float(obs[0]), "effort": -self.effort_weight * float(np.mean(du))}
+        end = ticks[-1].end
+        terminated = end is not None and end.terminal
+        reason = END_REASONS[end.reason] if terminated else None
+        return obs, terms, terminated, end is not None and not terminated, reason
+
+
+class GainTuningVectorEnv(BatchEnv):
     """N ``GainTuning-v0`` envs stepped together: a batch of single runs (Gymnasium 1.x).
 
     ``gym.make_vec("AgvSim/GainTuning-v0", num_envs=N, vectorization_mode="vector_entry_point")``
@@ -205,9 +211,7 @@ class GainTuningVectorEnv(VectorEnv):
     Spaces, actions, observations, rewards and episode ends are :class:`GainTuningEnv`'s,
     batched: observations (N, 6) float32, actions (N, 2), rewards (N,) float64.
 
-    Autoreset (``AutoresetMode.NEXT_STEP``): the step after an env terminated or was truncated
-    resets it and returns its first observation with reward 0, ``terminated`` and ``truncated``
-    False; that env's action is ignored.
+    Autoreset: :class:`~agvsim.envs.common.BatchEnv`'s (next step).
 
     ``info`` holds ``t_s`` (every env), and for the envs stepped (not reset) ``reward_terms``
     (``tracking`` and ``effort``, each (N,)), ``terminated_reason`` (None or the reason) and
@@ -221,11 +225,6 @@ class GainTuningVectorEnv(VectorEnv):
         render_mode: None only.
         physics_threads: threads stepping the physics (None: one per core this process may use).
     """
-
-    metadata: ClassVar[dict[str, Any]] = {
-        "render_modes": [],
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-    }
 
     def __init__(
         self,
@@ -243,10 +242,7 @@ class GainTuningVectorEnv(VectorEnv):
         physics_threads: int | None = None,
         law: str | None = None,
     ) -> None:
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be at least 1, not {num_envs}")
-        if render_mode is not None:
-            raise ValueError("the vector env does not render: render_mode must be None")
+        super().__init__(num_envs, render_mode)
         # One env's parts (its scenario, spaces, segment and observation), never reset itself.
         self.env = GainTuningEnv(
             scenario,
@@ -259,49 +255,35 @@ class GainTuningVectorEnv(VectorEnv):
             randomisation=randomisation,
             law=law,
         )
-        self.num_envs = num_envs
-        self.render_mode = None
         self.physics_threads = physics_threads
-        self.single_action_space = self.env.action_space
-        self.action_space = batch_space(self.single_action_space, num_envs)
-        self.single_observation_space = self.env.observation_space
-        self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._spaces(self.env.action_space, self.env.observation_space)
         self._batch: RunBatch | None = None
         self._last: list[Tick | None] = [None] * num_envs
-        self._autoreset = np.zeros(num_envs, bool)
 
     @property
     def loops(self) -> list[Loop]:
         """The N runs (after the first reset)."""
         return [] if self._batch is None else self._batch.loops
 
-    def _rng(self, i: int) -> np.random.Generator:
-        rng = self._rngs[i]
-        if rng is None:  # as gym.Env.np_random: seeded from the OS when first needed
-            rng = self._rngs[i] = seeding.np_random()[0]
-        return rng
-
     def _new_runs(self, rows: list[int]) -> None:
         """Starts the next episode of each row, as ``GainTuningEnv.reset`` does (its loop)."""
         env = self.env
         if self._batch is None:
             loops = [
-                Loop(env.scenario, env.sensor, seed_from(self._rng(i)), score=False, frames=False)
+                Loop(env.scenario, env.sensor, seed_from(self._rngs[i]), score=False, frames=False)
                 for i in range(self.num_envs)
             ]
             self._batch = RunBatch(loops, self.physics_threads)
             return
         for i in rows:
-            self._batch.reset(i, seed_from(self._rng(i)))
+            self._batch.reset(i, seed_from(self._rngs[i]))
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Starts a new episode in every env (seeds as ``SyncVectorEnv``: ``seed + i``)."""
-        super().reset(seed=seed if isinstance(seed, int) else None)
+        self._reseed(seed)
         n = self.num_envs
-        reseed(self._rngs, seed)
         rows = list(range(n))
         self._new_runs(rows)
         segments = self._segments(rows, [])
@@ -355,27 +337,17 @@ class GainTuningVectorEnv(VectorEnv):
             u0[i] = last.pid.u
         self._new_runs(resetting)
         segments = self._segments(resetting, stepping)
-        obs = np.stack([env._segment(segments[i]) for i in range(n)])
+        obs = np.zeros((n, *env.observation_space.shape), np.float32)
+        for i in resetting:
+            obs[i] = env._segment(segments[i])
         reward = np.zeros(n)
         terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
         tracking, effort = np.zeros(n), np.zeros(n)
         reasons = np.full(n, None, dtype=object)
         for i in stepping:
-            du, u = [], u0[i]
-            for tick in segments[i]:
-                assert tick.pid is not None
-                du.append(abs(tick.pid.u - u))
-                u = tick.pid.u
-            end = segments[i][-1].end
-            if end is not None and end.terminal:
-                terminated[i], reasons[i] = True, END_REASONS[end.reason]
-            elif end is not None:
-                truncated[i] = True
-            # As GainTuningEnv.step: the terms' floats, summed in their order.
-            terms = {
-                "tracking": -float(obs[i, 0]),
-                "effort": -env.effort_weight * float(np.mean(du)),
-            }
+            obs[i], terms, terminated[i], truncated[i], reasons[i] = env._outcome(
+                segments[i], u0[i]
+            )
             tracking[i], effort[i] = terms["tracking"], terms["effort"]
             reward[i] = float(sum(terms.values()))
         self._autoreset = terminated | truncated
