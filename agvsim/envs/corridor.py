@@ -25,7 +25,6 @@ from agvsim.envs.corridor_task import (
     REWARD_WEIGHTS,
     RL_RANDOMISATION,
     CorridorTask,
-    episode_ends,
     tick_rows,
 )
 from agvsim.envs.gain_tuning import GainTuningEnv
@@ -46,6 +45,7 @@ __all__ = [
 ]
 
 IMAGE_SHAPE = (72, 90, 3)
+_ONE_ROW = np.ones(1, bool)  # the single env's row of the task, stepped at every step
 
 
 class CorridorEnv(LoopEnv):
@@ -144,8 +144,6 @@ class CorridorEnv(LoopEnv):
             self.observation_space = self.task.observation_space
         else:
             self.observation_space = spaces.Box(0, 255, IMAGE_SHAPE, np.uint8)
-        self._prev_action = np.zeros((1, *self.action_space.shape), np.float32)
-        self._s = np.zeros(1)
 
     # --- observation --------------------------------------------------------------------------
 
@@ -157,7 +155,7 @@ class CorridorEnv(LoopEnv):
             if image is None:
                 return np.zeros(IMAGE_SHAPE, np.uint8)
             return cv2.resize(image, IMAGE_SHAPE[1::-1], interpolation=cv2.INTER_AREA)
-        return self.task.observe(row.estimate, row.has_estimate, row.odometry, self._s)[0]
+        return self.task.observe(row.estimate, row.has_estimate, row.odometry, self.task.s_m)[0]
 
     # --- the API --------------------------------------------------------------------------------
 
@@ -165,11 +163,9 @@ class CorridorEnv(LoopEnv):
         """Starts a new run of the scenario (a new world; the renderer is made here)."""
         super().reset(seed=seed)
         tick = start_episode(self._new_loop())
-        row = tick_rows({0: tick}, 1)
-        self._prev_action = np.zeros_like(self._prev_action)
+        self.task.start(0, tick)
         self._last = tick
-        self._s = row.s_m
-        return self._observe(tick, row), self._info(tick, {})
+        return self._observe(tick, tick_rows({0: tick}, 1)), self._info(tick, {})
 
     def step(self, action):
         """Applies the action for one control period: the task's rows (of one env)."""
@@ -180,17 +176,7 @@ class CorridorEnv(LoopEnv):
         tick = self.loop.tick((left, right))
         self._last = tick
         row = tick_rows({0: tick}, 1)
-        terminated, truncated, reasons, crashed = episode_ends(row.ends, 1)
-        reward, terms = task.rewards(
-            row.s_m - self._s,
-            row.cross_track_m,
-            row.heading_err_rad,
-            action,
-            self._prev_action,
-            crashed,
-        )
-        self._s = row.s_m
-        self._prev_action = action
+        reward, terms, terminated, truncated, reasons = task.step(row, action, _ONE_ROW)
         info = self._info(tick, {k: float(v[0]) for k, v in terms.items()}, reasons[0])
         obs = self._observe(tick, row)
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info

@@ -18,7 +18,7 @@ from gymnasium import spaces
 from numba import njit
 
 from agvsim.envs.common import END_REASONS
-from agvsim.loop import End, Tick
+from agvsim.loop import Tick
 from agvsim.run_batch import BatchTick
 from agvsim.scenario import Scenario, planned_path
 
@@ -50,10 +50,15 @@ class CorridorTask:
         scenario: the nominal scenario.
         control_speed: whether the action's second index sets the base speed.
         reward_weights: weights replacing the defaults (``REWARD_WEIGHTS``).
+        n: the rows (envs) whose episodes it follows (:meth:`start`, :meth:`step`).
     """
 
     def __init__(
-        self, scenario: Scenario, control_speed: bool, reward_weights: dict[str, float] | None
+        self,
+        scenario: Scenario,
+        control_speed: bool,
+        reward_weights: dict[str, float] | None,
+        n: int = 1,
     ) -> None:
         self.control_speed = control_speed
         self.weights = {**REWARD_WEIGHTS, **(reward_weights or {})}
@@ -68,6 +73,48 @@ class CorridorTask:
         self.limit = c.track_speed_limit_mps
         self.nominal_step = max(self.v_nominal * scenario.timing.control_period_s, 1e-9)
         self.path = planned_path(scenario)
+        # Each row's episode so far: the ground truth's path distance, the last action.
+        self.s_m = np.zeros(n)
+        self.prev_actions = np.zeros((n, *self.action_space.shape), np.float32)
+
+    def start(self, i: int, tick: Tick) -> None:
+        """Row i's episode starts at ``tick`` (:func:`agvsim.envs.common.start_episode`'s)."""
+        self.s_m[i] = tick.errors.s_m
+        self.prev_actions[i] = 0.0
+
+    def step(
+        self, rows: BatchTick, actions: np.ndarray, stepped: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+        """The rewards and ends of the rows that ticked (``stepped``) with ``actions``.
+
+        The loop decides the end (``rows.ends``): the task's terminates, the scenario's duration
+        truncates. The rows not stepped get reward 0 and no end.
+
+        Returns:
+            (reward, terms, terminated, truncated, reasons), each (N,) (terms: name → (N,));
+            reasons: :data:`agvsim.envs.common.END_REASONS`' names, None where not terminated.
+        """
+        n = len(stepped)
+        terminated, truncated, crashed = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+        reasons = np.full(n, None, dtype=object)
+        for i, end in rows.ends.items():
+            if end.terminal:
+                terminated[i], reasons[i] = True, END_REASONS[end.reason]
+                crashed[i] = reasons[i] in CRASHES
+            else:
+                truncated[i] = True
+        reward, terms = self.rewards(
+            rows.s_m - self.s_m,
+            rows.cross_track_m,
+            rows.heading_err_rad,
+            actions,
+            self.prev_actions,
+            crashed,
+        )
+        self.s_m[:] = np.where(stepped, rows.s_m, self.s_m)
+        self.prev_actions[stepped] = actions[stepped]
+        terms = {k: np.where(stepped, v, 0.0) for k, v in terms.items()}
+        return np.where(stepped, reward, 0.0), terms, terminated, truncated, reasons
 
     def actions(self, actions: Any, n: int) -> np.ndarray:
         """The actions as (n, A) float32, clipped to [−1, 1] (a copy)."""
@@ -160,25 +207,6 @@ def tick_rows(ticks: dict[int, Tick], n: int, into: BatchTick | None = None) -> 
             rows.estimate[i] = t.estimate
         rows.lost[i] = t.status == "localisation_lost"
     return rows
-
-
-def episode_ends(
-    ends: dict[int, End], n: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(terminated, truncated, reasons, crashed) of N rows, each (N,), from the loop's ends.
-
-    The loop decides the end: the task's terminates, the scenario's duration truncates;
-    ``reasons`` are :data:`agvsim.envs.common.END_REASONS` (None where not terminated).
-    """
-    terminated, truncated, crashed = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
-    reasons = np.full(n, None, dtype=object)
-    for i, end in ends.items():
-        if end.terminal:
-            terminated[i], reasons[i] = True, END_REASONS[end.reason]
-            crashed[i] = reasons[i] in CRASHES
-        else:
-            truncated[i] = True
-    return terminated, truncated, reasons, crashed
 
 
 @njit(cache=True)

@@ -35,7 +35,7 @@ from agvsim.envs.common import (
     start_episode,
     with_randomisation,
 )
-from agvsim.envs.corridor_task import RL_RANDOMISATION, CorridorTask, episode_ends, tick_rows
+from agvsim.envs.corridor_task import RL_RANDOMISATION, CorridorTask, tick_rows
 from agvsim.loop import Loop, Tick
 from agvsim.plant.batch import default_threads
 from agvsim.run_batch import BatchTick, RunBatch
@@ -109,12 +109,10 @@ class CorridorVectorEnv(BatchEnv):
         self.physics_threads = default_threads() if physics_threads is None else physics_threads
         self._ticks: RunBatch | None = None
         self._plan: RunPlan | None = None
-        self.task = CorridorTask(self.scenario, control_speed, reward_weights)
+        self.task = CorridorTask(self.scenario, control_speed, reward_weights, num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self._spaces(self.task.action_space, self.task.observation_space)
         self.loops: list[Loop] = []
-        self._s = np.zeros(num_envs)
-        self._prev = np.zeros((num_envs, *self.task.action_space.shape), np.float32)
         self._steps = np.zeros(num_envs, np.int64)
 
     # --- one env's episode start --------------------------------------------------------------
@@ -131,8 +129,7 @@ class CorridorVectorEnv(BatchEnv):
         tick = start_episode(self.loops[i])
         if self._ticks is not None:  # the batch takes it back
             self._ticks.load(i)
-        self._s[i] = tick.errors.s_m
-        self._prev[i] = 0.0
+        self.task.start(i, tick)
         self._steps[i] = 0
         return tick
 
@@ -148,7 +145,7 @@ class CorridorVectorEnv(BatchEnv):
         if self.engine == "batched" and self._ticks is None:
             self._ticks = RunBatch(self.loops, self.physics_threads)
         self._autoreset[:] = False
-        obs = self.task.observe(rows.estimate, rows.has_estimate, rows.odometry, self._s)
+        obs = self.task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
         terms = {k: np.zeros(n) for k in self.task.weights}
         return obs, self._info(rows, terms, np.full(n, None, dtype=object))
 
@@ -171,19 +168,11 @@ class CorridorVectorEnv(BatchEnv):
             loops = self.loops
             ticked = np.flatnonzero(stepped).tolist()
             rows = tick_rows({i: loops[i].tick(tuple(commands[i].tolist())) for i in ticked}, n)
-        terminated, timed_out, reasons, crashed = episode_ends(rows.ends, n)
-        prev = np.where(stepped[:, None], self._prev, 0.0).astype(np.float32)
-        reward, terms = task.rewards(
-            rows.s_m - self._s, rows.cross_track_m, rows.heading_err_rad, actions, prev, crashed
-        )
-        reward = np.where(stepped, reward, 0.0)
-        terms = {k: np.where(stepped, v, 0.0) for k, v in terms.items()}
-        self._s[:] = np.where(stepped, rows.s_m, self._s)
-        self._prev[stepped] = actions[stepped]
+        reward, terms, terminated, timed_out, reasons = task.step(rows, actions, stepped)
         self._steps += stepped
         restarted = np.flatnonzero(resetting).tolist()  # their first tick in place of the row
         tick_rows({i: self._start(i) for i in restarted}, n, into=rows)
-        obs = task.observe(rows.estimate, rows.has_estimate, rows.odometry, self._s)
+        obs = task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
         truncated = stepped & ~terminated & (timed_out | self._limit_reached())
         self._autoreset = terminated | truncated
         return obs, reward, terminated, truncated, self._info(rows, terms, reasons)
@@ -202,9 +191,9 @@ class CorridorVectorEnv(BatchEnv):
         """
         row = tick_rows({0: self._start(i)}, 1)
         self._autoreset[i] = False
-        return self.task.observe(row.estimate, row.has_estimate, row.odometry, self._s[i : i + 1])[
-            0
-        ]
+        return self.task.observe(
+            row.estimate, row.has_estimate, row.odometry, self.task.s_m[i : i + 1]
+        )[0]
 
     def _info(self, rows: BatchTick, terms: dict[str, np.ndarray], reasons: np.ndarray) -> dict:
         n = self.num_envs
