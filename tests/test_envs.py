@@ -363,34 +363,56 @@ def test_loop_reset_recompiles_only_when_the_geometry_changes():
 
 def test_task_rows_equal_each_row_alone():
     from agvsim.envs.corridor import CorridorTask
+    from agvsim.envs.corridor_task import CRASHES, REWARD_WEIGHTS
+    from agvsim.records import End
+    from agvsim.run_batch import BatchTick
 
     env = gym.make("AgvSim/Corridor-v0", control_speed=True).unwrapped
-    task = CorridorTask(env.scenario, True, {"heading": 0.3})
     rng = np.random.default_rng(1)
     n = 64  # past the few rows that take the path's plain-float errors
     est = np.column_stack([rng.uniform(0, 20, n), rng.uniform(-1, 1, n), rng.uniform(-3, 3, n)])
     has = rng.random(n) < 0.8
     odo, s_true = rng.uniform(-1, 1, (n, 2)), rng.uniform(0, 20, n)
-    actions = task.actions(rng.uniform(-1.5, 1.5, (n, 2)), n)
-    prev = task.actions(rng.uniform(-1, 1, (n, 2)), n)
-    obs = task.observe(est, has, odo, s_true)
-    prog, cross, head = rng.normal(0, 0.05, n), rng.normal(0, 0.6, n), rng.normal(0, 0.6, n)
-    crashed = rng.random(n) < 0.3
-    rewards, terms = task.rewards(prog, cross, head, actions, prev, crashed)
-    commands = task.commands(actions)
+    cross, head = rng.normal(0, 0.6, n), rng.normal(0, 0.6, n)
+    stepped = rng.random(n) < 0.9  # the loop ends only rows that ticked
+    kinds = np.where(
+        stepped, rng.choice(["collision", "left_corridor", "goal_reached", "duration", ""], n), ""
+    )
+    ends = {i: End(str(k)) for i, k in enumerate(kinds) if k}
+    start_s, prev = s_true - rng.normal(0, 0.05, n), rng.uniform(-1, 1, (n, 2))
+
+    def run(rows: slice):
+        task = CorridorTask(env.scenario, True, {"heading": 0.3}, len(s_true[rows]))
+        task.s_m[:], task.prev_actions[:] = start_s[rows], task.actions(prev[rows], len(task.s_m))
+        actions = task.actions(rng_actions[rows], len(task.s_m))
+        tick = BatchTick(
+            *(x[rows] for x in (np.zeros(n), s_true, cross, head, est, has, odo, np.zeros(n))),
+            ends={i - (rows.start or 0): e for i, e in ends.items() if i in range(n)[rows]},
+        )
+        reward, terms, *out = task.step(tick, actions, stepped[rows])
+        terms = dict(zip(REWARD_WEIGHTS, terms, strict=True))
+        obs = task.observe(est[rows], has[rows], odo[rows], s_true[rows])
+        return (obs, task.commands(actions), task.s_m, task.prev_actions, reward, terms, *out)
+
+    rng_actions = rng.uniform(-1.5, 1.5, (n, 2))
+    obs, commands, s_after, prev_after, reward, terms, terminated, truncated, reasons = run(
+        slice(None)
+    )
     assert obs.dtype == np.float32 and obs.shape == (n, 5) and commands.shape == (n, 2)
     assert (obs[:, 4] == has).all() and (obs[~has, :2] == 0.0).all()
-    assert np.array_equal(rewards, sum(terms.values()))
+    assert np.array_equal(reward, sum(terms.values())) and (reward[~stepped] == 0.0).all()
+    assert (terms["termination"] < 0).sum() == np.isin(kinds, CRASHES).sum()
+    assert np.array_equal(s_after, np.where(stepped, s_true, start_s))
+    assert (terminated == np.isin(kinds, [*CRASHES, "goal_reached"])).all()
+    assert (truncated == (kinds == "duration")).all()
+    whole = (obs, commands, s_after, prev_after, reward, terms, terminated, truncated, reasons)
     for k in range(n):
-        one = slice(k, k + 1)
-        assert np.array_equal(task.observe(est[one], has[one], odo[one], s_true[one]), obs[one])
-        reward, t = task.rewards(
-            prog[one], cross[one], head[one], actions[one], prev[one], crashed[one]
-        )
-        assert reward[0] == rewards[k] and {key: v[0] for key, v in t.items()} == {
-            key: v[k] for key, v in terms.items()
-        }
-        assert np.array_equal(task.commands(actions[one]), commands[one])
+        alone = run(slice(k, k + 1))
+        for a, b in zip(alone, whole, strict=True):
+            if isinstance(b, dict):
+                assert {key: v[0] for key, v in a.items()} == {key: v[k] for key, v in b.items()}
+            else:
+                assert np.array_equal(a[0], b[k]), k
 
 
 # --- the batched Corridor-v0 ---------------------------------------------------------------

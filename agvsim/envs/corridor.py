@@ -177,7 +177,8 @@ class CorridorEnv(LoopEnv):
         self._last = tick
         row = tick_rows({0: tick}, 1)
         reward, terms, terminated, truncated, reasons = task.step(row, action, _ONE_ROW)
-        info = self._info(tick, {k: float(v[0]) for k, v in terms.items()}, reasons[0])
+        terms = dict(zip(REWARD_WEIGHTS, terms[:, 0].tolist(), strict=True))
+        info = self._info(tick, terms, reasons[0])
         obs = self._observe(tick, row)
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 

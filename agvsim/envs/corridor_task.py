@@ -11,12 +11,14 @@ env of the batch gets bit for bit what the single env would.
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from agvsim.control.path import PathErrors
 from agvsim.envs.common import END_REASONS
 from agvsim.loop import Tick
 from agvsim.run_batch import BatchTick
@@ -34,6 +36,12 @@ REWARD_WEIGHTS = {
     "smoothness": 0.05,
     "termination": 50.0,
 }
+# The observations' bounds (CorridorEnv's table), read by _observations as constants.
+_HIGH = np.array([math.pi, 50.0, 5.0, 10.0, 1.0], np.float32)
+_LOW = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
+# A BatchTick's per-row fields (all but its ends), and the estimate of a row without one.
+_ROW_FIELDS = [f.name for f in fields(BatchTick) if f.name != "ends"]
+_NO_POSE = (0.0, 0.0, 0.0)
 # Up to this many rows, the estimates' path errors take the path's plain-float forms, which are
 # its NumPy forms' numbers bit for bit (tests/unit/test_path.py) at a tenth of their cost on a row.
 _FEW_ROWS = 4
@@ -64,10 +72,7 @@ class CorridorTask:
         self.weights = {**REWARD_WEIGHTS, **(reward_weights or {})}
         self._weights = np.array([self.weights[k] for k in REWARD_WEIGHTS])
         self.action_space = spaces.Box(-1.0, 1.0, (2 if control_speed else 1,), np.float32)
-        high = np.array([math.pi, 50.0, 5.0, 10.0, 1.0], np.float32)
-        low = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._low, self._high = low, high
+        self.observation_space = spaces.Box(_LOW, _HIGH, dtype=np.float32)
         c = scenario.control
         self.v_nominal = c.base_speed_mps
         self.limit = c.track_speed_limit_mps
@@ -84,18 +89,22 @@ class CorridorTask:
 
     def step(
         self, rows: BatchTick, actions: np.ndarray, stepped: np.ndarray
-    ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The rewards and ends of the rows that ticked (``stepped``) with ``actions``.
 
-        The loop decides the end (``rows.ends``): the task's terminates, the scenario's duration
-        truncates. The rows not stepped get reward 0 and no end.
+        The rewards' terms (they sum to them) come from the ground truth: per tick about +1 on
+        the path at the nominal speed, down to 0 at 0.5 m off, so that staying on the path
+        always pays more than ending the episode, which costs the termination term. The loop
+        decides the end (``rows.ends``): the task's terminates, the scenario's duration
+        truncates. The rows not stepped get reward 0 and no end, and keep their episode so far.
 
         Returns:
-            (reward, terms, terminated, truncated, reasons), each (N,) (terms: name → (N,));
+            (reward, terms, terminated, truncated, reasons), each (N,) but the terms, (5, N) in
+            the order of ``REWARD_WEIGHTS``;
             reasons: :data:`agvsim.envs.common.END_REASONS`' names, None where not terminated.
         """
         n = len(stepped)
-        terminated, truncated, crashed = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+        terminated, truncated, crashed = np.zeros((3, n), bool)
         reasons = np.full(n, None, dtype=object)
         for i, end in rows.ends.items():
             if end.terminal:
@@ -103,18 +112,19 @@ class CorridorTask:
                 crashed[i] = reasons[i] in CRASHES
             else:
                 truncated[i] = True
-        reward, terms = self.rewards(
-            rows.s_m - self.s_m,
+        reward, terms = _step_rows(
+            rows.s_m,
             rows.cross_track_m,
             rows.heading_err_rad,
             actions,
-            self.prev_actions,
             crashed,
+            stepped,
+            self.s_m,
+            self.prev_actions,
+            self._weights,
+            self.nominal_step,
         )
-        self.s_m[:] = np.where(stepped, rows.s_m, self.s_m)
-        self.prev_actions[stepped] = actions[stepped]
-        terms = {k: np.where(stepped, v, 0.0) for k, v in terms.items()}
-        return np.where(stepped, reward, 0.0), terms, terminated, truncated, reasons
+        return reward, terms, terminated, truncated, reasons
 
     def actions(self, actions: Any, n: int) -> np.ndarray:
         """The actions as (n, A) float32, clipped to [−1, 1] (a copy)."""
@@ -141,44 +151,16 @@ class CorridorTask:
             s, r, theta = path.errors_many(estimates)
             s = np.where(has_fix, s, s_m)
             r, theta = np.where(has_fix, r, 0.0), np.where(has_fix, theta, 0.0)
-            errors = np.stack([s, r, theta, path.turn_ahead_many(s)])
+            errors = np.stack([s, r, theta, path.turn_ahead_many(s)], axis=1)
         else:
-            errors = np.zeros((4, len(has_fix)))
-            for k, (pose, has, s_true) in enumerate(
-                zip(estimates.tolist(), has_fix.tolist(), s_m.tolist(), strict=True)
+            rows = []
+            for pose, has, s_true in zip(
+                estimates.tolist(), has_fix.tolist(), s_m.tolist(), strict=True
             ):
-                e = path.errors(*pose) if has else None
-                s = s_true if e is None else e.s_m
-                if e is not None:
-                    errors[1:3, k] = e.cross_track_m, e.heading_err_rad
-                errors[[0, 3], k] = s, path.turn_ahead(s)
-        return _observations(errors, has_fix, odometry, self._low, self._high)
-
-    def rewards(
-        self,
-        progress_m: np.ndarray,
-        cross_track_m: np.ndarray,
-        heading_err_rad: np.ndarray,
-        actions: np.ndarray,
-        prev_actions: np.ndarray,
-        crashed: np.ndarray,
-    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """(N,) rewards and their (N,) terms (they sum to them), from the ground truth.
-
-        Per tick about +1 on the path at the nominal speed, down to 0 at 0.5 m off: staying on
-        the path always pays more than ending the episode, which costs the termination term.
-        """
-        reward, terms = _rewards(
-            progress_m,
-            cross_track_m,
-            heading_err_rad,
-            actions,
-            prev_actions,
-            crashed,
-            self._weights,
-            self.nominal_step,
-        )
-        return reward, dict(zip(REWARD_WEIGHTS, terms, strict=True))
+                e = path.errors(*pose) if has else PathErrors(s_true, 0.0, 0.0)
+                rows.append((e.s_m, e.cross_track_m, e.heading_err_rad, path.turn_ahead(e.s_m)))
+            errors = np.array(rows)
+        return _observations(errors, has_fix, odometry)
 
 
 def tick_rows(ticks: dict[int, Tick], n: int, into: BatchTick | None = None) -> BatchTick:
@@ -187,26 +169,43 @@ def tick_rows(ticks: dict[int, Tick], n: int, into: BatchTick | None = None) -> 
     Row i is ``ticks[i]``'s; the other rows hold zeros, or ``into``'s, where given (the ticks
     are written into it, its ends left as they are).
     """
-    rows = into or BatchTick(
-        t_s=np.zeros(n),
-        s_m=np.zeros(n),
-        cross_track_m=np.zeros(n),
-        heading_err_rad=np.zeros(n),
-        estimate=np.zeros((n, 3)),
-        has_estimate=np.zeros(n, bool),
-        odometry=np.zeros((n, 2)),
-        lost=np.zeros(n, bool),
+    idx = list(ticks)
+    # The record's columns, gathered in one call.
+    gathered = [
+        (
+            t.state.t_s,
+            t.errors.s_m,
+            t.errors.cross_track_m,
+            t.errors.heading_err_rad,
+            t.estimate is not None,
+            t.status == "localisation_lost",
+            *(_NO_POSE if t.estimate is None else t.estimate.tolist()),
+            *t.odometry,
+        )
+        for t in ticks.values()
+    ]
+    if idx == list(range(n)):
+        table = np.array(gathered)
+    else:
+        table = np.zeros((n, 11))
+        if idx:
+            table[idx] = gathered
+    rows = BatchTick(
+        table[:, 0],
+        table[:, 1],
+        table[:, 2],
+        table[:, 3],
+        estimate=table[:, 6:9],
+        has_estimate=table[:, 4] > 0.0,
+        odometry=table[:, 9:],
+        lost=table[:, 5] > 0.0,
         ends={i: t.end for i, t in ticks.items() if t.end is not None},
     )
-    for i, t in ticks.items():
-        e = t.errors
-        rows.t_s[i], rows.s_m[i], rows.cross_track_m[i] = t.state.t_s, e.s_m, e.cross_track_m
-        rows.heading_err_rad[i], rows.odometry[i] = e.heading_err_rad, t.odometry
-        rows.has_estimate[i] = t.estimate is not None
-        if t.estimate is not None:
-            rows.estimate[i] = t.estimate
-        rows.lost[i] = t.status == "localisation_lost"
-    return rows
+    if into is None:
+        return rows
+    for name in _ROW_FIELDS:
+        getattr(into, name)[idx] = getattr(rows, name)[idx]
+    return into
 
 
 @njit(cache=True)
@@ -224,45 +223,47 @@ def _commands(
 
 
 @njit(cache=True)
-def _observations(
-    errors: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray, low: np.ndarray, high: np.ndarray
-) -> np.ndarray:
-    # errors: (4, N) s, r, θ (0 without a fix), turn ahead (rad over 1 m: per metre).
+def _observations(errors: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray) -> np.ndarray:
+    # errors: (N, 4) s, r, θ (0 without a fix), turn ahead (rad over 1 m: per metre).
     obs = np.empty((len(has_fix), 5), np.float32)
     for k in range(len(has_fix)):
         speed = 0.5 * (odometry[k, 0] + odometry[k, 1])
         fix = 1.0 if has_fix[k] else 0.0
-        row = (errors[2, k], errors[1, k], speed, errors[3, k], fix)
+        row = (errors[k, 2], errors[k, 1], speed, errors[k, 3], fix)
         for j in range(5):
             x = np.float32(row[j])  # clipped as NumPy's maximum then minimum
-            if x < low[j]:
-                x = low[j]
-            if x > high[j]:
-                x = high[j]
+            if x < _LOW[j]:
+                x = _LOW[j]
+            if x > _HIGH[j]:
+                x = _HIGH[j]
             obs[k, j] = x
     return obs
 
 
 @njit(cache=True)
-def _rewards(
-    progress: np.ndarray,
+def _step_rows(
+    s_m: np.ndarray,
     cross: np.ndarray,
     heading: np.ndarray,
     actions: np.ndarray,
-    prev: np.ndarray,
     crashed: np.ndarray,
+    stepped: np.ndarray,
+    s_prev: np.ndarray,
+    prev: np.ndarray,
     w: np.ndarray,
     nominal_step: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    # The terms in REWARD_WEIGHTS' order, (5, N); their sum in that order.
-    n = len(progress)
-    terms, reward = np.empty((5, n)), np.empty(n)
-    for k in range(n):
+    # The terms in REWARD_WEIGHTS' order, (5, N), and their sum in that order; each stepped
+    # row's path distance and action then replace its previous ones (s_prev, prev).
+    n = len(s_m)
+    terms, reward = np.zeros((5, n)), np.zeros(n)
+    for k in np.flatnonzero(stepped):
         change = np.float32(0.0)  # Σ (Δaction)² in float32, as NumPy's sum of the squares
         for j in range(actions.shape[1]):
             d = actions[k, j] - prev[k, j]
             change += d * d
-        terms[0, k] = w[0] * progress[k] / nominal_step
+            prev[k, j] = actions[k, j]
+        terms[0, k] = w[0] * (s_m[k] - s_prev[k]) / nominal_step
         terms[1, k] = -w[1] * min(abs(cross[k]) / 0.5, 1.0)
         terms[2, k] = -w[2] * min(abs(heading[k]) / 0.5, 1.0)
         terms[3, k] = -w[3] * np.float64(change)
@@ -271,4 +272,5 @@ def _rewards(
         for j in range(5):
             total += terms[j, k]
         reward[k] = total
+        s_prev[k] = s_m[k]
     return reward, terms

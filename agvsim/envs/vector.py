@@ -35,7 +35,7 @@ from agvsim.envs.common import (
     start_episode,
     with_randomisation,
 )
-from agvsim.envs.corridor_task import RL_RANDOMISATION, CorridorTask, tick_rows
+from agvsim.envs.corridor_task import REWARD_WEIGHTS, RL_RANDOMISATION, CorridorTask, tick_rows
 from agvsim.loop import Loop, Tick
 from agvsim.plant.batch import default_threads
 from agvsim.run_batch import BatchTick, RunBatch
@@ -175,6 +175,7 @@ class CorridorVectorEnv(BatchEnv):
         obs = task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
         truncated = stepped & ~terminated & (timed_out | self._limit_reached())
         self._autoreset = terminated | truncated
+        terms = dict(zip(REWARD_WEIGHTS, terms, strict=True))
         return obs, reward, terminated, truncated, self._info(rows, terms, reasons)
 
     def _limit_reached(self) -> np.ndarray:
