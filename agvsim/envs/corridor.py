@@ -180,7 +180,7 @@ class CorridorEnv(LoopEnv):
         terms = dict(zip(REWARD_WEIGHTS, terms[:, 0].tolist(), strict=True))
         info = self._info(tick, terms, reasons[0])
         obs = self._observe(tick, row)
-        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        return obs, reward.item(), terminated.item(), truncated.item(), info
 
     def _info(self, tick: Tick, terms: dict[str, float], reason: str | None = None) -> dict:
         s = tick.state
