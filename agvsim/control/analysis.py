@@ -66,22 +66,28 @@ class LoopReport:
     damping: float
 
 
-def plant(model: LateralModel, k1: float, k2: float) -> ct.TransferFunction:
-    """Discrete transfer function from u to K1·θ + K2·r, with the measurement delay."""
+def _sampled(model: LateralModel, c: np.ndarray) -> ct.StateSpace:
+    """The plant from u to ``c`` · (r, θ) (``c``: (m, 2)), sampled with a zero-order hold."""
     v, b, tau = model.speed_mps, model.gauge_m, model.motor_tau_s
     if tau > 0:
         a = np.array([[0.0, v, 0.0], [0.0, 0.0, 2.0 / b], [0.0, 0.0, -1.0 / tau]])
         bu = np.array([[0.0], [0.0], [1.0 / tau]])
-        c = np.array([[k2, k1, 0.0]])
+        c = np.hstack([c, np.zeros((len(c), 1))])  # w is not measured
     else:
         a = np.array([[0.0, v], [0.0, 0.0]])
         bu = np.array([[0.0], [2.0 / b]])
-        c = np.array([[k2, k1]])
-    sysd = ct.sample_system(ct.ss(a, bu, c, 0.0), model.period_s, method="zoh")
-    g = ct.ss2tf(sysd)
-    if model.delay_ticks > 0:
-        g = g * ct.tf([1.0], [1.0] + [0.0] * model.delay_ticks, model.period_s)
-    return g
+    return ct.sample_system(ct.ss(a, bu, c, np.zeros((len(c), 1))), model.period_s, method="zoh")
+
+
+def _delay(model: LateralModel) -> ct.TransferFunction:
+    """The measurement delay of d ticks, z^−d."""
+    return ct.tf([1.0], [1.0] + [0.0] * model.delay_ticks, model.period_s)
+
+
+def plant(model: LateralModel, k1: float, k2: float) -> ct.TransferFunction:
+    """Discrete transfer function from u to K1·θ + K2·r, with the measurement delay."""
+    g = ct.ss2tf(_sampled(model, np.array([[k2, k1]])))
+    return g * _delay(model) if model.delay_ticks > 0 else g
 
 
 def controller(a: float, b: float, c: float, period_s: float) -> ct.TransferFunction:
@@ -165,21 +171,9 @@ def time_constant_s(report: LoopReport, period_s: float) -> float:
 
 def _plant_states(model: LateralModel) -> ct.StateSpace:
     """The discrete lateral plant from u to (r, θ), the measurement delay at its input."""
-    v, b, tau = model.speed_mps, model.gauge_m, model.motor_tau_s
-    if tau > 0:
-        a = np.array([[0.0, v, 0.0], [0.0, 0.0, 2.0 / b], [0.0, 0.0, -1.0 / tau]])
-        bu = np.array([[0.0], [0.0], [1.0 / tau]])
-        c = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    else:
-        a = np.array([[0.0, v], [0.0, 0.0]])
-        bu = np.array([[0.0], [2.0 / b]])
-        c = np.eye(2)
-    sysd = ct.sample_system(ct.ss(a, bu, c, np.zeros((2, 1))), model.period_s, method="zoh")
-    if model.delay_ticks > 0:
-        # In a loop with one input the delay may sit at the input: the loop's poles are the same.
-        delay = ct.tf([1.0], [1.0] + [0.0] * model.delay_ticks, model.period_s)
-        sysd = sysd * ct.ss(delay)
-    return sysd
+    sysd = _sampled(model, np.eye(2))
+    # In a loop with one input the delay may sit at the input: the loop's poles are the same.
+    return sysd * ct.ss(_delay(model)) if model.delay_ticks > 0 else sysd
 
 
 def lqr_controller(gain: np.ndarray, period_s: float) -> ct.StateSpace:
