@@ -221,16 +221,8 @@ def lqr_gain(
     A design takes python-control tens of milliseconds; the N runs of a batch or a sweep that
     share one design compute it once (a cache of the pure function).
     """
-    gain = _lqr_gain(
-        float(speed_mps),
-        float(gauge_m),
-        float(period_s),
-        int(delay_ticks),
-        float(q_cross),
-        float(q_heading),
-        float(r_steer),
-    )
-    return np.array(gain)
+    args = (speed_mps, gauge_m, period_s, int(delay_ticks), q_cross, q_heading, r_steer)
+    return np.array(_lqr_gain(*args))
 
 
 @functools.lru_cache(maxsize=256)
@@ -295,18 +287,10 @@ class Lqr:
         d = self.delay_ticks
         if d is None:
             d = round(x.delay_s / x.control_period_s)
-        key: tuple[float, ...] = (x.base_speed_mps, x.gauge_m, x.control_period_s, float(d))
-        key += (self.q_cross, self.q_heading, self.r_steer)
+        speed = max(x.base_speed_mps, 0.05)
+        key = (speed, x.gauge_m, x.control_period_s, d, self.q_cross, self.q_heading, self.r_steer)
         if key != self._designed:
-            self.gain = lqr_gain(
-                max(x.base_speed_mps, 0.05),
-                x.gauge_m,
-                x.control_period_s,
-                d,
-                self.q_cross,
-                self.q_heading,
-                self.r_steer,
-            )
+            self.gain = lqr_gain(*key)
             self._designed = key
             self._sent = self._sent[-d:] if d else []
         return self.gain
