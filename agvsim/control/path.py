@@ -56,7 +56,6 @@ class Polyline:
         if np.any(lengths <= 1e-9):
             raise ValueError("consecutive path waypoints must differ")
         self.waypoints = pts
-        self._seg = seg
         self._seg_len = lengths
         self._dir = seg / lengths[:, None]
         self._s0 = np.concatenate([[0.0], np.cumsum(lengths)])
@@ -135,15 +134,16 @@ class Polyline:
 
     def errors(self, x: float, y: float, yaw: float) -> PathErrors:
         """Cross-track and heading error of the pose (x, y, yaw) against the closest path point."""
-        # A loop over the few segments; distances with NumPy's hypot (the closest of two nearly
-        # equal ones decides the segment at a corner).
+        # A loop over the few segments; distances with NumPy's (the C library's) hypot, whose
+        # every element agrees with errors_many's array hypot (math.hypot may differ from it in
+        # the last bit, and the closest of two nearly equal distances decides the segment).
         best = None
         best_d = math.inf
         last = len(self._rows) - 1
         for i, (ax, ay, dx, dy, length, s0, path_yaw) in enumerate(self._rows):
             t = min(max((x - ax) * dx + (y - ay) * dy, 0.0), length)
             qx, qy = ax + dx * t, ay + dy * t
-            d = _hypot(x - qx, y - qy)
+            d = np.hypot(x - qx, y - qy)
             if d < best_d or best is None:
                 best, best_d = (i, t, qx, qy, dx, dy, length, s0, path_yaw), d
         assert best is not None  # a polyline has at least one segment
@@ -182,9 +182,3 @@ class Polyline:
         corner = ((ti <= 0.0) & (i > 0)) | ((ti >= length[i]) & (i < len(self._rows) - 1))
         r = np.where(corner, np.copysign(di, np.where(r != 0.0, r, 1.0)), r)
         return self._s0[i] + ti, r, wrap_angle(yaw - self._yaw[i])
-
-
-def _hypot(a: float, b: float) -> np.float64:
-    # NumPy's (the C library's) hypot, whose every element agrees with errors_many's array hypot
-    # (math.hypot may differ from it in the last bit).
-    return np.hypot(a, b)
