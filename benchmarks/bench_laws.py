@@ -57,7 +57,7 @@ def steer_us(law: str, calls: int) -> float:
     built = steering_law(scenario.control)
     if built is None:  # the PID: the navigator builds it from the scenario
         c = scenario.control
-        built = IncrementalPid(incremental_gains(c.pid), c.K1, c.K2, c.track_speed_limit_mps)
+        built = IncrementalPid(incremental_gains(c.pid), c.K1, c.K2)
     rng = np.random.default_rng(0)
     inputs = [
         LawInput(

@@ -125,13 +125,11 @@ def test_a_hard_turn_is_less_certain_than_a_straight_run():
 
 def test_the_steer_limit_bounds_u_without_winding_up():
     gains = IncrementalGains.from_pid(0.5, 0.05, 0.0)
-    pid = IncrementalPid(gains, k1=6.0, k2=10.0, track_speed_limit_mps=1.0, steer_limit_mps=0.2)
+    pid = IncrementalPid(gains, k1=6.0, k2=10.0)
     for _ in range(50):
-        left, right = pid.update(0.2, 0.3, 0.6)
-        assert right - left == pytest.approx(-0.4)
+        assert pid.step(0.2, 0.3, 0.2) == pytest.approx(-0.2)  # the steer limit's room
     # Back on the path: out of the limit at once (no integral wound up behind it).
-    left, right = pid.update(0.0, 0.0, 0.6)
-    assert abs(right - left) < 0.4
+    assert abs(pid.step(0.0, 0.0, 0.2)) < 0.2
 
 
 # --- the closed loop ------------------------------------------------------------------------------

@@ -140,13 +140,7 @@ class Navigator:
         self.settings = settings
         self.operator = list(operator or [])
         if law is None:
-            law = IncrementalPid(
-                settings.gains,
-                settings.k1,
-                settings.k2,
-                settings.track_speed_limit_mps,
-                settings.steer_limit_mps,
-            )
+            law = IncrementalPid(settings.gains, settings.k1, settings.k2)
         self.law = law
         self._u = 0.0
         self._saturated = False

@@ -16,11 +16,11 @@ are V ∓ u(k) with u(k) the sum of the increments. That is also what the increm
 Signs. θ(k) and r(k) in eq. 9 are the deviations *of the path from the AGV*: positive when the
 path lies to the AGV's left (so that a positive e steers left, right track faster). Our path
 errors (docs/architecture.md#frames) are those of the AGV from the path, positive when the AGV is
-left of the path: the paper's θ, r are their negatives, and :meth:`IncrementalPid.update` takes
+left of the path: the paper's θ, r are their negatives, and :meth:`IncrementalPid.step` takes
 ours.
 
-Saturation and anti-windup: the commanded u is clamped so that both track speeds stay within the
-limit, and within an optional steering limit (a bounded turn rate, see the navigator). Clamping
+Saturation and anti-windup: the commanded u is clamped to the room the navigator leaves (both
+track speeds within their limit, and an optional bounded turn rate). Clamping
 the velocity-form state itself would be wrong: it throws away the proportional
 part of a large error (the P increments then pull u back while the error is still large and only
 the I term is left to close it, slowly). So the state u(k) = u(k−1) + Δu(k) keeps its P and D
@@ -31,7 +31,6 @@ controller comes out of saturation as soon as the error allows.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -58,30 +57,18 @@ class IncrementalGains:
 
 
 class IncrementalPid:
-    """The incremental PID of eq. 7–9 with track-speed saturation.
+    """The incremental PID of eq. 7–9 with saturation and conditional integration.
 
     Args:
         gains: A, B, C.
         k1: weight of the angle deviation θ (per rad).
         k2: weight of the position deviation r (per m).
-        track_speed_limit_mps: each commanded track speed stays within ±this.
-        steer_limit_mps: |u| stays within this (half the track-speed difference); inf: only
-            the track-speed limit binds (the paper's controller).
     """
 
-    def __init__(
-        self,
-        gains: IncrementalGains,
-        k1: float,
-        k2: float,
-        track_speed_limit_mps: float,
-        steer_limit_mps: float = math.inf,
-    ) -> None:
+    def __init__(self, gains: IncrementalGains, k1: float, k2: float) -> None:
         self.gains = gains
         self.k1 = k1
         self.k2 = k2
-        self.limit = track_speed_limit_mps
-        self.steer_limit = steer_limit_mps
         self.reset()
 
     def reset(self) -> None:
@@ -91,37 +78,24 @@ class IncrementalPid:
         self.e2 = 0.0
         self.saturated = False
 
-    def error(self, heading_err_rad: float, cross_track_m: float) -> float:
-        """e(k) of eq. 9 from our path errors (the paper's deviations are their negatives)."""
-        return -(self.k1 * heading_err_rad + self.k2 * cross_track_m)
-
-    def update(
-        self, heading_err_rad: float, cross_track_m: float, speed_mps: float
-    ) -> tuple[float, float]:
-        """One control tick.
-
-        Args:
-            heading_err_rad: θ > 0 when the AGV points left of the path
-                (docs/architecture.md#frames).
-            cross_track_m: r > 0 when the AGV is left of the path.
-            speed_mps: V, the base speed this tick.
-
-        Returns:
-            (left, right) track-speed commands.
-        """
-        # Both V − u and V + u within ±limit, and |u| within the steering limit.
-        room = min(max(self.limit - abs(speed_mps), 0.0), self.steer_limit)
-        out = self.step(heading_err_rad, cross_track_m, room)
-        return speed_mps - out, speed_mps + out  # eq. 9
-
     def steer(self, x: LawInput) -> float:
         """The steering law's tick (:class:`agvsim.control.laws.SteeringLaw`): u of eq. 9."""
         return self.step(x.heading_err_rad, x.cross_track_m, x.steer_room_mps)
 
     def step(self, heading_err_rad: float, cross_track_m: float, room: float) -> float:
-        """Eq. 7-8 with conditional integration; returns u(k) clamped to ±``room``."""
+        """One control tick: eq. 7–8 with conditional integration.
+
+        Args:
+            heading_err_rad: θ > 0 when the AGV points left of the path
+                (docs/architecture.md#frames).
+            cross_track_m: r > 0 when the AGV is left of the path.
+            room: the largest |u| the limits leave (the tracks get V − u and V + u, eq. 9).
+
+        Returns:
+            u(k), clamped to ±``room``.
+        """
         g = self.gains
-        e = self.error(heading_err_rad, cross_track_m)
+        e = -(self.k1 * heading_err_rad + self.k2 * cross_track_m)  # eq. 9, from our errors
         du = g.a * e + g.b * self.e1 + g.c * self.e2  # eq. 8
         self.e2, self.e1 = self.e1, e
         du_integral = (g.a + g.b + g.c) * e  # the Ki·e(k) part of Δu(k)

@@ -103,3 +103,11 @@ def test_the_turn_rate_bound_caps_the_track_speed_difference():
     nav = _navigator(max_turn_rate_rps=math.radians(10.0), gauge_m=1.9)
     left, right = nav.command(0.0, np.array([1.0, 0.3, 0.0]), CLEAR)
     assert left - right == pytest.approx(math.radians(10.0) * 1.9)
+
+
+def test_a_large_error_keeps_both_tracks_within_the_speed_limit():
+    nav = _navigator()
+    for k in range(50):
+        left, right = nav.command(0.04 * k, np.array([1.0, 1.0, 0.0]), CLEAR)
+        assert -1.0 <= left <= 1.0 and -1.0 <= right <= 1.0
+    assert nav.pid.saturated and (left, right) == pytest.approx((1.0, 0.2))
