@@ -172,11 +172,6 @@ class Navigator:
                 raise ValueError(f"the steering law {type(self.law).__name__} has no {name!r}")
             setattr(self.law, name, float(value))
 
-    def _errors(self, pose: np.ndarray, i: int) -> tuple[float, float, float]:
-        """(along, cross-track, heading error) of the pose against segment ``i``."""
-        x, y, yaw = pose.tolist()
-        return self.path.segment_errors(x, y, yaw, i)
-
     # --- the tick -------------------------------------------------------------------------------
 
     def _apply_operator(self, t: float) -> None:
@@ -255,9 +250,11 @@ class Navigator:
                 self.law.reset()
                 return 0.0, 0.0
         assert pose is not None
+        path = self.path
+        x, y, yaw = pose.tolist()
         if self.turning:
             # Spot turn onto the next segment, then follow it.
-            _, _, h_next = self._errors(pose, self.segment + 1)
+            _, _, h_next = path.segment_errors(x, y, yaw, self.segment + 1)
             if abs(h_next) <= _ALIGNED_RAD:
                 self.turning = False
                 self.segment += 1
@@ -267,18 +264,16 @@ class Navigator:
                 u = -math.copysign(min(s.turn_speed_mps, 2.0 * abs(h_next) + 0.03), h_next)
                 return -u, u
 
-        along, cross, heading = self._errors(pose, self.segment)
-        length = self.path.segment_length(self.segment)
-        corner = self.path.turn_after(self.segment)
-        while along >= length and self.segment + 1 < self.path.n_segments:
-            if abs(corner) >= _SPOT_TURN_RAD:
-                break
+        while True:
+            along, cross, heading = path.segment_errors(x, y, yaw, self.segment)
+            length = path.segment_length(self.segment)
+            corner = path.turn_after(self.segment)
+            last = self.segment + 1 >= path.n_segments
             # A gentle bend is driven through: past its vertex, follow the next segment.
-            self.segment += 1
-            along, cross, heading = self._errors(pose, self.segment)
-            length = self.path.segment_length(self.segment)
-            corner = self.path.turn_after(self.segment)
-        last = self.segment + 1 >= self.path.n_segments
+            if along >= length and not last and abs(corner) < _SPOT_TURN_RAD:
+                self.segment += 1
+            else:
+                break
         remaining = length - along
         stop_here = last or abs(corner) >= _SPOT_TURN_RAD
         speed = self.speed
@@ -300,43 +295,28 @@ class Navigator:
         if type(law) is IncrementalPid:  # the paper's law needs no LawInput (its steer())
             u = law.step(heading, cross, room)
         else:
-            u = self._steer(t, pose, covariance, along, cross, heading, speed, room)
+            x = LawInput(
+                t_s=t,
+                pose=np.array(pose, dtype=np.float64),  # a copy: the law cannot move it
+                covariance=None if covariance is None else covariance(),
+                path=path,
+                segment=self.segment,
+                along_m=along,
+                cross_track_m=cross,
+                heading_err_rad=heading,
+                speed_mps=speed,
+                base_speed_mps=self.speed,
+                control_period_s=s.control_period_s,
+                delay_s=s.delay_s,
+                gauge_m=s.gauge_m,
+                steer_room_mps=room,
+            )
+            try:
+                u = float(law.steer(x))
+            except Exception as e:  # a user's law can raise anything: the run ends cleanly
+                raise LawError(t, f"{type(e).__name__}: {e}") from e
         if not math.isfinite(u):
             raise LawError(t, f"the steering is {u}")
         out = min(max(u, -room), room)
         self._u, self._saturated = u, abs(u) > room
         return speed - out, speed + out  # eq. 9
-
-    def _steer(
-        self,
-        t: float,
-        pose: np.ndarray,
-        covariance: Callable[[], np.ndarray | None] | None,
-        along: float,
-        cross: float,
-        heading: float,
-        speed: float,
-        room: float,
-    ) -> float:
-        """The law's steering u from its :class:`LawInput` (:meth:`command` while following)."""
-        s = self.settings
-        x = LawInput(
-            t_s=t,
-            pose=np.array(pose, dtype=np.float64),  # a copy: the law cannot move the estimate
-            covariance=None if covariance is None else covariance(),
-            path=self.path,
-            segment=self.segment,
-            along_m=along,
-            cross_track_m=cross,
-            heading_err_rad=heading,
-            speed_mps=speed,
-            base_speed_mps=self.speed,
-            control_period_s=s.control_period_s,
-            delay_s=s.delay_s,
-            gauge_m=s.gauge_m,
-            steer_room_mps=room,
-        )
-        try:
-            return float(self.law.steer(x))
-        except Exception as e:  # a user's law can raise anything: the run ends cleanly
-            raise LawError(t, f"{type(e).__name__}: {e}") from e
