@@ -221,23 +221,19 @@ def lqr_gain(
     A design takes python-control tens of milliseconds; the N runs of a batch or a sweep that
     share one design compute it once (a cache of the pure function).
     """
-    args = (speed_mps, gauge_m, period_s, int(delay_ticks), q_cross, q_heading, r_steer)
-    return np.array(_lqr_gain(*args))
+    model = (speed_mps, gauge_m, period_s, int(delay_ticks))
+    return np.array(_lqr_gain(model, (q_cross, q_heading, r_steer)))
 
 
 @functools.lru_cache(maxsize=256)
 def _lqr_gain(
-    speed_mps: float,
-    gauge_m: float,
-    period_s: float,
-    delay_ticks: int,
-    q_cross: float,
-    q_heading: float,
-    r_steer: float,
+    model: tuple[float, float, float, int], weights: tuple[float, float, float]
 ) -> tuple[tuple[float, ...], ...]:
+    """:func:`lqr_gain` of :func:`lqr_model`'s arguments and (q_cross, q_heading, r_steer)."""
     import control as ct
 
-    a, b = lqr_model(speed_mps, gauge_m, period_s, delay_ticks)
+    a, b = lqr_model(*model)
+    q_cross, q_heading, r_steer = weights
     q = np.zeros((a.shape[0], a.shape[0]))
     q[0, 0], q[1, 1] = q_cross, q_heading
     k, _, _ = ct.dlqr(a, b, q, np.array([[r_steer]]))
