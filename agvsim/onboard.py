@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 
 from agvsim import constants as names
+from agvsim.control.navigator import PidTerms
 from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.lens import Lens
 from agvsim.perception.onboard_core import OnboardCore
@@ -44,26 +45,6 @@ from agvsim.scenario import make_navigator, manual_schedule
 
 if TYPE_CHECKING:
     from agvsim.run_plan import RunPlan
-
-
-@dataclass(frozen=True)
-class PidTerms:
-    """A read-only view of the incremental PID after a tick (for observers and envs).
-
-    Attributes:
-        u: the steering u(k) (m/s; before saturation).
-        e: the combined error e(k) of eq. 9.
-        e_prev: e(k−1).
-        k1, k2: the gains in force.
-        saturated: whether u exceeded the room left by the track-speed limits.
-    """
-
-    u: float
-    e: float
-    e_prev: float
-    k1: float
-    k2: float
-    saturated: bool
 
 
 @dataclass(frozen=True)
@@ -250,10 +231,7 @@ class OnboardComputer:
     @property
     def pid_terms(self) -> PidTerms | None:
         """The PID's terms now (None without a navigator)."""
-        if self._navigator is None:
-            return None
-        p = self._navigator.pid
-        return PidTerms(p.u, p.e1, p.e2, p.k1, p.k2, p.saturated)
+        return None if self._navigator is None else self._navigator.terms
 
     def covariance(self) -> np.ndarray | None:
         """(3, 3) covariance of perception's current estimate (x, y, yaw), a copy, or None."""

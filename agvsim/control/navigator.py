@@ -71,19 +71,23 @@ class NavigatorSettings:
 
 
 @dataclass(frozen=True)
-class SteeringTerms:
-    """A law's steering after a tick, in the shape of the PID's terms (for observers and envs).
+class PidTerms:
+    """A read-only view of the steering after a tick (for observers and envs).
+
+    Another law than the incremental PID has no error history and no gains: its ``e`` and
+    ``e_prev`` are 0, its ``k1`` and ``k2`` NaN.
 
     Attributes:
-        u: the law's steering before the clamp (m/s).
-        e1, e2: 0 (the PID's error history; other laws have none).
-        k1, k2: NaN (the PID's gains).
-        saturated: whether u exceeded the room the limits left.
+        u: the steering u(k) (m/s; before saturation).
+        e: the combined error e(k) of eq. 9.
+        e_prev: e(k−1).
+        k1, k2: the gains in force.
+        saturated: whether u exceeded the room left by the track-speed limits.
     """
 
     u: float
-    e1: float
-    e2: float
+    e: float
+    e_prev: float
     k1: float
     k2: float
     saturated: bool
@@ -155,11 +159,19 @@ class Navigator:
         self.status = "start"
 
     @property
-    def pid(self) -> IncrementalPid | SteeringTerms:
-        """The incremental PID when it is the law (its gains settable), else the law's steering."""
+    def pid(self) -> IncrementalPid | PidTerms:
+        """The incremental PID when it is the law (its gains settable), else :attr:`terms`."""
         if isinstance(self.law, IncrementalPid):
             return self.law
-        return SteeringTerms(self._u, 0.0, 0.0, math.nan, math.nan, self._saturated)
+        return self.terms
+
+    @property
+    def terms(self) -> PidTerms:
+        """The steering's terms after the last tick (:class:`PidTerms`)."""
+        law = self.law
+        if isinstance(law, IncrementalPid):
+            return PidTerms(law.u, law.e1, law.e2, law.k1, law.k2, law.saturated)
+        return PidTerms(self._u, 0.0, 0.0, math.nan, math.nan, self._saturated)
 
     def set_law_params(self, values: dict[str, float]) -> None:
         """Sets the law's parameters by name from the next tick on (the law keeps its state).
