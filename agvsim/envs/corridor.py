@@ -137,6 +137,8 @@ class CorridorEnv(LoopEnv):
             raise ValueError("image observations need sensor='rendered'")
         if observation == "image":
             self.scenario = with_full_render(self.scenario)  # the whole image, downscaled
+        # The Ticks keep their frames only where an image is read: the observation, render().
+        self.keep_frames = observation == "image" or render_mode is not None
         self.observation_mode = observation
         self.task = CorridorTask(self.scenario, control_speed, reward_weights)
         self.action_space = self.task.action_space
