@@ -87,8 +87,7 @@ def build_perception(
     """
     scenario = plan.scenario
     p = scenario.perception
-    colours = tuple(c.name for c in scenario.landmarks.colours)
-    landmarks = LandmarkMap.from_layout(beacons, colours)
+    landmarks = LandmarkMap.from_layout(beacons)
     mount = camera_mount(scenario, model)
     recogniser = build_recogniser(scenario, mount.lens, face_height(beacons) - mount.height_m)
     settings = PerceptionSettings(

@@ -93,7 +93,7 @@ def test_localiser_inverts_the_projection_with_a_covariance():
         Beacon(id=i, group=i // 2, colour=i % 2, xyz=np.array([x, y, 2.79]))
         for i, (x, y) in enumerate([(3.8, 0.0), (4.2, 0.0), (5.8, 0.1), (6.2, 0.1)])
     )
-    landmarks = LandmarkMap(beacons, ("red", "blue"))
+    landmarks = LandmarkMap(beacons)
     pose = np.array([4.6, 0.12, math.radians(7.0)])
     uv, _ = mount.project(pose, landmarks.xyz())
     loc = Localiser(mount, pixel_std_px=0.5)
@@ -453,7 +453,7 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
             assert [(t.id, t.uv.tolist()) for t in a.beacons] == [
                 (t.id, t.uv.tolist()) for t in b.beacons
             ]
-            assert a.groups == b.groups and a.trusted == b.trusted
+            assert a.groups == b.groups
             assert (a.fix is None) == (b.fix is None) and a.relocalised == b.relocalised
             if a.fix is not None:
                 assert np.array_equal(a.fix.pose, b.fix.pose)
@@ -461,8 +461,8 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
             assert np.array_equal(a.estimate.pose, b.estimate.pose)
             assert np.array_equal(a.estimate.cov, b.estimate.cov)
             fixed += a.fix is not None and not a.relocalised
-    for a, b in zip(alone, shared, strict=True):
-        assert np.array_equal(a._ps, b._ps)  # trusted, unconfirmed, group, relocalisations ...
+        for a, b in zip(alone, shared, strict=True):
+            assert np.array_equal(a._ps, b._ps)  # trusted, unconfirmed, group, relocalisations ...
     assert fixed > 150  # most frames of both stacks were fixed in the kernel
     assert shared[0].relocalisations == 1  # the first fix
     assert shared[1].relocalisations > 1  # the second lost its estimate and found it again

@@ -37,7 +37,7 @@ def _map(spacing: float = 1.0, separation: float = 0.4, n: int = 8, z: float = 2
         for k, dx in enumerate((-separation / 2, separation / 2)):
             xyz = np.array([1.0 + g * spacing + dx, 0.0, z])
             beacons.append(Beacon(id=len(beacons), group=g, colour=k, xyz=xyz))
-    return LandmarkMap(tuple(beacons), ("red", "blue"))
+    return LandmarkMap(tuple(beacons))
 
 
 MOUNT = CameraMount(lens=make_lens("equidistant"), height_m=0.88, offset_xy_m=(0.1, 0.0))

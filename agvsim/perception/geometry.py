@@ -69,16 +69,12 @@ class LandmarkMap:
 
     Attributes:
         beacons: all beacons, by id.
-        colour_names: the two colour names, in class order.
     """
 
     beacons: tuple[Beacon, ...]
-    colour_names: tuple[str, str]
 
     @classmethod
-    def from_layout(
-        cls, layout: Iterable[SurveyedBeacon], colour_names: tuple[str, str]
-    ) -> LandmarkMap:
+    def from_layout(cls, layout: Iterable[SurveyedBeacon]) -> LandmarkMap:
         """From a survey (e.g. :func:`agvsim.scenario.landmark_layout`)."""
         beacons = tuple(
             Beacon(
@@ -89,7 +85,7 @@ class LandmarkMap:
             )
             for b in layout
         )
-        return cls(beacons=beacons, colour_names=colour_names)
+        return cls(beacons=beacons)
 
     @property
     def n_groups(self) -> int:

@@ -167,11 +167,6 @@ class Perception:
         pose, cov, n, _ = self._filter.core.last(self._filter.row)
         return PoseEstimate(pose, cov, n)
 
-    @property
-    def trusted(self) -> bool:
-        """Whether the estimate is confirmed by vision (not before the first fix, not lost)."""
-        return bool(self._ps[TRUSTED])
-
     def displace(self, delta: np.ndarray) -> None:
         """Moves the on-board estimate by ``delta`` (x, y, yaw): the ``estimate_jump`` fault."""
         delta = np.asarray(delta, dtype=np.float64)
@@ -230,7 +225,7 @@ class Perception:
             matched = associate(colours, uv, wanted_colours, pix, gates).tolist()
             for beacon, k in zip(wanted, matched, strict=True):
                 if k >= 0:
-                    measured.append(TrackedBeacon(beacon.id, candidates[k].uv, None, False))
+                    measured.append(TrackedBeacon(beacon.id, candidates[k].uv))
             return measured, reinits
         assert isinstance(candidates, ImageSearch) and hsv is not None  # an image's frame
         rows_within = candidates.rows_within
@@ -238,10 +233,8 @@ class Perception:
             pred_uv = np.array((u, v))
             radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
             pf = self._filters.get(beacon.id)
-            step_uv = None
             if pf is not None:
                 step = pf.step(hsv, 1.5 * radius)
-                step_uv = step.uv
                 # The recogniser validates the filter's estimate.
                 check = None
                 if not step.collapsed:
@@ -250,7 +243,7 @@ class Perception:
                     rows = rows_within(su, sv, reach)
                     check = nearest_candidate(rows, beacon.colour, su, sv, reach)
                 if check is not None:
-                    measured.append(TrackedBeacon(beacon.id, check.uv, step.uv, False))
+                    measured.append(TrackedBeacon(beacon.id, check.uv))
                     continue
             # No filter yet, or it disagrees with the recogniser / collapsed: (re)initialise it
             # from the candidate nearest the beacon's predicted pixel.
@@ -262,7 +255,7 @@ class Perception:
             else:
                 reinits += 1
             pf.initialise(hsv, c.uv, 1.5 * radius)
-            measured.append(TrackedBeacon(beacon.id, c.uv, step_uv, True))
+            measured.append(TrackedBeacon(beacon.id, c.uv))
         return measured, reinits
 
     def _relocalise(
@@ -287,7 +280,7 @@ class Perception:
             if hsv is not None:
                 radius = float(self.recogniser.expected_radius_px(uv[k])[0])
                 self._new_filter(bid).initialise(hsv, uv[k], 1.5 * radius)
-            measured.append(TrackedBeacon(bid, uv[k].copy(), None, hsv is not None))
+            measured.append(TrackedBeacon(bid, uv[k].copy()))
         groups = tuple(sorted({self.map.beacons[b].group for b in ids}))
         return fix, measured, groups
 
@@ -371,7 +364,6 @@ class Perception:
             groups=groups,
             candidates=cast(list[Candidate], candidates),
             relocalised=relocalised,
-            trusted=self.trusted,
         )
 
     def _track_frame(
@@ -462,9 +454,7 @@ class Perception:
         self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
     ) -> PerceptionOutput:
         """Row m of the rows' kernel: its fix's output, else the full-group count and step 5."""
-        measured = [
-            TrackedBeacon(bid, candidates[k].uv, None, False) for bid, k in rows.measured(m)
-        ]
+        measured = [TrackedBeacon(bid, candidates[k].uv) for bid, k in rows.measured(m)]
         if rows.status(m) != FIXED:
             self._count_unconfirmed(candidates)
             predicted = self._predicted(t_s)  # unchanged by a frame without a fix
@@ -480,7 +470,6 @@ class Perception:
             groups=rows.chosen(m),
             candidates=candidates,
             relocalised=False,
-            trusted=True,
         )
 
     def send(self, out: PerceptionOutput, extra_delay_s: float) -> None:

@@ -43,14 +43,10 @@ class TrackedBeacon:
     Attributes:
         id: map id.
         uv: (2,) measured pixel (the validated centroid).
-        uv_filter: (2,) the particle filter's posterior mean, or None (analytic sensor).
-        reinitialised: the filter was (re)started from the recogniser this frame.
     """
 
     id: int
     uv: np.ndarray
-    uv_filter: np.ndarray | None
-    reinitialised: bool
 
 
 @dataclass(frozen=True)
@@ -67,8 +63,6 @@ class PerceptionOutput:
         candidates: the recogniser's (or analytic sensor's) detections.
         relocalised: this frame's fix came from the search (vision alone) and re-seeded the
             estimate; the first fix of a run counts too.
-        trusted: the estimate after this frame is confirmed by vision (False before the first
-            fix and while relocalising).
     """
 
     t_s: float
@@ -79,4 +73,3 @@ class PerceptionOutput:
     groups: tuple[int, ...]
     candidates: list[Candidate] = field(default_factory=list)
     relocalised: bool = False
-    trusted: bool = True
