@@ -25,17 +25,13 @@ from __future__ import annotations
 
 import hashlib
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 
-from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount
+from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, LandmarkMap
 from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
 from agvsim.perception.onboard_core import inverse3, wrap
-
-if TYPE_CHECKING:
-    from agvsim.perception.landmark_tables import LandmarkTables
 
 __all__ = [
     "DISTANCE_TOL_M",
@@ -792,14 +788,24 @@ def level_plane_points(
 class BackEnd:
     """The arrays the kernels read for one perception stack (its map, mount, lens, settings).
 
+    Worked out once from the map seen through the mount: its positions, its groups (members,
+    the groups of each beacon, their centres), the mapped distances between beacons with their
+    tolerance without pixel noise, each beacon's valid-zone reach on its plane, and the gate's
+    pixels per metre on the ceiling.
+
     Args:
-        tables: the map's tables (:func:`agvsim.perception.landmark_tables.landmark_tables`).
+        landmarks: the beacon map.
         mount: the camera's mounting as calibrated.
         valid_zone_rad, pixel_std_px, track_groups: perception's settings.
-        colours: (B,) each beacon's colour class.
 
     Attributes:
-        select_args: :func:`select`'s arguments after (pose, cov, current).
+        xyz: (B, 3) the beacons' positions.
+        colours: (B,) each beacon's colour class.
+        select_args: :func:`select`'s arguments after (pose, cov, current): among them each
+            beacon's zone reach², the square of the horizontal distance from the lens beyond
+            which it lies outside the valid zone (inf where that is not known: a tilted mount,
+            a zone of 90° or more, a beacon not above the lens), and each group's centre (x, y)
+            (NaN for an empty group).
         fix_args: :func:`fix`'s arguments after (ids, plane, jac, pred_pose, pred_cov).
         tables: the rows' kernel's (:func:`agvsim.perception.frame_rows.track_rows`).
         key: the tables' content (equal keys: the same arrays, so one call of the rows'
@@ -809,34 +815,61 @@ class BackEnd:
 
     def __init__(
         self,
-        tables: LandmarkTables,
+        landmarks: LandmarkMap,
         mount: CameraMount,
         valid_zone_rad: float,
         pixel_std_px: float,
         track_groups: int,
-        colours: np.ndarray,
     ) -> None:
+        xyz = self.xyz = np.ascontiguousarray(landmarks.xyz(), dtype=np.float64)
+        # The gate's pixels per metre on the ceiling: the focal length over the mean depth of
+        # the beacons above the lens, at least 0.3 m.
+        depth = xyz[:, 2].mean() if len(xyz) else 0.0
+        px_per_m = mount.lens.focal_px / max(depth - mount.height_m, 0.3)
         self.lens = lens_array(mount.lens)
-        self.cfg = mount_config(mount, pixel_std_px, valid_zone_rad, tables.px_per_m)
+        self.cfg = mount_config(mount, pixel_std_px, valid_zone_rad, px_per_m)
         self.track_groups = track_groups
-        self.xyz = np.ascontiguousarray(tables.xyz, dtype=np.float64)
-        self.heights = self.xyz[:, 2] - mount.height_m
-        self.gptr, self.gmem = _csr(tables.members)
-        self.colours = np.ascontiguousarray(colours, dtype=np.int64)
+        self.heights = xyz[:, 2] - mount.height_m
+        members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
+        groups_of: list[list[int]] = [[] for _ in landmarks.beacons]
+        for g, m in enumerate(members):
+            for i in m:
+                groups_of[i].append(g)
+        centres = [
+            tuple(np.mean([b.xyz[:2] for b in landmarks.group(g)], axis=0).tolist())
+            if members[g]
+            else (math.nan, math.nan)
+            for g in range(landmarks.n_groups)
+        ]
+        self.gptr, self.gmem = _csr(members)
+        self.colours = np.array([b.colour for b in landmarks.beacons], dtype=np.int64)
         self.max_group = int(np.diff(self.gptr).max(initial=0))
         self.level = mount.tilt is None
-        d_map = np.ascontiguousarray(tables.d_map, dtype=np.float64)
-        plain_tol = np.ascontiguousarray(tables.plain_tol, dtype=np.float64)
+        xy = xyz[:, :2]
+        d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        no_noise = np.zeros(())
+        plain_tol = distance_tolerance(d_map, no_noise, no_noise)
+        # A beacon whose horizontal distance from the lens exceeds its plane's zone radius
+        # h·tan(zone) (with a relative 1e-6 to spare) lies outside the valid zone. Only for a
+        # level mount, a zone short of 90° and beacons above the lens; the others get an
+        # infinite radius.
+        zone, reach = valid_zone_rad, []
+        for z in xyz[:, 2].tolist():
+            h = z - mount.height_m
+            if mount.tilt is None and 0.0 < zone < math.pi / 2 and h > 0.0:
+                reach.append((h * math.tan(zone) * (1.0 + 1e-6) + 1e-6) ** 2)
+            else:
+                reach.append(math.inf)
         self.select_args = (
             track_groups,
             self.lens,
             self.cfg,
-            self.xyz,
-            np.array(tables.zone_reach2, dtype=np.float64).reshape(-1),
+            xyz,
+            np.array(reach, dtype=np.float64).reshape(-1),
             self.gptr,
             self.gmem,
-            *_csr(tables.groups_of),
-            np.array(tables.centres, dtype=np.float64).reshape(-1, 2),
+            *_csr(groups_of),
+            np.array(centres, dtype=np.float64).reshape(-1, 2),
         )
         self.fix_args = (self.cfg, self.xyz, d_map, plain_tol)
         self.tables = (*self.select_args[1:], d_map, plain_tol, self.colours, self.heights)

@@ -47,7 +47,6 @@ from agvsim.perception.backend import BackEnd, associate, level_plane_points, se
 from agvsim.perception.backend import fix as fix_kernel
 from agvsim.perception.frame_rows import FIXED, NO_FIX, DetectionRows, TrackRows, prediction
 from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.landmark_tables import landmark_tables
 from agvsim.perception.localiser import Localiser
 from agvsim.perception.onboard_core import (
     CURRENT,
@@ -113,14 +112,9 @@ class Perception:
         core.set_last(row, start.pose, start.cov, start.n_beacons, 0.0)
         core.ps[row, FUSION] = settings.fusion
         self._filters: dict[int, ColourParticleFilter] = {}
-        # Worked out once (agvsim.perception.landmark_tables), as the compiled back end's arrays.
+        # Worked out once, as the compiled back end's arrays.
         self.backend = BackEnd(
-            landmark_tables(landmarks, mount, settings.valid_zone_rad),
-            mount,
-            settings.valid_zone_rad,
-            settings.pixel_std_px,
-            settings.track_groups,
-            np.array([b.colour for b in landmarks.beacons], dtype=np.int64),
+            landmarks, mount, settings.valid_zone_rad, settings.pixel_std_px, settings.track_groups
         )
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search. (The
