@@ -33,8 +33,7 @@ import numpy as np
 
 from agvsim.control.path import wrap_angle
 from agvsim.loop import Loop
-from agvsim.perception.backend import eq6, kabsch
-from agvsim.perception.localiser import Localiser
+from agvsim.perception.backend import BackEnd, eq6, kabsch
 from agvsim.perception.onboard_core import propagate
 from agvsim.perception.pipeline import Perception, process_rows
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
@@ -82,7 +81,7 @@ def rendered(args: argparse.Namespace) -> None:
         )
     loop.close()
 
-    rec, loc = per.recogniser, per.localiser
+    rec, loc = per.recogniser, per.backend
     times: dict[str, list[float]] = {"tracker": [], "recogniser": [], "localiser": []}
     rng = np.random.default_rng(1)
     for image, uvs, ids in frames:
@@ -124,7 +123,9 @@ def rendered(args: argparse.Namespace) -> None:
     print(f"tracker step / 1 ms target: {np.median(times['tracker']) * 1e3:.2f}")
 
 
-def _numerical_locate(loc: Localiser, world_xyz: np.ndarray, uv: np.ndarray) -> PoseEstimate:
+def _numerical_locate(
+    loc: BackEnd, pixel_std_px: float, world_xyz: np.ndarray, uv: np.ndarray
+) -> PoseEstimate:
     """The reference: the pose, its covariance by numerical differences (2n extra pose solves)."""
     n, eps, h = len(uv), 0.05, 1e-4
     shifted = np.concatenate([uv, uv + np.array([eps, 0.0]), uv + np.array([0.0, eps])])
@@ -155,7 +156,7 @@ def _numerical_locate(loc: Localiser, world_xyz: np.ndarray, uv: np.ndarray) -> 
             grad[:, j] = diff / h
         d_pose_d_px = grad @ jac[i]
         cov += d_pose_d_px @ d_pose_d_px.T
-    return PoseEstimate(pose, loc.pixel_std_px**2 * cov, n)
+    return PoseEstimate(pose, pixel_std_px**2 * cov, n)
 
 
 class _FilterpyPoseFilter:
@@ -268,7 +269,8 @@ def analytic(args: argparse.Namespace) -> None:
         return (time.perf_counter() - t0) / frames
 
     replay(record=True)
-    loc = Localiser(made[0][1], made[0][3].pixel_std_px)
+    settings = made[0][3]
+    loc = BackEnd(made[0][0], made[0][1], 0.0, settings.pixel_std_px, settings.track_groups)
 
     def localise(fn) -> float:
         t0 = time.perf_counter()
@@ -294,7 +296,9 @@ def analytic(args: argparse.Namespace) -> None:
     for _ in range(args.rounds):
         results["frame"].append(replay(record=False))
         results["loc"].append(localise(loc.locate))
-        results["loc_num"].append(localise(lambda w, u: _numerical_locate(loc, w, u)))
+        results["loc_num"].append(
+            localise(lambda w, u: _numerical_locate(loc, settings.pixel_std_px, w, u))
+        )
         results["ekf"].append(ekf(lambda: PoseFilter(start, **kw)))
         results["ekf_fp"].append(ekf(lambda: _FilterpyPoseFilter(start, PoseFilter(start, **kw))))
 

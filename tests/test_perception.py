@@ -10,10 +10,9 @@ import pytest
 
 from agvsim.control.path import wrap_angle
 from agvsim.loop import Loop
-from agvsim.perception.backend import eq6, kabsch, lens_array, plane_points
+from agvsim.perception.backend import BackEnd, eq6, kabsch, lens_array, plane_points
 from agvsim.perception.geometry import Beacon, CameraMount, LandmarkMap
 from agvsim.perception.lens import LENS_MODELS, make_lens
-from agvsim.perception.localiser import Localiser
 from agvsim.perception.onboard_core import propagate
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
 from agvsim.perception.recogniser import Recogniser
@@ -96,7 +95,7 @@ def test_localiser_inverts_the_projection_with_a_covariance():
     landmarks = LandmarkMap(beacons)
     pose = np.array([4.6, 0.12, math.radians(7.0)])
     uv, _ = mount.project(pose, landmarks.xyz())
-    loc = Localiser(mount, pixel_std_px=0.5)
+    loc = BackEnd(landmarks, mount, math.radians(60.0), 0.5, 2)
     for ids in ([0, 1], [0, 1, 2, 3]):
         est = loc.locate(landmarks.xyz()[ids], uv[ids])
         assert est.pose == pytest.approx(pose, abs=1e-9)
@@ -108,7 +107,7 @@ def test_localiser_inverts_the_projection_with_a_covariance():
 
 
 def _numerical_cov(
-    loc: Localiser, world: np.ndarray, uv: np.ndarray, h: float, central: bool
+    loc: BackEnd, world: np.ndarray, uv: np.ndarray, h: float, central: bool
 ) -> np.ndarray:
     """The oracle: σ² J Jᵀ, J = ∂pose/∂pixel by finite differences of the whole localiser."""
 
@@ -124,7 +123,7 @@ def _numerical_cov(
         diff = pose(up) - (pose(down) if central else base)
         diff[2] = wrap_angle(diff[2])
         jac[:, k] = diff / (2 * h if central else h)
-    return loc.pixel_std_px**2 * jac @ jac.T
+    return 0.4**2 * jac @ jac.T  # the pixel σ the test's back end is given
 
 
 def _lens(model: str):
@@ -139,7 +138,7 @@ def test_analytic_covariance_matches_numerical_differences(model):
     # Noisy pixels (non-zero residuals: eq. 6 and the rigid fit differ there), 2 to 6 beacons at
     # uneven heights, poses all round the circle, an off-centre lens.
     mount = CameraMount(lens=_lens(model), height_m=0.88, offset_xy_m=(-0.2, 0.05))
-    loc = Localiser(mount, pixel_std_px=0.4)
+    loc = BackEnd(LandmarkMap(()), mount, 0.0, 0.4, 2)  # its locate takes any beacons
     rng = np.random.default_rng(7)
     checked = 0
     for n in (2, 2, 3, 4, 6):

@@ -100,10 +100,9 @@ def test_perception_told_the_mount_loses_its_bias():
 def test_a_calibrated_mount_inverts_the_tilted_projection():
     """Pixels of a camera tilted 3° / -2° and offset: the localiser told that mount recovers the
     pose exactly, and the consistency check's Jacobian is the finite difference of the plane."""
-    from agvsim.perception.backend import lens_array, level_plane_points
-    from agvsim.perception.geometry import CameraMount, mount_tilt
+    from agvsim.perception.backend import BackEnd, lens_array, level_plane_points
+    from agvsim.perception.geometry import CameraMount, LandmarkMap, mount_tilt
     from agvsim.perception.lens import make_lens
-    from agvsim.perception.localiser import Localiser
 
     tilt = mount_tilt(math.radians(3.0), math.radians(-2.0))
     mount = CameraMount(make_lens("equidistant"), 0.88, (-0.2, 0.03), tilt)
@@ -112,10 +111,11 @@ def test_a_calibrated_mount_inverts_the_tilted_projection():
     uv, _ = mount.project(pose, world)
     level = CameraMount(mount.lens, 0.88, (-0.2, 0.03))
     assert not np.allclose(uv, level.project(pose, world)[0], atol=1.0)  # the tilt shows
-    loc = Localiser(mount, pixel_std_px=0.5)
+    loc = BackEnd(LandmarkMap(()), mount, 0.0, 0.5, 2)  # its locate takes any beacons
     for ids in ([0, 1], [0, 1, 2, 3]):
         assert loc.locate(world[ids], uv[ids]).pose == pytest.approx(pose, abs=1e-9)
-    assert Localiser(level).locate(world, uv).pose[:2] != pytest.approx(pose[:2], abs=0.05)
+    nominal = BackEnd(LandmarkMap(()), level, 0.0, 0.5, 2)
+    assert nominal.locate(world, uv).pose[:2] != pytest.approx(pose[:2], abs=0.05)
 
     # ∂plane/∂pixel against a finite difference of the plane itself.
     def plane_of(pixels):

@@ -32,6 +32,7 @@ from numba import njit
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, LandmarkMap
 from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
 from agvsim.perception.onboard_core import inverse3, wrap
+from agvsim.perception.pose_filter import PoseEstimate
 
 __all__ = [
     "DISTANCE_TOL_M",
@@ -537,10 +538,23 @@ def _consistent(
 def eq6(
     x1: float, y1: float, x2: float, y2: float, u1: float, v1: float, u2: float, v2: float
 ) -> tuple[float, float, float]:
-    """The paper's eq. 6 as written (:mod:`agvsim.perception.localiser`'s docstring).
+    """The paper's eq. 6 as written (§5.1).
 
     The camera's (x0, y0, θ) from two beacons' world (x, y) and camera-frame plane coordinates
-    k·(x″, y″), metres.
+    k·(x″, y″), metres. Eq. 6 gives the camera's world position (x0, y0) and the angle θ between
+    the world and camera frames from two beacons with world coordinates (x1, y1), (x2, y2) and
+    rectified camera coordinates (x1″, y1″), (x2″, y2″) at scale k (metres per rectified pixel):
+
+        θ  = atan((y2 − y1)/(x2 − x1)) − atan((y2″ − y1″)/(x2″ − x1″))
+        x0 = x1 − k x1″ cos θ + k y1″ sin θ
+        y0 = y1 − k x1″ sin θ − k y1″ cos θ
+
+    i.e. p0 = p1 − R(θ) k p1″. The paper's matrix [[−cos θ, sin θ], [−sin θ, −cos θ]] is
+    R(θ + π). We take k·(x″, y″) to be the beacon's position (X, Y) on the ceiling plane in the
+    camera frame (:func:`agvsim.perception.rectify.pixels_to_plane`) and use atan2 for the full
+    circle; :func:`locate` converts the camera pose to the body pose with the known mounting
+    (:class:`CameraMount`): the camera's xy axes are the body's turned by +90°, a proper
+    rotation, so no mirror enters.
     """
     theta = math.atan2(y2 - y1, x2 - x1) - math.atan2(v2 - v1, u2 - u1)
     c, s = math.cos(theta), math.sin(theta)
@@ -878,6 +892,31 @@ class BackEnd:
             digest.update(np.array(a.shape, np.int64).tobytes())
             digest.update(a.tobytes())
         self.key = digest.hexdigest()
+        self.mount = mount
+
+    def locate(self, world_xyz: np.ndarray, uv: np.ndarray) -> PoseEstimate | None:
+        """The AGV pose from N ≥ 2 beacons measured in the fish-eye image (paper §5.1, eq. 6).
+
+        Two beacons use eq. 6 as written (:func:`eq6`); more use the least-squares rigid fit.
+        The covariance propagates an isotropic pixel noise through the whole computation to
+        first order, J Σ Jᵀ with J = ∂pose/∂pixel, analytic: the lens' pixel-to-plane Jacobian
+        times the derivative of eq. 6 or of the rigid fit at the solution (:func:`locate`).
+
+        Args:
+            world_xyz: (N, 3) map positions of the measured beacons.
+            uv: (N, 2) their measured pixels.
+
+        Returns:
+            The estimate, or None with fewer than two beacons or a degenerate geometry.
+        """
+        world = np.ascontiguousarray(world_xyz, dtype=np.float64).reshape(-1, 3)
+        if len(world) < 2:
+            return None
+        uv = np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 2)
+        heights = world[:, 2] - self.mount.height_m
+        plane, jac = level_plane_points(self.mount, self.lens, uv, heights)
+        located, pose, cov = locate(np.ascontiguousarray(world[:, :2]), plane, jac, self.cfg)
+        return PoseEstimate(pose=pose, cov=cov, n_beacons=len(world)) if located else None
 
 
 def _csr(rows: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:

@@ -47,7 +47,6 @@ from agvsim.perception.backend import BackEnd, associate, level_plane_points, se
 from agvsim.perception.backend import fix as fix_kernel
 from agvsim.perception.frame_rows import FIXED, NO_FIX, DetectionRows, TrackRows, prediction
 from agvsim.perception.geometry import CameraMount, LandmarkMap
-from agvsim.perception.localiser import Localiser
 from agvsim.perception.onboard_core import (
     CURRENT,
     FUSION,
@@ -99,7 +98,6 @@ class Perception:
         self.mount = mount
         self.recogniser = recogniser
         self.settings = settings
-        self.localiser = Localiser(mount, settings.pixel_std_px)
         self.rng = rng
         self._filter = PoseFilter(
             start,
@@ -264,7 +262,7 @@ class Perception:
         if found is None:
             return None
         ids = list(found.beacon_ids)
-        fix = self.localiser.locate(self.backend.xyz[ids], uv[list(found.detections)])
+        fix = self.backend.locate(self.backend.xyz[ids], uv[list(found.detections)])
         if fix is None:
             return None
         self._filters.clear()

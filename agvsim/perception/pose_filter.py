@@ -2,7 +2,7 @@
 
 :class:`PoseEstimate` is a pose with its covariance, and :class:`PoseFilter` the EKF over
 (x, y, yaw) in which the odometry predicts (the differential drive with the effective gauge of
-skid steering) and each vision fix (:class:`agvsim.perception.localiser.Localiser`) corrects.
+skid steering) and each vision fix (:meth:`agvsim.perception.backend.BackEnd.locate`) corrects.
 """
 
 from __future__ import annotations
