@@ -57,8 +57,12 @@ DISTANCE_TOL_SHARE = 0.05
 NOISE_SIGMAS = 4.0
 
 
+@njit(cache=True)
 def distance_tolerance(d_map: np.ndarray, sigma_a: np.ndarray, sigma_b: np.ndarray) -> np.ndarray:
-    """How far a measured distance may be from the mapped ``d_map`` (m), given point errors."""
+    """How far a measured distance may be from the mapped ``d_map`` (m), given point errors.
+
+    Arrays or floats (compiled for each), for the kernels and for Python alike.
+    """
     return DISTANCE_TOL_M + DISTANCE_TOL_SHARE * d_map + NOISE_SIGMAS * np.hypot(sigma_a, sigma_b)
 
 
@@ -507,16 +511,14 @@ def _consistent(
                 sigma = np.zeros(n)
                 for i in range(n):
                     a, b, c, d = jac[i, 0], jac[i, 1], jac[i, 2], jac[i, 3]
-                    # consistency._spectral_norm (NumPy's hypot: libm's)
+                    # the Jacobian's spectral norm (NumPy's hypot: libm's)
                     sigma[i] = pixel_std * (
                         0.5 * (math.hypot(a + d, c - b) + math.hypot(a - d, b + c))
                     )
                 for i in range(n):
                     for j in range(n):
-                        widened[i, j] = (
-                            DISTANCE_TOL_M
-                            + DISTANCE_TOL_SHARE * d_map[ids[i], ids[j]]
-                            + NOISE_SIGMAS * math.hypot(sigma[i], sigma[j])
+                        widened[i, j] = distance_tolerance(
+                            d_map[ids[i], ids[j]], sigma[i], sigma[j]
                         )
                 have_widened = True
             worst, most = -1, 0
