@@ -171,7 +171,8 @@ class CorridorVectorEnv(BatchEnv):
         reward, terms, terminated, timed_out, reasons = task.step(rows, actions, stepped)
         self._steps += stepped
         restarted = np.flatnonzero(resetting).tolist()  # their first tick in place of the row
-        tick_rows({i: self._start(i) for i in restarted}, n, into=rows)
+        if restarted:
+            tick_rows({i: self._start(i) for i in restarted}, n, into=rows)
         obs = task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
         truncated = stepped & ~terminated & (timed_out | self._limit_reached())
         self._autoreset = terminated | truncated
