@@ -345,6 +345,22 @@ def _terminate(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _interrupted(error: BaseException | None) -> bool:
+    """Whether ``error`` is an interrupt, or an error a library raised because one reached it.
+
+    A SIGINT or SIGTERM runs its handler in whatever Python code is running: inside numba's
+    boxing of a kernel's result (``_numba_unpickle``), the KeyboardInterrupt comes back as a
+    SystemError chained to it. Either way the command was interrupted.
+    """
+    seen: set[int] = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``agvsim`` and ``python -m agvsim``."""
     args = build_parser().parse_args(argv)
@@ -361,6 +377,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt as e:
         print(f"agvsim: {e}" if e.args else "agvsim: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:
+        if not _interrupted(e):
+            raise
+        print("agvsim: interrupted", file=sys.stderr)
         return 130
 
 

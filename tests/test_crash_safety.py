@@ -235,6 +235,21 @@ def test_sigterm_stops_a_run_and_cleans_up_like_ctrl_c(tmp_path):
     assert list(tmp_path.iterdir()) == []  # neither the partial folder nor an --out
 
 
+def test_an_interrupt_a_library_wrapped_still_ends_with_130(monkeypatch, capsys):
+    """A SIGTERM whose handler ran inside numba's boxing comes back as a SystemError: still 130."""
+    from agvsim import commands
+
+    def interrupted_inside_a_kernel(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise SystemError("CPUDispatcher returned a result with an exception set") from e
+
+    monkeypatch.setattr(commands, "cmd_schema", interrupted_inside_a_kernel)
+    assert main(["schema"]) == 130
+    assert capsys.readouterr().err.strip() == "agvsim: interrupted"
+
+
 def test_partial_folders_whose_process_is_gone_are_removed_on_start(tmp_path, capsys):
     dead = subprocess.Popen(["true"])
     dead.wait()
