@@ -13,16 +13,18 @@ run's :class:`RunInfo`, never the loop's parts. Simulated time never depends on 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from agvsim.control.path import PathErrors
-from agvsim.metrics import PerceptionStats
+from agvsim.metrics import FrameScore, PerceptionStats
 from agvsim.onboard import Decision, OnboardComputer, PidTerms, perceive_detections
 from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.lens import Lens
+from agvsim.perception.pipeline import RowFix
 from agvsim.perception.records import PerceptionOutput
 from agvsim.perception_setup import build_perception, renew_perception
 from agvsim.plant import reality
@@ -135,12 +137,14 @@ class Sensed:
         output: perception's output of it, or None.
         relocalised: the frame relocalised the AGV from vision alone after an earlier fix.
         dropped: a due frame was dropped on its way to the on-board computer.
+        score: what the run's scoring reads of the frame (when it scores), or None.
     """
 
     capture: Capture | None
     output: PerceptionOutput | None
     relocalised: bool
     dropped: bool
+    score: FrameScore | None = None
 
 
 @dataclass(slots=True, kw_only=True)
@@ -248,12 +252,14 @@ def perceive_frames(
     worlds: Sequence[Frames],
     link_delays_s: Sequence[float],
     outputs: bool,
+    scores: bool,
 ) -> tuple[list[Sensed | None], dict[int, Exception]]:
     """The analytic sensor's frames through on-board perception: :meth:`Loop.sense` of M runs.
 
     A single run's tick (M = 1) and a batch's (:class:`agvsim.run_batch.RunBatch`) alike: the
     frames go to perception as they are, in CSR form (:func:`agvsim.onboard.
-    perceive_detections`); a frame's candidates and truth are made only where its output is.
+    perceive_detections`); a frame's candidates and truth are made only where its output is,
+    and a frame the compiled fix settled without an output is scored from the kernel's arrays.
 
     Args:
         computers: the runs' on-board computers.
@@ -262,13 +268,15 @@ def perceive_frames(
         link_delays_s: extra delay of each one's link for this result (a fault).
         outputs: build each frame's capture and perception output (a :class:`Tick`'s); else
             only what a batch's arrays need (whether the frame relocalised).
+        scores: give each frame's :class:`agvsim.metrics.FrameScore` (:attr:`Sensed.score`).
 
     Returns:
         (sensed, errors): each run's frame (None where it failed), and what each failed frame
         raised (a singular fix), by its index: that run is in a state of its own.
     """
     rows = DetectionRows.concat([DetectionRows(w.offsets, w.colour, w.uv, w.area) for w in worlds])
-    perceived, errors = perceive_detections(computers, stamps, rows, link_delays_s, outputs)
+    fixes: dict[int, RowFix] | None = {} if scores and not outputs else None
+    perceived, errors = perceive_detections(computers, stamps, rows, link_delays_s, outputs, fixes)
     where = [(w, m) for w in worlds for m in range(len(w.offsets) - 1)]
     sensed: list[Sensed | None] = []
     for k, (stamp, (w, m), (output, relocalised)) in enumerate(
@@ -277,12 +285,34 @@ def perceive_frames(
         if k in errors:
             sensed.append(None)
             continue
-        capture = None
-        if outputs:  # the capture, with the ground truth, for the Tick's frame (scoring)
+        capture = score = None
+        if outputs:  # the capture, with the ground truth, for the Tick's frame
             assert output is not None
             capture = Capture(Measurement(stamp, detections=output.candidates), truth_of(w, m))
-        sensed.append(Sensed(capture, output, relocalised, False))
+        if scores and output is not None:
+            score = FrameScore.of(output, truth_of(w, m) if capture is None else capture.truth_uv)
+        elif scores:  # the kernel's fix (fixes holds it)
+            assert fixes is not None and computers[k].perception is not None
+            score = _fixed_score(fixes[k], w, m, computers[k].perception.estimate_pose())
+        sensed.append(Sensed(capture, output, relocalised, False, score))
     return sensed, errors
+
+
+def _fixed_score(fix: RowFix, frames: Frames, m: int, estimate: list[float]) -> FrameScore:
+    """The score of row m's frame, which the rows' kernel fixed (no output made for it).
+
+    What :meth:`agvsim.metrics.FrameScore.of` gives for the output it would have had.
+    """
+    start, imaged, truth = int(frames.offsets[m]), frames.imaged[m], frames.truth_uv[m]
+    errors = []
+    for bid, k in fix.measured:
+        if imaged[bid]:
+            u, v = frames.uv[start + k].tolist()
+            gt = truth[bid].tolist()
+            errors.append(math.hypot(u - gt[0], v - gt[1]))
+    n = int(frames.offsets[m + 1]) - start
+    ids = tuple([bid for bid, _ in fix.measured])
+    return FrameScore(n, ids, fix.groups, fix.pose, estimate, 0, errors)
 
 
 class Loop:
@@ -355,11 +385,6 @@ class Loop:
         return self._k
 
     @property
-    def needs_outputs(self) -> bool:
-        """Whether the run's frames need perception's output and the capture (scored or kept)."""
-        return self.score or self.frames
-
-    @property
     def world(self) -> Scenario:
         """The world's scenario (the randomisation's draw, or the scenario itself)."""
         return self.plant.world
@@ -422,7 +447,7 @@ class Loop:
                 return Sensed(None, None, False, dropped)
             delay = plant.link_delay_s(exposure_s)
             sensed, errors = perceive_frames(
-                [self.onboard], [stamp], [frames], [delay], self.needs_outputs
+                [self.onboard], [stamp], [frames], [delay], self.frames, self.score
             )
             if errors:
                 raise errors[0]
@@ -433,7 +458,10 @@ class Loop:
             return Sensed(None, None, False, dropped)
         delay = plant.link_delay_s(exposure_s)
         output, relocalised = self.onboard.perceive(capture.measurement, delay)
-        return Sensed(capture, output, relocalised, False)
+        score = None
+        if self.score and output is not None:
+            score = FrameScore.of(output, capture.truth_uv)
+        return Sensed(capture, output, relocalised, False, score)
 
     def decide(
         self,
@@ -450,13 +478,11 @@ class Loop:
         state, capture, frame = seen.state, sensed.capture, None
         if sensed.dropped:
             self.stats.frames_dropped += 1
-        elif capture is not None and sensed.output is not None:
-            if self.score:
+        else:
+            if self.score and sensed.score is not None:
                 truth_pose = (state.x_m, state.y_m, state.yaw_rad)
-                self.stats.add(
-                    sensed.output, capture.truth_uv, state.t_s, truth_pose, sensed.relocalised
-                )
-            if self.frames:
+                self.stats.add(sensed.score, state.t_s, truth_pose, sensed.relocalised)
+            if self.frames and capture is not None and sensed.output is not None:
                 frame = SensedFrame(sensed.output, capture.truth_uv, capture.measurement.image)
         onboard = self.onboard
         if ranges is None:

@@ -144,6 +144,51 @@ def _ids_label(ids: tuple[int, ...]) -> str:
     return " ".join(map(str, ids))
 
 
+@dataclass(slots=True)
+class FrameScore:
+    """What scoring reads of a frame's perception (:meth:`PerceptionStats.add`).
+
+    Made from its output (:meth:`of`) or, for a frame the rows' kernel fixed without one, from
+    the kernel's arrays (:func:`agvsim.loop.perceive_frames`).
+
+    Attributes:
+        candidates: the detections.
+        ids: the beacons measured (map ids).
+        groups: the landmark groups tracked.
+        fix: the fix's (x, y, yaw), or None.
+        estimate: the estimate's (x, y, yaw) after the frame, or None.
+        reinits: tracker re-initialisations in the frame.
+        pixel_errors: each measured beacon's distance from its true pixel (the imaged ones).
+    """
+
+    candidates: int
+    ids: tuple[int, ...]
+    groups: tuple[int, ...]
+    fix: list[float] | None
+    estimate: list[float] | None
+    reinits: int
+    pixel_errors: list[float]
+
+    @classmethod
+    def of(cls, out: PerceptionOutput, truth_uv: Sequence[Sequence[float] | None]) -> FrameScore:
+        """A frame's score from its output and each beacon id's true pixel (None: not imaged)."""
+        errors = []
+        for b in out.beacons:
+            gt = truth_uv[b.id]
+            if gt is not None:
+                u, v = b.uv.tolist()
+                errors.append(math.hypot(u - gt[0], v - gt[1]))
+        return cls(
+            len(out.candidates),
+            tuple([b.id for b in out.beacons]),
+            tuple(out.groups),
+            None if out.fix is None else out.fix.pose.tolist(),
+            None if out.estimate is None else out.estimate.pose.tolist(),
+            out.reinits,
+            errors,
+        )
+
+
 @dataclass
 class PerceptionStats:
     """Per-frame diagnostics of perception against ground truth, accumulated over a run.
@@ -164,8 +209,7 @@ class PerceptionStats:
 
     def add(
         self,
-        out: PerceptionOutput,
-        truth_uv: Sequence[Sequence[float] | None],
+        frame: FrameScore,
         truth_t_s: float,
         truth_pose: tuple[float, float, float],
         relocalised: bool,
@@ -173,50 +217,41 @@ class PerceptionStats:
         """Scores one frame against the ground truth at its exposure.
 
         Args:
-            out: what perception reported.
-            truth_uv: per beacon id, the ground-truth pixel or None (not imaged).
+            frame: what perception reported of it, with its beacons' pixel errors.
             truth_t_s: the exposure time.
             truth_pose: (x, y, yaw) of the AGV at the exposure.
             relocalised: the frame relocalised the AGV (a search fix after the first fix).
         """
         self.frames += 1
-        self.reinits += out.reinits
+        self.reinits += frame.reinits
         self.relocalisations += relocalised
-        if out.fix is None:
+        if frame.fix is None:
             self.frames_without_fix += 1
         elif self.first_fix_s is None:
             self.first_fix_s = truth_t_s
-        errors = []
-        for b in out.beacons:
-            gt = truth_uv[b.id]
-            if gt is not None:
-                u, v = b.uv.tolist()
-                errors.append(math.hypot(u - gt[0], v - gt[1]))
+        errors = frame.pixel_errors
         self.pixel_errors += errors
         pos = head = None
-        est = fix = (None, None, None)
-        if out.estimate is not None:
-            est = out.estimate.pose.tolist()
+        est = frame.estimate or (None, None, None)
+        if frame.estimate is not None:
             pos = math.hypot(est[0] - truth_pose[0], est[1] - truth_pose[1])
             head = wrap_angle(est[2] - truth_pose[2])
             self.position_errors.append(pos)
             self.heading_errors.append(head)
-        if out.fix is not None:
-            fix = out.fix.pose.tolist()
         self.log.append(
             (
                 round(truth_t_s, 9),
-                len(out.candidates),
-                len(out.beacons),
-                _ids_label(tuple([b.id for b in out.beacons])),
-                _ids_label(tuple(out.groups)),
-                int(out.fix is not None),
-                *fix,
+                frame.candidates,
+                len(frame.ids),
+                _ids_label(frame.ids),
+                _ids_label(frame.groups),
+                int(frame.fix is not None),
+                *(frame.fix or (None, None, None)),
                 *est,
                 pos,
                 head,
                 max(errors) if errors else None,
-                out.reinits,
+                frame.reinits,
                 int(relocalised),
             )
         )

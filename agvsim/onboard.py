@@ -38,7 +38,7 @@ from agvsim.control.navigator import PidTerms
 from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.lens import Lens
 from agvsim.perception.onboard_core import OnboardCore
-from agvsim.perception.pipeline import Perception, process_rows
+from agvsim.perception.pipeline import Perception, RowFix, process_rows
 from agvsim.perception.records import PerceptionOutput
 from agvsim.records import Measurement, Status
 from agvsim.scenario import make_navigator, manual_schedule
@@ -259,6 +259,7 @@ def perceive_detections(
     detections: DetectionRows,
     link_delays_s: Sequence[float],
     outputs: bool = True,
+    fixes: dict[int, RowFix] | None = None,
 ) -> tuple[list[tuple[PerceptionOutput | None, bool]], dict[int, Exception]]:
     """The analytic sensor's frames of M computers in CSR form (a batch's tick, or one run's).
 
@@ -272,6 +273,7 @@ def perceive_detections(
         detections: row m the frame of ``computers[m]``.
         link_delays_s: extra delay of each one's link for this result (a fault).
         outputs: build each frame's output (else None where the kernel fixed it).
+        fixes: the kernel's fixes without an output, by index (``process_rows``').
 
     Returns:
         (results, errors): each frame's (output or None, relocalised), see
@@ -279,7 +281,7 @@ def perceive_detections(
         (that computer is in a state of its own; the others go on).
     """
     stacks = [cast(Perception, c._perception) for c in computers]
-    outs, errors = process_rows(stacks, detections, t_s, link_delays_s, outputs)
+    outs, errors = process_rows(stacks, detections, t_s, link_delays_s, outputs, fixes)
     results: list[tuple[PerceptionOutput | None, bool]] = [(None, False)] * len(computers)
     for m, out in enumerate(outs):
         if out is not None:  # (None: a trusted frame fixed, so not the run's first fix)

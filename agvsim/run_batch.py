@@ -207,6 +207,7 @@ class RunBatch:
         t_s: list[float],
         exposure_s: list[float],
         outputs: bool,
+        scores: bool,
         qpos: dict[int, np.ndarray] | None = None,
     ) -> tuple[dict[int, Sensed], dict[int, Exception]]:
         """The frames due at the runs' ticks, through their perception: :meth:`Loop.sense` of each.
@@ -220,6 +221,7 @@ class RunBatch:
             exposure_s: each one's simulated time now (its frame's exposure).
             outputs: build each frame's capture and perception output (a :class:`Tick`'s);
                 else only what the batch's arrays need (whether the frame relocalised).
+            scores: give each frame's score (the runs that score read it).
             qpos: each world's free-joint qpos (:meth:`PhysicsBatch.free_qpos`), by the
                 group's index, when the caller has gathered it this tick.
 
@@ -268,7 +270,7 @@ class RunBatch:
         if runs:
             computers = [loops[i].onboard for i in runs]
             delays = [loops[i].plant.link_delay_s(when[i][1]) for i in runs]
-            perceived, failed = perceive_frames(computers, stamps, worlds, delays, outputs)
+            perceived, failed = perceive_frames(computers, stamps, worlds, delays, outputs, scores)
             for m, i in enumerate(runs):  # a singular fix fails its run only
                 if m in failed:
                     errors[i] = failed[m]
@@ -305,9 +307,13 @@ class RunBatch:
         # world's rows at once.
         seen, ranges, qpos = self._observe(rows, errors)
         ids = list(seen)
-        outputs = any(loops[i].needs_outputs for i in ids)
         sensed, failed = self._frames(
-            ids, [seen[i].t_s for i in ids], [seen[i].state.t_s for i in ids], outputs, qpos
+            ids,
+            [seen[i].t_s for i in ids],
+            [seen[i].state.t_s for i in ids],
+            any(loops[i].frames for i in ids),
+            any(loops[i].score for i in ids),
+            qpos,
         )
         errors.update(failed)
         pending: dict[int, Pending] = {}
@@ -427,7 +433,7 @@ class RunBatch:
         s[idx], cross[idx], heading[idx] = first.path.errors_many(truth[idx, 1:4])
         ids = idx.tolist()
         sensed, errors = self._frames(
-            ids, t[idx].tolist(), truth[idx, 0].tolist(), outputs=False, qpos=qpos
+            ids, t[idx].tolist(), truth[idx, 0].tolist(), outputs=False, scores=False, qpos=qpos
         )
         if errors:
             raise next(iter(errors.values()))

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import cast
 
 import numpy as np
@@ -50,6 +51,7 @@ from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.onboard_core import (
     CURRENT,
     FUSION,
+    LAST_POSE,
     RELOCALISATIONS,
     TRUSTED,
     UNCONFIRMED,
@@ -158,6 +160,15 @@ class Perception:
             return self._filter.estimate
         pose, cov, n, _ = self._filter.core.last(self._filter.row)
         return PoseEstimate(pose, cov, n)
+
+    def estimate_pose(self) -> list[float]:
+        """:attr:`estimate`'s (x, y, yaw), read off the core row (no arrays made: scoring's)."""
+        core, row = self._filter.core, self._filter.row
+        if not self.settings.fusion:
+            return core.pf[row, LAST_POSE : LAST_POSE + 3].tolist()
+        pose = core.ekf[row, 0:3].tolist()
+        pose[2] = wrap_angle(pose[2])
+        return pose
 
     def displace(self, delta: np.ndarray) -> None:
         """Moves the on-board estimate by ``delta`` (x, y, yaw): the ``estimate_jump`` fault."""
@@ -476,12 +487,28 @@ class Perception:
             core.send(row, out.t_s, extra_delay_s, est.pose, len(out.beacons), out.fix is not None)
 
 
+@dataclass(slots=True)
+class RowFix:
+    """A frame the rows' kernel fixed, as scoring reads it (its output not built).
+
+    Attributes:
+        measured: the beacons measured: (map id, detection in the frame), in the wanted order.
+        pose: the fix's (x, y, yaw).
+        groups: the groups tracked.
+    """
+
+    measured: list[tuple[int, int]]
+    pose: list[float]
+    groups: tuple[int, ...]
+
+
 def process_rows(
     stacks: Sequence[Perception],
     frames: Sequence[list[Candidate]] | DetectionRows,
     t_s: Sequence[float],
     delays: Sequence[float] | None,
     outputs: bool,
+    fixes: dict[int, RowFix] | None = None,
 ) -> tuple[list[PerceptionOutput | None], dict[int, Exception]]:
     """The analytic sensor's frames of M stacks: a batch's tick, or a single run's frame.
 
@@ -498,6 +525,8 @@ def process_rows(
             stack without an on-board computer).
         outputs: build each frame's output (a single run's ``Tick``); else the rows the kernel
             fixed get None.
+        fixes: where given (and ``outputs`` False), each row the kernel fixed gets its
+            :class:`RowFix` here, by its index: what scoring reads of it.
 
     Returns:
         (outputs, errors): each frame's output, or None (the kernel's fix, ``outputs`` False;
@@ -536,7 +565,13 @@ def process_rows(
             delays is not None,
         )
         # The rows the kernel fixed are done (their output made if asked for); the others go on.
-        todo = range(len(members)) if outputs else np.flatnonzero(rows.info[:, 0] != FIXED)
+        fixed = (rows.info[:, 0] == FIXED).tolist()
+        if fixes is not None and not outputs:
+            for j in [j for j, f in enumerate(fixed) if f]:
+                fixes[members[j]] = RowFix(
+                    rows.measured(j), rows.fixes[j, :3].tolist(), rows.chosen(j)
+                )
+        todo = range(len(members)) if outputs else [j for j, f in enumerate(fixed) if not f]
         for j in map(int, todo):
             m = members[j]
             st, status = stacks[m], rows.status(j)

@@ -30,7 +30,7 @@ import numpy as np
 
 from agvsim import constants as names
 from agvsim.errors import InputError
-from agvsim.metrics import PerceptionStats, wrap_angle
+from agvsim.metrics import FrameScore, PerceptionStats, wrap_angle
 from agvsim.onboard import OnboardComputer
 from agvsim.perception.lens import LENS_MODELS
 from agvsim.perception_setup import build_perception
@@ -270,7 +270,9 @@ def replay_bag(
                 out, relocalised = onboard.perceive(Measurement(t, image=image))
                 relocalisations += relocalised
                 gt = truth.at(t_ns)
-                stats.add(out, [None] * n_beacons, t, gt or (math.nan,) * 3, relocalised)
+                stats.add(
+                    FrameScore.of(out, [None] * n_beacons), t, gt or (math.nan,) * 3, relocalised
+                )
                 if observer is not None:
                     observer(t, out, image, onboard)
                 bar.update(1)
