@@ -108,7 +108,7 @@ def rendered(args: argparse.Namespace) -> None:
         t0 = time.perf_counter()
         per2.process_image(image, 0.0)
         whole.append(time.perf_counter() - t0)
-        per2.predict(0.6, 0.6, 0.04)
+        per2.pose_filter.predict(0.6, 0.6, 0.04)
 
     def ms(values: list[float]) -> str:
         v = np.array(values) * 1e3
@@ -257,7 +257,7 @@ def analytic(args: argparse.Namespace) -> None:
         t0 = time.perf_counter()
         for kind, x in calls:
             if kind == "p":
-                per.predict(*x)
+                per.pose_filter.predict(*x)
                 if record:
                     updates.append(("p", x))
                 continue

@@ -269,12 +269,12 @@ def test_particle_filter_follows_a_moving_blob_and_is_seeded():
         return out
 
     steps = run(1)
-    assert not any(s.collapsed for s in steps)
-    final = steps[-1].uv
+    assert not any(s is None for s in steps)
+    final = steps[-1]
     assert final == pytest.approx([40 + 1.5 * 29, 60 - 0.5 * 29], abs=1.5)
     again = run(1)
-    assert all(np.array_equal(a.uv, b.uv) for a, b in zip(steps, again, strict=True))
-    assert not np.array_equal(run(2)[-1].uv, final)
+    assert all(np.array_equal(a, b) for a, b in zip(steps, again, strict=True))
+    assert not np.array_equal(run(2)[-1], final)
 
 
 def test_particle_filter_reports_collapse_when_the_blob_is_gone():
@@ -282,7 +282,7 @@ def test_particle_filter_reports_collapse_when_the_blob_is_gone():
     pf.initialise(_disc_image(40, 60), np.array([40.0, 60.0]), 7.0)
     empty = np.zeros((120, 160, 3), np.uint8)
     empty[..., 2] = 180  # grey: no colour anywhere
-    assert pf.step(empty, 7.0).collapsed
+    assert pf.step(empty, 7.0) is None  # collapsed
 
 
 def test_histogram_bins_cover_colour_and_grey():
@@ -434,7 +434,7 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
     for p, row in zip(shared, (2, 0), strict=True):
         core.copy_row(row, p.pose_filter.core, p.pose_filter.row)
         p.pose_filter.move_to(core, row)
-    fixed = 0
+    fixed, relocalisations = 0, [0, 0]
     for k in range(150):
         sim.step(0.6, 0.62)
         m = sensor.capture(sim.data).measurement
@@ -442,7 +442,7 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
         off = [dataclasses.replace(c, uv=c.uv + np.array([30.0, 0.0])) for c in seen]
         frames = [seen, off if 60 <= k < 90 else seen]
         for p in (*alone, *shared):
-            p.predict(0.6, 0.62, 0.04)
+            p.pose_filter.predict(0.6, 0.62, 0.04)
         pairs = zip(alone, frames, strict=True)
         ones = [process_rows([p], [f], [m.t_s], None, True)[0][0] for p, f in pairs]
         both, errors = process_rows(shared, frames, [m.t_s, m.t_s], None, True)
@@ -460,8 +460,9 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
             assert np.array_equal(a.estimate.pose, b.estimate.pose)
             assert np.array_equal(a.estimate.cov, b.estimate.cov)
             fixed += a.fix is not None and not a.relocalised
+        relocalisations = [n + b.relocalised for n, b in zip(relocalisations, both, strict=True)]
         for a, b in zip(alone, shared, strict=True):
-            assert np.array_equal(a._ps, b._ps)  # trusted, unconfirmed, group, relocalisations ...
+            assert np.array_equal(a._ps, b._ps)  # trusted, unconfirmed, group ...
     assert fixed > 150  # most frames of both stacks were fixed in the kernel
-    assert shared[0].relocalisations == 1  # the first fix
-    assert shared[1].relocalisations > 1  # the second lost its estimate and found it again
+    assert relocalisations[0] == 1  # the first fix
+    assert relocalisations[1] > 1  # the second lost its estimate and found it again

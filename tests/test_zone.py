@@ -224,7 +224,7 @@ def test_regions_of_interest_give_the_whole_zone_answers():
         every.mount,
         every.recogniser,
         dataclasses.replace(every.settings, full_search_every=1),
-        every._filter.estimate,
+        every.pose_filter.estimate,
         np.random.default_rng(2),
     )
     roi = Perception(
@@ -232,16 +232,30 @@ def test_regions_of_interest_give_the_whole_zone_answers():
         roi.mount,
         roi.recogniser,
         roi.settings,
-        roi._filter.estimate,
+        roi.pose_filter.estimate,
         np.random.default_rng(2),
     )
+    # The searches each stack's recogniser makes: the whole zone, regions of interest.
+    calls = {p: {"whole": 0, "roi": 0} for p in ("roi", "every")}
+    for name, p in (("roi", roi), ("every", every)):
+        for kind, method in (("whole", "detect"), ("roi", "detect_in")):
+            real = getattr(p.recogniser, method)
+
+            def counted(*args, _real=real, _count=calls[name], _kind=kind):
+                _count[_kind] += 1
+                return _real(*args)
+
+            setattr(p.recogniser, method, counted)
+    regions_only = 0  # frames of ``roi`` without a whole-zone search
     try:
         for _ in range(150):
             sim.step(0.6, 0.62)
             m = sensor.capture(sim.data).measurement
             for p in (roi, every):
-                p.predict(0.6, 0.62, 0.04)
+                p.pose_filter.predict(0.6, 0.62, 0.04)
+            whole = calls["roi"]["whole"]
             a = roi.process_image(m.image, m.t_s, m.box)
+            regions_only += calls["roi"]["whole"] == whole
             b = every.process_image(m.image, m.t_s, m.box)
             assert [t.id for t in a.beacons] == [t.id for t in b.beacons]
             for ta, tb in zip(a.beacons, b.beacons, strict=True):
@@ -251,9 +265,9 @@ def test_regions_of_interest_give_the_whole_zone_answers():
                 assert np.allclose(a.fix.pose, b.fix.pose, atol=1e-9, rtol=0)
     finally:
         sensor.close()
-    assert roi.search_counts["roi"] > 100  # most frames searched only the regions
-    assert roi.search_counts["whole"] >= 150 // roi.settings.full_search_every
-    assert every.search_counts["roi"] == 0 and every.search_counts["whole"] == 150
+    assert regions_only > 100  # most frames searched only the regions
+    assert calls["roi"]["whole"] >= 150 // roi.settings.full_search_every
+    assert calls["every"] == {"whole": 150, "roi": 0}
 
 
 def test_likelihood_terms_match_the_explicit_histograms():

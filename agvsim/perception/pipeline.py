@@ -23,7 +23,7 @@ which stand in for the recogniser and need no tracker.
 Steps 2 and 4, and the analytic detections' association, are compiled kernels
 (:mod:`agvsim.perception.backend`), the same for a single run and every env of a batch. The
 stack's state between frames (the EKF, the last fix, whether it is trusted, the frames
-unconfirmed, the current group, the relocalisations) is a row of an on-board core
+unconfirmed, the current group) is a row of an on-board core
 (:mod:`agvsim.perception.onboard_core`), moved with the EKF onto a batch's. While the estimate
 is trusted, the analytic frames of a tick run steps 1 to 4 and the link's send in one compiled
 call over their rows (:mod:`agvsim.perception.frame_rows`; a single run's frame is its one
@@ -50,7 +50,6 @@ from agvsim.perception.geometry import CameraMount, LandmarkMap
 from agvsim.perception.onboard_core import (
     CURRENT,
     FUSION,
-    RELOCALISATIONS,
     TRUSTED,
     UNCONFIRMED,
 )
@@ -83,6 +82,9 @@ class Perception:
         settings: tracker settings.
         start: where the AGV knows it starts, with its uncertainty.
         rng: generator for the particle filters.
+
+    Attributes:
+        pose_filter: the EKF (a row of an on-board core: :mod:`agvsim.perception.onboard_core`).
     """
 
     def __init__(
@@ -99,14 +101,14 @@ class Perception:
         self.recogniser = recogniser
         self.settings = settings
         self.rng = rng
-        self._filter = PoseFilter(
+        self.pose_filter = PoseFilter(
             start,
             effective_gauge_m=settings.effective_gauge_m,
             slip_noise=settings.slip_noise,
             random_walk_m=settings.random_walk_m,
             random_walk_rad=settings.random_walk_rad,
         )
-        core, row = self._filter.core, self._filter.row
+        core, row = self.pose_filter.core, self.pose_filter.row
         core.set_last(row, start.pose, start.cov, start.n_beacons, 0.0)
         core.ps[row, FUSION] = settings.fusion
         self._filters: dict[int, ColourParticleFilter] = {}
@@ -116,12 +118,11 @@ class Perception:
         )
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search. (The
-        # row starts untrusted, with no frame unconfirmed, no group, no relocalisation.)
+        # row starts untrusted, with no frame unconfirmed, no group.)
         # The recogniser's regions of interest (ImageSearch): frames since the last whole-zone
         # search, and whether the last frame tracked every wanted beacon without a restart.
         self._since_full = 0
         self._healthy = False
-        self.search_counts = {"whole": 0, "roi": 0, "fallback": 0}
         self._hsv_box: tuple | None = None
         self._hsv_buffer = np.zeros((0, 0, 3), np.uint8)
 
@@ -130,40 +131,23 @@ class Perception:
     @property
     def _ps(self) -> np.ndarray:
         """This stack's row of the core's perception state (a view: TRUSTED, CURRENT, ...)."""
-        return self._filter.core.ps[self._filter.row]
+        return self.pose_filter.core.ps[self.pose_filter.row]
 
-    @property
-    def relocalisations(self) -> int:
-        """Fixes from the group search so far (the first fix of a run counts)."""
-        return int(self._ps[RELOCALISATIONS])
-
-    def _set_last(self, fix: PoseEstimate, t_s: float) -> None:
-        self._filter.core.set_last(self._filter.row, fix.pose, fix.cov, fix.n_beacons, t_s)
-
-    # --- prediction ----------------------------------------------------------------------------
-
-    def predict(self, odo_left_mps: float, odo_right_mps: float, dt: float) -> None:
-        """Propagates the pose with the track encoders' readings over ``dt``."""
-        self._filter.predict(odo_left_mps, odo_right_mps, dt)
-
-    @property
-    def pose_filter(self) -> PoseFilter:
-        """The EKF (a row of an on-board core: :mod:`agvsim.perception.onboard_core`)."""
-        return self._filter
+    # --- the estimate ----------------------------------------------------------------------------
 
     @property
     def estimate(self) -> PoseEstimate:
         """The current pose estimate (fused, or the last fix without fusion)."""
         if self.settings.fusion:
-            return self._filter.estimate
-        pose, cov, n, _ = self._filter.core.last(self._filter.row)
+            return self.pose_filter.estimate
+        pose, cov, n, _ = self.pose_filter.core.last(self.pose_filter.row)
         return PoseEstimate(pose, cov, n)
 
     def displace(self, delta: np.ndarray) -> None:
         """Moves the on-board estimate by ``delta`` (x, y, yaw): the ``estimate_jump`` fault."""
         delta = np.asarray(delta, dtype=np.float64)
-        self._filter.displace(delta)
-        core, row = self._filter.core, self._filter.row
+        self.pose_filter.displace(delta)
+        core, row = self.pose_filter.core, self.pose_filter.row
         pose, cov, n, t_last = core.last(row)
         pose += delta
         pose[2] = wrap_angle(float(pose[2]))
@@ -175,8 +159,8 @@ class Perception:
 
     def _predicted(self, t_s: float) -> PoseEstimate:
         """Step 1 (:func:`agvsim.perception.frame_rows.prediction`, the rows' kernel's)."""
-        pose, cov, core = np.empty(3), np.empty((3, 3)), self._filter.core
-        prediction(core.ekf, core.pf, core.ps, self._filter.row, t_s, pose, cov)
+        pose, cov, core = np.empty(3), np.empty((3, 3)), self.pose_filter.core
+        prediction(core.ekf, core.pf, core.ps, self.pose_filter.row, t_s, pose, cov)
         return PoseEstimate(pose, cov, 0)
 
     def _new_filter(self, bid: int) -> ColourParticleFilter:
@@ -193,7 +177,7 @@ class Perception:
     def _track(
         self,
         hsv: np.ndarray | None,
-        candidates: list[Candidate] | ImageSearch,
+        candidates: _Candidates,
         wanted: list,
         pix: np.ndarray,
         gates: np.ndarray,
@@ -229,8 +213,8 @@ class Perception:
                 step = pf.step(hsv, 1.5 * radius)
                 # The recogniser validates the filter's estimate.
                 check = None
-                if not step.collapsed:
-                    su, sv = float(step.uv[0]), float(step.uv[1])
+                if step is not None:
+                    su, sv = float(step[0]), float(step[1])
                     reach = max(3.0, 1.2 * radius)
                     rows = rows_within(su, sv, reach)
                     check = nearest_candidate(rows, beacon.colour, su, sv, reach)
@@ -297,37 +281,35 @@ class Perception:
             self._since_full = 0
 
     def _process(
-        self, t_s: float, hsv: np.ndarray | None, candidates: list[Candidate] | ImageSearch
-    ):
-        predicted = self._predicted(t_s)
-        fix = None
-        measured: list[TrackedBeacon] = []
-        reinits = 0
-        groups: tuple[int, ...] = ()
-        search = candidates if isinstance(candidates, ImageSearch) else None
-        if self._ps[TRUSTED]:
-            fix, measured, reinits, groups, candidates = self._track_frame(
-                hsv, candidates, search, predicted
-            )
-        return self._conclude(
-            t_s, hsv, candidates, search, predicted, fix, measured, reinits, groups
-        )
-
-    def _conclude(
         self,
         t_s: float,
         hsv: np.ndarray | None,
         candidates: _Candidates,
-        search: ImageSearch | None,
-        predicted: PoseEstimate,
-        fix: PoseEstimate | None,
-        measured: list[TrackedBeacon],
-        reinits: int,
-        groups: tuple[int, ...],
+        tracked: tuple[list[TrackedBeacon], tuple[int, ...]] | None = None,
     ) -> PerceptionOutput:
-        """Step 5 where the estimate is not trusted (now), the fusion, and the frame's output."""
-        relocalised, ps = False, self._ps
-        if not ps[TRUSTED]:
+        """Steps 1 to 5 of a frame, the fusion, and the frame's output.
+
+        Args:
+            t_s: the exposure time.
+            hsv: the frame's HSV image, or None (the analytic sensor's detections).
+            candidates: the analytic sensor's detections, or the image's search.
+            tracked: steps 2 to 4 made already and no fix (a frame of the rows' kernel): the
+                beacons measured and the groups tracked.
+        """
+        predicted, ps = self._predicted(t_s), self._ps
+        search = candidates if isinstance(candidates, ImageSearch) else None
+        fix: PoseEstimate | None = None
+        measured: list[TrackedBeacon] = []
+        reinits, groups = 0, cast(tuple[int, ...], ())
+        if tracked is not None:
+            measured, groups = tracked
+            self._count_unconfirmed(cast(list[Candidate], candidates))
+        elif ps[TRUSTED]:
+            fix, measured, reinits, groups, candidates = self._track_frame(
+                hsv, candidates, search, predicted
+            )
+        relocalised = False
+        if not ps[TRUSTED]:  # (now)
             if search is not None:
                 candidates = search.whole()
                 self._healthy = False
@@ -336,16 +318,14 @@ class Perception:
                 fix, measured, groups = found
                 relocalised = True
                 ps[TRUSTED], ps[UNCONFIRMED] = 1, 0
-                ps[RELOCALISATIONS] += 1
-                self._filter.reset(fix)
+                self.pose_filter.reset(fix)
         if fix is not None:
-            self._set_last(fix, t_s)
+            core, row = self.pose_filter.core, self.pose_filter.row
+            core.set_last(row, fix.pose, fix.cov, fix.n_beacons, t_s)
             if self.settings.fusion and not relocalised:
-                self._filter.update(fix)
+                self.pose_filter.update(fix)
         if search is not None:
             candidates = search.candidates
-            for kind, n in search.counts().items():
-                self.search_counts[kind] += n
         estimate = self.estimate if (fix is not None or self.settings.fusion) else None
         return PerceptionOutput(
             t_s=t_s,
@@ -361,7 +341,7 @@ class Perception:
     def _track_frame(
         self,
         hsv: np.ndarray | None,
-        candidates: list[Candidate] | ImageSearch,
+        candidates: _Candidates,
         search: ImageSearch | None,
         predicted: PoseEstimate,
     ) -> tuple[PoseEstimate | None, list[TrackedBeacon], int, tuple[int, ...], _Candidates]:
@@ -448,10 +428,7 @@ class Perception:
         """Row m of the rows' kernel: its fix's output, else the full-group count and step 5."""
         measured = [TrackedBeacon(bid, candidates[k].uv) for bid, k in rows.measured(m)]
         if rows.status(m) != FIXED:
-            self._count_unconfirmed(candidates)
-            predicted = self._predicted(t_s)  # unchanged by a frame without a fix
-            args = (None, measured, 0, rows.chosen(m))
-            return self._conclude(t_s, None, candidates, None, predicted, *args)
+            return self._process(t_s, None, candidates, (measured, rows.chosen(m)))
         pose, cov, n = rows.fix(m)
         return PerceptionOutput(
             t_s=t_s,
@@ -472,7 +449,7 @@ class Perception:
         """
         est = out.estimate
         if est is not None:
-            core, row = self._filter.core, self._filter.row
+            core, row = self.pose_filter.core, self.pose_filter.row
             core.send(row, out.t_s, extra_delay_s, est.pose, len(out.beacons), out.fix is not None)
 
 
@@ -511,7 +488,7 @@ def process_rows(
     rows_in = frames if isinstance(frames, DetectionRows) else DetectionRows.of_candidates(frames)
     calls: dict[tuple[int, str], list[int]] = {}
     for m, st in enumerate(stacks):
-        pose_filter, backend = st._filter, st.backend
+        pose_filter, backend = st.pose_filter, st.backend
         core = pose_filter.core
         if core.ps[pose_filter.row, TRUSTED] and backend.level:
             calls.setdefault((id(core), backend.key), []).append(m)
@@ -527,9 +504,9 @@ def process_rows(
         first = stacks[members[0]]
         rows = TrackRows(first.backend, len(members))
         rows.run(
-            first._filter.core,
+            first.pose_filter.core,
             first.backend,
-            np.array([stacks[m]._filter.row for m in members], np.int64),
+            np.array([stacks[m].pose_filter.row for m in members], np.int64),
             np.array([t_s[m] for m in members], np.float64),
             np.array([delays[m] for m in members] if delays is not None else [0.0] * len(members)),
             rows_in.take(members),

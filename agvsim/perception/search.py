@@ -42,20 +42,13 @@ class ImageSearch:
         self._rows: list[tuple[int, float, float, Candidate]] = []
         self._boxes: list[tuple[int, int, int, int]] | None = None  # None: nothing searched
         self._whole = False
-        self._counts = {"whole": 0, "roi": 0, "fallback": 0}
-
-    def counts(self) -> dict[str, int]:
-        """Searches made: whole zone, regions of interest, whole zone after regions."""
-        return dict(self._counts)
 
     def whole(self) -> list[Candidate]:
         """The candidates of the whole zone (searched once)."""
         if not self._whole:
-            self._counts["fallback" if self._boxes is not None else "whole"] += 1
             self.candidates = self.recogniser.detect(self.hsv)
             self._rows = candidate_rows(self.candidates)
             self._whole = True
-            self._boxes = [self.recogniser.zone_box]
         return self.candidates
 
     def search_boxes(self, boxes: list[tuple[int, int, int, int]], max_fraction: float) -> bool:
@@ -77,7 +70,6 @@ class ImageSearch:
         found, cut = self.recogniser.detect_in(self.hsv, merged)
         if cut:
             return False
-        self._counts["roi"] += 1
         self.candidates = found
         self._rows = candidate_rows(found)
         self._boxes = merged

@@ -11,7 +11,6 @@ sum to slightly under one). Steps 1–4 of the paper's algorithm are marked belo
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,6 +20,8 @@ N_BINS = HS_BINS * HS_BINS + V_BINS
 # Pixels below this saturation or value have an unreliable hue: they go to the value bins.
 _SAT_FLOOR = 50
 _VAL_FLOOR = 40
+# Below this best likelihood the filter has lost its target (collapsed).
+_MIN_LIKELIHOOD = 1e-3
 
 
 def hsv_bins(hsv: np.ndarray) -> np.ndarray:
@@ -54,19 +55,6 @@ def _tiled_weights(radius_px: float, n: int) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
-class FilterStep:
-    """The result of one filter step.
-
-    Attributes:
-        uv: (2,) posterior mean position.
-        collapsed: all weights (near) zero or not finite: the filter has lost the target.
-    """
-
-    uv: np.ndarray
-    collapsed: bool
-
-
 class ColourParticleFilter:
     """Particle filter tracking one colour blob in image coordinates.
 
@@ -76,7 +64,6 @@ class ColourParticleFilter:
         position_noise_px: standard deviation of the position diffusion per frame.
         velocity_noise_px: standard deviation of the velocity diffusion per frame.
         likelihood_lambda: λ in w = exp(−λ d²).
-        min_likelihood: below this best likelihood the filter counts as collapsed.
     """
 
     def __init__(
@@ -87,14 +74,12 @@ class ColourParticleFilter:
         position_noise_px: float = 1.5,
         velocity_noise_px: float = 0.5,
         likelihood_lambda: float = 20.0,
-        min_likelihood: float = 1e-3,
     ) -> None:
         self.n = n_particles
         self.rng = rng
         self.position_noise_px = position_noise_px
         self.velocity_noise_px = velocity_noise_px
         self.lam = likelihood_lambda
-        self.min_likelihood = min_likelihood
         self.particles = np.zeros((n_particles, 4))
         self.reference: np.ndarray = np.zeros(N_BINS)
         self.radius_px = 3.0
@@ -177,8 +162,13 @@ class ColourParticleFilter:
         b = self._kernel_bins(*self._roi(hsv, centre), centre, offsets)[0]
         self.reference = np.bincount(b, weights=weights, minlength=N_BINS)
 
-    def step(self, hsv: np.ndarray, radius_px: float) -> FilterStep:
-        """Steps 2–4 on a new frame: propagate, weigh, output, resample."""
+    def step(self, hsv: np.ndarray, radius_px: float) -> np.ndarray | None:
+        """Steps 2–4 on a new frame: propagate, weigh, output, resample.
+
+        Returns:
+            (2,) the posterior mean position; None when the filter has collapsed (every weight
+            near zero or not finite: it has lost the target).
+        """
         self.radius_px = float(radius_px)
         p = self.particles
         # 2a) propagation: constant velocity plus diffusion
@@ -190,14 +180,14 @@ class ColourParticleFilter:
         likelihood = np.exp(-self.lam * (1.0 - rho))
         best = float(np.max(likelihood)) if likelihood.size else 0.0
         total = float(likelihood.sum())
-        if not np.isfinite(total) or total <= 0.0 or best < self.min_likelihood:
-            return FilterStep(uv=p[:, :2].mean(axis=0), collapsed=True)
+        if not np.isfinite(total) or total <= 0.0 or best < _MIN_LIKELIHOOD:
+            return None
         # 2c) normalisation; 3) output: the posterior mean
         w = likelihood / total
         uv = w @ p[:, :2]
         # 4) systematic resampling with the filter's generator
         self.particles = p[systematic_resample(w, self.rng)]
-        return FilterStep(uv=uv, collapsed=False)
+        return uv
 
 
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
