@@ -14,8 +14,8 @@ Its state is as the kernel left it: the current group chosen, nothing else chang
 The rows' state is an :class:`~agvsim.perception.onboard_core.OnboardCore`'s; the tables (map,
 mount, lens, settings) are one :class:`~agvsim.perception.backend.BackEnd`'s, shared by every
 row of a call (a level mount: a tilted mount's frames go through Python). The detections come
-in CSR form (:class:`DetectionRows`, as the batch's sensor gives them): row m's are
-``offsets[m]:offsets[m + 1]`` of ``colour`` and ``uv``. The numbers are
+in CSR form (:class:`DetectionRows`, as the batch's sensor gives them): frame f's are
+``offsets[f]:offsets[f + 1]`` of ``colour`` and ``uv``. The numbers are
 those of the Python the kernel replaced, bit for bit (the same kernels, the same order).
 """
 
@@ -70,15 +70,18 @@ def prediction(ekf, pf, ps, i, t, pose, cov) -> None:
 
 
 @njit(cache=True)
-def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_groups, tables, out):
+def track_rows(
+    core, rows, frames, t, delay, offsets, colour, uv, send_link, track_groups, tables, out
+):
     """Each of ``rows``'s frame, tracked (module docstring); the link's rings must have room.
 
     Args:
         core: the core's (ekf, f, s, link, pf, ps).
         rows: (M,) the rows with a frame.
+        frames: (M,) int64 its frame in ``offsets``.
         t: (M,) its exposure time.
         delay: (M,) the link's extra delay for its result.
-        offsets: (M + 1,) int64 pointers into colour and uv, each row's detections.
+        offsets: (F + 1,) int64 pointers into colour and uv, each frame's detections.
         colour: (K,) int64 the detections' colours.
         uv: (K, 2) their pixels.
         send_link: whether results go onto the link (a stack without a computer sends none).
@@ -102,7 +105,7 @@ def track_rows(core, rows, t, delay, offsets, colour, uv, send_link, track_group
             bgrp, centres,
         )  # fmt: skip
         ps[i, CURRENT] = current
-        lo, hi = offsets[m], offsets[m + 1]
+        lo, hi = offsets[frames[m]], offsets[frames[m] + 1]
         found = associate(colour[lo:hi], uv[lo:hi], bcol[ids], pix, gates)
         info[m, _N_WANTED], info[m, _N_GROUPS] = len(ids), len(chosen)
         groups[m, : len(chosen)] = chosen
@@ -189,9 +192,6 @@ class DetectionRows:
             np.concatenate([p.area for p in parts]),
         )
 
-    def __len__(self) -> int:
-        return len(self.offsets) - 1
-
     def candidates(self, m: int) -> list[Candidate]:
         """Row m's detections as perception's candidates (uv: views, (2,))."""
         if self._lists is not None:
@@ -199,17 +199,6 @@ class DetectionRows:
         s, e = int(self.offsets[m]), int(self.offsets[m + 1])
         area, colour = self.area[s:e].tolist(), self.colour[s:e].tolist()
         return [Candidate(c, uv, a, a) for c, uv, a in zip(colour, self.uv[s:e], area, strict=True)]
-
-    def take(self, rows: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The CSR (offsets, colour, uv) of ``rows`` (all of them in order: these arrays)."""
-        if len(rows) == len(self) and rows == list(range(len(self))):
-            return self.offsets, self.colour, self.uv
-        lo, hi = self.offsets[rows], self.offsets[np.asarray(rows, np.int64) + 1]
-        offsets = np.zeros(len(rows) + 1, np.int64)
-        offsets[1:] = np.cumsum(hi - lo)
-        spans = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi, strict=True)]
-        pick = np.concatenate(spans) if spans else np.zeros(0, np.int64)
-        return offsets, np.ascontiguousarray(self.colour[pick]), self.uv[pick].reshape(-1, 2)
 
 
 class TrackRows:
@@ -236,20 +225,24 @@ class TrackRows:
         core: OnboardCore,
         backend: BackEnd,
         rows: np.ndarray,
+        frames: np.ndarray,
         t: np.ndarray,
         delay: np.ndarray,
-        csr: tuple[np.ndarray, np.ndarray, np.ndarray],
+        detections: DetectionRows,
         send_link: bool,
     ) -> None:
-        """:func:`track_rows` on ``core``'s ``rows`` with ``backend``'s tables."""
+        """:func:`track_rows` on ``core``'s ``rows``, their ``frames`` of ``detections``."""
         if send_link:
             core.room_on_links(rows)
         track_rows(
             (core.ekf, core.f, core.s, core.link, core.pf, core.ps),
             rows,
+            frames,
             t,
             delay,
-            *csr,
+            detections.offsets,
+            detections.colour,
+            detections.uv,
             send_link,
             backend.track_groups,
             backend.tables,

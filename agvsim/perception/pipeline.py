@@ -507,9 +507,10 @@ def process_rows(
             first.pose_filter.core,
             first.backend,
             np.array([stacks[m].pose_filter.row for m in members], np.int64),
+            np.array(members, np.int64),
             np.array([t_s[m] for m in members], np.float64),
             np.array([delays[m] for m in members] if delays is not None else [0.0] * len(members)),
-            rows_in.take(members),
+            rows_in,
             delays is not None,
         )
         # The rows the kernel fixed are done (their output made if asked for); the others go on.
