@@ -175,26 +175,20 @@ class Perception:
         return pf
 
     def _track(
-        self,
-        hsv: np.ndarray | None,
-        candidates: _Candidates,
-        wanted: list,
-        pix: np.ndarray,
-        gates: np.ndarray,
+        self, candidates: _Candidates, wanted: list, pix: np.ndarray, gates: np.ndarray
     ) -> tuple[list[TrackedBeacon], int]:
-        """Steps 3: the wanted beacons measured (filters validated by the recogniser).
+        """Step 3: the wanted beacons measured (filters validated by the recogniser).
 
         Args:
-            hsv: the frame's HSV image, or None (analytic detections of a tilted mount: the
-                rows' kernel takes the level ones; association only).
-            candidates: the analytic sensor's detections, or the image's search.
+            candidates: the image's search, or the analytic sensor's detections (a tilted
+                mount's: the rows' kernel takes the level ones; association only).
             wanted: the beacons of the groups tracked.
             pix: (W, 2) their predicted pixels (:func:`agvsim.perception.backend.select`).
             gates: (W,) their gates (px).
         """
         measured: list[TrackedBeacon] = []
         reinits = 0
-        if hsv is None and not isinstance(candidates, ImageSearch):
+        if not isinstance(candidates, ImageSearch):
             # Analytic detections: association only (backend.associate).
             colours, uv = _detections(candidates)
             wanted_colours = self.backend.colours[[b.id for b in wanted]]
@@ -203,11 +197,9 @@ class Perception:
                 if k >= 0:
                     measured.append(TrackedBeacon(beacon.id, candidates[k].uv))
             return measured, reinits
-        assert isinstance(candidates, ImageSearch) and hsv is not None  # an image's frame
-        rows_within = candidates.rows_within
+        hsv, rows_within = candidates.hsv, candidates.rows_within
         for beacon, (u, v), gate in zip(wanted, pix.tolist(), gates.tolist(), strict=True):
-            pred_uv = np.array((u, v))
-            radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
+            radius = self.recogniser.expected_radius_at(u, v)
             pf = self._filters.get(beacon.id)
             if pf is not None:
                 step = pf.step(hsv, 1.5 * radius)
@@ -235,9 +227,13 @@ class Perception:
         return measured, reinits
 
     def _relocalise(
-        self, hsv: np.ndarray | None, candidates: list[Candidate], predicted: PoseEstimate
+        self, candidates: _Candidates, predicted: PoseEstimate
     ) -> tuple[PoseEstimate, list[TrackedBeacon], tuple[int, ...]] | None:
-        """Step 5: a fix from vision alone, near the prediction; it re-seeds the filters."""
+        """Step 5: a fix from vision alone (in an image's whole zone); it re-seeds the filters."""
+        search = None
+        if isinstance(candidates, ImageSearch):
+            search, candidates = candidates, candidates.whole()
+            self._healthy = False
         if not candidates:
             return None
         colours, uv = _detections(candidates)
@@ -253,9 +249,9 @@ class Perception:
         self._ps[CURRENT] = -1
         measured = []
         for bid, k in zip(ids, found.detections, strict=True):
-            if hsv is not None:
-                radius = float(self.recogniser.expected_radius_px(uv[k])[0])
-                self._new_filter(bid).initialise(hsv, uv[k], 1.5 * radius)
+            if search is not None:
+                radius = self.recogniser.expected_radius_at(*uv[k].tolist())
+                self._new_filter(bid).initialise(search.hsv, uv[k], 1.5 * radius)
             measured.append(TrackedBeacon(bid, uv[k].copy()))
         groups = tuple(sorted({self.map.beacons[b].group for b in ids}))
         return fix, measured, groups
@@ -283,7 +279,6 @@ class Perception:
     def _process(
         self,
         t_s: float,
-        hsv: np.ndarray | None,
         candidates: _Candidates,
         tracked: tuple[list[TrackedBeacon], tuple[int, ...]] | None = None,
     ) -> PerceptionOutput:
@@ -291,29 +286,22 @@ class Perception:
 
         Args:
             t_s: the exposure time.
-            hsv: the frame's HSV image, or None (the analytic sensor's detections).
-            candidates: the analytic sensor's detections, or the image's search.
+            candidates: the image's search, or the analytic sensor's detections.
             tracked: steps 2 to 4 made already and no fix (a frame of the rows' kernel): the
                 beacons measured and the groups tracked.
         """
         predicted, ps = self._predicted(t_s), self._ps
-        search = candidates if isinstance(candidates, ImageSearch) else None
         fix: PoseEstimate | None = None
         measured: list[TrackedBeacon] = []
         reinits, groups = 0, cast(tuple[int, ...], ())
         if tracked is not None:
             measured, groups = tracked
-            self._count_unconfirmed(cast(list[Candidate], candidates))
+            self._count_unconfirmed(candidates)
         elif ps[TRUSTED]:
-            fix, measured, reinits, groups, candidates = self._track_frame(
-                hsv, candidates, search, predicted
-            )
+            fix, measured, reinits, groups = self._track_frame(candidates, predicted)
         relocalised = False
         if not ps[TRUSTED]:  # (now)
-            if search is not None:
-                candidates = search.whole()
-                self._healthy = False
-            found = self._relocalise(hsv, cast(list[Candidate], candidates), predicted)
+            found = self._relocalise(candidates, predicted)
             if found is not None:
                 fix, measured, groups = found
                 relocalised = True
@@ -324,8 +312,8 @@ class Perception:
             core.set_last(row, fix.pose, fix.cov, fix.n_beacons, t_s)
             if self.settings.fusion and not relocalised:
                 self.pose_filter.update(fix)
-        if search is not None:
-            candidates = search.candidates
+        if isinstance(candidates, ImageSearch):
+            candidates = candidates.candidates
         estimate = self.estimate if (fix is not None or self.settings.fusion) else None
         return PerceptionOutput(
             t_s=t_s,
@@ -334,22 +322,17 @@ class Perception:
             estimate=estimate,
             reinits=reinits,
             groups=groups,
-            candidates=cast(list[Candidate], candidates),
+            candidates=candidates,
             relocalised=relocalised,
         )
 
     def _track_frame(
-        self,
-        hsv: np.ndarray | None,
-        candidates: _Candidates,
-        search: ImageSearch | None,
-        predicted: PoseEstimate,
-    ) -> tuple[PoseEstimate | None, list[TrackedBeacon], int, tuple[int, ...], _Candidates]:
+        self, candidates: _Candidates, predicted: PoseEstimate
+    ) -> tuple[PoseEstimate | None, list[TrackedBeacon], int, tuple[int, ...]]:
         """Steps 2 to 4 while the estimate is trusted: the groups, the tracked beacons, the fix.
 
         Returns:
-            (fix or None, measured beacons, re-initialisations, groups, candidates: the image's
-            whole-zone candidates where no fix was made, else as given).
+            (fix or None, measured beacons, re-initialisations, groups).
         """
         # The groups, the wanted beacons' pixels and gates (backend.select).
         ps = self._ps
@@ -362,23 +345,23 @@ class Perception:
         wanted_ids = {b.id for b in wanted}
         for bid in [bid for bid in self._filters if bid not in wanted_ids]:
             del self._filters[bid]
+        search = candidates if isinstance(candidates, ImageSearch) else None
         if search is not None:
             self._search_rois(search, wanted, pix, gates)
-        measured, reinits = self._track(hsv, candidates, wanted, pix, gates)
+        measured, reinits = self._track(candidates, wanted, pix, gates)
         fix = self._fix_from(measured, predicted)
         if search is not None:
             self._healthy = fix is not None and not reinits and len(measured) == len(wanted)
-            if fix is None:
-                candidates = search.whole()
         if fix is not None:
             ps[UNCONFIRMED] = 0
         else:
-            # (a list here: an image's search gave its whole-zone candidates just above)
-            self._count_unconfirmed(cast(list[Candidate], candidates))
-        return fix, measured, reinits, groups, candidates
+            self._count_unconfirmed(candidates)
+        return fix, measured, reinits, groups
 
-    def _count_unconfirmed(self, candidates: list[Candidate]) -> None:
-        """A trusted frame without a fix: a full group in view counts towards step 5."""
+    def _count_unconfirmed(self, candidates: _Candidates) -> None:
+        """A trusted frame without a fix: a full group in view (its whole zone) counts to step 5."""
+        if isinstance(candidates, ImageSearch):
+            candidates = candidates.whole()
         if self._search.group_observations(*_detections(candidates)):
             # A full group in view and still no fix: the prediction may be what is wrong.
             ps = self._ps
@@ -420,7 +403,7 @@ class Perception:
             hsv = self.recogniser.hsv(image, box, self._hsv_buffer)
         else:
             hsv = self.recogniser.hsv(image)
-        return self._process(t_s, hsv, ImageSearch(self.recogniser, hsv))
+        return self._process(t_s, ImageSearch(self.recogniser, hsv))
 
     def _row_output(
         self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
@@ -428,7 +411,7 @@ class Perception:
         """Row m of the rows' kernel: its fix's output, else the full-group count and step 5."""
         measured = [TrackedBeacon(bid, candidates[k].uv) for bid, k in rows.measured(m)]
         if rows.status(m) != FIXED:
-            return self._process(t_s, None, candidates, (measured, rows.chosen(m)))
+            return self._process(t_s, candidates, (measured, rows.chosen(m)))
         pose, cov, n = rows.fix(m)
         return PerceptionOutput(
             t_s=t_s,
@@ -494,7 +477,7 @@ def process_rows(
             calls.setdefault((id(core), backend.key), []).append(m)
             continue
         try:
-            out = results[m] = st._process(t_s[m], None, rows_in.candidates(m))
+            out = results[m] = st._process(t_s[m], rows_in.candidates(m))
         except Exception as e:  # this frame's failure, not its batch's
             errors[m] = e
             continue

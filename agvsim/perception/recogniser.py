@@ -29,6 +29,8 @@ from agvsim.perception.lens import Lens
 from agvsim.perception.rectify import pixels_to_plane, plane_to_pixels
 
 _GRID = 4  # px, step of the expected-area look-up grid
+_VALUE_MIN = 40  # the value floor (dark surfaces; value_min, the analytic sensor's too)
+_SIZE_RATIO = (0.3, 3.0)  # the accepted range of a blob's measured / expected area
 _U8 = NDArray[np.uint8]
 
 
@@ -97,8 +99,7 @@ class Recogniser:
         disc_diameter_m: beacon diameter.
         valid_zone_rad: largest off-axis angle at which beacons are used.
         hue_tolerance: accepted hue difference (OpenCV units, 2° each).
-        saturation_min, value_min: floors that reject white, grey and dark surfaces.
-        size_ratio: accepted range of measured / expected area.
+        saturation_min: the floor that rejects white and grey surfaces.
     """
 
     def __init__(
@@ -111,14 +112,11 @@ class Recogniser:
         valid_zone_rad: float,
         hue_tolerance: int = 12,
         saturation_min: int = 90,
-        value_min: int = 40,
-        size_ratio: tuple[float, float] = (0.3, 3.0),
     ) -> None:
         self.lens = lens
         self.plane_height_m = plane_height_m
         self.disc_radius_m = disc_diameter_m / 2.0
         self.valid_zone_rad = valid_zone_rad
-        self.size_ratio = size_ratio
         self.hues = [rgb_to_hue(c) for c in colours_rgb]
         idx = np.arange(256)
         self._hue_luts = []
@@ -128,7 +126,7 @@ class Recogniser:
                 np.where((d <= hue_tolerance) & (idx < 180), 255, 0).astype(np.uint8)
             )
         self._sat_min = saturation_min
-        self.value_min = value_min
+        self.value_min = _VALUE_MIN
         # The zone's mask and the area look-up depend on the geometry alone: built once per
         # process for each (read-only, shared by the recognisers of that geometry).
         key = (lens, float(valid_zone_rad), float(plane_height_m), self.disc_radius_m)
@@ -196,9 +194,10 @@ class Recogniser:
         det = np.abs(px[:, 0] * py[:, 1] - px[:, 1] * py[:, 0]) / (e * e)  # px² per m²
         return np.pi * self.disc_radius_m**2 * det
 
-    def expected_radius_px(self, uv: np.ndarray) -> np.ndarray:
-        """Radius (px) of a disc with the beacon's area at ``uv``."""
-        return np.sqrt(self.expected_area_px(uv) / np.pi)
+    def expected_radius_at(self, u: float, v: float) -> float:
+        """Radius (px) of a disc with the beacon's area at pixel (u, v) (0: no pixel)."""
+        area = self.expected_area_at(u, v)
+        return math.sqrt(area / math.pi) if math.isfinite(area) else 0.0
 
     # --- detection ------------------------------------------------------------------------------
 
@@ -316,7 +315,7 @@ class Recogniser:
             ratio = area / max(exp, 1e-9)
             fill = area / float(w * h)
             aspect = max(w, h) / max(min(w, h), 1)
-            if not (self.size_ratio[0] <= ratio <= self.size_ratio[1]):
+            if not (_SIZE_RATIO[0] <= ratio <= _SIZE_RATIO[1]):
                 continue
             if fill < 0.45 or aspect > 3.0:
                 continue

@@ -158,9 +158,7 @@ def roi_box(recogniser: Recogniser, u: float, v: float, gate: float) -> tuple[in
     It holds the association gate, the filter's validation disc around its estimate and the
     blob: the gate plus three blob radii plus 3 px around the prediction.
     """
-    radius = recogniser.expected_area_at(u, v)
-    radius = math.sqrt(radius / math.pi) if math.isfinite(radius) else 0.0
-    half = gate + 3.0 * radius + 3.0
+    half = gate + 3.0 * recogniser.expected_radius_at(u, v) + 3.0
     return (
         math.floor(v - half),
         math.ceil(v + half) + 1,
