@@ -471,10 +471,8 @@ def process_rows(
     rows_in = frames if isinstance(frames, DetectionRows) else DetectionRows.of_candidates(frames)
     calls: dict[tuple[int, str], list[int]] = {}
     for m, st in enumerate(stacks):
-        pose_filter, backend = st.pose_filter, st.backend
-        core = pose_filter.core
-        if core.ps[pose_filter.row, TRUSTED] and backend.level:
-            calls.setdefault((id(core), backend.key), []).append(m)
+        if st._ps[TRUSTED] and st.backend.level:
+            calls.setdefault((id(st.pose_filter.core), st.backend.key), []).append(m)
             continue
         try:
             out = results[m] = st._process(t_s[m], rows_in.candidates(m))

@@ -79,12 +79,10 @@ class GroupSearch:
         self._groups = [g for g in groups if len(g) == 2 and {b.colour for b in g} == {0, 1}]
         self._centres = np.array([np.mean([b.xyz[:2] for b in g], axis=0) for g in self._groups])
         self._centres = self._centres.reshape(-1, 2)
-        if len(self._centres) > 1:
-            d = np.linalg.norm(self._centres[:, None] - self._centres[None], axis=2)
-            np.fill_diagonal(d, np.inf)
-            self.spacing_m = float(d.min())
-        else:
-            self.spacing_m = math.inf
+        # The distance between neighbouring groups (0 for one group).
+        d = np.linalg.norm(self._centres[:, None] - self._centres[None], axis=2)
+        np.fill_diagonal(d, np.inf)
+        self._spacing_m = float(d.min()) if len(d) > 1 else 0.0
 
     def _plane(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 2) plane points of pixels (NaN where a ray misses the plane) and their 1 σ (m).
@@ -149,7 +147,7 @@ class GroupSearch:
         if not pairs:
             return None
         finite = np.isfinite(plane).all(axis=1)
-        spacing = self.spacing_m if math.isfinite(self.spacing_m) else 0.0
+        spacing = self._spacing_m
         reach = spacing + 3.0 * prior_std_m + 0.1
         # The camera is within the view radius of the groups it sees; the groups worth trying
         # are those within that plus the reach of the prior's camera position.
