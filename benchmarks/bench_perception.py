@@ -34,6 +34,7 @@ import numpy as np
 from agvsim.control.path import wrap_angle
 from agvsim.loop import Loop
 from agvsim.perception.backend import BackEnd, eq6, kabsch
+from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.onboard_core import propagate
 from agvsim.perception.pipeline import Perception, process_rows
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
@@ -261,7 +262,7 @@ def analytic(args: argparse.Namespace) -> None:
                 if record:
                     updates.append(("p", x))
                 continue
-            (out,), _ = process_rows([per], [x[0]], [x[1]], None, True)
+            (out,), _ = process_rows([per], DetectionRows.of_candidates([x[0]]), [x[1]], None, True)
             if record and out.fix is not None and not out.relocalised:
                 ids = [b.id for b in out.beacons]
                 fixes.append((per.backend.xyz[ids], np.array([b.uv for b in out.beacons])))

@@ -413,6 +413,7 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
     """
     import dataclasses
 
+    from agvsim.perception.frame_rows import DetectionRows
     from agvsim.perception.onboard_core import OnboardCore
     from agvsim.perception.pipeline import process_rows
     from agvsim.perception_setup import build_perception
@@ -428,6 +429,7 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
         plan = plan_run(sc, "analytic")
         return build_perception(plan, sim.model, sim.info.beacons, np.random.default_rng(2))
 
+    rows_of = DetectionRows.of_candidates  # the frames' candidate lists as process_rows's rows
     alone = [stack(), stack()]
     shared = [stack(), stack()]
     core = OnboardCore(3)
@@ -444,8 +446,8 @@ def test_rows_of_one_core_in_one_call_are_each_stack_alone():
         for p in (*alone, *shared):
             p.pose_filter.predict(0.6, 0.62, 0.04)
         pairs = zip(alone, frames, strict=True)
-        ones = [process_rows([p], [f], [m.t_s], None, True)[0][0] for p, f in pairs]
-        both, errors = process_rows(shared, frames, [m.t_s, m.t_s], None, True)
+        ones = [process_rows([p], rows_of([f]), [m.t_s], None, True)[0][0] for p, f in pairs]
+        both, errors = process_rows(shared, rows_of(frames), [m.t_s, m.t_s], None, True)
         assert not errors
         for a, b in zip(ones, both, strict=True):
             assert a is not None and b is not None

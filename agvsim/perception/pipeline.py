@@ -438,7 +438,7 @@ class Perception:
 
 def process_rows(
     stacks: Sequence[Perception],
-    frames: Sequence[list[Candidate]] | DetectionRows,
+    frames: DetectionRows,
     t_s: Sequence[float],
     delays: Sequence[float] | None,
     outputs: bool,
@@ -451,8 +451,8 @@ def process_rows(
 
     Args:
         stacks: the M stacks (their rows may share a core: a batch's).
-        frames: each stack's detections (candidate lists, or the rows of the batch's sensor:
-            their candidates are made only where Python needs them).
+        frames: row m the detections of ``stacks[m]`` (their candidates are made only where
+            Python needs them: :meth:`~agvsim.perception.frame_rows.DetectionRows.candidates`).
         t_s: each frame's exposure time.
         delays: each result's extra delay on the stack's serial link; None: nothing is sent (a
             stack without an on-board computer).
@@ -468,14 +468,13 @@ def process_rows(
     """
     results: list[PerceptionOutput | None] = [None] * len(stacks)
     errors: dict[int, Exception] = {}
-    rows_in = frames if isinstance(frames, DetectionRows) else DetectionRows.of_candidates(frames)
     calls: dict[tuple[int, str], list[int]] = {}
     for m, st in enumerate(stacks):
         if st._ps[TRUSTED] and st.backend.level:
             calls.setdefault((id(st.pose_filter.core), st.backend.key), []).append(m)
             continue
         try:
-            out = results[m] = st._process(t_s[m], rows_in.candidates(m))
+            out = results[m] = st._process(t_s[m], frames.candidates(m))
         except Exception as e:  # this frame's failure, not its batch's
             errors[m] = e
             continue
@@ -491,7 +490,7 @@ def process_rows(
             np.array(members, np.int64),
             np.array([t_s[m] for m in members], np.float64),
             np.array([delays[m] for m in members] if delays is not None else [0.0] * len(members)),
-            rows_in,
+            frames,
             delays is not None,
         )
         # The rows the kernel fixed are done (their output made if asked for); the others go on.
@@ -502,7 +501,7 @@ def process_rows(
             if status not in (FIXED, NO_FIX):  # SINGULAR: the EKF's update met a singular S
                 errors[m] = np.linalg.LinAlgError("singular innovation covariance")
                 continue
-            out = results[m] = st._row_output(t_s[m], rows_in.candidates(m), rows, j)
+            out = results[m] = st._row_output(t_s[m], frames.candidates(m), rows, j)
             if status == NO_FIX and delays is not None:
                 st.send(out, delays[m])
     return results, errors
