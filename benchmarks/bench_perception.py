@@ -34,6 +34,7 @@ import numpy as np
 from agvsim.control.path import wrap_angle
 from agvsim.loop import Loop
 from agvsim.perception.backend import BackEnd, eq6, kabsch
+from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.onboard_core import propagate
 from agvsim.perception.pipeline import Perception, process_rows
 from agvsim.perception.pose_filter import PoseEstimate, PoseFilter
@@ -108,7 +109,7 @@ def rendered(args: argparse.Namespace) -> None:
         t0 = time.perf_counter()
         per2.process_image(image, 0.0)
         whole.append(time.perf_counter() - t0)
-        per2.predict(0.6, 0.6, 0.04)
+        per2.pose_filter.predict(0.6, 0.6, 0.04)
 
     def ms(values: list[float]) -> str:
         v = np.array(values) * 1e3
@@ -257,11 +258,11 @@ def analytic(args: argparse.Namespace) -> None:
         t0 = time.perf_counter()
         for kind, x in calls:
             if kind == "p":
-                per.predict(*x)
+                per.pose_filter.predict(*x)
                 if record:
                     updates.append(("p", x))
                 continue
-            (out,), _ = process_rows([per], [x[0]], [x[1]], None, True)
+            (out,), _ = process_rows([per], DetectionRows.of_candidates([x[0]]), [x[1]], None, True)
             if record and out.fix is not None and not out.relocalised:
                 ids = [b.id for b in out.beacons]
                 fixes.append((per.backend.xyz[ids], np.array([b.uv for b in out.beacons])))

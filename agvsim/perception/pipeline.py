@@ -23,7 +23,7 @@ which stand in for the recogniser and need no tracker.
 Steps 2 and 4, and the analytic detections' association, are compiled kernels
 (:mod:`agvsim.perception.backend`), the same for a single run and every env of a batch. The
 stack's state between frames (the EKF, the last fix, whether it is trusted, the frames
-unconfirmed, the current group, the relocalisations) is a row of an on-board core
+unconfirmed, the current group) is a row of an on-board core
 (:mod:`agvsim.perception.onboard_core`), moved with the EKF onto a batch's. While the estimate
 is trusted, the analytic frames of a tick run steps 1 to 4 and the link's send in one compiled
 call over their rows (:mod:`agvsim.perception.frame_rows`; a single run's frame is its one
@@ -52,7 +52,6 @@ from agvsim.perception.onboard_core import (
     CURRENT,
     FUSION,
     LAST_POSE,
-    RELOCALISATIONS,
     TRUSTED,
     UNCONFIRMED,
 )
@@ -85,6 +84,9 @@ class Perception:
         settings: tracker settings.
         start: where the AGV knows it starts, with its uncertainty.
         rng: generator for the particle filters.
+
+    Attributes:
+        pose_filter: the EKF (a row of an on-board core: :mod:`agvsim.perception.onboard_core`).
     """
 
     def __init__(
@@ -101,14 +103,14 @@ class Perception:
         self.recogniser = recogniser
         self.settings = settings
         self.rng = rng
-        self._filter = PoseFilter(
+        self.pose_filter = PoseFilter(
             start,
             effective_gauge_m=settings.effective_gauge_m,
             slip_noise=settings.slip_noise,
             random_walk_m=settings.random_walk_m,
             random_walk_rad=settings.random_walk_rad,
         )
-        core, row = self._filter.core, self._filter.row
+        core, row = self.pose_filter.core, self.pose_filter.row
         core.set_last(row, start.pose, start.cov, start.n_beacons, 0.0)
         core.ps[row, FUSION] = settings.fusion
         self._filters: dict[int, ColourParticleFilter] = {}
@@ -118,12 +120,11 @@ class Perception:
         )
         self._search = GroupSearch(landmarks, mount, settings.pixel_std_px)
         # The start station is a prior, not a fix: the first fix comes from the search. (The
-        # row starts untrusted, with no frame unconfirmed, no group, no relocalisation.)
+        # row starts untrusted, with no frame unconfirmed, no group.)
         # The recogniser's regions of interest (ImageSearch): frames since the last whole-zone
         # search, and whether the last frame tracked every wanted beacon without a restart.
         self._since_full = 0
         self._healthy = False
-        self.search_counts = {"whole": 0, "roi": 0, "fallback": 0}
         self._hsv_box: tuple | None = None
         self._hsv_buffer = np.zeros((0, 0, 3), np.uint8)
 
@@ -132,38 +133,21 @@ class Perception:
     @property
     def _ps(self) -> np.ndarray:
         """This stack's row of the core's perception state (a view: TRUSTED, CURRENT, ...)."""
-        return self._filter.core.ps[self._filter.row]
+        return self.pose_filter.core.ps[self.pose_filter.row]
 
-    @property
-    def relocalisations(self) -> int:
-        """Fixes from the group search so far (the first fix of a run counts)."""
-        return int(self._ps[RELOCALISATIONS])
-
-    def _set_last(self, fix: PoseEstimate, t_s: float) -> None:
-        self._filter.core.set_last(self._filter.row, fix.pose, fix.cov, fix.n_beacons, t_s)
-
-    # --- prediction ----------------------------------------------------------------------------
-
-    def predict(self, odo_left_mps: float, odo_right_mps: float, dt: float) -> None:
-        """Propagates the pose with the track encoders' readings over ``dt``."""
-        self._filter.predict(odo_left_mps, odo_right_mps, dt)
-
-    @property
-    def pose_filter(self) -> PoseFilter:
-        """The EKF (a row of an on-board core: :mod:`agvsim.perception.onboard_core`)."""
-        return self._filter
+    # --- the estimate ----------------------------------------------------------------------------
 
     @property
     def estimate(self) -> PoseEstimate:
         """The current pose estimate (fused, or the last fix without fusion)."""
         if self.settings.fusion:
-            return self._filter.estimate
-        pose, cov, n, _ = self._filter.core.last(self._filter.row)
+            return self.pose_filter.estimate
+        pose, cov, n, _ = self.pose_filter.core.last(self.pose_filter.row)
         return PoseEstimate(pose, cov, n)
 
     def estimate_pose(self) -> list[float]:
         """:attr:`estimate`'s (x, y, yaw), read off the core row (no arrays made: scoring's)."""
-        core, row = self._filter.core, self._filter.row
+        core, row = self.pose_filter.core, self.pose_filter.row
         if not self.settings.fusion:
             return core.pf[row, LAST_POSE : LAST_POSE + 3].tolist()
         pose = core.ekf[row, 0:3].tolist()
@@ -173,8 +157,8 @@ class Perception:
     def displace(self, delta: np.ndarray) -> None:
         """Moves the on-board estimate by ``delta`` (x, y, yaw): the ``estimate_jump`` fault."""
         delta = np.asarray(delta, dtype=np.float64)
-        self._filter.displace(delta)
-        core, row = self._filter.core, self._filter.row
+        self.pose_filter.displace(delta)
+        core, row = self.pose_filter.core, self.pose_filter.row
         pose, cov, n, t_last = core.last(row)
         pose += delta
         pose[2] = wrap_angle(float(pose[2]))
@@ -186,8 +170,8 @@ class Perception:
 
     def _predicted(self, t_s: float) -> PoseEstimate:
         """Step 1 (:func:`agvsim.perception.frame_rows.prediction`, the rows' kernel's)."""
-        pose, cov, core = np.empty(3), np.empty((3, 3)), self._filter.core
-        prediction(core.ekf, core.pf, core.ps, self._filter.row, t_s, pose, cov)
+        pose, cov, core = np.empty(3), np.empty((3, 3)), self.pose_filter.core
+        prediction(core.ekf, core.pf, core.ps, self.pose_filter.row, t_s, pose, cov)
         return PoseEstimate(pose, cov, 0)
 
     def _new_filter(self, bid: int) -> ColourParticleFilter:
@@ -202,26 +186,20 @@ class Perception:
         return pf
 
     def _track(
-        self,
-        hsv: np.ndarray | None,
-        candidates: list[Candidate] | ImageSearch,
-        wanted: list,
-        pix: np.ndarray,
-        gates: np.ndarray,
+        self, candidates: _Candidates, wanted: list, pix: np.ndarray, gates: np.ndarray
     ) -> tuple[list[TrackedBeacon], int]:
-        """Steps 3: the wanted beacons measured (filters validated by the recogniser).
+        """Step 3: the wanted beacons measured (filters validated by the recogniser).
 
         Args:
-            hsv: the frame's HSV image, or None (analytic detections of a tilted mount: the
-                rows' kernel takes the level ones; association only).
-            candidates: the analytic sensor's detections, or the image's search.
+            candidates: the image's search, or the analytic sensor's detections (a tilted
+                mount's: the rows' kernel takes the level ones; association only).
             wanted: the beacons of the groups tracked.
             pix: (W, 2) their predicted pixels (:func:`agvsim.perception.backend.select`).
             gates: (W,) their gates (px).
         """
         measured: list[TrackedBeacon] = []
         reinits = 0
-        if hsv is None and not isinstance(candidates, ImageSearch):
+        if not isinstance(candidates, ImageSearch):
             # Analytic detections: association only (backend.associate).
             colours, uv = _detections(candidates)
             wanted_colours = self.backend.colours[[b.id for b in wanted]]
@@ -230,18 +208,16 @@ class Perception:
                 if k >= 0:
                     measured.append(TrackedBeacon(beacon.id, candidates[k].uv))
             return measured, reinits
-        assert isinstance(candidates, ImageSearch) and hsv is not None  # an image's frame
-        rows_within = candidates.rows_within
+        hsv, rows_within = candidates.hsv, candidates.rows_within
         for beacon, (u, v), gate in zip(wanted, pix.tolist(), gates.tolist(), strict=True):
-            pred_uv = np.array((u, v))
-            radius = float(self.recogniser.expected_radius_px(pred_uv)[0])
+            radius = self.recogniser.expected_radius_at(u, v)
             pf = self._filters.get(beacon.id)
             if pf is not None:
                 step = pf.step(hsv, 1.5 * radius)
                 # The recogniser validates the filter's estimate.
                 check = None
-                if not step.collapsed:
-                    su, sv = float(step.uv[0]), float(step.uv[1])
+                if step is not None:
+                    su, sv = float(step[0]), float(step[1])
                     reach = max(3.0, 1.2 * radius)
                     rows = rows_within(su, sv, reach)
                     check = nearest_candidate(rows, beacon.colour, su, sv, reach)
@@ -262,9 +238,13 @@ class Perception:
         return measured, reinits
 
     def _relocalise(
-        self, hsv: np.ndarray | None, candidates: list[Candidate], predicted: PoseEstimate
+        self, candidates: _Candidates, predicted: PoseEstimate
     ) -> tuple[PoseEstimate, list[TrackedBeacon], tuple[int, ...]] | None:
-        """Step 5: a fix from vision alone, near the prediction; it re-seeds the filters."""
+        """Step 5: a fix from vision alone (in an image's whole zone); it re-seeds the filters."""
+        search = None
+        if isinstance(candidates, ImageSearch):
+            search, candidates = candidates, candidates.whole()
+            self._healthy = False
         if not candidates:
             return None
         colours, uv = _detections(candidates)
@@ -280,9 +260,9 @@ class Perception:
         self._ps[CURRENT] = -1
         measured = []
         for bid, k in zip(ids, found.detections, strict=True):
-            if hsv is not None:
-                radius = float(self.recogniser.expected_radius_px(uv[k])[0])
-                self._new_filter(bid).initialise(hsv, uv[k], 1.5 * radius)
+            if search is not None:
+                radius = self.recogniser.expected_radius_at(*uv[k].tolist())
+                self._new_filter(bid).initialise(search.hsv, uv[k], 1.5 * radius)
             measured.append(TrackedBeacon(bid, uv[k].copy()))
         groups = tuple(sorted({self.map.beacons[b].group for b in ids}))
         return fix, measured, groups
@@ -308,55 +288,43 @@ class Perception:
             self._since_full = 0
 
     def _process(
-        self, t_s: float, hsv: np.ndarray | None, candidates: list[Candidate] | ImageSearch
-    ):
-        predicted = self._predicted(t_s)
-        fix = None
-        measured: list[TrackedBeacon] = []
-        reinits = 0
-        groups: tuple[int, ...] = ()
-        search = candidates if isinstance(candidates, ImageSearch) else None
-        if self._ps[TRUSTED]:
-            fix, measured, reinits, groups, candidates = self._track_frame(
-                hsv, candidates, search, predicted
-            )
-        return self._conclude(
-            t_s, hsv, candidates, search, predicted, fix, measured, reinits, groups
-        )
-
-    def _conclude(
         self,
         t_s: float,
-        hsv: np.ndarray | None,
         candidates: _Candidates,
-        search: ImageSearch | None,
-        predicted: PoseEstimate,
-        fix: PoseEstimate | None,
-        measured: list[TrackedBeacon],
-        reinits: int,
-        groups: tuple[int, ...],
+        tracked: tuple[list[TrackedBeacon], tuple[int, ...]] | None = None,
     ) -> PerceptionOutput:
-        """Step 5 where the estimate is not trusted (now), the fusion, and the frame's output."""
-        relocalised, ps = False, self._ps
-        if not ps[TRUSTED]:
-            if search is not None:
-                candidates = search.whole()
-                self._healthy = False
-            found = self._relocalise(hsv, cast(list[Candidate], candidates), predicted)
+        """Steps 1 to 5 of a frame, the fusion, and the frame's output.
+
+        Args:
+            t_s: the exposure time.
+            candidates: the image's search, or the analytic sensor's detections.
+            tracked: steps 2 to 4 made already and no fix (a frame of the rows' kernel): the
+                beacons measured and the groups tracked.
+        """
+        predicted, ps = self._predicted(t_s), self._ps
+        fix: PoseEstimate | None = None
+        measured: list[TrackedBeacon] = []
+        reinits, groups = 0, cast(tuple[int, ...], ())
+        if tracked is not None:
+            measured, groups = tracked
+            self._count_unconfirmed(candidates)
+        elif ps[TRUSTED]:
+            fix, measured, reinits, groups = self._track_frame(candidates, predicted)
+        relocalised = False
+        if not ps[TRUSTED]:  # (now)
+            found = self._relocalise(candidates, predicted)
             if found is not None:
                 fix, measured, groups = found
                 relocalised = True
                 ps[TRUSTED], ps[UNCONFIRMED] = 1, 0
-                ps[RELOCALISATIONS] += 1
-                self._filter.reset(fix)
+                self.pose_filter.reset(fix)
         if fix is not None:
-            self._set_last(fix, t_s)
+            core, row = self.pose_filter.core, self.pose_filter.row
+            core.set_last(row, fix.pose, fix.cov, fix.n_beacons, t_s)
             if self.settings.fusion and not relocalised:
-                self._filter.update(fix)
-        if search is not None:
-            candidates = search.candidates
-            for kind, n in search.counts().items():
-                self.search_counts[kind] += n
+                self.pose_filter.update(fix)
+        if isinstance(candidates, ImageSearch):
+            candidates = candidates.candidates
         estimate = self.estimate if (fix is not None or self.settings.fusion) else None
         return PerceptionOutput(
             t_s=t_s,
@@ -365,22 +333,17 @@ class Perception:
             estimate=estimate,
             reinits=reinits,
             groups=groups,
-            candidates=cast(list[Candidate], candidates),
+            candidates=candidates,
             relocalised=relocalised,
         )
 
     def _track_frame(
-        self,
-        hsv: np.ndarray | None,
-        candidates: list[Candidate] | ImageSearch,
-        search: ImageSearch | None,
-        predicted: PoseEstimate,
-    ) -> tuple[PoseEstimate | None, list[TrackedBeacon], int, tuple[int, ...], _Candidates]:
+        self, candidates: _Candidates, predicted: PoseEstimate
+    ) -> tuple[PoseEstimate | None, list[TrackedBeacon], int, tuple[int, ...]]:
         """Steps 2 to 4 while the estimate is trusted: the groups, the tracked beacons, the fix.
 
         Returns:
-            (fix or None, measured beacons, re-initialisations, groups, candidates: the image's
-            whole-zone candidates where no fix was made, else as given).
+            (fix or None, measured beacons, re-initialisations, groups).
         """
         # The groups, the wanted beacons' pixels and gates (backend.select).
         ps = self._ps
@@ -393,23 +356,23 @@ class Perception:
         wanted_ids = {b.id for b in wanted}
         for bid in [bid for bid in self._filters if bid not in wanted_ids]:
             del self._filters[bid]
+        search = candidates if isinstance(candidates, ImageSearch) else None
         if search is not None:
             self._search_rois(search, wanted, pix, gates)
-        measured, reinits = self._track(hsv, candidates, wanted, pix, gates)
+        measured, reinits = self._track(candidates, wanted, pix, gates)
         fix = self._fix_from(measured, predicted)
         if search is not None:
             self._healthy = fix is not None and not reinits and len(measured) == len(wanted)
-            if fix is None:
-                candidates = search.whole()
         if fix is not None:
             ps[UNCONFIRMED] = 0
         else:
-            # (a list here: an image's search gave its whole-zone candidates just above)
-            self._count_unconfirmed(cast(list[Candidate], candidates))
-        return fix, measured, reinits, groups, candidates
+            self._count_unconfirmed(candidates)
+        return fix, measured, reinits, groups
 
-    def _count_unconfirmed(self, candidates: list[Candidate]) -> None:
-        """A trusted frame without a fix: a full group in view counts towards step 5."""
+    def _count_unconfirmed(self, candidates: _Candidates) -> None:
+        """A trusted frame without a fix: a full group in view (its whole zone) counts to step 5."""
+        if isinstance(candidates, ImageSearch):
+            candidates = candidates.whole()
         if self._search.group_observations(*_detections(candidates)):
             # A full group in view and still no fix: the prediction may be what is wrong.
             ps = self._ps
@@ -451,7 +414,7 @@ class Perception:
             hsv = self.recogniser.hsv(image, box, self._hsv_buffer)
         else:
             hsv = self.recogniser.hsv(image)
-        return self._process(t_s, hsv, ImageSearch(self.recogniser, hsv))
+        return self._process(t_s, ImageSearch(self.recogniser, hsv))
 
     def _row_output(
         self, t_s: float, candidates: list[Candidate], rows: TrackRows, m: int
@@ -459,10 +422,7 @@ class Perception:
         """Row m of the rows' kernel: its fix's output, else the full-group count and step 5."""
         measured = [TrackedBeacon(bid, candidates[k].uv) for bid, k in rows.measured(m)]
         if rows.status(m) != FIXED:
-            self._count_unconfirmed(candidates)
-            predicted = self._predicted(t_s)  # unchanged by a frame without a fix
-            args = (None, measured, 0, rows.chosen(m))
-            return self._conclude(t_s, None, candidates, None, predicted, *args)
+            return self._process(t_s, candidates, (measured, rows.chosen(m)))
         pose, cov, n = rows.fix(m)
         return PerceptionOutput(
             t_s=t_s,
@@ -483,7 +443,7 @@ class Perception:
         """
         est = out.estimate
         if est is not None:
-            core, row = self._filter.core, self._filter.row
+            core, row = self.pose_filter.core, self.pose_filter.row
             core.send(row, out.t_s, extra_delay_s, est.pose, len(out.beacons), out.fix is not None)
 
 
@@ -504,7 +464,7 @@ class RowFix:
 
 def process_rows(
     stacks: Sequence[Perception],
-    frames: Sequence[list[Candidate]] | DetectionRows,
+    frames: DetectionRows,
     t_s: Sequence[float],
     delays: Sequence[float] | None,
     outputs: bool,
@@ -518,8 +478,8 @@ def process_rows(
 
     Args:
         stacks: the M stacks (their rows may share a core: a batch's).
-        frames: each stack's detections (candidate lists, or the rows of the batch's sensor:
-            their candidates are made only where Python needs them).
+        frames: row m the detections of ``stacks[m]`` (their candidates are made only where
+            Python needs them: :meth:`~agvsim.perception.frame_rows.DetectionRows.candidates`).
         t_s: each frame's exposure time.
         delays: each result's extra delay on the stack's serial link; None: nothing is sent (a
             stack without an on-board computer).
@@ -537,16 +497,13 @@ def process_rows(
     """
     results: list[PerceptionOutput | None] = [None] * len(stacks)
     errors: dict[int, Exception] = {}
-    rows_in = frames if isinstance(frames, DetectionRows) else DetectionRows.of_candidates(frames)
     calls: dict[tuple[int, str], list[int]] = {}
     for m, st in enumerate(stacks):
-        pose_filter, backend = st._filter, st.backend
-        core = pose_filter.core
-        if core.ps[pose_filter.row, TRUSTED] and backend.level:
-            calls.setdefault((id(core), backend.key), []).append(m)
+        if st._ps[TRUSTED] and st.backend.level:
+            calls.setdefault((id(st.pose_filter.core), st.backend.key), []).append(m)
             continue
         try:
-            out = results[m] = st._process(t_s[m], None, rows_in.candidates(m))
+            out = results[m] = st._process(t_s[m], frames.candidates(m))
         except Exception as e:  # this frame's failure, not its batch's
             errors[m] = e
             continue
@@ -556,12 +513,13 @@ def process_rows(
         first = stacks[members[0]]
         rows = TrackRows(first.backend, len(members))
         rows.run(
-            first._filter.core,
+            first.pose_filter.core,
             first.backend,
-            np.array([stacks[m]._filter.row for m in members], np.int64),
+            np.array([stacks[m].pose_filter.row for m in members], np.int64),
+            np.array(members, np.int64),
             np.array([t_s[m] for m in members], np.float64),
             np.array([delays[m] for m in members] if delays is not None else [0.0] * len(members)),
-            rows_in.take(members),
+            frames,
             delays is not None,
         )
         # The rows the kernel fixed are done (their output made if asked for); the others go on.
@@ -578,7 +536,7 @@ def process_rows(
             if status not in (FIXED, NO_FIX):  # SINGULAR: the EKF's update met a singular S
                 errors[m] = np.linalg.LinAlgError("singular innovation covariance")
                 continue
-            out = results[m] = st._row_output(t_s[m], rows_in.candidates(m), rows, j)
+            out = results[m] = st._row_output(t_s[m], frames.candidates(m), rows, j)
             if status == NO_FIX and delays is not None:
                 st.send(out, delays[m])
     return results, errors
