@@ -137,7 +137,8 @@ class OnboardComputer:
         """Runs perception on a frame and sends its estimate over the serial link.
 
         Args:
-            measurement: the camera's image or detections.
+            measurement: the camera's image (the analytic sensor's frames go through
+                :func:`perceive_detections`).
             link_delay_s: extra delay of the link for this result (a fault).
 
         Returns:
@@ -146,14 +147,7 @@ class OnboardComputer:
         """
         perception = self._perception
         assert perception is not None, "no perception on board"
-        if measurement.image is None:  # the analytic sensor's detections: one row
-            rows = DetectionRows.of_candidates([measurement.detections or []])
-            results, errors = perceive_detections([self], [measurement.t_s], rows, [link_delay_s])
-            if errors:
-                raise errors[0]
-            out, relocalised = results[0]
-            assert out is not None
-            return out, relocalised
+        assert measurement.image is not None, "an image (analytic frames: perceive_detections)"
         out = perception.process_image(measurement.image, measurement.t_s, measurement.box)
         # The serial link keeps the order of what it carries (onboard_core.send).
         perception.send(out, link_delay_s)
