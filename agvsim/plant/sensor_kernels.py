@@ -381,16 +381,21 @@ def _add_centroid_noise(
     rim_w: np.ndarray,
     rim_f: np.ndarray,
     rim: np.ndarray,
-    rim_at: np.ndarray,
+    n_rim: np.ndarray,
 ) -> None:
-    """Moves each detection by its centroid draw: (u + ru f, v + rv f)."""
+    """Moves each detection by its centroid draw: (u + ru f, v + rv f).
+
+    ``rim`` holds each row's ``n_rim`` draws, the rows in turn.
+    """
+    at = 0
     for m in range(len(offsets) - 1):
         for k in range(offsets[m], offsets[m + 1]):
             w = rim_w[k]
             if w >= 0:
                 fk = rim_f[k]
-                uv[k, 0] = uv[k, 0] + rim[rim_at[m] + w, 0] * fk
-                uv[k, 1] = uv[k, 1] + rim[rim_at[m] + w, 1] * fk
+                uv[k, 0] = uv[k, 0] + rim[at + w, 0] * fk
+                uv[k, 1] = uv[k, 1] + rim[at + w, 1] * fk
+        at += n_rim[m]
 
 
 def _grown(a: np.ndarray, axis: int, size: int) -> np.ndarray:
@@ -604,10 +609,13 @@ def capture_rows(
     offsets, colour, uv, area, rim_w, rim_f, n_rim = found
     if rims:
         # The centroid noise, one draw per point in view, from each env's own generator.
-        noisy = np.flatnonzero(n_rim)
-        draws = [rows.sensors[int(idx[m])].rng.normal(0.0, 1.0, (int(n_rim[m]), 2)) for m in noisy]
-        rim_at = np.zeros(len(idx), np.int64)
-        rim_at[noisy] = np.cumsum(n_rim[noisy]) - n_rim[noisy]
-        _add_centroid_noise(offsets, uv, rim_w, rim_f, np.concatenate(draws), rim_at)
+        sensors = rows.sensors
+        draws = [
+            sensors[i].rng.normal(0.0, 1.0, (c, 2))
+            for i, c in zip(idx.tolist(), n_rim.tolist(), strict=True)
+            if c
+        ]
+        rim = draws[0] if len(draws) == 1 else np.concatenate(draws)
+        _add_centroid_noise(offsets, uv, rim_w, rim_f, rim, n_rim)
     k = int(offsets[-1])
     return Frames(offsets, colour[:k], uv[:k], area[:k], truth_uv, imaged)
