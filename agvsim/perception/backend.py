@@ -30,7 +30,16 @@ import numpy as np
 from numba import njit
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, LandmarkMap
-from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
+from agvsim.perception.lens import (
+    _KIND,
+    _NEWTON_MAX_ITER,
+    _NEWTON_TOL,
+    LENS_MODELS,
+    Lens,
+    unit_radius,
+    unit_slope,
+    unit_theta,
+)
 from agvsim.perception.onboard_core import inverse3, wrap
 from agvsim.perception.pose_filter import PoseEstimate
 
@@ -68,8 +77,10 @@ def distance_tolerance(d_map: np.ndarray, sigma_a: np.ndarray, sigma_b: np.ndarr
 
 # The lens array: kind (the model's place in LENS_MODELS: 0 equidistant ... 4 Kannala-Brandt),
 # cx, cy, f, θ's edge, r's edge, r(fov/2), Kannala-Brandt's k1..k4, and 3.0 (read at run time:
-# ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does).
-_KIND, _CX, _CY, _F, _T_EDGE, _R_EDGE, _R_MAX, _HALF_FOV, _K, _THREE = 0, 1, 2, 3, 4, 5, 6, 7, 8, 12
+# ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does). The places of kind and k
+# are agvsim.perception.lens's (its formulas read them), and kernels elsewhere (numba caches a
+# caller with the constants it read) compiled these: the places stay.
+_CX, _CY, _F, _T_EDGE, _R_EDGE, _R_MAX, _HALF_FOV, _THREE = 1, 2, 3, 4, 5, 6, 7, 12
 # The config array: mount height, lens offset (x, y), valid zone, gate px per m, pixel σ and σ²
 # (Python's **), whether the mount is tilted (1.0) and its tilt T (row-major).
 _H, _OX, _OY, _ZONE, _PX_PER_M, _STD, _VAR, _TILTED, _T = 0, 1, 2, 3, 4, 5, 6, 7, 8
@@ -134,54 +145,19 @@ def hypot(x: float, y: float) -> float:
     return factor * (h / scale)
 
 
-# --- the lens's radial map (agvsim.perception.lens on one float) ---------------------------------
+# --- the lens's radial map (agvsim.perception.lens's formulas, one float at a time) ---------------
 
 
-@njit(cache=True)
-def _unit_radius(lens: np.ndarray, t: float) -> float:
-    kind = lens[_KIND]
-    if kind == 0.0:
-        return t
-    if kind == 1.0:
-        return 2.0 * math.sin(t / 2.0)
-    if kind == 2.0:
-        return 2.0 * math.tan(t / 2.0)
-    if kind == 3.0:
-        return math.sin(t)
-    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
-    t2 = t * t
-    return t * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-
-
-@njit(cache=True)
-def _unit_slope(lens: np.ndarray, t: float) -> float:
-    kind = lens[_KIND]
-    if kind == 0.0:
-        return 1.0
-    if kind == 1.0:
-        return math.cos(t / 2.0)
-    if kind == 2.0:
-        c = math.cos(t / 2.0)
-        return 1.0 / (c * c)
-    if kind == 3.0:
-        return math.cos(t)
-    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
-    t2 = t * t
-    return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+_unit_radius = njit(cache=True)(unit_radius)
+_unit_slope = njit(cache=True)(unit_slope)
+_closed_theta = njit(cache=True)(unit_theta)
 
 
 @njit(cache=True)
 def _unit_theta(lens: np.ndarray, rho: float) -> float:
-    kind = lens[_KIND]
-    if kind == 0.0:
-        return rho
-    if kind == 1.0:
-        return 2.0 * math.asin(min(rho / 2.0, 1.0))
-    if kind == 2.0:
-        return 2.0 * math.atan(rho / 2.0)
-    if kind == 3.0:
-        return math.asin(min(rho, 1.0))
-    # Newton in a bisection bracket (KannalaBrandtLens._unit_theta).
+    if lens[_KIND] != 4.0:
+        return _closed_theta(lens, rho)
+    # Newton in a bisection bracket (Lens._unit_theta's, one float at a time).
     lo, hi = 0.0, lens[_HALF_FOV]
     t = min(max(rho, lo), hi)
     for _ in range(_NEWTON_MAX_ITER):
@@ -745,7 +721,6 @@ def fix(
 
 def lens_array(lens: Lens) -> np.ndarray:
     """The kernels' array of a lens (its model, centre, focal length, edges, coefficients)."""
-    k = getattr(lens, "k", (0.0, 0.0, 0.0, 0.0))
     return np.array(
         [
             float(LENS_MODELS.index(lens.model)),
@@ -756,7 +731,7 @@ def lens_array(lens: Lens) -> np.ndarray:
             lens._radius_edge,
             lens.max_radius_px,
             lens.half_fov_rad,
-            *k,
+            *lens.k,
             3.0,
         ]
     )

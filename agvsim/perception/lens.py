@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Any, ClassVar, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,6 +27,61 @@ FloatArray = NDArray[np.float64]
 KbCoeffs = tuple[float, float, float, float]
 
 
+# The five models' radial maps at unit focal length, ρ(θ) = r/f, its slope and its inverse, one
+# table for the lens here (NumPy, over arrays) and the compiled kernels
+# (:mod:`agvsim.perception.backend` compiles these functions with numba, over floats): the same
+# IEEE operations in the same order either way (NumPy's float64 sin, tan, arcsin and arctan are
+# libm's, as numba's are). ``lens`` holds the model's place in LENS_MODELS at _KIND and
+# Kannala-Brandt's k1..k4 from _K on: the kernels' lens array (backend.lens_array), or
+# ``Lens._coeffs``; θ and ρ are floats or float64 arrays.
+_KIND, _K = 0, 8
+
+
+def unit_radius(lens: Any, t: Any) -> Any:
+    """ρ(θ) = r(θ)/f for θ in [0, fov/2]."""
+    kind = lens[_KIND]
+    if kind == 0.0:
+        return t  # eq. 1: r = f·θ
+    if kind == 1.0:
+        return 2.0 * np.sin(t / 2.0)
+    if kind == 2.0:
+        return 2.0 * np.tan(t / 2.0)
+    if kind == 3.0:
+        return np.sin(t)
+    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
+    t2 = t * t
+    return t * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+
+
+def unit_slope(lens: Any, t: Any) -> Any:
+    """dρ/dθ for θ in [0, fov/2]."""
+    kind = lens[_KIND]
+    if kind == 0.0:
+        return 1.0
+    if kind == 1.0:
+        return np.cos(t / 2.0)
+    if kind == 2.0:
+        c = np.cos(t / 2.0)
+        return 1.0 / (c * c)
+    if kind == 3.0:
+        return np.cos(t)
+    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
+    t2 = t * t
+    return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+
+
+def unit_theta(lens: Any, rho: Any) -> Any:
+    """θ(ρ) of the closed-form models, for ρ in [0, ρ(fov/2)] (Kannala-Brandt's is Newton's)."""
+    kind = lens[_KIND]
+    if kind == 0.0:
+        return rho
+    if kind == 1.0:
+        return 2.0 * np.arcsin(np.minimum(rho / 2.0, 1.0))
+    if kind == 2.0:
+        return 2.0 * np.arctan(rho / 2.0)
+    return np.arcsin(np.minimum(rho, 1.0))
+
+
 def _as_points(a: ArrayLike, dim: int, name: str) -> tuple[FloatArray, bool]:
     """Returns `a` as an (N, dim) float64 array and whether it was a single (dim,) point."""
     arr = np.asarray(a, dtype=np.float64)
@@ -37,7 +92,16 @@ def _as_points(a: ArrayLike, dim: int, name: str) -> tuple[FloatArray, bool]:
 
 @dataclass(frozen=True)
 class Lens:
-    """Base class of the radial fish-eye models; use `make_lens` to build one.
+    """A radial fish-eye lens; use `make_lens` to build one.
+
+    Its model's radial map r(θ) = f·ρ(θ) (:func:`unit_radius`):
+
+    - ``equidistant`` (f-θ): r = f·θ;
+    - ``equisolid`` (equisolid-angle): r = 2f·sin(θ/2);
+    - ``stereographic``: r = 2f·tan(θ/2); r is infinite at θ = 180°, hence fov < 360°;
+    - ``orthographic``: r = f·sin θ; it folds back past 90°, so fov ≤ 180°;
+    - ``kannala_brandt`` (polynomial): r = f·(θ + k1θ³ + k2θ⁵ + k3θ⁷ + k4θ⁹), which must be
+      strictly increasing on [0, fov/2].
 
     Attributes:
         width: Image width in pixels.
@@ -46,6 +110,8 @@ class Lens:
         cy: Principal point v coordinate in pixels.
         focal_px: Focal length f in pixels per radian (the scale of r(θ)).
         fov_deg: Full field of view in degrees; bearings beyond fov/2 off-axis are not imaged.
+        model: One of `LENS_MODELS`.
+        k: Kannala-Brandt's coefficients (k1, k2, k3, k4); zeros for the other models.
     """
 
     width: int
@@ -54,11 +120,16 @@ class Lens:
     cy: float
     focal_px: float
     fov_deg: float
-
-    model: ClassVar[str] = ""
-    max_fov_deg: ClassVar[float] = 360.0  # where r(θ) stops being increasing or finite
+    model: str = "equidistant"
+    k: KbCoeffs = (0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        if self.model not in LENS_MODELS:
+            raise ValueError(f"unknown lens model {self.model!r}; expected one of {LENS_MODELS}")
+        if self.model != "kannala_brandt" and any(c != 0 for c in self.k):
+            raise ValueError(
+                f"kb_coeffs only apply to the kannala_brandt model, not {self.model!r}"
+            )
         for name in ("width", "height"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v <= 0:
@@ -71,20 +142,45 @@ class Lens:
             object.__setattr__(self, name, v)  # plain floats keep to_dict JSON-clean
         if self.focal_px <= 0:
             raise ValueError(f"focal_px must be positive, got {self.focal_px}")
-        if not 0 < self.fov_deg <= self.max_fov_deg:
+        # Where r(θ) stops being increasing or finite.
+        max_fov_deg = 180.0 if self.model == "orthographic" else 360.0
+        if not 0 < self.fov_deg <= max_fov_deg:
             raise ValueError(
-                f"fov_deg must be in (0, {self.max_fov_deg:g}] for the {self.model} model, "
+                f"fov_deg must be in (0, {max_fov_deg:g}] for the {self.model} model, "
                 f"got {self.fov_deg}"
             )
+        if self.model == "stereographic" and self.fov_deg >= 360:
+            raise ValueError("fov_deg must be < 360 for the stereographic model (r(180°) = ∞)")
+        k = tuple(float(c) for c in self.k)
+        if len(k) != 4 or not all(map(math.isfinite, k)):
+            raise ValueError(f"k must be 4 finite coefficients (k1..k4), got {self.k!r}")
+        object.__setattr__(self, "k", k)
+        if self.model == "kannala_brandt":
+            self._check_increasing()
 
-    # Unit-focal mapping ρ(θ) = r/f and its inverse; subclasses implement them for θ in range.
-    def _unit_radius(self, theta: FloatArray) -> FloatArray:
-        raise NotImplementedError
-
-    def _unit_theta(self, rho: FloatArray) -> FloatArray:
-        raise NotImplementedError
+    def _check_increasing(self) -> None:
+        # Newton needs dr/dθ > 0 on the whole FOV. The slope is a quartic in s = θ²: test it on a
+        # dense grid plus at the real parts of its roots (where a dip below zero would be).
+        t_max = self.half_fov_rad
+        k1, k2, k3, k4 = self.k
+        # A leading coefficient near the smallest double overflows np.roots' companion matrix:
+        # no warning for it (its LinAlgError is the caller's refusal of the coefficients).
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            s = np.roots([9 * k4, 7 * k3, 5 * k2, 3 * k1, 1.0]).real
+        s = s[(s >= 0) & (s <= t_max**2)]
+        t = np.concatenate([np.linspace(0.0, t_max, 1025), np.sqrt(s)])
+        if np.any(unit_slope(self._coeffs, t) <= 0):
+            raise ValueError(
+                f"Kannala-Brandt r(θ) with k={self.k} is not strictly increasing up to "
+                f"θ = {self.fov_deg / 2:g}°"
+            )
 
     # Worked out once per lens (it is frozen): the per-frame code reads them for every point.
+    @cached_property
+    def _coeffs(self) -> tuple[float, ...]:
+        """The formulas' ``lens``: the model's place and k1..k4 where the kernel array has them."""
+        return (float(LENS_MODELS.index(self.model)), *[math.nan] * (_K - 1), *self.k)
+
     @cached_property
     def half_fov_rad(self) -> float:
         """Largest imaged off-axis angle θ, in radians (fov/2)."""
@@ -93,7 +189,7 @@ class Lens:
     @cached_property
     def max_radius_px(self) -> float:
         """Radius in pixels of the image circle, r(fov/2)."""
-        return float(self.focal_px * self._unit_radius(np.array(self.half_fov_rad)))
+        return float(self.focal_px * unit_radius(self._coeffs, np.array(self.half_fov_rad)))
 
     @cached_property
     def _theta_edge(self) -> float:
@@ -102,6 +198,25 @@ class Lens:
     @cached_property
     def _radius_edge(self) -> float:
         return self.max_radius_px * (1 + _EDGE_TOL)
+
+    def _unit_theta(self, rho: FloatArray) -> FloatArray:
+        if self.model != "kannala_brandt":
+            return unit_theta(self._coeffs, rho)
+        # Newton, safeguarded by a bisection bracket on [0, fov/2] where ρ(θ) is monotone, so a
+        # step that leaves the bracket falls back to the midpoint and convergence is guaranteed.
+        lo = np.zeros_like(rho)
+        hi = np.full_like(rho, self.half_fov_rad)
+        t = np.clip(rho, lo, hi)  # equidistant first guess
+        for _ in range(_NEWTON_MAX_ITER):
+            err = unit_radius(self._coeffs, t) - rho
+            lo, hi = np.where(err < 0, t, lo), np.where(err > 0, t, hi)
+            t_new = t - err / unit_slope(self._coeffs, t)
+            t_new = np.where((t_new >= lo) & (t_new <= hi), t_new, 0.5 * (lo + hi))
+            done = np.all(np.abs(t_new - t) <= _NEWTON_TOL)
+            t = t_new
+            if done:
+                break
+        return t
 
     # The radial maps run per frame on a few points: the masking is skipped when every point is
     # in range (the result is the same).
@@ -118,12 +233,12 @@ class Lens:
         if type(theta) is float:  # one angle (a zone's edge): plain floats, math's sin and tan
             if not 0.0 <= theta <= self._theta_edge:
                 return math.nan
-            return self.focal_px * float(self._unit_radius(theta))
+            return self.focal_px * float(unit_radius(self._coeffs, theta))
         t = np.asarray(theta, dtype=np.float64)
         ok = (t >= 0) & (t <= self._theta_edge)
         if ok.all():
-            return self.focal_px * self._unit_radius(t)
-        return np.where(ok, self.focal_px * self._unit_radius(np.where(ok, t, 0.0)), np.nan)
+            return self.focal_px * unit_radius(self._coeffs, t)
+        return np.where(ok, self.focal_px * unit_radius(self._coeffs, np.where(ok, t, 0.0)), np.nan)
 
     def radius_to_theta(self, r: ArrayLike) -> FloatArray:
         """Inverse radial mapping θ(r).
@@ -194,143 +309,8 @@ class Lens:
             "fov_deg": self.fov_deg,
             "width": self.width,
             "height": self.height,
+            **({"kb_coeffs": list(self.k)} if self.model == "kannala_brandt" else {}),
         }
-
-
-@dataclass(frozen=True)
-class EquidistantLens(Lens):
-    """Equidistant (f-θ) fish-eye: r = f·θ."""
-
-    model: ClassVar[str] = "equidistant"
-
-    def _unit_radius(self, theta: FloatArray) -> FloatArray:
-        return theta  # eq. 1: r = f·θ
-
-    def _unit_theta(self, rho: FloatArray) -> FloatArray:
-        return rho
-
-
-@dataclass(frozen=True)
-class EquisolidLens(Lens):
-    """Equisolid-angle fish-eye: r = 2f·sin(θ/2)."""
-
-    model: ClassVar[str] = "equisolid"
-
-    def _unit_radius(self, theta: FloatArray) -> FloatArray:
-        return 2 * np.sin(theta / 2)
-
-    def _unit_theta(self, rho: FloatArray) -> FloatArray:
-        return 2 * np.arcsin(np.minimum(rho / 2, 1.0))
-
-
-@dataclass(frozen=True)
-class StereographicLens(Lens):
-    """Stereographic fish-eye: r = 2f·tan(θ/2); r is infinite at θ = 180°, hence fov < 360°."""
-
-    model: ClassVar[str] = "stereographic"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.fov_deg >= 360:
-            raise ValueError("fov_deg must be < 360 for the stereographic model (r(180°) = ∞)")
-
-    def _unit_radius(self, theta: FloatArray) -> FloatArray:
-        return 2 * np.tan(theta / 2)
-
-    def _unit_theta(self, rho: FloatArray) -> FloatArray:
-        return 2 * np.arctan(rho / 2)
-
-
-@dataclass(frozen=True)
-class OrthographicLens(Lens):
-    """Orthographic fish-eye: r = f·sin θ; it folds back past 90°, so fov ≤ 180°."""
-
-    model: ClassVar[str] = "orthographic"
-    max_fov_deg: ClassVar[float] = 180.0
-
-    def _unit_radius(self, theta: FloatArray) -> FloatArray:
-        return np.sin(theta)
-
-    def _unit_theta(self, rho: FloatArray) -> FloatArray:
-        return np.arcsin(np.minimum(rho, 1.0))
-
-
-@dataclass(frozen=True)
-class KannalaBrandtLens(Lens):
-    """Kannala-Brandt polynomial fish-eye: r = f·(θ + k1θ³ + k2θ⁵ + k3θ⁷ + k4θ⁹).
-
-    Attributes:
-        k: Coefficients (k1, k2, k3, k4); r(θ) must be strictly increasing on [0, fov/2].
-    """
-
-    k: KbCoeffs = (0.0, 0.0, 0.0, 0.0)
-
-    model: ClassVar[str] = "kannala_brandt"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        k = tuple(float(c) for c in self.k)
-        if len(k) != 4 or not all(map(math.isfinite, k)):
-            raise ValueError(f"k must be 4 finite coefficients (k1..k4), got {self.k!r}")
-        object.__setattr__(self, "k", k)
-        # Newton needs dr/dθ > 0 on the whole FOV. The slope is a quartic in s = θ²: test it on a
-        # dense grid plus at the real parts of its roots (where a dip below zero would be).
-        t_max = self.half_fov_rad
-        k1, k2, k3, k4 = k
-        # A leading coefficient near the smallest double overflows np.roots' companion matrix:
-        # no warning for it (its LinAlgError is the caller's refusal of the coefficients).
-        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            s = np.roots([9 * k4, 7 * k3, 5 * k2, 3 * k1, 1.0]).real
-        s = s[(s >= 0) & (s <= t_max**2)]
-        t = np.concatenate([np.linspace(0.0, t_max, 1025), np.sqrt(s)])
-        if np.any(self._unit_slope(t) <= 0):
-            raise ValueError(
-                f"Kannala-Brandt r(θ) with k={k} is not strictly increasing up to "
-                f"θ = {self.fov_deg / 2:g}°"
-            )
-
-    def _unit_radius(self, theta: FloatArray) -> FloatArray:
-        k1, k2, k3, k4 = self.k
-        t2 = theta * theta
-        return theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-
-    def _unit_slope(self, theta: FloatArray) -> FloatArray:
-        k1, k2, k3, k4 = self.k
-        t2 = theta * theta
-        return 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
-
-    def _unit_theta(self, rho: FloatArray) -> FloatArray:
-        # Newton, safeguarded by a bisection bracket on [0, fov/2] where ρ(θ) is monotone, so a
-        # step that leaves the bracket falls back to the midpoint and convergence is guaranteed.
-        lo = np.zeros_like(rho)
-        hi = np.full_like(rho, self.half_fov_rad)
-        t = np.clip(rho, lo, hi)  # equidistant first guess
-        for _ in range(_NEWTON_MAX_ITER):
-            err = self._unit_radius(t) - rho
-            lo, hi = np.where(err < 0, t, lo), np.where(err > 0, t, hi)
-            t_new = t - err / self._unit_slope(t)
-            t_new = np.where((t_new >= lo) & (t_new <= hi), t_new, 0.5 * (lo + hi))
-            done = np.all(np.abs(t_new - t) <= _NEWTON_TOL)
-            t = t_new
-            if done:
-                break
-        return t
-
-    def to_dict(self) -> dict[str, Any]:
-        """The base lens's fields and the coefficients (``kb_coeffs``)."""
-        return {**super().to_dict(), "kb_coeffs": list(self.k)}
-
-
-_LENS_CLASSES: dict[str, type[Lens]] = {
-    cls.model: cls
-    for cls in (
-        EquidistantLens,
-        EquisolidLens,
-        StereographicLens,
-        OrthographicLens,
-        KannalaBrandtLens,
-    )
-}
 
 
 def make_lens(
@@ -356,28 +336,18 @@ def make_lens(
         kb_coeffs: (k1, k2, k3, k4), only for "kannala_brandt".
 
     Returns:
-        The lens (a frozen `Lens` subclass).
+        The lens (frozen).
 
     Raises:
         ValueError: On an unknown model name or invalid parameters.
     """
-    cls = _LENS_CLASSES.get(model)
-    if cls is None:
-        raise ValueError(f"unknown lens model {model!r}; expected one of {LENS_MODELS}")
-    if cls is not KannalaBrandtLens and any(c != 0 for c in kb_coeffs):
-        raise ValueError(f"kb_coeffs only apply to the kannala_brandt model, not {model!r}")
     if center_px is None:
         center_px = (width / 2, height / 2)
     if len(center_px) != 2:
         raise ValueError(f"center_px must be (cx, cy), got {center_px!r}")
     # Build at unit focal first when none is given: r(fov/2) then scales linearly with f.
     focal = 1.0 if focal_px is None else focal_px
-    lens: Lens
-    if cls is KannalaBrandtLens:
-        k = cast(KbCoeffs, tuple(kb_coeffs))
-        lens = KannalaBrandtLens(width, height, *center_px, focal, fov_deg, k=k)
-    else:
-        lens = cls(width, height, *center_px, focal, fov_deg)
+    lens = Lens(width, height, *center_px, focal, fov_deg, model, kb_coeffs)
     if focal_px is None:
         lens = replace(lens, focal_px=(height / 2) / lens.max_radius_px)
     return lens

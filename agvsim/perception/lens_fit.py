@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from agvsim.perception.lens import EquidistantLens, Lens
+from agvsim.perception.lens import Lens
 from agvsim.perception.rectify import perspective_view
 
 
@@ -160,9 +160,8 @@ def fit_equidistant(views: list[tuple[np.ndarray, np.ndarray]], nominal: Lens) -
     """
     if not views:
         raise ValueError("no calibration views")
-    if not isinstance(nominal, EquidistantLens):
-        kind = type(nominal).__name__
-        raise ValueError(f"the fit is of the equidistant model (eq. 1), not of a {kind}")
+    if nominal.model != "equidistant":
+        raise ValueError(f"the fit is of the equidistant model (eq. 1), not of {nominal.model}")
     poses0 = []
     for pixels, points in views:
         b = nominal.unproject(pixels)
