@@ -25,21 +25,17 @@ from scipy.optimize import least_squares
 from agvsim.perception.lens import Lens
 from agvsim.perception.rectify import perspective_view
 
+# The blob areas a dot may have (px).
+_DOT_AREA_PX = (6, 5000)
 
-def detect_dots(
-    image: np.ndarray,
-    *,
-    min_area_px: int = 6,
-    max_area_px: int = 5000,
-) -> np.ndarray:
+
+def detect_dots(image: np.ndarray) -> np.ndarray:
     """Dark, compact blobs and their darkness-weighted sub-pixel centroids.
 
     A pixel is dark below Otsu's threshold over the pixels brighter than 20.
 
     Args:
         image: (H, W, 3) uint8 RGB or (H, W) grey fish-eye image.
-        min_area_px: the smallest blob area accepted.
-        max_area_px: the largest.
 
     Returns:
         (N, 2) float64 centroids (u, v).
@@ -53,7 +49,7 @@ def detect_dots(
     out = []
     for i in range(1, n):
         x, y, w, h, area = stats[i]
-        if not min_area_px <= area <= max_area_px:
+        if not _DOT_AREA_PX[0] <= area <= _DOT_AREA_PX[1]:
             continue
         if area < 0.5 * w * h or max(w, h) > 4 * min(w, h) + 2:
             continue  # not compact: a board edge, a shadow line, the background
@@ -74,15 +70,12 @@ def detect_dots(
     return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
+# The pinhole view the grid is found in (px, degrees), and how near a dot its centre must map (px).
+_VIEW_PX, _VIEW_FOV_DEG, _MATCH_PX = 800, 120.0, 4.0
+
+
 def order_grid(
-    image: np.ndarray,
-    dots: np.ndarray,
-    nominal: Lens,
-    grid: tuple[int, int],
-    *,
-    view_px: int = 800,
-    view_fov_deg: float = 120.0,
-    match_px: float = 4.0,
+    image: np.ndarray, dots: np.ndarray, nominal: Lens, grid: tuple[int, int]
 ) -> np.ndarray | None:
     """Labels detected dots with their index in a symmetric ``grid`` (columns, rows).
 
@@ -101,7 +94,7 @@ def order_grid(
     y = np.cross(axis, x)
     cam_from_view = np.stack([x, y, axis], axis=1)
     view = perspective_view(
-        nominal, width=view_px, height=view_px, fov_deg=view_fov_deg, cam_from_view=cam_from_view
+        nominal, width=_VIEW_PX, height=_VIEW_PX, fov_deg=_VIEW_FOV_DEG, cam_from_view=cam_from_view
     )
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
     rect = view.apply(grey)
@@ -116,24 +109,23 @@ def order_grid(
         return None
     # Back to fish-eye pixels through the same views, then snap to the measured centroids.
     c = centres.reshape(-1, 2)
-    f = (view_px / 2.0) / np.tan(np.radians(view_fov_deg) / 2.0)
-    rays = np.c_[(c - (view_px - 1) / 2.0) / f, np.ones(len(c))] @ cam_from_view.T
+    f = (_VIEW_PX / 2.0) / np.tan(np.radians(_VIEW_FOV_DEG) / 2.0)
+    rays = np.c_[(c - (_VIEW_PX - 1) / 2.0) / f, np.ones(len(c))] @ cam_from_view.T
     approx = nominal.project(rays)
     d = np.linalg.norm(approx[:, None, :] - dots[None, :, :], axis=2)
     nearest = np.argmin(d, axis=1)
-    if np.any(d[np.arange(len(c)), nearest] > match_px) or len(set(nearest)) != len(c):
+    if np.any(d[np.arange(len(c)), nearest] > _MATCH_PX) or len(set(nearest)) != len(c):
         return None
     return dots[nearest]
 
 
 @dataclass(frozen=True)
 class CalibrationResult:
-    """A fitted equidistant lens and the target poses.
+    """A fitted equidistant lens.
 
     Attributes:
         u0, v0: principal point (px).
         focal_px: f of r = f·θ (px/rad).
-        poses: per view, (rvec (3,), tvec (3,)) of the target in the camera frame.
         rms_px: reprojection RMS over all points.
         per_view_rms_px: reprojection RMS per view.
         n_points: points used.
@@ -142,7 +134,6 @@ class CalibrationResult:
     u0: float
     v0: float
     focal_px: float
-    poses: list[tuple[np.ndarray, np.ndarray]]
     rms_px: float
     per_view_rms_px: list[float]
     n_points: int
@@ -195,14 +186,10 @@ def fit_equidistant(views: list[tuple[np.ndarray, np.ndarray]], nominal: Lens) -
     per_view = [
         float(np.sqrt(np.mean(np.sum(v**2, axis=1)))) for v in np.split(r, np.cumsum(sizes)[:-1])
     ]
-    poses = [
-        (sol.x[3 + 6 * k : 6 + 6 * k], sol.x[6 + 6 * k : 9 + 6 * k]) for k in range(len(views))
-    ]
     return CalibrationResult(
         u0=float(sol.x[0]),
         v0=float(sol.x[1]),
         focal_px=float(sol.x[2]),
-        poses=poses,
         rms_px=float(np.sqrt(np.mean(np.sum(r**2, axis=1)))),
         per_view_rms_px=per_view,
         n_points=int(sum(sizes)),
