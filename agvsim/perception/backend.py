@@ -54,7 +54,6 @@ __all__ = [
     "lens_array",
     "level_plane_points",
     "locate",
-    "mount_config",
     "plane_points",
 ]
 
@@ -337,7 +336,7 @@ def select(
         current: the group being tracked (-1: none).
         track_groups: how many groups at most.
         lens: :func:`lens_array`.
-        cfg: :func:`mount_config`.
+        cfg: :attr:`BackEnd.cfg`.
         xyz: (B, 3) the map.
         reach2: (B,) each beacon's zone radius², horizontally from the lens (inf: unknown).
         gptr: (G + 1,) pointers into gmem, each group's beacon ids.
@@ -582,7 +581,7 @@ def locate(
         world: (N, 2) the beacons' map (x, y).
         plane: (N, 2) their plane points (:func:`plane_points`).
         jac: (N, 4) their Jacobians.
-        cfg: :func:`mount_config`.
+        cfg: :attr:`BackEnd.cfg`.
 
     Returns:
         (located, (3,) pose, (3, 3) covariance); False for a degenerate geometry.
@@ -697,7 +696,7 @@ def fix(
         jac: (M, 4) their Jacobians.
         pred_pose: (3,) the prediction.
         pred_cov: (3, 3) its covariance.
-        cfg: :func:`mount_config`.
+        cfg: :attr:`BackEnd.cfg`.
         xyz: (B, 3) the map.
         d_map: (B, B) the mapped distances between beacons.
         plain_tol: (B, B) their tolerances without pixel noise.
@@ -735,19 +734,6 @@ def lens_array(lens: Lens) -> np.ndarray:
             3.0,
         ]
     )
-
-
-def mount_config(
-    mount: CameraMount, pixel_std_px: float, valid_zone_rad: float = 0.0, px_per_m: float = 0.0
-) -> np.ndarray:
-    """The kernels' config array: the mount, the pixel noise, the zone and the gates' scale."""
-    cfg = np.zeros(_CFG_WIDTH)
-    cfg[_H], (cfg[_OX], cfg[_OY]) = mount.height_m, mount.offset_xy_m
-    cfg[_ZONE], cfg[_PX_PER_M] = valid_zone_rad, px_per_m
-    cfg[_STD], cfg[_VAR] = pixel_std_px, pixel_std_px**2
-    if mount.tilt is not None:
-        cfg[_TILTED], cfg[_T : _T + 9] = 1.0, np.array(mount.tilt).ravel()
-    return cfg
 
 
 def level_plane_points(
@@ -802,6 +788,8 @@ class BackEnd:
         key: the tables' content (equal keys: the same arrays, so one call of the rows'
             kernel serves stacks of either: :mod:`agvsim.perception.frame_rows`).
         level: whether the mount is level (the rows' kernel takes only level mounts).
+        lens: :func:`lens_array`.
+        cfg: the kernels' config array (the mount, the pixel noise, the zone, the gates' scale).
     """
 
     def __init__(
@@ -813,29 +801,32 @@ class BackEnd:
         track_groups: int,
     ) -> None:
         xyz = self.xyz = np.ascontiguousarray(landmarks.xyz(), dtype=np.float64)
-        # The gate's pixels per metre on the ceiling: the focal length over the mean depth of
-        # the beacons above the lens, at least 0.3 m.
+        self.mount, self.track_groups, self.level = mount, track_groups, mount.tilt is None
+        self.heights = xyz[:, 2] - mount.height_m
+        self.lens = lens_array(mount.lens)
+        # The config array: the mount, the pixel noise, the zone and the gates' pixels per metre
+        # on the ceiling (the focal length over the mean depth of the beacons above the lens, at
+        # least 0.3 m).
         depth = xyz[:, 2].mean() if len(xyz) else 0.0
         px_per_m = mount.lens.focal_px / max(depth - mount.height_m, 0.3)
-        self.lens = lens_array(mount.lens)
-        self.cfg = mount_config(mount, pixel_std_px, valid_zone_rad, px_per_m)
-        self.track_groups = track_groups
-        self.heights = xyz[:, 2] - mount.height_m
+        cfg = self.cfg = np.zeros(_CFG_WIDTH)
+        cfg[_H], (cfg[_OX], cfg[_OY]) = mount.height_m, mount.offset_xy_m
+        cfg[_ZONE], cfg[_PX_PER_M] = valid_zone_rad, px_per_m
+        cfg[_STD], cfg[_VAR] = pixel_std_px, pixel_std_px**2
+        if not self.level:
+            cfg[_TILTED], cfg[_T : _T + 9] = 1.0, np.array(mount.tilt).ravel()
         members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
         groups_of: list[list[int]] = [[] for _ in landmarks.beacons]
         for g, m in enumerate(members):
             for i in m:
                 groups_of[i].append(g)
-        centres = [
-            tuple(np.mean([b.xyz[:2] for b in landmarks.group(g)], axis=0).tolist())
-            if members[g]
-            else (math.nan, math.nan)
-            for g in range(landmarks.n_groups)
-        ]
-        self.gptr, self.gmem = _csr(members)
+        centres = np.full((len(members), 2), math.nan)
+        for g, m in enumerate(members):
+            if m:
+                centres[g] = xyz[m, :2].mean(axis=0)
+        gptr, gmem = _csr(members)
         self.colours = np.array([b.colour for b in landmarks.beacons], dtype=np.int64)
-        self.max_group = int(np.diff(self.gptr).max(initial=0))
-        self.level = mount.tilt is None
+        self.max_group = int(np.diff(gptr).max(initial=0))
         xy = xyz[:, :2]
         d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
         no_noise = np.zeros(())
@@ -844,32 +835,28 @@ class BackEnd:
         # h·tan(zone) (with a relative 1e-6 to spare) lies outside the valid zone. Only for a
         # level mount, a zone short of 90° and beacons above the lens; the others get an
         # infinite radius.
-        zone, reach = valid_zone_rad, []
-        for z in xyz[:, 2].tolist():
-            h = z - mount.height_m
-            if mount.tilt is None and 0.0 < zone < math.pi / 2 and h > 0.0:
-                reach.append((h * math.tan(zone) * (1.0 + 1e-6) + 1e-6) ** 2)
-            else:
-                reach.append(math.inf)
+        reach2 = np.full(len(xyz), math.inf)
+        if self.level and 0.0 < valid_zone_rad < math.pi / 2:
+            up = self.heights > 0.0
+            reach2[up] = (self.heights[up] * math.tan(valid_zone_rad) * (1.0 + 1e-6) + 1e-6) ** 2
         self.select_args = (
             track_groups,
             self.lens,
-            self.cfg,
+            cfg,
             xyz,
-            np.array(reach, dtype=np.float64).reshape(-1),
-            self.gptr,
-            self.gmem,
+            reach2,
+            gptr,
+            gmem,
             *_csr(groups_of),
-            np.array(centres, dtype=np.float64).reshape(-1, 2),
+            centres,
         )
-        self.fix_args = (self.cfg, self.xyz, d_map, plain_tol)
+        self.fix_args = (cfg, xyz, d_map, plain_tol)
         self.tables = (*self.select_args[1:], d_map, plain_tol, self.colours, self.heights)
         digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
         for a in self.tables:
             digest.update(np.array(a.shape, np.int64).tobytes())
             digest.update(a.tobytes())
         self.key = digest.hexdigest()
-        self.mount = mount
 
     def locate(self, world_xyz: np.ndarray, uv: np.ndarray) -> PoseEstimate | None:
         """The AGV pose from N ≥ 2 beacons measured in the fish-eye image (paper §5.1, eq. 6).
