@@ -477,25 +477,18 @@ def _consistent(
     keep = list(range(n))
     if agree:
         return keep
+    # The noise term only widens the tolerance: from the Jacobians' spectral norms (NumPy's
+    # hypot: libm's).
+    sigma = np.zeros(n)
+    for i in range(n):
+        a, b, c, d = jac[i, 0], jac[i, 1], jac[i, 2], jac[i, 3]
+        sigma[i] = pixel_std * (0.5 * (math.hypot(a + d, c - b) + math.hypot(a - d, b + c)))
     widened = np.zeros((n, n))
-    have_widened = False
+    for i in range(n):
+        for j in range(n):
+            widened[i, j] = distance_tolerance(d_map[ids[i], ids[j]], sigma[i], sigma[j])
     while len(keep) >= 2:
         for pass_ in range(2):
-            if pass_ == 1 and not have_widened:
-                # The noise term only widens the tolerance: from the Jacobians, when needed.
-                sigma = np.zeros(n)
-                for i in range(n):
-                    a, b, c, d = jac[i, 0], jac[i, 1], jac[i, 2], jac[i, 3]
-                    # the Jacobian's spectral norm (NumPy's hypot: libm's)
-                    sigma[i] = pixel_std * (
-                        0.5 * (math.hypot(a + d, c - b) + math.hypot(a - d, b + c))
-                    )
-                for i in range(n):
-                    for j in range(n):
-                        widened[i, j] = distance_tolerance(
-                            d_map[ids[i], ids[j]], sigma[i], sigma[j]
-                        )
-                have_widened = True
             worst, most = -1, 0
             for kk in range(len(keep)):
                 i, bad = keep[kk], 0
@@ -708,11 +701,8 @@ def fix(
     n = len(keep)
     if n < 2:
         return 0, np.zeros(3), np.zeros((3, 3))
-    world, kplane, kjac = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 4))
-    for k in range(n):
-        world[k] = xyz[ids[keep[k]], :2]
-        kplane[k], kjac[k] = plane[keep[k]], jac[keep[k]]
-    located, pose, cov = locate(world, kplane, kjac, cfg)
+    kept = np.array(keep)
+    located, pose, cov = locate(xyz[ids[kept], :2], plane[kept], jac[kept], cfg)
     if not located or not _plausible(pose, cov, pred_pose, pred_cov):
         return 0, pose, cov  # none, or inconsistent with where we are: a wrong association
     return n, pose, cov
