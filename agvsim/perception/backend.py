@@ -191,14 +191,6 @@ def _theta(lens: np.ndarray, r: float) -> float:
     return _unit_theta(lens, min(r, lens[_R_MAX]) / lens[_F])
 
 
-@njit(cache=True)
-def _slope(lens: np.ndarray, t: float) -> float:
-    """dr/dθ, NaN outside [0, fov/2]."""
-    if not 0.0 <= t <= lens[_T_EDGE]:
-        return math.nan
-    return lens[_F] * _unit_slope(lens, t)
-
-
 # --- step 2: the groups, the wanted beacons, their pixels and gates -------------------------------
 
 
@@ -430,7 +422,7 @@ def plane_points(
         cos = math.cos(t)
         if not cos > 1e-9:  # the ray misses the plane, or the pixel is outside the circle
             continue
-        dtheta_dr = 1.0 / _slope(lens, t)
+        dtheta_dr = 1.0 / (lens[_F] * _unit_slope(lens, t))  # t is in [0, fov/2]: θ(r)'s
         h = heights[k]
         if rk == 0.0:  # on the axis: tan θ / r → θ′(0)
             g, gp_r = h * dtheta_dr, 0.0
