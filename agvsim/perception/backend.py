@@ -693,8 +693,11 @@ def fix(
     n = len(keep)
     if n < 2:
         return 0, np.zeros(3), np.zeros((3, 3))
-    kept = np.array(keep)
-    located, pose, cov = locate(xyz[ids[kept], :2], plane[kept], jac[kept], cfg)
+    world, kplane, kjac = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 4))
+    for k in range(n):
+        world[k] = xyz[ids[keep[k]], :2]
+        kplane[k], kjac[k] = plane[keep[k]], jac[keep[k]]
+    located, pose, cov = locate(world, kplane, kjac, cfg)
     if not located or not _plausible(pose, cov, pred_pose, pred_cov):
         return 0, pose, cov  # none, or inconsistent with where we are: a wrong association
     return n, pose, cov
