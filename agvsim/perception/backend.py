@@ -195,57 +195,6 @@ def _theta(lens: np.ndarray, r: float) -> float:
 
 
 @njit(cache=True)
-def _view(
-    pose: np.ndarray,
-    lens: np.ndarray,
-    cfg: np.ndarray,
-    xyz: np.ndarray,
-    reach2: np.ndarray,
-    gptr: np.ndarray,
-    bptr: np.ndarray,
-    bgrp: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every beacon in the camera frame at a pose.
-
-    Returns (B, 2) its (a, b), (B,) its off-axis angle θ, and (G,) whether a group may be in the
-    zone (one of its beacons is, or it is empty).
-
-    θ is inf where the beacon is not imaged or (a level mount) lies beyond its zone radius
-    ``reach2``: outside the valid zone either way, which is all that the groups' choice asks.
-    """
-    nb, ng = len(xyz), len(gptr) - 1
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    ox, oy, h, zone, edge = cfg[_OX], cfg[_OY], cfg[_H], cfg[_ZONE], lens[_HALF_FOV]
-    x0, y0 = pose[0] + c * ox - s * oy, pose[1] + s * ox + c * oy
-    tilted, t = cfg[_TILTED] != 0.0, cfg[_T:]
-    cam = np.zeros((nb, 2))
-    theta = np.full(nb, math.inf)
-    near = np.zeros(ng, np.bool_)
-    for g in range(ng):
-        near[g] = gptr[g + 1] == gptr[g]  # an empty group is always a candidate
-    for i in range(nb):
-        dx, dy = xyz[i, 0] - x0, xyz[i, 1] - y0
-        if not tilted and dx * dx + dy * dy > reach2[i]:
-            continue
-        a, b, z = c * dy - s * dx, -c * dx - s * dy, xyz[i, 2] - h
-        if tilted:  # into the tilted camera frame: Tᵀ q
-            a, b, z = (
-                t[0] * a + t[3] * b + t[6] * z,
-                t[1] * a + t[4] * b + t[7] * z,
-                t[2] * a + t[5] * b + t[8] * z,
-            )
-        cam[i, 0], cam[i, 1] = a, b
-        th = math.atan2(hypot(a, b), z)
-        if th > edge:
-            th = math.inf
-        elif th <= zone:
-            for k in range(bptr[i], bptr[i + 1]):
-                near[bgrp[k]] = True
-        theta[i] = th
-    return cam, theta, near
-
-
-@njit(cache=True)
 def _choose(
     pose: np.ndarray,
     cfg: np.ndarray,
@@ -341,7 +290,39 @@ def select(
         (current group after the choice (-1: none in the zone), (T,) groups tracked, (W,) the
         wanted beacons in order, (W, 2) their predicted pixels, (W,) their gates (px)).
     """
-    cam, theta, near = _view(pose, lens, cfg, xyz, reach2, gptr, bptr, bgrp)
+    # Every beacon in the camera frame: its (a, b), its off-axis angle θ, and whether a group
+    # may be in the zone (one of its beacons is, or it is empty). θ is inf where the beacon is
+    # not imaged or (a level mount) lies beyond its zone radius ``reach2``: outside the valid
+    # zone either way, which is all that the groups' choice asks.
+    nb, ng = len(xyz), len(gptr) - 1
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    ox, oy, h, zone, edge = cfg[_OX], cfg[_OY], cfg[_H], cfg[_ZONE], lens[_HALF_FOV]
+    x0, y0 = pose[0] + c * ox - s * oy, pose[1] + s * ox + c * oy
+    tilted, t = cfg[_TILTED] != 0.0, cfg[_T:]
+    cam = np.zeros((nb, 2))
+    theta = np.full(nb, math.inf)
+    near = np.zeros(ng, np.bool_)
+    for g in range(ng):
+        near[g] = gptr[g + 1] == gptr[g]  # an empty group is always a candidate
+    for i in range(nb):
+        dx, dy = xyz[i, 0] - x0, xyz[i, 1] - y0
+        if not tilted and dx * dx + dy * dy > reach2[i]:
+            continue
+        a, b, z = c * dy - s * dx, -c * dx - s * dy, xyz[i, 2] - h
+        if tilted:  # into the tilted camera frame: Tᵀ q
+            a, b, z = (
+                t[0] * a + t[3] * b + t[6] * z,
+                t[1] * a + t[4] * b + t[7] * z,
+                t[2] * a + t[5] * b + t[8] * z,
+            )
+        cam[i, 0], cam[i, 1] = a, b
+        th = math.atan2(hypot(a, b), z)
+        if th > edge:
+            th = math.inf
+        elif th <= zone:
+            for k in range(bptr[i], bptr[i + 1]):
+                near[bgrp[k]] = True
+        theta[i] = th
     current, groups = _choose(pose, cfg, theta, near, current, track_groups, gptr, gmem, centres)
     n_wanted = 0
     for g in groups:
