@@ -30,7 +30,16 @@ import numpy as np
 from numba import njit
 
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, LandmarkMap
-from agvsim.perception.lens import _NEWTON_MAX_ITER, _NEWTON_TOL, LENS_MODELS, Lens
+from agvsim.perception.lens import (
+    _KIND,
+    _NEWTON_MAX_ITER,
+    _NEWTON_TOL,
+    LENS_MODELS,
+    Lens,
+    unit_radius,
+    unit_slope,
+    unit_theta,
+)
 from agvsim.perception.onboard_core import inverse3, wrap
 from agvsim.perception.pose_filter import PoseEstimate
 
@@ -45,7 +54,6 @@ __all__ = [
     "lens_array",
     "level_plane_points",
     "locate",
-    "mount_config",
     "plane_points",
 ]
 
@@ -68,8 +76,10 @@ def distance_tolerance(d_map: np.ndarray, sigma_a: np.ndarray, sigma_b: np.ndarr
 
 # The lens array: kind (the model's place in LENS_MODELS: 0 equidistant ... 4 Kannala-Brandt),
 # cx, cy, f, θ's edge, r's edge, r(fov/2), Kannala-Brandt's k1..k4, and 3.0 (read at run time:
-# ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does).
-_KIND, _CX, _CY, _F, _T_EDGE, _R_EDGE, _R_MAX, _HALF_FOV, _K, _THREE = 0, 1, 2, 3, 4, 5, 6, 7, 8, 12
+# ``r ** lens[_THREE]`` calls libm's pow, as Python's ``r**3`` does). The places of kind and k
+# are agvsim.perception.lens's (its formulas read them), and kernels elsewhere (numba caches a
+# caller with the constants it read) compiled these: the places stay.
+_CX, _CY, _F, _T_EDGE, _R_EDGE, _R_MAX, _HALF_FOV, _THREE = 1, 2, 3, 4, 5, 6, 7, 12
 # The config array: mount height, lens offset (x, y), valid zone, gate px per m, pixel σ and σ²
 # (Python's **), whether the mount is tilted (1.0) and its tilt T (row-major).
 _H, _OX, _OY, _ZONE, _PX_PER_M, _STD, _VAR, _TILTED, _T = 0, 1, 2, 3, 4, 5, 6, 7, 8
@@ -134,54 +144,19 @@ def hypot(x: float, y: float) -> float:
     return factor * (h / scale)
 
 
-# --- the lens's radial map (agvsim.perception.lens on one float) ---------------------------------
+# --- the lens's radial map (agvsim.perception.lens's formulas, one float at a time) ---------------
 
 
-@njit(cache=True)
-def _unit_radius(lens: np.ndarray, t: float) -> float:
-    kind = lens[_KIND]
-    if kind == 0.0:
-        return t
-    if kind == 1.0:
-        return 2.0 * math.sin(t / 2.0)
-    if kind == 2.0:
-        return 2.0 * math.tan(t / 2.0)
-    if kind == 3.0:
-        return math.sin(t)
-    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
-    t2 = t * t
-    return t * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-
-
-@njit(cache=True)
-def _unit_slope(lens: np.ndarray, t: float) -> float:
-    kind = lens[_KIND]
-    if kind == 0.0:
-        return 1.0
-    if kind == 1.0:
-        return math.cos(t / 2.0)
-    if kind == 2.0:
-        c = math.cos(t / 2.0)
-        return 1.0 / (c * c)
-    if kind == 3.0:
-        return math.cos(t)
-    k1, k2, k3, k4 = lens[_K], lens[_K + 1], lens[_K + 2], lens[_K + 3]
-    t2 = t * t
-    return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+_unit_radius = njit(cache=True)(unit_radius)
+_unit_slope = njit(cache=True)(unit_slope)
+_closed_theta = njit(cache=True)(unit_theta)
 
 
 @njit(cache=True)
 def _unit_theta(lens: np.ndarray, rho: float) -> float:
-    kind = lens[_KIND]
-    if kind == 0.0:
-        return rho
-    if kind == 1.0:
-        return 2.0 * math.asin(min(rho / 2.0, 1.0))
-    if kind == 2.0:
-        return 2.0 * math.atan(rho / 2.0)
-    if kind == 3.0:
-        return math.asin(min(rho, 1.0))
-    # Newton in a bisection bracket (KannalaBrandtLens._unit_theta).
+    if lens[_KIND] != 4.0:
+        return _closed_theta(lens, rho)
+    # Newton in a bisection bracket (Lens._unit_theta's, one float at a time).
     lo, hi = 0.0, lens[_HALF_FOV]
     t = min(max(rho, lo), hi)
     for _ in range(_NEWTON_MAX_ITER):
@@ -216,66 +191,7 @@ def _theta(lens: np.ndarray, r: float) -> float:
     return _unit_theta(lens, min(r, lens[_R_MAX]) / lens[_F])
 
 
-@njit(cache=True)
-def _slope(lens: np.ndarray, t: float) -> float:
-    """dr/dθ, NaN outside [0, fov/2]."""
-    if not 0.0 <= t <= lens[_T_EDGE]:
-        return math.nan
-    return lens[_F] * _unit_slope(lens, t)
-
-
 # --- step 2: the groups, the wanted beacons, their pixels and gates -------------------------------
-
-
-@njit(cache=True)
-def _view(
-    pose: np.ndarray,
-    lens: np.ndarray,
-    cfg: np.ndarray,
-    xyz: np.ndarray,
-    reach2: np.ndarray,
-    gptr: np.ndarray,
-    bptr: np.ndarray,
-    bgrp: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every beacon in the camera frame at a pose.
-
-    Returns (B, 2) its (a, b), (B,) its off-axis angle θ, and (G,) whether a group may be in the
-    zone (one of its beacons is, or it is empty).
-
-    θ is inf where the beacon is not imaged or (a level mount) lies beyond its zone radius
-    ``reach2``: outside the valid zone either way, which is all that the groups' choice asks.
-    """
-    nb, ng = len(xyz), len(gptr) - 1
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    ox, oy, h, zone, edge = cfg[_OX], cfg[_OY], cfg[_H], cfg[_ZONE], lens[_HALF_FOV]
-    x0, y0 = pose[0] + c * ox - s * oy, pose[1] + s * ox + c * oy
-    tilted, t = cfg[_TILTED] != 0.0, cfg[_T:]
-    cam = np.zeros((nb, 2))
-    theta = np.full(nb, math.inf)
-    near = np.zeros(ng, np.bool_)
-    for g in range(ng):
-        near[g] = gptr[g + 1] == gptr[g]  # an empty group is always a candidate
-    for i in range(nb):
-        dx, dy = xyz[i, 0] - x0, xyz[i, 1] - y0
-        if not tilted and dx * dx + dy * dy > reach2[i]:
-            continue
-        a, b, z = c * dy - s * dx, -c * dx - s * dy, xyz[i, 2] - h
-        if tilted:  # into the tilted camera frame: Tᵀ q
-            a, b, z = (
-                t[0] * a + t[3] * b + t[6] * z,
-                t[1] * a + t[4] * b + t[7] * z,
-                t[2] * a + t[5] * b + t[8] * z,
-            )
-        cam[i, 0], cam[i, 1] = a, b
-        th = math.atan2(hypot(a, b), z)
-        if th > edge:
-            th = math.inf
-        elif th <= zone:
-            for k in range(bptr[i], bptr[i + 1]):
-                near[bgrp[k]] = True
-        theta[i] = th
-    return cam, theta, near
 
 
 @njit(cache=True)
@@ -361,7 +277,7 @@ def select(
         current: the group being tracked (-1: none).
         track_groups: how many groups at most.
         lens: :func:`lens_array`.
-        cfg: :func:`mount_config`.
+        cfg: :attr:`BackEnd.cfg`.
         xyz: (B, 3) the map.
         reach2: (B,) each beacon's zone radius², horizontally from the lens (inf: unknown).
         gptr: (G + 1,) pointers into gmem, each group's beacon ids.
@@ -374,7 +290,39 @@ def select(
         (current group after the choice (-1: none in the zone), (T,) groups tracked, (W,) the
         wanted beacons in order, (W, 2) their predicted pixels, (W,) their gates (px)).
     """
-    cam, theta, near = _view(pose, lens, cfg, xyz, reach2, gptr, bptr, bgrp)
+    # Every beacon in the camera frame: its (a, b), its off-axis angle θ, and whether a group
+    # may be in the zone (one of its beacons is, or it is empty). θ is inf where the beacon is
+    # not imaged or (a level mount) lies beyond its zone radius ``reach2``: outside the valid
+    # zone either way, which is all that the groups' choice asks.
+    nb, ng = len(xyz), len(gptr) - 1
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    ox, oy, h, zone, edge = cfg[_OX], cfg[_OY], cfg[_H], cfg[_ZONE], lens[_HALF_FOV]
+    x0, y0 = pose[0] + c * ox - s * oy, pose[1] + s * ox + c * oy
+    tilted, t = cfg[_TILTED] != 0.0, cfg[_T:]
+    cam = np.zeros((nb, 2))
+    theta = np.full(nb, math.inf)
+    near = np.zeros(ng, np.bool_)
+    for g in range(ng):
+        near[g] = gptr[g + 1] == gptr[g]  # an empty group is always a candidate
+    for i in range(nb):
+        dx, dy = xyz[i, 0] - x0, xyz[i, 1] - y0
+        if not tilted and dx * dx + dy * dy > reach2[i]:
+            continue
+        a, b, z = c * dy - s * dx, -c * dx - s * dy, xyz[i, 2] - h
+        if tilted:  # into the tilted camera frame: Tᵀ q
+            a, b, z = (
+                t[0] * a + t[3] * b + t[6] * z,
+                t[1] * a + t[4] * b + t[7] * z,
+                t[2] * a + t[5] * b + t[8] * z,
+            )
+        cam[i, 0], cam[i, 1] = a, b
+        th = math.atan2(hypot(a, b), z)
+        if th > edge:
+            th = math.inf
+        elif th <= zone:
+            for k in range(bptr[i], bptr[i + 1]):
+                near[bgrp[k]] = True
+        theta[i] = th
     current, groups = _choose(pose, cfg, theta, near, current, track_groups, gptr, gmem, centres)
     n_wanted = 0
     for g in groups:
@@ -455,7 +403,7 @@ def plane_points(
         cos = math.cos(t)
         if not cos > 1e-9:  # the ray misses the plane, or the pixel is outside the circle
             continue
-        dtheta_dr = 1.0 / _slope(lens, t)
+        dtheta_dr = 1.0 / (lens[_F] * _unit_slope(lens, t))  # t is in [0, fov/2]: θ(r)'s
         h = heights[k]
         if rk == 0.0:  # on the axis: tan θ / r → θ′(0)
             g, gp_r = h * dtheta_dr, 0.0
@@ -502,25 +450,18 @@ def _consistent(
     keep = list(range(n))
     if agree:
         return keep
+    # The noise term only widens the tolerance: from the Jacobians' spectral norms (NumPy's
+    # hypot: libm's).
+    sigma = np.zeros(n)
+    for i in range(n):
+        a, b, c, d = jac[i, 0], jac[i, 1], jac[i, 2], jac[i, 3]
+        sigma[i] = pixel_std * (0.5 * (math.hypot(a + d, c - b) + math.hypot(a - d, b + c)))
     widened = np.zeros((n, n))
-    have_widened = False
+    for i in range(n):
+        for j in range(n):
+            widened[i, j] = distance_tolerance(d_map[ids[i], ids[j]], sigma[i], sigma[j])
     while len(keep) >= 2:
         for pass_ in range(2):
-            if pass_ == 1 and not have_widened:
-                # The noise term only widens the tolerance: from the Jacobians, when needed.
-                sigma = np.zeros(n)
-                for i in range(n):
-                    a, b, c, d = jac[i, 0], jac[i, 1], jac[i, 2], jac[i, 3]
-                    # the Jacobian's spectral norm (NumPy's hypot: libm's)
-                    sigma[i] = pixel_std * (
-                        0.5 * (math.hypot(a + d, c - b) + math.hypot(a - d, b + c))
-                    )
-                for i in range(n):
-                    for j in range(n):
-                        widened[i, j] = distance_tolerance(
-                            d_map[ids[i], ids[j]], sigma[i], sigma[j]
-                        )
-                have_widened = True
             worst, most = -1, 0
             for kk in range(len(keep)):
                 i, bad = keep[kk], 0
@@ -606,7 +547,7 @@ def locate(
         world: (N, 2) the beacons' map (x, y).
         plane: (N, 2) their plane points (:func:`plane_points`).
         jac: (N, 4) their Jacobians.
-        cfg: :func:`mount_config`.
+        cfg: :attr:`BackEnd.cfg`.
 
     Returns:
         (located, (3,) pose, (3, 3) covariance); False for a degenerate geometry.
@@ -721,7 +662,7 @@ def fix(
         jac: (M, 4) their Jacobians.
         pred_pose: (3,) the prediction.
         pred_cov: (3, 3) its covariance.
-        cfg: :func:`mount_config`.
+        cfg: :attr:`BackEnd.cfg`.
         xyz: (B, 3) the map.
         d_map: (B, B) the mapped distances between beacons.
         plain_tol: (B, B) their tolerances without pixel noise.
@@ -745,7 +686,6 @@ def fix(
 
 def lens_array(lens: Lens) -> np.ndarray:
     """The kernels' array of a lens (its model, centre, focal length, edges, coefficients)."""
-    k = getattr(lens, "k", (0.0, 0.0, 0.0, 0.0))
     return np.array(
         [
             float(LENS_MODELS.index(lens.model)),
@@ -756,23 +696,10 @@ def lens_array(lens: Lens) -> np.ndarray:
             lens._radius_edge,
             lens.max_radius_px,
             lens.half_fov_rad,
-            *k,
+            *lens.k,
             3.0,
         ]
     )
-
-
-def mount_config(
-    mount: CameraMount, pixel_std_px: float, valid_zone_rad: float = 0.0, px_per_m: float = 0.0
-) -> np.ndarray:
-    """The kernels' config array: the mount, the pixel noise, the zone and the gates' scale."""
-    cfg = np.zeros(_CFG_WIDTH)
-    cfg[_H], (cfg[_OX], cfg[_OY]) = mount.height_m, mount.offset_xy_m
-    cfg[_ZONE], cfg[_PX_PER_M] = valid_zone_rad, px_per_m
-    cfg[_STD], cfg[_VAR] = pixel_std_px, pixel_std_px**2
-    if mount.tilt is not None:
-        cfg[_TILTED], cfg[_T : _T + 9] = 1.0, np.array(mount.tilt).ravel()
-    return cfg
 
 
 def level_plane_points(
@@ -827,6 +754,8 @@ class BackEnd:
         key: the tables' content (equal keys: the same arrays, so one call of the rows'
             kernel serves stacks of either: :mod:`agvsim.perception.frame_rows`).
         level: whether the mount is level (the rows' kernel takes only level mounts).
+        lens: :func:`lens_array`.
+        cfg: the kernels' config array (the mount, the pixel noise, the zone, the gates' scale).
     """
 
     def __init__(
@@ -838,29 +767,32 @@ class BackEnd:
         track_groups: int,
     ) -> None:
         xyz = self.xyz = np.ascontiguousarray(landmarks.xyz(), dtype=np.float64)
-        # The gate's pixels per metre on the ceiling: the focal length over the mean depth of
-        # the beacons above the lens, at least 0.3 m.
+        self.mount, self.track_groups, self.level = mount, track_groups, mount.tilt is None
+        self.heights = xyz[:, 2] - mount.height_m
+        self.lens = lens_array(mount.lens)
+        # The config array: the mount, the pixel noise, the zone and the gates' pixels per metre
+        # on the ceiling (the focal length over the mean depth of the beacons above the lens, at
+        # least 0.3 m).
         depth = xyz[:, 2].mean() if len(xyz) else 0.0
         px_per_m = mount.lens.focal_px / max(depth - mount.height_m, 0.3)
-        self.lens = lens_array(mount.lens)
-        self.cfg = mount_config(mount, pixel_std_px, valid_zone_rad, px_per_m)
-        self.track_groups = track_groups
-        self.heights = xyz[:, 2] - mount.height_m
+        cfg = self.cfg = np.zeros(_CFG_WIDTH)
+        cfg[_H], (cfg[_OX], cfg[_OY]) = mount.height_m, mount.offset_xy_m
+        cfg[_ZONE], cfg[_PX_PER_M] = valid_zone_rad, px_per_m
+        cfg[_STD], cfg[_VAR] = pixel_std_px, pixel_std_px**2
+        if not self.level:
+            cfg[_TILTED], cfg[_T : _T + 9] = 1.0, np.array(mount.tilt).ravel()
         members = [[b.id for b in landmarks.group(g)] for g in range(landmarks.n_groups)]
         groups_of: list[list[int]] = [[] for _ in landmarks.beacons]
         for g, m in enumerate(members):
             for i in m:
                 groups_of[i].append(g)
-        centres = [
-            tuple(np.mean([b.xyz[:2] for b in landmarks.group(g)], axis=0).tolist())
-            if members[g]
-            else (math.nan, math.nan)
-            for g in range(landmarks.n_groups)
-        ]
-        self.gptr, self.gmem = _csr(members)
+        centres = np.full((len(members), 2), math.nan)
+        for g, m in enumerate(members):
+            if m:
+                centres[g] = xyz[m, :2].mean(axis=0)
+        gptr, gmem = _csr(members)
         self.colours = np.array([b.colour for b in landmarks.beacons], dtype=np.int64)
-        self.max_group = int(np.diff(self.gptr).max(initial=0))
-        self.level = mount.tilt is None
+        self.max_group = int(np.diff(gptr).max(initial=0))
         xy = xyz[:, :2]
         d_map = np.linalg.norm(xy[:, None] - xy[None], axis=2)
         no_noise = np.zeros(())
@@ -869,32 +801,28 @@ class BackEnd:
         # h·tan(zone) (with a relative 1e-6 to spare) lies outside the valid zone. Only for a
         # level mount, a zone short of 90° and beacons above the lens; the others get an
         # infinite radius.
-        zone, reach = valid_zone_rad, []
-        for z in xyz[:, 2].tolist():
-            h = z - mount.height_m
-            if mount.tilt is None and 0.0 < zone < math.pi / 2 and h > 0.0:
-                reach.append((h * math.tan(zone) * (1.0 + 1e-6) + 1e-6) ** 2)
-            else:
-                reach.append(math.inf)
+        reach2 = np.full(len(xyz), math.inf)
+        if self.level and 0.0 < valid_zone_rad < math.pi / 2:
+            up = self.heights > 0.0
+            reach2[up] = (self.heights[up] * math.tan(valid_zone_rad) * (1.0 + 1e-6) + 1e-6) ** 2
         self.select_args = (
             track_groups,
             self.lens,
-            self.cfg,
+            cfg,
             xyz,
-            np.array(reach, dtype=np.float64).reshape(-1),
-            self.gptr,
-            self.gmem,
+            reach2,
+            gptr,
+            gmem,
             *_csr(groups_of),
-            np.array(centres, dtype=np.float64).reshape(-1, 2),
+            centres,
         )
-        self.fix_args = (self.cfg, self.xyz, d_map, plain_tol)
+        self.fix_args = (cfg, xyz, d_map, plain_tol)
         self.tables = (*self.select_args[1:], d_map, plain_tol, self.colours, self.heights)
         digest = hashlib.blake2b(np.array([track_groups, self.level], np.int64).tobytes())
         for a in self.tables:
             digest.update(np.array(a.shape, np.int64).tobytes())
             digest.update(a.tobytes())
         self.key = digest.hexdigest()
-        self.mount = mount
 
     def locate(self, world_xyz: np.ndarray, uv: np.ndarray) -> PoseEstimate | None:
         """The AGV pose from N ≥ 2 beacons measured in the fish-eye image (paper §5.1, eq. 6).
