@@ -165,7 +165,7 @@ def lens_camera_info(lens: Lens) -> tuple[str, list[float]]:
     if lens.model == "equidistant":
         return "equidistant", [0.0, 0.0, 0.0, 0.0]
     if lens.model == "kannala_brandt":
-        return "equidistant", [float(k) for k in lens.k]  # type: ignore[attr-defined]
+        return "equidistant", [float(k) for k in lens.k]
     return lens.model, []
 
 
