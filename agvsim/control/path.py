@@ -6,12 +6,12 @@ the heading error θ > 0 when the AGV points left of the path direction.
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 from typing import overload
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -56,25 +56,14 @@ class Polyline:
         if np.any(lengths <= 1e-9):
             raise ValueError("consecutive path waypoints must differ")
         self.waypoints = pts
-        self._seg_len = lengths
         self._dir = seg / lengths[:, None]
         self._s0 = np.concatenate([[0.0], np.cumsum(lengths)])
         self.length_m = float(self._s0[-1])
-        # Per segment, on plain floats for :meth:`errors`: start, direction, length, arc length
-        # at its start and its yaw.
-        self._rows = [
-            (
-                *pts[i].tolist(),
-                *self._dir[i].tolist(),
-                float(lengths[i]),
-                float(self._s0[i]),
-                float(np.arctan2(self._dir[i, 1], self._dir[i, 0])),
-            )
-            for i in range(len(seg))
-        ]
-        # The same per segment as arrays, for the N-pose forms (:meth:`errors_many`).
-        self._yaw = np.array([row[6] for row in self._rows])
-        self._s0_list = self._s0.tolist()
+        yaw = [float(np.arctan2(dy, dx)) for dx, dy in self._dir]
+        # Per segment: start, direction, length, arc length at its start and yaw; as an (S, 7)
+        # table for the kernels (pose_errors), and on plain floats for the navigator.
+        self.table = np.column_stack([pts[:-1], self._dir, lengths, self._s0[:-1], yaw])
+        self._rows = self.table.tolist()
 
     @property
     def n_segments(self) -> int:
@@ -83,7 +72,7 @@ class Polyline:
 
     def segment(self, i: int) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Segment ``i``: its start (2,), unit direction (2,), length (m) and yaw (rad)."""
-        return self.waypoints[i], self._dir[i], float(self._seg_len[i]), self._rows[i][6]
+        return self.waypoints[i], self._dir[i], self._rows[i][4], self._rows[i][6]
 
     def segment_length(self, i: int) -> float:
         """Segment ``i``'s length (m): :meth:`segment`'s third item."""
@@ -104,65 +93,27 @@ class Polyline:
         rx, ry = x - ax, y - ay
         return rx * dx + ry * dy, dx * ry - dy * rx, float(wrap_angle(float(yaw) - direction))
 
-    def _segment_at(self, s_m: float) -> int:
-        """The segment at arc length ``s_m`` (clamped to the path; a vertex starts the next)."""
-        s = min(max(float(s_m), 0.0), self.length_m)
-        return min(max(bisect.bisect_right(self._s0_list, s) - 1, 0), len(self._rows) - 1)
-
     def point_at(self, s_m: float) -> np.ndarray:
         """Point at arc length ``s_m`` (clamped to the path): (2,) float64."""
         s = min(max(float(s_m), 0.0), self.length_m)
-        i = self._segment_at(s)
+        i = segment_at(self.table, self.length_m, s)
         return self.waypoints[i] + self._dir[i] * (s - self._s0[i])
 
     def direction_at(self, s_m: float) -> float:
         """Path direction (yaw, rad) at arc length ``s_m`` (clamped to the path)."""
-        return self._rows[self._segment_at(s_m)][6]
+        return self._rows[segment_at(self.table, self.length_m, float(s_m))][6]
 
     def turn_ahead(self, s_m: float, ahead_m: float = 1.0) -> float:
         """The turn of the path (rad, wrapped to (−π, π]) from ``s_m`` to ``ahead_m`` further."""
-        return wrap_angle(self.direction_at(s_m + ahead_m) - self.direction_at(s_m))
-
-    def turn_ahead_many(self, s_m: np.ndarray, ahead_m: float = 1.0) -> np.ndarray:
-        """:meth:`turn_ahead` of (N,) arc lengths, bit for bit: (N,) float64."""
-        return wrap_angle(self._directions(s_m + ahead_m) - self._directions(s_m))
-
-    def _directions(self, s_m: np.ndarray) -> np.ndarray:
-        s = np.minimum(np.maximum(s_m, 0.0), self.length_m)
-        i = np.searchsorted(self._s0, s, side="right") - 1
-        return self._yaw[np.minimum(np.maximum(i, 0), len(self._rows) - 1)]
+        return turn_ahead_at(self.table, self.length_m, float(s_m), ahead_m)
 
     def errors(self, x: float, y: float, yaw: float) -> PathErrors:
         """Cross-track and heading error of the pose (x, y, yaw) against the closest path point."""
-        # A loop over the few segments; distances with NumPy's (the C library's) hypot, whose
-        # every element agrees with errors_many's array hypot (math.hypot may differ from it in
-        # the last bit, and the closest of two nearly equal distances decides the segment).
-        best = None
-        best_d = math.inf
-        last = len(self._rows) - 1
-        for i, (ax, ay, dx, dy, length, s0, path_yaw) in enumerate(self._rows):
-            t = min(max((x - ax) * dx + (y - ay) * dy, 0.0), length)
-            qx, qy = ax + dx * t, ay + dy * t
-            d = np.hypot(x - qx, y - qy)
-            if d < best_d or best is None:
-                best, best_d = (i, t, qx, qy, dx, dy, length, s0, path_yaw), d
-        assert best is not None  # a polyline has at least one segment
-        i, t, qx, qy, dx, dy, length, s0, path_yaw = best
-        # 2-D cross product dir × rel: positive when the point is to the left of the direction.
-        r = dx * (y - qy) - dy * (x - qx)
-        if (t <= 0.0 and i > 0) or (t >= length and i < last):
-            # Nearest to a corner vertex: the error is the distance to it (with the side's sign),
-            # not the offset from the segment's extension.
-            r = math.copysign(float(best_d), r if r != 0.0 else 1.0)
-        return PathErrors(
-            s_m=s0 + t, cross_track_m=r, heading_err_rad=wrap_angle(float(yaw) - path_yaw)
-        )
+        s, r, theta = pose_errors(self.table, x, y, yaw)
+        return PathErrors(s_m=s, cross_track_m=r, heading_err_rad=theta)
 
     def errors_many(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`errors` of N poses at once.
-
-        The same IEEE operations in the same order, so each row is bit-identical to
-        :meth:`errors` of that pose.
+        """:meth:`errors` of N poses at once (the same kernel, row by row).
 
         Args:
             poses: (N, 3) float64, (x, y, yaw) per row.
@@ -170,15 +121,61 @@ class Polyline:
         Returns:
             (s, cross-track, heading error), each (N,) float64.
         """
-        x, y, yaw = poses[:, 0:1], poses[:, 1:2], poses[:, 2]  # (N, 1): against (S,) segments
-        a, d, length = self.waypoints[:-1], self._dir, self._seg_len
-        t = np.minimum(np.maximum((x - a[:, 0]) * d[:, 0] + (y - a[:, 1]) * d[:, 1], 0.0), length)
-        ex, ey = x - (a[:, 0] + d[:, 0] * t), y - (a[:, 1] + d[:, 1] * t)
-        dist = np.hypot(ex, ey)
-        i = np.argmin(dist, axis=1)  # the first of equal distances, as the loop of errors()
-        rows = np.arange(len(i))
-        ti, di = t[rows, i], dist[rows, i]
-        r = d[i, 0] * ey[rows, i] - d[i, 1] * ex[rows, i]
-        corner = ((ti <= 0.0) & (i > 0)) | ((ti >= length[i]) & (i < len(self._rows) - 1))
-        r = np.where(corner, np.copysign(di, np.where(r != 0.0, r, 1.0)), r)
-        return self._s0[i] + ti, r, wrap_angle(yaw - self._yaw[i])
+        s, r, theta = _errors_rows(self.table, np.asarray(poses, np.float64))
+        return s, r, theta
+
+
+# The kernels (numba, never ``fastmath``) on a path's table (:attr:`Polyline.table`): the
+# plain-float Python's operations in the same order, ``%`` with Python's semantics, libm's hypot.
+
+
+@njit(cache=True)
+def segment_at(table: np.ndarray, length_m: float, s_m: float) -> int:
+    """The segment at arc length ``s_m`` (clamped to the path; a vertex starts the next)."""
+    s = 0.0 if s_m < 0.0 else s_m  # NaN stays NaN, and ends on the last segment (as bisect)
+    s = length_m if s > length_m else s
+    i = 0
+    while i + 1 < len(table) and not s < table[i + 1, 5]:
+        i += 1
+    return i
+
+
+@njit(cache=True)
+def turn_ahead_at(table: np.ndarray, length_m: float, s_m: float, ahead_m: float) -> float:
+    """:meth:`Polyline.turn_ahead`."""
+    turn = table[segment_at(table, length_m, s_m + ahead_m), 6]
+    turn -= table[segment_at(table, length_m, s_m), 6]
+    return math.pi - (math.pi - turn) % (2.0 * math.pi)
+
+
+@njit(cache=True)
+def pose_errors(table: np.ndarray, x: float, y: float, yaw: float) -> tuple[float, float, float]:
+    """:meth:`Polyline.errors` of the pose (x, y, yaw): (s, r, θ)."""
+    best, best_d, best_t, qx, qy = 0, math.inf, 0.0, 0.0, 0.0
+    for i in range(len(table)):
+        ax, ay, dx, dy, length = table[i, 0], table[i, 1], table[i, 2], table[i, 3], table[i, 4]
+        t = (x - ax) * dx + (y - ay) * dy
+        if t < 0.0:
+            t = 0.0
+        if t > length:
+            t = length
+        px, py = ax + dx * t, ay + dy * t
+        d = math.hypot(x - px, y - py)
+        if i == 0 or d < best_d:  # the first of equal distances
+            best, best_d, best_t, qx, qy = i, d, t, px, py
+    ax, ay, dx, dy, length, s0, path_yaw = table[best]
+    # 2-D cross product dir × rel: positive when the point is to the left of the direction.
+    r = dx * (y - qy) - dy * (x - qx)
+    if (best_t <= 0.0 and best > 0) or (best_t >= length and best < len(table) - 1):
+        # Nearest to a corner vertex: the error is the distance to it (with the side's sign),
+        # not the offset from the segment's extension.
+        r = math.copysign(best_d, r if r != 0.0 else 1.0)
+    return s0 + best_t, r, math.pi - (math.pi - (yaw - path_yaw)) % (2.0 * math.pi)
+
+
+@njit(cache=True)
+def _errors_rows(table: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    out = np.empty((3, len(poses)))
+    for k in range(len(poses)):
+        out[0, k], out[1, k], out[2, k] = pose_errors(table, poses[k, 0], poses[k, 1], poses[k, 2])
+    return out

@@ -18,7 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
-from agvsim.control.path import PathErrors
+from agvsim.control.path import pose_errors, turn_ahead_at
 from agvsim.envs.common import END_REASONS
 from agvsim.loop import Tick
 from agvsim.run_batch import BatchTick
@@ -42,9 +42,6 @@ _LOW = np.array([-math.pi, -50.0, -5.0, -10.0, 0.0], np.float32)
 # A BatchTick's per-row fields (all but its ends), and the estimate of a row without one.
 _ROW_FIELDS = [f.name for f in fields(BatchTick) if f.name != "ends"]
 _NO_POSE = (0.0, 0.0, 0.0)
-# Up to this many rows, the estimates' path errors take the path's plain-float forms, which are
-# its NumPy forms' numbers bit for bit (tests/unit/test_path.py) at a tenth of their cost on a row.
-_FEW_ROWS = 4
 
 
 class CorridorTask:
@@ -147,20 +144,7 @@ class CorridorTask:
             s_m: (N,) path distance of the ground truth (used where there is no fix).
         """
         path = self.path
-        if len(has_fix) > _FEW_ROWS:
-            s, r, theta = path.errors_many(estimates)
-            s = np.where(has_fix, s, s_m)
-            r, theta = np.where(has_fix, r, 0.0), np.where(has_fix, theta, 0.0)
-            errors = np.stack([s, r, theta, path.turn_ahead_many(s)], axis=1)
-        else:
-            rows = []
-            for pose, has, s_true in zip(
-                estimates.tolist(), has_fix.tolist(), s_m.tolist(), strict=True
-            ):
-                e = path.errors(*pose) if has else PathErrors(s_true, 0.0, 0.0)
-                rows.append((e.s_m, e.cross_track_m, e.heading_err_rad, path.turn_ahead(e.s_m)))
-            errors = np.array(rows)
-        return _observations(errors, has_fix, odometry)
+        return _observations(path.table, path.length_m, estimates, has_fix, s_m, odometry)
 
 
 def tick_rows(ticks: dict[int, Tick], n: int, into: BatchTick | None = None) -> BatchTick:
@@ -223,13 +207,24 @@ def _commands(
 
 
 @njit(cache=True)
-def _observations(errors: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray) -> np.ndarray:
-    # errors: (N, 4) s, r, θ (0 without a fix), turn ahead (rad over 1 m: per metre).
+def _observations(
+    path: np.ndarray,
+    length_m: float,
+    estimates: np.ndarray,
+    has_fix: np.ndarray,
+    s_m: np.ndarray,
+    odometry: np.ndarray,
+) -> np.ndarray:
+    # path: the path's table (Polyline.table); without a fix r = θ = 0 at the true s.
     obs = np.empty((len(has_fix), 5), np.float32)
     for k in range(len(has_fix)):
+        s, r, theta, fix = s_m[k], 0.0, 0.0, 0.0
+        if has_fix[k]:
+            s, r, theta = pose_errors(path, estimates[k, 0], estimates[k, 1], estimates[k, 2])
+            fix = 1.0
+        turn = turn_ahead_at(path, length_m, s, 1.0)  # rad over 1 m: per metre
         speed = 0.5 * (odometry[k, 0] + odometry[k, 1])
-        fix = 1.0 if has_fix[k] else 0.0
-        row = (errors[k, 2], errors[k, 1], speed, errors[k, 3], fix)
+        row = (theta, r, speed, turn, fix)
         for j in range(5):
             x = np.float32(row[j])  # clipped as NumPy's maximum then minimum
             if x < _LOW[j]:
