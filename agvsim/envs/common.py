@@ -69,6 +69,13 @@ def start_episode(loop: Loop) -> Tick:
     return tick
 
 
+def with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """A vector env's ``info``: each key (of nested dicts too) followed by its ``_key`` mask."""
+    out = {k: with_masks(v, mask) if isinstance(v, dict) else v for k, v in info.items()}
+    out.update({f"_{k}": mask.copy() for k in info})
+    return out
+
+
 class LoopEnv(gym.Env):
     """Shared parts: scenario loading, the loop's lifetime, rendering."""
 

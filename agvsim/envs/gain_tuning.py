@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from agvsim.envs.common import END_REASONS, BatchEnv, LoopEnv, seed_from
+from agvsim.envs.common import END_REASONS, BatchEnv, LoopEnv, seed_from, with_masks
 from agvsim.loop import Loop, Tick
 from agvsim.metrics import max_abs, rms
 from agvsim.run_batch import RunBatch
@@ -28,15 +28,6 @@ def _tuned(law: str | None) -> list[tuple[str, float, float]] | None:
     if law not in TUNABLE:
         raise ValueError(f"law must be one of {', '.join(TUNABLE)}, not {law!r}")
     return TUNABLE[law]
-
-
-def apply_action(loop: Loop, law: str | None, values: np.ndarray) -> None:
-    """Sets the navigator's gains (the PID) or its law's tunable parameters from an action."""
-    tuned = _tuned(law)
-    if tuned is None:
-        loop.set_gains(float(values[0]), float(values[1]))
-        return
-    loop.set_law_params({name: float(v) for (name, _, _), v in zip(tuned, values, strict=True)})
 
 
 class GainTuningEnv(LoopEnv):
@@ -128,7 +119,7 @@ class GainTuningEnv(LoopEnv):
                 raise ValueError(f"gain tuning acts on a built-in law's parameters, not {law!r}")
         self.law = law
         self.keep_frames = render_mode is not None  # the segments read the errors and the PID
-        tuned = _tuned(law)
+        self._tuned = tuned = _tuned(law)
         if self.scenario.mode == "manual":
             raise ValueError("gain tuning needs mode automatic or semi_automatic")
         self.ticks_per_step = max(1, round(segment_s / self.scenario.timing.control_period_s))
@@ -149,6 +140,17 @@ class GainTuningEnv(LoopEnv):
         obs = np.array([rms(r), max_abs(r), rms(h), r[-1], h[-1], np.mean(v)], np.float32)
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
+    def _act(self, loop: Loop, action: Any) -> np.ndarray:
+        """Sets the loop's gains (the PID's) or its law's two parameters: the action, clipped."""
+        space = self.action_space
+        values = np.clip(np.asarray(action, np.float64), space.low, space.high)
+        if self._tuned is None:
+            loop.set_gains(float(values[0]), float(values[1]))
+        else:
+            named = zip(self._tuned, values.tolist(), strict=True)
+            loop.set_law_params({name: v for (name, _, _), v in named})
+        return values
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Starts a new run with the scenario's gains for the first segment."""
         super().reset(seed=seed)
@@ -160,10 +162,7 @@ class GainTuningEnv(LoopEnv):
     def step(self, action):
         """Runs one segment with gains (K1, K2) = action (or the law's two parameters)."""
         assert self.loop is not None, "call reset() first"
-        k1, k2 = np.clip(
-            np.asarray(action, np.float64), self.action_space.low, self.action_space.high
-        )
-        apply_action(self.loop, self.law, np.array([k1, k2]))
+        k1, k2 = self._act(self.loop, action).tolist()
         u0 = self._last.pid.u
         ticks = []
         for _ in range(self.ticks_per_step):
@@ -176,7 +175,7 @@ class GainTuningEnv(LoopEnv):
             "reward_terms": terms,
             "t_s": ticks[-1].state.t_s,
             "terminated_reason": reason,
-            "gains": (float(k1), float(k2)),
+            "gains": (k1, k2),
         }
         return obs, float(sum(terms.values())), terminated, truncated, info
 
@@ -325,13 +324,13 @@ class GainTuningVectorEnv(BatchEnv):
         """
         assert self._batch is not None, "call reset() first"
         n, env = self.num_envs, self.env
-        space = self.single_action_space
-        gains = np.clip(np.asarray(actions, np.float64).reshape(n, 2), space.low, space.high)
-        resetting = [i for i in range(n) if self._autoreset[i]]
-        stepping = [i for i in range(n) if not self._autoreset[i]]
+        actions = np.asarray(actions).reshape(n, 2)
+        mask = ~self._autoreset
+        resetting, stepping = np.flatnonzero(~mask).tolist(), np.flatnonzero(mask).tolist()
+        gains = np.zeros((n, 2))  # the actions applied, clipped (0 where reset)
         u0: dict[int, float] = {}
         for i in stepping:
-            apply_action(self._batch.loops[i], self.env.law, gains[i])
+            gains[i] = env._act(self._batch.loops[i], actions[i])
             last = self._last[i]
             assert last is not None and last.pid is not None
             u0[i] = last.pid.u
@@ -351,22 +350,15 @@ class GainTuningVectorEnv(BatchEnv):
             tracking[i], effort[i] = terms["tracking"], terms["effort"]
             reward[i] = float(sum(terms.values()))
         self._autoreset = terminated | truncated
-        mask = np.zeros(n, bool)
-        mask[stepping] = True
-        info: dict[str, Any] = {
+        stepped = {
+            "reward_terms": {"tracking": tracking, "effort": effort},
+            "terminated_reason": reasons,
+            "gains": gains,
+        }
+        info = {
             "t_s": np.array([segments[i][-1].state.t_s for i in range(n)]),
             "_t_s": np.ones(n, bool),
-            "reward_terms": {
-                "tracking": tracking,
-                "effort": effort,
-                "_tracking": mask.copy(),
-                "_effort": mask.copy(),
-            },
-            "_reward_terms": mask.copy(),
-            "terminated_reason": reasons,
-            "_terminated_reason": mask.copy(),
-            "gains": np.where(mask[:, None], gains, 0.0),
-            "_gains": mask.copy(),
+            **with_masks(stepped, mask),
         }
         return obs, reward, terminated, truncated, info
 
