@@ -169,13 +169,6 @@ def time_constant_s(report: LoopReport, period_s: float) -> float:
 # --- the LQR -------------------------------------------------------------------------------------
 
 
-def _plant_states(model: LateralModel) -> ct.StateSpace:
-    """The discrete lateral plant from u to (r, θ), the measurement delay at its input."""
-    sysd = _sampled(model, np.eye(2))
-    # In a loop with one input the delay may sit at the input: the loop's poles are the same.
-    return sysd * ct.ss(_delay(model)) if model.delay_ticks > 0 else sysd
-
-
 def lqr_controller(gain: np.ndarray, period_s: float) -> ct.StateSpace:
     """The LQR law (:class:`agvsim.control.laws.Lqr`) as a system from (r, θ) to u.
 
@@ -195,7 +188,10 @@ def lqr_controller(gain: np.ndarray, period_s: float) -> ct.StateSpace:
 
 def analyse_lqr(model: LateralModel, gain: np.ndarray) -> LoopReport:
     """Margins (at the plant's input) and closed-loop poles of the LQR on the lateral plant."""
-    p = _plant_states(model)
+    # The plant from u to (r, θ), the measurement delay at its input: in a loop with one input
+    # it may sit there (the loop's poles are the same).
+    p = _sampled(model, np.eye(2))
+    p = p * ct.ss(_delay(model)) if model.delay_ticks > 0 else p
     c = lqr_controller(gain, model.period_s)
     # The loop broken at u, negative feedback.
     return _report(-(c * p), ct.feedback(p, c, sign=1), model.period_s)

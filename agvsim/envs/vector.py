@@ -33,6 +33,7 @@ from agvsim.envs.common import (
     load_env_scenario,
     seed_from,
     start_episode,
+    with_masks,
     with_randomisation,
 )
 from agvsim.envs.corridor_task import REWARD_WEIGHTS, RL_RANDOMISATION, CorridorTask, tick_rows
@@ -174,16 +175,12 @@ class CorridorVectorEnv(BatchEnv):
         if restarted:
             tick_rows({i: self._start(i) for i in restarted}, n, into=rows)
         obs = task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
-        truncated = stepped & ~terminated & (timed_out | self._limit_reached())
+        limit = self.max_episode_steps  # None: the scenario's duration alone
+        timed_out |= limit is not None and self._steps >= limit
+        truncated = stepped & ~terminated & timed_out
         self._autoreset = terminated | truncated
         terms = dict(zip(REWARD_WEIGHTS, terms, strict=True))
         return obs, reward, terminated, truncated, self._info(rows, terms, reasons)
-
-    def _limit_reached(self) -> np.ndarray:
-        """(N,) bool: the envs at ``max_episode_steps`` (none when it is None)."""
-        if self.max_episode_steps is None:
-            return np.zeros(self.num_envs, bool)
-        return self._steps >= self.max_episode_steps
 
     def reset_env(self, i: int) -> np.ndarray:
         """Starts env i's next episode now, not at the next step; returns its first observation.
@@ -198,22 +195,16 @@ class CorridorVectorEnv(BatchEnv):
         )[0]
 
     def _info(self, rows: BatchTick, terms: dict[str, np.ndarray], reasons: np.ndarray) -> dict:
-        n = self.num_envs
-        info: dict[str, Any] = {
+        info = {
             "t_s": rows.t_s,
             "cross_track_m": rows.cross_track_m,
             "heading_err_rad": rows.heading_err_rad,
             "has_fix": rows.has_estimate,
             "status": np.where(rows.lost, "localisation_lost", "external").astype(object),
             "terminated_reason": reasons,
+            "reward_terms": terms,
         }
-        nested = dict(terms)
-        for k in terms:
-            nested[f"_{k}"] = np.ones(n, bool)
-        info["reward_terms"] = nested
-        for k in list(info):
-            info[f"_{k}"] = np.ones(n, bool)
-        return info
+        return with_masks(info, np.ones(self.num_envs, bool))
 
     def close_extras(self, **kwargs: Any) -> None:
         """Frees the loops' renderers and the batched engine's threads."""
