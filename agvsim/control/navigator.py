@@ -200,13 +200,8 @@ class Navigator:
     def _update_protective_stop(self, t: float, front_ranges: np.ndarray) -> None:
         s = self.settings
         # A handful of readings: plain floats (NaN wins, as in np.min).
-        if type(front_ranges) is np.ndarray and front_ranges.ndim == 1:
-            values = front_ranges.tolist()
-        else:
-            values = np.asarray(front_ranges, dtype=np.float64).ravel().tolist()
-        nearest = min(values, default=math.inf)
-        if nearest != nearest or (len(values) > 1 and any(v != v for v in values)):
-            nearest = math.nan
+        values = np.asarray(front_ranges, dtype=np.float64).ravel().tolist()
+        nearest = math.nan if any(v != v for v in values) else min(values, default=math.inf)
         if nearest < s.stop_distance_m:
             self.protective_stop = True
             self._clear_since = None

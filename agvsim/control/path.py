@@ -103,10 +103,6 @@ class Polyline:
         """Path direction (yaw, rad) at arc length ``s_m`` (clamped to the path)."""
         return self._rows[segment_at(self.table, self.length_m, float(s_m))][6]
 
-    def turn_ahead(self, s_m: float, ahead_m: float = 1.0) -> float:
-        """The turn of the path (rad, wrapped to (−π, π]) from ``s_m`` to ``ahead_m`` further."""
-        return turn_ahead_at(self.table, self.length_m, float(s_m), ahead_m)
-
     def errors(self, x: float, y: float, yaw: float) -> PathErrors:
         """Cross-track and heading error of the pose (x, y, yaw) against the closest path point."""
         s, r, theta = pose_errors(self.table, x, y, yaw)
@@ -142,7 +138,7 @@ def segment_at(table: np.ndarray, length_m: float, s_m: float) -> int:
 
 @njit(cache=True)
 def turn_ahead_at(table: np.ndarray, length_m: float, s_m: float, ahead_m: float) -> float:
-    """:meth:`Polyline.turn_ahead`."""
+    """The turn of the path (rad, wrapped to (−π, π]) from ``s_m`` to ``ahead_m`` further."""
     turn = table[segment_at(table, length_m, s_m + ahead_m), 6]
     turn -= table[segment_at(table, length_m, s_m), 6]
     return math.pi - (math.pi - turn) % (2.0 * math.pi)
