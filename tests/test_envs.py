@@ -369,7 +369,7 @@ def test_task_rows_equal_each_row_alone():
 
     env = gym.make("AgvSim/Corridor-v0", control_speed=True).unwrapped
     rng = np.random.default_rng(1)
-    n = 64  # past the few rows that take the path's plain-float errors
+    n = 64
     est = np.column_stack([rng.uniform(0, 20, n), rng.uniform(-1, 1, n), rng.uniform(-3, 3, n)])
     has = rng.random(n) < 0.8
     odo, s_true = rng.uniform(-1, 1, (n, 2)), rng.uniform(0, 20, n)
@@ -391,7 +391,7 @@ def test_task_rows_equal_each_row_alone():
         )
         reward, terms, *out = task.step(tick, actions, stepped[rows])
         terms = dict(zip(REWARD_WEIGHTS, terms, strict=True))
-        obs = task.observe(est[rows], has[rows], odo[rows], s_true[rows])
+        obs = task.observe(tick, s_true[rows])
         return (obs, task.commands(actions), task.s_m, task.prev_actions, reward, terms, *out)
 
     rng_actions = rng.uniform(-1.5, 1.5, (n, 2))

@@ -157,7 +157,7 @@ class CorridorEnv(LoopEnv):
             if image is None:
                 return np.zeros(IMAGE_SHAPE, np.uint8)
             return cv2.resize(image, IMAGE_SHAPE[1::-1], interpolation=cv2.INTER_AREA)
-        return self.task.observe(row.estimate, row.has_estimate, row.odometry, self.task.s_m)[0]
+        return self.task.observe(row, self.task.s_m)[0]
 
     # --- the API --------------------------------------------------------------------------------
 

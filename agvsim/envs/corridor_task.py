@@ -132,19 +132,13 @@ class CorridorTask:
         """(N, 2) (left, right) track speeds of (N, A) actions: left = V − u, right = V + u."""
         return _commands(actions, self.v_nominal, self.limit, self.control_speed)
 
-    def observe(
-        self, estimates: np.ndarray, has_fix: np.ndarray, odometry: np.ndarray, s_m: np.ndarray
-    ) -> np.ndarray:
-        """(N, 5) float32 observations (:class:`CorridorEnv`'s table).
+    def observe(self, rows: BatchTick, s_m: np.ndarray) -> np.ndarray:
+        """(N, 5) float32 observations (:class:`CorridorEnv`'s table) of N rows' estimates.
 
-        Args:
-            estimates: (N, 3) on-board pose estimates (rows without a fix are ignored).
-            has_fix: (N,) bool, whether an estimate has been delivered.
-            odometry: (N, 2) encoder speeds (left, right) over the last period.
-            s_m: (N,) path distance of the ground truth (used where there is no fix).
+        ``s_m``: (N,) path distance of the ground truth, used where a row has no fix.
         """
-        path = self.path
-        return _observations(path.table, path.length_m, estimates, has_fix, s_m, odometry)
+        path, est = self.path, rows.estimate
+        return _observations(path.table, path.length_m, est, rows.has_estimate, s_m, rows.odometry)
 
 
 def tick_rows(ticks: dict[int, Tick], n: int, into: BatchTick | None = None) -> BatchTick:

@@ -146,7 +146,7 @@ class CorridorVectorEnv(BatchEnv):
         if self.engine == "batched" and self._ticks is None:
             self._ticks = RunBatch(self.loops, self.physics_threads)
         self._autoreset[:] = False
-        obs = self.task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
+        obs = self.task.observe(rows, self.task.s_m)
         terms = {k: np.zeros(n) for k in self.task.weights}
         return obs, self._info(rows, terms, np.full(n, None, dtype=object))
 
@@ -174,7 +174,7 @@ class CorridorVectorEnv(BatchEnv):
         restarted = np.flatnonzero(resetting).tolist()  # their first tick in place of the row
         if restarted:
             tick_rows({i: self._start(i) for i in restarted}, n, into=rows)
-        obs = task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
+        obs = task.observe(rows, task.s_m)
         limit = self.max_episode_steps  # None: the scenario's duration alone
         timed_out |= limit is not None and self._steps >= limit
         truncated = stepped & ~terminated & timed_out
@@ -190,9 +190,7 @@ class CorridorVectorEnv(BatchEnv):
         """
         row = tick_rows({0: self._start(i)}, 1)
         self._autoreset[i] = False
-        return self.task.observe(
-            row.estimate, row.has_estimate, row.odometry, self.task.s_m[i : i + 1]
-        )[0]
+        return self.task.observe(row, self.task.s_m[i : i + 1])[0]
 
     def _info(self, rows: BatchTick, terms: dict[str, np.ndarray], reasons: np.ndarray) -> dict:
         info = {
