@@ -33,6 +33,7 @@ from agvsim.envs.common import (
     load_env_scenario,
     seed_from,
     start_episode,
+    with_masks,
     with_randomisation,
 )
 from agvsim.envs.corridor_task import REWARD_WEIGHTS, RL_RANDOMISATION, CorridorTask, tick_rows
@@ -145,7 +146,7 @@ class CorridorVectorEnv(BatchEnv):
         if self.engine == "batched" and self._ticks is None:
             self._ticks = RunBatch(self.loops, self.physics_threads)
         self._autoreset[:] = False
-        obs = self.task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
+        obs = self.task.observe(rows, self.task.s_m)
         terms = {k: np.zeros(n) for k in self.task.weights}
         return obs, self._info(rows, terms, np.full(n, None, dtype=object))
 
@@ -173,17 +174,13 @@ class CorridorVectorEnv(BatchEnv):
         restarted = np.flatnonzero(resetting).tolist()  # their first tick in place of the row
         if restarted:
             tick_rows({i: self._start(i) for i in restarted}, n, into=rows)
-        obs = task.observe(rows.estimate, rows.has_estimate, rows.odometry, self.task.s_m)
-        truncated = stepped & ~terminated & (timed_out | self._limit_reached())
+        obs = task.observe(rows, task.s_m)
+        limit = self.max_episode_steps  # None: the scenario's duration alone
+        timed_out |= limit is not None and self._steps >= limit
+        truncated = stepped & ~terminated & timed_out
         self._autoreset = terminated | truncated
         terms = dict(zip(REWARD_WEIGHTS, terms, strict=True))
         return obs, reward, terminated, truncated, self._info(rows, terms, reasons)
-
-    def _limit_reached(self) -> np.ndarray:
-        """(N,) bool: the envs at ``max_episode_steps`` (none when it is None)."""
-        if self.max_episode_steps is None:
-            return np.zeros(self.num_envs, bool)
-        return self._steps >= self.max_episode_steps
 
     def reset_env(self, i: int) -> np.ndarray:
         """Starts env i's next episode now, not at the next step; returns its first observation.
@@ -193,27 +190,19 @@ class CorridorVectorEnv(BatchEnv):
         """
         row = tick_rows({0: self._start(i)}, 1)
         self._autoreset[i] = False
-        return self.task.observe(
-            row.estimate, row.has_estimate, row.odometry, self.task.s_m[i : i + 1]
-        )[0]
+        return self.task.observe(row, self.task.s_m[i : i + 1])[0]
 
     def _info(self, rows: BatchTick, terms: dict[str, np.ndarray], reasons: np.ndarray) -> dict:
-        n = self.num_envs
-        info: dict[str, Any] = {
+        info = {
             "t_s": rows.t_s,
             "cross_track_m": rows.cross_track_m,
             "heading_err_rad": rows.heading_err_rad,
             "has_fix": rows.has_estimate,
             "status": np.where(rows.lost, "localisation_lost", "external").astype(object),
             "terminated_reason": reasons,
+            "reward_terms": terms,
         }
-        nested = dict(terms)
-        for k in terms:
-            nested[f"_{k}"] = np.ones(n, bool)
-        info["reward_terms"] = nested
-        for k in list(info):
-            info[f"_{k}"] = np.ones(n, bool)
-        return info
+        return with_masks(info, np.ones(self.num_envs, bool))
 
     def close_extras(self, **kwargs: Any) -> None:
         """Frees the loops' renderers and the batched engine's threads."""
