@@ -124,3 +124,4 @@ postgres:
 
 clean:
 	rm -rf $(VENV) runs site .pytest_cache .hypothesis .ruff_cache *.egg-info
+	find agvsim \( -name '*.nbi' -o -name '*.nbc' \) -delete
