@@ -8,7 +8,9 @@ in the hard world >= 4x). The batched env runs its default engine (``batched``: 
 ``mujoco.batch``'s native threads, each env's sensor and perception, the on-board core's
 deliveries and odometry over the N rows at once); N = 128 is also run with one physics thread
 (the figure per core), on the ``loops`` engine, and in a hard world (three faults in force and
-every randomisation field: :data:`HARD_FAULTS`, :data:`HARD_RANDOMISATION`). Then where a batched
+every randomisation field: :data:`HARD_FAULTS`, :data:`HARD_RANDOMISATION`). Every row with a
+bar averages a whole episode of each env, as the physics floor does; ``loops`` runs its share of
+the time only. Then where a batched
 env-step's time goes: physics (``PlantBatch.step``), the analytic sensor (``PlantBatch.capture``),
 the on-board perception (``agvsim.loop.perceive_frames``), the on-board core's two calls,
 the rest of the tick, and the task (observation, reward, ends, autoresets); and what starting a run
@@ -328,7 +330,11 @@ def main() -> None:
         ("3 faults, randomised", hard),
     ):
         envs = gym.make_vec("AgvSim/Corridor-v0", num_envs=big, **kw)
-        runners[f"  N = {big}, {name}"] = Runner(envs, steer, True)
+        # The rows with a bar average whole episodes, as the batched rows do (their first
+        # seconds alone are the turn onto the path, at the finer physics step); ``loops``, a
+        # fifth as fast, runs its share of the time only.
+        whole = name != "loops"
+        runners[f"  N = {big}, {name}"] = Runner(envs, steer, True, whole_episode=whole)
     floor = PhysicsFloor(big)
     floor_one = PhysicsFloor(big, threads=1)
     runners[f"  N = {big}, physics only"] = floor
@@ -363,10 +369,12 @@ def main() -> None:
         target = f"  (target >= {targets[name]}x)" if name in targets else ""
         print(f"{name:<31}{runner.rate:9.0f} env-steps/s{ratio}{target}")
     print(
-        "(a Corridor-v0 step is 40 ms simulated; the batched N rows average a whole episode of "
-        "each env, its autoreset included: they ran "
+        "(a Corridor-v0 step is 40 ms simulated; the batched rows but loops average a whole "
+        "episode of each env, its autoreset included: they ran "
         + ", ".join(
-            f"{r.wall:.0f} s" for name, r in runners.items() if name.startswith("Corridor-v0 b")
+            f"{r.wall:.0f} s"
+            for name, r in runners.items()
+            if getattr(r, "whole_episode", False) and name != "Corridor-v0 (single)"
         )
         + ")"
     )
