@@ -126,6 +126,12 @@ class Polyline:
 
 
 @njit(cache=True)
+def wrap(angle: float) -> float:
+    """:func:`wrap_angle` on a float, compiled: (-π, π] (Python's % semantics)."""
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
+
+
+@njit(cache=True)
 def segment_at(table: np.ndarray, length_m: float, s_m: float) -> int:
     """The segment at arc length ``s_m`` (clamped to the path; a vertex starts the next)."""
     s = 0.0 if s_m < 0.0 else s_m  # NaN stays NaN, and ends on the last segment (as bisect)
@@ -141,7 +147,7 @@ def turn_ahead_at(table: np.ndarray, length_m: float, s_m: float, ahead_m: float
     """The turn of the path (rad, wrapped to (−π, π]) from ``s_m`` to ``ahead_m`` further."""
     turn = table[segment_at(table, length_m, s_m + ahead_m), 6]
     turn -= table[segment_at(table, length_m, s_m), 6]
-    return math.pi - (math.pi - turn) % (2.0 * math.pi)
+    return wrap(turn)
 
 
 @njit(cache=True)
@@ -166,7 +172,7 @@ def pose_errors(table: np.ndarray, x: float, y: float, yaw: float) -> tuple[floa
         # Nearest to a corner vertex: the error is the distance to it (with the side's sign),
         # not the offset from the segment's extension.
         r = math.copysign(best_d, r if r != 0.0 else 1.0)
-    return s0 + best_t, r, math.pi - (math.pi - (yaw - path_yaw)) % (2.0 * math.pi)
+    return s0 + best_t, r, wrap(yaw - path_yaw)
 
 
 @njit(cache=True)

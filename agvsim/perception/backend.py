@@ -29,6 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
+from agvsim.control.path import wrap
 from agvsim.perception.geometry import CAMERA_YAW_OFFSET_RAD, CameraMount, LandmarkMap
 from agvsim.perception.lens import (
     _KIND,
@@ -40,7 +41,7 @@ from agvsim.perception.lens import (
     unit_slope,
     unit_theta,
 )
-from agvsim.perception.onboard_core import inverse3, wrap
+from agvsim.perception.onboard_core import inverse3
 from agvsim.perception.pose_filter import PoseEstimate
 
 __all__ = [

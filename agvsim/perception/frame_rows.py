@@ -26,6 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
+from agvsim.control.path import wrap
 from agvsim.perception.backend import BackEnd, associate, fix, plane_points, select
 from agvsim.perception.onboard_core import (
     CURRENT,
@@ -39,7 +40,6 @@ from agvsim.perception.onboard_core import (
     OnboardCore,
     ekf_update,
     send,
-    wrap,
 )
 from agvsim.perception.recogniser import Candidate
 

@@ -35,6 +35,8 @@ import math
 import numpy as np
 from numba import njit
 
+from agvsim.control.path import wrap
+
 __all__ = [
     "CURRENT",
     "EKF_WIDTH",
@@ -71,12 +73,6 @@ _PF_WIDTH = 14
 TRUSTED, UNCONFIRMED, CURRENT, RELOCALISATIONS, LAST_N, FUSION = 0, 1, 2, 3, 4, 5
 _PS_WIDTH = 6
 _R_FLOOR = 1e-10  # on the diagonal: keeps a perfect fix's covariance invertible
-
-
-@njit(cache=True)
-def wrap(angle: float) -> float:
-    """:func:`agvsim.control.path.wrap_angle` on a float: (-π, π] (Python's % semantics)."""
-    return math.pi - (math.pi - angle) % (2.0 * math.pi)
 
 
 @njit(cache=True)
