@@ -13,14 +13,13 @@ run's :class:`RunInfo`, never the loop's parts. Simulated time never depends on 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from agvsim.control.path import PathErrors
-from agvsim.metrics import FrameScore, PerceptionStats
+from agvsim.metrics import FrameScore, PerceptionStats, pixel_errors
 from agvsim.onboard import Decision, OnboardComputer, PidTerms, perceive_detections
 from agvsim.perception.frame_rows import DetectionRows
 from agvsim.perception.lens import Lens
@@ -303,16 +302,12 @@ def _fixed_score(fix: RowFix, frames: Frames, m: int, estimate: list[float]) -> 
 
     What :meth:`agvsim.metrics.FrameScore.of` gives for the output it would have had.
     """
-    start, imaged, truth = int(frames.offsets[m]), frames.imaged[m], frames.truth_uv[m]
-    errors = []
-    for bid, k in fix.measured:
-        if imaged[bid]:
-            u, v = frames.uv[start + k].tolist()
-            gt = truth[bid].tolist()
-            errors.append(math.hypot(u - gt[0], v - gt[1]))
-    n = int(frames.offsets[m + 1]) - start
+    start, end = int(frames.offsets[m]), int(frames.offsets[m + 1])
+    uv = frames.uv[start:end].tolist()
+    measured = [(bid, uv[k]) for bid, k in fix.measured]
+    errors = pixel_errors(measured, truth_of(frames, m))
     ids = tuple([bid for bid, _ in fix.measured])
-    return FrameScore(n, ids, fix.groups, fix.pose, estimate, 0, errors)
+    return FrameScore(end - start, ids, fix.groups, fix.pose, estimate, 0, errors)
 
 
 class Loop:

@@ -172,21 +172,28 @@ class FrameScore:
     @classmethod
     def of(cls, out: PerceptionOutput, truth_uv: Sequence[Sequence[float] | None]) -> FrameScore:
         """A frame's score from its output and each beacon id's true pixel (None: not imaged)."""
-        errors = []
-        for b in out.beacons:
-            gt = truth_uv[b.id]
-            if gt is not None:
-                u, v = b.uv.tolist()
-                errors.append(math.hypot(u - gt[0], v - gt[1]))
+        measured = [(b.id, b.uv.tolist()) for b in out.beacons]
         return cls(
             len(out.candidates),
-            tuple([b.id for b in out.beacons]),
+            tuple([bid for bid, _ in measured]),
             tuple(out.groups),
             None if out.fix is None else out.fix.pose.tolist(),
             None if out.estimate is None else out.estimate.pose.tolist(),
             out.reinits,
-            errors,
+            pixel_errors(measured, truth_uv),
         )
+
+
+def pixel_errors(
+    measured: Sequence[tuple[int, Sequence[float]]], truth_uv: Sequence[Sequence[float] | None]
+) -> list[float]:
+    """Each measured (beacon id, pixel)'s distance from the beacon's true pixel, where imaged."""
+    errors = []
+    for bid, (u, v) in measured:
+        gt = truth_uv[bid]
+        if gt is not None:
+            errors.append(math.hypot(u - gt[0], v - gt[1]))
+    return errors
 
 
 @dataclass
